@@ -1,0 +1,268 @@
+//! The fibernet command line.
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use fibernet::netjson;
+use fibernet::network::Network;
+use fibernet::record::Provenance;
+use fibernet::run::{run_cpu, Precision};
+use fibernet::scene::{Model, Scene};
+use fibernet::solve::{Method, SolveOptions, Stop};
+use rayon::prelude::*;
+use std::process::ExitCode;
+
+/// Relax disordered elastic fiber networks with embedded contractile force dipoles and measure
+/// how much of the dipoles' contraction reaches the clamped boundary (D_far).
+///
+/// Model: Kumar, Quint & Dasbiswas, "Cooperative effect of local active stresses on the
+/// macroscopic contractility of elastic fiber networks". A triangular lattice disk of radius R2
+/// is diluted with bond probability p; N_d contractile hexagons are placed inside R1; their six
+/// radial bonds are shortened to `rest` in `steps` steps with an energy minimisation after each.
+#[derive(Parser, Debug)]
+#[command(name = "fibernet", version, about, long_about)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// Relax one realization (or --count of them in parallel) and print one JSON record each.
+    ///
+    /// Example: fibernet run --p 0.55 --kappa 1e-6 --model 1 --nd 10
+    Run(RunArgs),
+    /// Build a realization and write its network JSON (nodes, fixed, bonds, triplets, dipoles).
+    ///
+    /// The file can be relaxed by `fibernet run --network FILE` or by any other program.
+    Export {
+        #[command(flatten)]
+        scene: SceneArgs,
+        /// Output file ("-" for standard output).
+        #[arg(long, short, default_value = "-")]
+        out: String,
+    },
+}
+
+#[derive(Args, Debug, Clone)]
+struct SceneArgs {
+    /// Outer radius R2 of the disk, in lattice spacings. Nodes with R2-dr <= |r| < R2+dr are
+    /// clamped.
+    #[arg(long, default_value_t = 25.0)]
+    r2: f64,
+    /// Radius R1 of the inner region holding the dipole centres (must be < R2 - 1).
+    #[arg(long, default_value_t = 12.0)]
+    r1: f64,
+    /// Half-width of the clamped ring. 0.5 reproduces the paper's node counts (2347 at R2 = 25);
+    /// the paper's text prints 0.1.
+    #[arg(long, default_value_t = 0.5)]
+    dr: f64,
+    /// Bond occupation probability p in [0, 1].
+    #[arg(long, default_value_t = 0.55)]
+    p: f64,
+    /// Reduced bending stiffness kappa_tilde = kappa/(mu r0^2), >= 0.
+    #[arg(long, default_value_t = 1e-6)]
+    kappa: f64,
+    /// Dipole model: 1 = transverse bonds removed, 2 = each present with probability p,
+    /// 3 = all present.
+    #[arg(long, default_value_t = 1)]
+    model: u32,
+    /// Number of dipoles N_d.
+    #[arg(long, default_value_t = 1)]
+    nd: usize,
+    /// Final rest length of the radial dipole bonds (fraction of the lattice spacing).
+    #[arg(long, default_value_t = 0.9)]
+    rest: f64,
+    /// Number of equal rest-length steps of the contraction protocol.
+    #[arg(long, default_value_t = 10)]
+    steps: u32,
+    /// Master seed of every random stream.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Index of the inner network (dilution of bonds with both ends inside R1).
+    #[arg(long, default_value_t = 0)]
+    inner: u64,
+    /// Index of the dipole placement.
+    #[arg(long, default_value_t = 0)]
+    placement: u64,
+    /// Index of the outer-annulus network (dilution of all other bonds).
+    #[arg(long, default_value_t = 0)]
+    annulus: u64,
+}
+
+impl SceneArgs {
+    fn scene(&self) -> Result<Scene, fibernet::error::Error> {
+        let s = Scene {
+            r2: self.r2,
+            r1: self.r1,
+            dr: self.dr,
+            p: self.p,
+            kappa: self.kappa,
+            model: Model::from_number(self.model)?,
+            nd: self.nd,
+            rest: self.rest,
+            steps: self.steps,
+            seed: self.seed,
+            inner: self.inner,
+            placement: self.placement,
+            annulus: self.annulus,
+        };
+        s.validate()?;
+        Ok(s)
+    }
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+enum MethodArg {
+    Fire,
+    Cg,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+enum PrecisionArg {
+    F32,
+    F64,
+}
+
+#[derive(Args, Debug)]
+struct RunArgs {
+    #[command(flatten)]
+    scene: SceneArgs,
+    /// Relax this network file instead of building one from the scene options.
+    #[arg(long)]
+    network: Option<String>,
+    /// Number of realizations: placement and annulus indices run over i = 0..count
+    /// (placement = placement + i, annulus = annulus + i), in parallel.
+    #[arg(long, default_value_t = 1)]
+    count: usize,
+    /// Minimiser: fire (FIRE 2.0) or cg (Polak–Ribière+ conjugate gradient).
+    #[arg(long, value_enum, default_value = "cg")]
+    method: MethodArg,
+    /// Floating-point precision of the solve (observables are always evaluated in f64).
+    #[arg(long, value_enum, default_value = "f64")]
+    precision: PrecisionArg,
+    /// Stop rule: force:TOL stops when the largest force on a free node is below TOL times the
+    /// dipole force scale (default 1e-10 in f64, 2e-5 in f32); energy-rel:TOL stops on a relative
+    /// energy change below TOL (the authors' rule, kept to measure its error).
+    #[arg(long)]
+    stop: Option<String>,
+    /// Iteration cap per protocol step.
+    #[arg(long, default_value_t = 2_000_000)]
+    max_iter: usize,
+}
+
+fn bad_input(e: impl std::fmt::Display) -> ExitCode {
+    eprintln!("error: {e}");
+    ExitCode::from(2)
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match real_main(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn real_main(cli: Cli) -> Result<ExitCode> {
+    match cli.cmd {
+        Cmd::Run(a) => cmd_run(a),
+        Cmd::Export { scene, out } => {
+            let scene = match scene.scene() {
+                Ok(s) => s,
+                Err(e) => return Ok(bad_input(e)),
+            };
+            let net = match Network::build(&scene) {
+                Ok(n) => n,
+                Err(e) => return Ok(bad_input(e)),
+            };
+            let text = netjson::to_json(&net);
+            if out == "-" {
+                println!("{text}");
+            } else {
+                std::fs::write(&out, text + "\n").with_context(|| format!("writing {out}"))?;
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}
+
+fn cmd_run(a: RunArgs) -> Result<ExitCode> {
+    let scene = match a.scene.scene() {
+        Ok(s) => s,
+        Err(e) => return Ok(bad_input(e)),
+    };
+    let method = match a.method {
+        MethodArg::Fire => Method::Fire,
+        MethodArg::Cg => Method::Cg,
+    };
+    let precision = match a.precision {
+        PrecisionArg::F32 => Precision::F32,
+        PrecisionArg::F64 => Precision::F64,
+    };
+    let mut opts = match precision {
+        Precision::F32 => SolveOptions::default_for::<f32>(method),
+        Precision::F64 => SolveOptions::default_for::<f64>(method),
+    };
+    if let Some(s) = &a.stop {
+        opts.stop = match Stop::parse(s) {
+            Ok(s) => s,
+            Err(e) => return Ok(bad_input(e)),
+        };
+    }
+    if a.max_iter == 0 {
+        return Ok(bad_input("invalid --max-iter = 0: must be >= 1"));
+    }
+    opts.max_iter = a.max_iter;
+    if a.count == 0 {
+        return Ok(bad_input("invalid --count = 0: must be >= 1"));
+    }
+    let mut jobs = Vec::with_capacity(a.count);
+    for i in 0..a.count as u64 {
+        let (net, source) = match &a.network {
+            Some(path) => {
+                let text = match std::fs::read_to_string(path) {
+                    Ok(t) => t,
+                    Err(e) => return Ok(bad_input(format!("{path}: {e}"))),
+                };
+                match netjson::from_json(&text) {
+                    Ok(n) => (n, path.clone()),
+                    Err(e) => return Ok(bad_input(format!("{path}: {e}"))),
+                }
+            }
+            None => {
+                let mut s = scene.clone();
+                s.placement += i;
+                s.annulus += i;
+                match Network::build(&s) {
+                    Ok(n) => (n, "lattice".to_string()),
+                    Err(e) => return Ok(bad_input(e)),
+                }
+            }
+        };
+        let mut s = scene.clone();
+        if a.network.is_none() {
+            s.placement += i;
+            s.annulus += i;
+        }
+        jobs.push((
+            net,
+            Provenance {
+                source,
+                scene: s,
+                backend: "cpu".into(),
+                adapter: "cpu".into(),
+            },
+        ));
+    }
+    let records: Vec<String> = jobs
+        .par_iter()
+        .map(|(net, prov)| run_cpu(net, prov, &opts, precision).to_json())
+        .collect();
+    for r in records {
+        println!("{r}");
+    }
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,74 @@
+//! Observables of a relaxed realization, evaluated in f64 from the displacements.
+//!
+//! * D_far = -sum over clamped nodes of f_i . r_i (paper Eq. 2), f_i the force the network exerts
+//!   on clamped node i and r_i its position from the centre; positive for contraction.
+//! * D_loc = sum over dipoles and their outer nodes j of F_pass,j . (x_j - x_c) (paper Appendix C):
+//!   F_pass,j is the total stretching plus bending force on j with every rest length set to its
+//!   initial value, the negative of the active force F^a_j; positive for contraction.
+//! * E_stretch, E_bend: the two terms of Eq. 1; bending-dominated when E_stretch < E_bend.
+
+use crate::energy::{forces, passive_forces, Terms};
+use crate::network::Network;
+use serde::Serialize;
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Observables {
+    pub d_far: f64,
+    pub d_loc: f64,
+    pub e_stretch: f64,
+    pub e_bend: f64,
+    /// Largest force on a free node, relative to the network's force scale.
+    pub residual: f64,
+}
+
+impl Observables {
+    /// "bending" when E_stretch < E_bend, else "stretching".
+    pub fn regime(&self) -> &'static str {
+        if self.e_stretch < self.e_bend {
+            "bending"
+        } else {
+            "stretching"
+        }
+    }
+}
+
+/// Largest force norm over free nodes of a flat force vector.
+pub fn max_free_force(free: &[bool], f: &[f64]) -> f64 {
+    free.iter()
+        .enumerate()
+        .filter(|(_, &fr)| fr)
+        .map(|(i, _)| (f[2 * i] * f[2 * i] + f[2 * i + 1] * f[2 * i + 1]).sqrt())
+        .fold(0.0, f64::max)
+}
+
+/// Observables of `net` at displacements `u` (flat, f64) after the last protocol step.
+pub fn observe(net: &Network, terms: &Terms<f64>, u: &[f64]) -> Observables {
+    let n = terms.n_nodes;
+    let mut f = vec![0.0; 2 * n];
+    let en = forces(terms, &terms.rest_final, u, &mut f);
+    let mut d_far = 0.0;
+    for &i in &net.fixed {
+        let i = i as usize;
+        let r = net.nodes[i];
+        d_far -= f[2 * i] * r[0] + f[2 * i + 1] * r[1];
+    }
+    let residual = max_free_force(&terms.free, &f) / net.force_scale();
+    passive_forces(terms, u, &mut f);
+    let pos = |i: usize| [net.nodes[i][0] + u[2 * i], net.nodes[i][1] + u[2 * i + 1]];
+    let mut d_loc = 0.0;
+    for d in &net.dipoles {
+        let xc = pos(d.center as usize);
+        for &j in &d.outer {
+            let j = j as usize;
+            let xj = pos(j);
+            d_loc += f[2 * j] * (xj[0] - xc[0]) + f[2 * j + 1] * (xj[1] - xc[1]);
+        }
+    }
+    Observables {
+        d_far,
+        d_loc,
+        e_stretch: en.stretch,
+        e_bend: en.bend,
+        residual,
+    }
+}

@@ -1,0 +1,133 @@
+//! One realization's record: the scene, what was built, how it was solved, and the observables.
+//! Serialised as one JSON object with stable key names (documented in the README). Everything
+//! but `wall_s` is a deterministic function of the inputs.
+
+use crate::network::{BuildInfo, Network};
+use crate::observe::Observables;
+use crate::solve::{Relaxed, SolveOptions, Status, StepStats};
+use serde::Serialize;
+
+#[derive(Clone, Debug, Serialize)]
+pub struct Record {
+    /// Where the network came from: "lattice" (built from the scene) or the network file's path.
+    pub source: String,
+    pub r2: f64,
+    pub r1: f64,
+    pub dr: f64,
+    pub p: f64,
+    pub kappa: f64,
+    pub model: u32,
+    pub nd: usize,
+    pub rest: f64,
+    pub steps: u32,
+    pub seed: u64,
+    pub inner: u64,
+    pub placement: u64,
+    pub annulus: u64,
+    #[serde(flatten)]
+    pub info: BuildInfo,
+    pub n_nodes: usize,
+    pub n_bonds: usize,
+    pub n_triplets: usize,
+    pub n_dipoles: usize,
+    pub backend: String,
+    pub adapter: String,
+    pub method: String,
+    pub precision: String,
+    pub stop: String,
+    pub d_far: f64,
+    pub d_loc: f64,
+    pub e_stretch: f64,
+    pub e_bend: f64,
+    /// "bending" when E_stretch < E_bend, else "stretching".
+    pub regime: String,
+    /// Largest force on a free node after the last step, relative to the force scale.
+    pub residual: f64,
+    pub converged: bool,
+    /// Worst status over the protocol steps.
+    pub status: Status,
+    /// Iterations of each protocol step.
+    pub iterations: Vec<usize>,
+    pub force_evals: usize,
+    pub wall_s: f64,
+}
+
+/// Scene fields of a record (for networks read from a file, the scene fields are zero/NaN-free
+/// defaults and `source` names the file).
+#[derive(Clone, Debug)]
+pub struct Provenance {
+    pub source: String,
+    pub scene: crate::scene::Scene,
+    pub backend: String,
+    pub adapter: String,
+}
+
+fn worst(steps: &[StepStats]) -> Status {
+    let rank = |s: Status| match s {
+        Status::Converged => 0,
+        Status::Stalled => 1,
+        Status::MaxIter => 2,
+        Status::Diverged => 3,
+    };
+    steps
+        .iter()
+        .map(|s| s.status)
+        .max_by_key(|&s| rank(s))
+        .unwrap_or(Status::Converged)
+}
+
+impl Record {
+    pub fn new<T>(
+        prov: &Provenance,
+        net: &Network,
+        opts: &SolveOptions,
+        precision: &str,
+        relaxed: &Relaxed<T>,
+        obs: &Observables,
+        wall_s: f64,
+    ) -> Record {
+        let s = &prov.scene;
+        Record {
+            source: prov.source.clone(),
+            r2: s.r2,
+            r1: s.r1,
+            dr: s.dr,
+            p: s.p,
+            kappa: s.kappa,
+            model: s.model.number(),
+            nd: s.nd,
+            rest: s.rest,
+            steps: net.steps,
+            seed: s.seed,
+            inner: s.inner,
+            placement: s.placement,
+            annulus: s.annulus,
+            info: net.info.clone(),
+            n_nodes: net.nodes.len(),
+            n_bonds: net.bonds.len(),
+            n_triplets: net.triplets.len(),
+            n_dipoles: net.dipoles.len(),
+            backend: prov.backend.clone(),
+            adapter: prov.adapter.clone(),
+            method: opts.method.name().to_string(),
+            precision: precision.to_string(),
+            stop: opts.stop.describe(),
+            d_far: obs.d_far,
+            d_loc: obs.d_loc,
+            e_stretch: obs.e_stretch,
+            e_bend: obs.e_bend,
+            regime: obs.regime().to_string(),
+            residual: obs.residual,
+            converged: relaxed.converged(),
+            status: worst(&relaxed.steps),
+            iterations: relaxed.steps.iter().map(|s| s.iterations).collect(),
+            force_evals: relaxed.steps.iter().map(|s| s.force_evals).sum(),
+            wall_s,
+        }
+    }
+
+    /// The record as one JSON line.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(self).expect("records always serialise")
+    }
+}

@@ -1,0 +1,258 @@
+//! Minimisers and the contraction protocol.
+//!
+//! Each minimiser is an `init`/`step` pair over an explicit state struct ([`fire::FireState`],
+//! [`cg::CgState`]); [`minimize`] drives one to convergence and [`relax`] runs the protocol:
+//! the ramped rest lengths are lowered in `steps` equal steps with a full minimisation after each.
+
+pub mod cg;
+pub mod fire;
+
+use crate::energy::{forces, Energy, Terms};
+use crate::network::Network;
+use crate::real::Real;
+use serde::Serialize;
+
+/// Which minimiser.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// FIRE 2.0 (Guénolé et al. 2020), semi-implicit Euler.
+    Fire,
+    /// Nonlinear conjugate gradient, Polak–Ribière+, with a derivative-only line search.
+    Cg,
+}
+
+impl Method {
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Fire => "fire",
+            Method::Cg => "cg",
+        }
+    }
+}
+
+/// When a minimisation stops.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub enum Stop {
+    /// Largest force on a free node below `tol` times the network's force scale (the default).
+    Force(f64),
+    /// Relative energy change between iterations below `tol` (the rule of the authors' code; it
+    /// has no force test and is kept so that its error can be measured).
+    EnergyRel(f64),
+}
+
+impl Stop {
+    /// Parses `force:1e-10` or `energy-rel:1e-7`.
+    pub fn parse(s: &str) -> Result<Stop, String> {
+        let (kind, val) = s
+            .split_once(':')
+            .ok_or_else(|| format!("invalid --stop {s:?}: expected force:TOL or energy-rel:TOL"))?;
+        let tol: f64 = val.parse().map_err(|_| {
+            format!("invalid --stop tolerance {val:?}: expected a number such as 1e-7")
+        })?;
+        if !(tol > 0.0 && tol.is_finite()) {
+            return Err(format!(
+                "invalid --stop tolerance {tol}: must be a positive finite number"
+            ));
+        }
+        match kind {
+            "force" => Ok(Stop::Force(tol)),
+            "energy-rel" => Ok(Stop::EnergyRel(tol)),
+            _ => Err(format!(
+                "invalid --stop rule {kind:?}: allowed are force:TOL and energy-rel:TOL"
+            )),
+        }
+    }
+
+    pub fn describe(&self) -> String {
+        match self {
+            Stop::Force(t) => format!("force:{t:e}"),
+            Stop::EnergyRel(t) => format!("energy-rel:{t:e}"),
+        }
+    }
+}
+
+/// Options of one minimisation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SolveOptions {
+    pub method: Method,
+    pub stop: Stop,
+    /// Iteration cap per protocol step.
+    pub max_iter: usize,
+}
+
+impl SolveOptions {
+    /// Default force tolerance for precision `T`: f64 reaches 1e-10 of the force scale; f32 is
+    /// floored by round-off in the force sums near 1e-6.
+    pub fn default_for<T: Real>(method: Method) -> SolveOptions {
+        let tol = if T::NAME == "f32" { 2e-5 } else { 1e-10 };
+        SolveOptions {
+            method,
+            stop: Stop::Force(tol),
+            max_iter: 2_000_000,
+        }
+    }
+}
+
+/// How a minimisation ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Status {
+    Converged,
+    /// Hit the iteration cap.
+    MaxIter,
+    /// A non-finite energy or force appeared.
+    Diverged,
+    /// The line search or integrator could make no further progress above round-off.
+    Stalled,
+}
+
+/// The objective at one protocol step: forces with fixed nodes zeroed.
+pub struct Problem<'a, T> {
+    pub terms: &'a Terms<T>,
+    pub rest: &'a [T],
+    /// Force scale used to make residuals relative.
+    pub scale: T,
+}
+
+impl<T: Real> Problem<'_, T> {
+    /// Energy and masked forces (zero on clamped nodes).
+    pub fn eval(&self, u: &[T], f: &mut [T]) -> Energy<T> {
+        let e = forces(self.terms, self.rest, u, f);
+        for (i, &fr) in self.terms.free.iter().enumerate() {
+            if !fr {
+                f[2 * i] = T::zero();
+                f[2 * i + 1] = T::zero();
+            }
+        }
+        e
+    }
+
+    /// Largest nodal force norm, relative to the force scale.
+    pub fn residual(&self, f: &[T]) -> T {
+        let mut m = T::zero();
+        for c in f.chunks_exact(2) {
+            m = m.max(c[0] * c[0] + c[1] * c[1]);
+        }
+        m.sqrt() / self.scale
+    }
+}
+
+pub fn dot<T: Real>(a: &[T], b: &[T]) -> T {
+    let mut s = T::zero();
+    for (x, y) in a.iter().zip(b) {
+        s += *x * *y;
+    }
+    s
+}
+
+/// The result of one minimisation.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct StepStats {
+    pub iterations: usize,
+    pub force_evals: usize,
+    pub residual: f64,
+    pub status: Status,
+}
+
+/// Common interface of the minimisers.
+pub trait Minimizer<T: Real> {
+    /// Advances one iteration; returns false when it can make no further progress.
+    fn step(&mut self, p: &Problem<T>) -> bool;
+    fn u(&self) -> &[T];
+    fn into_u(self) -> Vec<T>;
+    fn forces(&self) -> &[T];
+    fn energy(&self) -> T;
+    fn force_evals(&self) -> usize;
+}
+
+/// Runs a minimiser from `u` until the stop rule holds or the cap is reached.
+pub fn minimize<T: Real>(p: &Problem<T>, u: Vec<T>, opts: &SolveOptions) -> (Vec<T>, StepStats) {
+    match opts.method {
+        Method::Fire => drive(p, fire::FireState::init(p, u), opts),
+        Method::Cg => drive(p, cg::CgState::init(p, u), opts),
+    }
+}
+
+fn drive<T: Real, M: Minimizer<T>>(
+    p: &Problem<T>,
+    mut m: M,
+    opts: &SolveOptions,
+) -> (Vec<T>, StepStats) {
+    let mut it = 0;
+    let mut status = Status::MaxIter;
+    let mut e_prev = m.energy();
+    loop {
+        let r = p.residual(m.forces());
+        if !r.is_finite() || !m.energy().is_finite() {
+            status = Status::Diverged;
+            break;
+        }
+        let done = match opts.stop {
+            Stop::Force(tol) => r.to_f64() <= tol,
+            Stop::EnergyRel(tol) => {
+                let e = m.energy().to_f64();
+                it > 0 && (e - e_prev.to_f64()).abs() <= tol * e.abs().max(f64::MIN_POSITIVE)
+            }
+        };
+        if done {
+            status = Status::Converged;
+            break;
+        }
+        if it >= opts.max_iter {
+            break;
+        }
+        e_prev = m.energy();
+        if !m.step(p) {
+            status = Status::Stalled;
+            it += 1;
+            break;
+        }
+        it += 1;
+    }
+    let stats = StepStats {
+        iterations: it,
+        force_evals: m.force_evals(),
+        residual: p.residual(m.forces()).to_f64(),
+        status,
+    };
+    (m.into_u(), stats)
+}
+
+/// A relaxed realization: final displacements and per-step statistics.
+#[derive(Clone, Debug)]
+pub struct Relaxed<T> {
+    pub u: Vec<T>,
+    pub steps: Vec<StepStats>,
+}
+
+impl<T> Relaxed<T> {
+    /// Converged when every protocol step converged.
+    pub fn converged(&self) -> bool {
+        self.steps.iter().all(|s| s.status == Status::Converged)
+    }
+}
+
+/// Runs the contraction protocol on `net` in precision `T`: rest lengths ramped over
+/// `net.steps` steps, a minimisation after each. Stops early if a step diverges.
+pub fn relax<T: Real>(net: &Network, opts: &SolveOptions) -> Relaxed<T> {
+    let terms = Terms::<T>::new(net);
+    let scale = T::from_f64(net.force_scale());
+    let mut u = vec![T::zero(); 2 * net.nodes.len()];
+    let mut steps = Vec::with_capacity(net.steps as usize);
+    for s in 1..=net.steps {
+        let rest = terms.rest_at(s, net.steps);
+        let p = Problem {
+            terms: &terms,
+            rest: &rest,
+            scale,
+        };
+        let (u1, st) = minimize(&p, u, opts);
+        u = u1;
+        steps.push(st);
+        if st.status == Status::Diverged {
+            break;
+        }
+    }
+    Relaxed { u, steps }
+}
