@@ -208,7 +208,9 @@ fn percentile_interval(mut stats: Vec<f64>, level: f64) -> (f64, f64) {
 /// Draws `resamples` resamples of size `n` with replacement from a ChaCha8 stream seeded by
 /// `seed`, takes each one's mean, and returns the `(1 - level)/2` and `(1 + level)/2` quantiles
 /// of those means (type-7 interpolation). Deterministic in `(values, resamples, level, seed)`.
-/// A single value, or all values equal, gives `lo = mean = hi`.
+/// A single value, or all values equal, gives `lo = mean = hi`. The interval is widened, if
+/// need be, to contain the sample mean (so error bars always enclose their point); for means of
+/// realistic samples the percentile interval already does.
 ///
 /// # Errors
 /// [`StatsError::Empty`] for no values (callers typically skip that point),
