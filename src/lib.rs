@@ -1,6 +1,23 @@
 //! fibernet: relaxation of disordered elastic fiber networks with embedded contractile force
-//! dipoles, after Kumar, Quint & Dasbiswas.
+//! dipoles, after Kumar, Quint & Dasbiswas, "Cooperative effect of local active stresses on the
+//! macroscopic contractility of elastic fiber networks".
+//!
+//! Data flows one way: [`scene::Scene`] (what to simulate) -> [`network::Network`] (one
+//! realization) -> [`solve`] (relaxation through the contraction protocol) -> [`observe`]
+//! (D_far, D_loc, energies) -> [`record::Record`] (one JSON line per realization).
 
 pub mod emt;
-pub mod stats;
+pub mod energy;
+pub mod error;
+pub mod lattice;
+pub mod netjson;
+pub mod network;
+pub mod observe;
 pub mod plot;
+pub mod real;
+pub mod record;
+pub mod rng;
+pub mod run;
+pub mod scene;
+pub mod solve;
+pub mod stats;
