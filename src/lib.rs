@@ -6,6 +6,15 @@
 //! realization) -> [`solve`] (relaxation through the contraction protocol) -> [`observe`]
 //! (D_far, D_loc, energies) -> [`record::Record`] (one JSON line per realization).
 
+#![allow(
+    clippy::neg_cmp_op_on_partial_ord,
+    reason = "`!(x < y)` is deliberate: it is true for NaN, which must take the safe branch"
+)]
+#![allow(
+    clippy::needless_range_loop,
+    reason = "kernels walk several parallel arrays (struct-of-arrays) with one index"
+)]
+
 pub mod emt;
 pub mod energy;
 pub mod error;

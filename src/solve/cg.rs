@@ -114,7 +114,7 @@ impl<T: Real> Minimizer<T> for CgState<T> {
             }
             if s > T::zero() {
                 if side == 1 {
-                    s_lo = s_lo * T::from_f64(0.5);
+                    s_lo *= T::from_f64(0.5);
                 }
                 side = 1;
                 hi = Some((a, s));
