@@ -110,23 +110,8 @@ impl Network {
         scene.validate()?;
         let dom = Domain::disk(scene.r2, scene.dr);
         let lattice_bonds = dom.bonds();
-        let inside = |i: usize| dom.radius(i) <= scene.r1;
 
-        // Dilution from two independent streams.
-        let mut inner_rng = stream(scene.seed, Purpose::InnerNetwork, scene.inner, 0);
-        let mut outer_rng = stream(scene.seed, Purpose::OuterAnnulus, scene.annulus, 0);
-        let mut present: Vec<bool> = lattice_bonds
-            .iter()
-            .map(|&(i, j)| {
-                if dom.fixed[i] && dom.fixed[j] {
-                    true
-                } else if inside(i) && inside(j) {
-                    inner_rng.random::<f64>() < scene.p
-                } else {
-                    outer_rng.random::<f64>() < scene.p
-                }
-            })
-            .collect();
+        let mut present = dilute(&dom, &lattice_bonds, scene);
         let bond_of: HashMap<(usize, usize), usize> = lattice_bonds
             .iter()
             .enumerate()
@@ -267,6 +252,28 @@ impl Network {
             info,
         })
     }
+}
+
+/// Bernoulli dilution of the lattice bonds `bonds` of `dom`, before dipoles and pruning. Bonds
+/// between two clamped nodes are always present; bonds with both ends inside R1 draw from the
+/// inner-network stream, all others from the outer-annulus stream, one draw per bond in lattice
+/// order, so changing one index leaves the other part unchanged and neither depends on dipoles.
+pub fn dilute(dom: &Domain, bonds: &[(usize, usize)], scene: &Scene) -> Vec<bool> {
+    let inside = |i: usize| dom.radius(i) <= scene.r1;
+    let mut inner_rng = stream(scene.seed, Purpose::InnerNetwork, scene.inner, 0);
+    let mut outer_rng = stream(scene.seed, Purpose::OuterAnnulus, scene.annulus, 0);
+    bonds
+        .iter()
+        .map(|&(i, j)| {
+            if dom.fixed[i] && dom.fixed[j] {
+                true
+            } else if inside(i) && inside(j) {
+                inner_rng.random::<f64>() < scene.p
+            } else {
+                outer_rng.random::<f64>() < scene.p
+            }
+        })
+        .collect()
 }
 
 fn dist(p: [f64; 2], q: [f64; 2]) -> f64 {
