@@ -19,7 +19,13 @@ use std::process::ExitCode;
 /// is diluted with bond probability p; N_d contractile hexagons are placed inside R1; their six
 /// radial bonds are shortened to `rest` in `steps` steps with an energy minimisation after each.
 #[derive(Parser, Debug)]
-#[command(name = "fibernet", version, about, long_about)]
+#[command(
+    name = "fibernet",
+    version,
+    about,
+    long_about,
+    allow_negative_numbers = true
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -30,10 +36,12 @@ enum Cmd {
     /// Relax one realization (or --count of them in parallel) and print one JSON record each.
     ///
     /// Example: fibernet run --p 0.55 --kappa 1e-6 --model 1 --nd 10
+    #[command(allow_negative_numbers = true)]
     Run(RunArgs),
     /// Build a realization and write its network JSON (nodes, fixed, bonds, triplets, dipoles).
     ///
     /// The file can be relaxed by `fibernet run --network FILE` or by any other program.
+    #[command(allow_negative_numbers = true)]
     Export {
         #[command(flatten)]
         scene: SceneArgs,
@@ -47,45 +55,45 @@ enum Cmd {
 struct SceneArgs {
     /// Outer radius R2 of the disk, in lattice spacings. Nodes with R2-dr <= |r| < R2+dr are
     /// clamped.
-    #[arg(long, default_value_t = 25.0)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 25.0)]
     r2: f64,
     /// Radius R1 of the inner region holding the dipole centres (must be < R2 - 1).
-    #[arg(long, default_value_t = 12.0)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 12.0)]
     r1: f64,
     /// Half-width of the clamped ring. 0.5 reproduces the paper's node counts (2347 at R2 = 25);
     /// the paper's text prints 0.1.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 0.5)]
     dr: f64,
     /// Bond occupation probability p in [0, 1].
-    #[arg(long, default_value_t = 0.55)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 0.55)]
     p: f64,
     /// Reduced bending stiffness kappa_tilde = kappa/(mu r0^2), >= 0.
-    #[arg(long, default_value_t = 1e-6)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 1e-6)]
     kappa: f64,
     /// Dipole model: 1 = transverse bonds removed, 2 = each present with probability p,
     /// 3 = all present.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 1)]
     model: u32,
     /// Number of dipoles N_d.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 1)]
     nd: usize,
     /// Final rest length of the radial dipole bonds (fraction of the lattice spacing).
-    #[arg(long, default_value_t = 0.9)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 0.9)]
     rest: f64,
     /// Number of equal rest-length steps of the contraction protocol.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 10)]
     steps: u32,
     /// Master seed of every random stream.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 0)]
     seed: u64,
     /// Index of the inner network (dilution of bonds with both ends inside R1).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 0)]
     inner: u64,
     /// Index of the dipole placement.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 0)]
     placement: u64,
     /// Index of the outer-annulus network (dilution of all other bonds).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, allow_hyphen_values = true, default_value_t = 0)]
     annulus: u64,
 }
 
@@ -242,16 +250,17 @@ fn cmd_run(a: RunArgs) -> Result<ExitCode> {
                 }
             }
         };
-        let mut s = scene.clone();
-        if a.network.is_none() {
+        let scene = a.network.is_none().then(|| {
+            let mut s = scene.clone();
             s.placement += i;
             s.annulus += i;
-        }
+            s
+        });
         jobs.push((
             net,
             Provenance {
                 source,
-                scene: s,
+                scene,
                 backend: "cpu".into(),
                 adapter: "cpu".into(),
             },

@@ -4,6 +4,7 @@
 
 use crate::network::{BuildInfo, Network};
 use crate::observe::Observables;
+use crate::scene::Scene;
 use crate::solve::{Relaxed, SolveOptions, Status, StepStats};
 use serde::Serialize;
 
@@ -11,19 +12,10 @@ use serde::Serialize;
 pub struct Record {
     /// Where the network came from: "lattice" (built from the scene) or the network file's path.
     pub source: String,
-    pub r2: f64,
-    pub r1: f64,
-    pub dr: f64,
-    pub p: f64,
-    pub kappa: f64,
-    pub model: u32,
-    pub nd: usize,
-    pub rest: f64,
+    /// The scene (absent for networks read from a file).
+    #[serde(flatten)]
+    pub scene: Option<SceneEcho>,
     pub steps: u32,
-    pub seed: u64,
-    pub inner: u64,
-    pub placement: u64,
-    pub annulus: u64,
     #[serde(flatten)]
     pub info: BuildInfo,
     pub n_nodes: usize,
@@ -52,12 +44,49 @@ pub struct Record {
     pub wall_s: f64,
 }
 
-/// Scene fields of a record (for networks read from a file, the scene fields are zero/NaN-free
-/// defaults and `source` names the file).
+/// The scene parameters as they appear in a record.
+#[derive(Clone, Debug, Serialize)]
+pub struct SceneEcho {
+    pub r2: f64,
+    pub r1: f64,
+    pub dr: f64,
+    pub p: f64,
+    pub kappa: f64,
+    pub model: u32,
+    pub nd: usize,
+    pub rest: f64,
+    pub seed: u64,
+    pub inner: u64,
+    pub placement: u64,
+    pub annulus: u64,
+}
+
+impl From<&Scene> for SceneEcho {
+    fn from(s: &Scene) -> SceneEcho {
+        SceneEcho {
+            r2: s.r2,
+            r1: s.r1,
+            dr: s.dr,
+            p: s.p,
+            kappa: s.kappa,
+            model: s.model.number(),
+            nd: s.nd,
+            rest: s.rest,
+            seed: s.seed,
+            inner: s.inner,
+            placement: s.placement,
+            annulus: s.annulus,
+        }
+    }
+}
+
+/// Where a realization came from and what ran it.
 #[derive(Clone, Debug)]
 pub struct Provenance {
+    /// "lattice" for a network built from `scene`, else the network file's path.
     pub source: String,
-    pub scene: crate::scene::Scene,
+    /// The scene a lattice network was built from; None for a network file.
+    pub scene: Option<Scene>,
     pub backend: String,
     pub adapter: String,
 }
@@ -86,22 +115,10 @@ impl Record {
         obs: &Observables,
         wall_s: f64,
     ) -> Record {
-        let s = &prov.scene;
         Record {
             source: prov.source.clone(),
-            r2: s.r2,
-            r1: s.r1,
-            dr: s.dr,
-            p: s.p,
-            kappa: s.kappa,
-            model: s.model.number(),
-            nd: s.nd,
-            rest: s.rest,
+            scene: prov.scene.as_ref().map(SceneEcho::from),
             steps: net.steps,
-            seed: s.seed,
-            inner: s.inner,
-            placement: s.placement,
-            annulus: s.annulus,
             info: net.info.clone(),
             n_nodes: net.nodes.len(),
             n_bonds: net.bonds.len(),

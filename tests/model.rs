@@ -46,7 +46,10 @@ fn bond_and_triplet_terms_match_finite_differences() {
     for _ in 0..200 {
         let ang: f64 = rng.random::<f64>() * 6.283;
         let e0 = [ang.cos(), ang.sin()];
-        let du = [0.3 * (rng.random::<f64>() - 0.5), 0.3 * (rng.random::<f64>() - 0.5)];
+        let du = [
+            0.3 * (rng.random::<f64>() - 0.5),
+            0.3 * (rng.random::<f64>() - 0.5),
+        ];
         let (k, rest) = (0.5 + rng.random::<f64>(), 0.8 + 0.3 * rng.random::<f64>());
         let (_, f) = bond_term(e0, 1.0, rest, k, du);
         let h = 1e-6;
@@ -55,13 +58,17 @@ fn bond_and_triplet_terms_match_finite_differences() {
             let mut m = du;
             p[c] += h;
             m[c] -= h;
-            let fd = -(bond_term(e0, 1.0, rest, k, p).0 - bond_term(e0, 1.0, rest, k, m).0) / (2.0 * h);
+            let fd =
+                -(bond_term(e0, 1.0, rest, k, p).0 - bond_term(e0, 1.0, rest, k, m).0) / (2.0 * h);
             assert!((fd - f[c]).abs() < 1e-8, "bond: fd {fd} vs {}", f[c]);
         }
         // Hinge with a straight reference and a random deflection.
         let cst = 0.1 + rng.random::<f64>();
         let e0b = [-e0[0], -e0[1]];
-        let db = [0.3 * (rng.random::<f64>() - 0.5), 0.3 * (rng.random::<f64>() - 0.5)];
+        let db = [
+            0.3 * (rng.random::<f64>() - 0.5),
+            0.3 * (rng.random::<f64>() - 0.5),
+        ];
         let (_, fj, fk) = triplet_term(e0, e0b, cst, du, db);
         for c in 0..2 {
             let (mut ap, mut am, mut bp, mut bm) = (du, du, db, db);
@@ -69,8 +76,12 @@ fn bond_and_triplet_terms_match_finite_differences() {
             am[c] -= h;
             bp[c] += h;
             bm[c] -= h;
-            let fda = -(triplet_term(e0, e0b, cst, ap, db).0 - triplet_term(e0, e0b, cst, am, db).0) / (2.0 * h);
-            let fdb = -(triplet_term(e0, e0b, cst, du, bp).0 - triplet_term(e0, e0b, cst, du, bm).0) / (2.0 * h);
+            let fda = -(triplet_term(e0, e0b, cst, ap, db).0
+                - triplet_term(e0, e0b, cst, am, db).0)
+                / (2.0 * h);
+            let fdb = -(triplet_term(e0, e0b, cst, du, bp).0
+                - triplet_term(e0, e0b, cst, du, bm).0)
+                / (2.0 * h);
             assert!((fda - fj[c]).abs() < 1e-8, "hinge j: fd {fda} vs {}", fj[c]);
             assert!((fdb - fk[c]).abs() < 1e-8, "hinge k: fd {fdb} vs {}", fk[c]);
         }
@@ -107,7 +118,11 @@ fn total_forces_match_finite_differences_f64_and_f32() {
         p[c] += h;
         m[c] -= h;
         let fd = -(energy(&t, &rest, &p).total() - energy(&t, &rest, &m).total()) / (2.0 * h);
-        assert!((fd - f[c]).abs() < 1e-7 * fmax.max(1.0), "dof {c}: fd {fd} vs {}", f[c]);
+        assert!(
+            (fd - f[c]).abs() < 1e-7 * fmax.max(1.0),
+            "dof {c}: fd {fd} vs {}",
+            f[c]
+        );
         assert!(
             (f32v[c] as f64 - f[c]).abs() < 2e-5 * fmax,
             "dof {c}: f32 {} vs f64 {}",
@@ -133,7 +148,10 @@ fn internal_forces_have_no_net_force_or_torque_and_energy_is_rigid_invariant() {
         tq += x[0] * f[2 * i + 1] - x[1] * f[2 * i];
         scale = scale.max(f[2 * i].abs() * 10.0);
     }
-    assert!(fx.abs() < 1e-12 * scale && fy.abs() < 1e-12 * scale, "net force {fx} {fy}");
+    assert!(
+        fx.abs() < 1e-12 * scale && fy.abs() < 1e-12 * scale,
+        "net force {fx} {fy}"
+    );
     assert!(tq.abs() < 1e-11 * scale, "net torque {tq}");
     // Rotate by 0.7 rad and translate: x' = R x + t.
     let (c, s) = (0.7f64.cos(), 0.7f64.sin());
@@ -145,7 +163,12 @@ fn internal_forces_have_no_net_force_or_torque_and_energy_is_rigid_invariant() {
         })
         .collect();
     let e2 = energy(&t, &rest, &moved);
-    assert!((e2.total() - e.total()).abs() < 1e-10 * e.total(), "{:?} vs {:?}", e2, e);
+    assert!(
+        (e2.total() - e.total()).abs() < 1e-10 * e.total(),
+        "{:?} vs {:?}",
+        e2,
+        e
+    );
 }
 
 fn opts(method: Method, tol: f64) -> SolveOptions {
@@ -159,7 +182,7 @@ fn opts(method: Method, tol: f64) -> SolveOptions {
 fn prov(scene: &Scene) -> Provenance {
     Provenance {
         source: "lattice".into(),
-        scene: scene.clone(),
+        scene: Some(scene.clone()),
         backend: "cpu".into(),
         adapter: "cpu".into(),
     }
@@ -216,7 +239,12 @@ fn fire_and_cg_agree_on_d_far() {
         let c = record(&s, Method::Cg, 1e-10);
         assert!(f.converged && c.converged);
         let rel = (f.d_far - c.d_far).abs() / c.d_far.abs();
-        assert!(rel < 1e-4, "seed {seed}: fire {} cg {} rel {rel:e}", f.d_far, c.d_far);
+        assert!(
+            rel < 1e-4,
+            "seed {seed}: fire {} cg {} rel {rel:e}",
+            f.d_far,
+            c.d_far
+        );
         assert!((f.d_loc - c.d_loc).abs() < 1e-8 * c.d_loc.abs());
     }
 }
@@ -254,9 +282,21 @@ fn transverse_bonds_follow_the_model() {
         nd: 20,
         ..Scene::default()
     };
-    let m1 = Network::build(&Scene { model: Model::M1, ..base.clone() }).unwrap();
-    let m3 = Network::build(&Scene { model: Model::M3, ..base.clone() }).unwrap();
-    let m2 = Network::build(&Scene { model: Model::M2, ..base.clone() }).unwrap();
+    let m1 = Network::build(&Scene {
+        model: Model::M1,
+        ..base.clone()
+    })
+    .unwrap();
+    let m3 = Network::build(&Scene {
+        model: Model::M3,
+        ..base.clone()
+    })
+    .unwrap();
+    let m2 = Network::build(&Scene {
+        model: Model::M2,
+        ..base.clone()
+    })
+    .unwrap();
     assert_eq!(transverse_present(&m1).0, 0);
     assert_eq!(transverse_present(&m3), (120, 120));
     let (n2, all) = transverse_present(&m2);
@@ -280,12 +320,19 @@ fn hexagons_are_disjoint_and_placements_nested() {
         r1: 12.0,
         ..Scene::default()
     };
-    let big = Network::build(&Scene { nd: 30, ..base.clone() }).unwrap();
+    let big = Network::build(&Scene {
+        nd: 30,
+        ..base.clone()
+    })
+    .unwrap();
     let nodes = hexagon_nodes(&big);
     let set: HashSet<u32> = nodes.iter().copied().collect();
     assert_eq!(set.len(), nodes.len(), "hexagons share a node");
     let centres = |net: &Network| -> Vec<[f64; 2]> {
-        net.dipoles.iter().map(|d| net.nodes[d.center as usize]).collect()
+        net.dipoles
+            .iter()
+            .map(|d| net.nodes[d.center as usize])
+            .collect()
     };
     let small = Network::build(&Scene { nd: 7, ..base }).unwrap();
     assert_eq!(centres(&small)[..], centres(&big)[..7]);
@@ -301,9 +348,31 @@ fn dilution_streams_are_independent() {
     let bonds = dom.bonds();
     let inner = |i: usize, j: usize| dom.radius(i) <= base.r1 && dom.radius(j) <= base.r1;
     let a = dilute(&dom, &bonds, &base);
-    let b = dilute(&dom, &bonds, &Scene { annulus: 5, ..base.clone() });
-    let c = dilute(&dom, &bonds, &Scene { inner: 5, ..base.clone() });
-    let d = dilute(&dom, &bonds, &Scene { placement: 9, nd: 20, ..base.clone() });
+    let b = dilute(
+        &dom,
+        &bonds,
+        &Scene {
+            annulus: 5,
+            ..base.clone()
+        },
+    );
+    let c = dilute(
+        &dom,
+        &bonds,
+        &Scene {
+            inner: 5,
+            ..base.clone()
+        },
+    );
+    let d = dilute(
+        &dom,
+        &bonds,
+        &Scene {
+            placement: 9,
+            nd: 20,
+            ..base.clone()
+        },
+    );
     let (mut diff_outer, mut diff_inner) = (0, 0);
     for (m, &(i, j)) in bonds.iter().enumerate() {
         if inner(i, j) {
@@ -315,7 +384,10 @@ fn dilution_streams_are_independent() {
         }
     }
     assert_eq!(a, d, "dilution depends on the dipoles");
-    assert!(diff_inner > 50 && diff_outer > 200, "{diff_inner} {diff_outer}");
+    assert!(
+        diff_inner > 50 && diff_outer > 200,
+        "{diff_inner} {diff_outer}"
+    );
     let frac = a.iter().filter(|&&x| x).count() as f64 / a.len() as f64;
     assert!((frac - 0.57).abs() < 0.03, "occupied fraction {frac}");
 }
@@ -337,7 +409,10 @@ fn pruning_leaves_no_dangling_bonds_but_keeps_dipole_arms() {
     let arm_ends: HashSet<u32> = net.dipoles.iter().flat_map(|d| d.outer.clone()).collect();
     for (i, &d) in degree.iter().enumerate() {
         if !fixed[i] {
-            assert!(d >= 2 || (d == 1 && arm_ends.contains(&(i as u32))), "node {i} degree {d}");
+            assert!(
+                d >= 2 || (d == 1 && arm_ends.contains(&(i as u32))),
+                "node {i} degree {d}"
+            );
         }
     }
     for d in &net.dipoles {
@@ -362,7 +437,12 @@ fn same_inputs_give_identical_records_and_export_import_round_trips() {
     let text = netjson::to_json(&net);
     let back = netjson::from_json(&text).unwrap();
     assert!(back == net, "export then import changed the network");
-    let c = run_cpu(&back, &prov(&scene), &opts(Method::Cg, 1e-8), Precision::F64);
+    let c = run_cpu(
+        &back,
+        &prov(&scene),
+        &opts(Method::Cg, 1e-8),
+        Precision::F64,
+    );
     assert_eq!(strip(&a), strip(&c));
 }
 
