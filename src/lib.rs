@@ -16,8 +16,12 @@
 )]
 
 pub mod emt;
+pub mod bench;
 pub mod energy;
+pub mod ensemble;
 pub mod error;
+pub mod figures;
+pub mod gpu;
 pub mod lattice;
 pub mod netjson;
 pub mod network;
@@ -25,8 +29,11 @@ pub mod observe;
 pub mod plot;
 pub mod real;
 pub mod record;
+pub mod render;
 pub mod rng;
 pub mod run;
 pub mod scene;
 pub mod solve;
 pub mod stats;
+pub mod summary;
+pub mod sweep;
