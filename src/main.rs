@@ -123,6 +123,7 @@ impl SceneArgs {
 enum MethodArg {
     Fire,
     Cg,
+    Newton,
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug)]
@@ -142,7 +143,8 @@ struct RunArgs {
     /// (placement = placement + i, annulus = annulus + i), in parallel.
     #[arg(long, default_value_t = 1)]
     count: usize,
-    /// Minimiser: fire (FIRE 2.0) or cg (Polak–Ribière+ conjugate gradient).
+    /// Minimiser: fire (FIRE 2.0), cg (Polak–Ribière+ conjugate gradient) or newton (exact sparse
+    /// Hessian, the f64 reference; f64 only).
     #[arg(long, value_enum, default_value = "cg")]
     method: MethodArg,
     /// Floating-point precision of the solve (observables are always evaluated in f64).
@@ -205,11 +207,17 @@ fn cmd_run(a: RunArgs) -> Result<ExitCode> {
     let method = match a.method {
         MethodArg::Fire => Method::Fire,
         MethodArg::Cg => Method::Cg,
+        MethodArg::Newton => Method::Newton,
     };
     let precision = match a.precision {
         PrecisionArg::F32 => Precision::F32,
         PrecisionArg::F64 => Precision::F64,
     };
+    if method == Method::Newton && precision == Precision::F32 {
+        return Ok(bad_input(
+            "--method newton runs in f64 only (it is the reference solver): use --precision f64",
+        ));
+    }
     let mut opts = match precision {
         Precision::F32 => SolveOptions::default_for::<f32>(method),
         Precision::F64 => SolveOptions::default_for::<f64>(method),

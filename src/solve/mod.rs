@@ -6,6 +6,7 @@
 
 pub mod cg;
 pub mod fire;
+pub mod newton;
 
 use crate::energy::{forces, Energy, Terms};
 use crate::network::Network;
@@ -20,6 +21,9 @@ pub enum Method {
     Fire,
     /// Nonlinear conjugate gradient, Polak–Ribière+, with a derivative-only line search.
     Cg,
+    /// Newton with the exact sparse Hessian, Levenberg–Marquardt safeguard and a line search
+    /// (the f64 reference; see `newton.rs`).
+    Newton,
 }
 
 impl Method {
@@ -27,6 +31,7 @@ impl Method {
         match self {
             Method::Fire => "fire",
             Method::Cg => "cg",
+            Method::Newton => "newton",
         }
     }
 }
@@ -171,6 +176,10 @@ pub fn minimize<T: Real>(p: &Problem<T>, u: Vec<T>, opts: &SolveOptions) -> (Vec
     match opts.method {
         Method::Fire => drive(p, fire::FireState::init(p, u), opts),
         Method::Cg => drive(p, cg::CgState::init(p, u), opts),
+        Method::Newton => {
+            let pat = newton::Pattern::new(p.terms);
+            newton::minimize_with(p, &pat, u, opts)
+        }
     }
 }
 
@@ -240,6 +249,8 @@ pub fn relax<T: Real>(net: &Network, opts: &SolveOptions) -> Relaxed<T> {
     let scale = T::from_f64(net.force_scale());
     let mut u = vec![T::zero(); 2 * net.nodes.len()];
     let mut steps = Vec::with_capacity(net.steps as usize);
+    // Newton's sparsity pattern and symbolic factorisation are the same for every step.
+    let newton_pat = (opts.method == Method::Newton).then(|| newton::Pattern::new(&terms));
     for s in 1..=net.steps {
         let rest = terms.rest_at(s, net.steps);
         let p = Problem {
@@ -247,7 +258,10 @@ pub fn relax<T: Real>(net: &Network, opts: &SolveOptions) -> Relaxed<T> {
             rest: &rest,
             scale,
         };
-        let (u1, st) = minimize(&p, u, opts);
+        let (u1, st) = match &newton_pat {
+            Some(pat) => newton::minimize_with(&p, pat, u, opts),
+            None => minimize(&p, u, opts),
+        };
         u = u1;
         steps.push(st);
         if st.status == Status::Diverged {

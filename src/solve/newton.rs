@@ -1,0 +1,842 @@
+//! Newton's method with the exact sparse Hessian: the f64 reference solver.
+//!
+//! * Hessian: exact second derivatives of the bond and hinge terms of [`crate::energy`], assembled
+//!   over the free degrees of freedom only (clamped nodes removed) into the upper triangle of a
+//!   sparse matrix whose pattern is fixed by the network ([`Pattern`]). The symbolic Cholesky
+//!   factorisation (AMD ordering, elimination tree, supernodes) is computed once per network and
+//!   reused by every numeric factorisation, across iterations and protocol steps.
+//! * Safeguard: Levenberg–Marquardt. The step solves (H + mu I) d = F with mu = lambda * h, h the
+//!   largest diagonal entry of H. lambda starts at 0 (pure Newton); when the factorisation fails
+//!   (H indefinite or singular: compressed bonds, floppy remnants, kappa = 0) lambda grows tenfold
+//!   until it succeeds; it shrinks tenfold after every full step that the line search accepts at
+//!   once, and grows after a step that had to be cut.
+//! * Line search on the directional derivative phi'(a) = -F(u + a d).d, as in `cg.rs`: near the
+//!   minimum energy differences are below round-off while phi' is still resolvable. The full step
+//!   a = 1 is tried first; it is accepted when phi'(a) <= sigma |phi'(0)| and the energy did not
+//!   rise by more than its round-off; otherwise a is cut (secant on phi', kept within [0.1, 0.9]).
+//! * Stopping: whatever rule [`super::Stop`] says; the round-off floor is detected as "no new best
+//!   residual and no resolvable energy decrease for [`FLOOR_PATIENCE`] iterations" (status
+//!   `stalled`), so the safeguard never stops while the energy still falls.
+//!
+//! Precision: the linear algebra is always f64; the forces and the iterate are in `T`. The
+//! command line runs Newton in f64 only (it is the reference); `T = f32` works in the library (an
+//! f64 Hessian steering f32 forces) and is used by the hard-case suite.
+//!
+//! Hinge term, with a = x_j - x_i, b = x_k - x_i, A = |a|, B = |b|, a^ = a/A, b^ = b/B,
+//! g = a^.b^ and E = c (1 + g):
+//!   dg/da = (b^ - g a^)/A,                     dg/db = (a^ - g b^)/B,
+//!   d2g/da2 = (3g a^a^T - a^b^T - b^a^T - g I)/A^2,
+//!   d2g/db2 = (3g b^b^T - a^b^T - b^a^T - g I)/B^2,
+//!   d2g/dadb = (I - a^a^T - b^b^T + g a^b^T)/(AB),
+//! and with da/dx_j = I, db/dx_k = I, da/dx_i = db/dx_i = -I the 6x6 block over (j, i, k).
+//! Bond term E = k/2 (L - r)^2, n = d/L: d2E/dd2 = k (n n^T + (L - r)/L (I - n n^T)), and the 4x4
+//! block [[H, -H], [-H, H]] over (i, j).
+
+use super::{dot, drive, Minimizer, Problem, SolveOptions, StepStats};
+use crate::energy::{bond_stretch, forces, Terms};
+use crate::network::Network;
+use crate::real::Real;
+use faer::linalg::solvers::SolveCore;
+use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use faer::{Conj, MatMut, Side};
+
+const NONE: u32 = u32::MAX;
+
+/// Iterations without a new best residual and without a resolvable energy decrease after which
+/// Newton reports the round-off floor (status `stalled`).
+pub const FLOOR_PATIENCE: usize = 8;
+
+type M2 = [[f64; 2]; 2];
+
+fn f2<T: Real>(v: [T; 2]) -> [f64; 2] {
+    [v[0].to_f64(), v[1].to_f64()]
+}
+
+/// d2E/dd2 of one bond (2x2) at relative displacement `du`.
+pub fn bond_hessian(e0: [f64; 2], len0: f64, rest: f64, k: f64, du: [f64; 2]) -> M2 {
+    let (s, d, len) = bond_stretch(e0, len0, rest, du);
+    if !(len > 0.0) {
+        // Coincident ends: no direction; an isotropic stiffness keeps the block harmless.
+        return [[k, 0.0], [0.0, k]];
+    }
+    let n = [d[0] / len, d[1] / len];
+    let t = s / len;
+    let mut h = [[0.0; 2]; 2];
+    for p in 0..2 {
+        for q in 0..2 {
+            let nn = n[p] * n[q];
+            let id = if p == q { 1.0 } else { 0.0 };
+            h[p][q] = k * (nn + t * (id - nn));
+        }
+    }
+    h
+}
+
+/// Second derivatives of one hinge's energy with respect to a and b: (H_aa, H_ab, H_bb), with
+/// H_ab[p][q] = d2E/(da_p db_q). Zero when an arm has zero length (the energy term is then off).
+pub fn triplet_hessian(
+    e0a: [f64; 2],
+    e0b: [f64; 2],
+    c: f64,
+    da: [f64; 2],
+    db: [f64; 2],
+) -> [M2; 3] {
+    let a = [e0a[0] + da[0], e0a[1] + da[1]];
+    let b = [e0b[0] + db[0], e0b[1] + db[1]];
+    let aa = a[0] * a[0] + a[1] * a[1];
+    let bb = b[0] * b[0] + b[1] * b[1];
+    let z = [[0.0; 2]; 2];
+    if !(aa > 0.0 && bb > 0.0) {
+        return [z; 3];
+    }
+    let (la, lb) = (aa.sqrt(), bb.sqrt());
+    let ah = [a[0] / la, a[1] / la];
+    let bh = [b[0] / lb, b[1] / lb];
+    let g = ah[0] * bh[0] + ah[1] * bh[1];
+    let (mut haa, mut hab, mut hbb) = (z, z, z);
+    for p in 0..2 {
+        for q in 0..2 {
+            let id = if p == q { 1.0 } else { 0.0 };
+            let mixed = ah[p] * bh[q] + bh[p] * ah[q];
+            haa[p][q] = c * (3.0 * g * ah[p] * ah[q] - mixed - g * id) / aa;
+            hbb[p][q] = c * (3.0 * g * bh[p] * bh[q] - mixed - g * id) / bb;
+            hab[p][q] = c * (id - ah[p] * ah[q] - bh[p] * bh[q] + g * ah[p] * bh[q]) / (la * lb);
+        }
+    }
+    [haa, hab, hbb]
+}
+
+fn neg(m: M2) -> M2 {
+    [[-m[0][0], -m[0][1]], [-m[1][0], -m[1][1]]]
+}
+
+fn tr(m: M2) -> M2 {
+    [[m[0][0], m[1][0]], [m[0][1], m[1][1]]]
+}
+
+fn addm(a: M2, b: M2) -> M2 {
+    [
+        [a[0][0] + b[0][0], a[0][1] + b[0][1]],
+        [a[1][0] + b[1][0], a[1][1] + b[1][1]],
+    ]
+}
+
+/// The 4x4 block of bond `b` over nodes (i, j), as 2x2 blocks [[ii, ij], [ji, jj]].
+fn bond_block<T: Real>(t: &Terms<T>, rest: &[T], u: &[T], b: usize) -> [[M2; 2]; 2] {
+    let (i, j) = (t.bi[b] as usize, t.bj[b] as usize);
+    let du = [
+        u[2 * j].to_f64() - u[2 * i].to_f64(),
+        u[2 * j + 1].to_f64() - u[2 * i + 1].to_f64(),
+    ];
+    let h = bond_hessian(
+        f2(t.e0[b]),
+        t.len0[b].to_f64(),
+        rest[b].to_f64(),
+        t.k[b].to_f64(),
+        du,
+    );
+    [[h, neg(h)], [neg(h), h]]
+}
+
+/// The 6x6 block of hinge `m` over nodes (j, i, k), as 2x2 blocks.
+fn triplet_block<T: Real>(t: &Terms<T>, u: &[T], m: usize) -> [[M2; 3]; 3] {
+    let (j, i, k) = (t.tj[m] as usize, t.ti[m] as usize, t.tk[m] as usize);
+    let rel = |p: usize| {
+        [
+            u[2 * p].to_f64() - u[2 * i].to_f64(),
+            u[2 * p + 1].to_f64() - u[2 * i + 1].to_f64(),
+        ]
+    };
+    let [haa, hab, hbb] =
+        triplet_hessian(f2(t.e0a[m]), f2(t.e0b[m]), t.c[m].to_f64(), rel(j), rel(k));
+    let hba = tr(hab);
+    let ji = neg(addm(haa, hab));
+    let ki = neg(addm(hba, hbb));
+    let ii = addm(addm(haa, hab), addm(hba, hbb));
+    [[haa, ji, hab], [tr(ji), ii, tr(ki)], [hba, ki, hbb]]
+}
+
+/// Full Hessian-vector product H v over all nodes (clamped ones included), flat vectors.
+pub fn hess_vec<T: Real>(t: &Terms<T>, rest: &[T], u: &[T], v: &[f64], out: &mut [f64]) {
+    out.iter_mut().for_each(|x| *x = 0.0);
+    let mut apply = |nodes: &[usize], blk: &dyn Fn(usize, usize) -> M2| {
+        for (p, &np) in nodes.iter().enumerate() {
+            for (q, &nq) in nodes.iter().enumerate() {
+                let h = blk(p, q);
+                for r in 0..2 {
+                    out[2 * np + r] += h[r][0] * v[2 * nq] + h[r][1] * v[2 * nq + 1];
+                }
+            }
+        }
+    };
+    for b in 0..t.n_bonds() {
+        let blk = bond_block(t, rest, u, b);
+        apply(&[t.bi[b] as usize, t.bj[b] as usize], &|p, q| blk[p][q]);
+    }
+    for m in 0..t.n_triplets() {
+        let blk = triplet_block(t, u, m);
+        apply(
+            &[t.tj[m] as usize, t.ti[m] as usize, t.tk[m] as usize],
+            &|p, q| blk[p][q],
+        );
+    }
+}
+
+/// The fixed sparsity pattern of the free-DOF Hessian (upper triangle, CSC) with, for every term,
+/// the value slot of each of its local entries, and the symbolic Cholesky factorisation.
+pub struct Pattern {
+    /// First free DOF of each node, or NONE for clamped nodes.
+    dof: Vec<u32>,
+    n: usize,
+    col_ptr: Vec<usize>,
+    row_idx: Vec<usize>,
+    diag: Vec<usize>,
+    /// Slots of the 4x4 local entries of each bond, row-major over (i.x, i.y, j.x, j.y).
+    bond_slots: Vec<[u32; 16]>,
+    /// Slots of the 6x6 local entries of each hinge over (j, i, k).
+    tri_slots: Vec<[u32; 36]>,
+    symbolic: Option<SymbolicLlt<usize>>,
+}
+
+impl Pattern {
+    pub fn new<T: Real>(t: &Terms<T>) -> Pattern {
+        let mut dof = vec![NONE; t.n_nodes];
+        let mut n = 0usize;
+        for (i, &fr) in t.free.iter().enumerate() {
+            if fr {
+                dof[i] = n as u32;
+                n += 2;
+            }
+        }
+        let local = |nodes: &[u32]| -> Vec<u32> {
+            nodes
+                .iter()
+                .flat_map(|&nd| {
+                    let d = dof[nd as usize];
+                    if d == NONE {
+                        [NONE, NONE]
+                    } else {
+                        [d, d + 1]
+                    }
+                })
+                .collect()
+        };
+        // Columns as sorted row lists.
+        let mut cols: Vec<Vec<usize>> = (0..n).map(|c| vec![c]).collect();
+        let mut add_pairs = |l: &[u32]| {
+            for &r in l {
+                for &c in l {
+                    if r != NONE && c != NONE && r <= c {
+                        cols[c as usize].push(r as usize);
+                    }
+                }
+            }
+        };
+        let bond_local: Vec<Vec<u32>> = (0..t.n_bonds())
+            .map(|b| local(&[t.bi[b], t.bj[b]]))
+            .collect();
+        let tri_local: Vec<Vec<u32>> = (0..t.n_triplets())
+            .map(|m| local(&[t.tj[m], t.ti[m], t.tk[m]]))
+            .collect();
+        bond_local.iter().for_each(|l| add_pairs(l));
+        tri_local.iter().for_each(|l| add_pairs(l));
+        let mut col_ptr = Vec::with_capacity(n + 1);
+        let mut row_idx = Vec::new();
+        col_ptr.push(0);
+        for c in cols.iter_mut() {
+            c.sort_unstable();
+            c.dedup();
+            row_idx.extend_from_slice(c);
+            col_ptr.push(row_idx.len());
+        }
+        let slot = |r: usize, c: usize| -> u32 {
+            let rows = &row_idx[col_ptr[c]..col_ptr[c + 1]];
+            (col_ptr[c] + rows.binary_search(&r).expect("entry in pattern")) as u32
+        };
+        let slots_of = |l: &[u32], out: &mut [u32]| {
+            let m = l.len();
+            for p in 0..m {
+                for q in 0..m {
+                    let (r, c) = (l[p], l[q]);
+                    out[p * m + q] = if r != NONE && c != NONE && r <= c {
+                        slot(r as usize, c as usize)
+                    } else {
+                        NONE
+                    };
+                }
+            }
+        };
+        let bond_slots = bond_local
+            .iter()
+            .map(|l| {
+                let mut s = [NONE; 16];
+                slots_of(l, &mut s);
+                s
+            })
+            .collect();
+        let tri_slots = tri_local
+            .iter()
+            .map(|l| {
+                let mut s = [NONE; 36];
+                slots_of(l, &mut s);
+                s
+            })
+            .collect();
+        let diag = (0..n).map(|c| slot(c, c) as usize).collect();
+        let symbolic = if n > 0 {
+            let sym = SymbolicSparseColMatRef::new_checked(n, n, &col_ptr, None, &row_idx);
+            SymbolicLlt::try_new(sym, Side::Upper).ok()
+        } else {
+            None
+        };
+        Pattern {
+            dof,
+            n,
+            col_ptr,
+            row_idx,
+            diag,
+            bond_slots,
+            tri_slots,
+            symbolic,
+        }
+    }
+
+    /// Number of free degrees of freedom.
+    pub fn n(&self) -> usize {
+        self.n
+    }
+
+    /// Stored entries of the upper triangle.
+    pub fn nnz(&self) -> usize {
+        self.row_idx.len()
+    }
+
+    /// Assembles the free-DOF Hessian at `u` into `vals` (length `nnz`).
+    pub fn assemble<T: Real>(&self, t: &Terms<T>, rest: &[T], u: &[T], vals: &mut Vec<f64>) {
+        vals.clear();
+        vals.resize(self.nnz(), 0.0);
+        for b in 0..t.n_bonds() {
+            let blk = bond_block(t, rest, u, b);
+            let s = &self.bond_slots[b];
+            for p in 0..4 {
+                for q in 0..4 {
+                    let k = s[p * 4 + q];
+                    if k != NONE {
+                        vals[k as usize] += blk[p / 2][q / 2][p % 2][q % 2];
+                    }
+                }
+            }
+        }
+        for m in 0..t.n_triplets() {
+            let blk = triplet_block(t, u, m);
+            let s = &self.tri_slots[m];
+            for p in 0..6 {
+                for q in 0..6 {
+                    let k = s[p * 6 + q];
+                    if k != NONE {
+                        vals[k as usize] += blk[p / 2][q / 2][p % 2][q % 2];
+                    }
+                }
+            }
+        }
+    }
+
+    /// Free-DOF part of a flat all-node vector.
+    pub fn gather<T: Real>(&self, full: &[T], out: &mut Vec<f64>) {
+        out.clear();
+        out.resize(self.n, 0.0);
+        for (i, &d) in self.dof.iter().enumerate() {
+            if d != NONE {
+                out[d as usize] = full[2 * i].to_f64();
+                out[d as usize + 1] = full[2 * i + 1].to_f64();
+            }
+        }
+    }
+
+    /// Scatters a free-DOF vector into a flat all-node one (zero on clamped nodes).
+    pub fn scatter<T: Real>(&self, free: &[f64], full: &mut [T]) {
+        for (i, &d) in self.dof.iter().enumerate() {
+            let (x, y) = if d != NONE {
+                (free[d as usize], free[d as usize + 1])
+            } else {
+                (0.0, 0.0)
+            };
+            full[2 * i] = T::from_f64(x);
+            full[2 * i + 1] = T::from_f64(y);
+        }
+    }
+
+    /// Cholesky factorisation of H + mu I (H given by `vals`), or None if it is not positive
+    /// definite (or the symbolic factorisation could not be made).
+    pub fn factor(&self, vals: &[f64], mu: f64, work: &mut Vec<f64>) -> Option<Llt<usize, f64>> {
+        let sym = self.symbolic.as_ref()?;
+        work.clear();
+        work.extend_from_slice(vals);
+        for &d in &self.diag {
+            work[d] += mu;
+        }
+        if work.iter().any(|v| !v.is_finite()) {
+            return None;
+        }
+        let pat = SymbolicSparseColMatRef::new_checked(
+            self.n,
+            self.n,
+            &self.col_ptr,
+            None,
+            &self.row_idx,
+        );
+        Llt::try_new_with_symbolic(sym.clone(), SparseColMatRef::new(pat, work), Side::Upper).ok()
+    }
+
+    /// Largest diagonal entry of `vals` (the shift scale).
+    pub fn diag_scale(&self, vals: &[f64]) -> f64 {
+        self.diag
+            .iter()
+            .map(|&d| vals[d].abs())
+            .fold(0.0, f64::max)
+            .max(f64::MIN_POSITIVE)
+    }
+
+    /// Factorises H + lambda h I with the smallest lambda in {lambda0, 10 lambda0, ...} (starting
+    /// at `LAMBDA_MIN` when lambda0 = 0) that succeeds; returns the factor and the lambda used.
+    pub fn factor_shifted(
+        &self,
+        vals: &[f64],
+        lambda0: f64,
+        work: &mut Vec<f64>,
+    ) -> Option<(Llt<usize, f64>, f64)> {
+        let h = self.diag_scale(vals);
+        let mut lambda = lambda0;
+        loop {
+            if let Some(l) = self.factor(vals, lambda * h, work) {
+                return Some((l, lambda));
+            }
+            lambda = if lambda < LAMBDA_MIN {
+                LAMBDA_MIN
+            } else {
+                lambda * 10.0
+            };
+            if lambda > LAMBDA_MAX {
+                return None;
+            }
+        }
+    }
+}
+
+/// Solves L L^T x = rhs in place.
+pub fn solve_in_place(l: &Llt<usize, f64>, rhs: &mut [f64]) {
+    let n = rhs.len();
+    l.solve_in_place_with_conj(Conj::No, MatMut::from_column_major_slice_mut(rhs, n, 1));
+}
+
+/// Smallest nonzero Levenberg–Marquardt lambda (relative to the largest diagonal entry).
+pub const LAMBDA_MIN: f64 = 1e-12;
+/// Largest lambda: beyond it the step is a vanishing gradient step and Newton gives up.
+pub const LAMBDA_MAX: f64 = 1e6;
+
+/// Line-search parameters of Newton.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NewtonParams {
+    /// Accept when phi'(a) <= sigma |phi'(0)|.
+    pub sigma: f64,
+    /// Trial steps per line search.
+    pub max_evals: usize,
+}
+
+impl Default for NewtonParams {
+    fn default() -> Self {
+        NewtonParams {
+            sigma: 0.9,
+            max_evals: 40,
+        }
+    }
+}
+
+/// The explicit state of a Newton minimisation.
+pub struct NewtonState<'a, T> {
+    pat: &'a Pattern,
+    pub u: Vec<T>,
+    pub f: Vec<T>,
+    pub energy: T,
+    pub lambda: f64,
+    pub iter: usize,
+    pub evals: usize,
+    pub factorizations: usize,
+    pub params: NewtonParams,
+    best_res: f64,
+    since_best: usize,
+    vals: Vec<f64>,
+    work: Vec<f64>,
+    rhs: Vec<f64>,
+    d: Vec<T>,
+    trial: Vec<T>,
+    f_trial: Vec<T>,
+}
+
+impl<'a, T: Real> NewtonState<'a, T> {
+    pub fn init(p: &Problem<T>, pat: &'a Pattern, u: Vec<T>) -> NewtonState<'a, T> {
+        let mut f = vec![T::zero(); u.len()];
+        let energy = p.eval(&u, &mut f).total();
+        NewtonState {
+            pat,
+            best_res: p.residual(&f).to_f64(),
+            d: vec![T::zero(); u.len()],
+            trial: u.clone(),
+            f_trial: f.clone(),
+            u,
+            f,
+            energy,
+            lambda: 0.0,
+            iter: 0,
+            evals: 1,
+            factorizations: 0,
+            params: NewtonParams::default(),
+            since_best: 0,
+            vals: Vec::new(),
+            work: Vec::new(),
+            rhs: Vec::new(),
+        }
+    }
+
+    fn eval_at(&mut self, p: &Problem<T>, a: T) -> (T, T) {
+        for ((t, &x), &d) in self.trial.iter_mut().zip(&self.u).zip(&self.d) {
+            *t = x + a * d;
+        }
+        let e = p.eval(&self.trial, &mut self.f_trial).total();
+        self.evals += 1;
+        (-dot(&self.f_trial, &self.d), e)
+    }
+}
+
+impl<T: Real> Minimizer<T> for NewtonState<'_, T> {
+    fn step(&mut self, p: &Problem<T>) -> bool {
+        if self.pat.n == 0 {
+            return false;
+        }
+        self.pat.assemble(p.terms, p.rest, &self.u, &mut self.vals);
+        let Some((llt, lambda)) = self
+            .pat
+            .factor_shifted(&self.vals, self.lambda, &mut self.work)
+        else {
+            return false;
+        };
+        self.factorizations += 1;
+        self.lambda = lambda;
+        self.pat.gather(&self.f, &mut self.rhs);
+        solve_in_place(&llt, &mut self.rhs);
+        if self.rhs.iter().any(|x| !x.is_finite()) {
+            self.lambda = (self.lambda * 100.0).max(LAMBDA_MIN);
+            return self.lambda <= LAMBDA_MAX;
+        }
+        self.pat.scatter(&self.rhs, &mut self.d);
+        let s0 = -dot(&self.f, &self.d);
+        if !(s0 < T::zero()) {
+            // At the round-off floor the Newton direction is no longer a resolvable descent one.
+            return false;
+        }
+        let s0abs = s0.abs().to_f64();
+        let e0 = self.energy.to_f64();
+        // Energy round-off: a relative 1e-11 of the (positive) energy sum, floored absolutely.
+        let noise = 1e-11 * e0.abs() + 1e-300;
+        let sigma = self.params.sigma;
+        let mut a = 1.0f64;
+        let mut accepted: Option<(f64, f64)> = None;
+        let mut first = true;
+        for _ in 0..self.params.max_evals {
+            let (s, e) = self.eval_at(p, T::from_f64(a));
+            let (s, e) = (s.to_f64(), e.to_f64());
+            let finite = s.is_finite() && e.is_finite();
+            let e_ok = finite && e <= e0 + 1e-4 * a * s0.to_f64() + noise;
+            if finite && e_ok && s <= sigma * s0abs {
+                accepted = Some((a, e));
+                break;
+            }
+            first = false;
+            a = if finite && s > 0.0 {
+                // Secant root of phi' between 0 and a.
+                let x = a * s0abs / (s + s0abs);
+                x.clamp(0.1 * a, 0.9 * a)
+            } else if finite {
+                0.5 * a
+            } else {
+                0.25 * a
+            };
+        }
+        let e_prev = e0;
+        match accepted {
+            Some((a, e)) => {
+                // The trial buffers hold the last trial, which is the accepted one.
+                std::mem::swap(&mut self.u, &mut self.trial);
+                std::mem::swap(&mut self.f, &mut self.f_trial);
+                self.energy = T::from_f64(e);
+                if first {
+                    self.lambda = if self.lambda / 10.0 < LAMBDA_MIN {
+                        0.0
+                    } else {
+                        self.lambda / 10.0
+                    };
+                } else if a < 0.5 {
+                    self.lambda = (self.lambda * 10.0).max(LAMBDA_MIN);
+                }
+            }
+            None => {
+                self.lambda = (self.lambda * 100.0).max(LAMBDA_MIN);
+                if self.lambda > LAMBDA_MAX {
+                    return false;
+                }
+            }
+        }
+        self.iter += 1;
+        // Round-off floor detection.
+        let r = p.residual(&self.f).to_f64();
+        let de = e_prev - self.energy.to_f64();
+        if r < 0.5 * self.best_res || de > noise {
+            self.since_best = 0;
+        } else {
+            self.since_best += 1;
+        }
+        self.best_res = self.best_res.min(r);
+        self.since_best < FLOOR_PATIENCE
+    }
+    fn u(&self) -> &[T] {
+        &self.u
+    }
+    fn into_u(self) -> Vec<T> {
+        self.u
+    }
+    fn forces(&self) -> &[T] {
+        &self.f
+    }
+    fn energy(&self) -> T {
+        self.energy
+    }
+    fn force_evals(&self) -> usize {
+        self.evals
+    }
+}
+
+/// Runs Newton from `u` on `p` with a prepared pattern (reused across protocol steps).
+pub fn minimize_with<T: Real>(
+    p: &Problem<T>,
+    pat: &Pattern,
+    u: Vec<T>,
+    opts: &SolveOptions,
+) -> (Vec<T>, StepStats) {
+    drive(p, NewtonState::init(p, pat, u), opts)
+}
+
+/// First-order estimate of the error of D_far at displacements `u` (the final protocol step):
+/// one Newton correction du = H^-1 F (free DOFs, smallest Levenberg–Marquardt shift that
+/// factorises) moves the clamped-node reactions by -H_cf du, so
+/// D_far(u + du) - D_far(u) = sum over clamped i of r_i . (H du)_i. Returns
+/// `D_far(converged) - D_far(u)` to first order, or None when no shift makes H factorisable.
+pub fn d_far_correction(net: &Network, terms: &Terms<f64>, u: &[f64]) -> Option<f64> {
+    let pat = Pattern::new(terms);
+    if pat.n == 0 {
+        return Some(0.0);
+    }
+    let rest = &terms.rest_final;
+    let mut f = vec![0.0; u.len()];
+    forces(terms, rest, u, &mut f);
+    let mut vals = Vec::new();
+    pat.assemble(terms, rest, u, &mut vals);
+    let mut work = Vec::new();
+    let (llt, _) = pat.factor_shifted(&vals, 0.0, &mut work)?;
+    let mut rhs = Vec::new();
+    pat.gather(&f, &mut rhs);
+    solve_in_place(&llt, &mut rhs);
+    let mut du = vec![0.0; u.len()];
+    pat.scatter(&rhs, &mut du);
+    let mut hdu = vec![0.0; u.len()];
+    hess_vec(terms, rest, u, &du, &mut hdu);
+    let mut dd = 0.0;
+    for &i in &net.fixed {
+        let i = i as usize;
+        let r = net.nodes[i];
+        dd += r[0] * hdu[2 * i] + r[1] * hdu[2 * i + 1];
+    }
+    dd.is_finite().then_some(dd)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scene::Scene;
+    use crate::solve::{Method, Status, Stop};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn small(kappa: f64) -> Network {
+        let s = Scene {
+            r2: 8.0,
+            r1: 4.0,
+            p: 0.8,
+            kappa,
+            nd: 2,
+            ..Scene::default()
+        };
+        Network::build(&s).unwrap()
+    }
+
+    fn random(n: usize, amp: f64, seed: u64) -> Vec<f64> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        (0..n).map(|_| amp * (rng.random::<f64>() - 0.5)).collect()
+    }
+
+    /// H v from the exact Hessian against the central difference -(F(u + h v) - F(u - h v))/2h.
+    fn check_hess_vec(t: &Terms<f64>, rest: &[f64], u: &[f64], seed: u64) -> f64 {
+        let v = random(u.len(), 1.0, seed);
+        let mut hv = vec![0.0; u.len()];
+        hess_vec(t, rest, u, &v, &mut hv);
+        let h = 1e-6;
+        let up: Vec<f64> = u.iter().zip(&v).map(|(a, b)| a + h * b).collect();
+        let um: Vec<f64> = u.iter().zip(&v).map(|(a, b)| a - h * b).collect();
+        let (mut fp, mut fm) = (vec![0.0; u.len()], vec![0.0; u.len()]);
+        forces(t, rest, &up, &mut fp);
+        forces(t, rest, &um, &mut fm);
+        let fd: Vec<f64> = fp
+            .iter()
+            .zip(&fm)
+            .map(|(p, m)| -(p - m) / (2.0 * h))
+            .collect();
+        let scale = hv.iter().map(|x| x.abs()).fold(0.0, f64::max);
+        assert!(scale > 0.0);
+        hv.iter()
+            .zip(&fd)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max)
+            / scale
+    }
+
+    #[test]
+    fn hessian_matches_finite_differences_of_forces() {
+        let net = small(1e-2);
+        let base = Terms::<f64>::new(&net);
+        let rest = base.rest_at(7, 10);
+        // Stretching only, bending only, and both; displacements up to 0.3 so that bonds are
+        // compressed and hinges strongly bent (the indefinite parts are exercised).
+        let mut bonds_only = base.clone();
+        bonds_only.c.iter_mut().for_each(|c| *c = 0.0);
+        let mut hinges_only = base.clone();
+        hinges_only.k.iter_mut().for_each(|k| *k = 0.0);
+        for (name, t) in [
+            ("bonds", &bonds_only),
+            ("hinges", &hinges_only),
+            ("all", &base),
+        ] {
+            for seed in 0..3 {
+                let u = random(2 * t.n_nodes, 0.3, 10 + seed);
+                let err = check_hess_vec(t, &rest, &u, 20 + seed);
+                assert!(err < 1e-7, "{name} seed {seed}: relative error {err:e}");
+            }
+        }
+    }
+
+    #[test]
+    fn local_hessians_are_symmetric_and_match_gradients() {
+        // Hinge: d2E/dadb from differences of the analytic forces on j and k.
+        let e0a = [-1.0, 0.0];
+        let e0b = [1.0, 0.0];
+        let c = 0.7;
+        for (da, db) in [
+            ([0.0, 0.0], [0.0, 0.0]),
+            ([0.1, 0.2], [-0.05, 0.3]),
+            ([0.4, -0.9], [-0.6, 0.2]),
+        ] {
+            let [haa, hab, hbb] = triplet_hessian(e0a, e0b, c, da, db);
+            for p in 0..2 {
+                assert!((haa[p][1 - p] - haa[1 - p][p]).abs() < 1e-14);
+                assert!((hbb[p][1 - p] - hbb[1 - p][p]).abs() < 1e-14);
+            }
+            let h = 1e-6;
+            for q in 0..2 {
+                let (mut bp, mut bm) = (db, db);
+                bp[q] += h;
+                bm[q] -= h;
+                let (_, fjp, fkp) = crate::energy::triplet_term(e0a, e0b, c, da, bp);
+                let (_, fjm, fkm) = crate::energy::triplet_term(e0a, e0b, c, da, bm);
+                for p in 0..2 {
+                    // F_j = -dE/da, F_k = -dE/db.
+                    let fd_ab = -(fjp[p] - fjm[p]) / (2.0 * h);
+                    let fd_bb = -(fkp[p] - fkm[p]) / (2.0 * h);
+                    assert!((fd_ab - hab[p][q]).abs() < 1e-7, "ab {p}{q}");
+                    assert!((fd_bb - hbb[p][q]).abs() < 1e-7, "bb {p}{q}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn assembled_matrix_is_the_free_block_of_the_hessian() {
+        let net = small(1e-3);
+        let t = Terms::<f64>::new(&net);
+        let rest = t.rest_at(10, 10);
+        let u = random(2 * t.n_nodes, 0.1, 3);
+        let pat = Pattern::new(&t);
+        let mut vals = Vec::new();
+        pat.assemble(&t, &rest, &u, &mut vals);
+        // v zero on clamped nodes; the free rows of H v equal the symmetric sparse product.
+        let mut v = random(2 * t.n_nodes, 1.0, 4);
+        for (i, &fr) in t.free.iter().enumerate() {
+            if !fr {
+                v[2 * i] = 0.0;
+                v[2 * i + 1] = 0.0;
+            }
+        }
+        let mut hv = vec![0.0; v.len()];
+        hess_vec(&t, &rest, &u, &v, &mut hv);
+        let mut vf = Vec::new();
+        pat.gather(&v, &mut vf);
+        let mut y = vec![0.0; pat.n()];
+        for c in 0..pat.n() {
+            for k in pat.col_ptr[c]..pat.col_ptr[c + 1] {
+                let r = pat.row_idx[k];
+                y[r] += vals[k] * vf[c];
+                if r != c {
+                    y[c] += vals[k] * vf[r];
+                }
+            }
+        }
+        let mut hvf = Vec::new();
+        pat.gather(&hv, &mut hvf);
+        let err = y
+            .iter()
+            .zip(&hvf)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(err < 1e-12, "{err:e}");
+    }
+
+    #[test]
+    fn newton_converges_to_round_off_and_agrees_with_cg() {
+        let net = small(1e-4);
+        let mut newton = SolveOptions::default_for::<f64>(Method::Newton);
+        newton.stop = Stop::Force(1e-12);
+        let rn = crate::solve::relax::<f64>(&net, &newton);
+        assert!(rn.converged(), "{:?}", rn.steps);
+        assert!(rn.steps.iter().all(|s| s.residual <= 1e-12));
+        let mut cg = SolveOptions::default_for::<f64>(Method::Cg);
+        cg.stop = Stop::Force(1e-11);
+        let rc = crate::solve::relax::<f64>(&net, &cg);
+        assert!(rc.converged());
+        let t = Terms::<f64>::new(&net);
+        let on = crate::observe::observe(&net, &t, &rn.u);
+        let oc = crate::observe::observe(&net, &t, &rc.u);
+        let rel = (on.d_far - oc.d_far).abs() / on.d_far.abs();
+        assert!(
+            rel < 1e-6,
+            "newton {} cg {} rel {rel:e}",
+            on.d_far,
+            oc.d_far
+        );
+        // The first-order error estimate of the CG answer predicts the measured difference.
+        let est = d_far_correction(&net, &t, &rc.u).unwrap();
+        let meas = on.d_far - oc.d_far;
+        assert!(
+            (est - meas).abs() <= 0.2 * meas.abs() + 1e-12 * on.d_far.abs(),
+            "estimate {est:e} measured {meas:e}"
+        );
+        let _ = Status::Converged;
+    }
+}
