@@ -49,6 +49,19 @@ enum Cmd {
         #[arg(long, short, default_value = "-")]
         out: String,
     },
+    /// Run a sweep (scene file and/or flags) into a folder of JSON-line records; resumable.
+    ///
+    /// Example: fibernet sweep docs/example-scene.json --out runs/m1 (see docs/scene-format.md)
+    #[command(allow_negative_numbers = true)]
+    Sweep(Box<fibernet::sweep::SweepArgs>),
+    /// Combine shard folders (sweep --shard I/N) into one, refusing different scenes or duplicates.
+    Merge(Box<fibernet::sweep::MergeArgs>),
+    /// Statistics of sweep folders: summary.json, summary.csv, fits.csv.
+    Summarize(fibernet::summary::SummarizeArgs),
+    /// Reproduce the paper's figures (fig2..fig6, figA1, all) and results/REPORT.md.
+    Reproduce(fibernet::figures::ReproduceArgs),
+    /// Draw one relaxed realization as SVG and PNG (bonds coloured by strain).
+    Render(fibernet::render::RenderArgs),
 }
 
 #[derive(Args, Debug, Clone)]
@@ -196,6 +209,19 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+        Cmd::Sweep(a) => ensemble_cmd(fibernet::sweep::cmd_sweep(&a)),
+        Cmd::Merge(a) => ensemble_cmd(fibernet::sweep::cmd_merge(&a)),
+        Cmd::Summarize(a) => ensemble_cmd(fibernet::summary::cmd_summarize(&a)),
+        Cmd::Reproduce(a) => ensemble_cmd(fibernet::figures::cmd_reproduce(&a)),
+        Cmd::Render(a) => ensemble_cmd(fibernet::render::cmd_render(&a)),
+    }
+}
+
+/// Ensemble commands report any failure as one line and exit 2.
+fn ensemble_cmd(r: Result<()>) -> Result<ExitCode> {
+    match r {
+        Ok(()) => Ok(ExitCode::SUCCESS),
+        Err(e) => Ok(bad_input(format!("{e:#}"))),
     }
 }
 

@@ -1,0 +1,1045 @@
+//! The paper's figures from one command (`fibernet reproduce fig2|fig3|fig4|fig5|fig6|figA1|all
+//! [--quick]`): runs (or resumes) the sweeps each figure needs under `results/data[-quick]/`,
+//! summarises them, draws `results/figures/*.svg|png` and writes `results/REPORT.md` with our
+//! numbers beside the paper's, each with the command that made it.
+
+use crate::ensemble::{Point, RealizationId};
+use crate::plot::{Figure, Legend, LineStyle, Marker, Panel, Scale, Series, PALETTE};
+use crate::render::{render_scene, RenderOptions};
+use crate::scene::{Model, Scene};
+use crate::stats::{bootstrap_ratio_ci, DEFAULT_LEVEL};
+use crate::summary::{summarize, PointSummary, Summary, SummaryOptions};
+use crate::sweep::{run_sweep, RunConfig, SweepSpec};
+use anyhow::{bail, Result};
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// The figures `reproduce` knows.
+pub const FIGURES: [&str; 6] = ["fig2", "fig3", "fig4", "fig5", "fig6", "figA1"];
+
+/// The realization counts and N_d lists of a reproduction.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    pub quick: bool,
+    /// N_d of the R2 = 25 sweeps.
+    pub nd: Vec<usize>,
+    /// placements x annuli for p = 0.55 (inner networks: 1).
+    pub grid: (u64, u64),
+    /// placements x annuli for p = 1 (the denominator of mu_m/mu).
+    pub grid_p1: (u64, u64),
+    /// kappa_tilde values of Figs. 2–4.
+    pub kappas: Vec<f64>,
+    /// placements x annuli of the N_d = 5 histograms (Fig. 5).
+    pub grid_hist: (u64, u64),
+    /// N_d of the R2 = 50 sweep (Fig. A1).
+    pub nd_large: Vec<usize>,
+    pub grid_large: (u64, u64),
+    /// p_eff fit range for n_c^d.
+    pub fit_nd: (usize, usize),
+}
+
+impl Plan {
+    /// The paper's counts (10 x 10 per point, 40 x 25 for the histograms) or a quick subset
+    /// sized for 10 minutes on 2 cores.
+    pub fn new(quick: bool) -> Plan {
+        if quick {
+            Plan {
+                quick,
+                nd: vec![1, 5, 10, 15, 20, 30, 40],
+                grid: (2, 3),
+                grid_p1: (2, 1),
+                kappas: vec![1e-6, 1e-5, 1e-4],
+                grid_hist: (3, 4),
+                nd_large: vec![4, 16, 40],
+                grid_large: (1, 2),
+                fit_nd: (1, 40),
+            }
+        } else {
+            Plan {
+                quick,
+                nd: (1..=40).collect(),
+                grid: (10, 10),
+                grid_p1: (10, 10),
+                kappas: vec![1e-6, 1e-5, 1e-4],
+                grid_hist: (40, 25),
+                nd_large: vec![4, 8, 16, 24, 40, 60, 80, 120, 160],
+                grid_large: (10, 10),
+                fit_nd: (1, 40),
+            }
+        }
+    }
+}
+
+/// One sweep a figure reads.
+struct Dataset {
+    name: &'static str,
+    spec: SweepSpec,
+}
+
+fn spec(
+    p: f64,
+    kappa: Vec<f64>,
+    model: Vec<u32>,
+    nd: Vec<usize>,
+    size: [f64; 2],
+    g: (u64, u64),
+) -> SweepSpec {
+    SweepSpec {
+        p: vec![p],
+        kappa,
+        model,
+        nd,
+        sizes: vec![size],
+        inner: 1,
+        placements: g.0,
+        annuli: g.1,
+        ..SweepSpec::default()
+    }
+}
+
+fn datasets(plan: &Plan, figs: &[&str]) -> Vec<Dataset> {
+    let need = |f: &[&str]| figs.iter().any(|x| f.contains(x));
+    let small = [12.0, 25.0];
+    let mut v = Vec::new();
+    if need(&["fig2", "fig3", "fig4", "fig6"]) {
+        v.push(Dataset {
+            name: "m1-p055",
+            spec: spec(
+                0.55,
+                plan.kappas.clone(),
+                vec![1],
+                plan.nd.clone(),
+                small,
+                plan.grid,
+            ),
+        });
+        v.push(Dataset {
+            name: "m1-p1",
+            spec: spec(
+                1.0,
+                plan.kappas.clone(),
+                vec![1],
+                plan.nd.clone(),
+                small,
+                plan.grid_p1,
+            ),
+        });
+    }
+    if need(&["fig6"]) {
+        v.push(Dataset {
+            name: "m23-p055",
+            spec: spec(
+                0.55,
+                vec![1e-6],
+                vec![2, 3],
+                plan.nd.clone(),
+                small,
+                plan.grid,
+            ),
+        });
+        v.push(Dataset {
+            name: "m23-p1",
+            spec: spec(
+                1.0,
+                vec![1e-6],
+                vec![2, 3],
+                plan.nd.clone(),
+                small,
+                plan.grid_p1,
+            ),
+        });
+    }
+    if need(&["fig5"]) {
+        v.push(Dataset {
+            name: "hist-nd5",
+            spec: spec(
+                0.55,
+                vec![1e-6],
+                vec![1, 2, 3],
+                vec![5],
+                small,
+                plan.grid_hist,
+            ),
+        });
+    }
+    if need(&["figA1"]) {
+        let large = [24.0, 50.0];
+        v.push(Dataset {
+            name: "large-p055",
+            spec: spec(
+                0.55,
+                vec![1e-6],
+                vec![1],
+                plan.nd_large.clone(),
+                large,
+                plan.grid_large,
+            ),
+        });
+        v.push(Dataset {
+            name: "large-p1",
+            spec: spec(
+                1.0,
+                vec![1e-6],
+                vec![1],
+                plan.nd_large.clone(),
+                large,
+                (1, 1),
+            ),
+        });
+    }
+    v
+}
+
+/// Records and summary of the pooled datasets, with provenance for the report.
+pub struct Data {
+    pub records: Vec<Value>,
+    pub summary: Summary,
+    /// (dataset, folder, realizations, wall seconds of this invocation).
+    pub runs: Vec<(String, PathBuf, usize, f64)>,
+}
+
+impl Data {
+    fn point(&self, p: f64, kappa: f64, model: u32, nd: usize, r2: f64) -> Option<&PointSummary> {
+        self.summary.point(p, kappa, model, nd, r2)
+    }
+
+    /// D_far of the used realizations of a point (bending-dominated only if `bending`), sorted by
+    /// realization.
+    fn d_far(&self, pt: &Point, bending: bool) -> Vec<f64> {
+        let key = pt.key();
+        let mut v: Vec<(RealizationId, f64)> = self
+            .records
+            .iter()
+            .filter(|r| Point::of_record(r).map(|p| p.key()).as_deref() == Some(key.as_str()))
+            .filter(|r| r.get("converged").and_then(Value::as_bool) == Some(true))
+            .filter(|r| !bending || r.get("regime").and_then(Value::as_str) == Some("bending"))
+            .filter_map(|r| Some((RealizationId::of_record(r)?, r.get("d_far")?.as_f64()?)))
+            .collect();
+        v.sort_by_key(|a| a.0);
+        v.into_iter().map(|x| x.1).collect()
+    }
+}
+
+fn pt(p: f64, kappa: f64, model: u32, nd: usize, size: [f64; 2]) -> Point {
+    Point {
+        p,
+        kappa,
+        model,
+        nd,
+        r1: size[0],
+        r2: size[1],
+    }
+}
+
+fn kappa_label(k: f64) -> String {
+    format!("κ̃ = {}", sci(k))
+}
+
+fn sci(x: f64) -> String {
+    let s = format!("{x:e}");
+    match s.split_once('e') {
+        Some(("1", e)) => format!("1e{e}"),
+        _ => s,
+    }
+}
+
+/// y-series of a summary quantity over N_d: (x, y, lo, hi).
+type Xy = (Vec<f64>, Vec<f64>, Vec<f64>, Vec<f64>);
+
+fn collect<F>(d: &Data, nds: &[usize], f: F) -> Xy
+where
+    F: Fn(usize, &Data) -> Option<(f64, f64, f64, f64)>,
+{
+    let mut out: Xy = Default::default();
+    for &nd in nds {
+        if let Some((x, y, lo, hi)) = f(nd, d) {
+            out.0.push(x);
+            out.1.push(y);
+            out.2.push(lo);
+            out.3.push(hi);
+        }
+    }
+    out
+}
+
+fn series(label: impl Into<String>, xy: Xy, i: usize) -> Series {
+    Series::new(label, xy.0, xy.1)
+        .error_bars(xy.2, xy.3)
+        .color(PALETTE[i % PALETTE.len()])
+        .marker(
+            [
+                Marker::Circle,
+                Marker::Square,
+                Marker::Triangle,
+                Marker::Diamond,
+            ][i % 4],
+        )
+        .line(LineStyle::Solid)
+}
+
+fn ratio_to(
+    d: &Data,
+    num: &Point,
+    den: &Point,
+    bending: bool,
+    seed: u64,
+) -> Option<(f64, f64, f64)> {
+    let a = d.d_far(num, bending);
+    let b = d.d_far(den, bending);
+    let r = bootstrap_ratio_ci(&a, &b, d.summary.resamples, DEFAULT_LEVEL, seed).ok()?;
+    Some((r.ratio, r.lo, r.hi))
+}
+
+fn fig2(d: &Data, plan: &Plan, dir: &Path) -> Result<()> {
+    let s = [12.0, 25.0];
+    let mut a = Panel::new()
+        .title("⟨D_far⟩, bending-dominated, p = 0.55")
+        .x_label("N_d")
+        .y_label("⟨D_far⟩")
+        .x_scale(Scale::Log10)
+        .y_scale(Scale::Log10)
+        .legend(Legend::TopLeft);
+    let mut b = Panel::new()
+        .title("⟨D_far⟩ / ⟨D_far(N_d = 1)⟩")
+        .x_label("N_d")
+        .y_label("⟨D_far⟩ / ⟨D_far⟩(N_d=1)")
+        .x_scale(Scale::Log10)
+        .y_scale(Scale::Log10)
+        .legend(Legend::TopLeft);
+    let mut c = Panel::new()
+        .title("inset: ⟨D_loc⟩ (bending-dominated)")
+        .x_label("N_d")
+        .y_label("⟨D_loc⟩")
+        .legend(Legend::TopLeft);
+    for (i, &k) in plan.kappas.iter().enumerate() {
+        let xy = collect(d, &plan.nd, |nd, d| {
+            let m = d.point(0.55, k, 1, nd, 25.0)?.bending?.d_far;
+            Some((nd as f64, m.mean, m.lo, m.hi))
+        });
+        if let (Some(&x0), Some(&y0)) = (xy.0.first(), xy.1.first()) {
+            let xs: Vec<f64> = plan.nd.iter().map(|&n| n as f64).collect();
+            let ys: Vec<f64> = xs.iter().map(|x| y0 * x / x0).collect();
+            a = a.series(
+                Series::new("", xs, ys)
+                    .marker(Marker::None)
+                    .line(LineStyle::Dashed)
+                    .color(PALETTE[i]),
+            );
+        }
+        a = a.series(series(kappa_label(k), xy, i));
+        let xy = collect(d, &plan.nd, |nd, d| {
+            let (r, lo, hi) = ratio_to(
+                d,
+                &pt(0.55, k, 1, nd, s),
+                &pt(0.55, k, 1, plan.nd[0], s),
+                true,
+                nd as u64,
+            )?;
+            Some((nd as f64, r, lo, hi))
+        });
+        b = b.series(series(format!("p = 0.55, {}", kappa_label(k)), xy, i));
+        let xy = collect(d, &plan.nd, |nd, d| {
+            let m = d.point(0.55, k, 1, nd, 25.0)?.bending?.d_loc;
+            Some((nd as f64, m.mean, m.lo, m.hi))
+        });
+        c = c.series(series(kappa_label(k), xy, i));
+    }
+    let k0 = plan.kappas[0];
+    let xy = collect(d, &plan.nd, |nd, d| {
+        let (r, lo, hi) = ratio_to(
+            d,
+            &pt(1.0, k0, 1, nd, s),
+            &pt(1.0, k0, 1, plan.nd[0], s),
+            false,
+            nd as u64,
+        )?;
+        Some((nd as f64, r, lo, hi))
+    });
+    b = b.series(series(format!("p = 1, {}", kappa_label(k0)), xy, 6));
+    let xs: Vec<f64> = plan.nd.iter().map(|&n| n as f64).collect();
+    b = b.series(
+        Series::new("∝ N_d", xs.clone(), xs)
+            .marker(Marker::None)
+            .line(LineStyle::Dashed)
+            .color(PALETTE[6]),
+    );
+    Figure::with_panels(vec![a, b, c])
+        .title("Fig. 2: far-field dipole against N_d and κ̃ (dashed: linear in N_d)")
+        .save(dir.join("fig2"))?;
+    Ok(())
+}
+
+fn fig3(d: &Data, plan: &Plan, dir: &Path) -> Result<()> {
+    let mut a = Panel::new()
+        .title("⟨D_far⟩ against ⟨E_stretch⟩^1/2")
+        .x_label("⟨E_stretch⟩^1/2")
+        .y_label("⟨D_far⟩")
+        .x_scale(Scale::Log10)
+        .y_scale(Scale::Log10);
+    let mut b = Panel::new()
+        .title("⟨D_far⟩ against ⟨E_bend⟩")
+        .x_label("⟨E_bend⟩")
+        .y_label("⟨D_far⟩")
+        .x_scale(Scale::Log10)
+        .y_scale(Scale::Log10);
+    for (i, &k) in plan.kappas.iter().enumerate() {
+        let xy = collect(d, &plan.nd, |nd, d| {
+            let m = d.point(0.55, k, 1, nd, 25.0)?.bending?;
+            Some((
+                m.e_stretch.mean.sqrt(),
+                m.d_far.mean,
+                m.d_far.lo,
+                m.d_far.hi,
+            ))
+        });
+        let (sl, _) = loglog_slope(&xy.0, &xy.1);
+        a = a.series(series(format!("{}: slope {sl:.2}", kappa_label(k)), xy, i));
+        let xy = collect(d, &plan.nd, |nd, d| {
+            let m = d.point(0.55, k, 1, nd, 25.0)?.bending?;
+            Some((m.e_bend.mean, m.d_far.mean, m.d_far.lo, m.d_far.hi))
+        });
+        let (sl, _) = loglog_slope(&xy.0, &xy.1);
+        b = b.series(series(format!("{}: slope {sl:.2}", kappa_label(k)), xy, i));
+    }
+    Figure::with_panels(vec![a, b])
+        .title("Fig. 3: D_far against stretching and bending energy (p = 0.55, bending-dominated)")
+        .save(dir.join("fig3"))?;
+    Ok(())
+}
+
+/// Least-squares slope and intercept of log10 y against log10 x (positive points only).
+pub fn loglog_slope(x: &[f64], y: &[f64]) -> (f64, f64) {
+    let pts: Vec<(f64, f64)> = x
+        .iter()
+        .zip(y)
+        .filter(|(a, b)| **a > 0.0 && **b > 0.0)
+        .map(|(a, b)| (a.log10(), b.log10()))
+        .collect();
+    let n = pts.len() as f64;
+    if pts.len() < 2 {
+        return (f64::NAN, f64::NAN);
+    }
+    let mx = pts.iter().map(|p| p.0).sum::<f64>() / n;
+    let my = pts.iter().map(|p| p.1).sum::<f64>() / n;
+    let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let s = sxy / sxx;
+    (s, my - s * mx)
+}
+
+fn fig4(d: &Data, plan: &Plan, dir: &Path) -> Result<()> {
+    let mut a = Panel::new()
+        .title("μ_m/μ = ⟨D_far(0.55)⟩ / ⟨D_far(1)⟩")
+        .x_label("N_d")
+        .y_label("μ_m/μ")
+        .y_scale(Scale::Log10)
+        .legend(Legend::BottomRight);
+    let mut b = Panel::new()
+        .title("p_eff from EMT, with weighted linear fits")
+        .x_label("N_d")
+        .y_label("p_eff")
+        .legend(Legend::TopLeft);
+    for (i, &k) in plan.kappas.iter().enumerate() {
+        let xy = collect(d, &plan.nd, |nd, d| {
+            let r = d.point(0.55, k, 1, nd, 25.0)?.mu_ratio_bending?;
+            Some((nd as f64, r.value, r.lo, r.hi))
+        });
+        a = a.series(series(kappa_label(k), xy, i));
+        let xy = collect(d, &plan.nd, |nd, d| {
+            let r = d.point(0.55, k, 1, nd, 25.0)?.p_eff_bending?;
+            Some((nd as f64, r.value, r.lo, r.hi))
+        });
+        let fit = d.summary.fits.iter().find(|f| {
+            f.p == 0.55 && f.kappa == k && f.model == 1 && f.r2 == 25.0 && f.over == "bending"
+        });
+        let label = match fit {
+            Some(f) => format!("{}: n_c^d = {:.1} ± {:.1}", kappa_label(k), f.n_c, f.n_c_se),
+            None => kappa_label(k),
+        };
+        b = b.series(series(label, xy, i).line(LineStyle::None));
+        if let Some(f) = fit {
+            let xs = vec![f.nd_min as f64, f.nd_max as f64];
+            let ys = xs.iter().map(|x| f.intercept + f.slope * x).collect();
+            b = b.series(
+                Series::new("", xs, ys)
+                    .marker(Marker::None)
+                    .line(LineStyle::Dashed)
+                    .color(PALETTE[i]),
+            );
+        }
+    }
+    Figure::with_panels(vec![a, b])
+        .title("Fig. 4: effective stiffness and effective bond probability (model 1, bending-dominated)")
+        .save(dir.join("fig4"))?;
+    Ok(())
+}
+
+fn fig5(d: &Data, plan: &Plan, dir: &Path) -> Result<Vec<(u32, usize, usize)>> {
+    let mut panels = Vec::new();
+    for m in 1..=3u32 {
+        let key = pt(0.55, 1e-6, m, 5, [12.0, 25.0]).key();
+        let logs: Vec<f64> = d
+            .records
+            .iter()
+            .filter(|r| Point::of_record(r).map(|p| p.key()).as_deref() == Some(key.as_str()))
+            .filter(|r| r.get("converged").and_then(Value::as_bool) == Some(true))
+            .filter_map(|r| {
+                let es = r.get("e_stretch")?.as_f64()?;
+                let eb = r.get("e_bend")?.as_f64()?;
+                (es > 0.0 && eb > 0.0).then(|| (es / eb).log10())
+            })
+            .collect();
+        let (lo, hi, nb) = (-4.0, 3.0, 28);
+        let w = (hi - lo) / nb as f64;
+        let mut counts = vec![0usize; nb];
+        for &x in &logs {
+            let k = (((x - lo) / w).floor().max(0.0) as usize).min(nb - 1);
+            counts[k] += 1;
+        }
+        let max = counts.iter().copied().max().unwrap_or(0).max(1) as f64;
+        let (mut xs, mut ys) = (Vec::new(), Vec::new());
+        for (k, &c) in counts.iter().enumerate() {
+            let x0 = 10f64.powf(lo + k as f64 * w);
+            let x1 = 10f64.powf(lo + (k + 1) as f64 * w);
+            xs.extend([x0, x0, x1, x1]);
+            let y = c as f64 / max;
+            ys.extend([0.0, y, y, 0.0]);
+        }
+        let n_st = logs.iter().filter(|&&x| x > 0.0).count();
+        panels.push(
+            Panel::new()
+                .title(format!(
+                    "model {m}: {n_st} of {} stretching-dominated",
+                    logs.len()
+                ))
+                .x_label("E_stretch / E_bend")
+                .y_label("count / max")
+                .x_scale(Scale::Log10)
+                .y_range(0.0, 1.05)
+                .legend(Legend::Hidden)
+                .series(
+                    Series::new("", xs, ys)
+                        .marker(Marker::None)
+                        .line(LineStyle::Solid)
+                        .color(PALETTE[m as usize - 1]),
+                )
+                .series(
+                    Series::new("", vec![1.0, 1.0], vec![0.0, 1.05])
+                        .marker(Marker::None)
+                        .line(LineStyle::Dotted)
+                        .color(PALETTE[6]),
+                ),
+        );
+    }
+    Figure::with_panels(panels)
+        .title(format!(
+            "Fig. 5d–f: E_stretch/E_bend at N_d = 5, p = 0.55, κ̃ = 1e-6 ({} x {} realizations per model)",
+            plan.grid_hist.0, plan.grid_hist.1
+        ))
+        .save(dir.join("fig5"))?;
+    // Snapshots (Fig. 5a–c): the first realization of each model.
+    let mut strained = Vec::new();
+    for m in 1..=3u32 {
+        let scene = Scene {
+            model: Model::from_number(m)?,
+            nd: 5,
+            ..Scene::default()
+        };
+        let opts = crate::solve::SolveOptions::default_for::<f64>(crate::solve::Method::Newton);
+        let (up, down, _, _) = render_scene(
+            &scene,
+            &opts,
+            &RenderOptions::default(),
+            &dir.join(format!("fig5_model{m}_network")),
+        )?;
+        strained.push((m, up, down));
+    }
+    Ok(strained)
+}
+
+fn fig6(d: &Data, plan: &Plan, dir: &Path) -> Result<()> {
+    let mut a = Panel::new()
+        .title("⟨D_far⟩ over all networks, p = 0.55, κ̃ = 1e-6")
+        .x_label("N_d")
+        .y_label("⟨D_far⟩")
+        .y_scale(Scale::Log10)
+        .legend(Legend::BottomRight);
+    let mut b = Panel::new()
+        .title("p_eff (all networks)")
+        .x_label("N_d")
+        .y_label("p_eff")
+        .legend(Legend::TopLeft);
+    for m in 1..=3u32 {
+        let xy = collect(d, &plan.nd, |nd, d| {
+            let x = d.point(0.55, 1e-6, m, nd, 25.0)?.all?.d_far;
+            Some((nd as f64, x.mean, x.lo, x.hi))
+        });
+        a = a.series(series(format!("model {m}"), xy, m as usize - 1));
+        let xy = collect(d, &plan.nd, |nd, d| {
+            let x = d.point(0.55, 1e-6, m, nd, 25.0)?.p_eff_all?;
+            Some((nd as f64, x.value, x.lo, x.hi))
+        });
+        b = b.series(series(format!("model {m}"), xy, m as usize - 1));
+    }
+    let xs: Vec<f64> = vec![plan.nd[0] as f64, *plan.nd.last().unwrap() as f64];
+    b = b.series(
+        Series::new("p_cf = 2/3", xs, vec![2.0 / 3.0; 2])
+            .marker(Marker::None)
+            .line(LineStyle::Dotted)
+            .color(PALETTE[6]),
+    );
+    Figure::with_panels(vec![a, b])
+        .title("Fig. 6: three dipole models")
+        .save(dir.join("fig6"))?;
+    Ok(())
+}
+
+fn fig_a1(d: &Data, plan: &Plan, dir: &Path) -> Result<()> {
+    let mut a = Panel::new()
+        .title("⟨D_far⟩ against packing fraction")
+        .x_label("φ_d")
+        .y_label("⟨D_far⟩")
+        .x_scale(Scale::Log10)
+        .y_scale(Scale::Log10);
+    let mut b = Panel::new()
+        .title("normalised ⟨D_far⟩")
+        .x_label("φ_d")
+        .y_label("⟨D_far⟩ / ⟨D_far⟩(first N_d)")
+        .x_scale(Scale::Log10)
+        .y_scale(Scale::Log10);
+    for (i, (size, nds)) in [([12.0, 25.0], &plan.nd), ([24.0, 50.0], &plan.nd_large)]
+        .into_iter()
+        .enumerate()
+    {
+        let label = format!("R2 = {}", size[1]);
+        let xy = collect(d, nds, |nd, d| {
+            let q = d.point(0.55, 1e-6, 1, nd, size[1])?;
+            let m = q.bending?.d_far;
+            Some((q.phi, m.mean, m.lo, m.hi))
+        });
+        a = a.series(series(label.clone(), xy, i));
+        let xy = collect(d, nds, |nd, d| {
+            let q = d.point(0.55, 1e-6, 1, nd, size[1])?;
+            let (r, lo, hi) = ratio_to(
+                d,
+                &pt(0.55, 1e-6, 1, nd, size),
+                &pt(0.55, 1e-6, 1, nds[0], size),
+                true,
+                nd as u64,
+            )?;
+            Some((q.phi, r, lo, hi))
+        });
+        b = b.series(series(format!("{label} (÷ N_d = {})", nds[0]), xy, i));
+    }
+    Figure::with_panels(vec![a, b])
+        .title("Fig. A1: system size (model 1, p = 0.55, κ̃ = 1e-6, bending-dominated)")
+        .save(dir.join("figA1"))?;
+    Ok(())
+}
+
+/// `fibernet reproduce`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct ReproduceArgs {
+    /// fig2, fig3, fig4, fig5, fig6, figA1 or all.
+    pub which: String,
+    /// Fewer realizations and N_d values (about 10 minutes on 2 cores); the report says how many.
+    #[arg(long)]
+    pub quick: bool,
+    /// Root of the outputs: DIR/data[-quick]/, DIR/figures/, DIR/REPORT.md.
+    #[arg(long, default_value = "results")]
+    pub out: PathBuf,
+    /// Worker threads (default: all cores).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// No progress bars.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Runs `fibernet reproduce`.
+pub fn cmd_reproduce(a: &ReproduceArgs) -> Result<()> {
+    let figs: Vec<&str> = if a.which == "all" {
+        FIGURES.to_vec()
+    } else if let Some(f) = FIGURES.iter().find(|f| f.eq_ignore_ascii_case(&a.which)) {
+        vec![*f]
+    } else {
+        bail!(
+            "unknown figure {:?}: allowed are {} and all",
+            a.which,
+            FIGURES.join(", ")
+        );
+    };
+    let plan = Plan::new(a.quick);
+    let t0 = Instant::now();
+    let data_root = a.out.join(if a.quick { "data-quick" } else { "data" });
+    let fig_dir = a.out.join("figures");
+    let mut records = Vec::new();
+    let mut runs = Vec::new();
+    for ds in datasets(&plan, &figs) {
+        let dir = data_root.join(ds.name);
+        let t = Instant::now();
+        eprintln!("sweep {} -> {}", ds.name, dir.display());
+        let recs = run_sweep(
+            &ds.spec,
+            &RunConfig {
+                out: dir.clone(),
+                shard: crate::ensemble::Shard::ALL,
+                threads: a.threads,
+                quiet: a.quiet,
+            },
+        )?;
+        let opts = SummaryOptions {
+            fit_nd: Some(plan.fit_nd),
+            ..SummaryOptions::default()
+        };
+        summarize(&recs, &opts).write(&dir)?;
+        runs.push((
+            ds.name.to_string(),
+            dir,
+            recs.len(),
+            t.elapsed().as_secs_f64(),
+        ));
+        records.extend(recs);
+    }
+    let summary = summarize(
+        &records,
+        &SummaryOptions {
+            fit_nd: Some(plan.fit_nd),
+            ..SummaryOptions::default()
+        },
+    );
+    summary.write(&data_root)?;
+    let data = Data {
+        records,
+        summary,
+        runs,
+    };
+    let mut strained = Vec::new();
+    for f in &figs {
+        eprintln!("drawing {f}");
+        match *f {
+            "fig2" => fig2(&data, &plan, &fig_dir)?,
+            "fig3" => fig3(&data, &plan, &fig_dir)?,
+            "fig4" => fig4(&data, &plan, &fig_dir)?,
+            "fig5" => strained = fig5(&data, &plan, &fig_dir)?,
+            "fig6" => fig6(&data, &plan, &fig_dir)?,
+            "figA1" => fig_a1(&data, &plan, &fig_dir)?,
+            _ => unreachable!(),
+        }
+    }
+    let total = t0.elapsed().as_secs_f64();
+    let report = crate::figures::report(&data, &plan, &figs, &strained, total, a);
+    let path = a.out.join("REPORT.md");
+    crate::sweep::write_atomic(&path, report.as_bytes())?;
+    eprintln!(
+        "wrote {} and {} ({total:.0} s)",
+        fig_dir.display(),
+        path.display()
+    );
+    Ok(())
+}
+
+fn fmt_ci(m: f64, lo: f64, hi: f64) -> String {
+    format!("{} [{}, {}]", g3(m), g3(lo), g3(hi))
+}
+
+fn g3(x: f64) -> String {
+    if !x.is_finite() {
+        return "–".into();
+    }
+    if x != 0.0 && (x.abs() < 1e-2 || x.abs() >= 1e4) {
+        format!("{x:.3e}")
+    } else {
+        format!("{x:.4}")
+    }
+}
+
+/// The report: our numbers beside the paper's, each with the command that made it.
+fn report(
+    d: &Data,
+    plan: &Plan,
+    figs: &[&str],
+    strained: &[(u32, usize, usize)],
+    total_s: f64,
+    a: &ReproduceArgs,
+) -> String {
+    let cmd = format!(
+        "fibernet reproduce {}{}",
+        a.which,
+        if a.quick { " --quick" } else { "" }
+    );
+    let mut r = String::new();
+    let _ = writeln!(r, "# fibernet: reproduction of Kumar, Quint & Dasbiswas\n");
+    let _ = writeln!(
+        r,
+        "Generated by `{cmd}` in {total_s:.0} s ({} mode). Every number below was made by that \
+         command; the sweep behind each table can be rerun alone with \
+         `fibernet sweep DIR/scene.json --out DIR` for the folder named, and re-summarised with \
+         `fibernet summarize DIR`. Figures: `{}/figures/`.\n",
+        if plan.quick { "quick" } else { "full" },
+        a.out.display()
+    );
+    let _ = writeln!(r, "## Runs\n\n| dataset | folder | realizations | wall s (this invocation) |\n|---|---|---|---|");
+    for (n, dir, k, s) in &d.runs {
+        let _ = writeln!(r, "| {n} | `{}` | {k} | {s:.0} |", dir.display());
+    }
+    let _ = writeln!(
+        r,
+        "\nSolver: Newton (exact sparse Hessian), f64, force tolerance 1e-10 of the dipole force \
+         scale, 10 rest-length steps to 0.9; dr = 0.5 (N = 2347 nodes at R2 = 25). Counts per \
+         point: p = 0.55: 1 inner x {} placements x {} annuli = {}; p = 1: {}; N_d = 5 \
+         histograms: {} per model. The paper uses 100 per point (1000 at N_d = 1) and 1000 for the \
+         histograms{}. Means are over converged realizations; intervals are 95% percentile \
+         bootstrap intervals with 10,000 resamples. Non-converged realizations are counted in \
+         `summary.csv` (`n_not_converged`) and excluded.\n",
+        plan.grid.0,
+        plan.grid.1,
+        plan.grid.0 * plan.grid.1,
+        plan.grid_p1.0 * plan.grid_p1.1,
+        plan.grid_hist.0 * plan.grid_hist.1,
+        if plan.quick {
+            ": the quick intervals are correspondingly wider, and with so few realizations a \
+             percentile interval undercovers — read them as indicative"
+        } else {
+            ""
+        }
+    );
+    let nc: usize = d.summary.points.iter().map(|p| p.n_not_converged).sum();
+    let _ = writeln!(r, "Not converged, all points together: {nc}.\n");
+    let has = |f: &str| figs.contains(&f);
+    if has("fig2") || has("fig4") {
+        let _ = writeln!(
+            r,
+            "## Fig. 2: ⟨D_far⟩ against N_d (model 1, p = 0.55, bending-dominated)\n"
+        );
+        let _ = writeln!(r, "Paper: linear at small N_d, upward curvature (onset of nonlinearity) at N_d ≳ 15 for all κ̃; ⟨D_far⟩ roughly linear in κ̃; p = 1 linear in N_d.\n");
+        let mut head = "| N_d |".to_string();
+        let mut sep = "|---|".to_string();
+        for &k in &plan.kappas {
+            let _ = write!(
+                head,
+                " ⟨D_far⟩ κ̃={} | n_bend/n | ⟨D_far⟩/(N_d ⟨D_far⟩₁) |",
+                sci(k)
+            );
+            sep.push_str("---|---|---|");
+        }
+        head.push_str(" ⟨D_far⟩ p=1 | D_far/D_loc p=1 |");
+        sep.push_str("---|---|");
+        let _ = writeln!(r, "{head}\n{sep}");
+        for &nd in &plan.nd {
+            let mut row = format!("| {nd} |");
+            for &k in &plan.kappas {
+                let q = d.point(0.55, k, 1, nd, 25.0);
+                let q1 = d.point(0.55, k, 1, plan.nd[0], 25.0);
+                match q.and_then(|q| q.bending.map(|b| (q, b))) {
+                    Some((q, b)) => {
+                        let lin = q1
+                            .and_then(|q1| q1.bending)
+                            .map(|b1| {
+                                b.d_far.mean / (nd as f64 * b1.d_far.mean / plan.nd[0] as f64)
+                            })
+                            .unwrap_or(f64::NAN);
+                        let _ = write!(
+                            row,
+                            " {} | {}/{} | {} |",
+                            fmt_ci(b.d_far.mean, b.d_far.lo, b.d_far.hi),
+                            q.n_bending,
+                            q.n_used,
+                            g3(lin)
+                        );
+                    }
+                    None => row.push_str(" – | – | – |"),
+                }
+            }
+            match d
+                .point(1.0, plan.kappas[0], 1, nd, 25.0)
+                .and_then(|q| q.all)
+            {
+                Some(m) => {
+                    let _ = write!(
+                        row,
+                        " {} | {} |",
+                        fmt_ci(m.d_far.mean, m.d_far.lo, m.d_far.hi),
+                        g3(m.d_far.mean / m.d_loc.mean)
+                    );
+                }
+                None => row.push_str(" – | – |"),
+            }
+            let _ = writeln!(r, "{row}");
+        }
+        let _ = writeln!(r, "\nThe column ⟨D_far⟩/(N_d ⟨D_far⟩₁) is 1 for a linear response; values above 1 beyond their scatter mark the nonlinearity. p = 1, model 1: D_far/D_loc ≈ 1.6–1.8 is expected (DESIGN.md: six transverse bonds missing per dipole).\n");
+        // kappa scaling.
+        if plan.kappas.len() >= 2 {
+            let _ = writeln!(
+                r,
+                "### D_far linear in κ̃\n\n| N_d | ⟨D_far⟩(κ̃₂)/⟨D_far⟩(κ̃₁) | κ̃₂/κ̃₁ |\n|---|---|---|"
+            );
+            for &nd in &plan.nd {
+                for w in plan.kappas.windows(2) {
+                    let a0 = d.point(0.55, w[0], 1, nd, 25.0).and_then(|q| q.bending);
+                    let a1 = d.point(0.55, w[1], 1, nd, 25.0).and_then(|q| q.bending);
+                    if let (Some(a0), Some(a1)) = (a0, a1) {
+                        let _ = writeln!(
+                            r,
+                            "| {nd} | {} | {} |",
+                            g3(a1.d_far.mean / a0.d_far.mean),
+                            g3(w[1] / w[0])
+                        );
+                    }
+                }
+            }
+            let _ = writeln!(r, "\nPaper: ⟨D_far⟩ increases approximately linearly with κ̃ (ratio ≈ 10 per decade).\n");
+        }
+    }
+    if has("fig3") {
+        let _ = writeln!(r, "## Fig. 3: ⟨D_far⟩ against ⟨E_stretch⟩^1/2 and ⟨E_bend⟩\n\nPaper: D_far ∝ E_stretch^1/2 and D_far ∝ E_bend (log–log slopes 1 in both panels).\n\n| κ̃ | slope vs E_stretch^1/2 | slope vs E_bend |\n|---|---|---|");
+        for &k in &plan.kappas {
+            let pick = |f: fn(&crate::summary::Means) -> f64| -> (Vec<f64>, Vec<f64>) {
+                plan.nd
+                    .iter()
+                    .filter_map(|&nd| d.point(0.55, k, 1, nd, 25.0)?.bending)
+                    .map(|b| (f(&b), b.d_far.mean))
+                    .unzip()
+            };
+            let (x1, y1) = pick(|b| b.e_stretch.mean.sqrt());
+            let (x2, y2) = pick(|b| b.e_bend.mean);
+            let _ = writeln!(
+                r,
+                "| {} | {} | {} |",
+                sci(k),
+                g3(loglog_slope(&x1, &y1).0),
+                g3(loglog_slope(&x2, &y2).0)
+            );
+        }
+        let _ = writeln!(r, "\nSlopes: unweighted least squares of log ⟨D_far⟩ on log of the energy means over the N_d values above.\n");
+    }
+    if has("fig4") {
+        let _ = writeln!(r, "## Fig. 4: μ_m/μ, p_eff and n_c^d (model 1, bending-dominated)\n\nPaper: n_c^d = 17.2 ± 0.1 at R2 = 25 (slope 2.44e-3, N = 2347); 16.7 ± 0.5 at R2 = 50; p_eff similar for the three κ̃.\n\n| N_d | κ̃ | μ_m/μ [95% CI] | p_eff [95% CI] |\n|---|---|---|---|");
+        for &k in &plan.kappas {
+            for &nd in &plan.nd {
+                if let Some(q) = d.point(0.55, k, 1, nd, 25.0) {
+                    let mu = q
+                        .mu_ratio_bending
+                        .map(|x| fmt_ci(x.value, x.lo, x.hi))
+                        .unwrap_or("–".into());
+                    let pe = q
+                        .p_eff_bending
+                        .map(|x| fmt_ci(x.value, x.lo, x.hi))
+                        .unwrap_or_else(|| q.note.clone().unwrap_or("–".into()));
+                    let _ = writeln!(r, "| {nd} | {} | {mu} | {pe} |", sci(k));
+                }
+            }
+        }
+        let _ = writeln!(r, "\n### n_c^d (weighted fit of p_eff against N_d over N_d = {}..{}; σ from the p_eff intervals)\n\n| model | R2 | κ̃ | over | points | slope dp_eff/dN_d | n_c^d ± se | reduced χ² |\n|---|---|---|---|---|---|---|---|", plan.fit_nd.0, plan.fit_nd.1);
+        for f in &d.summary.fits {
+            let _ = writeln!(
+                r,
+                "| {} | {} | {} | {} | {} | {} ± {} | {:.1} ± {:.1} | {} |",
+                f.model,
+                f.r2,
+                sci(f.kappa),
+                f.over,
+                f.n_points,
+                g3(f.slope),
+                g3(f.slope_se),
+                f.n_c,
+                f.n_c_se,
+                f.reduced_chi2.map(g3).unwrap_or("–".into())
+            );
+        }
+        let _ = writeln!(r, "\nn_c^d = 3 N dp_eff/dN_d with N = n_domain of the records (2347 at R2 = 25). The standard error takes the bootstrap intervals as Gaussian σ (half-width / 1.96); a reduced χ² far from 1 says the line or the σ are off.\n");
+    }
+    if has("fig5") {
+        let _ = writeln!(r, "## Fig. 5: stretching-dominated fractions at N_d = 5 (p = 0.55, κ̃ = 1e-6)\n\nPaper (1000 realizations each): model 1 all bending-dominated; model 2 a fraction stretching-dominated; model 3 a majority.\n\n| model | stretching-dominated / used | fraction |\n|---|---|---|");
+        for m in 1..=3 {
+            if let Some(q) = d.point(0.55, 1e-6, m, 5, 25.0) {
+                let _ = writeln!(
+                    r,
+                    "| {m} | {}/{} | {} |",
+                    q.n_stretching,
+                    q.n_used,
+                    g3(q.frac_stretching)
+                );
+            }
+        }
+        for (m, up, down) in strained {
+            let _ = writeln!(r, "\nSnapshot `fig5_model{m}_network.svg` (placement 0, annulus 0): {up} bonds stretched and {down} compressed beyond |ε| = 1e-6.");
+        }
+        let _ = writeln!(r);
+    }
+    if has("fig6") {
+        let _ = writeln!(r, "## Fig. 6: three models, all networks (p = 0.55, κ̃ = 1e-6)\n\nPaper: models separate from N_d ≈ 10 (model 3 highest), differ by one to two orders of magnitude at 15 ≤ N_d ≤ 35; p_eff starts at p = 0.55 and saturates near p_cf ≈ 2/3 at large N_d.\n\n| N_d | model | ⟨D_far⟩ all | stretching fraction | p_eff (all) |\n|---|---|---|---|---|");
+        for &nd in &plan.nd {
+            for m in 1..=3 {
+                if let Some(q) = d.point(0.55, 1e-6, m, nd, 25.0) {
+                    let df = q
+                        .all
+                        .map(|x| fmt_ci(x.d_far.mean, x.d_far.lo, x.d_far.hi))
+                        .unwrap_or("–".into());
+                    let pe = q
+                        .p_eff_all
+                        .map(|x| fmt_ci(x.value, x.lo, x.hi))
+                        .unwrap_or_else(|| q.note.clone().unwrap_or("–".into()));
+                    let _ = writeln!(
+                        r,
+                        "| {nd} | {m} | {df} | {} | {pe} |",
+                        g3(q.frac_stretching)
+                    );
+                }
+            }
+        }
+        let _ = writeln!(r);
+    }
+    if has("figA1") {
+        let _ = writeln!(r, "## Fig. A1: system size (model 1, p = 0.55, κ̃ = 1e-6)\n\n| R2 | N_d | φ_d | ⟨D_far⟩ bending | n_bend/n |\n|---|---|---|---|---|");
+        for (size, nds) in [(25.0, &plan.nd), (50.0, &plan.nd_large)] {
+            for &nd in nds {
+                if let Some(q) = d.point(0.55, 1e-6, 1, nd, size) {
+                    let df = q
+                        .bending
+                        .map(|x| fmt_ci(x.d_far.mean, x.d_far.lo, x.d_far.hi))
+                        .unwrap_or("–".into());
+                    let _ = writeln!(
+                        r,
+                        "| {size} | {nd} | {} | {df} | {}/{} |",
+                        g3(q.phi),
+                        q.n_bending,
+                        q.n_used
+                    );
+                }
+            }
+        }
+        let _ = writeln!(r, "\nPaper: the two sizes agree in ⟨D_far⟩ against φ_d and collapse after normalisation (R2 = 25 by N_d = 1, R2 = 50 by N_d = 4).\n");
+    }
+    let _ = writeln!(r, "## Where we differ from the paper, and why\n\n\
+- Stopping rule: we stop on the largest residual force (1e-10 of the dipole force scale) with a Newton solver; the authors' code stops conjugate gradient on a relative energy change of 1e-7 with no force test, which on one R2 = 25 realization left D_far about 8% from the converged value (shared/DESIGN.md). D_far is the hard number to converge; D_loc is not.\n\
+- Bending gradient: the authors' code has a sign error in the 1/r terms of the bending force; ours is the exact gradient of Eq. 1 (checked against finite differences in tests/model.rs).\n\
+- Geometry: dr = 0.5 (the paper's node counts, N = 2347), not the printed 0.1; floppy clusters that do not reach the boundary are dropped (recorded per realization as dropped_nodes/bonds).\n\
+- EMT: the p_eff map is our reconstruction of the Das–MacKintosh–Levine EMT (shared/EMT.md), not the authors' digitised curves; with `fibernet summarize DIR --g-table KAPPA=FILE` a user can supply their own G(p). The curve is steep between p = 0.6 and 0.7, so small errors in μ_m/μ move p_eff little there but the n_c^d slope is sensitive to the low-N_d points.\n\
+- Sample size: see Runs above; the quick mode's intervals are wide, and the fractions of stretching-dominated networks have binomial errors of roughly ±sqrt(f(1-f)/n).\n");
+    r
+}
+
+/// Pools several summaries' points by key (used by tests).
+pub fn points_by_key(s: &Summary) -> BTreeMap<String, &PointSummary> {
+    s.points
+        .iter()
+        .map(|p| {
+            (
+                Point {
+                    p: p.p,
+                    kappa: p.kappa,
+                    model: p.model,
+                    nd: p.nd,
+                    r1: p.r1,
+                    r2: p.r2,
+                }
+                .key(),
+                p,
+            )
+        })
+        .collect()
+}

@@ -1,0 +1,708 @@
+//! The statistics of a sweep (`fibernet summarize DIR`): per point (p, kappa, model, N_d, size)
+//! counts, bootstrap means, the stretching-dominated fraction, mu_m/mu, p_eff by EMT (or a
+//! user-supplied G(p) table), the packing fraction, and per series the constraint count n_c^d
+//! from a weighted line through p_eff(N_d). Written as `summary.json`, `summary.csv` and
+//! `fits.csv`.
+//!
+//! Everything is a deterministic function of the set of records: records are sorted by
+//! realization before resampling, each bootstrap has its own seed derived from the summary seed
+//! and the point, and `wall_s` is never read. A resumed sweep's summary is byte-identical to an
+//! uninterrupted one's.
+
+use crate::emt::{p_eff_interval, Emt, GTable, StiffnessCurve};
+use crate::ensemble::{Point, RealizationId};
+use crate::rng::mix64;
+use crate::stats::{
+    bootstrap_mean_ci, bootstrap_ratio_ci, constraints_per_dipole, packing_fraction,
+    weighted_linear_fit, DEFAULT_LEVEL, DEFAULT_RESAMPLES,
+};
+use anyhow::{Context, Result};
+use rayon::prelude::*;
+use serde::Serialize;
+use serde_json::Value;
+use std::path::Path;
+
+/// Where the G(p) curve that maps mu_m/mu to p_eff comes from.
+pub enum Curve {
+    /// The effective-medium theory of EMT.md.
+    Emt(Emt),
+    /// User tables, each for one kappa_tilde (or for all if `None`).
+    Tables(Vec<(Option<f64>, GTable)>),
+}
+
+impl Curve {
+    fn for_kappa(&self, kappa: f64) -> Option<&(dyn StiffnessCurve + Sync)> {
+        match self {
+            Curve::Emt(e) => Some(e),
+            Curve::Tables(t) => t
+                .iter()
+                .find(|(k, _)| *k == Some(kappa))
+                .or_else(|| t.iter().find(|(k, _)| k.is_none()))
+                .map(|(_, g)| g as &(dyn StiffnessCurve + Sync)),
+        }
+    }
+
+    fn describe(&self) -> String {
+        match self {
+            Curve::Emt(_) => "emt (shared/EMT.md reconstruction)".into(),
+            Curve::Tables(t) => format!("user G(p) tables ({})", t.len()),
+        }
+    }
+
+    /// Parses `--g-table` arguments `FILE` or `KAPPA=FILE`.
+    pub fn from_args(args: &[String]) -> Result<Curve> {
+        if args.is_empty() {
+            return Ok(Curve::Emt(Emt::default()));
+        }
+        let mut v = Vec::new();
+        for a in args {
+            let (kappa, file) = match a.split_once('=') {
+                Some((k, f)) => (
+                    Some(k.parse::<f64>().map_err(|_| {
+                        anyhow::anyhow!("invalid --g-table {a:?}: expected FILE or KAPPA=FILE")
+                    })?),
+                    f,
+                ),
+                None => (None, a.as_str()),
+            };
+            let text = std::fs::read_to_string(file).with_context(|| format!("reading {file}"))?;
+            let mut g = GTable::from_csv(&text).map_err(|e| anyhow::anyhow!("{file}: {e}"))?;
+            if let Some(k) = kappa {
+                g = g.with_kappa_tilde(k);
+            }
+            v.push((kappa, g));
+        }
+        Ok(Curve::Tables(v))
+    }
+}
+
+/// Summary settings.
+pub struct SummaryOptions {
+    pub resamples: usize,
+    pub level: f64,
+    pub seed: u64,
+    /// Average non-converged realizations too (they are always counted).
+    pub include_unconverged: bool,
+    /// Inclusive N_d range of the p_eff line fit (None: all N_d).
+    pub fit_nd: Option<(usize, usize)>,
+    pub curve: Curve,
+}
+
+impl Default for SummaryOptions {
+    fn default() -> SummaryOptions {
+        SummaryOptions {
+            resamples: DEFAULT_RESAMPLES,
+            level: DEFAULT_LEVEL,
+            seed: 0,
+            include_unconverged: false,
+            fit_nd: None,
+            curve: Curve::Emt(Emt::default()),
+        }
+    }
+}
+
+/// A mean with its confidence interval.
+#[derive(Clone, Copy, Debug, Serialize, PartialEq)]
+pub struct Mean {
+    pub mean: f64,
+    pub lo: f64,
+    pub hi: f64,
+    pub n: usize,
+}
+
+/// Means of the four observables over one selection of realizations.
+#[derive(Clone, Copy, Debug, Serialize, PartialEq)]
+pub struct Means {
+    pub d_far: Mean,
+    pub d_loc: Mean,
+    pub e_stretch: Mean,
+    pub e_bend: Mean,
+}
+
+/// A ratio or p_eff with its interval.
+#[derive(Clone, Copy, Debug, Serialize, PartialEq)]
+pub struct Interval {
+    pub value: f64,
+    pub lo: f64,
+    pub hi: f64,
+}
+
+/// The statistics of one sweep point.
+#[derive(Clone, Debug, Serialize)]
+pub struct PointSummary {
+    pub p: f64,
+    pub kappa: f64,
+    pub model: u32,
+    pub nd: usize,
+    pub r1: f64,
+    pub r2: f64,
+    /// Node count N of the domain (before pruning), used for n_c^d.
+    pub n_domain: usize,
+    /// Dipole packing fraction (Appendix A).
+    pub phi: f64,
+    pub n_all: usize,
+    pub n_not_converged: usize,
+    /// Realizations averaged (converged ones, or all with `include_unconverged`).
+    pub n_used: usize,
+    pub n_bending: usize,
+    pub n_stretching: usize,
+    /// Stretching-dominated fraction of the used realizations.
+    pub frac_stretching: f64,
+    /// Means over bending-dominated realizations (None if there are none).
+    pub bending: Option<Means>,
+    /// Means over all used realizations.
+    pub all: Option<Means>,
+    /// <D_far(p)>_bending / <D_far(p = 1)>_all at the same kappa, model, N_d, size.
+    pub mu_ratio_bending: Option<Interval>,
+    /// <D_far(p)>_all / <D_far(p = 1)>_all.
+    pub mu_ratio_all: Option<Interval>,
+    pub p_eff_bending: Option<Interval>,
+    pub p_eff_all: Option<Interval>,
+    /// Why a ratio or p_eff is missing, if one is.
+    pub note: Option<String>,
+}
+
+/// A line p_eff = a + b N_d through one series, and n_c^d = 3 N b.
+#[derive(Clone, Debug, Serialize)]
+pub struct NcFit {
+    pub p: f64,
+    pub kappa: f64,
+    pub model: u32,
+    pub r1: f64,
+    pub r2: f64,
+    /// "bending" or "all": which p_eff was fitted.
+    pub over: String,
+    pub nd_min: usize,
+    pub nd_max: usize,
+    pub n_points: usize,
+    pub slope: f64,
+    /// Standard error of the slope from the p_eff intervals (sigma = 95% half-width / 1.96).
+    pub slope_se: f64,
+    pub intercept: f64,
+    pub reduced_chi2: Option<f64>,
+    pub n_domain: usize,
+    pub n_c: f64,
+    pub n_c_se: f64,
+}
+
+/// The whole summary.
+#[derive(Clone, Debug, Serialize)]
+pub struct Summary {
+    pub resamples: usize,
+    pub level: f64,
+    pub seed: u64,
+    pub include_unconverged: bool,
+    pub curve: String,
+    pub points: Vec<PointSummary>,
+    pub fits: Vec<NcFit>,
+}
+
+struct Obs {
+    id: RealizationId,
+    d_far: f64,
+    d_loc: f64,
+    e_stretch: f64,
+    e_bend: f64,
+    converged: bool,
+    bending: bool,
+    n_domain: usize,
+}
+
+fn obs_of(v: &Value) -> Option<(Point, Obs)> {
+    let f = |k: &str| v.get(k).and_then(Value::as_f64);
+    Some((
+        Point::of_record(v)?,
+        Obs {
+            id: RealizationId::of_record(v)?,
+            d_far: f("d_far")?,
+            d_loc: f("d_loc")?,
+            e_stretch: f("e_stretch")?,
+            e_bend: f("e_bend")?,
+            converged: v.get("converged")?.as_bool()?,
+            bending: v.get("regime")?.as_str()? == "bending",
+            n_domain: v.get("n_domain").and_then(Value::as_u64).unwrap_or(0) as usize,
+        },
+    ))
+}
+
+/// Groups records by point (sorted), realizations sorted by id, duplicates dropped.
+fn group(records: &[Value]) -> Vec<(Point, Vec<Obs>)> {
+    let mut all: Vec<(Point, Obs)> = records.iter().filter_map(obs_of).collect();
+    all.sort_by(|a, b| a.0.cmp_key(&b.0).then(a.1.id.cmp(&b.1.id)));
+    all.dedup_by(|a, b| a.0.cmp_key(&b.0).is_eq() && a.1.id == b.1.id);
+    let mut out: Vec<(Point, Vec<Obs>)> = Vec::new();
+    for (p, o) in all {
+        match out.last_mut() {
+            Some((q, v)) if q.cmp_key(&p).is_eq() => v.push(o),
+            _ => out.push((p, vec![o])),
+        }
+    }
+    out
+}
+
+fn seed_for(base: u64, point: &Point, what: u64) -> u64 {
+    let mut h = mix64(base ^ 0x5eed);
+    for b in point.key().bytes() {
+        h = mix64(h ^ b as u64);
+    }
+    mix64(h ^ what)
+}
+
+fn means(sel: &[&Obs], point: &Point, what: u64, o: &SummaryOptions) -> Option<Means> {
+    if sel.is_empty() {
+        return None;
+    }
+    let ci = |k: u64, f: fn(&Obs) -> f64| -> Option<Mean> {
+        let v: Vec<f64> = sel.iter().map(|x| f(x)).collect();
+        let c =
+            bootstrap_mean_ci(&v, o.resamples, o.level, seed_for(o.seed, point, what + k)).ok()?;
+        Some(Mean {
+            mean: c.mean,
+            lo: c.lo,
+            hi: c.hi,
+            n: c.n,
+        })
+    };
+    Some(Means {
+        d_far: ci(0, |x| x.d_far)?,
+        d_loc: ci(1, |x| x.d_loc)?,
+        e_stretch: ci(2, |x| x.e_stretch)?,
+        e_bend: ci(3, |x| x.e_bend)?,
+    })
+}
+
+/// Summarises a set of records.
+pub fn summarize(records: &[Value], o: &SummaryOptions) -> Summary {
+    let groups = group(records);
+    let used = |v: &Vec<Obs>| -> Vec<usize> {
+        (0..v.len())
+            .filter(|&i| o.include_unconverged || v[i].converged)
+            .collect()
+    };
+    let mut points: Vec<PointSummary> = groups
+        .par_iter()
+        .map(|(pt, v)| {
+            let u = used(v);
+            let sel_all: Vec<&Obs> = u.iter().map(|&i| &v[i]).collect();
+            let sel_bend: Vec<&Obs> = sel_all.iter().copied().filter(|x| x.bending).collect();
+            let n_used = sel_all.len();
+            PointSummary {
+                p: pt.p,
+                kappa: pt.kappa,
+                model: pt.model,
+                nd: pt.nd,
+                r1: pt.r1,
+                r2: pt.r2,
+                n_domain: v.iter().map(|x| x.n_domain).max().unwrap_or(0),
+                phi: packing_fraction(pt.nd, pt.r1),
+                n_all: v.len(),
+                n_not_converged: v.iter().filter(|x| !x.converged).count(),
+                n_used,
+                n_bending: sel_bend.len(),
+                n_stretching: n_used - sel_bend.len(),
+                frac_stretching: if n_used > 0 {
+                    (n_used - sel_bend.len()) as f64 / n_used as f64
+                } else {
+                    f64::NAN
+                },
+                bending: means(&sel_bend, pt, 0, o),
+                all: means(&sel_all, pt, 10, o),
+                mu_ratio_bending: None,
+                mu_ratio_all: None,
+                p_eff_bending: None,
+                p_eff_all: None,
+                note: None,
+            }
+        })
+        .collect();
+    // Ratios to the p = 1 point of the same kappa, model, N_d and size.
+    let ratios: Vec<(Option<Interval>, Option<Interval>, Vec<String>)> = groups
+        .par_iter()
+        .map(|(pt, v)| {
+            let mut notes = Vec::new();
+            if pt.p == 1.0 {
+                return (None, None, notes);
+            }
+            let den = groups.iter().find(|(q, _)| {
+                q.p == 1.0
+                    && q.kappa == pt.kappa
+                    && q.model == pt.model
+                    && q.nd == pt.nd
+                    && q.r1 == pt.r1
+                    && q.r2 == pt.r2
+            });
+            let Some((_, dv)) = den else {
+                notes.push("no p = 1 point for mu_m/mu".to_string());
+                return (None, None, notes);
+            };
+            let d: Vec<f64> = used(dv).iter().map(|&i| dv[i].d_far).collect();
+            let u = used(v);
+            let all: Vec<f64> = u.iter().map(|&i| v[i].d_far).collect();
+            let bend: Vec<f64> = u
+                .iter()
+                .filter(|&&i| v[i].bending)
+                .map(|&i| v[i].d_far)
+                .collect();
+            let ratio = |num: &[f64], k: u64, notes: &mut Vec<String>| match bootstrap_ratio_ci(
+                num,
+                &d,
+                o.resamples,
+                o.level,
+                seed_for(o.seed, pt, k),
+            ) {
+                Ok(r) => Some(Interval {
+                    value: r.ratio,
+                    lo: r.lo,
+                    hi: r.hi,
+                }),
+                Err(e) => {
+                    notes.push(format!("mu_m/mu: {e}"));
+                    None
+                }
+            };
+            let rb = ratio(&bend, 20, &mut notes);
+            let ra = ratio(&all, 21, &mut notes);
+            (rb, ra, notes)
+        })
+        .collect();
+    for (ps, (rb, ra, notes)) in points.iter_mut().zip(ratios) {
+        ps.mu_ratio_bending = rb;
+        ps.mu_ratio_all = ra;
+        let mut notes = notes;
+        if let Some(curve) = o.curve.for_kappa(ps.kappa) {
+            for (r, slot) in [(rb, &mut ps.p_eff_bending), (ra, &mut ps.p_eff_all)] {
+                if let Some(r) = r {
+                    match p_eff_interval(curve, r.value, r.lo, r.hi, ps.kappa) {
+                        Ok(pe) => {
+                            *slot = Some(Interval {
+                                value: pe.p_eff,
+                                lo: pe.lo,
+                                hi: pe.hi,
+                            })
+                        }
+                        Err(e) => notes.push(format!("p_eff: {e}")),
+                    }
+                }
+            }
+        } else if ps.p != 1.0 {
+            notes.push(format!("no G(p) table for kappa = {}", ps.kappa));
+        }
+        notes.dedup();
+        ps.note = (!notes.is_empty()).then(|| notes.join("; "));
+    }
+    let fits = fit_all(&points, o);
+    Summary {
+        resamples: o.resamples,
+        level: o.level,
+        seed: o.seed,
+        include_unconverged: o.include_unconverged,
+        curve: o.curve.describe(),
+        points,
+        fits,
+    }
+}
+
+fn fit_all(points: &[PointSummary], o: &SummaryOptions) -> Vec<NcFit> {
+    let z = crate::stats::normal_quantile(0.5 * (1.0 + o.level));
+    let mut fits = Vec::new();
+    let mut series: Vec<&PointSummary> = points.iter().filter(|p| p.p < 1.0).collect();
+    series.dedup_by(|a, b| {
+        a.p == b.p && a.kappa == b.kappa && a.model == b.model && a.r1 == b.r1 && a.r2 == b.r2
+    });
+    for head in series {
+        for over in ["bending", "all"] {
+            let mut x = Vec::new();
+            let mut y = Vec::new();
+            let mut s = Vec::new();
+            let mut n_domain = 0;
+            for q in points.iter().filter(|q| {
+                q.p == head.p
+                    && q.kappa == head.kappa
+                    && q.model == head.model
+                    && q.r1 == head.r1
+                    && q.r2 == head.r2
+                    && o.fit_nd.is_none_or(|(a, b)| q.nd >= a && q.nd <= b)
+            }) {
+                let pe = if over == "bending" {
+                    q.p_eff_bending
+                } else {
+                    q.p_eff_all
+                };
+                if let Some(pe) = pe {
+                    let sigma = (pe.hi - pe.lo) / (2.0 * z);
+                    if sigma > 0.0 && sigma.is_finite() {
+                        x.push(q.nd as f64);
+                        y.push(pe.value);
+                        s.push(sigma);
+                        n_domain = n_domain.max(q.n_domain);
+                    }
+                }
+            }
+            if x.len() < 3 {
+                continue;
+            }
+            if let Ok(f) = weighted_linear_fit(&x, &y, &s) {
+                let (n_c, n_c_se) = constraints_per_dipole(f.slope, f.slope_se, n_domain);
+                fits.push(NcFit {
+                    p: head.p,
+                    kappa: head.kappa,
+                    model: head.model,
+                    r1: head.r1,
+                    r2: head.r2,
+                    over: over.into(),
+                    nd_min: x.iter().cloned().fold(f64::INFINITY, f64::min) as usize,
+                    nd_max: x.iter().cloned().fold(0.0, f64::max) as usize,
+                    n_points: x.len(),
+                    slope: f.slope,
+                    slope_se: f.slope_se,
+                    intercept: f.intercept,
+                    reduced_chi2: f.reduced_chi2(),
+                    n_domain,
+                    n_c,
+                    n_c_se,
+                });
+            }
+        }
+    }
+    fits
+}
+
+fn num(x: f64) -> String {
+    if x.is_finite() {
+        format!("{x:e}")
+    } else {
+        String::new()
+    }
+}
+
+fn opt_mean(m: &Option<Means>, f: fn(&Means) -> Mean) -> [String; 3] {
+    match m {
+        Some(m) => {
+            let v = f(m);
+            [num(v.mean), num(v.lo), num(v.hi)]
+        }
+        None => [String::new(), String::new(), String::new()],
+    }
+}
+
+fn opt_iv(i: &Option<Interval>) -> [String; 3] {
+    match i {
+        Some(v) => [num(v.value), num(v.lo), num(v.hi)],
+        None => [String::new(), String::new(), String::new()],
+    }
+}
+
+impl Summary {
+    /// One CSV row per point.
+    pub fn points_csv(&self) -> String {
+        let mut head = vec![
+            "p",
+            "kappa",
+            "model",
+            "nd",
+            "r1",
+            "r2",
+            "n_domain",
+            "phi",
+            "n_all",
+            "n_not_converged",
+            "n_used",
+            "n_bending",
+            "n_stretching",
+            "frac_stretching",
+        ]
+        .into_iter()
+        .map(String::from)
+        .collect::<Vec<_>>();
+        for sel in ["bending", "all"] {
+            for obs in ["d_far", "d_loc", "e_stretch", "e_bend"] {
+                for part in ["mean", "lo", "hi"] {
+                    head.push(format!("{obs}_{sel}_{part}"));
+                }
+            }
+        }
+        for q in [
+            "mu_ratio_bending",
+            "mu_ratio_all",
+            "p_eff_bending",
+            "p_eff_all",
+        ] {
+            for part in ["", "_lo", "_hi"] {
+                head.push(format!("{q}{part}"));
+            }
+        }
+        let mut out = head.join(",") + "\n";
+        for p in &self.points {
+            let mut row = vec![
+                num(p.p),
+                num(p.kappa),
+                p.model.to_string(),
+                p.nd.to_string(),
+                num(p.r1),
+                num(p.r2),
+                p.n_domain.to_string(),
+                num(p.phi),
+                p.n_all.to_string(),
+                p.n_not_converged.to_string(),
+                p.n_used.to_string(),
+                p.n_bending.to_string(),
+                p.n_stretching.to_string(),
+                num(p.frac_stretching),
+            ];
+            for sel in [&p.bending, &p.all] {
+                row.extend(opt_mean(sel, |m| m.d_far));
+                row.extend(opt_mean(sel, |m| m.d_loc));
+                row.extend(opt_mean(sel, |m| m.e_stretch));
+                row.extend(opt_mean(sel, |m| m.e_bend));
+            }
+            for i in [
+                &p.mu_ratio_bending,
+                &p.mu_ratio_all,
+                &p.p_eff_bending,
+                &p.p_eff_all,
+            ] {
+                row.extend(opt_iv(i));
+            }
+            out += &(row.join(",") + "\n");
+        }
+        out
+    }
+
+    /// One CSV row per n_c^d fit.
+    pub fn fits_csv(&self) -> String {
+        let mut out = String::from(
+            "p,kappa,model,r1,r2,over,nd_min,nd_max,n_points,slope,slope_se,intercept,reduced_chi2,n_domain,n_c,n_c_se\n",
+        );
+        for f in &self.fits {
+            out += &format!(
+                "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+                num(f.p),
+                num(f.kappa),
+                f.model,
+                num(f.r1),
+                num(f.r2),
+                f.over,
+                f.nd_min,
+                f.nd_max,
+                f.n_points,
+                num(f.slope),
+                num(f.slope_se),
+                num(f.intercept),
+                f.reduced_chi2.map(num).unwrap_or_default(),
+                f.n_domain,
+                num(f.n_c),
+                num(f.n_c_se)
+            );
+        }
+        out
+    }
+
+    /// Writes `summary.json`, `summary.csv` and `fits.csv` into `dir`.
+    pub fn write(&self, dir: &Path) -> Result<()> {
+        let json = serde_json::to_string_pretty(self)? + "\n";
+        crate::sweep::write_atomic(&dir.join("summary.json"), json.as_bytes())?;
+        crate::sweep::write_atomic(&dir.join("summary.csv"), self.points_csv().as_bytes())?;
+        crate::sweep::write_atomic(&dir.join("fits.csv"), self.fits_csv().as_bytes())
+    }
+
+    /// The summary of one point, if present.
+    pub fn point(
+        &self,
+        p: f64,
+        kappa: f64,
+        model: u32,
+        nd: usize,
+        r2: f64,
+    ) -> Option<&PointSummary> {
+        self.points
+            .iter()
+            .find(|q| q.p == p && q.kappa == kappa && q.model == model && q.nd == nd && q.r2 == r2)
+    }
+}
+
+/// Summary flags shared by `summarize`, `sweep` and `merge`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct SummaryArgs {
+    /// Bootstrap resamples.
+    #[arg(long, default_value_t = DEFAULT_RESAMPLES)]
+    pub resamples: usize,
+    /// Seed of the bootstrap streams.
+    #[arg(long, default_value_t = 0)]
+    pub summary_seed: u64,
+    /// Average non-converged realizations too (they are counted either way).
+    #[arg(long)]
+    pub include_unconverged: bool,
+    /// Inclusive N_d range A..B of the p_eff line fit for n_c^d (default: all N_d).
+    #[arg(long)]
+    pub fit_nd: Option<String>,
+    /// G(p) table (CSV p,mu_ratio) instead of the EMT: FILE for every kappa or KAPPA=FILE
+    /// (repeatable).
+    #[arg(long)]
+    pub g_table: Vec<String>,
+}
+
+impl SummaryArgs {
+    pub fn options(&self) -> Result<SummaryOptions> {
+        if self.resamples == 0 {
+            anyhow::bail!("invalid --resamples = 0: must be >= 1");
+        }
+        let fit_nd = match &self.fit_nd {
+            None => None,
+            Some(s) => {
+                let bad = || anyhow::anyhow!("invalid --fit-nd {s:?}: expected A..B, e.g. 1..20");
+                let (a, b) = s.split_once("..").ok_or_else(bad)?;
+                let a: usize = a.trim().parse().map_err(|_| bad())?;
+                let b: usize = b.trim().parse().map_err(|_| bad())?;
+                if a > b {
+                    return Err(bad());
+                }
+                Some((a, b))
+            }
+        };
+        Ok(SummaryOptions {
+            resamples: self.resamples,
+            level: DEFAULT_LEVEL,
+            seed: self.summary_seed,
+            include_unconverged: self.include_unconverged,
+            fit_nd,
+            curve: Curve::from_args(&self.g_table)?,
+        })
+    }
+}
+
+/// `fibernet summarize`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct SummarizeArgs {
+    /// Sweep folders (their records are pooled).
+    #[arg(required = true)]
+    pub dirs: Vec<std::path::PathBuf>,
+    /// Where to write summary.json, summary.csv, fits.csv (default: the first folder).
+    #[arg(long)]
+    pub out: Option<std::path::PathBuf>,
+    #[command(flatten)]
+    pub summary: SummaryArgs,
+}
+
+/// Runs `fibernet summarize`.
+pub fn cmd_summarize(a: &SummarizeArgs) -> Result<()> {
+    let mut records = Vec::new();
+    for d in &a.dirs {
+        let path = d.join(crate::ensemble::RECORDS_FILE);
+        if !path.exists() {
+            anyhow::bail!("{}: no {} here", d.display(), crate::ensemble::RECORDS_FILE);
+        }
+        records.extend(crate::ensemble::read_records(&path)?);
+    }
+    let s = summarize(&records, &a.summary.options()?);
+    let out = a.out.clone().unwrap_or_else(|| a.dirs[0].clone());
+    std::fs::create_dir_all(&out)?;
+    s.write(&out)?;
+    eprintln!(
+        "{} records, {} points, {} fits -> {}/summary.json",
+        records.len(),
+        s.points.len(),
+        s.fits.len(),
+        out.display()
+    );
+    Ok(())
+}
