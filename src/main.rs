@@ -5,7 +5,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use fibernet::netjson;
 use fibernet::network::Network;
 use fibernet::record::Provenance;
-use fibernet::run::{run_cpu, Precision};
+use fibernet::run::{check_against_newton, run_cpu, Precision};
 use fibernet::scene::{Model, Scene};
 use fibernet::solve::{Method, SolveOptions, Stop};
 use rayon::prelude::*;
@@ -171,6 +171,15 @@ struct RunArgs {
     /// Iteration cap per protocol step.
     #[arg(long, default_value_t = 2_000_000)]
     max_iter: usize,
+    /// Also solve each realization with the f64 Newton reference (force tolerance 1e-12) and
+    /// record the measured D_far error as `d_far_check` (this D_far minus Newton's).
+    #[arg(long, value_enum)]
+    check_against: Option<CheckArg>,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+enum CheckArg {
+    Newton,
 }
 
 fn bad_input(e: impl std::fmt::Display) -> ExitCode {
@@ -302,7 +311,13 @@ fn cmd_run(a: RunArgs) -> Result<ExitCode> {
     }
     let records: Vec<String> = jobs
         .par_iter()
-        .map(|(net, prov)| run_cpu(net, prov, &opts, precision).to_json())
+        .map(|(net, prov)| {
+            let mut r = run_cpu(net, prov, &opts, precision);
+            if a.check_against.is_some() {
+                check_against_newton(net, &mut r);
+            }
+            r.to_json()
+        })
         .collect();
     for r in records {
         println!("{r}");

@@ -42,6 +42,15 @@ pub struct Record {
     pub iterations: Vec<usize>,
     pub force_evals: usize,
     pub wall_s: f64,
+    /// Estimated error of `d_far` (this minus the fully converged value) implied by the final
+    /// residual: minus one Newton correction, -(grad D_far . H^-1 F), see
+    /// `solve::newton::d_far_correction`. Absent when the Hessian could not be factorised.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub d_far_err_est: Option<f64>,
+    /// Measured error of `d_far` against the f64 Newton reference (`--check-against newton`):
+    /// this `d_far` minus Newton's. Absent unless asked for (or if the reference did not converge).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub d_far_check: Option<f64>,
 }
 
 /// The scene parameters as they appear in a record.
@@ -140,6 +149,8 @@ impl Record {
             iterations: relaxed.steps.iter().map(|s| s.iterations).collect(),
             force_evals: relaxed.steps.iter().map(|s| s.force_evals).sum(),
             wall_s,
+            d_far_err_est: None,
+            d_far_check: None,
         }
     }
 

@@ -5,7 +5,8 @@ use crate::network::Network;
 use crate::observe::observe;
 use crate::real::Real;
 use crate::record::{Provenance, Record};
-use crate::solve::{relax, Relaxed, SolveOptions};
+use crate::solve::newton::d_far_correction;
+use crate::solve::{relax, Method, Relaxed, SolveOptions, Stop};
 use serde::Serialize;
 use std::time::Instant;
 
@@ -35,16 +36,39 @@ fn run_in<T: Real>(net: &Network, prov: &Provenance, opts: &SolveOptions) -> Rec
     let t0 = Instant::now();
     let relaxed = relax::<T>(net, opts);
     let terms = Terms::<f64>::new(net);
-    let obs = observe(net, &terms, &displacements_f64(&relaxed));
-    Record::new(
-        prov,
-        net,
-        opts,
-        T::NAME,
-        &relaxed,
-        &obs,
-        t0.elapsed().as_secs_f64(),
-    )
+    let u = displacements_f64(&relaxed);
+    let obs = observe(net, &terms, &u);
+    let wall = t0.elapsed().as_secs_f64();
+    let mut rec = Record::new(prov, net, opts, T::NAME, &relaxed, &obs, wall);
+    // Not timed: the error estimate costs one Hessian factorisation.
+    rec.d_far_err_est = if obs.d_far.is_finite() {
+        d_far_correction(net, &terms, &u).map(|c| -c)
+    } else {
+        None
+    };
+    rec
+}
+
+/// Tolerance of the Newton reference (relative force); its round-off floor on the workload is
+/// about 1e-15.
+pub const REFERENCE_TOL: f64 = 1e-12;
+
+/// D_far of the f64 Newton reference solution of `net` (force tolerance [`REFERENCE_TOL`]),
+/// or None if some protocol step did not converge.
+pub fn newton_reference(net: &Network) -> Option<f64> {
+    let mut opts = SolveOptions::default_for::<f64>(Method::Newton);
+    opts.stop = Stop::Force(REFERENCE_TOL);
+    let r = relax::<f64>(net, &opts);
+    if !r.converged() {
+        return None;
+    }
+    let terms = Terms::<f64>::new(net);
+    Some(observe(net, &terms, &r.u).d_far)
+}
+
+/// Fills `rec.d_far_check` with the record's D_far minus the Newton reference's.
+pub fn check_against_newton(net: &Network, rec: &mut Record) {
+    rec.d_far_check = newton_reference(net).map(|d| rec.d_far - d);
 }
 
 /// Relaxes `net` through its protocol on the CPU and returns its record.
