@@ -1,0 +1,312 @@
+//! Sweeps end to end through the binary, on small domains (R2 = 8): a killed sweep resumes to a
+//! summary byte-identical to an uninterrupted one; records do not depend on the thread count;
+//! shards merge to the unsharded result and merge refuses inconsistent inputs; scene files are
+//! validated with the field named; adaptive sampling adds realizations deterministically.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const BIN: &str = env!("CARGO_BIN_EXE_fibernet");
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("fibernet-ens-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// A small sweep: R2 = 8, two p, two N_d, 2 x 3 realizations: 24 records.
+fn small_args(out: &Path) -> Vec<String> {
+    [
+        "sweep",
+        "--out",
+        out.to_str().unwrap(),
+        "--size",
+        "4:8",
+        "--p",
+        "0.6,1",
+        "--nd",
+        "1,2",
+        "--placements",
+        "2",
+        "--annuli",
+        "3",
+        "--resamples",
+        "500",
+        "--quiet",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect()
+}
+
+fn run(args: &[String]) -> (i32, String) {
+    let out = Command::new(BIN).args(args).output().expect("binary runs");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+fn run_ok(args: &[String]) {
+    let (code, err) = run(args);
+    assert_eq!(code, 0, "{args:?}: {err}");
+}
+
+fn with(mut a: Vec<String>, extra: &[&str]) -> Vec<String> {
+    a.extend(extra.iter().map(|s| s.to_string()));
+    a
+}
+
+/// Record lines with the run-time field removed, sorted.
+fn records_sans_wall(dir: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(dir.join("records.jsonl")).unwrap();
+    let mut v: Vec<String> = text
+        .lines()
+        .map(|l| {
+            let mut x: serde_json::Value = serde_json::from_str(l).unwrap();
+            x.as_object_mut().unwrap().remove("wall_s");
+            x.to_string()
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+fn summary(dir: &Path) -> Vec<u8> {
+    std::fs::read(dir.join("summary.json")).unwrap()
+}
+
+fn lines(path: &Path) -> usize {
+    std::fs::read_to_string(path)
+        .map(|t| t.matches('\n').count())
+        .unwrap_or(0)
+}
+
+#[test]
+fn killed_sweep_resumes_to_an_identical_summary() {
+    let a = tmp("kill");
+    let b = tmp("whole");
+    // Killed run: one thread, so it is still running after its first records.
+    let args = with(small_args(&a), &["--threads", "1"]);
+    let mut child = Command::new(BIN)
+        .args(&args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = Instant::now();
+    let rec = a.join("records.jsonl");
+    while lines(&rec) < 3 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "sweep made no records"
+        );
+        if child.try_wait().unwrap().is_some() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let finished_early = child.try_wait().unwrap().is_some();
+    child.kill().ok();
+    child.wait().unwrap();
+    let done = lines(&rec);
+    assert!(
+        finished_early || done < 24,
+        "the kill came after the sweep ended"
+    );
+    // A torn last line, as a kill mid-write leaves it.
+    use std::io::Write;
+    let mut f = std::fs::OpenOptions::new().append(true).open(&rec).unwrap();
+    f.write_all(b"{\"source\":\"lattice\",\"r2\":8.0,\"r1\"")
+        .unwrap();
+    drop(f);
+    run_ok(&args);
+    assert_eq!(lines(&rec), 24, "resumed run did not complete the sweep");
+    // Rerunning a complete sweep does nothing new.
+    run_ok(&args);
+    assert_eq!(lines(&rec), 24);
+    run_ok(&with(small_args(&b), &["--threads", "2"]));
+    assert_eq!(records_sans_wall(&a), records_sans_wall(&b));
+    assert_eq!(summary(&a), summary(&b), "summaries differ");
+    assert_eq!(
+        std::fs::read(a.join("summary.csv")).unwrap(),
+        std::fs::read(b.join("summary.csv")).unwrap()
+    );
+}
+
+#[test]
+fn thread_count_changes_no_record() {
+    let a = tmp("t1");
+    let b = tmp("t2");
+    run_ok(&with(small_args(&a), &["--threads", "1", "--nd", "3"]));
+    run_ok(&with(small_args(&b), &["--threads", "2", "--nd", "3"]));
+    assert_eq!(records_sans_wall(&a), records_sans_wall(&b));
+    assert_eq!(summary(&a), summary(&b));
+}
+
+#[test]
+fn shards_merge_to_the_unsharded_sweep_and_merge_refuses_bad_inputs() {
+    let whole = tmp("sh-whole");
+    let s0 = tmp("sh0");
+    let s1 = tmp("sh1");
+    let m = tmp("sh-merged");
+    run_ok(&small_args(&whole));
+    run_ok(&with(small_args(&s0), &["--shard", "0/2"]));
+    run_ok(&with(small_args(&s1), &["--shard", "1/2"]));
+    let (n0, n1) = (
+        lines(&s0.join("records.jsonl")),
+        lines(&s1.join("records.jsonl")),
+    );
+    assert_eq!(n0 + n1, 24);
+    assert!(n0 > 0 && n1 > 0, "one shard is empty: {n0} + {n1}");
+    let ms = |ins: &[&Path], out: &Path| -> Vec<String> {
+        let mut v = vec!["merge".to_string()];
+        v.extend(ins.iter().map(|p| p.to_str().unwrap().to_string()));
+        v.extend(["--out", out.to_str().unwrap(), "--resamples", "500"].map(String::from));
+        v
+    };
+    run_ok(&ms(&[&s0, &s1], &m));
+    assert_eq!(records_sans_wall(&m), records_sans_wall(&whole));
+    assert_eq!(summary(&m), summary(&whole));
+    // Duplicates.
+    let (code, err) = run(&ms(&[&s0, &s0], &tmp("dup")));
+    assert_eq!(code, 2);
+    assert!(err.contains("duplicate"), "{err}");
+    // Different scenes.
+    let other = tmp("sh-other");
+    run_ok(&with(
+        small_args(&other),
+        &["--shard", "1/2", "--kappa", "1e-5"],
+    ));
+    let (code, err) = run(&ms(&[&s0, &other], &tmp("diff")));
+    assert_eq!(code, 2);
+    assert!(
+        err.contains("different scenes") && err.contains("kappa"),
+        "{err}"
+    );
+    // Resuming into a folder of another scene is refused too.
+    let (code, err) = run(&with(small_args(&whole), &["--p", "0.7"]));
+    assert_eq!(code, 2);
+    assert!(err.contains("different scene"), "{err}");
+    // And a shard folder must stay the same shard.
+    let (code, err) = run(&with(small_args(&s0), &["--shard", "1/2"]));
+    assert_eq!(code, 2);
+    assert!(err.contains("shard"), "{err}");
+}
+
+#[test]
+fn scene_files_are_validated_with_the_field_named() {
+    let d = tmp("scenes");
+    std::fs::create_dir_all(&d).unwrap();
+    let cases = [
+        (r#"{"p": [0.5, 1.5]}"#, "p[1]"),
+        (r#"{"pp": [0.5]}"#, "unknown field `pp`"),
+        (r#"{"model": [4]}"#, "model[0]"),
+        (r#"{"sizes": [[24, 25]]}"#, "sizes[0]"),
+        (r#"{"kappa": []}"#, "kappa"),
+        (r#"{"method": "bfgs"}"#, "method"),
+        (r#"{"placements": 0}"#, "placements"),
+        (r#"{"stop": "force:-1"}"#, "stop"),
+        (r#"{"target_ci": 2}"#, "target_ci"),
+        (r#"{"sizes": [[4, 8]], "nd": [500]}"#, "nd"),
+        (r#"{"p": "0.5"}"#, "invalid type"),
+    ];
+    for (i, (text, needle)) in cases.iter().enumerate() {
+        let f = d.join(format!("s{i}.json"));
+        std::fs::write(&f, text).unwrap();
+        let (code, err) = run(&[
+            "sweep".into(),
+            f.to_str().unwrap().into(),
+            "--out".into(),
+            d.join(format!("o{i}")).to_str().unwrap().into(),
+        ]);
+        assert_eq!(code, 2, "{text}: {err}");
+        assert!(err.starts_with("error"), "{text}: {err}");
+        assert!(err.contains(needle), "{text}: expected {needle:?} in {err}");
+        assert!(!err.contains("panicked"), "{err}");
+    }
+    // A valid file and the equivalent flags give the same records.
+    let f = d.join("good.json");
+    std::fs::write(
+        &f,
+        r#"{"p": [0.6], "nd": [1, 2], "sizes": [[4, 8]], "placements": 1, "annuli": 2, "method": "newton"}"#,
+    )
+    .unwrap();
+    let (a, b) = (d.join("file"), d.join("flags"));
+    run_ok(&[
+        "sweep".into(),
+        f.to_str().unwrap().into(),
+        "--out".into(),
+        a.to_str().unwrap().into(),
+        "--no-summary".into(),
+    ]);
+    run_ok(
+        &[
+            "sweep",
+            "--out",
+            b.to_str().unwrap(),
+            "--p",
+            "0.6",
+            "--nd",
+            "1..2",
+            "--size",
+            "4:8",
+            "--placements",
+            "1",
+            "--annuli",
+            "2",
+            "--no-summary",
+        ]
+        .map(String::from),
+    );
+    assert_eq!(records_sans_wall(&a), records_sans_wall(&b));
+}
+
+#[test]
+fn adaptive_sampling_adds_placements_until_precise_or_capped() {
+    let a = tmp("adapt");
+    let b = tmp("adapt2");
+    let args = |d: &Path| {
+        [
+            "sweep",
+            "--out",
+            d.to_str().unwrap(),
+            "--size",
+            "4:8",
+            "--p",
+            "0.6",
+            "--nd",
+            "1",
+            "--placements",
+            "1",
+            "--annuli",
+            "2",
+            "--target-ci",
+            "0.01",
+            "--max-realizations",
+            "8",
+            "--resamples",
+            "200",
+            "--quiet",
+        ]
+        .map(String::from)
+        .to_vec()
+    };
+    run_ok(&args(&a));
+    // Scatter of D_far at p = 0.6 is far above 1%: the cap (8 = 4 placements x 2) is reached.
+    assert_eq!(lines(&a.join("records.jsonl")), 8);
+    run_ok(&with(args(&b), &["--threads", "1"]));
+    assert_eq!(records_sans_wall(&a), records_sans_wall(&b));
+    // A loose target stops at the base ensemble or soon after.
+    let c = tmp("adapt3");
+    let mut loose = args(&c);
+    let i = loose.iter().position(|x| x == "0.01").unwrap();
+    loose[i] = "0.99".into();
+    run_ok(&loose);
+    assert!(lines(&c.join("records.jsonl")) <= 8);
+    // Adaptive sampling needs whole points: refused on a shard.
+    let (code, err) = run(&with(args(&tmp("adapt4")), &["--shard", "0/2"]));
+    assert_eq!(code, 2);
+    assert!(err.contains("--target-ci"), "{err}");
+}
