@@ -1,4 +1,4 @@
-//! Sweeps end to end through the binary, on small domains (R2 = 8): a killed sweep resumes to a
+//! Sweeps end to end through the binary, on small domains (R2 = 6): a killed sweep resumes to a
 //! summary byte-identical to an uninterrupted one; records do not depend on the thread count;
 //! shards merge to the unsharded result and merge refuses inconsistent inputs; scene files are
 //! validated with the field named; adaptive sampling adds realizations deterministically.
@@ -15,14 +15,14 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
-/// A small sweep: R2 = 8, two p, two N_d, 2 x 3 realizations: 24 records.
+/// A small sweep: R2 = 6, two p, two N_d, 2 x 3 realizations: 24 records.
 fn small_args(out: &Path) -> Vec<String> {
     [
         "sweep",
         "--out",
         out.to_str().unwrap(),
         "--size",
-        "4:8",
+        "3:6",
         "--p",
         "0.6,1",
         "--nd",
@@ -112,13 +112,13 @@ fn killed_sweep_resumes_to_an_identical_summary() {
     child.wait().unwrap();
     let done = lines(&rec);
     assert!(
-        finished_early || done < 24,
-        "the kill came after the sweep ended"
+        !finished_early && done < 24,
+        "the kill came after the sweep ended ({done} records)"
     );
     // A torn last line, as a kill mid-write leaves it.
     use std::io::Write;
     let mut f = std::fs::OpenOptions::new().append(true).open(&rec).unwrap();
-    f.write_all(b"{\"source\":\"lattice\",\"r2\":8.0,\"r1\"")
+    f.write_all(b"{\"source\":\"lattice\",\"r2\":6.0,\"r1\"")
         .unwrap();
     drop(f);
     run_ok(&args);
@@ -209,7 +209,7 @@ fn scene_files_are_validated_with_the_field_named() {
         (r#"{"placements": 0}"#, "placements"),
         (r#"{"stop": "force:-1"}"#, "stop"),
         (r#"{"target_ci": 2}"#, "target_ci"),
-        (r#"{"sizes": [[4, 8]], "nd": [500]}"#, "nd"),
+        (r#"{"sizes": [[3, 6]], "nd": [500]}"#, "nd"),
         (r#"{"p": "0.5"}"#, "invalid type"),
     ];
     for (i, (text, needle)) in cases.iter().enumerate() {
@@ -230,7 +230,7 @@ fn scene_files_are_validated_with_the_field_named() {
     let f = d.join("good.json");
     std::fs::write(
         &f,
-        r#"{"p": [0.6], "nd": [1, 2], "sizes": [[4, 8]], "placements": 1, "annuli": 2, "method": "newton"}"#,
+        r#"{"p": [0.6], "nd": [1, 2], "sizes": [[3, 6]], "placements": 1, "annuli": 2, "method": "newton"}"#,
     )
     .unwrap();
     let (a, b) = (d.join("file"), d.join("flags"));
@@ -251,7 +251,7 @@ fn scene_files_are_validated_with_the_field_named() {
             "--nd",
             "1..2",
             "--size",
-            "4:8",
+            "3:6",
             "--placements",
             "1",
             "--annuli",
@@ -273,7 +273,7 @@ fn adaptive_sampling_adds_placements_until_precise_or_capped() {
             "--out",
             d.to_str().unwrap(),
             "--size",
-            "4:8",
+            "3:6",
             "--p",
             "0.6",
             "--nd",
