@@ -1,0 +1,186 @@
+// Shared declarations of every fibernet kernel. The host prepends a two-line prelude,
+//   alias real = f32;  const REAL_MAX: real = 3.40282347e38;     (or the f64 pair)
+// and concatenates this file with the kernel files into one module (one entry point per file).
+// Only + - * / sqrt and comparisons are used on `real`: f64 trig is wrong in naga (PLATFORM.md).
+//
+// Buffers are flat struct-of-arrays over the whole batch; every realization owns a contiguous
+// range of nodes, bonds and triplets (`ranges`), and node indices in `idx` are batch-global.
+
+const WG: u32 = 64u;
+
+// Ctl.mode
+const MODE_DONE: u32 = 0u;    // protocol finished (or diverged): costs nothing any more
+const MODE_STEP: u32 = 1u;    // minimising
+const MODE_RESTART: u32 = 2u; // a protocol step just began: forces are evaluated this pass
+const MODE_INIT: u32 = 3u;    // nothing evaluated yet
+
+// Step status, as in solve::Status
+const ST_CONVERGED: u32 = 0u;
+const ST_MAXITER: u32 = 1u;
+const ST_DIVERGED: u32 = 2u;
+const ST_STALLED: u32 = 3u;
+const ST_NONE: u32 = 99u;
+
+const METHOD_FIRE: u32 = 0u;
+const METHOD_CG: u32 = 1u;
+
+// Roles of a CSR incidence entry (entry = id << 3 | role)
+const ROLE_BOND_J: u32 = 0u;  // +f_bond
+const ROLE_BOND_I: u32 = 1u;  // -f_bond
+const ROLE_TRIP_J: u32 = 2u;  // +f_j
+const ROLE_TRIP_K: u32 = 3u;  // +f_k
+const ROLE_TRIP_I: u32 = 4u;  // -(f_j + f_k)
+
+// CG node operations
+const OP_NONE: u32 = 0u;
+const OP_START: u32 = 1u;   // (d = f if restart_d); ub = u; fo = f; u = ub + a d
+const OP_TRIAL: u32 = 2u;   // u = ub + a d
+const OP_RESTORE: u32 = 3u; // u = ub; f = fo
+const OP_DIR: u32 = 4u;     // d = f + beta d
+
+// CG phases
+const PH_CHECK: u32 = 0u;
+const PH_EVAL: u32 = 1u;
+const PH_REEVAL: u32 = 2u;
+
+// FIRE 2.0 parameters: solve::fire::FireParams::default() (checked by a test).
+const FIRE_DT_START: real = 0.1;
+const FIRE_DT_MAX: real = 0.4;
+const FIRE_DT_MIN: real = 0.002;
+const FIRE_N_DELAY: u32 = 20u;
+const FIRE_N_NEG_MAX: u32 = 2000u;
+const FIRE_F_INC: real = 1.1;
+const FIRE_F_DEC: real = 0.5;
+const FIRE_ALPHA_START: real = 0.25;
+const FIRE_F_ALPHA: real = 0.99;
+
+// CG parameters: solve::cg::CgParams::default() (checked by a test).
+const CG_SIGMA: real = 0.1;
+const CG_MAX_EVALS: u32 = 30u;
+const CG_A_START: real = 0.1;
+
+struct Params {
+    n_real: u32, nn: u32, nb: u32, nt: u32,
+    iters: u32, method: u32, max_iter: u32, pad0: u32,
+    o_bi: u32, o_bj: u32, o_ti: u32, o_tj: u32,
+    o_tk: u32, o_free: u32, o_csr: u32, o_inc: u32,
+    o_nown: u32, o_bown: u32, o_town: u32, o_e0: u32,
+    o_len0: u32, o_k: u32, o_rest: u32, o_e0a: u32,
+    o_e0b: u32, o_c: u32, o_fb: u32, o_ft: u32,
+    o_ub: u32, o_fo: u32, pad1: u32, pad2: u32,
+}
+
+struct Range {
+    node_off: u32, n_nodes: u32, bond_off: u32, n_bonds: u32,
+    trip_off: u32, n_trips: u32, log_off: u32, steps: u32,
+}
+
+// Per-realization integer state.
+struct Ctl {
+    mode: u32, step: u32, iter: u32, evals: u32,
+    n_pos: u32, n_neg: u32, backstep: u32, eval: u32,
+    phase: u32, op: u32, restart_d: u32, side: u32,
+    n_ls: u32, has_hi: u32, hi_inf: u32, has_best: u32,
+    fresh: u32, pad0: u32,
+}
+
+// Per-realization real state: FIRE scalars, reductions, CG line search.
+struct Scal {
+    dt: real, alpha: real, scale: real, tol: real,
+    s1: real, s2: real, m: real, s3: real,
+    s4: real, vv: real, mix: real, keep: real,
+    a: real, lo: real, s_lo: real, hi: real,
+    s_hi: real, best_a: real, best_s: real, a_last: real,
+    s0: real, a_prev: real, slope_prev: real, beta: real,
+    res_base: real, pad0: real,
+}
+
+@group(0) @binding(0) var<uniform> P: Params;
+@group(0) @binding(1) var<storage, read> ranges: array<Range>;
+@group(0) @binding(2) var<storage, read> idx: array<u32>;
+@group(0) @binding(3) var<storage, read> stat: array<real>;
+@group(0) @binding(4) var<storage, read_write> u: array<real>;
+@group(0) @binding(5) var<storage, read_write> v: array<real>;
+@group(0) @binding(6) var<storage, read_write> f: array<real>;
+@group(0) @binding(7) var<storage, read_write> work: array<real>;
+@group(0) @binding(8) var<storage, read_write> ctl: array<Ctl>;
+@group(0) @binding(9) var<storage, read_write> scal: array<Scal>;
+@group(0) @binding(10) var<storage, read_write> steplog: array<u32>;
+
+var<workgroup> wg_flag: u32;
+var<workgroup> red_a: array<real, WG>;
+var<workgroup> red_b: array<real, WG>;
+var<workgroup> red_c: array<real, WG>;
+var<workgroup> red_d: array<real, WG>;
+var<workgroup> red_e: array<real, WG>;
+
+fn finite(x: real) -> bool {
+    return abs(x) <= REAL_MAX;
+}
+
+fn dot2(a: vec2<real>, b: vec2<real>) -> real {
+    return a.x * b.x + a.y * b.y;
+}
+
+fn cross2(a: vec2<real>, b: vec2<real>) -> real {
+    return a.x * b.y - a.y * b.x;
+}
+
+fn ld2(i: u32) -> vec2<real> {
+    return vec2<real>(u[2u * i], u[2u * i + 1u]);
+}
+
+fn stat2(i: u32) -> vec2<real> {
+    return vec2<real>(stat[i], stat[i + 1u]);
+}
+
+// Both memory and execution barrier over the workgroup (storage writes become visible).
+fn sync() {
+    storageBarrier();
+    workgroupBarrier();
+}
+
+// Ends the current protocol step of realization r with `status` and residual `res`: logs it,
+// then either finishes the protocol or resets the minimiser for the next step.
+fn finish_step(c: ptr<function, Ctl>, s: ptr<function, Scal>, r: u32, status: u32, res: real) {
+    let at = ranges[r].log_off + 4u * ((*c).step - 1u);
+    steplog[at] = (*c).iter;
+    steplog[at + 1u] = (*c).evals;
+    steplog[at + 2u] = status;
+    steplog[at + 3u] = bitcast<u32>(f32(res));
+    if status == ST_DIVERGED || (*c).step >= ranges[r].steps {
+        (*c).mode = MODE_DONE;
+        (*c).eval = 0u;
+        return;
+    }
+    (*c).step += 1u;
+    (*c).mode = MODE_RESTART;
+    (*c).eval = 1u;
+    (*c).iter = 0u;
+    (*c).evals = 1u;
+    (*c).n_pos = 0u;
+    (*c).n_neg = 0u;
+    (*c).backstep = 0u;
+    (*c).fresh = 1u;
+    (*c).phase = PH_CHECK;
+    (*s).dt = FIRE_DT_START;
+    (*s).alpha = FIRE_ALPHA_START;
+    (*s).a_prev = CG_A_START;
+    (*s).slope_prev = 0.0;
+}
+
+// The drive loop's test (solve::drive) before a minimiser step: diverged, converged, capped?
+fn drive_check(c: ptr<function, Ctl>, s: ptr<function, Scal>) -> u32 {
+    let res = sqrt((*s).m) / (*s).scale;
+    (*s).res_base = res;
+    if !(finite(res) && finite((*s).s2)) {
+        return ST_DIVERGED;
+    }
+    if res <= (*s).tol {
+        return ST_CONVERGED;
+    }
+    if (*c).iter >= P.max_iter {
+        return ST_MAXITER;
+    }
+    return ST_NONE;
+}

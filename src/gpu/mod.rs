@@ -1,0 +1,505 @@
+//! The GPU batched solver: many realizations relaxed at once by WGSL compute kernels.
+//!
+//! * [`batch`] packs realizations into flat struct-of-arrays buffers (split to respect the
+//!   adapter's limits);
+//! * `shaders/*.wgsl` hold one kernel each (shared declarations in `common.wgsl`, concatenated at
+//!   pipeline creation with a prelude that sets `real` to f32 or f64);
+//! * [`kernels`] holds a CPU twin of every kernel (same name, same arithmetic, same order);
+//! * [`device`] creates the pipelines and runs the iteration loop in one of two [`Layout`]s.
+//!
+//! FIRE 2.0 and nonlinear CG run the protocol's rest-length steps on the device: each
+//! realization has its own step counter, and rest lengths are computed in-shader from len0,
+//! rest_final and the step index. The host reads the per-realization mode flags back every
+//! `check_every` iterations and stops when all are done. Only the `force:TOL` stop rule is
+//! implemented on the device.
+
+pub mod batch;
+pub mod device;
+pub mod kernels;
+pub mod types;
+
+use crate::energy::Terms;
+use crate::network::Network;
+use crate::observe::observe;
+use crate::record::{Provenance, Record};
+use crate::run::{run_cpu, Precision};
+use crate::solve::{Method, Relaxed, SolveOptions, Status, StepStats, Stop};
+use batch::{BatchItem, BatchLimits};
+use device::{DeviceBatch, Kernels};
+use std::sync::{Arc, Mutex, OnceLock};
+use std::time::Instant;
+use types::{GpuReal, Params, METHOD_CG, METHOD_FIRE, MODE_DONE};
+
+/// How the iterations are laid out on the device.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Layout {
+    /// One dispatch per kernel per iteration, many iterations recorded per command buffer.
+    MultiDispatch,
+    /// One workgroup per realization looping `check_every` iterations inside one dispatch.
+    Persistent,
+}
+
+impl Layout {
+    pub fn name(self) -> &'static str {
+        match self {
+            Layout::MultiDispatch => "multi",
+            Layout::Persistent => "persistent",
+        }
+    }
+}
+
+/// Options of the device solver.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct GpuOptions {
+    pub layout: Layout,
+    /// Iterations between reads of the convergence flags.
+    pub check_every: u32,
+}
+
+impl Default for GpuOptions {
+    /// Persistent layout (measured faster on lavapipe, see the README of the gpu module),
+    /// flags read every 256 iterations.
+    fn default() -> Self {
+        GpuOptions {
+            layout: Layout::Persistent,
+            check_every: 256,
+        }
+    }
+}
+
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum GpuError {
+    #[error("no GPU adapter: {0}")]
+    NoAdapter(String),
+    #[error("the adapter {0} has no SHADER_F64 feature; use --precision f32 or --backend cpu")]
+    NoF64(String),
+    #[error("requesting a device failed: {0}")]
+    RequestDevice(String),
+    #[error("the adapter offers {0} storage buffers per shader stage; the kernels need 10")]
+    TooFewBuffers(u32),
+    #[error("device lost or failed: {0}")]
+    Lost(String),
+    #[error("the GPU solver supports only --method fire|cg with the force:TOL stop rule")]
+    Unsupported,
+    #[error("{0}")]
+    TooLarge(String),
+}
+
+/// The adapter, for records and the stderr banner.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct AdapterDesc {
+    pub name: String,
+    pub backend: String,
+    pub driver: String,
+    pub f64: bool,
+}
+
+impl std::fmt::Display for AdapterDesc {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(
+            f,
+            "{} (backend {}, driver {}, f64 {})",
+            self.name,
+            self.backend,
+            self.driver,
+            if self.f64 { "yes" } else { "no" }
+        )
+    }
+}
+
+/// An open device with its pipelines (built on first use, per precision).
+pub struct Gpu {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub desc: AdapterDesc,
+    pub limits: wgpu::Limits,
+    failure: Arc<Mutex<Option<String>>>,
+    k32: OnceLock<Kernels>,
+    k64: OnceLock<Kernels>,
+}
+
+impl Gpu {
+    /// Opens the default adapter (honours WGPU_BACKEND and the other wgpu variables).
+    pub fn open() -> Result<Gpu, GpuError> {
+        let instance =
+            wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+            power_preference: wgpu::PowerPreference::HighPerformance,
+            ..Default::default()
+        }))
+        .map_err(|e| GpuError::NoAdapter(e.to_string()))?;
+        let info = adapter.get_info();
+        let f64 = adapter.features().contains(wgpu::Features::SHADER_F64);
+        let desc = AdapterDesc {
+            name: info.name.clone(),
+            backend: info.backend.to_string(),
+            driver: format!("{} {}", info.driver, info.driver_info)
+                .trim()
+                .to_string(),
+            f64,
+        };
+        let limits = adapter.limits();
+        if limits.max_storage_buffers_per_shader_stage < 10 {
+            return Err(GpuError::TooFewBuffers(
+                limits.max_storage_buffers_per_shader_stage,
+            ));
+        }
+        let features = if f64 {
+            wgpu::Features::SHADER_F64
+        } else {
+            wgpu::Features::empty()
+        };
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("fibernet"),
+            required_features: features,
+            required_limits: limits.clone(),
+            ..Default::default()
+        }))
+        .map_err(|e| GpuError::RequestDevice(e.to_string()))?;
+        Ok(Gpu::from_device(device, queue, desc, limits))
+    }
+
+    /// Wraps a device the caller created (tests hand in their own).
+    pub fn from_device(
+        device: wgpu::Device,
+        queue: wgpu::Queue,
+        desc: AdapterDesc,
+        limits: wgpu::Limits,
+    ) -> Gpu {
+        let failure = Arc::new(Mutex::new(None));
+        let f1 = failure.clone();
+        device.set_device_lost_callback(move |reason, msg| {
+            *f1.lock().unwrap() = Some(format!("device lost ({reason:?}): {msg}"));
+        });
+        let f2 = failure.clone();
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            let mut g = f2.lock().unwrap();
+            if g.is_none() {
+                *g = Some(format!("device error: {e}"));
+            }
+        }));
+        Gpu {
+            device,
+            queue,
+            desc,
+            limits,
+            failure,
+            k32: OnceLock::new(),
+            k64: OnceLock::new(),
+        }
+    }
+
+    /// The failure reported by the device, if any (device lost, validation error).
+    pub fn failure(&self) -> Option<String> {
+        self.failure.lock().unwrap().clone()
+    }
+
+    pub fn kernels<T: GpuReal>(&self) -> Result<&Kernels, GpuError> {
+        if T::NEEDS_F64 {
+            if !self.desc.f64 {
+                return Err(GpuError::NoF64(self.desc.name.clone()));
+            }
+            Ok(self.k64.get_or_init(|| Kernels::new::<f64>(&self.device)))
+        } else {
+            Ok(self.k32.get_or_init(|| Kernels::new::<f32>(&self.device)))
+        }
+    }
+
+    pub fn batch_limits(&self) -> BatchLimits {
+        BatchLimits::from_wgpu(&self.limits)
+    }
+
+    fn check(&self) -> Result<(), GpuError> {
+        match self.failure() {
+            Some(m) => Err(GpuError::Lost(m)),
+            None => Ok(()),
+        }
+    }
+}
+
+/// What a batch relaxation returned: one result per input realization (`None` where the device
+/// failed before finishing it), and the failure if there was one.
+#[derive(Debug)]
+pub struct BatchOutcome {
+    pub results: Vec<Option<Relaxed<f64>>>,
+    pub error: Option<GpuError>,
+    /// Device iterations run (summed over batches).
+    pub iterations: u64,
+}
+
+fn status_of(code: u32) -> Status {
+    match code {
+        0 => Status::Converged,
+        1 => Status::MaxIter,
+        2 => Status::Diverged,
+        _ => Status::Stalled,
+    }
+}
+
+/// The device code of a method: FIRE and CG run on the GPU, any other method does not.
+pub fn method_code(method: Method) -> Option<u32> {
+    // Matched by name so that methods added to the CPU solver need no change here.
+    match method.name() {
+        "fire" => Some(METHOD_FIRE),
+        "cg" => Some(METHOD_CG),
+        _ => None,
+    }
+}
+
+/// Batch parameters for a device method code, iteration cap `max_iter` and `iters` iterations
+/// per persistent dispatch.
+pub fn params_for<T>(b: &batch::Batch<T>, method: u32, max_iter: usize, iters: u32) -> Params {
+    Params {
+        iters,
+        method,
+        max_iter: max_iter.min(u32::MAX as usize) as u32,
+        ..b.params
+    }
+}
+
+/// Final results of a batch from its device state.
+pub fn results_of<T: GpuReal>(
+    b: &batch::Batch<T>,
+    s: &kernels::State<T>,
+) -> Vec<Option<Relaxed<f64>>> {
+    (0..b.n_real())
+        .map(|r| {
+            let c = s.ctl[r];
+            if c.mode != MODE_DONE {
+                return None;
+            }
+            let rg = b.ranges[r];
+            let n0 = 2 * rg.node_off as usize;
+            let u = s.u[n0..n0 + 2 * rg.n_nodes as usize]
+                .iter()
+                .map(|x| x.to_f64())
+                .collect();
+            let steps = (0..c.step as usize)
+                .map(|k| {
+                    let at = rg.log_off as usize + 4 * k;
+                    StepStats {
+                        iterations: s.log[at] as usize,
+                        force_evals: s.log[at + 1] as usize,
+                        residual: f32::from_bits(s.log[at + 3]) as f64,
+                        status: status_of(s.log[at + 2]),
+                    }
+                })
+                .collect();
+            Some(Relaxed { u, steps })
+        })
+        .collect()
+}
+
+/// Relaxes `items` on `device` in precision `T` (inner function: tests hand in their own
+/// device). Batches are split to respect `limits` and run one after another.
+#[expect(
+    clippy::too_many_arguments,
+    reason = "the inner entry point takes every input explicitly"
+)]
+pub fn relax_items_on<T: GpuReal>(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    kernels: &Kernels,
+    limits: &BatchLimits,
+    items: &[BatchItem<T>],
+    opts: &SolveOptions,
+    gopts: &GpuOptions,
+    failure: &dyn Fn() -> Option<String>,
+) -> BatchOutcome {
+    let mut results: Vec<Option<Relaxed<f64>>> = (0..items.len()).map(|_| None).collect();
+    let (tol, code) = match (opts.stop, method_code(opts.method)) {
+        (Stop::Force(t), Some(code)) => (t, code),
+        _ => {
+            return BatchOutcome {
+                results,
+                error: Some(GpuError::Unsupported),
+                iterations: 0,
+            }
+        }
+    };
+    let plan = match batch::plan(items, limits) {
+        Ok(p) => p,
+        Err(e) => {
+            return BatchOutcome {
+                results,
+                error: Some(GpuError::TooLarge(e.to_string())),
+                iterations: 0,
+            }
+        }
+    };
+    let mut total = 0;
+    let k = gopts.check_every.max(1);
+    for members in plan {
+        let b = batch::pack_one(items, members);
+        let steps_max = b.ranges.iter().map(|r| r.steps as u64).max().unwrap_or(1);
+        let per_step = if code == METHOD_FIRE {
+            opts.max_iter as u64 + 3
+        } else {
+            (opts.max_iter as u64 + 2) * 34
+        };
+        let max_chunks = (steps_max * per_step).div_ceil(k as u64) + 2;
+        let state = kernels::init_state(&b, tol);
+        let params = params_for(&b, code, opts.max_iter, k);
+        let db = DeviceBatch::new(device, queue, kernels, &b, params, &state);
+        let run = db
+            .relax(gopts.layout, k, max_chunks)
+            .and_then(|n| {
+                if let Some(m) = failure() {
+                    return Err(GpuError::Lost(m));
+                }
+                Ok((n, db.read_state()?))
+            })
+            .and_then(|x| match failure() {
+                Some(m) => Err(GpuError::Lost(m)),
+                None => Ok(x),
+            });
+        match run {
+            Ok((n, s)) => {
+                total += n;
+                for (r, res) in results_of(&b, &s).into_iter().enumerate() {
+                    results[b.members[r]] = res;
+                }
+            }
+            Err(e) => {
+                return BatchOutcome {
+                    results,
+                    error: Some(e),
+                    iterations: total,
+                }
+            }
+        }
+    }
+    BatchOutcome {
+        results,
+        error: None,
+        iterations: total,
+    }
+}
+
+fn relax_in<T: GpuReal>(
+    gpu: &Gpu,
+    nets: &[&Network],
+    opts: &SolveOptions,
+    gopts: &GpuOptions,
+) -> BatchOutcome {
+    let kernels = match gpu.kernels::<T>() {
+        Ok(k) => k,
+        Err(e) => {
+            return BatchOutcome {
+                results: nets.iter().map(|_| None).collect(),
+                error: Some(e),
+                iterations: 0,
+            }
+        }
+    };
+    let terms: Vec<Terms<T>> = nets.iter().map(|n| Terms::<T>::new(n)).collect();
+    let items: Vec<BatchItem<T>> = nets
+        .iter()
+        .zip(&terms)
+        .map(|(n, t)| BatchItem {
+            terms: t,
+            scale: n.force_scale(),
+            steps: n.steps,
+        })
+        .collect();
+    let out = relax_items_on(
+        &gpu.device,
+        &gpu.queue,
+        kernels,
+        &gpu.batch_limits(),
+        &items,
+        opts,
+        gopts,
+        &|| gpu.failure(),
+    );
+    if out.error.is_none() {
+        if let Err(e) = gpu.check() {
+            return BatchOutcome {
+                results: nets.iter().map(|_| None).collect(),
+                error: Some(e),
+                iterations: out.iterations,
+            };
+        }
+    }
+    out
+}
+
+/// Relaxes every network through its protocol on the GPU in `precision`. Results are in f64
+/// (displacements) with per-step statistics, like [`crate::solve::relax`]; a realization the
+/// device did not finish (device lost, unsupported option) is `None` and the error is set.
+pub fn relax_batch_gpu(
+    gpu: &Gpu,
+    nets: &[&Network],
+    opts: &SolveOptions,
+    precision: Precision,
+    gopts: &GpuOptions,
+) -> BatchOutcome {
+    match precision {
+        Precision::F32 => relax_in::<f32>(gpu, nets, opts, gopts),
+        Precision::F64 => relax_in::<f64>(gpu, nets, opts, gopts),
+    }
+}
+
+/// Records of `jobs` relaxed on the GPU; realizations the device could not finish are reported
+/// on stderr and rerun on the CPU (their records say backend "cpu"). `wall_s` of a GPU record
+/// is the batch's wall time divided by the number of realizations.
+pub fn run_records(
+    gpu: &Gpu,
+    jobs: &[(Network, Provenance)],
+    opts: &SolveOptions,
+    precision: Precision,
+    gopts: &GpuOptions,
+) -> Vec<Record> {
+    use rayon::prelude::*;
+    let t0 = Instant::now();
+    let nets: Vec<&Network> = jobs.iter().map(|(n, _)| n).collect();
+    let out = relax_batch_gpu(gpu, &nets, opts, precision, gopts);
+    let wall = t0.elapsed().as_secs_f64() / jobs.len().max(1) as f64;
+    let missing = out.results.iter().filter(|r| r.is_none()).count();
+    if let Some(e) = &out.error {
+        eprintln!("fibernet: GPU run failed: {e}; rerunning {missing} unfinished realization(s) on the CPU");
+    }
+    jobs.par_iter()
+        .zip(out.results.par_iter())
+        .map(|((net, prov), res)| match res {
+            Some(rel) => {
+                let mut p = prov.clone();
+                p.backend = "gpu".into();
+                p.adapter = gpu.desc.name.clone();
+                let terms = Terms::<f64>::new(net);
+                let obs = observe(net, &terms, &rel.u);
+                Record::new(&p, net, opts, precision.name(), rel, &obs, wall)
+            }
+            None => {
+                let mut p = prov.clone();
+                p.backend = "cpu".into();
+                p.adapter = "cpu".into();
+                run_cpu(net, &p, opts, precision)
+            }
+        })
+        .collect()
+}
+
+/// Opens the default GPU for a test. With `FIBERNET_REQUIRE_GPU=1` a missing adapter (or one
+/// without f64 when `need_f64`) panics, so CI fails instead of skipping; otherwise it prints a
+/// notice and returns `None`.
+pub fn open_for_test(need_f64: bool) -> Option<Gpu> {
+    let require = std::env::var("FIBERNET_REQUIRE_GPU").is_ok_and(|v| v == "1");
+    match Gpu::open() {
+        Ok(g) if need_f64 && !g.desc.f64 => {
+            if require && std::env::var("FIBERNET_REQUIRE_F64").is_ok_and(|v| v == "1") {
+                panic!("FIBERNET_REQUIRE_F64=1 but {} has no SHADER_F64", g.desc);
+            }
+            eprintln!("notice: {} has no SHADER_F64; f64 GPU test not run", g.desc);
+            None
+        }
+        Ok(g) => Some(g),
+        Err(e) => {
+            if require {
+                panic!("FIBERNET_REQUIRE_GPU=1 but no usable GPU adapter: {e}");
+            }
+            eprintln!("notice: no GPU adapter ({e}); GPU test not run");
+            None
+        }
+    }
+}

@@ -1,0 +1,230 @@
+//! The `#[repr(C)]` structs shared with the shaders (`shaders/common.wgsl`), the precision trait
+//! of the GPU path and the comparison [`Tolerance`]. A test checks every struct's field offsets
+//! and size against the WGSL layout computed by naga.
+
+use crate::real::Real;
+use bytemuck::{Pod, Zeroable};
+
+/// Workgroup size of every kernel (`WG` in common.wgsl).
+pub const WG: u32 = 64;
+
+pub const MODE_DONE: u32 = 0;
+pub const MODE_STEP: u32 = 1;
+pub const MODE_RESTART: u32 = 2;
+pub const MODE_INIT: u32 = 3;
+
+pub const ST_CONVERGED: u32 = 0;
+pub const ST_MAXITER: u32 = 1;
+pub const ST_DIVERGED: u32 = 2;
+pub const ST_STALLED: u32 = 3;
+pub const ST_NONE: u32 = 99;
+
+pub const METHOD_FIRE: u32 = 0;
+pub const METHOD_CG: u32 = 1;
+
+pub const ROLE_BOND_J: u32 = 0;
+pub const ROLE_BOND_I: u32 = 1;
+pub const ROLE_TRIP_J: u32 = 2;
+pub const ROLE_TRIP_K: u32 = 3;
+pub const ROLE_TRIP_I: u32 = 4;
+
+pub const OP_NONE: u32 = 0;
+pub const OP_START: u32 = 1;
+pub const OP_TRIAL: u32 = 2;
+pub const OP_RESTORE: u32 = 3;
+pub const OP_DIR: u32 = 4;
+
+pub const PH_CHECK: u32 = 0;
+pub const PH_EVAL: u32 = 1;
+pub const PH_REEVAL: u32 = 2;
+
+/// Batch-wide parameters (uniform): sizes, method, and the section offsets of the packed
+/// `idx` (u32), `stat` (real) and `work` (real) buffers.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct Params {
+    pub n_real: u32,
+    pub nn: u32,
+    pub nb: u32,
+    pub nt: u32,
+    pub iters: u32,
+    pub method: u32,
+    pub max_iter: u32,
+    pub pad0: u32,
+    pub o_bi: u32,
+    pub o_bj: u32,
+    pub o_ti: u32,
+    pub o_tj: u32,
+    pub o_tk: u32,
+    pub o_free: u32,
+    pub o_csr: u32,
+    pub o_inc: u32,
+    pub o_nown: u32,
+    pub o_bown: u32,
+    pub o_town: u32,
+    pub o_e0: u32,
+    pub o_len0: u32,
+    pub o_k: u32,
+    pub o_rest: u32,
+    pub o_e0a: u32,
+    pub o_e0b: u32,
+    pub o_c: u32,
+    pub o_fb: u32,
+    pub o_ft: u32,
+    pub o_ub: u32,
+    pub o_fo: u32,
+    pub pad1: u32,
+    pub pad2: u32,
+}
+
+/// One realization's ranges in the batch (nodes, bonds, triplets, step log).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct Range {
+    pub node_off: u32,
+    pub n_nodes: u32,
+    pub bond_off: u32,
+    pub n_bonds: u32,
+    pub trip_off: u32,
+    pub n_trips: u32,
+    pub log_off: u32,
+    pub steps: u32,
+}
+
+/// Per-realization integer state of the device solver.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct Ctl {
+    pub mode: u32,
+    pub step: u32,
+    pub iter: u32,
+    pub evals: u32,
+    pub n_pos: u32,
+    pub n_neg: u32,
+    pub backstep: u32,
+    pub eval: u32,
+    pub phase: u32,
+    pub op: u32,
+    pub restart_d: u32,
+    pub side: u32,
+    pub n_ls: u32,
+    pub has_hi: u32,
+    pub hi_inf: u32,
+    pub has_best: u32,
+    pub fresh: u32,
+    pub pad0: u32,
+}
+
+/// Per-realization real state: FIRE scalars, the reductions, and the CG line search.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Scal<T> {
+    pub dt: T,
+    pub alpha: T,
+    pub scale: T,
+    pub tol: T,
+    pub s1: T,
+    pub s2: T,
+    pub m: T,
+    pub s3: T,
+    pub s4: T,
+    pub vv: T,
+    pub mix: T,
+    pub keep: T,
+    pub a: T,
+    pub lo: T,
+    pub s_lo: T,
+    pub hi: T,
+    pub s_hi: T,
+    pub best_a: T,
+    pub best_s: T,
+    pub a_last: T,
+    pub s0: T,
+    pub a_prev: T,
+    pub slope_prev: T,
+    pub beta: T,
+    pub res_base: T,
+    pub pad0: T,
+}
+
+// SAFETY: `Scal<T>` is `repr(C)` with every field of the same type `T`, which is `Pod`
+// (f32 or f64), so it has no padding and every bit pattern is valid.
+unsafe impl<T: GpuReal> Zeroable for Scal<T> {}
+// SAFETY: as above.
+unsafe impl<T: GpuReal> Pod for Scal<T> {}
+
+/// A precision the kernels are compiled in: the WGSL prelude that defines `real`.
+pub trait GpuReal: Real + Pod {
+    /// Prepended to the shader sources.
+    const PRELUDE: &'static str;
+    /// Whether the device needs `Features::SHADER_F64`.
+    const NEEDS_F64: bool;
+    fn to_f32(self) -> f32 {
+        self.to_f64() as f32
+    }
+}
+
+impl GpuReal for f32 {
+    const PRELUDE: &'static str = "alias real = f32;\nconst REAL_MAX: real = 3.40282347e38;\n";
+    const NEEDS_F64: bool = false;
+}
+
+impl GpuReal for f64 {
+    const PRELUDE: &'static str =
+        "alias real = f64;\nconst REAL_MAX: real = 1.7976931348623157e308;\n";
+    const NEEDS_F64: bool = true;
+}
+
+/// A comparison tolerance: `|a - b| <= abs + rel * max(|a|, |b|)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tolerance {
+    pub rel: f64,
+    pub abs: f64,
+}
+
+impl Tolerance {
+    /// A kernel against its Rust twin in f32: same arithmetic, differing only where the driver
+    /// contracts a*b + c into a fused multiply-add or rounds division/sqrt differently.
+    pub const KERNEL_F32: Tolerance = Tolerance {
+        rel: 1e-6,
+        abs: 1e-12,
+    };
+    /// A kernel against its Rust twin in f64.
+    pub const KERNEL_F64: Tolerance = Tolerance {
+        rel: 1e-12,
+        abs: 1e-24,
+    };
+    /// Several device iterations against as many twin iterations in f32: the dynamics amplify
+    /// last-bit differences (fused multiply-adds in the driver) over the iterations.
+    pub const ITERATED_F32: Tolerance = Tolerance {
+        rel: 1e-4,
+        abs: 0.0,
+    };
+    /// Several device iterations against as many twin iterations in f64.
+    pub const ITERATED_F64: Tolerance = Tolerance {
+        rel: 1e-10,
+        abs: 0.0,
+    };
+    /// A whole relaxation on the device against the CPU solver in f64 (both converged to the
+    /// force tolerance 1e-10 of the force scale).
+    pub const SOLVE_F64: Tolerance = Tolerance {
+        rel: 1e-7,
+        abs: 1e-12,
+    };
+    /// A whole relaxation on the device against the CPU solver in f32 (both converged to the
+    /// f32 force tolerance 2e-5): different reduction orders move the end point within the
+    /// tolerance ball.
+    pub const SOLVE_F32: Tolerance = Tolerance {
+        rel: 2e-3,
+        abs: 1e-6,
+    };
+
+    pub fn check(&self, a: f64, b: f64) -> bool {
+        (a - b).abs() <= self.abs + self.rel * a.abs().max(b.abs())
+    }
+
+    /// Relative difference |a - b| / max(|a|, |b|, tiny).
+    pub fn rel_diff(a: f64, b: f64) -> f64 {
+        (a - b).abs() / a.abs().max(b.abs()).max(f64::MIN_POSITIVE)
+    }
+}
