@@ -48,13 +48,13 @@ impl Plan {
         if quick {
             Plan {
                 quick,
-                nd: vec![1, 5, 10, 15, 20, 30, 40],
-                grid: (2, 3),
-                grid_p1: (2, 1),
+                nd: vec![1, 5, 10, 20, 40],
+                grid: (1, 4),
+                grid_p1: (1, 1),
                 kappas: vec![1e-6, 1e-5, 1e-4],
-                grid_hist: (3, 4),
-                nd_large: vec![4, 16, 40],
-                grid_large: (1, 2),
+                grid_hist: (2, 5),
+                nd_large: vec![4, 40],
+                grid_large: (1, 1),
                 fit_nd: (1, 40),
             }
         } else {
