@@ -9,7 +9,10 @@ use crate::real::Real;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CgParams {
-    /// Curvature condition of the line search: |phi'(a)| <= sigma |phi'(0)|.
+    /// Curvature condition of the line search: |phi'(a)| <= sigma |phi'(0)|. Conjugacy needs a
+    /// nearly exact search here: on R2 = 25, p = 0.55, kappa = 1e-6 (N_d = 1, first protocol step)
+    /// sigma = 0.1 leaves the residual at 1e-8 after 220,000 iterations, while sigma = 1e-3
+    /// reaches 1e-12 in 30,000 iterations at 2.6 force evaluations per iteration.
     pub sigma: f64,
     /// Derivative evaluations allowed per line search.
     pub max_evals: usize,
@@ -20,7 +23,7 @@ pub struct CgParams {
 impl Default for CgParams {
     fn default() -> Self {
         CgParams {
-            sigma: 0.1,
+            sigma: 1e-3,
             max_evals: 30,
             a_start: 0.1,
         }
