@@ -197,8 +197,9 @@ fn datasets(plan: &Plan, figs: &[&str]) -> Vec<Dataset> {
 pub struct Data {
     pub records: Vec<Value>,
     pub summary: Summary,
-    /// (dataset, folder, realizations, wall seconds of this invocation).
-    pub runs: Vec<(String, PathBuf, usize, f64)>,
+    /// (dataset, folder, realizations, wall seconds of this invocation, sum of the records'
+    /// solve times).
+    pub runs: Vec<(String, PathBuf, usize, f64, f64)>,
 }
 
 impl Data {
@@ -696,11 +697,16 @@ pub fn cmd_reproduce(a: &ReproduceArgs) -> Result<()> {
             ..SummaryOptions::default()
         };
         summarize(&recs, &opts).write(&dir)?;
+        let solve_s: f64 = recs
+            .iter()
+            .filter_map(|r| r.get("wall_s").and_then(Value::as_f64))
+            .sum();
         runs.push((
             ds.name.to_string(),
             dir,
             recs.len(),
             t.elapsed().as_secs_f64(),
+            solve_s,
         ));
         records.extend(recs);
     }
@@ -782,10 +788,17 @@ fn report(
         if plan.quick { "quick" } else { "full" },
         a.out.display()
     );
-    let _ = writeln!(r, "## Runs\n\n| dataset | folder | realizations | wall s (this invocation) |\n|---|---|---|---|");
-    for (n, dir, k, s) in &d.runs {
-        let _ = writeln!(r, "| {n} | `{}` | {k} | {s:.0} |", dir.display());
+    let _ = writeln!(r, "## Runs\n\n| dataset | folder | realizations | wall s (this invocation) | solve s (sum over records) |\n|---|---|---|---|---|");
+    let mut solve_total = 0.0;
+    for (n, dir, k, s, solve) in &d.runs {
+        solve_total += solve;
+        let _ = writeln!(
+            r,
+            "| {n} | `{}` | {k} | {s:.0} | {solve:.0} |",
+            dir.display()
+        );
     }
+    let _ = writeln!(r, "\nSum of solve times over all records: {solve_total:.0} s (per-realization wall time on one thread; a resumed invocation reports only its own wall time above).");
     let _ = writeln!(
         r,
         "\nSolver: Newton (exact sparse Hessian), f64, force tolerance 1e-10 of the dipole force \
