@@ -658,6 +658,10 @@ pub struct ReproduceArgs {
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,
+    /// Run no sweep: draw from whatever records the data folders already hold (e.g. merged from
+    /// a Slurm array, or a sweep still in progress).
+    #[arg(long)]
+    pub plot_only: bool,
 }
 
 /// Runs `fibernet reproduce`.
@@ -683,15 +687,24 @@ pub fn cmd_reproduce(a: &ReproduceArgs) -> Result<()> {
         let dir = data_root.join(ds.name);
         let t = Instant::now();
         eprintln!("sweep {} -> {}", ds.name, dir.display());
-        let recs = run_sweep(
-            &ds.spec,
-            &RunConfig {
-                out: dir.clone(),
-                shard: crate::ensemble::Shard::ALL,
-                threads: a.threads,
-                quiet: a.quiet,
-            },
-        )?;
+        let recs = if a.plot_only {
+            crate::ensemble::read_records(&dir.join(crate::ensemble::RECORDS_FILE))?
+        } else {
+            run_sweep(
+                &ds.spec,
+                &RunConfig {
+                    out: dir.clone(),
+                    shard: crate::ensemble::Shard::ALL,
+                    threads: a.threads,
+                    quiet: a.quiet,
+                },
+            )?
+        };
+        if a.plot_only && !dir.exists() {
+            eprintln!("{}: no records yet", dir.display());
+            runs.push((ds.name.to_string(), dir, 0, 0.0, 0.0));
+            continue;
+        }
         let opts = SummaryOptions {
             fit_nd: Some(plan.fit_nd),
             ..SummaryOptions::default()
