@@ -128,6 +128,9 @@ pub struct Terms<T> {
     pub c: Vec<T>,
     /// Reference positions (f64 always: observables are evaluated in f64).
     pub x0: Vec<[f64; 2]>,
+    /// Precision study only: when set, [`forces`] and [`energy`] use the naive formulation
+    /// ([`forces_naive`], absolute positions) instead of the displacement one. Off by default.
+    pub naive: bool,
 }
 
 fn sub64(p: [f64; 2], q: [f64; 2]) -> [f64; 2] {
@@ -174,6 +177,7 @@ impl<T: Real> Terms<T> {
                 .collect(),
             c: net.triplets.iter().map(|t| T::from_f64(t.c)).collect(),
             x0: x.clone(),
+            naive: false,
         }
     }
 
@@ -219,6 +223,9 @@ fn du_of<T: Real>(u: &[T], i: u32, j: u32) -> [T; 2] {
 /// Total energy and the force on every node (fixed nodes included: their forces are the
 /// reactions that D_far measures). `u` and `f` are flat [x0, y0, x1, y1, ...].
 pub fn forces<T: Real>(t: &Terms<T>, rest: &[T], u: &[T], f: &mut [T]) -> Energy<T> {
+    if t.naive {
+        return forces_naive(t, rest, u, f);
+    }
     f.iter_mut().for_each(|v| *v = T::zero());
     let mut en = Energy::default();
     for b in 0..t.n_bonds() {
@@ -248,6 +255,10 @@ pub fn forces<T: Real>(t: &Terms<T>, rest: &[T], u: &[T], f: &mut [T]) -> Energy
 
 /// Energy only (same terms as [`forces`]).
 pub fn energy<T: Real>(t: &Terms<T>, rest: &[T], u: &[T]) -> Energy<T> {
+    if t.naive {
+        let mut f = vec![T::zero(); u.len()];
+        return forces_naive(t, rest, u, &mut f);
+    }
     let mut en = Energy::default();
     for b in 0..t.n_bonds() {
         en.stretch += bond_term(

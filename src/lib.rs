@@ -20,6 +20,7 @@ pub mod bench;
 pub mod energy;
 pub mod ensemble;
 pub mod error;
+pub mod hard;
 pub mod figures;
 pub mod gpu;
 pub mod lattice;

@@ -33,6 +33,15 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Cmd {
+    /// Run the hard-case suite (issue 3) and print its table: every method and precision on
+    /// floppy, ill-conditioned, buckling and degenerate networks, each judged against the f64
+    /// Newton reference. Exits 1 if any run is a silent wrong number (NaN, a panic, or a
+    /// converged D_far that disagrees with Newton without its error estimate saying so).
+    CheckHard {
+        /// The issue's sizes (R2 = 25; N_d = 40 in R2 = 16; the R2 = 50 case) instead of R2 = 10.
+        #[arg(long)]
+        full: bool,
+    },
     /// Relax one realization (or --count of them in parallel) and print one JSON record each.
     ///
     /// Example: fibernet run --p 0.55 --kappa 1e-6 --model 1 --nd 10
@@ -182,6 +191,26 @@ enum CheckArg {
     Newton,
 }
 
+fn cmd_check_hard(full: bool) -> ExitCode {
+    let cases = fibernet::hard::cases(full);
+    let rows: Vec<_> = cases
+        .par_iter()
+        .flat_map(|c| fibernet::hard::run_case(c, full))
+        .collect();
+    for c in &cases {
+        println!("- {}: {}", c.name, c.what);
+    }
+    println!();
+    print!("{}", fibernet::hard::table(&rows));
+    let bad = rows.iter().filter(|r| !r.verdict.ok()).count();
+    println!("\n{} runs, {} failed", rows.len(), bad);
+    if bad == 0 {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    }
+}
+
 fn bad_input(e: impl std::fmt::Display) -> ExitCode {
     eprintln!("error: {e}");
     ExitCode::from(2)
@@ -201,6 +230,7 @@ fn main() -> ExitCode {
 fn real_main(cli: Cli) -> Result<ExitCode> {
     match cli.cmd {
         Cmd::Run(a) => cmd_run(a),
+        Cmd::CheckHard { full } => Ok(cmd_check_hard(full)),
         Cmd::Export { scene, out } => {
             let scene = match scene.scene() {
                 Ok(s) => s,

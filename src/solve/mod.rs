@@ -88,9 +88,18 @@ pub struct SolveOptions {
 
 impl SolveOptions {
     /// Default force tolerance for precision `T`: f64 reaches 1e-10 of the force scale; f32 is
-    /// floored by round-off in the force sums near 1e-6.
+    /// floored by round-off in the force sums near 1e-6. Newton in f64 stops at 1e-12 (its
+    /// round-off floor is about 1e-15 on the workload), the only setting measured to keep the
+    /// D_far error below 1e-6 relative on W (docs/accuracy.md); for CG/FIRE the D_far error on W
+    /// is about 8e4 times the force tolerance, plus the choice of local minimum.
     pub fn default_for<T: Real>(method: Method) -> SolveOptions {
-        let tol = if T::NAME == "f32" { 2e-5 } else { 1e-10 };
+        let tol = if T::NAME == "f32" {
+            2e-5
+        } else if method == Method::Newton {
+            1e-12
+        } else {
+            1e-10
+        };
         SolveOptions {
             method,
             stop: Stop::Force(tol),
@@ -213,7 +222,12 @@ fn drive<T: Real, M: Minimizer<T>>(
         }
         e_prev = m.energy();
         if !m.step(p) {
-            status = Status::Stalled;
+            // A minimiser that stops on its own has converged if the force rule holds now.
+            let r = p.residual(m.forces()).to_f64();
+            status = match opts.stop {
+                Stop::Force(tol) if r <= tol => Status::Converged,
+                _ => Status::Stalled,
+            };
             it += 1;
             break;
         }
@@ -245,16 +259,20 @@ impl<T> Relaxed<T> {
 /// Runs the contraction protocol on `net` in precision `T`: rest lengths ramped over
 /// `net.steps` steps, a minimisation after each. Stops early if a step diverges.
 pub fn relax<T: Real>(net: &Network, opts: &SolveOptions) -> Relaxed<T> {
-    let terms = Terms::<T>::new(net);
+    relax_terms(net, &Terms::<T>::new(net), opts)
+}
+
+/// [`relax`] with prepared terms of `net` (e.g. the naive formulation of the precision study).
+pub fn relax_terms<T: Real>(net: &Network, terms: &Terms<T>, opts: &SolveOptions) -> Relaxed<T> {
     let scale = T::from_f64(net.force_scale());
     let mut u = vec![T::zero(); 2 * net.nodes.len()];
     let mut steps = Vec::with_capacity(net.steps as usize);
     // Newton's sparsity pattern and symbolic factorisation are the same for every step.
-    let newton_pat = (opts.method == Method::Newton).then(|| newton::Pattern::new(&terms));
+    let newton_pat = (opts.method == Method::Newton).then(|| newton::Pattern::new(terms));
     for s in 1..=net.steps {
         let rest = terms.rest_at(s, net.steps);
         let p = Problem {
-            terms: &terms,
+            terms,
             rest: &rest,
             scale,
         };

@@ -591,7 +591,11 @@ impl<T: Real> Minimizer<T> for NewtonState<'_, T> {
         // Round-off floor detection.
         let r = p.residual(&self.f).to_f64();
         let de = e_prev - self.energy.to_f64();
-        if r < 0.5 * self.best_res || de > noise {
+        // Only full, unshifted Newton steps that neither halve the best residual nor lower the
+        // energy resolvably count towards the floor: in a nonconvex stretch the shift or the cut
+        // steps show that the quadratic model does not hold yet.
+        let at_floor_step = first && self.lambda == 0.0;
+        if r < 0.5 * self.best_res || de > noise || !at_floor_step {
             self.since_best = 0;
         } else {
             self.since_best += 1;
