@@ -197,6 +197,8 @@ fn datasets(plan: &Plan, figs: &[&str]) -> Vec<Dataset> {
 pub struct Data {
     pub records: Vec<Value>,
     pub summary: Summary,
+    /// The selection rules of the summary.
+    pub opts: SummaryOptions,
     /// (dataset, folder, realizations, wall seconds of this invocation, sum of the records'
     /// solve times).
     pub runs: Vec<(String, PathBuf, usize, f64, f64)>,
@@ -215,7 +217,7 @@ impl Data {
             .records
             .iter()
             .filter(|r| Point::of_record(r).map(|p| p.key()).as_deref() == Some(key.as_str()))
-            .filter(|r| r.get("converged").and_then(Value::as_bool) == Some(true))
+            .filter(|r| self.opts.usable_record(r))
             .filter(|r| !bending || r.get("regime").and_then(Value::as_str) == Some("bending"))
             .filter_map(|r| Some((RealizationId::of_record(r)?, r.get("d_far")?.as_f64()?)))
             .collect();
@@ -486,7 +488,7 @@ fn fig5(d: &Data, plan: &Plan, dir: &Path) -> Result<Vec<(u32, usize, usize)>> {
             .records
             .iter()
             .filter(|r| Point::of_record(r).map(|p| p.key()).as_deref() == Some(key.as_str()))
-            .filter(|r| r.get("converged").and_then(Value::as_bool) == Some(true))
+            .filter(|r| d.opts.usable_record(r))
             .filter_map(|r| {
                 let es = r.get("e_stretch")?.as_f64()?;
                 let eb = r.get("e_bend")?.as_f64()?;
@@ -641,6 +643,17 @@ fn fig_a1(d: &Data, plan: &Plan, dir: &Path) -> Result<()> {
     Ok(())
 }
 
+/// The summary settings of a reproduction: the fit range of the plan, and realizations whose
+/// final residual meets the stop tolerance (1e-10) are averaged even when an intermediate
+/// protocol step stalled (they are counted as `n_accepted_by_residual`).
+pub fn summary_options(plan: &Plan) -> SummaryOptions {
+    SummaryOptions {
+        fit_nd: Some(plan.fit_nd),
+        accept_residual: Some(1e-10),
+        ..SummaryOptions::default()
+    }
+}
+
 /// `fibernet reproduce`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct ReproduceArgs {
@@ -705,10 +718,7 @@ pub fn cmd_reproduce(a: &ReproduceArgs) -> Result<()> {
             runs.push((ds.name.to_string(), dir, 0, 0.0, 0.0));
             continue;
         }
-        let opts = SummaryOptions {
-            fit_nd: Some(plan.fit_nd),
-            ..SummaryOptions::default()
-        };
+        let opts = summary_options(&plan);
         summarize(&recs, &opts).write(&dir)?;
         let solve_s: f64 = recs
             .iter()
@@ -723,17 +733,13 @@ pub fn cmd_reproduce(a: &ReproduceArgs) -> Result<()> {
         ));
         records.extend(recs);
     }
-    let summary = summarize(
-        &records,
-        &SummaryOptions {
-            fit_nd: Some(plan.fit_nd),
-            ..SummaryOptions::default()
-        },
-    );
+    let opts = summary_options(&plan);
+    let summary = summarize(&records, &opts);
     summary.write(&data_root)?;
     let data = Data {
         records,
         summary,
+        opts,
         runs,
     };
     let mut strained = Vec::new();
@@ -834,7 +840,21 @@ fn report(
         }
     );
     let nc: usize = d.summary.points.iter().map(|p| p.n_not_converged).sum();
-    let _ = writeln!(r, "Not converged, all points together: {nc}.\n");
+    let na: usize = d
+        .summary
+        .points
+        .iter()
+        .map(|p| p.n_accepted_by_residual)
+        .sum();
+    let nall: usize = d.summary.points.iter().map(|p| p.n_all).sum();
+    let _ = writeln!(
+        r,
+        "Flagged not converged (some protocol step stalled above the tolerance), all points \
+         together: {nc} of {nall}; of these {na} end with a final residual <= 1e-10 and are \
+         averaged (`n_accepted_by_residual`), the other {} are excluded and counted. Per point: \
+         `summary.csv` columns `n_not_converged`, `n_accepted_by_residual`.\n",
+        nc - na
+    );
     let has = |f: &str| figs.contains(&f);
     if has("fig2") || has("fig4") {
         let _ = writeln!(
@@ -901,7 +921,7 @@ fn report(
         if plan.kappas.len() >= 2 {
             let _ = writeln!(
                 r,
-                "### D_far linear in κ̃\n\n| N_d | ⟨D_far⟩(κ̃₂)/⟨D_far⟩(κ̃₁) | κ̃₂/κ̃₁ |\n|---|---|---|"
+                "### D_far linear in κ̃\n\n| N_d | κ̃₁ → κ̃₂ | ⟨D_far⟩(κ̃₂)/⟨D_far⟩(κ̃₁) |\n|---|---|---|"
             );
             for &nd in &plan.nd {
                 for w in plan.kappas.windows(2) {
@@ -910,9 +930,10 @@ fn report(
                     if let (Some(a0), Some(a1)) = (a0, a1) {
                         let _ = writeln!(
                             r,
-                            "| {nd} | {} | {} |",
-                            g3(a1.d_far.mean / a0.d_far.mean),
-                            g3(w[1] / w[0])
+                            "| {nd} | {} → {} | {} |",
+                            sci(w[0]),
+                            sci(w[1]),
+                            g3(a1.d_far.mean / a0.d_far.mean)
                         );
                     }
                 }

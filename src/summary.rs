@@ -83,9 +83,30 @@ pub struct SummaryOptions {
     pub seed: u64,
     /// Average non-converged realizations too (they are always counted).
     pub include_unconverged: bool,
+    /// Also average a realization flagged not converged (an intermediate protocol step stalled)
+    /// whose final residual is at most this (relative to the force scale); counted as
+    /// `n_accepted_by_residual`.
+    pub accept_residual: Option<f64>,
     /// Inclusive N_d range of the p_eff line fit (None: all N_d).
     pub fit_nd: Option<(usize, usize)>,
     pub curve: Curve,
+}
+
+impl SummaryOptions {
+    /// Whether a realization enters the means.
+    pub fn usable(&self, converged: bool, residual: f64) -> bool {
+        self.include_unconverged || converged || self.accept_residual.is_some_and(|t| residual <= t)
+    }
+
+    /// [`SummaryOptions::usable`] of a record.
+    pub fn usable_record(&self, v: &Value) -> bool {
+        self.usable(
+            v.get("converged").and_then(Value::as_bool) == Some(true),
+            v.get("residual")
+                .and_then(Value::as_f64)
+                .unwrap_or(f64::INFINITY),
+        )
+    }
 }
 
 impl Default for SummaryOptions {
@@ -95,6 +116,7 @@ impl Default for SummaryOptions {
             level: DEFAULT_LEVEL,
             seed: 0,
             include_unconverged: false,
+            accept_residual: None,
             fit_nd: None,
             curve: Curve::Emt(Emt::default()),
         }
@@ -142,6 +164,9 @@ pub struct PointSummary {
     pub phi: f64,
     pub n_all: usize,
     pub n_not_converged: usize,
+    /// Of those, how many were still averaged because their final residual met
+    /// `accept_residual`.
+    pub n_accepted_by_residual: usize,
     /// Realizations averaged (converged ones, or all with `include_unconverged`).
     pub n_used: usize,
     pub n_bending: usize,
@@ -192,6 +217,7 @@ pub struct Summary {
     pub level: f64,
     pub seed: u64,
     pub include_unconverged: bool,
+    pub accept_residual: Option<f64>,
     pub curve: String,
     pub points: Vec<PointSummary>,
     pub fits: Vec<NcFit>,
@@ -204,6 +230,7 @@ struct Obs {
     e_stretch: f64,
     e_bend: f64,
     converged: bool,
+    residual: f64,
     bending: bool,
     n_domain: usize,
 }
@@ -219,6 +246,7 @@ fn obs_of(v: &Value) -> Option<(Point, Obs)> {
             e_stretch: f("e_stretch")?,
             e_bend: f("e_bend")?,
             converged: v.get("converged")?.as_bool()?,
+            residual: f("residual").unwrap_or(f64::INFINITY),
             bending: v.get("regime")?.as_str()? == "bending",
             n_domain: v.get("n_domain").and_then(Value::as_u64).unwrap_or(0) as usize,
         },
@@ -276,7 +304,7 @@ pub fn summarize(records: &[Value], o: &SummaryOptions) -> Summary {
     let groups = group(records);
     let used = |v: &Vec<Obs>| -> Vec<usize> {
         (0..v.len())
-            .filter(|&i| o.include_unconverged || v[i].converged)
+            .filter(|&i| o.usable(v[i].converged, v[i].residual))
             .collect()
     };
     let mut points: Vec<PointSummary> = groups
@@ -297,6 +325,12 @@ pub fn summarize(records: &[Value], o: &SummaryOptions) -> Summary {
                 phi: packing_fraction(pt.nd, pt.r1),
                 n_all: v.len(),
                 n_not_converged: v.iter().filter(|x| !x.converged).count(),
+                n_accepted_by_residual: v
+                    .iter()
+                    .filter(|x| {
+                        !x.converged && !o.include_unconverged && o.usable(false, x.residual)
+                    })
+                    .count(),
                 n_used,
                 n_bending: sel_bend.len(),
                 n_stretching: n_used - sel_bend.len(),
@@ -396,6 +430,7 @@ pub fn summarize(records: &[Value], o: &SummaryOptions) -> Summary {
         level: o.level,
         seed: o.seed,
         include_unconverged: o.include_unconverged,
+        accept_residual: o.accept_residual,
         curve: o.curve.describe(),
         points,
         fits,
@@ -506,6 +541,7 @@ impl Summary {
             "phi",
             "n_all",
             "n_not_converged",
+            "n_accepted_by_residual",
             "n_used",
             "n_bending",
             "n_stretching",
@@ -544,6 +580,7 @@ impl Summary {
                 num(p.phi),
                 p.n_all.to_string(),
                 p.n_not_converged.to_string(),
+                p.n_accepted_by_residual.to_string(),
                 p.n_used.to_string(),
                 p.n_bending.to_string(),
                 p.n_stretching.to_string(),
@@ -632,6 +669,10 @@ pub struct SummaryArgs {
     /// Average non-converged realizations too (they are counted either way).
     #[arg(long)]
     pub include_unconverged: bool,
+    /// Average a realization flagged not converged (an intermediate step stalled) when its final
+    /// residual is at most TOL (e.g. the stop tolerance 1e-10); counted as n_accepted_by_residual.
+    #[arg(long)]
+    pub accept_residual: Option<f64>,
     /// Inclusive N_d range A..B of the p_eff line fit for n_c^d (default: all N_d).
     #[arg(long)]
     pub fit_nd: Option<String>,
@@ -664,6 +705,7 @@ impl SummaryArgs {
             level: DEFAULT_LEVEL,
             seed: self.summary_seed,
             include_unconverged: self.include_unconverged,
+            accept_residual: self.accept_residual,
             fit_nd,
             curve: Curve::from_args(&self.g_table)?,
         })

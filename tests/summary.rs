@@ -21,7 +21,8 @@ fn rec(
         "nd": nd, "rest": 0.9, "seed": 0, "inner": 0, "placement": placement, "annulus": annulus,
         "n_domain": 2347, "d_far": d_far, "d_loc": 0.54 * nd as f64, "e_stretch": 1e-9,
         "e_bend": if regime == "bending" { 1e-7 } else { 1e-10 }, "regime": regime,
-        "converged": converged, "wall_s": 1.0 + placement as f64
+        "converged": converged, "residual": if converged { 1e-12 } else { 1e-3 },
+        "wall_s": 1.0 + placement as f64
     })
 }
 
@@ -63,6 +64,31 @@ fn counts_selections_and_exclusion_of_non_converged() {
     // No p = 1 point: the ratio is missing, with a note.
     assert!(s.points[0].mu_ratio_bending.is_none());
     assert!(s.points[0].note.as_deref().unwrap().contains("p = 1"));
+}
+
+#[test]
+fn a_stalled_step_with_a_final_residual_below_tolerance_can_be_accepted() {
+    let mut r = vec![
+        rec(0.55, 1, 0, 0, 1.0, "bending", true),
+        rec(0.55, 1, 1, 0, 3.0, "bending", false),
+        rec(0.55, 1, 2, 0, 5.0, "bending", false),
+    ];
+    r[1]["residual"] = json!(5e-11);
+    let strict = summarize(&r, &opts());
+    assert_eq!(strict.points[0].n_used, 1);
+    let s = summarize(
+        &r,
+        &SummaryOptions {
+            accept_residual: Some(1e-10),
+            ..opts()
+        },
+    );
+    let q = &s.points[0];
+    assert_eq!(
+        (q.n_not_converged, q.n_accepted_by_residual, q.n_used),
+        (2, 1, 2)
+    );
+    assert!((q.bending.unwrap().d_far.mean - 2.0).abs() < 1e-12);
 }
 
 #[test]
