@@ -222,3 +222,406 @@ pub fn fastest_within(ms: &[Measurement], target: f64) -> Option<&Measurement> {
         .filter(|m| m.err_worst <= target && m.converged_fraction > 0.0)
         .max_by(|a, b| a.realizations_per_s.total_cmp(&b.realizations_per_s))
 }
+
+/// What `fibernet bench` runs.
+#[derive(Clone, Debug)]
+pub struct BenchPlan {
+    pub workloads: Vec<Workload>,
+    pub settings: Vec<Setting>,
+    pub repeats: usize,
+    /// Domain radii of the size-scaling study (Newton f64, one realization each).
+    pub scaling_r2: Vec<f64>,
+}
+
+fn setting(backend: &str, method: Method, precision: Precision, stop: Stop) -> Setting {
+    Setting {
+        backend: backend.to_string(),
+        method,
+        precision,
+        stop,
+        max_iter: 2_000_000,
+    }
+}
+
+/// The conventional approach: CG stopped on a relative energy change of 1e-7 (the rule of the
+/// paper's code).
+pub fn conventional(backend: &str) -> Setting {
+    setting(backend, Method::Cg, Precision::F64, Stop::EnergyRel(1e-7))
+}
+
+/// The settings compared on one backend: every iterative method at four force tolerances per
+/// precision, Newton at three, and the conventional rule. GPU settings are included only when
+/// `gpu` is true (f64 ones only when `gpu_f64`).
+pub fn settings(cpu: bool, gpu: bool, gpu_f64: bool) -> Vec<Setting> {
+    let mut v = Vec::new();
+    let iterative = |backend: &str, v: &mut Vec<Setting>, f64_ok: bool| {
+        for method in [Method::Fire, Method::Cg] {
+            for tol in [1e-3, 1e-4, 1e-5, 1e-6] {
+                v.push(setting(backend, method, Precision::F32, Stop::Force(tol)));
+            }
+            if f64_ok {
+                for tol in [1e-6, 1e-8, 1e-10, 1e-12] {
+                    v.push(setting(backend, method, Precision::F64, Stop::Force(tol)));
+                }
+            }
+        }
+    };
+    if cpu {
+        v.push(conventional("cpu"));
+        for tol in [1e-6, 1e-9, 1e-12] {
+            v.push(setting("cpu", Method::Newton, Precision::F64, Stop::Force(tol)));
+        }
+        iterative("cpu", &mut v, true);
+    }
+    if gpu {
+        iterative("gpu", &mut v, gpu_f64);
+    }
+    v
+}
+
+/// Scaling of cost with system size.
+#[derive(Clone, Debug, Serialize)]
+pub struct SizePoint {
+    pub r2: f64,
+    pub n_nodes: usize,
+    pub wall_s: f64,
+    pub iterations: usize,
+}
+
+/// Least-squares slope of log(wall) against log(N): the growth exponent.
+pub fn growth_exponent(points: &[SizePoint]) -> f64 {
+    let xs: Vec<f64> = points.iter().map(|p| (p.n_nodes as f64).ln()).collect();
+    let ys: Vec<f64> = points.iter().map(|p| p.wall_s.ln()).collect();
+    let n = xs.len() as f64;
+    let (mx, my) = (xs.iter().sum::<f64>() / n, ys.iter().sum::<f64>() / n);
+    let sxy: f64 = xs.iter().zip(&ys).map(|(x, y)| (x - mx) * (y - my)).sum();
+    let sxx: f64 = xs.iter().map(|x| (x - mx) * (x - mx)).sum();
+    sxy / sxx
+}
+
+/// Modelled device memory traffic of one FIRE iteration of a realization, in bytes: each bond
+/// reads two indices, its reference vector, length, stiffness and rest length and both end
+/// displacements and writes its force; each hinge reads three indices, two reference vectors,
+/// its constant and three displacements and writes two forces; each node reads its incidence
+/// list (about 9 entries of index plus role) and the force slots they name, and reads and
+/// writes u, v and f. Floats are `float_bytes` wide, indices 4. A model, not a counter reading.
+pub fn modelled_bytes_per_iteration(nodes: usize, bonds: usize, triplets: usize, float_bytes: usize) -> f64 {
+    let w = float_bytes as f64;
+    let bond = 8.0 + 5.0 * w + 4.0 * w + 2.0 * w;
+    let hinge = 12.0 + 5.0 * w + 6.0 * w + 4.0 * w;
+    let node = 9.0 * (8.0 + 2.0 * w) + 12.0 * w;
+    bond * bonds as f64 + hinge * triplets as f64 + node * nodes as f64
+}
+
+/// Everything `fibernet bench` measured.
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchReport {
+    pub command: String,
+    pub cpu_threads: usize,
+    pub gpu: Option<String>,
+    pub measurements: Vec<Measurement>,
+    pub size_scaling: Vec<SizePoint>,
+    pub size_exponent: f64,
+    /// Wall time of the conventional setting's batch with 1 thread divided by all threads.
+    pub thread_speedup: Option<f64>,
+    pub targets: Vec<TargetRow>,
+}
+
+/// The fastest setting that reaches an error target, and its ratio to the conventional
+/// approach measured in the same run.
+#[derive(Clone, Debug, Serialize)]
+pub struct TargetRow {
+    pub workload: String,
+    pub target: f64,
+    pub fastest: Option<String>,
+    pub realizations_per_s: Option<f64>,
+    pub speedup_vs_conventional: Option<f64>,
+    pub conventional_err_worst: f64,
+}
+
+/// Builds the per-target table of a set of measurements.
+pub fn target_rows(ms: &[Measurement]) -> Vec<TargetRow> {
+    let mut rows = Vec::new();
+    let mut names: Vec<&str> = ms.iter().map(|m| m.workload.as_str()).collect();
+    names.dedup();
+    for w in names {
+        let here: Vec<Measurement> = ms.iter().filter(|m| m.workload == w).cloned().collect();
+        let conv = here
+            .iter()
+            .find(|m| m.backend == "cpu" && m.method == "cg" && m.stop.starts_with("energy-rel"));
+        for target in [1e-3, 1e-6, 1e-9] {
+            let best = fastest_within(&here, target);
+            rows.push(TargetRow {
+                workload: w.to_string(),
+                target,
+                fastest: best.map(|b| b.setting.clone()),
+                realizations_per_s: best.map(|b| b.realizations_per_s),
+                speedup_vs_conventional: match (best, conv) {
+                    (Some(b), Some(c)) => Some(b.realizations_per_s / c.realizations_per_s),
+                    _ => None,
+                },
+                conventional_err_worst: conv.map_or(f64::NAN, |c| c.err_worst),
+            });
+        }
+    }
+    rows
+}
+
+/// The Pareto plot: throughput against worst D_far error, one series per (backend, method,
+/// precision), points along the tolerance.
+pub fn pareto_figure(ms: &[Measurement], workload: &str) -> crate::plot::Figure {
+    use crate::plot::{Figure, LineStyle, Panel, Scale, Series};
+    let mut panel = Panel::new()
+        .title(format!("Speed against error ({workload})"))
+        .x_label("worst relative D_far error vs f64 Newton")
+        .y_label("realizations per second")
+        .x_scale(Scale::Log10)
+        .y_scale(Scale::Log10);
+    let mut keys: Vec<(String, String, String, bool)> = Vec::new();
+    for m in ms.iter().filter(|m| m.workload == workload) {
+        let conv = m.stop.starts_with("energy-rel");
+        let k = (m.backend.clone(), m.method.clone(), m.precision.clone(), conv);
+        if !keys.contains(&k) {
+            keys.push(k);
+        }
+    }
+    for (backend, method, precision, conv) in keys {
+        let pts: Vec<&Measurement> = ms
+            .iter()
+            .filter(|m| {
+                m.workload == workload
+                    && m.backend == backend
+                    && m.method == method
+                    && m.precision == precision
+                    && m.stop.starts_with("energy-rel") == conv
+            })
+            .collect();
+        // Errors of exactly zero (the reference itself) sit at the round-off floor.
+        let x = pts.iter().map(|m| m.err_worst.max(1e-16)).collect();
+        let y = pts.iter().map(|m| m.realizations_per_s).collect();
+        let label = if conv {
+            format!("{backend} {method} energy-rel 1e-7 (conventional)")
+        } else {
+            format!("{backend} {method} {precision}")
+        };
+        panel = panel.series(Series::new(label, x, y).line(LineStyle::Solid));
+    }
+    Figure::new(panel)
+}
+
+/// The markdown summary written to results/bench/README.md.
+pub fn markdown(rep: &BenchReport) -> String {
+    let mut s = String::new();
+    s += "# Speed against error\n\n";
+    s += &format!("Produced by `{}`", rep.command);
+    s += &format!(
+        " on {} CPU thread(s){}.\n\n",
+        rep.cpu_threads,
+        rep.gpu.as_ref().map_or(String::from(", no GPU"), |g| format!(" and GPU {g}"))
+    );
+    s += "Errors are |D_far - D_far(f64 Newton, force tolerance 1e-12)| / |D_far(Newton)|, worst \
+          over the batch. Throughput is whole-batch realizations per second (median of the \
+          repeats, after one warm-up).\n\n";
+    s += "## Fastest setting per error target\n\n";
+    s += "| workload | target | fastest setting | realizations/s | x conventional (same run) | conventional worst error |\n|---|---|---|---|---|---|\n";
+    for r in &rep.targets {
+        s += &format!(
+            "| {} | {:.0e} | {} | {} | {} | {:.1e} |\n",
+            r.workload,
+            r.target,
+            r.fastest.as_deref().unwrap_or("none reached it"),
+            r.realizations_per_s.map_or("-".into(), |v| format!("{v:.3}")),
+            r.speedup_vs_conventional.map_or("-".into(), |v| format!("{v:.1}")),
+            r.conventional_err_worst
+        );
+    }
+    s += "\n## All settings\n\n| workload | setting | realizations/s | node-iterations/s | median error | worst error | converged |\n|---|---|---|---|---|---|---|\n";
+    for m in &rep.measurements {
+        s += &format!(
+            "| {} | {} | {:.4} | {:.3e} | {:.1e} | {:.1e} | {:.2} |\n",
+            m.workload,
+            m.setting,
+            m.realizations_per_s,
+            m.node_iterations_per_s,
+            m.err_median,
+            m.err_worst,
+            m.converged_fraction
+        );
+    }
+    s += &format!(
+        "\n## Cost against system size (Newton f64, one realization each)\n\nGrowth exponent of wall time in N: {:.2}\n\n| R2 | nodes | wall s | iterations |\n|---|---|---|---|\n",
+        rep.size_exponent
+    );
+    for p in &rep.size_scaling {
+        s += &format!("| {} | {} | {:.3} | {} |\n", p.r2, p.n_nodes, p.wall_s, p.iterations);
+    }
+    if let Some(x) = rep.thread_speedup {
+        s += &format!(
+            "\nCPU batch speed-up, all {} threads against 1 (conventional setting): {x:.2}\n",
+            rep.cpu_threads
+        );
+    }
+    s
+}
+
+/// Runs a plan: references, every setting on every workload, the size and thread scaling.
+/// `gpu` runs the GPU settings (skipped, with a note on stderr, when None). Progress goes to
+/// stderr, one line per measurement.
+pub fn run_plan(
+    plan: &BenchPlan,
+    gpu: Option<&crate::gpu::Gpu>,
+    command: &str,
+) -> crate::error::Result<BenchReport> {
+    let mut measurements = Vec::new();
+    let mut thread_speedup = None;
+    for w in &plan.workloads {
+        let jobs = w.networks()?;
+        eprintln!("bench {}: {} realizations; f64 Newton reference ...", w.name, jobs.len());
+        let reference: Vec<f64> = jobs
+            .par_iter()
+            .map(|(net, _)| crate::run::newton_reference(net).unwrap_or(f64::NAN))
+            .collect();
+        for s in &plan.settings {
+            let run: Box<dyn Fn(&[(Network, Provenance)], &Setting) -> Vec<Record>> =
+                match (s.backend.as_str(), gpu) {
+                    ("gpu", Some(g)) => Box::new(move |jobs, s| {
+                        crate::gpu::run_records(
+                            g,
+                            jobs,
+                            &s.options(),
+                            s.precision,
+                            &crate::gpu::GpuOptions::default(),
+                        )
+                    }),
+                    ("gpu", None) => continue,
+                    _ => Box::new(run_batch_cpu),
+                };
+            let m = measure(&w.name, &jobs, s, plan.repeats, &reference, &*run);
+            eprintln!(
+                "  {:<40} {:>10.4} real/s  worst err {:.1e}  converged {:.2}",
+                m.setting, m.realizations_per_s, m.err_worst, m.converged_fraction
+            );
+            measurements.push(m);
+        }
+        if thread_speedup.is_none() && rayon::current_num_threads() > 1 {
+            let conv = conventional("cpu");
+            let t0 = Instant::now();
+            run_batch_cpu(&jobs, &conv);
+            let all = t0.elapsed().as_secs_f64();
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(1)
+                .build()
+                .expect("a one-thread pool");
+            let t1 = Instant::now();
+            pool.install(|| run_batch_cpu(&jobs, &conv));
+            thread_speedup = Some(t1.elapsed().as_secs_f64() / all);
+        }
+    }
+    let mut size_scaling = Vec::new();
+    for &r2 in &plan.scaling_r2 {
+        let scene = Scene {
+            r2,
+            r1: (0.48 * r2).floor(),
+            nd: 1,
+            ..Scene::default()
+        };
+        let net = Network::build(&scene)?;
+        let opts = SolveOptions::default_for::<f64>(Method::Newton);
+        let t0 = Instant::now();
+        let rel = crate::solve::relax::<f64>(&net, &opts);
+        let wall = t0.elapsed().as_secs_f64();
+        eprintln!("  size R2 = {r2}: {} nodes, {wall:.3} s", net.nodes.len());
+        size_scaling.push(SizePoint {
+            r2,
+            n_nodes: net.nodes.len(),
+            wall_s: wall,
+            iterations: rel.steps.iter().map(|s| s.iterations).sum(),
+        });
+    }
+    let size_exponent = if size_scaling.len() >= 2 {
+        growth_exponent(&size_scaling)
+    } else {
+        f64::NAN
+    };
+    Ok(BenchReport {
+        command: command.to_string(),
+        cpu_threads: rayon::current_num_threads(),
+        gpu: gpu.map(|g| g.desc.to_string()),
+        targets: target_rows(&measurements),
+        measurements,
+        size_scaling,
+        size_exponent,
+        thread_speedup,
+    })
+}
+
+/// Writes speed-vs-error.json/.csv, the Pareto plot and README.md into `dir`.
+pub fn write_report(rep: &BenchReport, dir: &std::path::Path) -> crate::error::Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
+    let json = serde_json::to_string_pretty(rep).expect("reports serialise");
+    std::fs::write(dir.join("speed-vs-error.json"), json + "\n").map_err(|e| io(dir, e))?;
+    std::fs::write(dir.join("speed-vs-error.csv"), to_csv(&rep.measurements)).map_err(|e| io(dir, e))?;
+    let mut names: Vec<&str> = rep.measurements.iter().map(|m| m.workload.as_str()).collect();
+    names.dedup();
+    for w in names {
+        pareto_figure(&rep.measurements, w)
+            .save(dir.join(format!("pareto-{w}")))
+            .map_err(|e| crate::error::Error::Io {
+                path: dir.display().to_string(),
+                source: std::io::Error::other(e.to_string()),
+            })?;
+    }
+    std::fs::write(dir.join("README.md"), markdown(rep)).map_err(|e| io(dir, e))?;
+    Ok(())
+}
+
+fn io(dir: &std::path::Path, source: std::io::Error) -> crate::error::Error {
+    crate::error::Error::Io {
+        path: dir.display().to_string(),
+        source,
+    }
+}
+
+/// The plan of `fibernet bench`: `quick` fits in a few minutes on 2 cores (R2 = 10, four
+/// realizations, two repeats); the full plan runs the paper's workload W (R2 = 25, p = 0.55,
+/// kappa = 1e-6, model 1, N_d = 20) and the N_d = 1, N_d = 40 model 3 and p = 1 variants.
+pub fn plan(quick: bool, cpu: bool, gpu: bool, gpu_f64: bool) -> BenchPlan {
+    let w = Scene {
+        nd: 20,
+        ..Scene::default()
+    };
+    if quick {
+        let small = Scene {
+            r2: 10.0,
+            r1: 4.0,
+            nd: 3,
+            ..Scene::default()
+        };
+        BenchPlan {
+            workloads: vec![Workload::new("quick-R2-10", &small, 4)],
+            settings: settings(cpu, gpu, gpu_f64),
+            repeats: 2,
+            scaling_r2: vec![10.0, 25.0, 50.0],
+        }
+    } else {
+        BenchPlan {
+            workloads: vec![
+                Workload::new("W", &w, 4),
+                Workload::new("W-nd1", &Scene { nd: 1, ..w.clone() }, 4),
+                Workload::new(
+                    "W-nd40-model3",
+                    &Scene {
+                        nd: 40,
+                        model: crate::scene::Model::M3,
+                        ..w.clone()
+                    },
+                    4,
+                ),
+                Workload::new("W-p1", &Scene { p: 1.0, ..w.clone() }, 4),
+            ],
+            settings: settings(cpu, gpu, gpu_f64),
+            repeats: 1,
+            scaling_r2: vec![10.0, 25.0, 50.0, 100.0],
+        }
+    }
+}
