@@ -34,7 +34,7 @@ fn bond_force_at(b: u32, r: u32) {
     work[P.o_fb + 2u * b + 1u] = fb.y;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn bond_force(@builtin(global_invocation_id) g: vec3<u32>) {
     let b = g.x;
     if b >= P.nb {

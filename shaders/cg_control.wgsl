@@ -164,7 +164,7 @@ fn cg_control_at(r: u32) {
     scal[r] = s;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn cg_control(@builtin(global_invocation_id) g: vec3<u32>) {
     if g.x >= P.n_real {
         return;

@@ -36,7 +36,7 @@ fn cg_update_at(n: u32, r: u32) {
     }
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn cg_update(@builtin(global_invocation_id) g: vec3<u32>) {
     let n = g.x;
     if n >= P.nn {

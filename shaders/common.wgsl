@@ -6,8 +6,6 @@
 // Buffers are flat struct-of-arrays over the whole batch; every realization owns a contiguous
 // range of nodes, bonds and triplets (`ranges`), and node indices in `idx` are batch-global.
 
-const WG: u32 = 64u;
-
 // Ctl.mode
 const MODE_DONE: u32 = 0u;    // protocol finished (or diverged): costs nothing any more
 const MODE_STEP: u32 = 1u;    // minimising
@@ -43,25 +41,14 @@ const PH_CHECK: u32 = 0u;
 const PH_EVAL: u32 = 1u;
 const PH_REEVAL: u32 = 2u;
 
-// FIRE 2.0 parameters: solve::fire::FireParams::default() (checked by a test).
-const FIRE_DT_START: real = 0.1;
-const FIRE_DT_MAX: real = 0.4;
-const FIRE_DT_MIN: real = 0.002;
-const FIRE_N_DELAY: u32 = 20u;
-const FIRE_N_NEG_MAX: u32 = 2000u;
-const FIRE_F_INC: real = 1.1;
-const FIRE_F_DEC: real = 0.5;
-const FIRE_ALPHA_START: real = 0.25;
-const FIRE_F_ALPHA: real = 0.99;
-
-// CG parameters: solve::cg::CgParams::default() (checked by a test).
-const CG_SIGMA: real = 0.1;
-const CG_MAX_EVALS: u32 = 30u;
-const CG_A_START: real = 0.1;
+// FIRE 2.0 and CG parameters (FIRE_DT_START, FIRE_DT_MAX, FIRE_DT_MIN, FIRE_N_DELAY,
+// FIRE_N_NEG_MAX, FIRE_F_INC, FIRE_F_DEC, FIRE_ALPHA_START, FIRE_F_ALPHA, CG_SIGMA, CG_MAX_EVALS,
+// CG_A_START) are written into the prelude by the host from solve::fire::FireParams::default()
+// and solve::cg::CgParams::default(), so the device always runs the CPU's parameters.
 
 struct Params {
     n_real: u32, nn: u32, nb: u32, nt: u32,
-    iters: u32, method: u32, max_iter: u32, pad0: u32,
+    iters: u32, method: u32, max_iter: u32, wg: u32,
     o_bi: u32, o_bj: u32, o_ti: u32, o_tj: u32,
     o_tk: u32, o_free: u32, o_csr: u32, o_inc: u32,
     o_nown: u32, o_bown: u32, o_town: u32, o_e0: u32,

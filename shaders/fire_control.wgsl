@@ -56,7 +56,7 @@ fn fire_control_at(r: u32) {
     scal[r] = s;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn fire_control(@builtin(global_invocation_id) g: vec3<u32>) {
     if g.x >= P.n_real {
         return;

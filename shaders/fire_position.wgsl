@@ -15,7 +15,7 @@ fn fire_position_at(n: u32, r: u32) {
     u[2u * n + 1u] += dt * vy;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn fire_position(@builtin(global_invocation_id) g: vec3<u32>) {
     let n = g.x;
     if n >= P.nn {

@@ -25,7 +25,7 @@ fn fire_velocity_at(n: u32, r: u32) {
     v[2u * n + 1u] = vy + dt * f[2u * n + 1u];
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn fire_velocity(@builtin(global_invocation_id) g: vec3<u32>) {
     let n = g.x;
     if n >= P.nn {

@@ -43,7 +43,7 @@ fn node_gather_at(n: u32) {
     f[2u * n + 1u] = fy;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn node_gather(@builtin(global_invocation_id) g: vec3<u32>) {
     let n = g.x;
     if n >= P.nn {

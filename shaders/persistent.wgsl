@@ -2,7 +2,7 @@
 // running the same per-element functions as the multi-dispatch kernels, separated by workgroup
 // barriers. A finished realization leaves the loop at once (its workgroup exits).
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn persistent(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid3: vec3<u32>) {
     let r = wid.x;
     let lid = lid3.x;

@@ -38,7 +38,7 @@ fn reduce_velocity_wg(r: u32, lid: u32) {
     workgroupBarrier();
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn reduce_velocity(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let r = wid.x;
     if lid.x == 0u {

@@ -33,7 +33,7 @@ fn triplet_force_at(m: u32) {
     work[o + 3u] = fk.y;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WG)
 fn triplet_force(@builtin(global_invocation_id) g: vec3<u32>) {
     let m = g.x;
     if m >= P.nt {

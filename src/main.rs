@@ -184,6 +184,79 @@ struct RunArgs {
     /// record the measured D_far error as `d_far_check` (this D_far minus Newton's).
     #[arg(long, value_enum)]
     check_against: Option<CheckArg>,
+    /// Where to solve: auto (a hardware GPU adapter if there is one, named on stderr, else the
+    /// CPU with a one-line notice; software adapters such as lavapipe count as none), gpu (any
+    /// adapter, lavapipe included; exit code 2 with the reason if none can run the solve) or cpu.
+    #[arg(long, value_enum, default_value = "auto")]
+    backend: BackendArg,
+    /// GPU layout: multi (one dispatch per kernel per iteration; measured faster on lavapipe)
+    /// or persistent (one workgroup per realization looping inside one dispatch).
+    #[arg(long, value_enum, default_value = "multi")]
+    gpu_layout: GpuLayoutArg,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+enum BackendArg {
+    Auto,
+    Gpu,
+    Cpu,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+enum GpuLayoutArg {
+    Persistent,
+    Multi,
+}
+
+/// The GPU to run on, per `--backend`; `Err` is the exit code for `--backend gpu` failures.
+fn select_gpu(
+    backend: BackendArg,
+    opts: &SolveOptions,
+    precision: Precision,
+) -> std::result::Result<Option<fibernet::gpu::Gpu>, ExitCode> {
+    use fibernet::gpu::{method_code, Gpu};
+    if backend == BackendArg::Cpu {
+        return Ok(None);
+    }
+    let forced = backend == BackendArg::Gpu;
+    let unsupported = if method_code(opts.method).is_none() {
+        Some(format!("--method {} has no GPU version", opts.method.name()))
+    } else if !matches!(opts.stop, Stop::Force(_)) {
+        Some("the GPU solver supports only the force:TOL stop rule".to_string())
+    } else {
+        None
+    };
+    if let Some(why) = unsupported {
+        if forced {
+            return Err(bad_input(format!("--backend gpu: {why}")));
+        }
+        return Ok(None);
+    }
+    let gpu = match Gpu::open() {
+        Ok(g) => g,
+        Err(e) if forced => return Err(bad_input(format!("--backend gpu: {e}"))),
+        Err(e) => {
+            eprintln!("fibernet: {e}; running on the CPU");
+            return Ok(None);
+        }
+    };
+    if precision == Precision::F64 && !gpu.desc.f64 {
+        let e = fibernet::gpu::GpuError::NoF64(gpu.desc.name.clone());
+        if forced {
+            return Err(bad_input(format!("--backend gpu: {e}")));
+        }
+        eprintln!("fibernet: {e}; running on the CPU");
+        return Ok(None);
+    }
+    if !forced && gpu.desc.software {
+        eprintln!(
+            "fibernet: only a software adapter ({}) was found; running on the CPU (--backend gpu uses it)",
+            gpu.desc
+        );
+        return Ok(None);
+    }
+    eprintln!("fibernet: using GPU {}", gpu.desc);
+    Ok(Some(gpu))
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug)]
@@ -339,16 +412,36 @@ fn cmd_run(a: RunArgs) -> Result<ExitCode> {
             },
         ));
     }
-    let records: Vec<String> = jobs
-        .par_iter()
-        .map(|(net, prov)| {
-            let mut r = run_cpu(net, prov, &opts, precision);
-            if a.check_against.is_some() {
-                check_against_newton(net, &mut r);
-            }
-            r.to_json()
-        })
-        .collect();
+    let gpu = match select_gpu(a.backend, &opts, precision) {
+        Ok(g) => g,
+        Err(code) => return Ok(code),
+    };
+    let records: Vec<String> = if let Some(gpu) = &gpu {
+        let gopts = fibernet::gpu::GpuOptions {
+            layout: match a.gpu_layout {
+                GpuLayoutArg::Persistent => fibernet::gpu::Layout::Persistent,
+                GpuLayoutArg::Multi => fibernet::gpu::Layout::MultiDispatch,
+            },
+            ..Default::default()
+        };
+        let mut recs = fibernet::gpu::run_records(gpu, &jobs, &opts, precision, &gopts);
+        if a.check_against.is_some() {
+            recs.par_iter_mut()
+                .zip(jobs.par_iter())
+                .for_each(|(r, (net, _))| check_against_newton(net, r));
+        }
+        recs.iter().map(|r| r.to_json()).collect()
+    } else {
+        jobs.par_iter()
+            .map(|(net, prov)| {
+                let mut r = run_cpu(net, prov, &opts, precision);
+                if a.check_against.is_some() {
+                    check_against_newton(net, &mut r);
+                }
+                r.to_json()
+            })
+            .collect()
+    };
     for r in records {
         println!("{r}");
     }

@@ -92,7 +92,7 @@ fn compare<T: GpuReal>(gpu: &Gpu, b: &Batch<T>, method: u32, s0: &State<T>, name
         (true, true) => Tolerance::ITERATED_F64,
     };
     let kern = gpu.kernels::<T>().expect("kernels");
-    let params = params_for(b, method, 1000, 7);
+    let params = params_for(b, method, 1000, 7, gpu.wg);
     let db = DeviceBatch::new(&gpu.device, &gpu.queue, kern, b, params, s0);
     db.run_kernels(&[name], 1);
     let g = db.read_state().expect("readback");
@@ -141,9 +141,9 @@ fn compare<T: GpuReal>(gpu: &Gpu, b: &Batch<T>, method: u32, s0: &State<T>, name
 }
 
 /// The twins' state after `iters` iterations of `method` from the start.
-fn mid_state<T: GpuReal>(b: &Batch<T>, method: u32, iters: u32) -> State<T> {
+fn mid_state<T: GpuReal>(b: &Batch<T>, method: u32, iters: u32, wg: u32) -> State<T> {
     let mut bb = b.clone();
-    bb.params = params_for(b, method, 1000, 1);
+    bb.params = params_for(b, method, 1000, 1, wg);
     let mut s = kernels::init_state(&bb, if T::NEEDS_F64 { 1e-10 } else { 2e-5 });
     for _ in 0..iters {
         kernels::iterate(&bb, &mut s);
@@ -157,7 +157,7 @@ fn check_kernel<T: GpuReal>(method: u32, iters: u32, name: &str) {
     };
     let nets = nets();
     let b = batch::<T>(&nets);
-    let s = mid_state(&b, method, iters);
+    let s = mid_state(&b, method, iters, gpu.wg);
     compare(&gpu, &b, method, &s, name);
 }
 
@@ -193,9 +193,12 @@ fn persistent_f32_matches_cpu_reference() {
     check_kernel::<f32>(METHOD_FIRE, 30, "persistent");
 }
 
+/// (FIRE: CG's line search takes discrete decisions such as |phi'| <= sigma |phi'(0)| that a
+/// last-bit difference can flip within a few iterations; the CG twins are compared kernel by
+/// kernel above, and whole CG relaxations in tests/gpu_solve.rs.)
 #[test]
 fn persistent_f64_matches_cpu_reference() {
-    check_kernel::<f64>(METHOD_CG, 30, "persistent");
+    check_kernel::<f64>(METHOD_FIRE, 30, "persistent");
 }
 
 /// Forces of one full evaluation (bond, triplet, gather kernels in sequence) against the CPU
@@ -208,9 +211,9 @@ fn forces_vs_energy<T: GpuReal>() {
     };
     let nets = nets();
     let b = batch::<T>(&nets);
-    let s = mid_state(&b, METHOD_FIRE, 60);
+    let s = mid_state(&b, METHOD_FIRE, 60, gpu.wg);
     let kern = gpu.kernels::<T>().unwrap();
-    let params = params_for(&b, METHOD_FIRE, 1000, 1);
+    let params = params_for(&b, METHOD_FIRE, 1000, 1, gpu.wg);
     let mut s1 = s.clone();
     for c in &mut s1.ctl {
         c.eval = 1;
@@ -277,7 +280,7 @@ fn layouts_agree_on_a_short_run() {
     let b = batch::<f32>(&nets);
     let kern = gpu.kernels::<f32>().unwrap();
     let s0 = kernels::init_state(&b, 2e-5);
-    let params = params_for(&b, METHOD_FIRE, 1000, 50);
+    let params = params_for(&b, METHOD_FIRE, 1000, 50, gpu.wg);
     let m = DeviceBatch::new(&gpu.device, &gpu.queue, kern, &b, params, &s0);
     m.run_iterations(Layout::MultiDispatch, 100);
     let p = DeviceBatch::new(&gpu.device, &gpu.queue, kern, &b, params, &s0);

@@ -10,7 +10,7 @@ use naga::{Literal, TypeInner};
 use std::mem::{offset_of, size_of};
 
 fn module<T: GpuReal>() -> naga::Module {
-    let src = shader_source::<T>();
+    let src = shader_source::<T>(64);
     naga::front::wgsl::parse_str(&src).unwrap_or_else(|e| {
         panic!(
             "WGSL ({}) does not parse:\n{}",
@@ -95,7 +95,7 @@ macro_rules! rust_layout {
 
 fn check_layouts<T: GpuReal>() {
     let m = module::<T>();
-    let params = rust_layout!(Params; n_real, nn, nb, nt, iters, method, max_iter, pad0, o_bi,
+    let params = rust_layout!(Params; n_real, nn, nb, nt, iters, method, max_iter, wg, o_bi,
         o_bj, o_ti, o_tj, o_tk, o_free, o_csr, o_inc, o_nown, o_bown, o_town, o_e0, o_len0, o_k,
         o_rest, o_e0a, o_e0b, o_c, o_fb, o_ft, o_ub, o_fo, pad1, pad2);
     let range = rust_layout!(Range; node_off, n_nodes, bond_off, n_bonds, trip_off, n_trips,

@@ -15,7 +15,7 @@
 //! * `work` (real): bond forces [2 nb] | triplet forces [4 nt] | CG base u [2 nn] | CG base f [2 nn]
 
 use super::types::{
-    Params, Range, ROLE_BOND_I, ROLE_BOND_J, ROLE_TRIP_I, ROLE_TRIP_J, ROLE_TRIP_K, WG,
+    Params, Range, ROLE_BOND_I, ROLE_BOND_J, ROLE_TRIP_I, ROLE_TRIP_J, ROLE_TRIP_K, WG_SOFTWARE,
 };
 use crate::energy::Terms;
 use crate::real::Real;
@@ -40,7 +40,7 @@ pub struct BatchLimits {
 impl BatchLimits {
     pub fn from_wgpu(l: &wgpu::Limits) -> BatchLimits {
         BatchLimits {
-            max_binding_bytes: (l.max_storage_buffer_binding_size as u64).min(l.max_buffer_size),
+            max_binding_bytes: l.max_storage_buffer_binding_size.min(l.max_buffer_size),
             max_workgroups: l.max_compute_workgroups_per_dimension,
         }
     }
@@ -114,7 +114,7 @@ impl Sizes {
         let g = l.max_workgroups as u64;
         self.max_bytes(sz) <= l.max_binding_bytes
             && self.reals <= g
-            && self.nn.max(self.nb).max(self.nt) <= g * WG as u64
+            && self.nn.max(self.nb).max(self.nt) <= g * WG_SOFTWARE as u64
             && self.ni < (1 << 29)
     }
 }

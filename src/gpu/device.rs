@@ -4,7 +4,7 @@
 
 use super::batch::Batch;
 use super::kernels::State;
-use super::types::{Ctl, GpuReal, Params, Scal, METHOD_FIRE, MODE_DONE, WG};
+use super::types::{Ctl, GpuReal, Params, Scal, METHOD_FIRE, MODE_DONE};
 use super::{GpuError, Layout};
 use std::sync::mpsc;
 use wgpu::util::DeviceExt;
@@ -73,9 +73,35 @@ pub const ENTRIES: [&str; 11] = [
     "persistent",
 ];
 
-/// The whole WGSL module for precision `T`: prelude + common.wgsl + every kernel file.
-pub fn shader_source<T: GpuReal>() -> String {
+/// The whole WGSL module for precision `T` and workgroup size `wg`: prelude + common.wgsl +
+/// every kernel file.
+pub fn shader_source<T: GpuReal>(wg: u32) -> String {
     let mut s = String::from(T::PRELUDE);
+    s.push_str(&format!("const WG: u32 = {wg}u;\n"));
+    let fp = crate::solve::fire::FireParams::default();
+    let cp = crate::solve::cg::CgParams::default();
+    for (name, v) in [
+        ("FIRE_DT_START", fp.dt_start),
+        ("FIRE_DT_MAX", fp.dt_max),
+        ("FIRE_DT_MIN", fp.dt_min),
+        ("FIRE_F_INC", fp.f_inc),
+        ("FIRE_F_DEC", fp.f_dec),
+        ("FIRE_ALPHA_START", fp.alpha_start),
+        ("FIRE_F_ALPHA", fp.f_alpha),
+        ("CG_SIGMA", cp.sigma),
+        ("CG_A_START", cp.a_start),
+    ] {
+        // `{:?}` prints the shortest literal that reads back as the same f64; WGSL rounds it
+        // to `real` exactly as `T::from_f64` does.
+        s.push_str(&format!("const {name}: real = {v:?};\n"));
+    }
+    for (name, v) in [
+        ("FIRE_N_DELAY", fp.n_delay),
+        ("FIRE_N_NEG_MAX", fp.n_neg_max),
+        ("CG_MAX_EVALS", cp.max_evals as u32),
+    ] {
+        s.push_str(&format!("const {name}: u32 = {v}u;\n"));
+    }
     for (name, src) in SHADERS {
         s.push_str(&format!("// ---- {name}\n"));
         s.push_str(src);
@@ -86,15 +112,17 @@ pub fn shader_source<T: GpuReal>() -> String {
 
 /// Compiled pipelines for one precision.
 pub struct Kernels {
+    /// Workgroup size the kernels were compiled with.
+    pub wg: u32,
     pub layout: wgpu::BindGroupLayout,
     pipelines: Vec<(&'static str, wgpu::ComputePipeline)>,
 }
 
 impl Kernels {
-    pub fn new<T: GpuReal>(device: &wgpu::Device) -> Kernels {
+    pub fn new<T: GpuReal>(device: &wgpu::Device, wg: u32) -> Kernels {
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("fibernet"),
-            source: wgpu::ShaderSource::Wgsl(shader_source::<T>().into()),
+            source: wgpu::ShaderSource::Wgsl(shader_source::<T>(wg).into()),
         });
         let mut entries = vec![wgpu::BindGroupLayoutEntry {
             binding: 0,
@@ -141,7 +169,11 @@ impl Kernels {
                 (e, p)
             })
             .collect();
-        Kernels { layout, pipelines }
+        Kernels {
+            wg,
+            layout,
+            pipelines,
+        }
     }
 
     fn get(&self, name: &str) -> &wgpu::ComputePipeline {
@@ -172,8 +204,8 @@ pub struct DeviceBatch<'a, T> {
     group: wgpu::BindGroup,
 }
 
-fn groups(n: u32) -> u32 {
-    n.div_ceil(WG).max(1)
+fn groups(n: u32, wg: u32) -> u32 {
+    n.div_ceil(wg).max(1)
 }
 
 impl<'a, T: GpuReal> DeviceBatch<'a, T> {
@@ -186,6 +218,10 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
         params: Params,
         state: &State<T>,
     ) -> DeviceBatch<'a, T> {
+        assert_eq!(
+            params.wg, kernels.wg,
+            "params.wg must be the kernels' workgroup size"
+        );
         let st = wgpu::BufferUsages::STORAGE
             | wgpu::BufferUsages::COPY_DST
             | wgpu::BufferUsages::COPY_SRC;
@@ -275,11 +311,12 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
 
     fn dispatch(&self, pass: &mut wgpu::ComputePass, name: &str) {
         let p = &self.batch.params;
+        let wg = self.kernels.wg;
         let n = match name {
-            "bond_force" => groups(p.nb),
-            "triplet_force" => groups(p.nt),
-            "node_gather" | "fire_velocity" | "fire_position" | "cg_update" => groups(p.nn),
-            "fire_control" | "cg_control" => groups(p.n_real),
+            "bond_force" => groups(p.nb, wg),
+            "triplet_force" => groups(p.nt, wg),
+            "node_gather" | "fire_velocity" | "fire_position" | "cg_update" => groups(p.nn, wg),
+            "fire_control" | "cg_control" => groups(p.n_real, wg),
             _ => p.n_real,
         };
         pass.set_pipeline(self.kernels.get(name));

@@ -221,9 +221,9 @@ pub fn node_gather<T: GpuReal>(b: &Batch<T>, s: &mut State<T>) {
     }
 }
 
-/// The workgroup tree over WG partials (stride WG/2 down to 1).
-fn tree<T: Real>(mut x: [T; WG as usize], op: impl Fn(T, T) -> T) -> T {
-    let mut w = WG as usize / 2;
+/// The workgroup tree over the wg partials (stride wg/2 down to 1).
+fn tree<T: Real>(mut x: Vec<T>, op: impl Fn(T, T) -> T) -> T {
+    let mut w = x.len() / 2;
     while w > 0 {
         for l in 0..w {
             x[l] = op(x[l], x[l + w]);
@@ -259,9 +259,10 @@ pub fn reduce_forces_one<T: GpuReal>(b: &Batch<T>, s: &mut State<T>, r: usize) {
     let p = &b.params;
     let rg = b.ranges[r];
     let cg = p.method == METHOD_CG;
-    let z = [T::zero(); WG as usize];
-    let (mut a1, mut a2, mut am, mut a3, mut a4) = (z, z, z, z, z);
-    for lid in 0..WG as usize {
+    let wg = p.wg as usize;
+    let z = vec![T::zero(); wg];
+    let (mut a1, mut a2, mut am, mut a3, mut a4) = (z.clone(), z.clone(), z.clone(), z.clone(), z);
+    for lid in 0..wg {
         let (mut s1, mut s2, mut m, mut s3, mut s4) =
             (T::zero(), T::zero(), T::zero(), T::zero(), T::zero());
         let mut q = lid;
@@ -282,7 +283,7 @@ pub fn reduce_forces_one<T: GpuReal>(b: &Batch<T>, s: &mut State<T>, r: usize) {
                 s4 += ox * ox;
                 s4 += oy * oy;
             }
-            q += WG as usize;
+            q += wg;
         }
         (a1[lid], a2[lid], am[lid], a3[lid], a4[lid]) = (s1, s2, m, s3, s4);
     }
@@ -449,7 +450,8 @@ pub fn reduce_velocity<T: GpuReal>(b: &Batch<T>, s: &mut State<T>) {
             continue;
         }
         let rg = b.ranges[r];
-        let mut part = [T::zero(); WG as usize];
+        let wg = b.params.wg as usize;
+        let mut part = vec![T::zero(); wg];
         for (lid, pv) in part.iter_mut().enumerate() {
             let mut q = lid;
             let mut acc = T::zero();
@@ -458,7 +460,7 @@ pub fn reduce_velocity<T: GpuReal>(b: &Batch<T>, s: &mut State<T>) {
                 let (vx, vy) = (s.v[2 * n], s.v[2 * n + 1]);
                 acc += vx * vx;
                 acc += vy * vy;
-                q += WG as usize;
+                q += wg;
             }
             *pv = acc;
         }
@@ -549,7 +551,7 @@ pub fn cg_control<T: GpuReal>(b: &Batch<T>, st: &mut State<T>) {
                     cc.iter += 1;
                 } else {
                     let mut a = s.a_prev;
-                    if !(cc.iter == 0 || !(s.slope_prev < T::zero())) {
+                    if cc.iter != 0 && s.slope_prev < T::zero() {
                         a = wmin(s.a_prev * s.slope_prev / s0, s.a_prev * c(10.0));
                     }
                     s.s0 = s0;
@@ -590,7 +592,7 @@ pub fn cg_control<T: GpuReal>(b: &Batch<T>, st: &mut State<T>) {
                 } else {
                     if sl > T::zero() {
                         if cc.side == 1 {
-                            s.s_lo = s.s_lo * c(0.5);
+                            s.s_lo *= c(0.5);
                         }
                         cc.side = 1;
                         cc.has_hi = 1;
@@ -599,7 +601,7 @@ pub fn cg_control<T: GpuReal>(b: &Batch<T>, st: &mut State<T>) {
                         s.s_hi = sl;
                     } else {
                         if cc.side == 2 && cc.has_hi != 0 {
-                            s.s_hi = s.s_hi * c(0.5);
+                            s.s_hi *= c(0.5);
                         }
                         cc.side = 2;
                         s.lo = a;

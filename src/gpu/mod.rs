@@ -12,6 +12,33 @@
 //! rest_final and the step index. The host reads the per-realization mode flags back every
 //! `check_every` iterations and stops when all are done. Only the `force:TOL` stop rule is
 //! implemented on the device.
+//!
+//! ## Layouts, and the default
+//! * [`Layout::MultiDispatch`]: per iteration, FIRE records 8 dispatches (reduce_forces,
+//!   fire_control, fire_velocity, reduce_velocity, fire_position, bond_force, triplet_force,
+//!   node_gather), CG 6; `check_every` iterations go into one command buffer. Finished
+//!   realizations cost one early-exit test per thread.
+//! * [`Layout::Persistent`]: one workgroup per realization runs `check_every` iterations in
+//!   one dispatch (workgroup barriers between phases); a finished realization's workgroup
+//!   leaves the loop at once.
+//!
+//! Measured on lavapipe (llvmpipe, Mesa 22.3.6, 2 shared cores, workgroup 16; relative cost
+//! only), 16 mixed realizations (R2 = 6..8), `relax_batch_gpu` wall time (tests/gpu_solve.rs
+//! `layout_timing`, flags read every K = 64 / 256 iterations):
+//!
+//! | method, precision | multi K=64 | multi K=256 | persistent K=64 | persistent K=256 | CPU |
+//! |---|---|---|---|---|---|
+//! | FIRE f32 | 6.85 s | 6.61 s | 5.99 s | 5.96 s | 0.35 s |
+//! | CG f32   | 4.54 s | 4.21 s | 6.46 s | 4.89 s | 0.29 s |
+//! | FIRE f64 | 10.9 s | 10.7 s | 15.1 s | 15.7 s | 0.77 s |
+//!
+//! Multi-dispatch wins two of three, by the larger margins, and is the default; a workgroup of
+//! 64 was 10-25% slower than 16 on lavapipe (`FIBERNET_GPU_WG` overrides). Real GPUs have not
+//! been measured.
+//!
+//! ## Precision and tolerances
+//! Kernels against their twins (tests/gpu_kernels.rs): norm-wise 1e-6 (f32) and 1e-12 (f64);
+//! whole relaxations against `solve::relax` (tests/gpu_solve.rs): see [`types::Tolerance`].
 
 pub mod batch;
 pub mod device;
@@ -57,11 +84,11 @@ pub struct GpuOptions {
 }
 
 impl Default for GpuOptions {
-    /// Persistent layout (measured faster on lavapipe, see the README of the gpu module),
-    /// flags read every 256 iterations.
+    /// Multi-dispatch layout (measured faster than the persistent one on lavapipe, see the
+    /// module doc), flags read every 256 iterations.
     fn default() -> Self {
         GpuOptions {
-            layout: Layout::Persistent,
+            layout: Layout::MultiDispatch,
             check_every: 256,
         }
     }
@@ -92,6 +119,8 @@ pub struct AdapterDesc {
     pub backend: String,
     pub driver: String,
     pub f64: bool,
+    /// A software rasteriser on the CPU (lavapipe/llvmpipe, WARP): `--backend auto` skips it.
+    pub software: bool,
 }
 
 impl std::fmt::Display for AdapterDesc {
@@ -113,6 +142,9 @@ pub struct Gpu {
     pub queue: wgpu::Queue,
     pub desc: AdapterDesc,
     pub limits: wgpu::Limits,
+    /// Workgroup size of the kernels: `types::WG` on hardware, `types::WG_SOFTWARE` on
+    /// software adapters; `FIBERNET_GPU_WG` (a power of two, 8..=256) overrides it.
+    pub wg: u32,
     failure: Arc<Mutex<Option<String>>>,
     k32: OnceLock<Kernels>,
     k64: OnceLock<Kernels>,
@@ -137,6 +169,7 @@ impl Gpu {
                 .trim()
                 .to_string(),
             f64,
+            software: info.device_type == wgpu::DeviceType::Cpu,
         };
         let limits = adapter.limits();
         if limits.max_storage_buffers_per_shader_stage < 10 {
@@ -178,11 +211,21 @@ impl Gpu {
                 *g = Some(format!("device error: {e}"));
             }
         }));
+        let wg = std::env::var("FIBERNET_GPU_WG")
+            .ok()
+            .and_then(|v| v.parse::<u32>().ok())
+            .filter(|w| w.is_power_of_two() && (8..=256).contains(w))
+            .unwrap_or(if desc.software {
+                types::WG_SOFTWARE
+            } else {
+                types::WG
+            });
         Gpu {
             device,
             queue,
             desc,
             limits,
+            wg,
             failure,
             k32: OnceLock::new(),
             k64: OnceLock::new(),
@@ -199,9 +242,13 @@ impl Gpu {
             if !self.desc.f64 {
                 return Err(GpuError::NoF64(self.desc.name.clone()));
             }
-            Ok(self.k64.get_or_init(|| Kernels::new::<f64>(&self.device)))
+            Ok(self
+                .k64
+                .get_or_init(|| Kernels::new::<f64>(&self.device, self.wg)))
         } else {
-            Ok(self.k32.get_or_init(|| Kernels::new::<f32>(&self.device)))
+            Ok(self
+                .k32
+                .get_or_init(|| Kernels::new::<f32>(&self.device, self.wg)))
         }
     }
 
@@ -246,12 +293,19 @@ pub fn method_code(method: Method) -> Option<u32> {
     }
 }
 
-/// Batch parameters for a device method code, iteration cap `max_iter` and `iters` iterations
-/// per persistent dispatch.
-pub fn params_for<T>(b: &batch::Batch<T>, method: u32, max_iter: usize, iters: u32) -> Params {
+/// Batch parameters for a device method code, iteration cap `max_iter`, `iters` iterations
+/// per persistent dispatch and workgroup size `wg`.
+pub fn params_for<T>(
+    b: &batch::Batch<T>,
+    method: u32,
+    max_iter: usize,
+    iters: u32,
+    wg: u32,
+) -> Params {
     Params {
         iters,
         method,
+        wg,
         max_iter: max_iter.min(u32::MAX as usize) as u32,
         ..b.params
     }
@@ -339,20 +393,32 @@ pub fn relax_items_on<T: GpuReal>(
         };
         let max_chunks = (steps_max * per_step).div_ceil(k as u64) + 2;
         let state = kernels::init_state(&b, tol);
-        let params = params_for(&b, code, opts.max_iter, k);
-        let db = DeviceBatch::new(device, queue, kernels, &b, params, &state);
-        let run = db
-            .relax(gopts.layout, k, max_chunks)
-            .and_then(|n| {
+        let params = params_for(&b, code, opts.max_iter, k, kernels.wg);
+        // wgpu panics on some calls to a lost device (e.g. creating a buffer): a panic here is
+        // a device failure like any other, and the realizations go back to the CPU.
+        let run = match failure() {
+            Some(m) => Err(GpuError::Lost(m)),
+            None => std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                let db = DeviceBatch::new(device, queue, kernels, &b, params, &state);
+                let n = db.relax(gopts.layout, k, max_chunks)?;
                 if let Some(m) = failure() {
                     return Err(GpuError::Lost(m));
                 }
-                Ok((n, db.read_state()?))
-            })
-            .and_then(|x| match failure() {
-                Some(m) => Err(GpuError::Lost(m)),
-                None => Ok(x),
-            });
+                let s = db.read_state()?;
+                match failure() {
+                    Some(m) => Err(GpuError::Lost(m)),
+                    None => Ok((n, s)),
+                }
+            }))
+            .unwrap_or_else(|p| {
+                let msg = p
+                    .downcast_ref::<String>()
+                    .cloned()
+                    .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+                    .unwrap_or_else(|| "panic in the GPU driver layer".into());
+                Err(GpuError::Lost(msg))
+            }),
+        };
         match run {
             Ok((n, s)) => {
                 total += n;

@@ -5,8 +5,11 @@
 use crate::real::Real;
 use bytemuck::{Pod, Zeroable};
 
-/// Workgroup size of every kernel (`WG` in common.wgsl).
+/// Default workgroup size of every kernel (`WG` in the prelude) on hardware adapters.
 pub const WG: u32 = 64;
+/// Workgroup size on software adapters (lavapipe): its barriers switch between SIMD-8
+/// invocation groups, so a small workgroup is several times faster there.
+pub const WG_SOFTWARE: u32 = 16;
 
 pub const MODE_DONE: u32 = 0;
 pub const MODE_STEP: u32 = 1;
@@ -50,7 +53,8 @@ pub struct Params {
     pub iters: u32,
     pub method: u32,
     pub max_iter: u32,
-    pub pad0: u32,
+    /// Workgroup size the kernels were compiled with.
+    pub wg: u32,
     pub o_bi: u32,
     pub o_bj: u32,
     pub o_ti: u32,
