@@ -220,7 +220,10 @@ fn select_gpu(
     }
     let forced = backend == BackendArg::Gpu;
     let unsupported = if method_code(opts.method).is_none() {
-        Some(format!("--method {} has no GPU version", opts.method.name()))
+        Some(format!(
+            "--method {} has no GPU version",
+            opts.method.name()
+        ))
     } else if !matches!(opts.stop, Stop::Force(_)) {
         Some("the GPU solver supports only the force:TOL stop rule".to_string())
     } else {
