@@ -100,6 +100,12 @@ fn spec(
     }
 }
 
+/// The stop rule of a plan: the quick reproduction keeps force:1e-10 (the rule its committed
+/// records were made with); the full one takes the solver's default (Newton: 1e-12).
+fn stop_rule(plan: &Plan) -> Option<String> {
+    plan.quick.then(|| "force:1e-10".to_string())
+}
+
 fn datasets(plan: &Plan, figs: &[&str]) -> Vec<Dataset> {
     let need = |f: &[&str]| figs.iter().any(|x| f.contains(x));
     let small = [12.0, 25.0];
@@ -696,7 +702,8 @@ pub fn cmd_reproduce(a: &ReproduceArgs) -> Result<()> {
     let fig_dir = a.out.join("figures");
     let mut records = Vec::new();
     let mut runs = Vec::new();
-    for ds in datasets(&plan, &figs) {
+    for mut ds in datasets(&plan, &figs) {
+        ds.spec.stop = stop_rule(&plan);
         let dir = data_root.join(ds.name);
         let t = Instant::now();
         eprintln!("sweep {} -> {}", ds.name, dir.display());
@@ -792,9 +799,14 @@ fn report(
     a: &ReproduceArgs,
 ) -> String {
     let cmd = format!(
-        "fibernet reproduce {}{}",
+        "fibernet reproduce {}{}{}",
         a.which,
-        if a.quick { " --quick" } else { "" }
+        if a.quick { " --quick" } else { "" },
+        if a.plot_only {
+            " --plot-only` (drawing from the records below, which earlier runs of the same command without --plot-only made"
+        } else {
+            ""
+        }
     );
     let mut r = String::new();
     let _ = writeln!(r, "# fibernet: reproduction of Kumar, Quint & Dasbiswas\n");
@@ -820,13 +832,13 @@ fn report(
     let _ = writeln!(r, "\nSum of solve times over all records: {solve_total:.0} s (per-realization wall time on one thread; a resumed invocation reports only its own wall time above).");
     let _ = writeln!(
         r,
-        "\nSolver: Newton (exact sparse Hessian), f64, force tolerance 1e-10 of the dipole force \
-         scale, 10 rest-length steps to 0.9; dr = 0.5 (N = 2347 nodes at R2 = 25). Counts per \
+        "\nSolver: Newton (exact sparse Hessian), f64, stop rule {}, 10 rest-length steps to 0.9; dr = 0.5 (N = 2347 nodes at R2 = 25). Counts per \
          point: p = 0.55: 1 inner x {} placements x {} annuli = {}; p = 1: {}; N_d = 5 \
          histograms: {} per model. The paper uses 100 per point (1000 at N_d = 1) and 1000 for the \
          histograms{}. Means are over converged realizations; intervals are 95% percentile \
          bootstrap intervals with 10,000 resamples. Non-converged realizations are counted in \
          `summary.csv` (`n_not_converged`) and excluded.\n",
+        stop_rule(plan).unwrap_or_else(|| "the solver default (Newton: force:1e-12)".into()),
         plan.grid.0,
         plan.grid.1,
         plan.grid.0 * plan.grid.1,

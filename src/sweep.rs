@@ -252,6 +252,15 @@ impl SweepSpec {
         Ok(())
     }
 
+    /// Pins the stop rule: a null `stop` becomes the solver's current default for the method and
+    /// precision, written out, so that a later change of defaults cannot mix rules in one folder.
+    pub fn normalize(&mut self) -> Result<()> {
+        if self.stop.is_none() {
+            self.stop = Some(self.solve_options()?.stop.describe());
+        }
+        Ok(())
+    }
+
     /// The sweep points in their canonical order.
     pub fn points(&self) -> Vec<Point> {
         let mut v = Vec::new();
@@ -450,11 +459,29 @@ pub fn precise_enough(values: &[f64], target: f64) -> bool {
 /// Runs a sweep into `cfg.out`; returns every record of the folder afterwards.
 pub fn run_sweep(spec: &SweepSpec, cfg: &RunConfig) -> Result<Vec<Value>> {
     spec.validate()?;
+    let mut pinned = spec.clone();
+    pinned.normalize()?;
+    let spec = &pinned;
     if spec.target_ci.is_some() && cfg.shard.count > 1 {
         bail!("--target-ci needs every record of a point and cannot run on a --shard: run it unsharded");
     }
     claim_dir(&cfg.out, spec, cfg.shard)?;
     let (log, mut all) = RecordLog::open(&cfg.out.join(ensemble::RECORDS_FILE))?;
+    // Records already there must come from the same solver settings.
+    let stop = spec.solve_options()?.stop.describe();
+    for r in &all {
+        let (m, s) = (
+            r.get("method").and_then(Value::as_str).unwrap_or(""),
+            r.get("stop").and_then(Value::as_str).unwrap_or(""),
+        );
+        if m != spec.method || s != stop {
+            bail!(
+                "{} holds records made with method {m} and stop {s}, not {} and {stop}; use another --out folder",
+                cfg.out.display(),
+                spec.method
+            );
+        }
+    }
     let mut done = ensemble::done_keys(&all);
     let points = spec.points();
     let base: Vec<(Point, RealizationId)> = points
