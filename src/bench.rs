@@ -11,6 +11,12 @@ use rayon::prelude::*;
 use serde::Serialize;
 use std::time::Instant;
 
+/// A job of a batch: a network and where it came from.
+pub type Job = (Network, Provenance);
+
+/// Something that relaxes a batch with a setting and returns one record per job.
+pub type BatchRunner<'a> = dyn Fn(&[Job], &Setting) -> Vec<Record> + 'a;
+
 /// One way of solving.
 #[derive(Clone, Debug, Serialize)]
 pub struct Setting {
@@ -148,7 +154,7 @@ pub fn measure(
     setting: &Setting,
     repeats: usize,
     reference: &[f64],
-    run: &dyn Fn(&[(Network, Provenance)], &Setting) -> Vec<Record>,
+    run: &BatchRunner,
 ) -> Measurement {
     let mut records = run(jobs, setting);
     let mut walls = Vec::with_capacity(repeats);
@@ -269,7 +275,12 @@ pub fn settings(cpu: bool, gpu: bool, gpu_f64: bool) -> Vec<Setting> {
     if cpu {
         v.push(conventional("cpu"));
         for tol in [1e-6, 1e-9, 1e-12] {
-            v.push(setting("cpu", Method::Newton, Precision::F64, Stop::Force(tol)));
+            v.push(setting(
+                "cpu",
+                Method::Newton,
+                Precision::F64,
+                Stop::Force(tol),
+            ));
         }
         iterative("cpu", &mut v, true);
     }
@@ -305,7 +316,12 @@ pub fn growth_exponent(points: &[SizePoint]) -> f64 {
 /// its constant and three displacements and writes two forces; each node reads its incidence
 /// list (about 9 entries of index plus role) and the force slots they name, and reads and
 /// writes u, v and f. Floats are `float_bytes` wide, indices 4. A model, not a counter reading.
-pub fn modelled_bytes_per_iteration(nodes: usize, bonds: usize, triplets: usize, float_bytes: usize) -> f64 {
+pub fn modelled_bytes_per_iteration(
+    nodes: usize,
+    bonds: usize,
+    triplets: usize,
+    float_bytes: usize,
+) -> f64 {
     let w = float_bytes as f64;
     let bond = 8.0 + 5.0 * w + 4.0 * w + 2.0 * w;
     let hinge = 12.0 + 5.0 * w + 6.0 * w + 4.0 * w;
@@ -380,7 +396,12 @@ pub fn pareto_figure(ms: &[Measurement], workload: &str) -> crate::plot::Figure 
     let mut keys: Vec<(String, String, String, bool)> = Vec::new();
     for m in ms.iter().filter(|m| m.workload == workload) {
         let conv = m.stop.starts_with("energy-rel");
-        let k = (m.backend.clone(), m.method.clone(), m.precision.clone(), conv);
+        let k = (
+            m.backend.clone(),
+            m.method.clone(),
+            m.precision.clone(),
+            conv,
+        );
         if !keys.contains(&k) {
             keys.push(k);
         }
@@ -417,7 +438,9 @@ pub fn markdown(rep: &BenchReport) -> String {
     s += &format!(
         " on {} CPU thread(s){}.\n\n",
         rep.cpu_threads,
-        rep.gpu.as_ref().map_or(String::from(", no GPU"), |g| format!(" and GPU {g}"))
+        rep.gpu
+            .as_ref()
+            .map_or(String::from(", no GPU"), |g| format!(" and GPU {g}"))
     );
     s += "Errors are |D_far - D_far(f64 Newton, force tolerance 1e-12)| / |D_far(Newton)|, worst \
           over the batch. Throughput is whole-batch realizations per second (median of the \
@@ -430,8 +453,10 @@ pub fn markdown(rep: &BenchReport) -> String {
             r.workload,
             r.target,
             r.fastest.as_deref().unwrap_or("none reached it"),
-            r.realizations_per_s.map_or("-".into(), |v| format!("{v:.3}")),
-            r.speedup_vs_conventional.map_or("-".into(), |v| format!("{v:.1}")),
+            r.realizations_per_s
+                .map_or("-".into(), |v| format!("{v:.3}")),
+            r.speedup_vs_conventional
+                .map_or("-".into(), |v| format!("{v:.1}")),
             r.conventional_err_worst
         );
     }
@@ -453,7 +478,10 @@ pub fn markdown(rep: &BenchReport) -> String {
         rep.size_exponent
     );
     for p in &rep.size_scaling {
-        s += &format!("| {} | {} | {:.3} | {} |\n", p.r2, p.n_nodes, p.wall_s, p.iterations);
+        s += &format!(
+            "| {} | {} | {:.3} | {} |\n",
+            p.r2, p.n_nodes, p.wall_s, p.iterations
+        );
     }
     if let Some(x) = rep.thread_speedup {
         s += &format!(
@@ -476,26 +504,29 @@ pub fn run_plan(
     let mut thread_speedup = None;
     for w in &plan.workloads {
         let jobs = w.networks()?;
-        eprintln!("bench {}: {} realizations; f64 Newton reference ...", w.name, jobs.len());
+        eprintln!(
+            "bench {}: {} realizations; f64 Newton reference ...",
+            w.name,
+            jobs.len()
+        );
         let reference: Vec<f64> = jobs
             .par_iter()
             .map(|(net, _)| crate::run::newton_reference(net).unwrap_or(f64::NAN))
             .collect();
         for s in &plan.settings {
-            let run: Box<dyn Fn(&[(Network, Provenance)], &Setting) -> Vec<Record>> =
-                match (s.backend.as_str(), gpu) {
-                    ("gpu", Some(g)) => Box::new(move |jobs, s| {
-                        crate::gpu::run_records(
-                            g,
-                            jobs,
-                            &s.options(),
-                            s.precision,
-                            &crate::gpu::GpuOptions::default(),
-                        )
-                    }),
-                    ("gpu", None) => continue,
-                    _ => Box::new(run_batch_cpu),
-                };
+            let run: Box<BatchRunner> = match (s.backend.as_str(), gpu) {
+                ("gpu", Some(g)) => Box::new(move |jobs, s| {
+                    crate::gpu::run_records(
+                        g,
+                        jobs,
+                        &s.options(),
+                        s.precision,
+                        &crate::gpu::GpuOptions::default(),
+                    )
+                }),
+                ("gpu", None) => continue,
+                _ => Box::new(run_batch_cpu),
+            };
             let m = measure(&w.name, &jobs, s, plan.repeats, &reference, &*run);
             eprintln!(
                 "  {:<40} {:>10.4} real/s  worst err {:.1e}  converged {:.2}",
@@ -560,8 +591,13 @@ pub fn write_report(rep: &BenchReport, dir: &std::path::Path) -> crate::error::R
     std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
     let json = serde_json::to_string_pretty(rep).expect("reports serialise");
     std::fs::write(dir.join("speed-vs-error.json"), json + "\n").map_err(|e| io(dir, e))?;
-    std::fs::write(dir.join("speed-vs-error.csv"), to_csv(&rep.measurements)).map_err(|e| io(dir, e))?;
-    let mut names: Vec<&str> = rep.measurements.iter().map(|m| m.workload.as_str()).collect();
+    std::fs::write(dir.join("speed-vs-error.csv"), to_csv(&rep.measurements))
+        .map_err(|e| io(dir, e))?;
+    let mut names: Vec<&str> = rep
+        .measurements
+        .iter()
+        .map(|m| m.workload.as_str())
+        .collect();
     names.dedup();
     for w in names {
         pareto_figure(&rep.measurements, w)
@@ -617,7 +653,14 @@ pub fn plan(quick: bool, cpu: bool, gpu: bool, gpu_f64: bool) -> BenchPlan {
                     },
                     4,
                 ),
-                Workload::new("W-p1", &Scene { p: 1.0, ..w.clone() }, 4),
+                Workload::new(
+                    "W-p1",
+                    &Scene {
+                        p: 1.0,
+                        ..w.clone()
+                    },
+                    4,
+                ),
             ],
             settings: settings(cpu, gpu, gpu_f64),
             repeats: 1,

@@ -15,14 +15,14 @@
     reason = "kernels walk several parallel arrays (struct-of-arrays) with one index"
 )]
 
-pub mod emt;
 pub mod bench;
+pub mod emt;
 pub mod energy;
 pub mod ensemble;
 pub mod error;
-pub mod hard;
 pub mod figures;
 pub mod gpu;
+pub mod hard;
 pub mod lattice;
 pub mod netjson;
 pub mod network;

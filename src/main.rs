@@ -71,6 +71,14 @@ enum Cmd {
     Reproduce(fibernet::figures::ReproduceArgs),
     /// Draw one relaxed realization as SVG and PNG (bonds coloured by strain).
     Render(fibernet::render::RenderArgs),
+    /// Speed against error: throughput and D_far error of every solver setting.
+    ///
+    /// For each backend x method (FIRE, CG, Newton) x precision x force tolerance, and the
+    /// conventional approach (CG stopped on a relative energy change of 1e-7), measures
+    /// realizations per second and the D_far error against an f64 Newton reference of the same
+    /// networks; also the cost against system size. Writes speed-vs-error.json/.csv,
+    /// pareto-*.svg/png and README.md into --out.
+    Bench(BenchArgs),
 }
 
 #[derive(Args, Debug, Clone)]
@@ -165,9 +173,10 @@ struct RunArgs {
     /// (placement = placement + i, annulus = annulus + i), in parallel.
     #[arg(long, default_value_t = 1)]
     count: usize,
-    /// Minimiser: fire (FIRE 2.0), cg (Polak–Ribière+ conjugate gradient) or newton (exact sparse
-    /// Hessian, the f64 reference; f64 only).
-    #[arg(long, value_enum, default_value = "cg")]
+    /// Minimiser: newton (exact sparse Hessian, the f64 reference and the fastest CPU method;
+    /// f64 only, CPU only), cg (Polak–Ribière+ conjugate gradient) or fire (FIRE 2.0); the GPU
+    /// backend runs cg and fire.
+    #[arg(long, value_enum, default_value = "newton")]
     method: MethodArg,
     /// Floating-point precision of the solve (observables are always evaluated in f64).
     #[arg(long, value_enum, default_value = "f64")]
@@ -262,6 +271,68 @@ fn select_gpu(
     Ok(Some(gpu))
 }
 
+#[derive(Args, Debug)]
+struct BenchArgs {
+    /// Small workload (R2 = 10, 4 realizations, 2 repeats) that finishes in a few minutes on 2
+    /// cores; without it the paper's workload W (R2 = 25, N_d = 20) and its variants run.
+    #[arg(long)]
+    quick: bool,
+    /// Output directory.
+    #[arg(long, default_value = "results/bench")]
+    out: String,
+    /// Which backends to measure: cpu, gpu or both (gpu settings need an adapter; a software
+    /// adapter is used only when asked for explicitly with gpu).
+    #[arg(long, default_value = "both")]
+    backends: String,
+}
+
+fn cmd_bench(a: BenchArgs) -> Result<ExitCode> {
+    let (cpu, want_gpu, forced) = match a.backends.as_str() {
+        "cpu" => (true, false, false),
+        "gpu" => (false, true, true),
+        "both" => (true, true, false),
+        other => {
+            return Ok(bad_input(format!(
+                "invalid --backends {other:?}: allowed are cpu, gpu, both"
+            )))
+        }
+    };
+    let gpu = if want_gpu {
+        match fibernet::gpu::Gpu::open() {
+            Ok(g) if forced || !g.desc.software => {
+                eprintln!("fibernet: using GPU {}", g.desc);
+                Some(g)
+            }
+            Ok(g) => {
+                eprintln!(
+                    "fibernet: only a software adapter ({}); GPU settings skipped",
+                    g.desc
+                );
+                None
+            }
+            Err(e) if forced => return Ok(bad_input(format!("--backends gpu: {e}"))),
+            Err(e) => {
+                eprintln!("fibernet: {e}; GPU settings skipped");
+                None
+            }
+        }
+    } else {
+        None
+    };
+    let f64_ok = gpu.as_ref().is_some_and(|g| g.desc.f64);
+    let plan = fibernet::bench::plan(a.quick, cpu, gpu.is_some(), f64_ok);
+    let command = format!(
+        "fibernet bench{} --backends {} --out {}",
+        if a.quick { " --quick" } else { "" },
+        a.backends,
+        a.out
+    );
+    let rep = fibernet::bench::run_plan(&plan, gpu.as_ref(), &command)?;
+    fibernet::bench::write_report(&rep, std::path::Path::new(&a.out))?;
+    print!("{}", fibernet::bench::markdown(&rep));
+    Ok(ExitCode::SUCCESS)
+}
+
 #[derive(ValueEnum, Clone, Copy, Debug)]
 enum CheckArg {
     Newton,
@@ -329,6 +400,7 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
         Cmd::Summarize(a) => ensemble_cmd(fibernet::summary::cmd_summarize(&a)),
         Cmd::Reproduce(a) => ensemble_cmd(fibernet::figures::cmd_reproduce(&a)),
         Cmd::Render(a) => ensemble_cmd(fibernet::render::cmd_render(&a)),
+        Cmd::Bench(a) => cmd_bench(a),
     }
 }
 

@@ -44,7 +44,7 @@ fn node_counts_match_the_paper() {
 fn bond_and_triplet_terms_match_finite_differences() {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     for _ in 0..200 {
-        let ang: f64 = rng.random::<f64>() * 6.283;
+        let ang: f64 = rng.random::<f64>() * std::f64::consts::TAU;
         let e0 = [ang.cos(), ang.sin()];
         let du = [
             0.3 * (rng.random::<f64>() - 0.5),
