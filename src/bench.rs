@@ -637,7 +637,7 @@ pub fn plan(quick: bool, cpu: bool, gpu: bool, gpu_f64: bool) -> BenchPlan {
             workloads: vec![Workload::new("quick-R2-10", &small, 4)],
             settings: settings(cpu, gpu, gpu_f64),
             repeats: 2,
-            scaling_r2: vec![10.0, 25.0, 50.0],
+            scaling_r2: vec![8.0, 10.0, 16.0, 25.0],
         }
     } else {
         BenchPlan {
@@ -664,7 +664,7 @@ pub fn plan(quick: bool, cpu: bool, gpu: bool, gpu_f64: bool) -> BenchPlan {
             ],
             settings: settings(cpu, gpu, gpu_f64),
             repeats: 1,
-            scaling_r2: vec![10.0, 25.0, 50.0, 100.0],
+            scaling_r2: vec![10.0, 16.0, 25.0, 35.0, 50.0],
         }
     }
 }

@@ -364,6 +364,10 @@ fn bad_input(e: impl std::fmt::Display) -> ExitCode {
 }
 
 fn main() -> ExitCode {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
+        // The Vulkan loader complains on stderr without it; nothing here needs a real one.
+        std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
+    }
     let cli = Cli::parse();
     match real_main(cli) {
         Ok(code) => code,
