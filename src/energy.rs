@@ -220,6 +220,28 @@ fn du_of<T: Real>(u: &[T], i: u32, j: u32) -> [T; 2] {
     [u[j] - u[i], u[j + 1] - u[i + 1]]
 }
 
+/// Adds a bond's force to its ends j (+) and i (-).
+#[inline]
+fn scatter_bond<T: Real>(f: &mut [T], i: u32, j: u32, fj: [T; 2]) {
+    let (i, j) = (2 * i as usize, 2 * j as usize);
+    f[j] += fj[0];
+    f[j + 1] += fj[1];
+    f[i] -= fj[0];
+    f[i + 1] -= fj[1];
+}
+
+/// Adds a hinge's forces to its outer nodes j, k and its middle node i (-(F_j + F_k)).
+#[inline]
+fn scatter_triplet<T: Real>(f: &mut [T], i: u32, j: u32, k: u32, fj: [T; 2], fk: [T; 2]) {
+    let (i, j, k) = (2 * i as usize, 2 * j as usize, 2 * k as usize);
+    f[j] += fj[0];
+    f[j + 1] += fj[1];
+    f[k] += fk[0];
+    f[k + 1] += fk[1];
+    f[i] -= fj[0] + fk[0];
+    f[i + 1] -= fj[1] + fk[1];
+}
+
 /// Total energy and the force on every node (fixed nodes included: their forces are the
 /// reactions that D_far measures). `u` and `f` are flat [x0, y0, x1, y1, ...].
 pub fn forces<T: Real>(t: &Terms<T>, rest: &[T], u: &[T], f: &mut [T]) -> Energy<T> {
@@ -232,23 +254,13 @@ pub fn forces<T: Real>(t: &Terms<T>, rest: &[T], u: &[T], f: &mut [T]) -> Energy
         let (i, j) = (t.bi[b], t.bj[b]);
         let (e, fj) = bond_term(t.e0[b], t.len0[b], rest[b], t.k[b], du_of(u, i, j));
         en.stretch += e;
-        let (i, j) = (2 * i as usize, 2 * j as usize);
-        f[j] += fj[0];
-        f[j + 1] += fj[1];
-        f[i] -= fj[0];
-        f[i + 1] -= fj[1];
+        scatter_bond(f, i, j, fj);
     }
     for m in 0..t.n_triplets() {
         let (j, i, k) = (t.tj[m], t.ti[m], t.tk[m]);
         let (e, fj, fk) = triplet_term(t.e0a[m], t.e0b[m], t.c[m], du_of(u, i, j), du_of(u, i, k));
         en.bend += e;
-        let (i, j, k) = (2 * i as usize, 2 * j as usize, 2 * k as usize);
-        f[j] += fj[0];
-        f[j + 1] += fj[1];
-        f[k] += fk[0];
-        f[k + 1] += fk[1];
-        f[i] -= fj[0] + fk[0];
-        f[i + 1] -= fj[1] + fk[1];
+        scatter_triplet(f, i, j, k, fj, fk);
     }
     en
 }
@@ -298,11 +310,7 @@ pub fn forces_naive<T: Real>(t: &Terms<T>, rest: &[T], u: &[T], f: &mut [T]) -> 
         let (i, j) = (t.bi[b], t.bj[b]);
         let (e, fj) = bond_term_naive(pos(i), pos(j), rest[b], t.k[b]);
         en.stretch += e;
-        let (i, j) = (2 * i as usize, 2 * j as usize);
-        f[j] += fj[0];
-        f[j + 1] += fj[1];
-        f[i] -= fj[0];
-        f[i + 1] -= fj[1];
+        scatter_bond(f, i, j, fj);
     }
     for m in 0..t.n_triplets() {
         let (j, i, k) = (t.tj[m], t.ti[m], t.tk[m]);
@@ -312,13 +320,7 @@ pub fn forces_naive<T: Real>(t: &Terms<T>, rest: &[T], u: &[T], f: &mut [T]) -> 
         // Naive: the reference vectors are the current ones, so the cross product is direct.
         let (e, fj, fk) = triplet_term(a, b, t.c[m], [T::zero(); 2], [T::zero(); 2]);
         en.bend += e;
-        let (i, j, k) = (2 * i as usize, 2 * j as usize, 2 * k as usize);
-        f[j] += fj[0];
-        f[j + 1] += fj[1];
-        f[k] += fk[0];
-        f[k + 1] += fk[1];
-        f[i] -= fj[0] + fk[0];
-        f[i + 1] -= fj[1] + fk[1];
+        scatter_triplet(f, i, j, k, fj, fk);
     }
     en
 }
