@@ -97,7 +97,7 @@ pub fn run_batch_cpu(jobs: &[(Network, Provenance)], setting: &Setting) -> Vec<R
 }
 
 /// The result of timing one setting on one workload.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
 pub struct Measurement {
     pub workload: String,
     pub setting: String,
@@ -291,7 +291,7 @@ pub fn settings(cpu: bool, gpu: bool, gpu_f64: bool) -> Vec<Setting> {
 }
 
 /// Scaling of cost with system size.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
 pub struct SizePoint {
     pub r2: f64,
     pub n_nodes: usize,
@@ -330,7 +330,7 @@ pub fn modelled_bytes_per_iteration(
 }
 
 /// Everything `fibernet bench` measured.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
 pub struct BenchReport {
     pub command: String,
     pub cpu_threads: usize,
@@ -345,7 +345,7 @@ pub struct BenchReport {
 
 /// The fastest setting that reaches an error target, and its ratio to the conventional
 /// approach measured in the same run.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
 pub struct TargetRow {
     pub workload: String,
     pub target: f64,
@@ -392,7 +392,17 @@ pub fn pareto_figure(ms: &[Measurement], workload: &str) -> crate::plot::Figure 
         .x_label("worst relative D_far error vs f64 Newton")
         .y_label("realizations per second")
         .x_scale(Scale::Log10)
-        .y_scale(Scale::Log10);
+        .y_scale(Scale::Log10)
+        .legend(crate::plot::Legend::TopLeft);
+    // Head-room above the data for the legend.
+    let rates = ms
+        .iter()
+        .filter(|m| m.workload == workload)
+        .map(|m| m.realizations_per_s);
+    let (lo, hi) = rates.fold((f64::INFINITY, 0.0f64), |(l, h), r| (l.min(r), h.max(r)));
+    if lo.is_finite() && hi > 0.0 {
+        panel = panel.y_range(lo / 2.0, hi * 1e3);
+    }
     let mut keys: Vec<(String, String, String, bool)> = Vec::new();
     for m in ms.iter().filter(|m| m.workload == workload) {
         let conv = m.stop.starts_with("energy-rel");
@@ -584,6 +594,13 @@ pub fn run_plan(
         size_exponent,
         thread_speedup,
     })
+}
+
+/// Reads the report that [`write_report`] wrote into `dir` (to redraw it).
+pub fn read_report(dir: &std::path::Path) -> crate::error::Result<BenchReport> {
+    let path = dir.join("speed-vs-error.json");
+    let text = std::fs::read_to_string(&path).map_err(|e| io(&path, e))?;
+    serde_json::from_str(&text).map_err(|e| io(&path, std::io::Error::other(e.to_string())))
 }
 
 /// Writes speed-vs-error.json/.csv, the Pareto plot and README.md into `dir`.

@@ -284,9 +284,18 @@ struct BenchArgs {
     /// adapter is used only when asked for explicitly with gpu).
     #[arg(long, default_value = "both")]
     backends: String,
+    /// Measure nothing: redraw the plot and README.md from --out/speed-vs-error.json.
+    #[arg(long)]
+    replot: bool,
 }
 
 fn cmd_bench(a: BenchArgs) -> Result<ExitCode> {
+    if a.replot {
+        let dir = std::path::Path::new(&a.out);
+        let rep = fibernet::bench::read_report(dir)?;
+        fibernet::bench::write_report(&rep, dir)?;
+        return Ok(ExitCode::SUCCESS);
+    }
     let (cpu, want_gpu, forced) = match a.backends.as_str() {
         "cpu" => (true, false, false),
         "gpu" => (false, true, true),
