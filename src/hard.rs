@@ -1,4 +1,4 @@
-//! The hard-case suite (issue 3): networks that stress the minimisers, each relaxed by every
+//! The hard-case suite: networks that stress the minimisers, each relaxed by every
 //! method and precision, with a verdict per run. A run passes when it either converges and agrees
 //! with the f64 Newton reference within its tolerance, or ends with an explicit status (iteration
 //! cap, stalled, diverged, singular) and a reason. NaN, a panic, or a converged run that

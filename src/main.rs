@@ -33,7 +33,7 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Cmd {
-    /// Run the hard-case suite (issue 3) and print its table: every method and precision on
+    /// Run the hard-case suite and print its table: every method and precision on
     /// floppy, ill-conditioned, buckling and degenerate networks, each judged against the f64
     /// Newton reference. Exits 1 if any run is a silent wrong number (NaN, a panic, or a
     /// converged D_far that disagrees with Newton without its error estimate saying so).
