@@ -17,7 +17,7 @@ use crate::observe::observe;
 use crate::real::Real;
 use crate::scene::{Model, Scene};
 use crate::solve::newton::d_far_correction;
-use crate::solve::{relax, Method, Relaxed, SolveOptions, Status, Stop};
+use crate::solve::{relax, Method, SolveOptions, Status, Stop};
 use serde_json::{json, Value};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::time::Instant;
@@ -238,20 +238,6 @@ pub fn settings(full: bool) -> Vec<(Method, &'static str, f64, usize)> {
     ]
 }
 
-fn worst_status<T>(r: &Relaxed<T>) -> Status {
-    let rank = |s: Status| match s {
-        Status::Converged => 0,
-        Status::Stalled => 1,
-        Status::MaxIter => 2,
-        Status::Diverged => 3,
-    };
-    r.steps
-        .iter()
-        .map(|s| s.status)
-        .max_by_key(|&s| rank(s))
-        .unwrap_or(Status::Converged)
-}
-
 struct Outcome {
     status: Status,
     residual: f64,
@@ -267,7 +253,7 @@ fn solve<T: Real>(net: &Network, opts: &SolveOptions) -> Outcome {
     let t = Terms::<f64>::new(net);
     let u: Vec<f64> = r.u.iter().map(|x| x.to_f64()).collect();
     let o = observe(net, &t, &u);
-    let status = worst_status(&r);
+    let status = r.worst_status();
     let err_est = if o.d_far.is_finite() {
         d_far_correction(net, &t, &u).map(|c| -c)
     } else {

@@ -5,7 +5,7 @@
 use crate::network::{BuildInfo, Network};
 use crate::observe::Observables;
 use crate::scene::Scene;
-use crate::solve::{Relaxed, SolveOptions, Status, StepStats};
+use crate::solve::{Relaxed, SolveOptions, Status};
 use serde::Serialize;
 
 #[derive(Clone, Debug, Serialize)]
@@ -100,20 +100,6 @@ pub struct Provenance {
     pub adapter: String,
 }
 
-fn worst(steps: &[StepStats]) -> Status {
-    let rank = |s: Status| match s {
-        Status::Converged => 0,
-        Status::Stalled => 1,
-        Status::MaxIter => 2,
-        Status::Diverged => 3,
-    };
-    steps
-        .iter()
-        .map(|s| s.status)
-        .max_by_key(|&s| rank(s))
-        .unwrap_or(Status::Converged)
-}
-
 impl Record {
     pub fn new<T>(
         prov: &Provenance,
@@ -145,7 +131,7 @@ impl Record {
             regime: obs.regime().to_string(),
             residual: obs.residual,
             converged: relaxed.converged(),
-            status: worst(&relaxed.steps),
+            status: relaxed.worst_status(),
             iterations: relaxed.steps.iter().map(|s| s.iterations).collect(),
             force_evals: relaxed.steps.iter().map(|s| s.force_evals).sum(),
             wall_s,

@@ -184,9 +184,6 @@ impl<T: Real> Minimizer<T> for CgState<T> {
         self.iter += 1;
         true
     }
-    fn u(&self) -> &[T] {
-        &self.u
-    }
     fn into_u(self) -> Vec<T> {
         self.u
     }

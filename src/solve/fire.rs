@@ -128,9 +128,6 @@ impl<T: Real> Minimizer<T> for FireState<T> {
         self.iter += 1;
         true
     }
-    fn u(&self) -> &[T] {
-        &self.u
-    }
     fn into_u(self) -> Vec<T> {
         self.u
     }

@@ -173,7 +173,6 @@ pub struct StepStats {
 pub trait Minimizer<T: Real> {
     /// Advances one iteration; returns false when it can make no further progress.
     fn step(&mut self, p: &Problem<T>) -> bool;
-    fn u(&self) -> &[T];
     fn into_u(self) -> Vec<T>;
     fn forces(&self) -> &[T];
     fn energy(&self) -> T;
@@ -253,6 +252,21 @@ impl<T> Relaxed<T> {
     /// Converged when every protocol step converged.
     pub fn converged(&self) -> bool {
         self.steps.iter().all(|s| s.status == Status::Converged)
+    }
+
+    /// The worst status over the protocol steps (converged < stalled < max_iter < diverged).
+    pub fn worst_status(&self) -> Status {
+        let rank = |s: Status| match s {
+            Status::Converged => 0,
+            Status::Stalled => 1,
+            Status::MaxIter => 2,
+            Status::Diverged => 3,
+        };
+        self.steps
+            .iter()
+            .map(|s| s.status)
+            .max_by_key(|&s| rank(s))
+            .unwrap_or(Status::Converged)
     }
 }
 

@@ -603,9 +603,6 @@ impl<T: Real> Minimizer<T> for NewtonState<'_, T> {
         self.best_res = self.best_res.min(r);
         self.since_best < FLOOR_PATIENCE
     }
-    fn u(&self) -> &[T] {
-        &self.u
-    }
     fn into_u(self) -> Vec<T> {
         self.u
     }
