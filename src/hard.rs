@@ -226,6 +226,10 @@ pub fn cases(full: bool) -> Vec<Case> {
     v
 }
 
+/// A Newton run that stops at its round-off floor with a residual at most this (relative to the
+/// force scale) still serves as the reference; its row says so.
+pub const FLOOR_REF: f64 = 1e-10;
+
 /// The runs of the suite: (method, precision, stop tolerance, iteration cap per step).
 pub fn settings(full: bool) -> Vec<(Method, &'static str, f64, usize)> {
     let cap = if full { 5_000 } else { 2_000 };
@@ -397,6 +401,13 @@ pub fn run_case(case: &Case, full: bool) -> Vec<Row> {
                     o.residual
                 ),
             ),
+            Status::Stalled if method == Method::Newton && finite && o.residual <= FLOOR_REF => (
+                Verdict::Explicit,
+                format!(
+                    "energy round-off floor at residual {:.1e} (tolerance {tol:.0e}); used as the reference",
+                    o.residual
+                ),
+            ),
             Status::Stalled => (
                 Verdict::Explicit,
                 format!(
@@ -414,7 +425,8 @@ pub fn run_case(case: &Case, full: bool) -> Vec<Row> {
         };
         row.verdict = verdict;
         row.reason = reason;
-        if method == Method::Newton && o.status == Status::Converged && finite {
+        let floor_ref = o.status == Status::Stalled && o.residual <= FLOOR_REF;
+        if method == Method::Newton && (o.status == Status::Converged || floor_ref) && finite {
             d_ref = Some(o.d_far);
         }
         rows.push(row);

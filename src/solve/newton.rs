@@ -13,7 +13,21 @@
 //! * Line search on the directional derivative phi'(a) = -F(u + a d).d, as in `cg.rs`: near the
 //!   minimum energy differences are below round-off while phi' is still resolvable. The full step
 //!   a = 1 is tried first; it is accepted when phi'(a) <= sigma |phi'(0)| and the energy did not
-//!   rise by more than its round-off; otherwise a is cut (secant on phi', kept within [0.1, 0.9]).
+//!   rise by more than its round-off.
+//! * Stretch-restoring correction (curved step). In a network held mostly by bending, the Newton
+//!   step moves floppy directions (rotations of bonds and of rigid clusters) along their tangent;
+//!   a bond of length L turned by a transverse displacement w is stretched by w^2 / 2L, a second
+//!   order error in the stiffest direction, so the full step is rejected although the floppy
+//!   motion was right. When the full step fails, the residual force at u + d (mostly that
+//!   spurious stretch) is solved with a strongly shifted Hessian, (H + c h I) d2 = F(u + d),
+//!   c = [`NewtonParams::correction_shift`]: the shift leaves the stiff stretching directions
+//!   almost exact and suppresses the floppy ones, so d2 pulls the bonds back to length without
+//!   undoing the floppy motion. The step then follows the curve x(t) = u + t d + t^2 d2 (second
+//!   order along the curved valley, like geodesic acceleration in Levenberg–Marquardt); because the
+//!   energy along such a valley is much flatter than the Hessian predicts, t is extended beyond 1
+//!   while phi'(t) stays steeply negative (secant on phi', at most 4x per trial). On W this cuts
+//!   the iterations about 3.5-fold, and it is what lets R2 = 50 converge at all.
+//! * Otherwise a is cut on the straight line (secant on phi', kept within [0.1, 0.9]).
 //! * Stopping: whatever rule [`super::Stop`] says; the round-off floor is detected as "no new best
 //!   residual and no resolvable energy decrease for [`FLOOR_PATIENCE`] iterations" (status
 //!   `stalled`), so the safeguard never stops while the energy still falls.
@@ -435,6 +449,10 @@ pub const LAMBDA_MIN: f64 = 1e-12;
 /// Largest lambda: beyond it the step is a vanishing gradient step and Newton gives up.
 pub const LAMBDA_MAX: f64 = 1e6;
 
+/// Relative round-off of the energy (a sum of nonnegative terms; about 5x the typical
+/// accumulated round-off of the ~30k terms of an R2 = 50 network).
+pub const ENERGY_NOISE: f64 = 1e-13;
+
 /// Line-search parameters of Newton.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct NewtonParams {
@@ -442,6 +460,12 @@ pub struct NewtonParams {
     pub sigma: f64,
     /// Trial steps per line search.
     pub max_evals: usize,
+    /// Shift of the stretch-restoring correction, relative to the largest diagonal entry of H
+    /// (0 switches the correction off). 3e-4 is the best of 1e-4, 3e-4 and 1e-3 on R2 = 50;
+    /// 1e-3 is slightly faster on R2 = 25.
+    pub correction_shift: f64,
+    /// Extensions of t beyond 1 along the corrected curve.
+    pub curve_extensions: usize,
 }
 
 impl Default for NewtonParams {
@@ -449,6 +473,8 @@ impl Default for NewtonParams {
         NewtonParams {
             sigma: 0.9,
             max_evals: 40,
+            correction_shift: 3e-4,
+            curve_extensions: 6,
         }
     }
 }
@@ -463,6 +489,8 @@ pub struct NewtonState<'a, T> {
     pub iter: usize,
     pub evals: usize,
     pub factorizations: usize,
+    /// Iterations that took the stretch-restoring curved step.
+    pub curved: usize,
     pub params: NewtonParams,
     best_res: f64,
     since_best: usize,
@@ -470,8 +498,11 @@ pub struct NewtonState<'a, T> {
     work: Vec<f64>,
     rhs: Vec<f64>,
     d: Vec<T>,
+    d2: Vec<T>,
     trial: Vec<T>,
     f_trial: Vec<T>,
+    best: Vec<T>,
+    f_best: Vec<T>,
 }
 
 impl<'a, T: Real> NewtonState<'a, T> {
@@ -482,8 +513,11 @@ impl<'a, T: Real> NewtonState<'a, T> {
             pat,
             best_res: p.residual(&f).to_f64(),
             d: vec![T::zero(); u.len()],
+            d2: vec![T::zero(); u.len()],
             trial: u.clone(),
             f_trial: f.clone(),
+            best: u.clone(),
+            f_best: f.clone(),
             u,
             f,
             energy,
@@ -491,6 +525,7 @@ impl<'a, T: Real> NewtonState<'a, T> {
             iter: 0,
             evals: 1,
             factorizations: 0,
+            curved: 0,
             params: NewtonParams::default(),
             since_best: 0,
             vals: Vec::new(),
@@ -506,6 +541,79 @@ impl<'a, T: Real> NewtonState<'a, T> {
         let e = p.eval(&self.trial, &mut self.f_trial).total();
         self.evals += 1;
         (-dot(&self.f_trial, &self.d), e)
+    }
+
+    /// Energy at x(t) = u + t d + t^2 d2 (into `trial`, forces into `f_trial`) and the slope
+    /// phi'(t) = -F(x(t)).(d + 2 t d2).
+    fn eval_curve(&mut self, p: &Problem<T>, t: f64) -> (f64, f64) {
+        let (tt, t2) = (T::from_f64(t), T::from_f64(t * t));
+        for i in 0..self.trial.len() {
+            self.trial[i] = self.u[i] + tt * self.d[i] + t2 * self.d2[i];
+        }
+        let e = p.eval(&self.trial, &mut self.f_trial).total().to_f64();
+        self.evals += 1;
+        let two_t = T::from_f64(2.0 * t);
+        let mut s = T::zero();
+        for i in 0..self.trial.len() {
+            s += self.f_trial[i] * (self.d[i] + two_t * self.d2[i]);
+        }
+        (e, -s.to_f64())
+    }
+
+    /// The stretch-restoring curved step (module docs), entered with the rejected full step in
+    /// `trial`/`f_trial`. On success the accepted point is in `trial`/`f_trial` and its energy is
+    /// returned.
+    fn curved_step(&mut self, p: &Problem<T>, s0: f64, e0: f64, noise: f64) -> Option<f64> {
+        let h = self.pat.diag_scale(&self.vals);
+        let mut work = std::mem::take(&mut self.work);
+        let factor = self
+            .pat
+            .factor(&self.vals, self.params.correction_shift * h, &mut work);
+        self.work = work;
+        let llt = factor?;
+        self.factorizations += 1;
+        self.pat.gather(&self.f_trial, &mut self.rhs);
+        solve_in_place(&llt, &mut self.rhs);
+        if self.rhs.iter().any(|x| !x.is_finite()) {
+            return None;
+        }
+        self.pat.scatter(&self.rhs, &mut self.d2);
+        let sigma = self.params.sigma;
+        let ok = |e: f64, s: f64, t: f64| {
+            e.is_finite() && s.is_finite() && e <= e0 - 1e-4 * t * s0 + noise && s <= sigma * s0
+        };
+        let (e1, s1) = self.eval_curve(p, 1.0);
+        if !ok(e1, s1, 1.0) {
+            return None;
+        }
+        // Extend t while the energy keeps falling steeply along the curve.
+        let (mut t, mut e, mut s) = (1.0, e1, s1);
+        let mut have_best = false;
+        for _ in 0..self.params.curve_extensions {
+            if !(s < -0.1 * s0) {
+                break;
+            }
+            if !have_best {
+                self.best.copy_from_slice(&self.trial);
+                self.f_best.copy_from_slice(&self.f_trial);
+                have_best = true;
+            }
+            // Secant root of phi' between 0 (slope -s0) and t (slope s), within [1.5 t, 4 t].
+            let tn = (t * s0 / (s0 + s)).clamp(1.5 * t, 4.0 * t);
+            let (en, sn) = self.eval_curve(p, tn);
+            if !(en.is_finite() && sn.is_finite() && en < e) {
+                break;
+            }
+            (t, e, s) = (tn, en, sn);
+            self.best.copy_from_slice(&self.trial);
+            self.f_best.copy_from_slice(&self.f_trial);
+        }
+        if have_best {
+            std::mem::swap(&mut self.trial, &mut self.best);
+            std::mem::swap(&mut self.f_trial, &mut self.f_best);
+        }
+        self.curved += 1;
+        Some(e)
     }
 }
 
@@ -537,8 +645,8 @@ impl<T: Real> Minimizer<T> for NewtonState<'_, T> {
         }
         let s0abs = s0.abs().to_f64();
         let e0 = self.energy.to_f64();
-        // Energy round-off: a relative 1e-11 of the (positive) energy sum, floored absolutely.
-        let noise = 1e-11 * e0.abs() + 1e-300;
+        // Energy round-off, floored absolutely.
+        let noise = ENERGY_NOISE * e0.abs() + 1e-300;
         let sigma = self.params.sigma;
         let mut a = 1.0f64;
         let mut accepted: Option<(f64, f64)> = None;
@@ -551,6 +659,13 @@ impl<T: Real> Minimizer<T> for NewtonState<'_, T> {
             if finite && e_ok && s <= sigma * s0abs {
                 accepted = Some((a, e));
                 break;
+            }
+            if first && finite && self.params.correction_shift > 0.0 {
+                if let Some(e) = self.curved_step(p, s0abs, e0, noise) {
+                    // A successful curved step counts as a full step for the shift schedule.
+                    accepted = Some((1.0, e));
+                    break;
+                }
             }
             first = false;
             a = if finite && s > 0.0 {
@@ -807,6 +922,54 @@ mod tests {
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
         assert!(err < 1e-12, "{err:e}");
+    }
+
+    #[test]
+    fn curved_step_is_taken_and_finds_the_same_minimum() {
+        // Bending-held network (p = 0.55, kappa = 1e-6): the regime the correction is for.
+        let s = Scene {
+            r2: 10.0,
+            r1: 5.0,
+            nd: 3,
+            ..Scene::default()
+        };
+        let net = Network::build(&s).unwrap();
+        let t = Terms::<f64>::new(&net);
+        // The whole contraction in one step: far from the minimum, strongly nonlinear.
+        let rest = t.rest_at(net.steps, net.steps);
+        let p = Problem {
+            terms: &t,
+            rest: &rest,
+            scale: net.force_scale(),
+        };
+        let pat = Pattern::new(&t);
+        let run = |params: NewtonParams| {
+            let u = vec![0.0; 2 * t.n_nodes];
+            let mut m = NewtonState::init(&p, &pat, u);
+            m.params = params;
+            while p.residual(m.forces()) > 1e-12 && m.iter < 5000 {
+                assert!(
+                    m.step(&p),
+                    "stopped at residual {:e}",
+                    p.residual(m.forces())
+                );
+            }
+            (m.iter, m.curved, m.u.clone())
+        };
+        let (it_c, curved, u_c) = run(NewtonParams::default());
+        let (it_p, none, u_p) = run(NewtonParams {
+            correction_shift: 0.0,
+            ..NewtonParams::default()
+        });
+        assert!(curved > 0, "the curved step was never taken");
+        assert_eq!(none, 0);
+        let dc = crate::observe::observe(&net, &t, &u_c).d_far;
+        let dp = crate::observe::observe(&net, &t, &u_p).d_far;
+        assert!(
+            (dc - dp).abs() <= 1e-8 * dp.abs(),
+            "curved {dc:e} ({it_c} its) plain {dp:e} ({it_p} its)"
+        );
+        eprintln!("iterations: curved {it_c} ({curved} curved steps), plain {it_p}");
     }
 
     #[test]
