@@ -67,7 +67,7 @@ enum Cmd {
     Merge(Box<fibernet::sweep::MergeArgs>),
     /// Statistics of sweep folders: summary.json, summary.csv, fits.csv.
     Summarize(fibernet::summary::SummarizeArgs),
-    /// Reproduce the paper's figures (fig2..fig6, figA1, all) and results/REPORT.md.
+    /// Reproduce the paper's figures (fig2..fig6, figA1, all) and results/REPORT.md (REPORT-figN.md for one figure).
     Reproduce(fibernet::figures::ReproduceArgs),
     /// Draw one relaxed realization as SVG and PNG (bonds coloured by strain).
     Render(fibernet::render::RenderArgs),
@@ -223,52 +223,13 @@ fn select_gpu(
     opts: &SolveOptions,
     precision: Precision,
 ) -> std::result::Result<Option<fibernet::gpu::Gpu>, ExitCode> {
-    use fibernet::gpu::{method_code, Gpu};
-    if backend == BackendArg::Cpu {
-        return Ok(None);
-    }
-    let forced = backend == BackendArg::Gpu;
-    let unsupported = if method_code(opts.method).is_none() {
-        Some(format!(
-            "--method {} has no GPU version",
-            opts.method.name()
-        ))
-    } else if !matches!(opts.stop, Stop::Force(_)) {
-        Some("the GPU solver supports only the force:TOL stop rule".to_string())
-    } else {
-        None
+    let name = match backend {
+        BackendArg::Auto => "auto",
+        BackendArg::Gpu => "gpu",
+        BackendArg::Cpu => "cpu",
     };
-    if let Some(why) = unsupported {
-        if forced {
-            return Err(bad_input(format!("--backend gpu: {why}")));
-        }
-        return Ok(None);
-    }
-    let gpu = match Gpu::open() {
-        Ok(g) => g,
-        Err(e) if forced => return Err(bad_input(format!("--backend gpu: {e}"))),
-        Err(e) => {
-            eprintln!("fibernet: {e}; running on the CPU");
-            return Ok(None);
-        }
-    };
-    if precision == Precision::F64 && !gpu.desc.f64 {
-        let e = fibernet::gpu::GpuError::NoF64(gpu.desc.name.clone());
-        if forced {
-            return Err(bad_input(format!("--backend gpu: {e}")));
-        }
-        eprintln!("fibernet: {e}; running on the CPU");
-        return Ok(None);
-    }
-    if !forced && gpu.desc.software {
-        eprintln!(
-            "fibernet: only a software adapter ({}) was found; running on the CPU (--backend gpu uses it)",
-            gpu.desc
-        );
-        return Ok(None);
-    }
-    eprintln!("fibernet: using GPU {}", gpu.desc);
-    Ok(Some(gpu))
+    fibernet::gpu::select(name, opts, precision)
+        .map_err(|e| bad_input(format!("--backend gpu: {e}")))
 }
 
 #[derive(Args, Debug)]

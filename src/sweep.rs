@@ -49,7 +49,8 @@ pub struct SweepSpec {
     pub method: String,
     /// "f64" or "f32".
     pub precision: String,
-    /// "cpu" (the GPU backend is chosen here once it is built in).
+    /// "cpu", "gpu" (cg and fire; fails if no adapter can run the solve) or "auto" (a hardware
+    /// GPU when there is one and the method has a GPU version, else the CPU).
     pub backend: String,
     /// Stop rule, `force:TOL` or `energy-rel:TOL`; null for the precision's default.
     pub stop: Option<String>,
@@ -188,14 +189,32 @@ impl SweepSpec {
                 "method newton runs in f64 only",
             ));
         }
-        if self.backend != "cpu" {
-            return Err(field_err(
-                "backend".into(),
-                format!(
-                    "{:?}: this build runs sweeps on the cpu backend only",
-                    self.backend
-                ),
-            ));
+        match self.backend.as_str() {
+            "cpu" | "auto" => {}
+            "gpu" if method == Method::Newton => {
+                return Err(field_err(
+                    "backend".into(),
+                    "\"gpu\": method newton runs on the CPU only; use method cg or fire on the GPU",
+                ))
+            }
+            "gpu"
+                if self
+                    .stop
+                    .as_deref()
+                    .is_some_and(|s| s.starts_with("energy-rel")) =>
+            {
+                return Err(field_err(
+                    "backend".into(),
+                    "\"gpu\": the GPU solver supports only the force:TOL stop rule",
+                ))
+            }
+            "gpu" => {}
+            b => {
+                return Err(field_err(
+                    "backend".into(),
+                    format!("{b:?}: allowed are cpu, gpu, auto"),
+                ))
+            }
         }
         if self.max_iter == 0 {
             return Err(field_err("max_iter".into(), "must be >= 1"));
@@ -321,7 +340,7 @@ pub fn run_one(spec: &SweepSpec, point: &Point, id: &RealizationId) -> Result<St
     let prov = Provenance {
         source: "lattice".into(),
         scene: Some(scene),
-        backend: spec.backend.clone(),
+        backend: "cpu".into(),
         adapter: "cpu".into(),
     };
     Ok(run_cpu(&net, &prov, &spec.solve_options()?, spec.precision()?).to_json())
@@ -398,8 +417,44 @@ fn progress(total: u64, quiet: bool) -> ProgressBar {
 }
 
 /// Runs `jobs` (skipping those in `done`) in parallel, appending each record to `log`.
+/// Realizations relaxed together per GPU batch in a sweep (a killed sweep loses at most the
+/// batch in flight).
+pub const GPU_SWEEP_BATCH: usize = 256;
+
+/// Relaxes a batch of realizations on the GPU; one record line each, in order.
+fn run_gpu_batch(
+    spec: &SweepSpec,
+    gpu: &crate::gpu::Gpu,
+    batch: &[(Point, RealizationId)],
+) -> Result<Vec<String>> {
+    let jobs: Vec<(Network, Provenance)> = batch
+        .par_iter()
+        .map(|(point, id)| -> Result<(Network, Provenance)> {
+            let scene = id.scene(point, &spec.template())?;
+            let net = Network::build(&scene)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", job_key(point, id)))?;
+            let prov = Provenance {
+                source: "lattice".into(),
+                scene: Some(scene),
+                backend: spec.backend.clone(),
+                adapter: gpu.desc.name.clone(),
+            };
+            Ok((net, prov))
+        })
+        .collect::<Result<_>>()?;
+    let recs = crate::gpu::run_records(
+        gpu,
+        &jobs,
+        &spec.solve_options()?,
+        spec.precision()?,
+        &crate::gpu::GpuOptions::default(),
+    );
+    Ok(recs.iter().map(|r| r.to_json()).collect())
+}
+
 fn run_jobs(
     spec: &SweepSpec,
+    gpu: Option<&crate::gpu::Gpu>,
     jobs: Vec<(Point, RealizationId)>,
     log: &RecordLog,
     done: &mut BTreeSet<String>,
@@ -410,15 +465,28 @@ fn run_jobs(
         .into_iter()
         .filter(|(p, id)| !done.contains(&job_key(p, id)))
         .collect();
-    let lines: Vec<Result<String>> = todo
-        .par_iter()
-        .map(|(p, id)| {
-            let line = run_one(spec, p, id)?;
-            log.append(&line)?;
-            pb.inc(1);
-            Ok(line)
-        })
-        .collect();
+    let lines: Vec<Result<String>> = match gpu {
+        Some(g) => {
+            let mut out = Vec::with_capacity(todo.len());
+            for batch in todo.chunks(GPU_SWEEP_BATCH) {
+                for line in run_gpu_batch(spec, g, batch)? {
+                    log.append(&line)?;
+                    pb.inc(1);
+                    out.push(Ok(line));
+                }
+            }
+            out
+        }
+        None => todo
+            .par_iter()
+            .map(|(p, id)| {
+                let line = run_one(spec, p, id)?;
+                log.append(&line)?;
+                pb.inc(1);
+                Ok(line)
+            })
+            .collect(),
+    };
     for line in lines {
         let line = line?;
         let v: Value = serde_json::from_str(&line)?;
@@ -493,13 +561,15 @@ pub fn run_sweep(spec: &SweepSpec, cfg: &RunConfig) -> Result<Vec<Value>> {
         .iter()
         .filter(|(p, id)| !done.contains(&job_key(p, id)))
         .count() as u64;
+    let gpu = crate::gpu::select(&spec.backend, &spec.solve_options()?, spec.precision()?)
+        .map_err(|e| anyhow::anyhow!("scene field `backend`: \"gpu\": {e}"))?;
     let pb = progress(pending, cfg.quiet);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(cfg.threads)
         .build()
         .context("starting worker threads")?;
     pool.install(|| -> Result<()> {
-        run_jobs(spec, base, &log, &mut done, &mut all, &pb)?;
+        run_jobs(spec, gpu.as_ref(), base, &log, &mut done, &mut all, &pb)?;
         if let Some(target) = spec.target_ci {
             // One more placement (inner x annuli realizations) per round for every point that
             // is not yet precise enough; decisions depend only on earlier rounds' records,
@@ -533,7 +603,7 @@ pub fn run_sweep(spec: &SweepSpec, cfg: &RunConfig) -> Result<Vec<Value>> {
                         .count() as u64,
                 );
                 pb.set_message(format!("adaptive round {}", next + 1 - spec.placements));
-                run_jobs(spec, jobs, &log, &mut done, &mut all, &pb)?;
+                run_jobs(spec, gpu.as_ref(), jobs, &log, &mut done, &mut all, &pb)?;
                 next += 1;
             }
         }

@@ -310,3 +310,58 @@ fn adaptive_sampling_adds_placements_until_precise_or_capped() {
     assert_eq!(code, 2);
     assert!(err.contains("--target-ci"), "{err}");
 }
+
+#[test]
+fn gpu_sweep_agrees_with_the_cpu_sweep() {
+    // Newton has no GPU version: the scene error names the field.
+    let d = tmp("gpu");
+    let (code, err) = run(&with(
+        small_args(&d.join("newton")),
+        &["--backend", "gpu", "--method", "newton"],
+    ));
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("backend"), "{err}");
+    // Fails (does not skip) under FIBERNET_REQUIRE_GPU=1 when no adapter is found.
+    if fibernet::gpu::open_for_test(false).is_none() {
+        return;
+    }
+    let (g, c) = (d.join("gpu"), d.join("cpu"));
+    let fire = ["--method", "fire", "--precision", "f32", "--no-summary"];
+    run_ok(&with(
+        small_args(&g),
+        &[&fire[..], &["--backend", "gpu"]].concat(),
+    ));
+    run_ok(&with(
+        small_args(&c),
+        &[&fire[..], &["--backend", "cpu"]].concat(),
+    ));
+    let read = |dir: &Path| -> Vec<serde_json::Value> {
+        let mut v: Vec<serde_json::Value> = std::fs::read_to_string(dir.join("records.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        let key = |r: &serde_json::Value| {
+            ["p", "nd", "placement", "annulus"]
+                .map(|k| r[k].to_string())
+                .join("/")
+        };
+        v.sort_by_key(key);
+        v
+    };
+    let (rg, rc) = (read(&g), read(&c));
+    assert_eq!(rg.len(), 24);
+    assert_eq!(rc.len(), 24);
+    for (a, b) in rg.iter().zip(&rc) {
+        assert_eq!(a["backend"], "gpu", "{a}");
+        assert_eq!(b["backend"], "cpu", "{b}");
+        assert_eq!(a["converged"], b["converged"], "{a}\n{b}");
+        let (x, y) = (a["d_far"].as_f64().unwrap(), b["d_far"].as_f64().unwrap());
+        // f32 FIRE on both sides, trajectories parting in the last bits: the solve tolerance
+        // of the GPU suite.
+        assert!(
+            fibernet::gpu::types::Tolerance::SOLVE_F32.check(x, y),
+            "gpu {x} cpu {y}\n{a}"
+        );
+    }
+}

@@ -569,3 +569,58 @@ pub fn open_for_test(need_f64: bool) -> Option<Gpu> {
         }
     }
 }
+
+/// The GPU a run should use, per a backend name: `cpu` none; `auto` a hardware adapter that can
+/// run this solve, else none (with a one-line notice on stderr; software adapters such as lavapipe
+/// count as none); `gpu` any adapter that can run it, else `Err` with the reason.
+pub fn select(
+    backend: &str,
+    opts: &SolveOptions,
+    precision: Precision,
+) -> std::result::Result<Option<Gpu>, String> {
+    let forced = match backend {
+        "cpu" => return Ok(None),
+        "gpu" => true,
+        "auto" => false,
+        other => {
+            return Err(format!(
+                "unknown backend {other:?}: allowed are auto, gpu, cpu"
+            ))
+        }
+    };
+    let unsupported = if method_code(opts.method).is_none() {
+        Some(format!("method {} has no GPU version", opts.method.name()))
+    } else if !matches!(opts.stop, Stop::Force(_)) {
+        Some("the GPU solver supports only the force:TOL stop rule".to_string())
+    } else {
+        None
+    };
+    if let Some(why) = unsupported {
+        return if forced { Err(why) } else { Ok(None) };
+    }
+    let gpu = match Gpu::open() {
+        Ok(g) => g,
+        Err(e) if forced => return Err(e.to_string()),
+        Err(e) => {
+            eprintln!("fibernet: {e}; running on the CPU");
+            return Ok(None);
+        }
+    };
+    if precision == Precision::F64 && !gpu.desc.f64 {
+        let e = GpuError::NoF64(gpu.desc.name.clone());
+        if forced {
+            return Err(e.to_string());
+        }
+        eprintln!("fibernet: {e}; running on the CPU");
+        return Ok(None);
+    }
+    if !forced && gpu.desc.software {
+        eprintln!(
+            "fibernet: only a software adapter ({}) was found; running on the CPU (--backend gpu uses it)",
+            gpu.desc
+        );
+        return Ok(None);
+    }
+    eprintln!("fibernet: using GPU {}", gpu.desc);
+    Ok(Some(gpu))
+}
