@@ -742,7 +742,11 @@ pub fn cmd_reproduce(a: &ReproduceArgs) -> Result<()> {
     }
     let opts = summary_options(&plan);
     let summary = summarize(&records, &opts);
-    summary.write(&data_root)?;
+    // The combined summary covers every dataset only when every figure was asked for; a single
+    // figure leaves the combined one (and the other figures' report) as they were.
+    if a.which == "all" {
+        summary.write(&data_root)?;
+    }
     let data = Data {
         records,
         summary,
@@ -764,7 +768,9 @@ pub fn cmd_reproduce(a: &ReproduceArgs) -> Result<()> {
     }
     let total = t0.elapsed().as_secs_f64();
     let report = crate::figures::report(&data, &plan, &figs, &strained, total, a);
-    let path = a.out.join("REPORT.md");
+    let path = a
+        .out
+        .join(report_name(if a.which == "all" { "all" } else { figs[0] }));
     crate::sweep::write_atomic(&path, report.as_bytes())?;
     eprintln!(
         "wrote {} and {} ({total:.0} s)",
@@ -772,6 +778,15 @@ pub fn cmd_reproduce(a: &ReproduceArgs) -> Result<()> {
         path.display()
     );
     Ok(())
+}
+
+/// `REPORT.md` for `all`, `REPORT-<figure>.md` for one figure.
+pub fn report_name(which: &str) -> String {
+    if which == "all" {
+        "REPORT.md".into()
+    } else {
+        format!("REPORT-{which}.md")
+    }
 }
 
 fn fmt_ci(m: f64, lo: f64, hi: f64) -> String {
