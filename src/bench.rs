@@ -70,9 +70,10 @@ impl Workload {
         }
     }
 
+    /// The realizations' networks (built in parallel) with their provenance.
     pub fn networks(&self) -> crate::error::Result<Vec<(Network, Provenance)>> {
         self.scenes
-            .iter()
+            .par_iter()
             .map(|s| {
                 Ok((
                     Network::build(s)?,
@@ -237,6 +238,10 @@ pub struct BenchPlan {
     pub repeats: usize,
     /// Domain radii of the size-scaling study (Newton f64, one realization each).
     pub scaling_r2: Vec<f64>,
+    /// GPU batch sizes of the batch-scaling study (first workload's scene).
+    pub batch_sizes: Vec<usize>,
+    /// Peak memory bandwidth of the GPU in GB/s for the roofline (None: by adapter name).
+    pub peak_gbs: Option<f64>,
 }
 
 fn setting(backend: &str, method: Method, precision: Precision, stop: Stop) -> Setting {
@@ -341,6 +346,53 @@ pub struct BenchReport {
     /// Wall time of the conventional setting's batch with 1 thread divided by all threads.
     pub thread_speedup: Option<f64>,
     pub targets: Vec<TargetRow>,
+    /// CPU throughput of the default Newton setting against the number of threads.
+    #[serde(default)]
+    pub thread_scaling: Vec<ThreadPoint>,
+    /// GPU throughput against the number of realizations relaxed together.
+    #[serde(default)]
+    pub batch_scaling: Vec<BatchPoint>,
+}
+
+/// One point of the CPU thread scaling.
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
+pub struct ThreadPoint {
+    pub threads: usize,
+    pub wall_s: f64,
+    pub realizations_per_s: f64,
+    /// Against one thread, same run.
+    pub speedup: f64,
+}
+
+/// One point of the GPU batch-size scaling, with the modelled memory traffic (the roofline).
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
+pub struct BatchPoint {
+    pub batch: usize,
+    pub setting: String,
+    pub wall_s: f64,
+    pub realizations_per_s: f64,
+    pub node_iterations_per_s: f64,
+    /// [`modelled_bytes_per_iteration`] summed over the realizations' iterations, per second.
+    pub modelled_gb_per_s: f64,
+    /// The device's peak memory bandwidth, when known (`--peak-gbs` or the adapter's name).
+    pub peak_gb_per_s: Option<f64>,
+}
+
+/// Peak DRAM bandwidth in GB/s of a few datacentre GPUs, by adapter name (vendor sheets; the
+/// SXM figure for H100). None for anything else: pass `--peak-gbs`.
+pub fn known_peak_gbs(adapter: &str) -> Option<f64> {
+    let a = adapter.to_ascii_uppercase();
+    [
+        ("H200", 4800.0),
+        ("H100 PCIE", 2000.0),
+        ("H100", 3350.0),
+        ("A100-SXM4-80GB", 2039.0),
+        ("A100", 1555.0),
+        ("L40S", 864.0),
+    ]
+    .iter()
+    .find(|(k, _)| a.contains(k))
+    .map(|x| x.1)
 }
 
 /// The fastest setting that reaches an error target, and its ratio to the conventional
@@ -499,7 +551,132 @@ pub fn markdown(rep: &BenchReport) -> String {
             rep.cpu_threads
         );
     }
+    if !rep.thread_scaling.is_empty() {
+        s += "\n## CPU thread scaling (Newton f64, default tolerance, first workload)\n\n| threads | wall s | realizations/s | speed-up vs 1 thread |\n|---|---|---|---|\n";
+        for t in &rep.thread_scaling {
+            s += &format!(
+                "| {} | {:.3} | {:.4} | {:.2} |\n",
+                t.threads, t.wall_s, t.realizations_per_s, t.speedup
+            );
+        }
+    }
+    if !rep.batch_scaling.is_empty() {
+        s += "\n## GPU batch-size scaling and roofline (first workload)\n\nModelled traffic: `bench::modelled_bytes_per_iteration` (every term reads its constants and displacements and writes its forces once per iteration, every node gathers its incident forces) times the iterations, over the wall time. A model, not a counter reading.\n\n| batch | setting | wall s | realizations/s | node-iterations/s | modelled GB/s | peak GB/s | fraction of peak |\n|---|---|---|---|---|---|---|---|\n";
+        for b in &rep.batch_scaling {
+            s += &format!(
+                "| {} | {} | {:.3} | {:.3} | {:.3e} | {:.1} | {} | {} |\n",
+                b.batch,
+                b.setting,
+                b.wall_s,
+                b.realizations_per_s,
+                b.node_iterations_per_s,
+                b.modelled_gb_per_s,
+                b.peak_gb_per_s.map_or("-".into(), |p| format!("{p:.0}")),
+                b.peak_gb_per_s
+                    .map_or("-".into(), |p| format!("{:.3}", b.modelled_gb_per_s / p)),
+            );
+        }
+    }
     s
+}
+
+/// CPU throughput of `setting` on `jobs` with 1, 2, 4, ... threads up to all of them.
+pub fn thread_scaling(jobs: &[Job], setting: &Setting) -> Vec<ThreadPoint> {
+    let all = rayon::current_num_threads();
+    let mut counts: Vec<usize> = std::iter::successors(Some(1usize), |t| Some(t * 2))
+        .take_while(|&t| t < all)
+        .collect();
+    counts.push(all);
+    let mut out: Vec<ThreadPoint> = Vec::new();
+    for t in counts {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(t)
+            .build()
+            .expect("a thread pool");
+        let t0 = Instant::now();
+        pool.install(|| run_batch_cpu(jobs, setting));
+        let wall = t0.elapsed().as_secs_f64();
+        let base = out.first().map_or(wall, |p| p.wall_s);
+        eprintln!("  threads {t}: {wall:.3} s");
+        out.push(ThreadPoint {
+            threads: t,
+            wall_s: wall,
+            realizations_per_s: jobs.len() as f64 / wall,
+            speedup: base / wall,
+        });
+    }
+    out
+}
+
+/// A batch size is not attempted once the previous one took longer than this (seconds).
+pub const BATCH_SCALING_BUDGET_S: f64 = 60.0;
+
+/// GPU throughput of `setting` for each batch size: `batch` realizations of `base` (placement
+/// and annulus indices 0..batch) relaxed together, after a warm-up of the smallest batch.
+pub fn batch_scaling(
+    gpu: &crate::gpu::Gpu,
+    base: &Scene,
+    sizes: &[usize],
+    setting: &Setting,
+    peak_gbs: Option<f64>,
+) -> crate::error::Result<Vec<BatchPoint>> {
+    let float_bytes = match setting.precision {
+        Precision::F32 => 4,
+        Precision::F64 => 8,
+    };
+    let run = |jobs: &[Job]| {
+        crate::gpu::run_records(
+            gpu,
+            jobs,
+            &setting.options(),
+            setting.precision,
+            &crate::gpu::GpuOptions::default(),
+        )
+    };
+    let mut out = Vec::new();
+    let mut warmed = false;
+    for &b in sizes {
+        if out
+            .last()
+            .is_some_and(|p: &BatchPoint| p.wall_s > BATCH_SCALING_BUDGET_S)
+        {
+            eprintln!(
+                "  batch {b}: skipped (the previous size took over {BATCH_SCALING_BUDGET_S} s)"
+            );
+            break;
+        }
+        let jobs = Workload::new("batch", base, b).networks()?;
+        if !warmed {
+            run(&jobs[..1]);
+            warmed = true;
+        }
+        let t0 = Instant::now();
+        let recs = run(&jobs);
+        let wall = t0.elapsed().as_secs_f64();
+        let (mut node_its, mut bytes) = (0.0, 0.0);
+        for ((net, _), r) in jobs.iter().zip(&recs) {
+            let its: usize = r.iterations.iter().sum();
+            node_its += (net.nodes.len() * its) as f64;
+            bytes += its as f64
+                * modelled_bytes_per_iteration(
+                    net.nodes.len(),
+                    net.bonds.len(),
+                    net.triplets.len(),
+                    float_bytes,
+                );
+        }
+        eprintln!("  batch {b}: {wall:.3} s");
+        out.push(BatchPoint {
+            batch: b,
+            setting: setting.label(),
+            wall_s: wall,
+            realizations_per_s: b as f64 / wall,
+            node_iterations_per_s: node_its / wall,
+            modelled_gb_per_s: bytes / wall / 1e9,
+            peak_gb_per_s: peak_gbs,
+        });
+    }
+    Ok(out)
 }
 
 /// Runs a plan: references, every setting on every workload, the size and thread scaling.
@@ -558,6 +735,30 @@ pub fn run_plan(
             thread_speedup = Some(t1.elapsed().as_secs_f64() / all);
         }
     }
+    let mut thread_scaling_pts = Vec::new();
+    let mut batch_scaling_pts = Vec::new();
+    if let Some(w) = plan.workloads.first() {
+        let jobs = w.networks()?;
+        eprintln!("bench {}: CPU thread scaling (newton f64)", w.name);
+        let newton = setting(
+            "cpu",
+            Method::Newton,
+            Precision::F64,
+            SolveOptions::default_for::<f64>(Method::Newton).stop,
+        );
+        thread_scaling_pts = thread_scaling(&jobs, &newton);
+        if let (Some(g), Some(base)) = (gpu, w.scenes.first()) {
+            eprintln!("bench {}: GPU batch-size scaling", w.name);
+            let fire = setting(
+                "gpu",
+                Method::Fire,
+                Precision::F32,
+                SolveOptions::default_for::<f32>(Method::Fire).stop,
+            );
+            let peak = plan.peak_gbs.or_else(|| known_peak_gbs(&g.desc.name));
+            batch_scaling_pts = batch_scaling(g, base, &plan.batch_sizes, &fire, peak)?;
+        }
+    }
     let mut size_scaling = Vec::new();
     for &r2 in &plan.scaling_r2 {
         let scene = Scene {
@@ -593,6 +794,8 @@ pub fn run_plan(
         size_scaling,
         size_exponent,
         thread_speedup,
+        thread_scaling: thread_scaling_pts,
+        batch_scaling: batch_scaling_pts,
     })
 }
 
@@ -635,6 +838,52 @@ fn io(dir: &std::path::Path, source: std::io::Error) -> crate::error::Error {
     }
 }
 
+/// Iteration cap per protocol step of the GPU settings of the GPU-session plan.
+pub const GPU_SESSION_MAX_ITER: usize = 20_000;
+
+/// The plan of `fibernet bench --gpu-session`: what a short loan of a GPU machine should
+/// measure, in a few minutes. Workload W (8 realizations); the GPU at four tolerances of FIRE and
+/// CG in f32 and (where the adapter has it) f64; on the CPU the default Newton and the
+/// conventional approach, for the ratios (run it under `RAYON_NUM_THREADS=2` for the 2-core
+/// comparison); the batch-size scaling up to 4096; no size study.
+pub fn gpu_session_plan(gpu_f64: bool) -> BenchPlan {
+    let w = Scene {
+        nd: 20,
+        ..Scene::default()
+    };
+    let mut settings = vec![
+        conventional("cpu"),
+        setting(
+            "cpu",
+            Method::Newton,
+            Precision::F64,
+            SolveOptions::default_for::<f64>(Method::Newton).stop,
+        ),
+    ];
+    for method in [Method::Fire, Method::Cg] {
+        for tol in [1e-3, 1e-4, 1e-5, 2e-5] {
+            settings.push(setting("gpu", method, Precision::F32, Stop::Force(tol)));
+        }
+        if gpu_f64 {
+            for tol in [1e-6, 1e-8, 1e-10, 1e-12] {
+                settings.push(setting("gpu", method, Precision::F64, Stop::Force(tol)));
+            }
+        }
+    }
+    // Bounded: the tightest tolerances may not be reachable in f32, or in reasonable time.
+    for st in settings.iter_mut().filter(|s| s.backend == "gpu") {
+        st.max_iter = GPU_SESSION_MAX_ITER;
+    }
+    BenchPlan {
+        workloads: vec![Workload::new("W", &w, 8)],
+        settings,
+        repeats: 1,
+        scaling_r2: vec![],
+        batch_sizes: vec![1, 16, 256, 1024, 4096],
+        peak_gbs: None,
+    }
+}
+
 /// The plan of `fibernet bench`: `quick` fits in a few minutes on 2 cores (R2 = 10, four
 /// realizations, two repeats); the full plan runs the paper's workload W (R2 = 25, p = 0.55,
 /// kappa = 1e-6, model 1, N_d = 20) and the N_d = 1, N_d = 40 model 3 and p = 1 variants.
@@ -655,6 +904,8 @@ pub fn plan(quick: bool, cpu: bool, gpu: bool, gpu_f64: bool) -> BenchPlan {
             settings: settings(cpu, gpu, gpu_f64),
             repeats: 2,
             scaling_r2: vec![8.0, 10.0, 16.0, 25.0],
+            batch_sizes: vec![1, 4, 16],
+            peak_gbs: None,
         }
     } else {
         BenchPlan {
@@ -682,6 +933,8 @@ pub fn plan(quick: bool, cpu: bool, gpu: bool, gpu_f64: bool) -> BenchPlan {
             settings: settings(cpu, gpu, gpu_f64),
             repeats: 1,
             scaling_r2: vec![10.0, 16.0, 25.0, 35.0, 50.0],
+            batch_sizes: vec![1, 4, 16, 64, 256, 1024, 4096],
+            peak_gbs: None,
         }
     }
 }

@@ -248,6 +248,14 @@ struct BenchArgs {
     /// Measure nothing: redraw the plot and README.md from --out/speed-vs-error.json.
     #[arg(long)]
     replot: bool,
+    /// Peak memory bandwidth of the GPU in GB/s, for the roofline column of the batch-size
+    /// study (default: known for H100, H200, A100, L40S by adapter name, else not shown).
+    #[arg(long)]
+    peak_gbs: Option<f64>,
+    /// The short plan for a borrowed GPU machine (W on the GPU at every tolerance, CPU Newton and
+    /// the conventional approach for the ratios, batch sizes up to 4096); see benches/gpu-run.sh.
+    #[arg(long, conflicts_with = "quick")]
+    gpu_session: bool,
 }
 
 fn cmd_bench(a: BenchArgs) -> Result<ExitCode> {
@@ -290,10 +298,21 @@ fn cmd_bench(a: BenchArgs) -> Result<ExitCode> {
         None
     };
     let f64_ok = gpu.as_ref().is_some_and(|g| g.desc.f64);
-    let plan = fibernet::bench::plan(a.quick, cpu, gpu.is_some(), f64_ok);
+    let mut plan = if a.gpu_session {
+        fibernet::bench::gpu_session_plan(f64_ok)
+    } else {
+        fibernet::bench::plan(a.quick, cpu, gpu.is_some(), f64_ok)
+    };
+    plan.peak_gbs = a.peak_gbs;
     let command = format!(
         "fibernet bench{} --backends {} --out {}",
-        if a.quick { " --quick" } else { "" },
+        if a.quick {
+            " --quick"
+        } else if a.gpu_session {
+            " --gpu-session"
+        } else {
+            ""
+        },
         a.backends,
         a.out
     );

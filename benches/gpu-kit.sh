@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Builds the kit that benches/gpu-run.sh uses on a GPU machine without network access: the
+# release binary and the GPU test executables, stripped, under gpu-kit/ (ignored by git; about
+# 30 MB). Run it here, then carry gpu-kit/ to the GPU machine with the working tree.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cargo build --release
+kit=gpu-kit
+rm -rf "$kit"
+mkdir -p "$kit/tests"
+cp target/release/fibernet "$kit/"
+# The test executables of the GPU suites, as cargo names them.
+cargo test --release --no-run --message-format=json \
+    --test gpu_kernels --test gpu_shaders --test gpu_solve 2>/dev/null |
+    python3 -c '
+import json, sys
+for line in sys.stdin:
+    m = json.loads(line)
+    if m.get("reason") == "compiler-artifact" and m.get("executable") and m["target"]["kind"] == ["test"]:
+        print(m["target"]["name"], m["executable"])
+' | while read -r name exe; do cp "$exe" "$kit/tests/$name"; done
+strip "$kit/fibernet" "$kit"/tests/* 2>/dev/null || true
+git rev-parse HEAD > "$kit/commit.txt"
+du -sh "$kit"
+ls "$kit" "$kit/tests"
