@@ -696,7 +696,7 @@ pub fn cmd_reproduce(a: &ReproduceArgs) -> Result<()> {
             FIGURES.join(", ")
         );
     };
-    let plan = Plan::new(a.quick);
+    let mut plan = Plan::new(a.quick);
     let t0 = Instant::now();
     let data_root = a.out.join(if a.quick { "data-quick" } else { "data" });
     let fig_dir = a.out.join("figures");
@@ -739,6 +739,18 @@ pub fn cmd_reproduce(a: &ReproduceArgs) -> Result<()> {
             solve_s,
         ));
         records.extend(recs);
+    }
+    if a.plot_only {
+        // Draw what the folders hold: a partial or reduced run (e.g. N_d in steps of 5) should
+        // not fill the tables with empty rows for the plan's other values.
+        let has = |key: &str, x: f64| {
+            records
+                .iter()
+                .any(|r| r.get(key).and_then(Value::as_f64) == Some(x))
+        };
+        plan.nd.retain(|&n| has("nd", n as f64));
+        plan.nd_large.retain(|&n| has("nd", n as f64));
+        plan.kappas.retain(|&k| has("kappa", k));
     }
     let opts = summary_options(&plan);
     let summary = summarize(&records, &opts);
