@@ -1097,7 +1097,7 @@ fn report(
         let _ = writeln!(r, "\nPaper: the two sizes agree in ⟨D_far⟩ against φ_d and collapse after normalisation (R2 = 25 by N_d = 1, R2 = 50 by N_d = 4).\n");
     }
     let _ = writeln!(r, "## Where we differ from the paper, and why\n\n\
-- Stopping rule: we stop on the largest residual force (1e-10 of the dipole force scale) with a Newton solver; the authors' code stops conjugate gradient on a relative energy change of 1e-7 with no force test, which on one R2 = 25 realization left D_far about 8% from the converged value (shared/DESIGN.md). D_far is the hard number to converge; D_loc is not.\n\
+- Stopping rule: we stop on the largest residual force (1e-10 of the dipole force scale) with a Newton solver; the authors' code stops conjugate gradient on a relative energy change of 1e-7 with no force test, which on nine R2 = 25 realizations left D_far 0.5% to 73% from the converged value, with either sign (results/accuracy/stopping-rules.md). D_far is the hard number to converge; D_loc is not.\n\
 - Bending gradient: the authors' code has a sign error in the 1/r terms of the bending force; ours is the exact gradient of Eq. 1 (checked against finite differences in tests/model.rs).\n\
 - Geometry: dr = 0.5 (the paper's node counts, N = 2347), not the printed 0.1; floppy clusters that do not reach the boundary are dropped (recorded per realization as dropped_nodes/bonds).\n\
 - EMT: the p_eff map is our reconstruction of the Das–MacKintosh–Levine EMT (shared/EMT.md), not the authors' digitised curves; with `fibernet summarize DIR --g-table KAPPA=FILE` a user can supply their own G(p). The curve is steep between p = 0.6 and 0.7, so small errors in μ_m/μ move p_eff little there but the n_c^d slope is sensitive to the low-N_d points.\n\
