@@ -8,7 +8,9 @@
 #
 # OUT/ receives device.txt, gpu-tests.txt, bench/ (speed-vs-error.json/.csv, pareto-W.svg|png,
 # README.md with the batch-size and roofline tables) and SUMMARY.md. Each stage has its own time
-# limit so that a slow stage cannot starve the next; a failed stage is reported, not fatal.
+# limit so that a slow stage cannot starve the next; a failed stage is reported, not fatal. The
+# GPU-session benchmark rewrites its report after every measurement, so a run cut off by its
+# limit still leaves everything it measured.
 set -u
 out=${1:?usage: benches/gpu-run.sh OUT}
 cd "$(dirname "$0")/.."

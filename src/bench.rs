@@ -242,6 +242,8 @@ pub struct BenchPlan {
     pub batch_sizes: Vec<usize>,
     /// Peak memory bandwidth of the GPU in GB/s for the roofline (None: by adapter name).
     pub peak_gbs: Option<f64>,
+    /// Where to rewrite the report after every measurement (None: only at the end).
+    pub checkpoint: Option<std::path::PathBuf>,
 }
 
 fn setting(backend: &str, method: Method, precision: Precision, stop: Stop) -> Setting {
@@ -720,6 +722,22 @@ pub fn run_plan(
                 m.setting, m.realizations_per_s, m.err_worst, m.converged_fraction
             );
             measurements.push(m);
+            if let Some(dir) = &plan.checkpoint {
+                // A run cut short (a time-limited GPU loan) keeps what it measured.
+                let partial = BenchReport {
+                    command: format!("{command} (partial: written after each measurement)"),
+                    cpu_threads: rayon::current_num_threads(),
+                    gpu: gpu.map(|g| g.desc.to_string()),
+                    targets: target_rows(&measurements),
+                    measurements: measurements.clone(),
+                    size_scaling: Vec::new(),
+                    size_exponent: f64::NAN,
+                    thread_speedup: None,
+                    thread_scaling: Vec::new(),
+                    batch_scaling: Vec::new(),
+                };
+                write_report(&partial, dir)?;
+            }
         }
         if thread_speedup.is_none() && rayon::current_num_threads() > 1 {
             let conv = conventional("cpu");
@@ -881,6 +899,7 @@ pub fn gpu_session_plan(gpu_f64: bool) -> BenchPlan {
         scaling_r2: vec![],
         batch_sizes: vec![1, 16, 256, 1024, 4096],
         peak_gbs: None,
+        checkpoint: None,
     }
 }
 
@@ -906,6 +925,7 @@ pub fn plan(quick: bool, cpu: bool, gpu: bool, gpu_f64: bool) -> BenchPlan {
             scaling_r2: vec![8.0, 10.0, 16.0, 25.0],
             batch_sizes: vec![1, 4, 16],
             peak_gbs: None,
+            checkpoint: None,
         }
     } else {
         BenchPlan {
@@ -932,9 +952,10 @@ pub fn plan(quick: bool, cpu: bool, gpu: bool, gpu_f64: bool) -> BenchPlan {
             ],
             settings: settings(cpu, gpu, gpu_f64),
             repeats: 1,
-            scaling_r2: vec![10.0, 16.0, 25.0, 35.0, 50.0],
+            scaling_r2: vec![10.0, 16.0, 25.0, 35.0, 50.0, 100.0],
             batch_sizes: vec![1, 4, 16, 64, 256, 1024, 4096],
             peak_gbs: None,
+            checkpoint: None,
         }
     }
 }

@@ -304,6 +304,9 @@ fn cmd_bench(a: BenchArgs) -> Result<ExitCode> {
         fibernet::bench::plan(a.quick, cpu, gpu.is_some(), f64_ok)
     };
     plan.peak_gbs = a.peak_gbs;
+    if a.gpu_session {
+        plan.checkpoint = Some(std::path::PathBuf::from(&a.out));
+    }
     let command = format!(
         "fibernet bench{} --backends {} --out {}",
         if a.quick {
