@@ -49,11 +49,7 @@ fn batch<T: GpuReal>(nets: &[Network]) -> Batch<T> {
     let items: Vec<BatchItem<T>> = nets
         .iter()
         .zip(&terms)
-        .map(|(n, t)| BatchItem {
-            terms: t,
-            scale: n.force_scale(),
-            steps: n.steps,
-        })
+        .map(|(n, t)| BatchItem::of(n, t))
         .collect();
     pack_one(&items, (0..nets.len()).collect())
 }

@@ -181,11 +181,7 @@ fn split_batches_match_one_batch() {
     let items: Vec<BatchItem<f32>> = nets
         .iter()
         .zip(&terms)
-        .map(|(n, t)| BatchItem {
-            terms: t,
-            scale: n.force_scale(),
-            steps: n.steps,
-        })
+        .map(|(n, t)| BatchItem::of(n, t))
         .collect();
     let o = opts::<f32>(Method::Fire);
     let small = BatchLimits {

@@ -28,6 +28,17 @@ pub struct BatchItem<'a, T> {
     pub steps: u32,
 }
 
+impl<'a, T> BatchItem<'a, T> {
+    /// The item of `net`, whose solver arrays are `terms`.
+    pub fn of(net: &crate::network::Network, terms: &'a Terms<T>) -> BatchItem<'a, T> {
+        BatchItem {
+            terms,
+            scale: net.force_scale(),
+            steps: net.steps,
+        }
+    }
+}
+
 /// The adapter limits a batch must respect.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct BatchLimits {

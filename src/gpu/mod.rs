@@ -462,11 +462,7 @@ fn relax_in<T: GpuReal>(
     let items: Vec<BatchItem<T>> = nets
         .iter()
         .zip(&terms)
-        .map(|(n, t)| BatchItem {
-            terms: t,
-            scale: n.force_scale(),
-            steps: n.steps,
-        })
+        .map(|(n, t)| BatchItem::of(n, t))
         .collect();
     let out = relax_items_on(
         &gpu.device,
