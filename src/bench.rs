@@ -148,7 +148,9 @@ pub fn relative_errors(records: &[Record], reference: &[f64]) -> Vec<f64> {
         .collect()
 }
 
-/// Times `run` (one warm-up, then `repeats` timed runs) and measures its error.
+/// Times `run` and measures its error: a warm-up on the first realization alone, then `repeats`
+/// timed runs of the whole batch. When the warm-up took longer than `budget_s`, nothing more is
+/// run and `Err(warm-up seconds)` comes back: the setting is too slow for this plan.
 pub fn measure(
     workload: &str,
     jobs: &[(Network, Provenance)],
@@ -156,10 +158,17 @@ pub fn measure(
     repeats: usize,
     reference: &[f64],
     run: &BatchRunner,
-) -> Measurement {
-    let mut records = run(jobs, setting);
+    budget_s: Option<f64>,
+) -> Result<Measurement, f64> {
+    let t0 = Instant::now();
+    run(&jobs[..1.min(jobs.len())], setting);
+    let warm = t0.elapsed().as_secs_f64();
+    if budget_s.is_some_and(|b| warm > b) {
+        return Err(warm);
+    }
+    let mut records = Vec::new();
     let mut walls = Vec::with_capacity(repeats);
-    for _ in 0..repeats {
+    for _ in 0..repeats.max(1) {
         let t0 = Instant::now();
         records = run(jobs, setting);
         walls.push(t0.elapsed().as_secs_f64());
@@ -173,7 +182,7 @@ pub fn measure(
     let wmin = walls.iter().copied().fold(f64::INFINITY, f64::min);
     let wmax = walls.iter().copied().fold(0.0, f64::max);
     let wmed = median(&mut walls);
-    Measurement {
+    Ok(Measurement {
         workload: workload.to_string(),
         setting: setting.label(),
         backend: setting.backend.clone(),
@@ -191,7 +200,7 @@ pub fn measure(
         err_worst: worst,
         converged_fraction: records.iter().filter(|r| r.converged).count() as f64
             / records.len().max(1) as f64,
-    }
+    })
 }
 
 /// CSV of measurements (one header line, one line per measurement).
@@ -244,6 +253,9 @@ pub struct BenchPlan {
     pub peak_gbs: Option<f64>,
     /// Where to rewrite the report after every measurement (None: only at the end).
     pub checkpoint: Option<std::path::PathBuf>,
+    /// A setting whose warm-up realization takes longer than this (seconds) is not timed on that
+    /// workload, and neither are the tighter tolerances of its series (None: no limit).
+    pub warmup_budget_s: Option<f64>,
 }
 
 fn setting(backend: &str, method: Method, precision: Precision, stop: Stop) -> Setting {
@@ -262,10 +274,11 @@ pub fn conventional(backend: &str) -> Setting {
     setting(backend, Method::Cg, Precision::F64, Stop::EnergyRel(1e-7))
 }
 
-/// The settings compared on one backend: every iterative method at four force tolerances per
-/// precision, Newton at three, and the conventional rule. GPU settings are included only when
-/// `gpu` is true (f64 ones only when `gpu_f64`).
-pub fn settings(cpu: bool, gpu: bool, gpu_f64: bool) -> Vec<Setting> {
+/// The settings compared on one backend: every iterative method at four force tolerances in f32
+/// and at `f64_tols` in f64, Newton at three, and the conventional rule. GPU settings are
+/// included only when `gpu` is true (f64 ones only when `gpu_f64`). Within a series (backend,
+/// method, precision) the tolerances tighten.
+pub fn settings(cpu: bool, gpu: bool, gpu_f64: bool, f64_tols: &[f64]) -> Vec<Setting> {
     let mut v = Vec::new();
     let iterative = |backend: &str, v: &mut Vec<Setting>, f64_ok: bool| {
         for method in [Method::Fire, Method::Cg] {
@@ -273,7 +286,7 @@ pub fn settings(cpu: bool, gpu: bool, gpu_f64: bool) -> Vec<Setting> {
                 v.push(setting(backend, method, Precision::F32, Stop::Force(tol)));
             }
             if f64_ok {
-                for tol in [1e-6, 1e-8, 1e-10, 1e-12] {
+                for &tol in f64_tols {
                     v.push(setting(backend, method, Precision::F64, Stop::Force(tol)));
                 }
             }
@@ -317,6 +330,21 @@ pub fn growth_exponent(points: &[SizePoint]) -> f64 {
     sxy / sxx
 }
 
+/// Growth exponent of the wall time per iteration in N (NaN with fewer than two points).
+pub fn per_iteration_exponent(points: &[SizePoint]) -> f64 {
+    if points.len() < 2 {
+        return f64::NAN;
+    }
+    let per: Vec<SizePoint> = points
+        .iter()
+        .map(|p| SizePoint {
+            wall_s: p.wall_s / p.iterations.max(1) as f64,
+            ..p.clone()
+        })
+        .collect();
+    growth_exponent(&per)
+}
+
 /// Modelled device memory traffic of one FIRE iteration of a realization, in bytes: each bond
 /// reads two indices, its reference vector, length, stiffness and rest length and both end
 /// displacements and writes its force; each hinge reads three indices, two reference vectors,
@@ -345,15 +373,24 @@ pub struct BenchReport {
     pub measurements: Vec<Measurement>,
     pub size_scaling: Vec<SizePoint>,
     pub size_exponent: f64,
-    /// Wall time of the conventional setting's batch with 1 thread divided by all threads.
-    pub thread_speedup: Option<f64>,
     pub targets: Vec<TargetRow>,
+    /// Settings not timed on a workload (over the warm-up budget), with the reason.
+    #[serde(default)]
+    pub skipped: Vec<Skipped>,
     /// CPU throughput of the default Newton setting against the number of threads.
     #[serde(default)]
     pub thread_scaling: Vec<ThreadPoint>,
     /// GPU throughput against the number of realizations relaxed together.
     #[serde(default)]
     pub batch_scaling: Vec<BatchPoint>,
+}
+
+/// A setting that a plan did not time on a workload, and why.
+#[derive(Clone, Debug, Serialize, serde::Deserialize)]
+pub struct Skipped {
+    pub workload: String,
+    pub setting: String,
+    pub reason: String,
 }
 
 /// One point of the CPU thread scaling.
@@ -508,7 +545,7 @@ pub fn markdown(rep: &BenchReport) -> String {
     );
     s += "Errors are |D_far - D_far(f64 Newton, force tolerance 1e-12)| / |D_far(Newton)|, worst \
           over the batch. Throughput is whole-batch realizations per second (median of the \
-          repeats, after one warm-up).\n\n";
+          repeats, after a warm-up run of the first realization).\n\n";
     s += "## Fastest setting per error target\n\n";
     s += "| workload | target | fastest setting | realizations/s | x conventional (same run) | conventional worst error |\n|---|---|---|---|---|---|\n";
     for r in &rep.targets {
@@ -537,20 +574,25 @@ pub fn markdown(rep: &BenchReport) -> String {
             m.converged_fraction
         );
     }
+    if !rep.skipped.is_empty() {
+        s += "\n## Settings not timed\n\n| workload | setting | reason |\n|---|---|---|\n";
+        for k in &rep.skipped {
+            s += &format!("| {} | {} | {} |\n", k.workload, k.setting, k.reason);
+        }
+    }
     s += &format!(
-        "\n## Cost against system size (Newton f64, one realization each)\n\nGrowth exponent of wall time in N: {:.2}\n\n| R2 | nodes | wall s | iterations |\n|---|---|---|---|\n",
-        rep.size_exponent
+        "\n## Cost against system size (Newton f64, one realization each)\n\nGrowth exponent of wall time in N: {:.2}; of wall time per Newton iteration: {:.2} (the iteration count depends on the realization's conditioning as much as on its size).\n\n| R2 | nodes | wall s | iterations | ms per iteration |\n|---|---|---|---|---|\n",
+        rep.size_exponent,
+        per_iteration_exponent(&rep.size_scaling)
     );
     for p in &rep.size_scaling {
         s += &format!(
-            "| {} | {} | {:.3} | {} |\n",
-            p.r2, p.n_nodes, p.wall_s, p.iterations
-        );
-    }
-    if let Some(x) = rep.thread_speedup {
-        s += &format!(
-            "\nCPU batch speed-up, all {} threads against 1 (conventional setting): {x:.2}\n",
-            rep.cpu_threads
+            "| {} | {} | {:.3} | {} | {:.2} |\n",
+            p.r2,
+            p.n_nodes,
+            p.wall_s,
+            p.iterations,
+            1e3 * p.wall_s / p.iterations.max(1) as f64
         );
     }
     if !rep.thread_scaling.is_empty() {
@@ -690,7 +732,7 @@ pub fn run_plan(
     command: &str,
 ) -> crate::error::Result<BenchReport> {
     let mut measurements = Vec::new();
-    let mut thread_speedup = None;
+    let mut skipped = Vec::new();
     for w in &plan.workloads {
         let jobs = w.networks()?;
         eprintln!(
@@ -702,6 +744,8 @@ pub fn run_plan(
             .par_iter()
             .map(|(net, _)| crate::run::newton_reference(net).unwrap_or(f64::NAN))
             .collect();
+        // Series (backend, method, precision) cut short on this workload, with the reason.
+        let mut cut: Vec<((String, Method, Precision, bool), String)> = Vec::new();
         for s in &plan.settings {
             let run: Box<BatchRunner> = match (s.backend.as_str(), gpu) {
                 ("gpu", Some(g)) => Box::new(move |jobs, s| {
@@ -716,11 +760,52 @@ pub fn run_plan(
                 ("gpu", None) => continue,
                 _ => Box::new(run_batch_cpu),
             };
-            let m = measure(&w.name, &jobs, s, plan.repeats, &reference, &*run);
+            let energy_rule = matches!(s.stop, Stop::EnergyRel(_));
+            let series = (s.backend.clone(), s.method, s.precision, energy_rule);
+            // The budget is for the CG/FIRE tolerance ladders: Newton (the reference method)
+            // and the conventional rule (the denominator of the ratios) always run.
+            let budget = if energy_rule || s.method == Method::Newton {
+                None
+            } else {
+                plan.warmup_budget_s
+            };
+            if let Some((_, why)) = cut.iter().find(|(k, _)| *k == series) {
+                let reason = format!("not run: {why}");
+                eprintln!("  {:<40} {reason}", s.label());
+                skipped.push(Skipped {
+                    workload: w.name.clone(),
+                    setting: s.label(),
+                    reason,
+                });
+                continue;
+            }
+            let m = match measure(&w.name, &jobs, s, plan.repeats, &reference, &*run, budget) {
+                Ok(m) => m,
+                Err(warm) => {
+                    let reason = format!(
+                        "warm-up realization took {warm:.1} s, over the plan's budget of {:.0} s",
+                        budget.unwrap_or(f64::INFINITY)
+                    );
+                    eprintln!("  {:<40} {reason}", s.label());
+                    cut.push((
+                        series,
+                        format!("a looser tolerance of {} was over budget", s.label()),
+                    ));
+                    skipped.push(Skipped {
+                        workload: w.name.clone(),
+                        setting: s.label(),
+                        reason,
+                    });
+                    continue;
+                }
+            };
             eprintln!(
                 "  {:<40} {:>10.4} real/s  worst err {:.1e}  converged {:.2}",
                 m.setting, m.realizations_per_s, m.err_worst, m.converged_fraction
             );
+            if m.converged_fraction < 1.0 {
+                cut.push((series, format!("{} hit the iteration cap", s.label())));
+            }
             measurements.push(m);
             if let Some(dir) = &plan.checkpoint {
                 // A run cut short (a time-limited GPU loan) keeps what it measured.
@@ -730,27 +815,14 @@ pub fn run_plan(
                     gpu: gpu.map(|g| g.desc.to_string()),
                     targets: target_rows(&measurements),
                     measurements: measurements.clone(),
+                    skipped: skipped.clone(),
                     size_scaling: Vec::new(),
                     size_exponent: f64::NAN,
-                    thread_speedup: None,
                     thread_scaling: Vec::new(),
                     batch_scaling: Vec::new(),
                 };
                 write_report(&partial, dir)?;
             }
-        }
-        if thread_speedup.is_none() && rayon::current_num_threads() > 1 {
-            let conv = conventional("cpu");
-            let t0 = Instant::now();
-            run_batch_cpu(&jobs, &conv);
-            let all = t0.elapsed().as_secs_f64();
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(1)
-                .build()
-                .expect("a one-thread pool");
-            let t1 = Instant::now();
-            pool.install(|| run_batch_cpu(&jobs, &conv));
-            thread_speedup = Some(t1.elapsed().as_secs_f64() / all);
         }
     }
     let mut thread_scaling_pts = Vec::new();
@@ -811,7 +883,7 @@ pub fn run_plan(
         measurements,
         size_scaling,
         size_exponent,
-        thread_speedup,
+        skipped,
         thread_scaling: thread_scaling_pts,
         batch_scaling: batch_scaling_pts,
     })
@@ -900,12 +972,28 @@ pub fn gpu_session_plan(gpu_f64: bool) -> BenchPlan {
         batch_sizes: vec![1, 16, 256, 1024, 4096],
         peak_gbs: None,
         checkpoint: None,
+        warmup_budget_s: None,
     }
 }
 
+/// Per-step iteration cap of the CG and FIRE settings of the full plan: a setting that cannot
+/// reach its tolerance stops there (its converged fraction says so) instead of running for hours.
+pub const FULL_PLAN_MAX_ITER: usize = 50_000;
+
+/// Warm-up budget of `fibernet bench --quick` (seconds for one realization): a CG/FIRE setting
+/// over it is not timed, nor the tighter tolerances of its series. It keeps the quick plan within
+/// a few minutes on 2 cores.
+pub const QUICK_WARMUP_BUDGET_S: f64 = 10.0;
+
+/// Warm-up budget of the full plan: about an hour on 2 cores, CG and FIRE reaching force 1e-8
+/// on W.
+pub const FULL_WARMUP_BUDGET_S: f64 = 60.0;
+
 /// The plan of `fibernet bench`: `quick` fits in a few minutes on 2 cores (R2 = 10, four
-/// realizations, two repeats); the full plan runs the paper's workload W (R2 = 25, p = 0.55,
-/// kappa = 1e-6, model 1, N_d = 20) and the N_d = 1, N_d = 40 model 3 and p = 1 variants.
+/// realizations, two repeats, f64 tolerances down to 1e-10); the full plan runs the paper's
+/// workload W (R2 = 25, p = 0.55, kappa = 1e-6, model 1, N_d = 20; four realizations) and its
+/// N_d = 1, N_d = 40 model 3 and p = 1 variants (two realizations each), f64 tolerances down to
+/// 1e-12. They skip settings over [`QUICK_WARMUP_BUDGET_S`] and [`FULL_WARMUP_BUDGET_S`].
 pub fn plan(quick: bool, cpu: bool, gpu: bool, gpu_f64: bool) -> BenchPlan {
     let w = Scene {
         nd: 20,
@@ -920,18 +1008,26 @@ pub fn plan(quick: bool, cpu: bool, gpu: bool, gpu_f64: bool) -> BenchPlan {
         };
         BenchPlan {
             workloads: vec![Workload::new("quick-R2-10", &small, 4)],
-            settings: settings(cpu, gpu, gpu_f64),
+            settings: settings(cpu, gpu, gpu_f64, &[1e-6, 1e-7, 1e-8, 1e-10]),
             repeats: 2,
             scaling_r2: vec![8.0, 10.0, 16.0, 25.0],
             batch_sizes: vec![1, 4, 16],
             peak_gbs: None,
             checkpoint: None,
+            warmup_budget_s: Some(QUICK_WARMUP_BUDGET_S),
         }
     } else {
+        let mut settings = settings(cpu, gpu, gpu_f64, &[1e-6, 1e-8, 1e-10, 1e-12]);
+        for s in settings
+            .iter_mut()
+            .filter(|s| matches!(s.method, Method::Cg | Method::Fire))
+        {
+            s.max_iter = FULL_PLAN_MAX_ITER;
+        }
         BenchPlan {
             workloads: vec![
                 Workload::new("W", &w, 4),
-                Workload::new("W-nd1", &Scene { nd: 1, ..w.clone() }, 4),
+                Workload::new("W-nd1", &Scene { nd: 1, ..w.clone() }, 2),
                 Workload::new(
                     "W-nd40-model3",
                     &Scene {
@@ -939,7 +1035,7 @@ pub fn plan(quick: bool, cpu: bool, gpu: bool, gpu_f64: bool) -> BenchPlan {
                         model: crate::scene::Model::M3,
                         ..w.clone()
                     },
-                    4,
+                    2,
                 ),
                 Workload::new(
                     "W-p1",
@@ -947,15 +1043,16 @@ pub fn plan(quick: bool, cpu: bool, gpu: bool, gpu_f64: bool) -> BenchPlan {
                         p: 1.0,
                         ..w.clone()
                     },
-                    4,
+                    2,
                 ),
             ],
-            settings: settings(cpu, gpu, gpu_f64),
-            repeats: 1,
-            scaling_r2: vec![10.0, 16.0, 25.0, 35.0, 50.0, 100.0],
+            settings,
+            repeats: 2,
+            scaling_r2: vec![10.0, 16.0, 25.0, 35.0, 50.0],
             batch_sizes: vec![1, 4, 16, 64, 256, 1024, 4096],
             peak_gbs: None,
             checkpoint: None,
+            warmup_budget_s: Some(FULL_WARMUP_BUDGET_S),
         }
     }
 }

@@ -238,9 +238,10 @@ struct BenchArgs {
     /// cores; without it the paper's workload W (R2 = 25, N_d = 20) and its variants run.
     #[arg(long)]
     quick: bool,
-    /// Output directory.
-    #[arg(long, default_value = "results/bench")]
-    out: String,
+    /// Output directory (default: results/bench for the full plan, results/bench/quick with
+    /// --quick, results/bench/gpu-session with --gpu-session).
+    #[arg(long)]
+    out: Option<String>,
     /// Which backends to measure: cpu, gpu or both (gpu settings need an adapter; a software
     /// adapter is used only when asked for explicitly with gpu).
     #[arg(long, default_value = "both")]
@@ -256,11 +257,32 @@ struct BenchArgs {
     /// the conventional approach for the ratios, batch sizes up to 4096); see benches/gpu-run.sh.
     #[arg(long, conflicts_with = "quick")]
     gpu_session: bool,
+    /// Seconds one warm-up realization of a CG or FIRE setting may take before that setting, and
+    /// the tighter tolerances of its series, are left out of the plan (listed in the report as not
+    /// timed). Default: 10 with --quick, 60 for the full plan, no limit with --gpu-session.
+    #[arg(long, value_name = "S")]
+    warmup_budget: Option<f64>,
 }
 
-fn cmd_bench(a: BenchArgs) -> Result<ExitCode> {
+fn cmd_bench(mut a: BenchArgs) -> Result<ExitCode> {
+    let out = a.out.take().unwrap_or_else(|| {
+        if a.quick {
+            "results/bench/quick".into()
+        } else if a.gpu_session {
+            "results/bench/gpu-session".into()
+        } else {
+            "results/bench".into()
+        }
+    });
+    if let Some(b) = a.warmup_budget {
+        if !(b.is_finite() && b > 0.0) {
+            return Ok(bad_input(format!(
+                "invalid --warmup-budget {b}: allowed is a positive number of seconds"
+            )));
+        }
+    }
     if a.replot {
-        let dir = std::path::Path::new(&a.out);
+        let dir = std::path::Path::new(&out);
         let rep = fibernet::bench::read_report(dir)?;
         fibernet::bench::write_report(&rep, dir)?;
         return Ok(ExitCode::SUCCESS);
@@ -304,9 +326,11 @@ fn cmd_bench(a: BenchArgs) -> Result<ExitCode> {
         fibernet::bench::plan(a.quick, cpu, gpu.is_some(), f64_ok)
     };
     plan.peak_gbs = a.peak_gbs;
-    if a.gpu_session {
-        plan.checkpoint = Some(std::path::PathBuf::from(&a.out));
+    if let Some(b) = a.warmup_budget {
+        plan.warmup_budget_s = Some(b);
     }
+    // A killed run keeps what it measured: the report is rewritten after every measurement.
+    plan.checkpoint = Some(std::path::PathBuf::from(&out));
     let command = format!(
         "fibernet bench{} --backends {} --out {}",
         if a.quick {
@@ -317,10 +341,12 @@ fn cmd_bench(a: BenchArgs) -> Result<ExitCode> {
             ""
         },
         a.backends,
-        a.out
-    );
+        out
+    ) + &a
+        .warmup_budget
+        .map_or(String::new(), |b| format!(" --warmup-budget {b}"));
     let rep = fibernet::bench::run_plan(&plan, gpu.as_ref(), &command)?;
-    fibernet::bench::write_report(&rep, std::path::Path::new(&a.out))?;
+    fibernet::bench::write_report(&rep, std::path::Path::new(&out))?;
     print!("{}", fibernet::bench::markdown(&rep));
     Ok(ExitCode::SUCCESS)
 }

@@ -131,3 +131,13 @@ fn help_explains_every_run_option_with_its_default() {
     }
     assert!(out.contains("[default: 0.55]") && out.contains("[default: 25]"));
 }
+
+#[test]
+fn bad_bench_options_exit_2_before_anything_runs() {
+    assert_bad(
+        &["bench", "--quick", "--warmup-budget", "-1"],
+        "--warmup-budget -1",
+    );
+    assert_bad(&["bench", "--quick", "--warmup-budget", "0"], "positive");
+    assert_bad(&["bench", "--quick", "--backends", "tpu"], "cpu, gpu, both");
+}
