@@ -4,11 +4,11 @@
 //!
 //! # What this is, and what it is not
 //!
-//! The paper (`spec/paper.tex`, section "Constraints applied by force dipoles", Eq. `eq:peff`)
+//! The paper (section "Constraints applied by force dipoles", Eq. `eq:peff`)
 //! maps `mu_m / mu = <D_far(p)> / <D_far(p = 1)>` to `p_eff` through an EMT curve `G(p)` of
 //! passive networks taken from the literature (Das, MacKintosh and Levine), then fits
 //! `p_eff = p + n_c^d N_d / (3 N)`. The paper does not write that EMT out. [`Emt`] implements the
-//! self-consistent EMT written out in `shared/EMT.md`: it is a **reconstruction** in the
+//! self-consistent EMT written out below: it is a **reconstruction** in the
 //! Das–MacKintosh–Levine spirit, not a transcription of the cited papers. It reproduces the known
 //! facts (central-force limit with threshold 2/3, a bending-rigid phase down to
 //! `p_b = (sqrt(33) - 3) / 6 = 0.4574`, `mu_m ∝ kappa` in the bending regime,
@@ -16,14 +16,14 @@
 //! Users who want the authors' curve can supply it as a table ([`GTable`], CSV `p,mu_ratio`);
 //! both implement [`StiffnessCurve`].
 //!
-//! # Units and notation (EMT.md, "Units")
+//! # Units and notation
 //!
 //! Bond length `l0 = 1`; spring constant `mu`; hinge constant `kappa`;
 //! `kappa_tilde = kappa / (mu l0^2)` (dimensionless). The 2D shear modulus of the effective medium
 //! is `G = (sqrt(3) / 4) mu_m / l0`, so `G / G_affine = mu_m / mu`: every "ratio" in this module
 //! is `mu_m / mu`, dimensionless.
 //!
-//! # The effective medium (EMT.md, "Effective medium")
+//! # The effective medium
 //!
 //! Bond directions `e_1 = (1, 0)`, `e_2 = (1/2, sqrt(3)/2)`, `e_3 = e_2 - e_1`; `f_n` is `e_n`
 //! rotated by +90 degrees. With `theta_n = q . e_n` and `s_n = 2 (1 - cos theta_n)`:
@@ -43,7 +43,7 @@
 //! `F(r) = r (p - a*)(1 - b*) - kappa_tilde (p^2 - b*)(1 - a*) = 0`, solved here by Brent's method
 //! on `ln r` in `[1e-14, 1e10]` (on the sign-preserving, bounded `F / (r + kappa_tilde)`).
 //!
-//! # Quadrature (EMT.md, "Quadrature")
+//! # Quadrature
 //!
 //! The integrand is bounded but direction-dependent at `q = 0`. Gauss–Legendre nodes `t` on
 //! `[-1, 1]` (computed here by Newton's method on the Legendre polynomials) are clustered there
@@ -62,13 +62,13 @@ const HALF_SQRT_3: f64 = 0.866_025_403_784_438_6;
 pub const BOND_DIRECTIONS: [[f64; 2]; 3] = [[1.0, 0.0], [0.5, HALF_SQRT_3], [-0.5, HALF_SQRT_3]];
 
 /// Rigidity threshold of this EMT, `p_b = (sqrt(33) - 3) / 6`: the root of `p + p^2 = 2/3`.
-/// Below it both moduli vanish (EMT.md, "Effective medium").
+/// Below it both moduli vanish.
 pub const P_BENDING_THRESHOLD: f64 = 0.457_427_107_756_338_1;
 
 /// Central-force (Maxwell / isostatic) threshold of the triangular lattice, `p_CF = 2/3`.
 pub const P_CENTRAL_FORCE: f64 = 2.0 / 3.0;
 
-/// Bracket of the self-consistent `r = kappa_m / mu_m` (EMT.md: `[1e-14, 1e10]`).
+/// Bracket of the self-consistent `r = kappa_m / mu_m` (`[1e-14, 1e10]`).
 pub const R_BRACKET: (f64, f64) = (1e-14, 1e10);
 
 /// Errors of the EMT and of user-supplied stiffness curves.
@@ -139,7 +139,7 @@ pub trait StiffnessCurve {
 }
 
 /// `p_eff` with the interval obtained by mapping the ends of a confidence interval of the ratio
-/// (EMT.md, "Inverse map": report `p_eff` with its propagated uncertainty). The curve is
+/// (report `p_eff` with its propagated uncertainty). The curve is
 /// increasing, so `lo <= p_eff <= hi`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PEffInterval {
@@ -260,7 +260,7 @@ impl Sym2 {
     }
 }
 
-/// `A(q)` and `B(q)` of EMT.md at `theta_1 = q . e_1`, `theta_2 = q . e_2` (radians).
+/// `A(q)` and `B(q)` at `theta_1 = q . e_1`, `theta_2 = q . e_2` (radians).
 ///
 /// `A = sum_n s_n e_n e_n^T`, `B = sum_n s_n^2 f_n f_n^T`, `s_n = 2 (1 - cos theta_n)`,
 /// `theta_3 = theta_2 - theta_1`. The dynamical matrix is `D = mu_m A + kappa_m B`.
@@ -280,7 +280,7 @@ pub fn stiffness_matrices(theta1: f64, theta2: f64) -> (Sym2, Sym2) {
     (a, b)
 }
 
-/// Dynamical matrix `D(q) = mu_m A(q) + kappa_m B(q)` (EMT.md), in units of `mu / l0`.
+/// Dynamical matrix `D(q) = mu_m A(q) + kappa_m B(q)`, in units of `mu / l0`.
 #[must_use]
 pub fn dynamical_matrix(theta1: f64, theta2: f64, mu_m: f64, kappa_m: f64) -> Sym2 {
     let (a, b) = stiffness_matrices(theta1, theta2);
@@ -323,7 +323,7 @@ pub struct EmtState {
     pub b_star: f64,
 }
 
-/// The EMT of `shared/EMT.md` with its quadrature nodes precomputed (see the module docs).
+/// The EMT of the module docs with its quadrature nodes precomputed (see the module docs).
 ///
 /// Cheap to share (`&Emt` is `Sync`); build it once and reuse it.
 #[derive(Debug, Clone)]
@@ -402,7 +402,7 @@ impl Emt {
         self.nodes.iter().map(|n| n.w).sum()
     }
 
-    /// `a*(r)` and `b*(r)`, computed independently (EMT.md, "Effective medium").
+    /// `a*(r)` and `b*(r)`, computed independently.
     ///
     /// # Panics
     /// If `r` is negative or not finite.
@@ -503,7 +503,7 @@ impl Emt {
         let kappa_ratio = num_kappa / (1.0 - av.b_star);
         // At the root both expressions agree; use the one whose numerator does not cancel.
         // In the bending regime a* ~ p, and mu_m/mu = kappa_tilde (kappa_m/kappa) / r is the
-        // well-conditioned form (EMT.md: mu_m proportional to kappa there).
+        // well-conditioned form (mu_m proportional to kappa there).
         let mu_ratio = if num_mu.abs() >= num_kappa.abs() {
             num_mu / (1.0 - av.a_star)
         } else {

@@ -3,7 +3,7 @@
 //! (Appendix A) and the constraint count per dipole (Eq. `eq:peff`).
 //!
 //! The paper reports means over network–dipole realizations with 95% bootstrap confidence
-//! intervals from 10,000 resamples (`shared/DESIGN.md`, "Ensembles"); `mu_m / mu` is the ratio
+//! intervals from 10,000 resamples; `mu_m / mu` is the ratio
 //! `<D_far(p)> / <D_far(p = 1)>` of two independent ensembles; `n_c^d` comes from the slope of a
 //! straight line through `p_eff(N_d)`.
 //!

@@ -24,7 +24,7 @@ use std::path::Path;
 
 /// Where the G(p) curve that maps mu_m/mu to p_eff comes from.
 pub enum Curve {
-    /// The effective-medium theory of EMT.md.
+    /// The effective-medium theory of src/emt.rs.
     Emt(Emt),
     /// User tables, each for one kappa_tilde (or for all if `None`).
     Tables(Vec<(Option<f64>, GTable)>),
@@ -44,7 +44,7 @@ impl Curve {
 
     fn describe(&self) -> String {
         match self {
-            Curve::Emt(_) => "emt (shared/EMT.md reconstruction)".into(),
+            Curve::Emt(_) => "emt (reconstruction, src/emt.rs)".into(),
             Curve::Tables(t) => format!("user G(p) tables ({})", t.len()),
         }
     }

@@ -1,4 +1,4 @@
-//! Tests of the analysis layer: the EMT of `shared/EMT.md` against its reference and regression
+//! Tests of the analysis layer: the EMT (src/emt.rs) against its reference and regression
 //! values and its physical limits, the bootstrap and fit routines against known answers, and the
 //! SVG/PNG plotting.
 
@@ -42,7 +42,7 @@ fn emt_sum_rule_a_plus_b_is_two_thirds() {
 
 #[test]
 fn emt_a_star_matches_reference_values() {
-    // EMT.md, "Quadrature": a*(0) = 2/3, a*(0.01) = 0.64287, a*(1) = 0.24032, a*(100) = 0.00985.
+    // reference values of the EMT: a*(0) = 2/3, a*(0.01) = 0.64287, a*(1) = 0.24032, a*(100) = 0.00985.
     assert!((emt().a_star(0.0) - 2.0 / 3.0).abs() < 1e-12);
     for (r, want) in [(0.01, 0.64287), (1.0, 0.24032), (100.0, 0.00985)] {
         let got = emt().a_star(r);
@@ -72,7 +72,7 @@ fn emt_a_star_decreases_with_r() {
 
 #[test]
 fn emt_regression_table_of_mu_ratio() {
-    // EMT.md, "Regression values of mu_m/mu from this EMT".
+    // regression values of mu_m/mu of this EMT.
     let table = [
         (0.50, 8.98e-7, 8.98e-6),
         (0.55, 3.22e-6, 3.22e-5),
@@ -84,7 +84,7 @@ fn emt_regression_table_of_mu_ratio() {
     for (p, m6, m5) in table {
         let g6 = emt().mu_ratio(p, 1e-6);
         let g5 = emt().mu_ratio(p, 1e-5);
-        println!("p = {p}: mu_m/mu = {g6:.5e} (1e-6, EMT.md {m6:e}), {g5:.5e} (1e-5, {m5:e})");
+        println!("p = {p}: mu_m/mu = {g6:.5e} (1e-6, reference {m6:e}), {g5:.5e} (1e-5, {m5:e})");
         assert!(rel(g6, m6) < 0.01, "p = {p}, kappa 1e-6: {g6} vs {m6}");
         assert!(rel(g5, m5) < 0.01, "p = {p}, kappa 1e-5: {g5} vs {m5}");
     }
@@ -199,7 +199,7 @@ fn emt_timing_per_evaluation() {
 fn emt_p_eff_interval_is_ordered() {
     let iv = p_eff_interval(emt(), 3e-3, 2e-3, 5e-3, 1e-6).unwrap();
     assert!(iv.lo < iv.p_eff && iv.p_eff < iv.hi, "{iv:?}");
-    // EMT.md: ratios from 1e-3 to 3e-2 all map to p_eff of 0.66-0.68.
+    // the EMT: ratios from 1e-3 to 3e-2 all map to p_eff of 0.66-0.68.
     for r in [1e-3, 3e-2] {
         let p = emt().p_eff(r, 1e-6).unwrap();
         assert!((0.655..0.685).contains(&p), "ratio {r} -> p_eff {p}");
