@@ -1033,6 +1033,7 @@ fn report(
             );
         }
         let _ = writeln!(r, "\nn_c^d = 3 N dp_eff/dN_d with N = n_domain of the records (2347 at R2 = 25). The standard error takes the bootstrap intervals as Gaussian σ (half-width / 1.96); a reduced χ² far from 1 says the line or the σ are off.\n");
+        paper_slope_check(&mut r, d, plan);
     }
     if has("fig5") {
         let _ = writeln!(r, "## Fig. 5: stretching-dominated fractions at N_d = 5 (p = 0.55, κ̃ = 1e-6)\n\nPaper (1000 realizations each): model 1 all bending-dominated; model 2 a fraction stretching-dominated; model 3 a majority.\n\n| model | stretching-dominated / used | fraction |\n|---|---|---|");
@@ -1100,9 +1101,52 @@ fn report(
 - Stopping rule: we stop on the largest residual force (1e-10 of the dipole force scale) with a Newton solver; the authors' code stops conjugate gradient on a relative energy change of 1e-7 with no force test, which on nine R2 = 25 realizations left D_far 0.5% to 73% from the converged value, with either sign (results/accuracy/stopping-rules.md). D_far is the hard number to converge; D_loc is not.\n\
 - Bending gradient: the authors' code has a sign error in the 1/r terms of the bending force; ours is the exact gradient of Eq. 1 (checked against finite differences in tests/model.rs).\n\
 - Geometry: dr = 0.5 (the paper's node counts, N = 2347), not the printed 0.1; floppy clusters that do not reach the boundary are dropped (recorded per realization as dropped_nodes/bonds).\n\
-- EMT: the p_eff map is our reconstruction of the Das–MacKintosh–Levine EMT (shared/EMT.md), not the authors' digitised curves; with `fibernet summarize DIR --g-table KAPPA=FILE` a user can supply their own G(p). The curve is steep between p = 0.6 and 0.7, so small errors in μ_m/μ move p_eff little there but the n_c^d slope is sensitive to the low-N_d points.\n\
+- EMT: the p_eff map is our reconstruction of the Das–MacKintosh–Levine EMT (written out in the docs of src/emt.rs), not the authors' digitised curves; with `fibernet summarize DIR --g-table KAPPA=FILE` a user can supply their own G(p). The curve is steep between p = 0.6 and 0.7, so small errors in μ_m/μ move p_eff little there but the n_c^d slope is sensitive to the low-N_d points.\n\
 - Sample size: see Runs above; the quick mode's intervals are wide, and the fractions of stretching-dominated networks have binomial errors of roughly ±sqrt(f(1-f)/n).\n");
     r
+}
+
+/// The paper's slope dp_eff/dN_d (2.44e-3 at R2 = 25) read back through our EMT: the growth of
+/// μ_m/μ between the smallest and largest N_d that it needs, beside the growth we measure. It
+/// tells whether a difference in n_c^d comes from the EMT curve or from the simulated D_far.
+fn paper_slope_check(r: &mut String, d: &Data, plan: &Plan) {
+    const PAPER_SLOPE: f64 = 2.44e-3;
+    let (Some(&lo), Some(&hi)) = (plan.nd.iter().min(), plan.nd.iter().max()) else {
+        return;
+    };
+    let emt = crate::emt::Emt::default();
+    let mut rows = Vec::new();
+    for &k in &plan.kappas {
+        let (Some(a), Some(b)) = (d.point(0.55, k, 1, lo, 25.0), d.point(0.55, k, 1, hi, 25.0))
+        else {
+            continue;
+        };
+        let (Some(mu_a), Some(mu_b)) = (a.mu_ratio_bending, b.mu_ratio_bending) else {
+            continue;
+        };
+        // The paper's p_eff starts at the bare p at small N_d.
+        let p0 = a.p;
+        let p1 = p0 + PAPER_SLOPE * (hi - lo) as f64;
+        let needed = emt.mu_ratio(p1, k) / emt.mu_ratio(p0, k);
+        rows.push(format!(
+            "| {} | {lo} → {hi} | {} | {} → {} | {} |",
+            sci(k),
+            g3(mu_b.value / mu_a.value),
+            g3(p0),
+            g3(p1),
+            g3(needed)
+        ));
+    }
+    if rows.is_empty() || lo == hi {
+        return;
+    }
+    let _ = writeln!(r, "### The paper's slope read through our EMT
+
+The paper's p_eff starts at the bare p = 0.55 at small N_d and rises with slope 2.44e-3, which puts it at the value in the fourth column at N_d = {hi}; our EMT curve gives the growth of μ_m/μ that this needs (last column), beside the growth of μ_m/μ we measure. When the two differ by much more than the EMT's uncertainty, the difference in n_c^d lies in the simulated D_far, not in the p_eff map.\n\n| κ̃ | N_d | μ_m/μ growth measured | p_eff with the paper's slope | μ_m/μ growth that needs |\n|---|---|---|---|---|");
+    for row in rows {
+        let _ = writeln!(r, "{row}");
+    }
+    let _ = writeln!(r);
 }
 
 /// Pools several summaries' points by key (used by tests).
