@@ -260,7 +260,7 @@ struct BenchArgs {
     /// Seconds one warm-up realization of a CG or FIRE setting may take before that setting, and
     /// the tighter tolerances of its series, are left out of the plan (listed in the report as not
     /// timed). Default: 10 with --quick, 60 for the full plan, no limit with --gpu-session.
-    #[arg(long, value_name = "S")]
+    #[arg(long, value_name = "S", allow_negative_numbers = true)]
     warmup_budget: Option<f64>,
 }
 
