@@ -134,6 +134,21 @@ fn datasets(plan: &Plan, figs: &[&str]) -> Vec<Dataset> {
             ),
         });
     }
+    if !plan.quick && plan.nd.contains(&1) && need(&["fig2", "fig3", "fig4"]) {
+        // The paper averages N_d = 1 over 1000 realizations (the normaliser of Figs. 2b and 4);
+        // the summary pools them with m1-p055's own N_d = 1 realizations (duplicates dropped).
+        v.push(Dataset {
+            name: "m1-nd1",
+            spec: spec(
+                0.55,
+                plan.kappas.clone(),
+                vec![1],
+                vec![1],
+                small,
+                plan.grid_hist,
+            ),
+        });
+    }
     if need(&["fig6"]) {
         v.push(Dataset {
             name: "m23-p055",
@@ -853,14 +868,40 @@ fn report(
         );
     }
     let _ = writeln!(r, "\nSum of solve times over all records: {solve_total:.0} s (per-realization wall time on one thread; a resumed invocation reports only its own wall time above).");
+    let mut solvers: Vec<String> = d
+        .records
+        .iter()
+        .map(|rec| {
+            let f = |k: &str| {
+                rec.get(k)
+                    .and_then(Value::as_str)
+                    .unwrap_or("?")
+                    .to_string()
+            };
+            format!("{} {} {}", f("method"), f("precision"), f("stop"))
+        })
+        .collect();
+    solvers.sort();
+    solvers.dedup();
+    let nd1_extra = if d.runs.iter().any(|(n, _, k, _, _)| n == "m1-nd1" && *k > 0) {
+        format!(
+            " (N_d = 1, model 1: {} x {} = {}, pooled with the point's own realizations, as in the paper)",
+            plan.grid_hist.0,
+            plan.grid_hist.1,
+            plan.grid_hist.0 * plan.grid_hist.1
+        )
+    } else {
+        String::new()
+    };
     let _ = writeln!(
         r,
-        "\nSolver: Newton (exact sparse Hessian), f64, stop rule {}, 10 rest-length steps to 0.9; dr = 0.5 (N = 2347 nodes at R2 = 25). Counts per \
-         point: p = 0.55: 1 inner x {} placements x {} annuli = {}; p = 1: {}; N_d = 5 \
+        "\nSolver of the records (method, precision, stop rule): {}; the plan's stop rule is {}. 10 rest-length steps to 0.9; dr = 0.5 (N = 2347 nodes at R2 = 25). Counts per \
+         point: p = 0.55: 1 inner x {} placements x {} annuli = {}{nd1_extra}; p = 1: {}; N_d = 5 \
          histograms: {} per model. The paper uses 100 per point (1000 at N_d = 1) and 1000 for the \
          histograms{}. Means are over converged realizations; intervals are 95% percentile \
          bootstrap intervals with 10,000 resamples. Non-converged realizations are counted in \
          `summary.csv` (`n_not_converged`) and excluded.\n",
+        solvers.join(", "),
         stop_rule(plan).unwrap_or_else(|| "the solver default (Newton: force:1e-12)".into()),
         plan.grid.0,
         plan.grid.1,
@@ -951,7 +992,7 @@ fn report(
             }
             let _ = writeln!(r, "{row}");
         }
-        let _ = writeln!(r, "\nThe column ⟨D_far⟩/(N_d ⟨D_far⟩₁) is 1 for a linear response; values above 1 beyond their scatter mark the nonlinearity. p = 1, model 1: D_far/D_loc ≈ 1.6–1.8 is expected (DESIGN.md: six transverse bonds missing per dipole).\n");
+        let _ = writeln!(r, "\nThe column ⟨D_far⟩/(N_d ⟨D_far⟩₁) is 1 for a linear response; values above 1 beyond their scatter mark the nonlinearity. p = 1, model 1: D_far/D_loc ≈ 1.6–1.8 is expected, since model 1 removes the six transverse bonds of every dipole from the otherwise full lattice.\n");
         // kappa scaling.
         if plan.kappas.len() >= 2 {
             let _ = writeln!(
