@@ -769,28 +769,24 @@ pub fn run_plan(
             } else {
                 plan.warmup_budget_s
             };
-            if let Some((_, why)) = cut.iter().find(|(k, _)| *k == series) {
-                let reason = format!("not run: {why}");
-                eprintln!("  {:<40} {reason}", s.label());
-                skipped.push(Skipped {
-                    workload: w.name.clone(),
-                    setting: s.label(),
-                    reason,
-                });
-                continue;
-            }
-            let m = match measure(&w.name, &jobs, s, plan.repeats, &reference, &*run, budget) {
+            let outcome = match cut.iter().find(|(k, _)| *k == series) {
+                Some((_, why)) => Err(format!("not run: {why}")),
+                None => measure(&w.name, &jobs, s, plan.repeats, &reference, &*run, budget)
+                    .map_err(|warm| {
+                        cut.push((
+                            series.clone(),
+                            format!("a looser tolerance of {} was over budget", s.label()),
+                        ));
+                        format!(
+                            "warm-up realization took {warm:.1} s, over the plan's budget of {:.0} s",
+                            budget.unwrap_or(f64::INFINITY)
+                        )
+                    }),
+            };
+            let m = match outcome {
                 Ok(m) => m,
-                Err(warm) => {
-                    let reason = format!(
-                        "warm-up realization took {warm:.1} s, over the plan's budget of {:.0} s",
-                        budget.unwrap_or(f64::INFINITY)
-                    );
+                Err(reason) => {
                     eprintln!("  {:<40} {reason}", s.label());
-                    cut.push((
-                        series,
-                        format!("a looser tolerance of {} was over budget", s.label()),
-                    ));
                     skipped.push(Skipped {
                         workload: w.name.clone(),
                         setting: s.label(),
