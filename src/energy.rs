@@ -107,6 +107,39 @@ pub fn triplet_term<T: Real>(
     (e, [-mj * a[1], mj * a[0]], [-mk * b[1], mk * b[0]])
 }
 
+/// The change that rule `sign-error` makes to a hinge's forces on its outer nodes j and k (the
+/// middle node gets minus their sum): the authors' code differentiates s = cross(a, b)/(|a||b|)
+/// with the wrong sign on the two terms that come from 1/|a| and 1/|b|, so its gradient of
+/// E(s) = c (1 - sqrt(1 - s^2)) is the exact one plus dE/ds * 2 s (a/|a|^2, b/|b|^2), with
+/// dE/ds = c s / cos(theta). As forces: dF_j = -2 c s^2/cos(theta) a/|a|^2, dF_k likewise with
+/// b. These terms point along the bonds and are second order in the deflection; they are not the
+/// gradient of any energy. Zero for a straight hinge; `None` past 90 degrees (cos <= 0), where the
+/// authors' energy folds back and no triplet was seen to go.
+#[inline]
+pub fn sign_error_delta<T: Real>(
+    e0a: [T; 2],
+    e0b: [T; 2],
+    c: T,
+    da: [T; 2],
+    db: [T; 2],
+) -> Option<([T; 2], [T; 2])> {
+    let a = add(e0a, da);
+    let b = add(e0b, db);
+    let cr = cross(e0a, e0b) + cross(e0a, db) + cross(da, e0b) + cross(da, db);
+    let aa = dot(a, a);
+    let bb = dot(b, b);
+    if !(aa > T::zero() && bb > T::zero()) {
+        return Some(([T::zero(); 2], [T::zero(); 2]));
+    }
+    let cos = -dot(a, b) / (aa * bb).sqrt();
+    if !(cos > T::zero()) {
+        return None;
+    }
+    let m = T::from_f64(-2.0) * c * cr * cr / (aa * bb * cos);
+    let (mj, mk) = (m / aa, m / bb);
+    Some(([mj * a[0], mj * a[1]], [mk * b[0], mk * b[1]]))
+}
+
 /// The solver-ready arrays of one realization in precision `T`: reference vectors, stiffnesses,
 /// and the rest-length ramp.
 #[derive(Clone, Debug)]
@@ -131,6 +164,9 @@ pub struct Terms<T> {
     /// Precision study only: when set, [`forces`] and [`energy`] use the naive formulation
     /// ([`forces_naive`], absolute positions) instead of the displacement one. Off by default.
     pub naive: bool,
+    /// Rule `sign-error`: [`forces`] returns the authors' bending gradient (the exact one plus
+    /// [`sign_error_delta`]); [`energy`] and the Hessian stay exact.
+    pub sign_error: bool,
 }
 
 fn sub64(p: [f64; 2], q: [f64; 2]) -> [f64; 2] {
@@ -178,6 +214,7 @@ impl<T: Real> Terms<T> {
             c: net.triplets.iter().map(|t| T::from_f64(t.c)).collect(),
             x0: x.clone(),
             naive: false,
+            sign_error: net.rules.sign_error,
         }
     }
 
@@ -258,7 +295,15 @@ pub fn forces<T: Real>(t: &Terms<T>, rest: &[T], u: &[T], f: &mut [T]) -> Energy
     }
     for m in 0..t.n_triplets() {
         let (j, i, k) = (t.tj[m], t.ti[m], t.tk[m]);
-        let (e, fj, fk) = triplet_term(t.e0a[m], t.e0b[m], t.c[m], du_of(u, i, j), du_of(u, i, k));
+        let (da, db) = (du_of(u, i, j), du_of(u, i, k));
+        let (e, mut fj, mut fk) = triplet_term(t.e0a[m], t.e0b[m], t.c[m], da, db);
+        if t.sign_error {
+            // Past 90 degrees the delta is undefined: NaN forces, so the solve reports divergence.
+            let (dj, dk) = sign_error_delta(t.e0a[m], t.e0b[m], t.c[m], da, db)
+                .unwrap_or(([T::from_f64(f64::NAN); 2], [T::from_f64(f64::NAN); 2]));
+            fj = add(fj, dj);
+            fk = add(fk, dk);
+        }
         en.bend += e;
         scatter_triplet(f, i, j, k, fj, fk);
     }

@@ -37,6 +37,12 @@ pub fn neighbours(a: i32, b: i32) -> [(i32, i32); 6] {
     ]
 }
 
+/// Side, in nodes, of the authors' square lattice patch for outer radius `r2` (rule
+/// `outer-patch`): 2 ceil(1.28 R2), which is their L = 64 at R2 = 25 and L = 128 at R2 = 50.
+pub fn patch_side(r2: f64) -> i32 {
+    2 * (1.28 * r2).ceil() as i32
+}
+
 /// The lattice nodes of the disk |X| < r2 + dr, with index lookup.
 #[derive(Clone, Debug)]
 pub struct Domain {
@@ -44,13 +50,26 @@ pub struct Domain {
     pub coords: Vec<(i32, i32)>,
     /// Reference positions.
     pub positions: Vec<[f64; 2]>,
-    /// Clamped boundary ring: R2 - dr <= |X| < R2 + dr.
+    /// Clamped: R2 - dr <= |X| (the ring, and the nodes beyond it when the domain has a patch).
     pub fixed: Vec<bool>,
+    /// The clamped boundary ring: R2 - dr <= |X| < R2 + dr.
+    pub ring: Vec<bool>,
     index: HashMap<(i32, i32), usize>,
 }
 
 impl Domain {
     pub fn disk(r2: f64, dr: f64) -> Domain {
+        Domain::new(r2, dr, false)
+    }
+
+    /// The disk plus, after its nodes, every other node of the authors' square patch of
+    /// [`patch_side`]^2 nodes around the centre (rule `outer-patch`): all clamped. The disk's
+    /// nodes keep their indices and order, so its bonds keep their relative order.
+    pub fn with_patch(r2: f64, dr: f64) -> Domain {
+        Domain::new(r2, dr, true)
+    }
+
+    fn new(r2: f64, dr: f64, patch: bool) -> Domain {
         let outer = r2 + dr;
         let m = (outer / H).ceil() as i32 + 2;
         let mut coords = Vec::new();
@@ -62,18 +81,46 @@ impl Domain {
                 }
             }
         }
+        if patch {
+            let side = patch_side(r2);
+            let h = side / 2;
+            let mut beyond = Vec::new();
+            for row in 0..side {
+                for col in 0..side {
+                    // The authors' x = col - [row odd]/2, taken relative to the centre node
+                    // (col, row) = (h, h); a = x - b/2 is an integer.
+                    let b = row - h;
+                    let x2 = 2 * (col - h) - (row & 1) + (h & 1);
+                    let a = (x2 - b) / 2;
+                    let [x, y] = position(a, b);
+                    if (x * x + y * y).sqrt() >= outer {
+                        beyond.push((a, b));
+                    }
+                }
+            }
+            beyond.sort_by_key(|&(a, b)| (b, a));
+            coords.extend(beyond);
+        }
         let positions: Vec<[f64; 2]> = coords.iter().map(|&(a, b)| position(a, b)).collect();
-        let fixed = positions
+        let radius = |p: &[f64; 2]| (p[0] * p[0] + p[1] * p[1]).sqrt();
+        let fixed = positions.iter().map(|p| radius(p) >= r2 - dr).collect();
+        let ring = positions
             .iter()
-            .map(|p| (p[0] * p[0] + p[1] * p[1]).sqrt() >= r2 - dr)
+            .map(|p| radius(p) >= r2 - dr && radius(p) < outer)
             .collect();
         let index = coords.iter().enumerate().map(|(i, &c)| (c, i)).collect();
         Domain {
             coords,
             positions,
             fixed,
+            ring,
             index,
         }
+    }
+
+    /// Clamped nodes beyond the ring (only in a domain with a patch).
+    pub fn beyond(&self, i: usize) -> bool {
+        self.fixed[i] && !self.ring[i]
     }
 
     pub fn len(&self) -> usize {

@@ -32,6 +32,7 @@ pub mod real;
 pub mod record;
 pub mod render;
 pub mod rng;
+pub mod rules;
 pub mod run;
 pub mod scene;
 pub mod solve;

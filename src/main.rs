@@ -125,6 +125,12 @@ struct SceneArgs {
     /// Index of the outer-annulus network (dilution of all other bonds).
     #[arg(long, allow_hyphen_values = true, default_value_t = 0)]
     annulus: u64,
+    /// Rule set: paper (the paper's text, default), authors-code (every rule of the authors'
+    /// public code, which made the paper's numbers), or rule names joined by + to switch rules
+    /// on one at a time: second-shell, prune-all, p1-transverse, outer-patch, ring-dfar,
+    /// sign-error. docs/rules.md says what each does and what it changes.
+    #[arg(long, default_value = "paper")]
+    rules: fibernet::rules::Rules,
 }
 
 impl SceneArgs {
@@ -143,6 +149,7 @@ impl SceneArgs {
             inner: self.inner,
             placement: self.placement,
             annulus: self.annulus,
+            rules: self.rules,
         };
         s.validate()?;
         Ok(s)
@@ -509,9 +516,19 @@ fn cmd_run(a: RunArgs) -> Result<ExitCode> {
             },
         ));
     }
-    let gpu = match select_gpu(a.backend, &opts, precision) {
-        Ok(g) => g,
-        Err(code) => return Ok(code),
+    // The authors' bending gradient has no GPU version.
+    let sign_error = jobs.iter().any(|(n, _)| n.rules.sign_error);
+    let gpu = match a.backend {
+        BackendArg::Gpu if sign_error => {
+            return Ok(bad_input(
+                "--backend gpu: rule sign-error runs on the CPU only (use --backend cpu)",
+            ))
+        }
+        BackendArg::Auto if sign_error => None,
+        b => match select_gpu(b, &opts, precision) {
+            Ok(g) => g,
+            Err(code) => return Ok(code),
+        },
     };
     let records: Vec<String> = if let Some(gpu) = &gpu {
         let gopts = fibernet::gpu::GpuOptions {

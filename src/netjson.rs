@@ -13,6 +13,7 @@
 
 use crate::error::{Error, Result};
 use crate::network::{Bond, BuildInfo, Dipole, Network, Triplet};
+use crate::rules::Rules;
 use serde_json::{json, Value};
 use std::collections::HashSet;
 
@@ -208,6 +209,38 @@ pub fn from_json(text: &str) -> Result<Network> {
             n_domain: n,
             ..BuildInfo::default()
         });
+    // Rules that act on the solve and the observables (`ring-dfar`, `sign-error`) travel with
+    // the network; the build rules are recorded for provenance only.
+    let rules = match v.get("rules") {
+        None => Rules::PAPER,
+        Some(r) => r
+            .as_str()
+            .ok_or_else(|| bad(format!("rules = {r} must be a string such as \"paper\"")))
+            .and_then(|s| Rules::parse(s).map_err(|e| bad(format!("key \"rules\": {e}"))))?,
+    };
+    let centre = match v.get("centre") {
+        None | Some(Value::Null) => None,
+        Some(c) => match c.as_u64() {
+            Some(c) if (c as usize) < n => Some(c as u32),
+            _ => return Err(bad(format!("centre = {c} must be a node index below {n}"))),
+        },
+    };
+    let ring = match v.get("ring") {
+        None | Some(Value::Null) => fixed.clone(),
+        Some(r) => {
+            let set: HashSet<u32> = fixed.iter().copied().collect();
+            let list = r
+                .as_array()
+                .ok_or_else(|| bad(format!("ring = {r} must be a list of clamped node indices")))?;
+            list.iter()
+                .enumerate()
+                .map(|(k, x)| match x.as_u64() {
+                    Some(i) if set.contains(&(i as u32)) => Ok(i as u32),
+                    _ => Err(bad(format!("ring[{k}] = {x} must be a clamped node index"))),
+                })
+                .collect::<Result<Vec<u32>>>()?
+        }
+    };
     Ok(Network {
         info,
         nodes,
@@ -216,6 +249,9 @@ pub fn from_json(text: &str) -> Result<Network> {
         triplets,
         dipoles,
         steps,
+        rules,
+        centre,
+        ring,
     })
 }
 
@@ -229,6 +265,9 @@ pub fn to_json(net: &Network) -> String {
         "dipoles": net.dipoles,
         "protocol": {"steps": net.steps},
         "info": net.info,
+        "rules": net.rules,
+        "centre": net.centre,
+        "ring": net.ring,
     });
     serde_json::to_string(&v).expect("a network always serialises")
 }

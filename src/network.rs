@@ -5,6 +5,7 @@
 use crate::error::{Error, Result};
 use crate::lattice::{hex_distance, neighbours, Domain, DIRS};
 use crate::rng::{stream, Purpose};
+use crate::rules::Rules;
 use crate::scene::{Model, Scene};
 use rand::Rng;
 use serde::Serialize;
@@ -31,7 +32,8 @@ pub struct Triplet {
     pub c: f64,
 }
 
-/// A contractile unit: centre node, its six outer nodes and the six radial bonds (indices).
+/// A contractile unit: centre node, its outer nodes and its radial bonds (indices); six of each
+/// unless rule `prune-all` removed dangling arms (an arm's outer node goes with its bond).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct Dipole {
     pub center: u32,
@@ -51,6 +53,10 @@ pub struct BuildInfo {
     pub dropped_bonds: usize,
     /// Dipoles dropped because their hexagon lies in a component that does not reach the boundary.
     pub dropped_dipoles: usize,
+    /// Forced dipole bonds (radial and second-shell) that dangling-bond removal took out (only
+    /// under rule `prune-all`; included in `dropped_bonds`).
+    #[serde(default)]
+    pub dropped_dipole_bonds: usize,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -65,6 +71,15 @@ pub struct Network {
     /// Number of protocol steps over which rest lengths are ramped.
     pub steps: u32,
     pub info: BuildInfo,
+    /// The rules the network was built with; `ring-dfar` and `sign-error` also act on the solve
+    /// and the observables.
+    pub rules: Rules,
+    /// The lattice's centre node (at the origin), if it is in the network: the reference point
+    /// of D_far under rule `ring-dfar`.
+    pub centre: Option<u32>,
+    /// The clamped ring R2 - dr <= |X| < R2 + dr, ascending: the clamped nodes unless rule
+    /// `outer-patch` added clamped nodes beyond it. D_far sums over it under `ring-dfar`.
+    pub ring: Vec<u32>,
 }
 
 impl Network {
@@ -105,66 +120,72 @@ impl Network {
         }
     }
 
-    /// Builds the realization of `scene` (validated first).
+    /// Builds the realization of `scene` (validated first), under `scene.rules`.
     pub fn build(scene: &Scene) -> Result<Network> {
         scene.validate()?;
-        let dom = Domain::disk(scene.r2, scene.dr);
+        let rules = scene.rules;
+        let dom = if rules.outer_patch {
+            Domain::with_patch(scene.r2, scene.dr)
+        } else {
+            Domain::disk(scene.r2, scene.dr)
+        };
         let lattice_bonds = dom.bonds();
-
-        let mut present = dilute(&dom, &lattice_bonds, scene);
         let bond_of: HashMap<(usize, usize), usize> = lattice_bonds
             .iter()
             .enumerate()
             .map(|(b, &(i, j))| ((i.min(j), i.max(j)), b))
             .collect();
-        let find = |i: usize, j: usize| bond_of[&(i.min(j), i.max(j))];
-
-        // Dipoles, placed by random sequential addition.
-        let centres = place_dipoles(&dom, scene)?;
-        let mut protected = vec![false; lattice_bonds.len()];
-        let mut rest = vec![f64::NAN; lattice_bonds.len()];
-        let mut hexagons = Vec::with_capacity(centres.len());
-        for (rank, &c) in centres.iter().enumerate() {
-            let (a, b) = dom.coords[c];
-            let outer: Vec<usize> = neighbours(a, b)
-                .iter()
-                .map(|&n| dom.index(n).expect("candidate hexagons lie in the domain"))
-                .collect();
-            let mut trng = stream(
-                scene.seed,
-                Purpose::Transverse,
-                scene.placement,
-                rank as u64,
-            );
-            let mut radial = Vec::with_capacity(6);
-            for m in 0..6 {
-                let rb = find(c, outer[m]);
-                present[rb] = true;
-                protected[rb] = true;
-                rest[rb] = scene.rest;
-                radial.push(rb);
-                let tb = find(outer[m], outer[(m + 1) % 6]);
-                present[tb] = match scene.model {
-                    Model::M1 => false,
-                    Model::M2 => trng.random::<f64>() < scene.p,
-                    Model::M3 => true,
-                };
+        let mut present = dilute(&dom, &lattice_bonds, scene);
+        if rules.prune_all {
+            // Bonds between ring nodes take part in the dangling-bond pass as drawn; they are
+            // forced on after it.
+            let mut rng = stream(scene.seed, Purpose::RingBonds, scene.annulus, 0);
+            for (b, &(i, j)) in lattice_bonds.iter().enumerate() {
+                if dom.ring[i] && dom.ring[j] {
+                    present[b] = rng.random::<f64>() < scene.p;
+                }
             }
-            hexagons.push((c, outer, radial));
         }
+        let centres = place_dipoles(&dom, scene)?;
+        let forced = force_dipole_bonds(&dom, &bond_of, &centres, scene, &mut present);
 
         let n = dom.len();
         let mut info = BuildInfo {
-            n_domain: n,
+            n_domain: (0..n).filter(|&i| !dom.beyond(i)).count(),
             ..BuildInfo::default()
         };
-        info.dropped_bonds +=
-            prune_dangling(n, &lattice_bonds, &mut present, &protected, &dom.fixed);
+        if rules.prune_all {
+            let none = vec![false; lattice_bonds.len()];
+            let no_clamp = vec![false; n];
+            let before: Vec<bool> = present.clone();
+            info.dropped_bonds += prune_dangling(n, &lattice_bonds, &mut present, &none, &no_clamp);
+            info.dropped_dipole_bonds = (0..lattice_bonds.len())
+                .filter(|&b| forced.protected[b] && before[b] && !present[b])
+                .count();
+            for (b, &(i, j)) in lattice_bonds.iter().enumerate() {
+                if dom.ring[i] && dom.ring[j] {
+                    present[b] = true;
+                }
+            }
+        } else {
+            info.dropped_bonds += prune_dangling(
+                n,
+                &lattice_bonds,
+                &mut present,
+                &forced.protected,
+                &dom.fixed,
+            );
+        }
         let reached = reaches_boundary(n, &lattice_bonds, &present, &dom.fixed);
-        for (b, &(i, _)) in lattice_bonds.iter().enumerate() {
-            if present[b] && !reached[i] {
+        for (b, &(i, j)) in lattice_bonds.iter().enumerate() {
+            // A bond touching a node beyond the ring ends a hinge on a free node only if its other
+            // end is on the ring; bonds between two nodes beyond carry nothing and are dropped.
+            let inert = dom.beyond(i) && dom.beyond(j);
+            if present[b] && (!reached[i] || inert) {
                 present[b] = false;
-                info.dropped_bonds += 1;
+                if !inert {
+                    info.dropped_bonds += 1;
+                }
             }
         }
         // Keep the clamped ring and every node that still carries a bond.
@@ -175,16 +196,20 @@ impl Network {
                 degree[j] += 1;
             }
         }
-        let keep: Vec<bool> = (0..n).map(|i| dom.fixed[i] || degree[i] > 0).collect();
-        info.dropped_nodes = keep.iter().filter(|&&k| !k).count();
+        let keep: Vec<bool> = (0..n).map(|i| dom.ring[i] || degree[i] > 0).collect();
+        info.dropped_nodes = (0..n).filter(|&i| !keep[i] && !dom.beyond(i)).count();
         let mut new_index = vec![u32::MAX; n];
         let mut nodes = Vec::new();
         let mut fixed = Vec::new();
+        let mut ring = Vec::new();
         for i in 0..n {
             if keep[i] {
                 new_index[i] = nodes.len() as u32;
                 if dom.fixed[i] {
                     fixed.push(nodes.len() as u32);
+                }
+                if dom.ring[i] {
+                    ring.push(nodes.len() as u32);
                 }
                 nodes.push(dom.positions[i]);
             }
@@ -198,50 +223,37 @@ impl Network {
                 bonds.push(Bond {
                     i: new_index[i],
                     j: new_index[j],
-                    rest: if protected[b] { rest[b] * len0 } else { len0 },
+                    rest: if forced.ramped[b] {
+                        scene.rest * len0
+                    } else {
+                        len0
+                    },
                     k: 1.0,
                 });
             }
         }
         let mut dipoles = Vec::new();
-        for (c, outer, radial) in hexagons {
-            if reached[c] {
-                dipoles.push(Dipole {
-                    center: new_index[c],
-                    outer: outer.iter().map(|&o| new_index[o]).collect(),
-                    bonds: radial.iter().map(|&rb| bond_new[rb]).collect(),
-                });
-            } else {
+        for (c, outer, radial) in forced.hexagons {
+            if !reached[c] {
                 info.dropped_dipoles += 1;
+                continue;
             }
+            let arms: Vec<(usize, usize)> = outer
+                .into_iter()
+                .zip(radial)
+                .filter(|&(_, rb)| present[rb])
+                .collect();
+            dipoles.push(Dipole {
+                center: new_index[c],
+                outer: arms.iter().map(|&(o, _)| new_index[o]).collect(),
+                bonds: arms.iter().map(|&(_, rb)| bond_new[rb]).collect(),
+            });
         }
-        // Hinges between collinear pairs of present bonds.
-        let mut triplets = Vec::new();
-        if scene.kappa > 0.0 {
-            for (i, &(a, b)) in dom.coords.iter().enumerate() {
-                if !keep[i] {
-                    continue;
-                }
-                for (da, db) in DIRS {
-                    let (Some(j), Some(k)) =
-                        (dom.index((a - da, b - db)), dom.index((a + da, b + db)))
-                    else {
-                        continue;
-                    };
-                    if dom.fixed[i] && dom.fixed[j] && dom.fixed[k] {
-                        continue;
-                    }
-                    if present[find(i, j)] && present[find(i, k)] {
-                        triplets.push(Triplet {
-                            j: new_index[j],
-                            i: new_index[i],
-                            k: new_index[k],
-                            c: scene.kappa,
-                        });
-                    }
-                }
-            }
-        }
+        let triplets = hinges(&dom, &bond_of, &present, &keep, &new_index, scene.kappa);
+        let centre = dom
+            .index((0, 0))
+            .map(|c| new_index[c])
+            .filter(|&c| c != u32::MAX);
         Ok(Network {
             nodes,
             fixed,
@@ -250,23 +262,144 @@ impl Network {
             dipoles,
             steps: scene.steps,
             info,
+            rules,
+            centre,
+            ring,
         })
     }
 }
 
+/// The dipoles' forced bonds, per lattice bond: `protected` from the paper's dangling-bond pass
+/// (radial and second-shell bonds), `ramped` to the dipole rest length (radial bonds; under
+/// `p1-transverse` also model 1's transverse bonds at p = 1), and per dipole (centre, outer
+/// nodes, radial bonds) as lattice indices.
+struct Forced {
+    protected: Vec<bool>,
+    ramped: Vec<bool>,
+    hexagons: Vec<(usize, Vec<usize>, Vec<usize>)>,
+}
+
+/// Forces each dipole's bonds on (and its transverse bonds on, off or drawn, by model), in the
+/// authors' order: radial, second shell (rule `second-shell`), transverse. The three sets never
+/// overlap, within one dipole or between two (hexagons share no node).
+fn force_dipole_bonds(
+    dom: &Domain,
+    bond_of: &HashMap<(usize, usize), usize>,
+    centres: &[usize],
+    scene: &Scene,
+    present: &mut [bool],
+) -> Forced {
+    let find = |i: usize, j: usize| bond_of[&(i.min(j), i.max(j))];
+    let nb = present.len();
+    let mut f = Forced {
+        protected: vec![false; nb],
+        ramped: vec![false; nb],
+        hexagons: Vec::with_capacity(centres.len()),
+    };
+    let keep_transverse = scene.rules.p1_transverse && scene.model == Model::M1 && scene.p == 1.0;
+    for (rank, &c) in centres.iter().enumerate() {
+        let (a, b) = dom.coords[c];
+        let ring = neighbours(a, b);
+        let outer: Vec<usize> = ring
+            .iter()
+            .map(|&n| dom.index(n).expect("candidate hexagons lie in the domain"))
+            .collect();
+        let mut trng = stream(
+            scene.seed,
+            Purpose::Transverse,
+            scene.placement,
+            rank as u64,
+        );
+        let mut radial = Vec::with_capacity(6);
+        for m in 0..6 {
+            let rb = find(c, outer[m]);
+            present[rb] = true;
+            f.protected[rb] = true;
+            f.ramped[rb] = true;
+            radial.push(rb);
+            if scene.rules.second_shell {
+                // n1 = c + d -> n2 = c + 2d; n2 lies within R1 + 2 < R2 - dr, in the domain.
+                let (na, nb2) = ring[m];
+                let n2 = (2 * na - a, 2 * nb2 - b);
+                let j = dom.index(n2).expect("second-shell nodes lie in the domain");
+                let sb = find(outer[m], j);
+                present[sb] = true;
+                f.protected[sb] = true;
+            }
+            let tb = find(outer[m], outer[(m + 1) % 6]);
+            present[tb] = match scene.model {
+                Model::M1 if keep_transverse => {
+                    f.protected[tb] = true;
+                    f.ramped[tb] = true;
+                    true
+                }
+                Model::M1 => false,
+                Model::M2 => trng.random::<f64>() < scene.p,
+                Model::M3 => true,
+            };
+        }
+        f.hexagons.push((c, outer, radial));
+    }
+    f
+}
+
+/// Hinges between collinear pairs of present bonds at every kept node (none when kappa = 0);
+/// a hinge whose three nodes are all clamped is left out.
+fn hinges(
+    dom: &Domain,
+    bond_of: &HashMap<(usize, usize), usize>,
+    present: &[bool],
+    keep: &[bool],
+    new_index: &[u32],
+    kappa: f64,
+) -> Vec<Triplet> {
+    let find = |i: usize, j: usize| bond_of[&(i.min(j), i.max(j))];
+    let mut triplets = Vec::new();
+    if kappa <= 0.0 {
+        return triplets;
+    }
+    for (i, &(a, b)) in dom.coords.iter().enumerate() {
+        if !keep[i] {
+            continue;
+        }
+        for (da, db) in DIRS {
+            let (Some(j), Some(k)) = (dom.index((a - da, b - db)), dom.index((a + da, b + db)))
+            else {
+                continue;
+            };
+            if dom.fixed[i] && dom.fixed[j] && dom.fixed[k] {
+                continue;
+            }
+            if present[find(i, j)] && present[find(i, k)] {
+                triplets.push(Triplet {
+                    j: new_index[j],
+                    i: new_index[i],
+                    k: new_index[k],
+                    c: kappa,
+                });
+            }
+        }
+    }
+    triplets
+}
+
 /// Bernoulli dilution of the lattice bonds `bonds` of `dom`, before dipoles and pruning. Bonds
-/// between two clamped nodes are always present; bonds with both ends inside R1 draw from the
-/// inner-network stream, all others from the outer-annulus stream, one draw per bond in lattice
-/// order, so changing one index leaves the other part unchanged and neither depends on dipoles.
+/// between two ring nodes are always present; bonds with both ends inside R1 draw from the
+/// inner-network stream, bonds touching a node beyond the ring (rule `outer-patch`) from a stream
+/// of their own, all others from the outer-annulus stream, one draw per bond in lattice order, so
+/// changing one index leaves the other parts unchanged and neither depends on dipoles.
 pub fn dilute(dom: &Domain, bonds: &[(usize, usize)], scene: &Scene) -> Vec<bool> {
     let inside = |i: usize| dom.radius(i) <= scene.r1;
     let mut inner_rng = stream(scene.seed, Purpose::InnerNetwork, scene.inner, 0);
     let mut outer_rng = stream(scene.seed, Purpose::OuterAnnulus, scene.annulus, 0);
+    let mut patch_rng = stream(scene.seed, Purpose::OuterPatch, scene.annulus, 0);
     bonds
         .iter()
         .map(|&(i, j)| {
-            if dom.fixed[i] && dom.fixed[j] {
+            if dom.ring[i] && dom.ring[j] {
                 true
+            } else if dom.beyond(i) || dom.beyond(j) {
+                patch_rng.random::<f64>() < scene.p
             } else if inside(i) && inside(j) {
                 inner_rng.random::<f64>() < scene.p
             } else {

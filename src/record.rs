@@ -4,6 +4,7 @@
 
 use crate::network::{BuildInfo, Network};
 use crate::observe::Observables;
+use crate::rules::Rules;
 use crate::scene::Scene;
 use crate::solve::{Relaxed, SolveOptions, Status};
 use serde::Serialize;
@@ -16,6 +17,9 @@ pub struct Record {
     #[serde(flatten)]
     pub scene: Option<SceneEcho>,
     pub steps: u32,
+    /// The rule set the network was built, solved and measured with (`rules.rs`): `paper`,
+    /// `authors-code`, or rule names joined by `+`.
+    pub rules: Rules,
     #[serde(flatten)]
     pub info: BuildInfo,
     pub n_nodes: usize,
@@ -28,6 +32,10 @@ pub struct Record {
     pub precision: String,
     pub stop: String,
     pub d_far: f64,
+    /// D_far by the other definition: over the ring about the centre node's final position when
+    /// `d_far` is the paper's (all clamped nodes about the origin), and the paper's under rule
+    /// `ring-dfar`.
+    pub d_far_other: f64,
     pub d_loc: f64,
     pub e_stretch: f64,
     pub e_bend: f64,
@@ -114,6 +122,7 @@ impl Record {
             source: prov.source.clone(),
             scene: prov.scene.as_ref().map(SceneEcho::from),
             steps: net.steps,
+            rules: net.rules,
             info: net.info.clone(),
             n_nodes: net.nodes.len(),
             n_bonds: net.bonds.len(),
@@ -125,6 +134,7 @@ impl Record {
             precision: precision.to_string(),
             stop: opts.stop.describe(),
             d_far: obs.d_far,
+            d_far_other: obs.d_far_other,
             d_loc: obs.d_loc,
             e_stretch: obs.e_stretch,
             e_bend: obs.e_bend,

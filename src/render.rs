@@ -232,6 +232,9 @@ pub struct RenderArgs {
     /// Output path without extension (.svg and .png are written).
     #[arg(long, default_value = "results/figures/network")]
     pub out: PathBuf,
+    /// Rule set (paper, authors-code, or rule names joined by +; docs/rules.md).
+    #[arg(long, default_value = "paper")]
+    pub rules: crate::rules::Rules,
 }
 
 /// Runs `fibernet render`.
@@ -250,6 +253,7 @@ pub fn cmd_render(a: &RenderArgs) -> Result<()> {
         inner: a.inner,
         placement: a.placement,
         annulus: a.annulus,
+        rules: a.rules,
     };
     scene.validate()?;
     let method = match a.method.as_str() {

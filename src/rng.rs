@@ -16,6 +16,11 @@ pub enum Purpose {
     OuterAnnulus = 3,
     /// Model 2 transverse bonds, one sub-stream per dipole (keyed by placement and dipole rank).
     Transverse = 4,
+    /// Bonds between two ring nodes as drawn before they are forced on (rule `prune-all` only;
+    /// keyed by the annulus index).
+    RingBonds = 5,
+    /// Bonds touching a node beyond the ring (rule `outer-patch`; keyed by the annulus index).
+    OuterPatch = 6,
 }
 
 /// SplitMix64 finaliser: a bijective 64-bit mixer.

@@ -2,6 +2,7 @@
 //! and the three stream indices. Validation gives one-line errors that name the field.
 
 use crate::error::{Error, Result};
+use crate::rules::Rules;
 use serde::{Deserialize, Serialize};
 
 /// How the six transverse bonds between a dipole's outer nodes are treated (paper Sec. 3.4).
@@ -59,6 +60,9 @@ pub struct Scene {
     pub placement: u64,
     /// Index of the outer-annulus network (dilution of all other bonds).
     pub annulus: u64,
+    /// Rule set: the paper's text (default) or rules of the authors' code (`rules.rs`).
+    #[serde(default, skip_serializing_if = "Rules::is_paper")]
+    pub rules: Rules,
 }
 
 impl Default for Scene {
@@ -77,6 +81,7 @@ impl Default for Scene {
             inner: 0,
             placement: 0,
             annulus: 0,
+            rules: Rules::PAPER,
         }
     }
 }

@@ -6,6 +6,7 @@
 use crate::ensemble::{self, grid, job_key, Point, RealizationId, RecordLog, Shard};
 use crate::network::Network;
 use crate::record::Provenance;
+use crate::rules::Rules;
 use crate::run::{run_cpu, Precision};
 use crate::scene::{Model, Scene};
 use crate::solve::{Method, SolveOptions, Stop};
@@ -67,6 +68,10 @@ pub struct SweepSpec {
     pub target_ci: Option<f64>,
     /// Cap on realizations per point under adaptive sampling.
     pub max_realizations: u64,
+    /// Rule set (`paper`, `authors-code`, or rule names joined by `+`; `docs/rules.md`). A
+    /// folder holds records of one rule set only.
+    #[serde(skip_serializing_if = "Rules::is_paper")]
+    pub rules: Rules,
 }
 
 impl Default for SweepSpec {
@@ -91,6 +96,7 @@ impl Default for SweepSpec {
             dr: 0.5,
             target_ci: None,
             max_realizations: 1000,
+            rules: Rules::PAPER,
         }
     }
 }
@@ -118,6 +124,7 @@ impl SweepSpec {
             rest: self.rest,
             steps: self.steps,
             seed: self.seed,
+            rules: self.rules,
             ..Scene::default()
         }
     }
@@ -206,6 +213,12 @@ impl SweepSpec {
                 return Err(field_err(
                     "backend".into(),
                     "\"gpu\": the GPU solver supports only the force:TOL stop rule",
+                ))
+            }
+            "gpu" if self.rules.sign_error => {
+                return Err(field_err(
+                    "backend".into(),
+                    "\"gpu\": rule sign-error runs on the CPU only",
                 ))
             }
             "gpu" => {}
@@ -313,10 +326,17 @@ impl SweepSpec {
 
     /// The spec with the fields that do not change any record blanked out (adaptive-sampling
     /// settings): two folders whose specs agree here hold compatible records.
+    ///
+    /// The sample size (`inner`, `placements`, `annuli`) is not part of it either: records are
+    /// keyed by realization, so a folder may grow (rerun with more placements) and keeps what
+    /// it has.
     pub fn identity(&self) -> SweepSpec {
         SweepSpec {
             target_ci: None,
             max_realizations: 0,
+            inner: 0,
+            placements: 0,
+            annuli: 0,
             ..self.clone()
         }
     }
@@ -561,7 +581,13 @@ pub fn run_sweep(spec: &SweepSpec, cfg: &RunConfig) -> Result<Vec<Value>> {
         .iter()
         .filter(|(p, id)| !done.contains(&job_key(p, id)))
         .count() as u64;
-    let gpu = crate::gpu::select(&spec.backend, &spec.solve_options()?, spec.precision()?)
+    // The authors' bending gradient has no GPU version (validate refuses backend "gpu").
+    let backend = if spec.rules.sign_error {
+        "cpu"
+    } else {
+        &spec.backend
+    };
+    let gpu = crate::gpu::select(backend, &spec.solve_options()?, spec.precision()?)
         .map_err(|e| anyhow::anyhow!("scene field `backend`: \"gpu\": {e}"))?;
     let pb = progress(pending, cfg.quiet);
     let pool = rayon::ThreadPoolBuilder::new()
@@ -776,6 +802,11 @@ pub struct SweepArgs {
     /// Cap on realizations per point under --target-ci.
     #[arg(long)]
     pub max_realizations: Option<u64>,
+    /// Rule set: paper (the text, default), authors-code (every rule of the authors' code), or
+    /// rule names joined by + (second-shell, prune-all, p1-transverse, outer-patch, ring-dfar,
+    /// sign-error); docs/rules.md says what each does.
+    #[arg(long)]
+    pub rules: Option<Rules>,
     /// Run the deterministic slice I/N of the realizations (Slurm arrays: docs/slurm-array.sh).
     #[arg(long)]
     pub shard: Option<String>,
@@ -845,6 +876,9 @@ impl SweepArgs {
         }
         if self.target_ci.is_some() {
             s.target_ci = self.target_ci;
+        }
+        if let Some(r) = self.rules {
+            s.rules = r;
         }
         s.validate()?;
         Ok(s)

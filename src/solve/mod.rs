@@ -283,6 +283,13 @@ pub fn relax_terms<T: Real>(net: &Network, terms: &Terms<T>, opts: &SolveOptions
     let mut steps = Vec::with_capacity(net.steps as usize);
     // Newton's sparsity pattern and symbolic factorisation are the same for every step.
     let newton_pat = (opts.method == Method::Newton).then(|| newton::Pattern::new(terms));
+    // Rule `sign-error` under Newton: minimise the exact energy, then drive the authors' force to
+    // zero from there (`newton::polish_nonconservative`). CG and FIRE use the authors' force
+    // throughout.
+    let exact = (terms.sign_error && newton_pat.is_some()).then(|| Terms {
+        sign_error: false,
+        ..terms.clone()
+    });
     for s in 1..=net.steps {
         let rest = terms.rest_at(s, net.steps);
         let p = Problem {
@@ -290,9 +297,18 @@ pub fn relax_terms<T: Real>(net: &Network, terms: &Terms<T>, opts: &SolveOptions
             rest: &rest,
             scale,
         };
-        let (u1, st) = match &newton_pat {
-            Some(pat) => newton::minimize_with(&p, pat, u, opts),
-            None => minimize(&p, u, opts),
+        let (u1, st) = match (&newton_pat, &exact) {
+            (Some(pat), Some(ex)) => {
+                let pe = Problem {
+                    terms: ex,
+                    rest: &rest,
+                    scale,
+                };
+                let (u0, st0) = newton::minimize_with(&pe, pat, u, opts);
+                newton::polish_nonconservative(&p, pat, u0, opts, st0)
+            }
+            (Some(pat), None) => newton::minimize_with(&p, pat, u, opts),
+            (None, _) => minimize(&p, u, opts),
         };
         u = u1;
         steps.push(st);

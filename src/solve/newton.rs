@@ -742,6 +742,81 @@ pub fn minimize_with<T: Real>(
     drive(p, NewtonState::init(p, pat, u), opts)
 }
 
+/// Rule `sign-error`: drives the authors' (non-conservative) force to zero from `u`, a minimum
+/// of the exact energy, by the chord iteration u <- u + H^-1 F_authors(u) with H the exact
+/// Hessian (the smallest Levenberg–Marquardt shift that factorises). There is no energy to
+/// line-search on; the iteration contracts by about the size of the hinge deflections (the
+/// authors' extra terms are second order in them), a handful of iterations to 1e-12. Stops at
+/// the force tolerance of `opts` (1e-10 for an energy rule), at the iteration cap, or when the
+/// residual has not improved for [`FLOOR_PATIENCE`] iterations (`stalled`). `prior` is the
+/// exact-energy minimisation that led to `u`; its counts are added in.
+pub fn polish_nonconservative<T: Real>(
+    p: &Problem<T>,
+    pat: &Pattern,
+    mut u: Vec<T>,
+    opts: &SolveOptions,
+    prior: StepStats,
+) -> (Vec<T>, StepStats) {
+    let tol = match opts.stop {
+        super::Stop::Force(t) => t,
+        super::Stop::EnergyRel(_) => 1e-10,
+    };
+    let mut f = vec![T::zero(); u.len()];
+    p.eval(&u, &mut f);
+    let mut evals = 1;
+    let mut r = p.residual(&f).to_f64();
+    let (mut best, mut since_best, mut it) = (r, 0, 0);
+    let (mut vals, mut work, mut rhs) = (Vec::new(), Vec::new(), Vec::new());
+    let mut du = vec![T::zero(); u.len()];
+    let mut status = super::Status::Converged;
+    while !(r <= tol) {
+        if !r.is_finite() {
+            status = super::Status::Diverged;
+            break;
+        }
+        if it >= opts.max_iter || since_best >= FLOOR_PATIENCE {
+            status = if it >= opts.max_iter {
+                super::Status::MaxIter
+            } else {
+                super::Status::Stalled
+            };
+            break;
+        }
+        pat.assemble(p.terms, p.rest, &u, &mut vals);
+        let Some((llt, _)) = pat.factor_shifted(&vals, 0.0, &mut work) else {
+            status = super::Status::Stalled;
+            break;
+        };
+        pat.gather(&f, &mut rhs);
+        solve_in_place(&llt, &mut rhs);
+        pat.scatter(&rhs, &mut du);
+        for (x, d) in u.iter_mut().zip(&du) {
+            *x += *d;
+        }
+        p.eval(&u, &mut f);
+        evals += 1;
+        it += 1;
+        r = p.residual(&f).to_f64();
+        if r < best {
+            best = r;
+            since_best = 0;
+        } else {
+            since_best += 1;
+        }
+    }
+    let stats = StepStats {
+        iterations: prior.iterations + it,
+        force_evals: prior.force_evals + evals,
+        residual: r,
+        status: if prior.status == super::Status::Diverged {
+            prior.status
+        } else {
+            status
+        },
+    };
+    (u, stats)
+}
+
 /// First-order estimate of the error of D_far at displacements `u` (the final protocol step):
 /// one Newton correction du = H^-1 F (free DOFs, smallest Levenberg–Marquardt shift that
 /// factorises) moves the clamped-node reactions by -H_cf du, so
