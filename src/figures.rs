@@ -678,7 +678,9 @@ pub fn summary_options(plan: &Plan) -> SummaryOptions {
 /// `fibernet reproduce`.
 #[derive(clap::Args, Debug, Clone)]
 pub struct ReproduceArgs {
-    /// fig2, fig3, fig4, fig5, fig6, figA1 or all.
+    /// fig2, fig3, fig4, fig5, fig6, figA1 or all; or ablation: the rules of the authors' code
+    /// one at a time on identical realizations, and the inner-network spread of n_c^d
+    /// (DIR/ablation/REPORT.md; several core-hours, resumable; --quick: a small version).
     pub which: String,
     /// Fewer realizations and N_d values (about 10 minutes on 2 cores); the report says how many.
     #[arg(long)]
@@ -696,17 +698,37 @@ pub struct ReproduceArgs {
     /// a Slurm array, or a sweep still in progress).
     #[arg(long)]
     pub plot_only: bool,
+    /// ablation only: every arm at the paper's sizes (1,000 realizations at N_d = 1, 100 per
+    /// other N_d) instead of fewer for the single-rule arms.
+    #[arg(long)]
+    pub full: bool,
 }
 
 /// Runs `fibernet reproduce`.
 pub fn cmd_reproduce(a: &ReproduceArgs) -> Result<()> {
+    if a.which == "ablation" {
+        let plan = if a.quick {
+            crate::ablation::Plan::quick()
+        } else {
+            crate::ablation::Plan::paper(a.full)
+        };
+        return crate::ablation::run(
+            &plan,
+            &crate::ablation::Options {
+                out: a.out.join("ablation"),
+                plot_only: a.plot_only,
+                threads: a.threads,
+                quiet: a.quiet,
+            },
+        );
+    }
     let figs: Vec<&str> = if a.which == "all" {
         FIGURES.to_vec()
     } else if let Some(f) = FIGURES.iter().find(|f| f.eq_ignore_ascii_case(&a.which)) {
         vec![*f]
     } else {
         bail!(
-            "unknown figure {:?}: allowed are {} and all",
+            "unknown figure {:?}: allowed are {}, all and ablation",
             a.which,
             FIGURES.join(", ")
         );

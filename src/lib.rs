@@ -15,6 +15,7 @@
     reason = "kernels walk several parallel arrays (struct-of-arrays) with one index"
 )]
 
+pub mod ablation;
 pub mod bench;
 pub mod emt;
 pub mod energy;

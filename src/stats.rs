@@ -286,6 +286,63 @@ pub fn bootstrap_ratio_ci(
     })
 }
 
+/// Percentile-bootstrap confidence interval of `sum(num) / sum(den)` for paired samples
+/// (`num[i]` and `den[i]` measured on the same realization, e.g. one rule against another on
+/// identical networks): each resample draws realization indices with replacement and keeps the
+/// pairs together, so the realization-to-realization scatter that both share cancels.
+///
+/// # Errors
+/// As [`bootstrap_mean_ci`] for either sample; [`StatsError::ZeroDenominator`] if a sum of `den`
+/// is zero; [`StatsError::LengthMismatch`] if the samples differ in length.
+pub fn paired_ratio_ci(
+    num: &[f64],
+    den: &[f64],
+    resamples: usize,
+    level: f64,
+    seed: u64,
+) -> Result<RatioCi, StatsError> {
+    check_values("numerator", num)?;
+    check_values("denominator", den)?;
+    check_bootstrap(resamples, level)?;
+    if num.len() != den.len() {
+        return Err(StatsError::LengthMismatch {
+            x: num.len(),
+            y: den.len(),
+            sigma: den.len(),
+        });
+    }
+    let dm: f64 = den.iter().sum();
+    if dm == 0.0 {
+        return Err(StatsError::ZeroDenominator("sample"));
+    }
+    let ratio = num.iter().sum::<f64>() / dm;
+    let n = num.len() as u64;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut ratios = Vec::with_capacity(resamples);
+    for _ in 0..resamples {
+        let (mut a, mut b) = (0.0, 0.0);
+        for _ in 0..n {
+            let i = rng.random_range(0..n) as usize;
+            a += num[i];
+            b += den[i];
+        }
+        if b == 0.0 {
+            return Err(StatsError::ZeroDenominator("bootstrap resamples"));
+        }
+        ratios.push(a / b);
+    }
+    let (lo, hi) = percentile_interval(ratios, level);
+    Ok(RatioCi {
+        ratio,
+        lo: lo.min(ratio),
+        hi: hi.max(ratio),
+        n_num: num.len(),
+        n_den: den.len(),
+        level,
+        resamples,
+    })
+}
+
 /// A weighted least-squares straight line `y = intercept + slope x`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Fit {

@@ -45,8 +45,28 @@ impl Curve {
     fn describe(&self) -> String {
         match self {
             Curve::Emt(_) => "emt (reconstruction, src/emt.rs)".into(),
-            Curve::Tables(t) => format!("user G(p) tables ({})", t.len()),
+            Curve::Tables(t) => format!("G(p) tables ({})", t.len()),
         }
+    }
+
+    /// The authors' EMT curves, read off the paper's supplementary figure (`data/emt/`, whose
+    /// headers give the provenance and reading error): one table each for kappa_tilde = 1e-6,
+    /// 1e-5 and 1e-4.
+    pub fn authors() -> Curve {
+        let tables = [
+            (1e-6, include_str!("../data/emt/authors-kappa1e-6.csv")),
+            (1e-5, include_str!("../data/emt/authors-kappa1e-5.csv")),
+            (1e-4, include_str!("../data/emt/authors-kappa1e-4.csv")),
+        ];
+        Curve::Tables(
+            tables
+                .iter()
+                .map(|&(k, text)| {
+                    let g = GTable::from_csv(text).expect("the shipped tables parse");
+                    (Some(k), g.with_kappa_tilde(k))
+                })
+                .collect(),
+        )
     }
 
     /// Parses `--g-table` arguments `FILE` or `KAPPA=FILE`.

@@ -1,0 +1,435 @@
+//! `DIR/REPORT.md` and the two figures of the ablation study: the master curves of every arm on
+//! one plot, and n_c^d per arm with its interval under both EMT curves.
+
+use super::{ArmStats, Plan, Source, Spread};
+use crate::ensemble::RealizationId;
+use crate::plot::{Figure, LineStyle, Marker, Panel, Scale, Series, PALETTE};
+use crate::stats::{bootstrap_ratio_ci, normal_quantile, paired_ratio_ci, DEFAULT_LEVEL};
+use crate::summary::Summary;
+use anyhow::Result;
+use serde_json::Value;
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// The paper's constraint count and its quoted fit error (R2 = 25, kappa_tilde = 1e-6).
+pub const PAPER_NC: (f64, f64) = (17.2, 0.1);
+
+fn sci(x: f64) -> String {
+    if x == 0.0 || !x.is_finite() {
+        return format!("{x}");
+    }
+    format!("{x:.3e}")
+}
+
+fn ci(v: f64, lo: f64, hi: f64) -> String {
+    format!("{} [{}, {}]", sci(v), sci(lo), sci(hi))
+}
+
+fn g3(x: f64) -> String {
+    format!("{x:.3}")
+}
+
+/// Converged records at (p, N_d), keyed by realization; bending-dominated only if asked.
+fn d_far_at(records: &[Value], p: f64, nd: usize, bending: bool) -> BTreeMap<String, f64> {
+    records
+        .iter()
+        .filter(|r| r.get("p").and_then(Value::as_f64) == Some(p))
+        .filter(|r| r.get("nd").and_then(Value::as_u64) == Some(nd as u64))
+        .filter(|r| r.get("converged").and_then(Value::as_bool) == Some(true))
+        .filter(|r| !bending || r.get("regime").and_then(Value::as_str) == Some("bending"))
+        .filter_map(|r| {
+            let id = RealizationId::of_record(r)?;
+            let d = r.get("d_far").and_then(Value::as_f64)?;
+            Some((format!("{}/{}/{}", id.inner, id.placement, id.annulus), d))
+        })
+        .collect()
+}
+
+/// The master curve <D_far>_Nd / (N_d <D_far>_1) over bending-dominated realizations, with a
+/// bootstrap interval (the two means are of different realizations).
+fn master(plan: &Plan, a: &ArmStats, nd: usize) -> Option<(f64, f64, f64)> {
+    let num: Vec<f64> = d_far_at(&a.data.records, plan.p, nd, true)
+        .into_values()
+        .collect();
+    let den: Vec<f64> = d_far_at(&a.data.records, plan.p, 1, true)
+        .into_values()
+        .collect();
+    let r = bootstrap_ratio_ci(&num, &den, plan.resamples, DEFAULT_LEVEL, 7 + nd as u64).ok()?;
+    let n = nd as f64;
+    Some((r.ratio / n, r.lo / n, r.hi / n))
+}
+
+/// Paired ratio sum D_far(arm) / sum D_far(paper) over the converged realizations both have.
+fn paired(
+    plan: &Plan,
+    a: &ArmStats,
+    paper: &ArmStats,
+    p: f64,
+    nd: usize,
+) -> Option<(f64, f64, f64, usize)> {
+    let x = d_far_at(&a.data.records, p, nd, false);
+    let y = d_far_at(&paper.data.records, p, nd, false);
+    let (num, den): (Vec<f64>, Vec<f64>) = x
+        .iter()
+        .filter_map(|(k, v)| y.get(k).map(|w| (*v, *w)))
+        .unzip();
+    let r = paired_ratio_ci(&num, &den, plan.resamples, DEFAULT_LEVEL, 11 + nd as u64).ok()?;
+    Some((r.ratio, r.lo, r.hi, num.len()))
+}
+
+fn fit(s: &Summary, kappa: f64) -> Option<&crate::summary::NcFit> {
+    s.fits
+        .iter()
+        .find(|f| f.over == "bending" && f.kappa == kappa && f.p < 1.0)
+}
+
+fn point<'a>(s: &'a Summary, p: f64, nd: usize) -> Option<&'a crate::summary::PointSummary> {
+    s.points.iter().find(|q| q.p == p && q.nd == nd)
+}
+
+fn nc_text(f: Option<&crate::summary::NcFit>) -> String {
+    f.map_or("–".into(), |f| format!("{:.1} ± {:.1}", f.n_c, f.n_c_se))
+}
+
+fn nds(plan: &Plan) -> Vec<usize> {
+    std::iter::once(1).chain(plan.nd_grid.clone()).collect()
+}
+
+fn count(records: &[Value], p: f64) -> usize {
+    records
+        .iter()
+        .filter(|r| r.get("p").and_then(Value::as_f64) == Some(p))
+        .count()
+}
+
+fn arms_table(out: &mut String, plan: &Plan, arms: &[ArmStats]) {
+    let g = plan.nd_grid.first().copied().unwrap_or(5);
+    out.push_str(
+        "| # | arm | rules | solver | p = 0.55 realizations (N_d = 1; each N_d >= 5) | p = 1 | own core-hours | records from |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    for (i, a) in arms.iter().enumerate() {
+        let arm = &a.data.arm;
+        let recs = &a.data.records;
+        let n1 = d_far_at(recs, plan.p, 1, false).len();
+        let ng = d_far_at(recs, plan.p, g, false).len();
+        let from = match arm.source {
+            Source::Own => "its own relaxations",
+            Source::PaperBelowP1 => "paper arm below p = 1 (same networks), own p = 1",
+            Source::PaperOther => "paper arm's records, `d_far_other` (same relaxations)",
+        };
+        let _ = writeln!(
+            out,
+            "| {} | {} | `{}` | {} {} | {n1}; {ng} | {} | {:.2} | {from} |",
+            i + 1,
+            arm.name,
+            arm.rules,
+            arm.method,
+            arm.stop,
+            count(recs, 1.0),
+            a.data.own_core_s / 3600.0
+        );
+    }
+}
+
+fn main_table(out: &mut String, plan: &Plan, arms: &[ArmStats]) {
+    let nd_last = *plan.nd_grid.last().unwrap_or(&1);
+    out.push_str("| # | arm | ⟨D_far⟩ at N_d = 1 | D_far(p = 1, N_d = 1) |");
+    for &n in &plan.nd_grid {
+        let _ = write!(out, " master N_d = {n} |");
+    }
+    let _ = writeln!(
+        out,
+        " μ_m/μ at N_d = 1 | μ_m/μ at N_d = {nd_last} | dp_eff/dN_d (ours) | n_c^d, our EMT | n_c^d, authors' EMT | stretching fraction (max over N_d) |"
+    );
+    out.push_str("|---|---|---|---|");
+    for _ in &plan.nd_grid {
+        out.push_str("---|");
+    }
+    out.push_str("---|---|---|---|---|---|\n");
+    for (i, a) in arms.iter().enumerate() {
+        let s = &a.ours;
+        let d1 = point(s, plan.p, 1)
+            .and_then(|q| q.bending)
+            .map_or("–".into(), |m| ci(m.d_far.mean, m.d_far.lo, m.d_far.hi));
+        let p1 = point(s, 1.0, 1)
+            .and_then(|q| q.all)
+            .map_or("–".into(), |m| sci(m.d_far.mean));
+        let _ = write!(out, "| {} | {} | {d1} | {p1} |", i + 1, a.data.arm.name);
+        for &n in &plan.nd_grid {
+            let m = master(plan, a, n).map_or("–".into(), |(v, lo, hi)| {
+                format!("{} [{}, {}]", g3(v), g3(lo), g3(hi))
+            });
+            let _ = write!(out, " {m} |");
+        }
+        let mu = |nd: usize| {
+            point(s, plan.p, nd)
+                .and_then(|q| q.mu_ratio_bending)
+                .map_or("–".into(), |r| sci(r.value))
+        };
+        let frac = s
+            .points
+            .iter()
+            .filter(|q| q.p == plan.p)
+            .map(|q| q.frac_stretching)
+            .filter(|f| f.is_finite())
+            .fold(0.0, f64::max);
+        let _ = writeln!(
+            out,
+            " {} | {} | {} | {} | {} | {:.2} |",
+            mu(1),
+            mu(nd_last),
+            fit(s, plan.kappa).map_or("–".into(), |f| sci(f.slope)),
+            nc_text(fit(s, plan.kappa)),
+            nc_text(fit(&a.theirs, plan.kappa)),
+            frac
+        );
+    }
+}
+
+fn paired_table(out: &mut String, plan: &Plan, arms: &[ArmStats]) {
+    let Some(paper) = arms.iter().find(|a| a.data.arm.name == "paper") else {
+        out.push_str("(no paper arm yet)\n");
+        return;
+    };
+    out.push_str("| arm |");
+    for n in nds(plan) {
+        let _ = write!(out, " N_d = {n} |");
+    }
+    out.push_str(" p = 1, N_d = 1 |\n|---|");
+    for _ in nds(plan) {
+        out.push_str("---|");
+    }
+    out.push_str("---|\n");
+    for a in arms.iter().filter(|a| a.data.arm.name != "paper") {
+        let _ = write!(out, "| {} |", a.data.arm.name);
+        let cells = nds(plan)
+            .into_iter()
+            .map(|n| (plan.p, n))
+            .chain(std::iter::once((1.0, 1)));
+        for (p, n) in cells {
+            let c = paired(plan, a, paper, p, n).map_or("–".into(), |(r, lo, hi, k)| {
+                format!("{} [{}, {}] ({k})", g3(r), g3(lo), g3(hi))
+            });
+            let _ = write!(out, " {c} |");
+        }
+        out.push('\n');
+    }
+}
+
+/// Mean, sample standard deviation and a 95% t-interval half-width of `v`.
+fn spread_stats(v: &[f64]) -> Option<(f64, f64, f64)> {
+    if v.len() < 2 {
+        return None;
+    }
+    let n = v.len() as f64;
+    let m = v.iter().sum::<f64>() / n;
+    let sd = (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+    // Student t quantiles at 97.5% for 1..10 degrees of freedom.
+    const T: [f64; 10] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
+    ];
+    let t = T
+        .get(v.len() - 2)
+        .copied()
+        .unwrap_or(normal_quantile(0.975));
+    Some((m, sd, t * sd / n.sqrt()))
+}
+
+fn spread_section(out: &mut String, plan: &Plan, spreads: &[Spread]) -> Vec<(String, f64, f64)> {
+    let (ni, np, na) = plan.spread;
+    let _ = writeln!(
+        out,
+        "{ni} inner networks x {np} placements x {na} annuli per N_d = {:?} (p = 0.55, κ̃ = {}), with the p = 1 normaliser of the arm of the same rules. n_c^d from the weighted p_eff fit of each inner network alone (bending-dominated means).\n",
+        plan.spread_nd, plan.kappa
+    );
+    out.push_str("| rules | inner | realizations | n_c^d, our EMT | n_c^d, authors' EMT |\n|---|---|---|---|---|\n");
+    let mut across = Vec::new();
+    for s in spreads {
+        for (k, n, a, b) in &s.per_inner {
+            let f = |x: &Option<(f64, f64)>| {
+                x.map_or("–".into(), |(v, e)| format!("{v:.1} ± {e:.1}"))
+            };
+            let _ = writeln!(out, "| `{}` | {k} | {n} | {} | {} |", s.rules, f(a), f(b));
+        }
+        for (which, pick) in [("our EMT", 0usize), ("authors' EMT", 1)] {
+            let v: Vec<f64> = s
+                .per_inner
+                .iter()
+                .filter_map(|(_, _, a, b)| if pick == 0 { *a } else { *b })
+                .map(|(v, _)| v)
+                .collect();
+            if let Some((m, sd, h)) = spread_stats(&v) {
+                let _ = writeln!(
+                    out,
+                    "| `{}` | across {} ({which}) | | mean {m:.1}, sd {sd:.1}, 95% interval [{:.1}, {:.1}] | |",
+                    s.rules,
+                    v.len(),
+                    m - h,
+                    m + h
+                );
+                across.push((format!("{} ({which})", s.rules), m - h, m + h));
+            }
+        }
+    }
+    let core: f64 = spreads.iter().map(|s| s.core_s).sum();
+    let _ = writeln!(
+        out,
+        "\nCost of the spread folders: {:.2} core-hours.",
+        core / 3600.0
+    );
+    across
+}
+
+fn figures(plan: &Plan, arms: &[ArmStats], dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let mut m = Panel::new()
+        .title("master curve ⟨D_far⟩ / (N_d ⟨D_far⟩_1), bending-dominated, p = 0.55")
+        .x_label("N_d")
+        .y_label("⟨D_far⟩ / (N_d ⟨D_far⟩₁)")
+        .x_scale(Scale::Log10)
+        .legend(crate::plot::Legend::TopLeft);
+    let markers = [
+        Marker::Circle,
+        Marker::Square,
+        Marker::Triangle,
+        Marker::Diamond,
+        Marker::Cross,
+        Marker::Plus,
+    ];
+    for (i, a) in arms.iter().enumerate() {
+        let (mut x, mut y, mut lo, mut hi) = (vec![], vec![], vec![], vec![]);
+        for n in nds(plan) {
+            if let Some((v, l, h)) = master(plan, a, n) {
+                x.push(n as f64);
+                y.push(v);
+                lo.push(l);
+                hi.push(h);
+            }
+        }
+        m = m.series(
+            Series::new(format!("{} {}", i + 1, a.data.arm.name), x, y)
+                .error_bars(lo, hi)
+                .color(PALETTE[i % PALETTE.len()])
+                .marker(markers[i % markers.len()])
+                .line(if i < PALETTE.len() {
+                    LineStyle::Solid
+                } else {
+                    LineStyle::Dashed
+                }),
+        );
+    }
+    Figure::new(m)
+        .title("Ablation: master curves of every arm (same realizations)")
+        .save(dir.join("master-curves"))?;
+    let z = normal_quantile(0.5 * (1.0 + DEFAULT_LEVEL));
+    let mut p = Panel::new()
+        .title("n_c^d per arm (95% intervals from the fit); dashed: the paper's 17.2")
+        .x_label("arm (numbers as in REPORT.md)")
+        .y_label("n_c^d")
+        .legend(crate::plot::Legend::TopLeft);
+    for (j, (label, pick)) in [("our EMT", false), ("authors' EMT", true)]
+        .into_iter()
+        .enumerate()
+    {
+        let (mut x, mut y, mut lo, mut hi) = (vec![], vec![], vec![], vec![]);
+        for (i, a) in arms.iter().enumerate() {
+            let s = if pick { &a.theirs } else { &a.ours };
+            if let Some(f) = fit(s, plan.kappa) {
+                x.push(i as f64 + 1.0 + if pick { 0.15 } else { -0.15 });
+                y.push(f.n_c);
+                lo.push(f.n_c - z * f.n_c_se);
+                hi.push(f.n_c + z * f.n_c_se);
+            }
+        }
+        p = p.series(
+            Series::new(label, x, y)
+                .error_bars(lo, hi)
+                .color(PALETTE[j])
+                .marker(markers[j]),
+        );
+    }
+    let xs = vec![0.5, arms.len() as f64 + 0.5];
+    p = p.series(
+        Series::new("paper 17.2", xs, vec![PAPER_NC.0; 2])
+            .marker(Marker::None)
+            .line(LineStyle::Dashed)
+            .color(PALETTE[6]),
+    );
+    Figure::new(p)
+        .title("Ablation: constraints per dipole by arm")
+        .save(dir.join("nc-per-arm"))?;
+    Ok(())
+}
+
+/// Writes `DIR/REPORT.md` and `DIR/figures/`.
+pub fn write(plan: &Plan, arms: &[ArmStats], spreads: &[Spread], dir: &Path) -> Result<()> {
+    figures(plan, arms, &dir.join("figures"))?;
+    let mut out = String::new();
+    let _ = writeln!(
+        out,
+        "# Ablation: the rules of the authors' code, one at a time, on identical realizations\n\n\
+         Made by `fibernet reproduce ablation --out {}` (rerun with `--plot-only` to redraw from the records; it resumes an unfinished run). \
+         Model 1, p = {}, κ̃ = {}, R1 = {}, R2 = {}; Newton, f64, force:1e-10 unless the arm says otherwise. \
+         Every arm relaxes the same realizations (master seed 0; the same inner network, dipole placements and annuli), so a rule changes only what it changes. \
+         Means are over converged, bending-dominated realizations (as the paper's main text); intervals are 95% percentile bootstraps ({} resamples). \
+         μ_m/μ = ⟨D_far(p)⟩ / ⟨D_far(p = 1)⟩ at the same N_d; p_eff from our EMT (src/emt.rs) or the authors' curve (data/emt/, read off the paper's SI figure); n_c^d = 3 N dp_eff/dN_d from a weighted line through p_eff over every N_d (± its standard error).\n",
+        dir.display(),
+        plan.p,
+        plan.kappa,
+        plan.size[0],
+        plan.size[1],
+        plan.resamples
+    );
+    out.push_str("## Arms\n\n");
+    arms_table(&mut out, plan, arms);
+    let total: f64 = arms.iter().map(|a| a.data.own_core_s).sum::<f64>()
+        + spreads.iter().map(|s| s.core_s).sum::<f64>();
+    let _ = writeln!(
+        out,
+        "\nTotal: {:.2} core-hours (sum of the records' `wall_s`, one thread each).\n",
+        total / 3600.0
+    );
+    out.push_str("## ⟨D_far⟩, master curve, μ_m/μ and n_c^d per arm\n\n");
+    main_table(&mut out, plan, arms);
+    out.push_str("\n![master curves](figures/master-curves.svg)\n\n![n_c^d per arm](figures/nc-per-arm.svg)\n\n");
+    out.push_str("## Paired ratios against the paper arm\n\nsum D_far(arm) / sum D_far(paper) over the converged realizations both arms have (all regimes), with a paired bootstrap interval (realizations resampled together) and the number of pairs.\n\n");
+    paired_table(&mut out, plan, arms);
+    out.push_str("\n## Inner-network spread\n\n");
+    let across = spread_section(&mut out, plan, spreads);
+    out.push_str("\n## Against the paper's n_c^d = 17.2\n\n");
+    for a in arms {
+        for (which, s) in [("our EMT", &a.ours), ("authors' EMT", &a.theirs)] {
+            if let Some(f) = fit(s, plan.kappa) {
+                let z = normal_quantile(0.975);
+                let (lo, hi) = (f.n_c - z * f.n_c_se, f.n_c + z * f.n_c_se);
+                let _ = writeln!(
+                    out,
+                    "- {} ({which}): n_c^d = {:.1}, fit interval [{lo:.1}, {hi:.1}]: {} 17.2.",
+                    a.data.arm.name,
+                    f.n_c,
+                    if (lo..=hi).contains(&PAPER_NC.0) {
+                        "contains"
+                    } else {
+                        "excludes"
+                    }
+                );
+            }
+        }
+    }
+    for (label, lo, hi) in &across {
+        let _ = writeln!(
+            out,
+            "- inner-network spread, {label}: 95% interval [{lo:.1}, {hi:.1}]: {} 17.2.",
+            if (*lo..=*hi).contains(&PAPER_NC.0) {
+                "contains"
+            } else {
+                "excludes"
+            }
+        );
+    }
+    let path = dir.join("REPORT.md");
+    crate::sweep::write_atomic(&path, out.as_bytes())?;
+    eprintln!("wrote {}", path.display());
+    Ok(())
+}
