@@ -8,7 +8,10 @@
 //! ```
 //! E_bond = k/2 (|x_i - x_j| - rest)^2 and E_triplet = c (1 - cos(deflection)), i the middle
 //! node. `nodes` are the reference positions; a bond whose `rest` differs from its initial length
-//! is ramped linearly to `rest` over the protocol steps. Extra keys are ignored; anything else
+//! is ramped linearly to `rest` over the protocol steps. Optional keys: `rules` (a rule set name,
+//! `docs/rules.md`; `ring-dfar` and `sign-error` act on a file's network), `centre` (the node
+//! whose final position is the reference of the ring-only D_far) and `ring` (the clamped nodes D_far
+//! sums over under `ring-dfar`; default all clamped nodes). Extra keys are ignored; anything else
 //! wrong is an error naming the key and index.
 
 use crate::error::{Error, Result};
