@@ -37,6 +37,7 @@ pub mod rules;
 pub mod run;
 pub mod scene;
 pub mod solve;
+pub mod state;
 pub mod stats;
 pub mod summary;
 pub mod sweep;

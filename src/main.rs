@@ -209,6 +209,19 @@ struct RunArgs {
     /// or persistent (one workgroup per realization looping inside one dispatch).
     #[arg(long, value_enum, default_value = "multi")]
     gpu_layout: GpuLayoutArg,
+    /// Write the relaxed state (displacements and positions of every node, JSON; format in
+    /// src/state.rs) to FILE: the final state, or every protocol step with --save-steps. One
+    /// realization (--count 1), on the CPU.
+    #[arg(long)]
+    save_state: Option<String>,
+    /// With --save-state: keep the state after every protocol step, not just the last.
+    #[arg(long, requires = "save_state")]
+    save_steps: bool,
+    /// Start from the last state in FILE (written by --save-state for the same network): the
+    /// protocol resumes at that state's step, so a converged final state costs zero iterations
+    /// and gives the same record. One realization, on the CPU.
+    #[arg(long)]
+    start_from: Option<String>,
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
@@ -383,6 +396,63 @@ fn cmd_check_hard(full: bool) -> ExitCode {
     }
 }
 
+/// `run --save-state` / `--start-from`: one realization on the CPU.
+fn cmd_run_state(
+    a: &RunArgs,
+    jobs: &[(Network, Provenance)],
+    opts: &SolveOptions,
+    precision: Precision,
+) -> Result<ExitCode> {
+    if jobs.len() != 1 {
+        return Ok(bad_input(
+            "--save-state and --start-from work on one realization: use --count 1",
+        ));
+    }
+    if matches!(a.backend, BackendArg::Gpu) {
+        return Ok(bad_input(
+            "--backend gpu: --save-state and --start-from run on the CPU (use --backend cpu)",
+        ));
+    }
+    let (net, prov) = &jobs[0];
+    let start = match &a.start_from {
+        None => None,
+        Some(path) => {
+            let text = match std::fs::read_to_string(path) {
+                Ok(t) => t,
+                Err(e) => return Ok(bad_input(format!("--start-from {path}: {e}"))),
+            };
+            match fibernet::state::from_json(&text, net) {
+                Ok(s) => Some(s),
+                Err(e) => return Ok(bad_input(format!("--start-from {path}: {e}"))),
+            }
+        }
+    };
+    let mut kept = Vec::new();
+    let mut r =
+        fibernet::run::run_cpu_from(net, prov, opts, precision, start.as_ref(), &mut |s, u| {
+            if a.save_steps || s == net.steps {
+                kept.push(fibernet::state::Saved {
+                    step: s,
+                    u: u.to_vec(),
+                });
+            }
+        });
+    if a.check_against.is_some() {
+        check_against_newton(net, &mut r);
+    }
+    if let Some(path) = &a.save_state {
+        let scene = prov
+            .scene
+            .as_ref()
+            .map(|s| serde_json::to_value(fibernet::record::SceneEcho::from(s)))
+            .transpose()?;
+        let text = fibernet::state::to_json(net, scene.as_ref(), &kept);
+        std::fs::write(path, text + "\n").with_context(|| format!("writing {path}"))?;
+    }
+    println!("{}", r.to_json());
+    Ok(ExitCode::SUCCESS)
+}
+
 fn bad_input(e: impl std::fmt::Display) -> ExitCode {
     eprintln!("error: {e}");
     ExitCode::from(2)
@@ -515,6 +585,9 @@ fn cmd_run(a: RunArgs) -> Result<ExitCode> {
                 adapter: "cpu".into(),
             },
         ));
+    }
+    if a.save_state.is_some() || a.start_from.is_some() {
+        return cmd_run_state(&a, &jobs, &opts, precision);
     }
     // The authors' bending gradient has no GPU version.
     let sign_error = jobs.iter().any(|(n, _)| n.rules.sign_error);

@@ -6,7 +6,7 @@ use crate::observe::observe;
 use crate::real::Real;
 use crate::record::{Provenance, Record};
 use crate::solve::newton::d_far_correction;
-use crate::solve::{relax, Method, Relaxed, SolveOptions, Stop};
+use crate::solve::{relax, relax_from, Method, Relaxed, SolveOptions, Start, Stop};
 use serde::Serialize;
 use std::time::Instant;
 
@@ -32,9 +32,26 @@ pub fn displacements_f64<T: Real>(r: &Relaxed<T>) -> Vec<f64> {
     r.u.iter().map(|x| x.to_f64()).collect()
 }
 
-fn run_in<T: Real>(net: &Network, prov: &Provenance, opts: &SolveOptions) -> Record {
+fn run_in<T: Real>(
+    net: &Network,
+    prov: &Provenance,
+    opts: &SolveOptions,
+    start: Option<&crate::state::Saved>,
+    keep: &mut dyn FnMut(u32, &[f64]),
+) -> Record {
     let t0 = Instant::now();
-    let relaxed = relax::<T>(net, opts);
+    let terms_t = Terms::<T>::new(net);
+    let start = match start {
+        None => Start::Reference,
+        Some(s) => Start::At {
+            step: s.step,
+            u: s.u.iter().map(|&x| T::from_f64(x)).collect(),
+        },
+    };
+    let relaxed = relax_from(net, &terms_t, opts, start, &mut |step, u: &[T]| {
+        let u64: Vec<f64> = u.iter().map(|x| x.to_f64()).collect();
+        keep(step, &u64)
+    });
     let terms = Terms::<f64>::new(net);
     let u = displacements_f64(&relaxed);
     let obs = observe(net, &terms, &u);
@@ -78,8 +95,21 @@ pub fn run_cpu(
     opts: &SolveOptions,
     precision: Precision,
 ) -> Record {
+    run_cpu_from(net, prov, opts, precision, None, &mut |_, _| {})
+}
+
+/// [`run_cpu`] from a saved state (its protocol step and displacements; `None`: the reference
+/// state), handing the displacements after every protocol step to `keep` (in f64).
+pub fn run_cpu_from(
+    net: &Network,
+    prov: &Provenance,
+    opts: &SolveOptions,
+    precision: Precision,
+    start: Option<&crate::state::Saved>,
+    keep: &mut dyn FnMut(u32, &[f64]),
+) -> Record {
     match precision {
-        Precision::F32 => run_in::<f32>(net, prov, opts),
-        Precision::F64 => run_in::<f64>(net, prov, opts),
+        Precision::F32 => run_in::<f32>(net, prov, opts, start, keep),
+        Precision::F64 => run_in::<f64>(net, prov, opts, start, keep),
     }
 }

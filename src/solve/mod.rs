@@ -87,6 +87,12 @@ pub struct SolveOptions {
 }
 
 impl SolveOptions {
+    /// Whether a force residual (relative) meets a force stop rule; an energy rule is never met
+    /// by a residual alone.
+    pub fn stop_met(&self, residual: f64) -> bool {
+        matches!(self.stop, Stop::Force(t) if residual <= t)
+    }
+
     /// Default force tolerance for precision `T`: f64 reaches 1e-10 of the force scale; f32 is
     /// floored by round-off in the force sums near 1e-6. Newton in f64 stops at 1e-12 (its
     /// round-off floor is about 1e-15 on the workload), the only setting measured to keep the
@@ -167,6 +173,16 @@ pub struct StepStats {
     pub force_evals: usize,
     pub residual: f64,
     pub status: Status,
+}
+
+impl StepStats {
+    /// Nothing done yet.
+    pub const NONE: StepStats = StepStats {
+        iterations: 0,
+        force_evals: 0,
+        residual: 0.0,
+        status: Status::Converged,
+    };
 }
 
 /// Common interface of the minimisers.
@@ -278,8 +294,33 @@ pub fn relax<T: Real>(net: &Network, opts: &SolveOptions) -> Relaxed<T> {
 
 /// [`relax`] with prepared terms of `net` (e.g. the naive formulation of the precision study).
 pub fn relax_terms<T: Real>(net: &Network, terms: &Terms<T>, opts: &SolveOptions) -> Relaxed<T> {
+    relax_from(net, terms, opts, Start::Reference, &mut |_, _| {})
+}
+
+/// Where a protocol run starts.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Start<T> {
+    /// From the reference positions (u = 0), at protocol step 1.
+    Reference,
+    /// From displacements `u`, at protocol step `step` (1-based): a state saved after step k
+    /// restarts with `step = k`, whose minimisation then costs no iteration if the state was
+    /// converged, and the protocol goes on from there.
+    At { step: u32, u: Vec<T> },
+}
+
+/// [`relax_terms`] from a given start, calling `each(step, u)` after every protocol step.
+pub fn relax_from<T: Real>(
+    net: &Network,
+    terms: &Terms<T>,
+    opts: &SolveOptions,
+    start: Start<T>,
+    each: &mut dyn FnMut(u32, &[T]),
+) -> Relaxed<T> {
     let scale = T::from_f64(net.force_scale());
-    let mut u = vec![T::zero(); 2 * net.nodes.len()];
+    let (first, mut u) = match start {
+        Start::Reference => (1, vec![T::zero(); 2 * net.nodes.len()]),
+        Start::At { step, u } => (step.max(1), u),
+    };
     let mut steps = Vec::with_capacity(net.steps as usize);
     // Newton's sparsity pattern and symbolic factorisation are the same for every step.
     let newton_pat = (opts.method == Method::Newton).then(|| newton::Pattern::new(terms));
@@ -290,7 +331,7 @@ pub fn relax_terms<T: Real>(net: &Network, terms: &Terms<T>, opts: &SolveOptions
         sign_error: false,
         ..terms.clone()
     });
-    for s in 1..=net.steps {
+    for s in first..=net.steps {
         let rest = terms.rest_at(s, net.steps);
         let p = Problem {
             terms,
@@ -304,14 +345,22 @@ pub fn relax_terms<T: Real>(net: &Network, terms: &Terms<T>, opts: &SolveOptions
                     rest: &rest,
                     scale,
                 };
-                let (u0, st0) = newton::minimize_with(&pe, pat, u, opts);
-                newton::polish_nonconservative(&p, pat, u0, opts, st0)
+                // A state already at a zero of the authors' force needs no exact minimisation.
+                let mut f = vec![T::zero(); u.len()];
+                p.eval(&u, &mut f);
+                if opts.stop_met(p.residual(&f).to_f64()) {
+                    newton::polish_nonconservative(&p, pat, u, opts, StepStats::NONE)
+                } else {
+                    let (u0, st0) = newton::minimize_with(&pe, pat, u, opts);
+                    newton::polish_nonconservative(&p, pat, u0, opts, st0)
+                }
             }
             (Some(pat), None) => newton::minimize_with(&p, pat, u, opts),
             (None, _) => minimize(&p, u, opts),
         };
         u = u1;
         steps.push(st);
+        each(s, &u);
         if st.status == Status::Diverged {
             break;
         }
