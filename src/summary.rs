@@ -53,18 +53,10 @@ impl Curve {
     /// headers give the provenance and reading error): one table each for kappa_tilde = 1e-6,
     /// 1e-5 and 1e-4.
     pub fn authors() -> Curve {
-        let tables = [
-            (1e-6, include_str!("../data/emt/authors-kappa1e-6.csv")),
-            (1e-5, include_str!("../data/emt/authors-kappa1e-5.csv")),
-            (1e-4, include_str!("../data/emt/authors-kappa1e-4.csv")),
-        ];
         Curve::Tables(
-            tables
+            AUTHORS_KAPPAS
                 .iter()
-                .map(|&(k, text)| {
-                    let g = GTable::from_csv(text).expect("the shipped tables parse");
-                    (Some(k), g.with_kappa_tilde(k))
-                })
+                .filter_map(|&k| authors_table(k).map(|g| (Some(k), g)))
                 .collect(),
         )
     }
@@ -94,6 +86,24 @@ impl Curve {
         }
         Ok(Curve::Tables(v))
     }
+}
+
+/// The kappa_tilde values of the authors' EMT curves.
+pub const AUTHORS_KAPPAS: [f64; 3] = [1e-6, 1e-5, 1e-4];
+
+/// The authors' EMT curve at `kappa_tilde` (one of [`AUTHORS_KAPPAS`]), from `data/emt/`.
+pub fn authors_table(kappa_tilde: f64) -> Option<GTable> {
+    let text = if kappa_tilde == 1e-6 {
+        include_str!("../data/emt/authors-kappa1e-6.csv")
+    } else if kappa_tilde == 1e-5 {
+        include_str!("../data/emt/authors-kappa1e-5.csv")
+    } else if kappa_tilde == 1e-4 {
+        include_str!("../data/emt/authors-kappa1e-4.csv")
+    } else {
+        return None;
+    };
+    let g = GTable::from_csv(text).expect("the shipped tables parse");
+    Some(g.with_kappa_tilde(kappa_tilde))
 }
 
 /// Summary settings.

@@ -328,7 +328,7 @@ fn arm_records(data: &Path, arm: &Arm) -> Result<ArmData> {
 }
 
 /// Summary options of the study under one EMT curve.
-fn options(plan: &Plan, curve: Curve) -> SummaryOptions {
+pub(crate) fn options(plan: &Plan, curve: Curve) -> SummaryOptions {
     SummaryOptions {
         resamples: plan.resamples,
         curve,

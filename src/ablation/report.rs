@@ -362,6 +362,116 @@ fn figures(plan: &Plan, arms: &[ArmStats], dir: &Path) -> Result<()> {
     Ok(())
 }
 
+/// The authors' code's own output on one realization (AUTHORS-CODE.md, measured with their code
+/// at R2 = 25, kappa_tilde = 1e-6, model 1, one placement, their energy stop): D_far at N_d = 1,
+/// 5, 10, 20 and at p = 1, N_d = 1.
+pub const AUTHORS_ONE_REALIZATION: [(usize, f64); 4] =
+    [(1, 1.832e-5), (5, 6.665e-5), (10, 1.298e-4), (20, 5.151e-4)];
+/// D_far(p = 1, N_d = 1) of the authors' code.
+pub const AUTHORS_P1: f64 = 1.219;
+
+/// n_c^d that the authors' single-realization numbers give through an EMT curve: p_eff of
+/// mu = D_far(N_d) / (N_d D_far(p = 1, 1)) (D_far at p = 1 is linear in N_d to 0.2%,
+/// `results/full`), an unweighted line over N_d, n_c^d = 3 N slope.
+fn authors_single(
+    curve: &dyn crate::emt::StiffnessCurve,
+    kappa: f64,
+    n: usize,
+) -> Option<(Vec<f64>, f64)> {
+    let mut x = Vec::new();
+    let mut y = Vec::new();
+    for &(nd, d) in &AUTHORS_ONE_REALIZATION {
+        x.push(nd as f64);
+        y.push(curve.p_eff(d / (nd as f64 * AUTHORS_P1), kappa).ok()?);
+    }
+    let f = crate::stats::weighted_linear_fit(&x, &y, &vec![1.0; x.len()]).ok()?;
+    Some((y, 3.0 * n as f64 * f.slope))
+}
+
+fn authors_single_section(out: &mut String, plan: &Plan) {
+    let n = 2347;
+    out.push_str("For scale, the authors' code's own output on one realization (AUTHORS-CODE.md: their code at R2 = 25, κ̃ = 1e-6, model 1, one placement, their energy stop; D_far = ");
+    for (nd, d) in AUTHORS_ONE_REALIZATION {
+        let _ = write!(out, "{} at N_d = {nd}, ", sci(d));
+    }
+    let _ = writeln!(
+        out,
+        "and {AUTHORS_P1} at p = 1, N_d = 1) read through the same analysis (μ_m/μ = D_far / (N_d D_far(p = 1, 1)), an unweighted line through p_eff over N_d = 1..20, N = {n}):
+"
+    );
+    let emt = crate::emt::Emt::default();
+    let theirs = crate::summary::authors_table(plan.kappa);
+    let rows: Vec<(&str, Option<(Vec<f64>, f64)>)> = vec![
+        ("our EMT", authors_single(&emt, plan.kappa, n)),
+        (
+            "authors' EMT",
+            theirs
+                .as_ref()
+                .and_then(|g| authors_single(g, plan.kappa, n)),
+        ),
+    ];
+    out.push_str(
+        "| curve | p_eff at N_d = 1, 5, 10, 20 | n_c^d |
+|---|---|---|
+",
+    );
+    for (name, r) in rows {
+        match r {
+            Some((pe, nc)) => {
+                let pe: Vec<String> = pe.iter().map(|p| format!("{p:.3}")).collect();
+                let _ = writeln!(out, "| {name} | {} | {nc:.1} |", pe.join(", "));
+            }
+            None => {
+                let _ = writeln!(out, "| {name} | outside the curve | – |");
+            }
+        }
+    }
+    out.push('\n');
+}
+
+/// n_c^d of one arm for other N_d ranges of the p_eff fit, under both curves.
+fn fit_range_section(out: &mut String, plan: &Plan, arms: &[ArmStats]) {
+    let all = nds(plan);
+    let (lo, hi) = (all[0], *all.last().unwrap_or(&1));
+    let mid = all.get(all.len() / 2).copied().unwrap_or(hi);
+    let second = all.get(1).copied().unwrap_or(hi);
+    let ranges = [(lo, hi), (lo, mid), (second, hi), (mid, hi)];
+    out.push_str("| arm | curve |");
+    for (a, b) in ranges {
+        let _ = write!(out, " N_d {a}..{b} |");
+    }
+    out.push_str(
+        "
+|---|---|",
+    );
+    for _ in ranges {
+        out.push_str("---|");
+    }
+    out.push('\n');
+    for a in arms
+        .iter()
+        .filter(|a| matches!(a.data.arm.name, "paper" | "authors-code"))
+    {
+        for (name, theirs) in [("our EMT", false), ("authors' EMT", true)] {
+            let _ = write!(out, "| {} | {name} |", a.data.arm.name);
+            for r in ranges {
+                let mut o = super::options(
+                    plan,
+                    if theirs {
+                        crate::summary::Curve::authors()
+                    } else {
+                        crate::summary::Curve::Emt(Default::default())
+                    },
+                );
+                o.fit_nd = Some(r);
+                let s = crate::summary::summarize(&a.data.records, &o);
+                let _ = write!(out, " {} |", nc_text(fit(&s, plan.kappa)));
+            }
+            out.push('\n');
+        }
+    }
+}
+
 /// Writes `DIR/REPORT.md` and `DIR/figures/`.
 pub fn write(plan: &Plan, arms: &[ArmStats], spreads: &[Spread], dir: &Path) -> Result<()> {
     figures(plan, arms, &dir.join("figures"))?;
@@ -397,7 +507,11 @@ pub fn write(plan: &Plan, arms: &[ArmStats], spreads: &[Spread], dir: &Path) -> 
     paired_table(&mut out, plan, arms);
     out.push_str("\n## Inner-network spread\n\n");
     let across = spread_section(&mut out, plan, spreads);
-    out.push_str("\n## Against the paper's n_c^d = 17.2\n\n");
+    out.push_str("\n## n_c^d by the N_d range of the fit\n\n");
+    fit_range_section(&mut out, plan, arms);
+    out.push_str("\n## The authors' own numbers through the same analysis\n\n");
+    authors_single_section(&mut out, plan);
+    out.push_str("## Against the paper's n_c^d = 17.2\n\n");
     for a in arms {
         for (which, s) in [("our EMT", &a.ours), ("authors' EMT", &a.theirs)] {
             if let Some(f) = fit(s, plan.kappa) {
