@@ -43,6 +43,7 @@ impl Setting {
             method: self.method,
             stop: self.stop,
             max_iter: self.max_iter,
+            predictor: false,
         }
     }
 }

@@ -316,6 +316,7 @@ pub fn run_case(case: &Case, full: bool) -> Vec<Row> {
             method,
             stop: Stop::Force(tol),
             max_iter: cap,
+            predictor: false,
         };
         let t0 = Instant::now();
         let out = catch_unwind(AssertUnwindSafe(|| {

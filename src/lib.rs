@@ -16,6 +16,7 @@
 )]
 
 pub mod ablation;
+pub mod basin;
 pub mod bench;
 pub mod emt;
 pub mod energy;

@@ -196,6 +196,10 @@ struct RunArgs {
     /// Iteration cap per protocol step.
     #[arg(long, default_value_t = 2_000_000)]
     max_iter: usize,
+    /// Newton: start each protocol step from the tangent predictor of the previous step's
+    /// minimum (first-order continuation in the rest lengths) when it lowers the energy.
+    #[arg(long)]
+    predictor: bool,
     /// Also solve each realization with the f64 Newton reference (force tolerance 1e-12) and
     /// record the measured D_far error as `d_far_check` (this D_far minus Newton's).
     #[arg(long, value_enum)]
@@ -544,6 +548,7 @@ fn cmd_run(a: RunArgs) -> Result<ExitCode> {
         return Ok(bad_input("invalid --max-iter = 0: must be >= 1"));
     }
     opts.max_iter = a.max_iter;
+    opts.predictor = a.predictor;
     if a.count == 0 {
         return Ok(bad_input("invalid --count = 0: must be >= 1"));
     }

@@ -176,6 +176,7 @@ fn opts(method: Method, tol: f64) -> SolveOptions {
         method,
         stop: Stop::Force(tol),
         max_iter: 1_000_000,
+        predictor: false,
     }
 }
 

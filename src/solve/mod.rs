@@ -84,6 +84,10 @@ pub struct SolveOptions {
     pub stop: Stop,
     /// Iteration cap per protocol step.
     pub max_iter: usize,
+    /// Newton only: start each protocol step from the tangent (first-order continuation)
+    /// predictor u + H^-1 (dF/drest) drest of the previous step's minimum
+    /// ([`newton::tangent_step`]), when it lowers the new step's energy. Off by default.
+    pub predictor: bool,
 }
 
 impl SolveOptions {
@@ -110,6 +114,7 @@ impl SolveOptions {
             method,
             stop: Stop::Force(tol),
             max_iter: 2_000_000,
+            predictor: false,
         }
     }
 }
@@ -317,9 +322,10 @@ pub fn relax_from<T: Real>(
     each: &mut dyn FnMut(u32, &[T]),
 ) -> Relaxed<T> {
     let scale = T::from_f64(net.force_scale());
-    let (first, mut u) = match start {
-        Start::Reference => (1, vec![T::zero(); 2 * net.nodes.len()]),
-        Start::At { step, u } => (step.max(1), u),
+    // The reference state is the minimum of "step 0" (every bond at its rest length).
+    let (first, mut u, minimum_of_previous) = match start {
+        Start::Reference => (1, vec![T::zero(); 2 * net.nodes.len()], true),
+        Start::At { step, u } => (step.max(1), u, false),
     };
     let mut steps = Vec::with_capacity(net.steps as usize);
     // Newton's sparsity pattern and symbolic factorisation are the same for every step.
@@ -338,6 +344,19 @@ pub fn relax_from<T: Real>(
             rest: &rest,
             scale,
         };
+        if let (true, Some(pat), true) = (
+            opts.predictor,
+            &newton_pat,
+            s > first || minimum_of_previous,
+        ) {
+            let before = terms.rest_at(s - 1, net.steps);
+            if let Some(next) = newton::tangent_step(terms, pat, &u, &before, &rest) {
+                let e = |v: &[T]| crate::energy::energy(terms, &rest, v).total();
+                if e(&next) < e(&u) {
+                    u = next;
+                }
+            }
+        }
         let (u1, st) = match (&newton_pat, &exact) {
             (Some(pat), Some(ex)) => {
                 let pe = Problem {

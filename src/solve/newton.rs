@@ -742,6 +742,52 @@ pub fn minimize_with<T: Real>(
     drive(p, NewtonState::init(p, pat, u), opts)
 }
 
+/// The tangent (first-order continuation) predictor between protocol steps: at a minimum `u`
+/// of the rest lengths `before`, the minimum of `after` is u + du with H du = dF, H the Hessian
+/// at u (smallest Levenberg–Marquardt shift that factorises) and dF = sum over bonds whose rest
+/// length changes of k n (r_after - r_before) on the end j, minus it on the end i (the force
+/// change at fixed positions; n the unit bond vector from i to j). One factorisation; `None`
+/// when H cannot be factorised.
+pub fn tangent_step<T: Real>(
+    t: &Terms<T>,
+    pat: &Pattern,
+    u: &[T],
+    before: &[T],
+    after: &[T],
+) -> Option<Vec<T>> {
+    if pat.n == 0 {
+        return None;
+    }
+    let mut vals = Vec::new();
+    pat.assemble(t, before, u, &mut vals);
+    let mut work = Vec::new();
+    let (llt, _) = pat.factor_shifted(&vals, 0.0, &mut work)?;
+    let mut df = vec![T::zero(); u.len()];
+    for b in 0..t.n_bonds() {
+        let dr = after[b] - before[b];
+        if dr == T::zero() {
+            continue;
+        }
+        let (i, j) = (2 * t.bi[b] as usize, 2 * t.bj[b] as usize);
+        let du = [u[j] - u[i], u[j + 1] - u[i + 1]];
+        let (_, d, len) = bond_stretch(t.e0[b], t.len0[b], before[b], du);
+        if !(len > T::zero()) {
+            continue;
+        }
+        let m = t.k[b] * dr / len;
+        df[j] += m * d[0];
+        df[j + 1] += m * d[1];
+        df[i] -= m * d[0];
+        df[i + 1] -= m * d[1];
+    }
+    let mut rhs = Vec::new();
+    pat.gather(&df, &mut rhs);
+    solve_in_place(&llt, &mut rhs);
+    let mut step = vec![T::zero(); u.len()];
+    pat.scatter(&rhs, &mut step);
+    Some(u.iter().zip(&step).map(|(&a, &b)| a + b).collect())
+}
+
 /// Rule `sign-error`: drives the authors' (non-conservative) force to zero from `u`, a minimum
 /// of the exact energy, by the chord iteration u <- u + H^-1 F_authors(u) with H the exact
 /// Hessian (the smallest Levenberg–Marquardt shift that factorises). There is no energy to

@@ -1,0 +1,274 @@
+//! Basin identity on the workload W (R2 = 25, p = 0.55, kappa_tilde = 1e-6, model 1, N_d = 20):
+//! which solver settings end in the same minimum as the reference, the floor of that comparison,
+//! and the D_far error within the basin.
+//!
+//!   cargo run --release --example basins -- [N] [SETTINGS] > results/accuracy/basins.md
+//!
+//! N realizations (default 100: the committed W grid, placements 0..9 x annuli 0..9); SETTINGS a
+//! comma-separated subset of the names below (default all but cg and fire, which take a minute
+//! or more per realization on W).
+//!
+//! Two states of one network at the same final rest lengths are the same minimum when every
+//! bond's tension agrees within `BASIN_DT` of the dipole force scale (`fibernet::basin`).
+
+use fibernet::basin::{compare, BASIN_DT};
+use fibernet::energy::Terms;
+use fibernet::network::Network;
+use fibernet::observe::observe;
+use fibernet::scene::Scene;
+use fibernet::solve::{relax_from, Method, SolveOptions, Start, Stop};
+use fibernet::stats::{bootstrap_mean_ci, DEFAULT_LEVEL};
+use rand::{Rng, SeedableRng};
+use rayon::prelude::*;
+use std::time::Instant;
+
+struct Setting {
+    name: &'static str,
+    what: &'static str,
+    method: Method,
+    tol: f64,
+    steps: u32,
+    predictor: bool,
+    /// Perturb the start by this much (uniform in [-a, a] per free coordinate).
+    perturb: f64,
+}
+
+const SETTINGS: [Setting; 8] = [
+    Setting {
+        name: "newton",
+        what: "Newton, 10 steps, force 1e-12 (the reference of every error fibernet reported so far)",
+        method: Method::Newton,
+        tol: 1e-12,
+        steps: 10,
+        predictor: false,
+        perturb: 0.0,
+    },
+    Setting {
+        name: "newton-perturbed",
+        what: "the same from a start perturbed by 1e-13 (the floor: rounding-level differences)",
+        method: Method::Newton,
+        tol: 1e-12,
+        steps: 10,
+        predictor: false,
+        perturb: 1e-13,
+    },
+    Setting {
+        name: "newton-1e-9",
+        what: "Newton, 10 steps, force 1e-9",
+        method: Method::Newton,
+        tol: 1e-9,
+        steps: 10,
+        predictor: false,
+        perturb: 0.0,
+    },
+    Setting {
+        name: "predictor",
+        what: "Newton with the tangent predictor, 10 steps, force 1e-12",
+        method: Method::Newton,
+        tol: 1e-12,
+        steps: 10,
+        predictor: true,
+        perturb: 0.0,
+    },
+    Setting {
+        name: "predictor-1e-9",
+        what: "Newton with the tangent predictor, 10 steps, force 1e-9",
+        method: Method::Newton,
+        tol: 1e-9,
+        steps: 10,
+        predictor: true,
+        perturb: 0.0,
+    },
+    Setting {
+        name: "quasi-static",
+        what: "Newton with the tangent predictor, 40 steps, force 1e-12 (the branch a finer protocol follows)",
+        method: Method::Newton,
+        tol: 1e-12,
+        steps: 40,
+        predictor: true,
+        perturb: 0.0,
+    },
+    Setting {
+        name: "cg",
+        what: "CG f64, 10 steps, force 1e-8",
+        method: Method::Cg,
+        tol: 1e-8,
+        steps: 10,
+        predictor: false,
+        perturb: 0.0,
+    },
+    Setting {
+        name: "fire",
+        what: "FIRE f64, 10 steps, force 1e-8",
+        method: Method::Fire,
+        tol: 1e-8,
+        steps: 10,
+        predictor: false,
+        perturb: 0.0,
+    },
+];
+
+struct Out {
+    u: Vec<f64>,
+    d_far: f64,
+    converged: bool,
+    iterations: usize,
+    wall: f64,
+}
+
+fn solve(scene: &Scene, s: &Setting, seed: u64) -> Out {
+    let net = Network::build(&Scene {
+        steps: s.steps,
+        ..scene.clone()
+    })
+    .expect("W builds");
+    let mut opts = SolveOptions::default_for::<f64>(s.method);
+    opts.stop = Stop::Force(s.tol);
+    opts.predictor = s.predictor;
+    let terms = Terms::<f64>::new(&net);
+    let start = if s.perturb > 0.0 {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let fixed = net.fixed_mask();
+        let u: Vec<f64> = (0..2 * net.nodes.len())
+            .map(|q| {
+                if fixed[q / 2] {
+                    0.0
+                } else {
+                    s.perturb * (2.0 * rng.random::<f64>() - 1.0)
+                }
+            })
+            .collect();
+        Start::At { step: 1, u }
+    } else {
+        Start::Reference
+    };
+    let t0 = Instant::now();
+    let r = relax_from(&net, &terms, &opts, start, &mut |_, _| {});
+    let wall = t0.elapsed().as_secs_f64();
+    let o = observe(&net, &terms, &r.u);
+    Out {
+        d_far: o.d_far,
+        converged: r.converged(),
+        iterations: r.steps.iter().map(|s| s.iterations).sum(),
+        u: r.u,
+        wall,
+    }
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        f64::NAN
+    } else {
+        v[v.len() / 2]
+    }
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let n: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(100);
+    let names: Vec<String> = args.get(2).map_or_else(
+        || {
+            SETTINGS
+                .iter()
+                .filter(|s| s.method == Method::Newton)
+                .map(|s| s.name.to_string())
+                .collect()
+        },
+        |s| s.split(',').map(str::to_string).collect(),
+    );
+    let settings: Vec<&Setting> = SETTINGS
+        .iter()
+        .filter(|s| names.iter().any(|n| n == s.name))
+        .collect();
+    let scenes: Vec<Scene> = (0..n as u64)
+        .map(|k| Scene {
+            nd: 20,
+            placement: k / 10,
+            annulus: k % 10,
+            ..Scene::default()
+        })
+        .collect();
+    let t0 = Instant::now();
+    // results[realization][setting]
+    let results: Vec<Vec<Out>> = scenes
+        .par_iter()
+        .enumerate()
+        .map(|(k, sc)| {
+            settings
+                .iter()
+                .map(|s| solve(sc, s, 1000 + k as u64))
+                .collect()
+        })
+        .collect();
+    let total = t0.elapsed().as_secs_f64();
+    println!("# Basin identity on W\n");
+    println!(
+        "Made by `cargo run --release --example basins -- {n} {}` ({total:.0} s on this machine's cores).\n",
+        names.join(",")
+    );
+    println!(
+        "W = R2 = 25, p = 0.55, κ̃ = 1e-6, model 1, N_d = 20; realizations placement k/10, annulus k%10 (k < {n}), the committed W grid. \
+         Two converged states are **the same minimum** when every bond's tension k (L − r) agrees within {BASIN_DT:e} of the dipole force scale (0.1); see `src/basin.rs` for why tensions and not positions (zero-energy mechanisms leave positions undetermined: the max |Δu| column shows it).\n"
+    );
+    for s in &settings {
+        println!("- `{}`: {}", s.name, s.what);
+    }
+    for (ri, reference) in ["newton", "quasi-static"].iter().enumerate() {
+        let Some(r) = settings.iter().position(|s| s.name == *reference) else {
+            continue;
+        };
+        println!(
+            "\n## Against `{reference}`{}\n",
+            if ri == 0 {
+                ""
+            } else {
+                " (the branch a four times finer protocol follows)"
+            }
+        );
+        println!("| setting | converged | same minimum | max tension difference / force scale (median, max) | max \\|Δu\\| (median, max) | worst \\|ΔD_far\\|/D_far within the basin | ensemble ⟨D_far⟩ error / 95% half-width | iterations (median) | time per realization (median, s) |");
+        println!("|---|---|---|---|---|---|---|---|---|");
+        let ref_d: Vec<f64> = results.iter().map(|v| v[r].d_far).collect();
+        let ref_ci = bootstrap_mean_ci(&ref_d, 10_000, DEFAULT_LEVEL, 1).ok();
+        for (j, s) in settings.iter().enumerate() {
+            let mut same = 0;
+            let mut conv = 0;
+            let mut dx = Vec::new();
+            let mut dt = Vec::new();
+            let mut worst: f64 = 0.0;
+            let mut d = Vec::new();
+            for (v, sc) in results.iter().zip(&scenes) {
+                let net = Network::build(sc).expect("W builds");
+                let terms = Terms::<f64>::new(&net);
+                let scale = net.force_scale();
+                let (a, b) = (&v[j], &v[r]);
+                conv += a.converged as usize;
+                let c = compare(&terms, scale, &a.u, &b.u, a.d_far, b.d_far);
+                dx.push(c.max_dx);
+                dt.push(c.max_dt);
+                if c.same {
+                    same += 1;
+                    worst = worst.max(c.rel_d_far);
+                }
+                d.push(a.d_far);
+            }
+            let mean_err = ref_ci.as_ref().map_or(f64::NAN, |ci| {
+                (d.iter().sum::<f64>() / d.len() as f64 - ci.mean) / ci.half_width()
+            });
+            let maxdx = dx.iter().cloned().fold(0.0, f64::max);
+            let maxdt = dt.iter().cloned().fold(0.0, f64::max);
+            println!(
+                "| `{}` | {conv}/{n} | {same}/{n} | {:.1e}, {:.1e} | {:.1e}, {:.1e} | {:.1e} | {:+.3} | {:.0} | {:.2} |",
+                s.name,
+                median(dt.clone()),
+                maxdt,
+                median(dx.clone()),
+                maxdx,
+                worst,
+                mean_err,
+                median(results.iter().map(|v| v[j].iterations as f64).collect()),
+                median(results.iter().map(|v| v[j].wall).collect()),
+            );
+        }
+    }
+}

@@ -1,0 +1,113 @@
+//! The tangent predictor and the basin rule on small cases (R2 = 10): the predictor lands in the
+//! same minimum as plain Newton and as a four times finer protocol, with fewer iterations; the
+//! basin rule puts rounding-level differences in one minimum although zero-energy mechanisms move
+//! positions.
+
+use fibernet::basin::{compare, BASIN_DT};
+use fibernet::energy::Terms;
+use fibernet::network::Network;
+use fibernet::observe::observe;
+use fibernet::scene::Scene;
+use fibernet::solve::{relax_from, Method, SolveOptions, Start, Stop};
+
+fn scene(placement: u64, steps: u32) -> Scene {
+    Scene {
+        r2: 10.0,
+        r1: 5.0,
+        nd: 4,
+        placement,
+        steps,
+        ..Scene::default()
+    }
+}
+
+struct Solved {
+    u: Vec<f64>,
+    d_far: f64,
+    iterations: usize,
+}
+
+fn solve(s: &Scene, predictor: bool, start: Option<Vec<f64>>) -> Solved {
+    let net = Network::build(s).unwrap();
+    let terms = Terms::<f64>::new(&net);
+    let mut opts = SolveOptions::default_for::<f64>(Method::Newton);
+    opts.stop = Stop::Force(1e-12);
+    opts.predictor = predictor;
+    let start = start.map_or(Start::Reference, |u| Start::At { step: 1, u });
+    let r = relax_from(&net, &terms, &opts, start, &mut |_, _| {});
+    assert!(r.converged());
+    Solved {
+        d_far: observe(&net, &terms, &r.u).d_far,
+        iterations: r.steps.iter().map(|s| s.iterations).sum(),
+        u: r.u,
+    }
+}
+
+#[test]
+fn predictor_lands_in_the_same_minimum_with_fewer_iterations() {
+    let (mut with, mut without) = (0, 0);
+    for placement in 0..4 {
+        let s = scene(placement, 10);
+        let net = Network::build(&s).unwrap();
+        let terms = Terms::<f64>::new(&net);
+        let scale = net.force_scale();
+        let plain = solve(&s, false, None);
+        let pred = solve(&s, true, None);
+        // The finer protocol ends at the same rest lengths: its states compare directly.
+        let fine = solve(&scene(placement, 40), true, None);
+        for other in [&pred, &fine] {
+            let c = compare(&terms, scale, &other.u, &plain.u, other.d_far, plain.d_far);
+            assert!(c.same, "placement {placement}: {c:?}");
+            assert!(c.rel_d_far < 1e-9, "placement {placement}: {c:?}");
+        }
+        with += pred.iterations;
+        without += plain.iterations;
+    }
+    assert!(
+        2 * with < without,
+        "predictor {with} iterations against {without}"
+    );
+}
+
+#[test]
+fn basin_rule_sees_through_zero_energy_mechanisms() {
+    let s = scene(2, 10);
+    let net = Network::build(&s).unwrap();
+    let terms = Terms::<f64>::new(&net);
+    let fixed = net.fixed_mask();
+    let plain = solve(&s, false, None);
+    // A start perturbed by 1e-13 on the free nodes: the same minimum by tensions and D_far.
+    let u0: Vec<f64> = (0..2 * net.nodes.len())
+        .map(|q| {
+            if fixed[q / 2] {
+                0.0
+            } else {
+                1e-13 * (((q * 7919) % 13) as f64 - 6.0)
+            }
+        })
+        .collect();
+    let pert = solve(&s, false, Some(u0));
+    let c = compare(
+        &terms,
+        net.force_scale(),
+        &pert.u,
+        &plain.u,
+        pert.d_far,
+        plain.d_far,
+    );
+    assert!(c.same && c.max_dt < 1e-3 * BASIN_DT, "{c:?}");
+    // A state off the minimum by a tension change above the bound is another state.
+    let mut moved = plain.u.clone();
+    let d = &net.dipoles[0];
+    let o = d.outer[0] as usize;
+    moved[2 * o] += 1e-3;
+    let c = compare(
+        &terms,
+        net.force_scale(),
+        &moved,
+        &plain.u,
+        plain.d_far,
+        plain.d_far,
+    );
+    assert!(!c.same, "{c:?}");
+}
