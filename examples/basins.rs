@@ -33,7 +33,7 @@ struct Setting {
     perturb: f64,
 }
 
-const SETTINGS: [Setting; 8] = [
+const SETTINGS: [Setting; 9] = [
     Setting {
         name: "newton",
         what: "Newton, 10 steps, force 1e-12 (the reference of every error fibernet reported so far)",
@@ -77,6 +77,15 @@ const SETTINGS: [Setting; 8] = [
         tol: 1e-9,
         steps: 10,
         predictor: true,
+        perturb: 0.0,
+    },
+    Setting {
+        name: "newton-40-steps",
+        what: "plain Newton on a protocol four times finer (40 steps), force 1e-12",
+        method: Method::Newton,
+        tol: 1e-12,
+        steps: 40,
+        predictor: false,
         perturb: 0.0,
     },
     Setting {

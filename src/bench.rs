@@ -25,14 +25,17 @@ pub struct Setting {
     pub precision: Precision,
     pub stop: Stop,
     pub max_iter: usize,
+    /// Newton with the tangent predictor between protocol steps.
+    pub predictor: bool,
 }
 
 impl Setting {
     pub fn label(&self) -> String {
         format!(
-            "{} {} {} {}",
+            "{} {}{} {} {}",
             self.backend,
             self.method.name(),
+            if self.predictor { "+predictor" } else { "" },
             self.precision.name(),
             self.stop.describe()
         )
@@ -43,7 +46,7 @@ impl Setting {
             method: self.method,
             stop: self.stop,
             max_iter: self.max_iter,
-            predictor: false,
+            predictor: self.predictor,
         }
     }
 }
@@ -120,6 +123,17 @@ pub struct Measurement {
     pub err_median: f64,
     pub err_worst: f64,
     pub converged_fraction: f64,
+    /// Fraction of the realizations in the reference's basin (bond tensions within
+    /// `basin::BASIN_DT` of the force scale).
+    #[serde(default)]
+    pub basin_fraction: f64,
+    /// Worst relative D_far error over the realizations in the reference's basin.
+    #[serde(default)]
+    pub err_worst_in_basin: f64,
+    /// (ensemble mean of D_far - the reference's) / the half-width of the reference mean's 95%
+    /// bootstrap interval.
+    #[serde(default)]
+    pub mean_err_over_ci: f64,
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -149,6 +163,43 @@ pub fn relative_errors(records: &[Record], reference: &[f64]) -> Vec<f64> {
         .collect()
 }
 
+/// The reference of one realization: its quasi-static D_far and bond tensions
+/// ([`crate::run::quasi_static_reference`]).
+pub type Reference = (f64, Vec<f64>);
+
+/// Basin agreement of `records` with `reference`: (fraction in the basin, worst relative D_far
+/// error within it, ensemble-mean error over the reference mean's 95% half-width).
+pub fn basin_columns(
+    jobs: &[(Network, Provenance)],
+    records: &[Record],
+    reference: &[Reference],
+) -> (f64, f64, f64) {
+    let mut same = 0;
+    let mut worst: f64 = 0.0;
+    for ((rec, (d_ref, t_ref)), (net, _)) in records.iter().zip(reference).zip(jobs) {
+        let Some(t) = &rec.tensions else { continue };
+        let dt = t
+            .iter()
+            .zip(t_ref)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max)
+            / net.force_scale();
+        if dt <= crate::basin::BASIN_DT && rec.d_far.is_finite() {
+            same += 1;
+            worst = worst.max((rec.d_far - d_ref).abs() / d_ref.abs());
+        }
+    }
+    let refs: Vec<f64> = reference.iter().map(|r| r.0).collect();
+    let mean_err = match crate::stats::bootstrap_mean_ci(&refs, 2000, 0.95, 3) {
+        Ok(ci) if records.iter().all(|r| r.d_far.is_finite()) => {
+            let m = records.iter().map(|r| r.d_far).sum::<f64>() / records.len() as f64;
+            (m - ci.mean) / ci.half_width()
+        }
+        _ => f64::NAN,
+    };
+    (same as f64 / records.len().max(1) as f64, worst, mean_err)
+}
+
 /// Times `run` and measures its error: a warm-up on the first realization alone, then `repeats`
 /// timed runs of the whole batch. When the warm-up took longer than `budget_s`, nothing more is
 /// run and `Err(warm-up seconds)` comes back: the setting is too slow for this plan.
@@ -157,7 +208,7 @@ pub fn measure(
     jobs: &[(Network, Provenance)],
     setting: &Setting,
     repeats: usize,
-    reference: &[f64],
+    reference: &[Reference],
     run: &BatchRunner,
     budget_s: Option<f64>,
 ) -> Result<Measurement, f64> {
@@ -174,8 +225,11 @@ pub fn measure(
         records = run(jobs, setting);
         walls.push(t0.elapsed().as_secs_f64());
     }
-    let mut errs = relative_errors(&records, reference);
+    let ref_d: Vec<f64> = reference.iter().map(|r| r.0).collect();
+    let mut errs = relative_errors(&records, &ref_d);
     let worst = errs.iter().copied().fold(0.0, f64::max);
+    let (basin_fraction, err_worst_in_basin, mean_err_over_ci) =
+        basin_columns(jobs, &records, reference);
     let node_iters: f64 = records
         .iter()
         .map(|r| r.n_nodes as f64 * r.iterations.iter().sum::<usize>() as f64)
@@ -201,6 +255,9 @@ pub fn measure(
         err_worst: worst,
         converged_fraction: records.iter().filter(|r| r.converged).count() as f64
             / records.len().max(1) as f64,
+        basin_fraction,
+        err_worst_in_basin,
+        mean_err_over_ci,
     })
 }
 
@@ -208,11 +265,12 @@ pub fn measure(
 pub fn to_csv(ms: &[Measurement]) -> String {
     let mut s = String::from(
         "workload,backend,method,precision,stop,realizations,repeats,wall_s_median,wall_s_min,\
-         wall_s_max,realizations_per_s,node_iterations_per_s,err_median,err_worst,converged_fraction\n",
+         wall_s_max,realizations_per_s,node_iterations_per_s,err_median,err_worst,converged_fraction,\
+         setting,basin_fraction,err_worst_in_basin,mean_err_over_ci\n",
     );
     for m in ms {
         s += &format!(
-            "{},{},{},{},{},{},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.3e},{:.3e},{:.3}\n",
+            "{},{},{},{},{},{},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.3e},{:.3e},{:.3},{},{:.3},{:.3e},{:.3}\n",
             m.workload,
             m.backend,
             m.method,
@@ -227,16 +285,23 @@ pub fn to_csv(ms: &[Measurement]) -> String {
             m.node_iterations_per_s,
             m.err_median,
             m.err_worst,
-            m.converged_fraction
+            m.converged_fraction,
+            m.setting,
+            m.basin_fraction,
+            m.err_worst_in_basin,
+            m.mean_err_over_ci
         );
     }
     s
 }
 
-/// The fastest setting whose worst error is at most `target`, if any.
+/// The fastest setting with every realization in the reference's basin and a worst error within
+/// it of at most `target`, if any.
 pub fn fastest_within(ms: &[Measurement], target: f64) -> Option<&Measurement> {
     ms.iter()
-        .filter(|m| m.err_worst <= target && m.converged_fraction > 0.0)
+        .filter(|m| {
+            m.basin_fraction >= 1.0 && m.err_worst_in_basin <= target && m.converged_fraction > 0.0
+        })
         .max_by(|a, b| a.realizations_per_s.total_cmp(&b.realizations_per_s))
 }
 
@@ -266,6 +331,7 @@ fn setting(backend: &str, method: Method, precision: Precision, stop: Stop) -> S
         precision,
         stop,
         max_iter: 2_000_000,
+        predictor: false,
     }
 }
 
@@ -302,6 +368,12 @@ pub fn settings(cpu: bool, gpu: bool, gpu_f64: bool, f64_tols: &[f64]) -> Vec<Se
                 Precision::F64,
                 Stop::Force(tol),
             ));
+        }
+        for tol in [1e-9, 1e-12] {
+            v.push(Setting {
+                predictor: true,
+                ..setting("cpu", Method::Newton, Precision::F64, Stop::Force(tol))
+            });
         }
         iterative("cpu", &mut v, true);
     }
@@ -544,9 +616,16 @@ pub fn markdown(rep: &BenchReport) -> String {
             .as_ref()
             .map_or(String::from(", no GPU"), |g| format!(" and GPU {g}"))
     );
-    s += "Errors are |D_far - D_far(f64 Newton, force tolerance 1e-12)| / |D_far(Newton)|, worst \
-          over the batch. Throughput is whole-batch realizations per second (median of the \
-          repeats, after a warm-up run of the first realization).\n\n";
+    s += "The reference of every realization is its quasi-static minimum: f64 Newton with the \
+          tangent predictor on a protocol four times finer, force tolerance 1e-12 (the branch \
+          finer protocols converge to; `results/accuracy/basins.md`). A setting's realization is \
+          in the reference's basin when every bond tension agrees within 1e-6 of the dipole \
+          force scale (`src/basin.rs`). Errors are |D_far - D_far(reference)| / |D_far(reference)|; \
+          the fastest setting per target has every realization in the basin and its worst error \
+          there within the target. Mean error is (ensemble mean - reference mean) over the \
+          half-width of the reference mean's 95% bootstrap interval. Throughput is whole-batch \
+          realizations per second (median of the repeats, after a warm-up run of the first \
+          realization).\n\n";
     s += "## Fastest setting per error target\n\n";
     s += "| workload | target | fastest setting | realizations/s | x conventional (same run) | conventional worst error |\n|---|---|---|---|---|---|\n";
     for r in &rep.targets {
@@ -562,16 +641,19 @@ pub fn markdown(rep: &BenchReport) -> String {
             r.conventional_err_worst
         );
     }
-    s += "\n## All settings\n\n| workload | setting | realizations/s | node-iterations/s | median error | worst error | converged |\n|---|---|---|---|---|---|---|\n";
+    s += "\n## All settings\n\n| workload | setting | realizations/s | node-iterations/s | median error | worst error | in the reference basin | worst error in the basin | mean error / 95% half-width | converged |\n|---|---|---|---|---|---|---|---|---|---|\n";
     for m in &rep.measurements {
         s += &format!(
-            "| {} | {} | {:.4} | {:.3e} | {:.1e} | {:.1e} | {:.2} |\n",
+            "| {} | {} | {:.4} | {:.3e} | {:.1e} | {:.1e} | {:.2} | {:.1e} | {:+.2} | {:.2} |\n",
             m.workload,
             m.setting,
             m.realizations_per_s,
             m.node_iterations_per_s,
             m.err_median,
             m.err_worst,
+            m.basin_fraction,
+            m.err_worst_in_basin,
+            m.mean_err_over_ci,
             m.converged_fraction
         );
     }
@@ -741,9 +823,11 @@ pub fn run_plan(
             w.name,
             jobs.len()
         );
-        let reference: Vec<f64> = jobs
+        let reference: Vec<Reference> = jobs
             .par_iter()
-            .map(|(net, _)| crate::run::newton_reference(net).unwrap_or(f64::NAN))
+            .map(|(net, _)| {
+                crate::run::quasi_static_reference(net).unwrap_or((f64::NAN, Vec::new()))
+            })
             .collect();
         // Series (backend, method, precision) cut short on this workload, with the reason.
         let mut cut: Vec<((String, Method, Precision, bool), String)> = Vec::new();

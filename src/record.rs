@@ -59,6 +59,10 @@ pub struct Record {
     /// this `d_far` minus Newton's. Absent unless asked for (or if the reference did not converge).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub d_far_check: Option<f64>,
+    /// Bond tensions k (L - r) of the final state (not written: for basin comparisons in
+    /// memory, `basin.rs`).
+    #[serde(skip)]
+    pub tensions: Option<Vec<f64>>,
 }
 
 /// The scene parameters as they appear in a record.
@@ -147,6 +151,7 @@ impl Record {
             wall_s,
             d_far_err_est: None,
             d_far_check: None,
+            tensions: None,
         }
     }
 

@@ -57,13 +57,19 @@ fn run_in<T: Real>(
     let obs = observe(net, &terms, &u);
     let wall = t0.elapsed().as_secs_f64();
     let mut rec = Record::new(prov, net, opts, T::NAME, &relaxed, &obs, wall);
-    // Not timed: the error estimate costs one Hessian factorisation.
-    rec.d_far_err_est = if obs.d_far.is_finite() {
-        d_far_correction(net, &terms, &u).map(|c| -c)
+    finish_record(&mut rec, net, &terms, &u);
+    rec
+}
+
+/// The untimed parts of a record: the D_far error estimate (one Hessian factorisation) and the
+/// bond tensions of the final state (for basin comparisons).
+pub fn finish_record(rec: &mut Record, net: &Network, terms: &Terms<f64>, u: &[f64]) {
+    rec.d_far_err_est = if rec.d_far.is_finite() {
+        d_far_correction(net, terms, u).map(|c| -c)
     } else {
         None
     };
-    rec
+    rec.tensions = Some(crate::basin::tensions(terms, u));
 }
 
 /// Tolerance of the Newton reference (relative force); its round-off floor on the workload is
@@ -81,6 +87,30 @@ pub fn newton_reference(net: &Network) -> Option<f64> {
     }
     let terms = Terms::<f64>::new(net);
     Some(observe(net, &terms, &r.u).d_far)
+}
+
+/// The quasi-static reference of `net`: Newton with the tangent predictor on a protocol four
+/// times finer (the same final rest lengths), force tolerance [`REFERENCE_TOL`]. Its minimum is
+/// the branch that finer protocols converge to (`results/accuracy/basins.md`), which plain
+/// Newton on the ten-step protocol leaves on some W realizations. Returns D_far and the bond
+/// tensions, or None if a step did not converge.
+pub fn quasi_static_reference(net: &Network) -> Option<(f64, Vec<f64>)> {
+    let fine = Network {
+        steps: 4 * net.steps,
+        ..net.clone()
+    };
+    let mut opts = SolveOptions::default_for::<f64>(Method::Newton);
+    opts.stop = Stop::Force(REFERENCE_TOL);
+    opts.predictor = true;
+    let r = relax::<f64>(&fine, &opts);
+    if !r.converged() {
+        return None;
+    }
+    let terms = Terms::<f64>::new(net);
+    Some((
+        observe(net, &terms, &r.u).d_far,
+        crate::basin::tensions(&terms, &r.u),
+    ))
 }
 
 /// Fills `rec.d_far_check` with the record's D_far minus the Newton reference's.

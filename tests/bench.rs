@@ -25,6 +25,7 @@ fn setting(method: Method, precision: Precision, stop: Stop) -> Setting {
         precision,
         stop,
         max_iter: 200_000,
+        predictor: false,
     }
 }
 
@@ -32,9 +33,9 @@ fn setting(method: Method, precision: Precision, stop: Stop) -> Setting {
 fn measure_warms_up_on_one_realization_and_respects_the_budget() {
     let jobs = Workload::new("t", &tiny(), 3).networks().unwrap();
     let newton = setting(Method::Newton, Precision::F64, Stop::Force(1e-12));
-    let reference: Vec<f64> = run_batch_cpu(&jobs, &newton)
+    let reference: Vec<(f64, Vec<f64>)> = run_batch_cpu(&jobs, &newton)
         .iter()
-        .map(|r| r.d_far)
+        .map(|r| (r.d_far, r.tensions.clone().unwrap()))
         .collect();
     let sizes = RefCell::new(Vec::new());
     let run = |j: &[fibernet::bench::Job], s: &Setting| {
@@ -49,6 +50,8 @@ fn measure_warms_up_on_one_realization_and_respects_the_budget() {
         "warm-up on one, then two full repeats"
     );
     assert_eq!(m.err_worst, 0.0, "the reference setting reproduces itself");
+    assert_eq!(m.basin_fraction, 1.0);
+    assert_eq!(m.err_worst_in_basin, 0.0);
     assert_eq!(m.realizations, 3);
     assert!(m.wall_s_min <= m.wall_s_median && m.wall_s_median <= m.wall_s_max);
 
@@ -94,9 +97,13 @@ fn a_plan_skips_over_budget_ladders_but_always_runs_newton_and_the_conventional_
     assert_eq!(rep.skipped.len(), 2);
     assert!(rep.skipped[0].reason.contains("over the plan's budget"));
     assert!(rep.skipped[1].reason.contains("looser tolerance"));
-    // Newton at 1e-12 is the reference's own setting: zero error, fastest at every target.
+    // On this small network plain Newton at 1e-12 ends in the quasi-static reference's minimum:
+    // every realization in its basin, a D_far error at the level its force tolerance allows
+    // (D_far moves by up to ~5e4 times the relative force residual, docs/accuracy.md), fastest at
+    // every target.
     let newton = &rep.measurements[1];
-    assert!(newton.err_worst < 1e-12, "{}", newton.err_worst);
+    assert!(newton.err_worst < 1e-8, "{}", newton.err_worst);
+    assert_eq!(newton.basin_fraction, 1.0);
     let rows = target_rows(&rep.measurements);
     assert_eq!(rows.len(), 3);
     for r in &rows {

@@ -530,7 +530,9 @@ pub fn run_records(
                 p.adapter = gpu.desc.name.clone();
                 let terms = Terms::<f64>::new(net);
                 let obs = observe(net, &terms, &rel.u);
-                Record::new(&p, net, opts, precision.name(), rel, &obs, wall)
+                let mut rec = Record::new(&p, net, opts, precision.name(), rel, &obs, wall);
+                crate::run::finish_record(&mut rec, net, &terms, &rel.u);
+                rec
             }
             None => {
                 let mut p = prov.clone();
