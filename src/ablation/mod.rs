@@ -115,9 +115,10 @@ impl Plan {
             nd1: (4, 25),
             grid: (3, 10),
         });
+        // CG with the energy stop costs about ten Newton relaxations on W.
         let energy = pick(Size {
-            nd1: (4, 25),
-            grid: (2, 10),
+            nd1: (2, 25),
+            grid: (1, 10),
         });
         Plan {
             size: [12.0, 25.0],
