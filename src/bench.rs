@@ -322,6 +322,8 @@ pub struct BenchPlan {
     /// A setting whose warm-up realization takes longer than this (seconds) is not timed on that
     /// workload, and neither are the tighter tolerances of its series (None: no limit).
     pub warmup_budget_s: Option<f64>,
+    /// Measure CPU thread scaling on the first workload.
+    pub thread_scaling: bool,
 }
 
 fn setting(backend: &str, method: Method, precision: Precision, stop: Stop) -> Setting {
@@ -908,7 +910,7 @@ pub fn run_plan(
     }
     let mut thread_scaling_pts = Vec::new();
     let mut batch_scaling_pts = Vec::new();
-    if let Some(w) = plan.workloads.first() {
+    if let (Some(w), true) = (plan.workloads.first(), plan.thread_scaling) {
         let jobs = w.networks()?;
         eprintln!("bench {}: CPU thread scaling (newton f64)", w.name);
         let newton = setting(
@@ -1054,6 +1056,7 @@ pub fn gpu_session_plan(gpu_f64: bool) -> BenchPlan {
         peak_gbs: None,
         checkpoint: None,
         warmup_budget_s: None,
+        thread_scaling: true,
     }
 }
 
@@ -1096,6 +1099,7 @@ pub fn plan(quick: bool, cpu: bool, gpu: bool, gpu_f64: bool) -> BenchPlan {
             peak_gbs: None,
             checkpoint: None,
             warmup_budget_s: Some(QUICK_WARMUP_BUDGET_S),
+            thread_scaling: true,
         }
     } else {
         let mut settings = settings(cpu, gpu, gpu_f64, &[1e-6, 1e-8, 1e-10, 1e-12]);
@@ -1134,6 +1138,7 @@ pub fn plan(quick: bool, cpu: bool, gpu: bool, gpu_f64: bool) -> BenchPlan {
             peak_gbs: None,
             checkpoint: None,
             warmup_budget_s: Some(FULL_WARMUP_BUDGET_S),
+            thread_scaling: true,
         }
     }
 }

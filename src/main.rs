@@ -286,6 +286,13 @@ struct BenchArgs {
     /// timed). Default: 10 with --quick, 60 for the full plan, no limit with --gpu-session.
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     warmup_budget: Option<f64>,
+    /// Only these workloads of the plan (repeatable; e.g. --workload W).
+    #[arg(long)]
+    workload: Vec<String>,
+    /// Only the Newton settings and the conventional rule (no CG/FIRE ladders, no size, thread
+    /// or batch scaling): the speed-up at a stated error in minutes.
+    #[arg(long)]
+    newton_only: bool,
 }
 
 fn cmd_bench(mut a: BenchArgs) -> Result<ExitCode> {
@@ -350,13 +357,36 @@ fn cmd_bench(mut a: BenchArgs) -> Result<ExitCode> {
         fibernet::bench::plan(a.quick, cpu, gpu.is_some(), f64_ok)
     };
     plan.peak_gbs = a.peak_gbs;
+    if !a.workload.is_empty() {
+        let known: Vec<String> = plan.workloads.iter().map(|w| w.name.clone()).collect();
+        if let Some(bad) = a.workload.iter().find(|w| !known.contains(w)) {
+            return Ok(bad_input(format!(
+                "invalid --workload {bad:?}: this plan has {}",
+                known.join(", ")
+            )));
+        }
+        plan.workloads.retain(|w| a.workload.contains(&w.name));
+    }
+    if a.newton_only {
+        plan.settings
+            .retain(|s| s.method == Method::Newton || matches!(s.stop, Stop::EnergyRel(_)));
+        plan.scaling_r2.clear();
+        plan.batch_sizes.clear();
+        plan.thread_scaling = false;
+    }
     if let Some(b) = a.warmup_budget {
         plan.warmup_budget_s = Some(b);
     }
     // A killed run keeps what it measured: the report is rewritten after every measurement.
     plan.checkpoint = Some(std::path::PathBuf::from(&out));
+    let filters: String = a
+        .workload
+        .iter()
+        .map(|w| format!(" --workload {w}"))
+        .chain(a.newton_only.then(|| " --newton-only".to_string()))
+        .collect();
     let command = format!(
-        "fibernet bench{} --backends {} --out {}",
+        "fibernet bench{}{filters} --backends {} --out {}",
         if a.quick {
             " --quick"
         } else if a.gpu_session {

@@ -83,6 +83,7 @@ fn a_plan_skips_over_budget_ladders_but_always_runs_newton_and_the_conventional_
         peak_gbs: None,
         checkpoint: None,
         warmup_budget_s: Some(0.0),
+        thread_scaling: true,
     };
     let rep = run_plan(&plan, None, "test").unwrap();
     let timed: Vec<&str> = rep
