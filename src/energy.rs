@@ -108,13 +108,14 @@ pub fn triplet_term<T: Real>(
 }
 
 /// The change that rule `sign-error` makes to a hinge's forces on its outer nodes j and k (the
-/// middle node gets minus their sum): the authors' code differentiates s = cross(a, b)/(|a||b|)
-/// with the wrong sign on the two terms that come from 1/|a| and 1/|b|, so its gradient of
-/// E(s) = c (1 - sqrt(1 - s^2)) is the exact one plus dE/ds * 2 s (a/|a|^2, b/|b|^2), with
-/// dE/ds = c s / cos(theta). As forces: dF_j = -2 c s^2/cos(theta) a/|a|^2, dF_k likewise with
-/// b. These terms point along the bonds and are second order in the deflection; they are not the
-/// gradient of any energy. Zero for a straight hinge; `None` past 90 degrees (cos <= 0), where the
-/// authors' energy folds back and no triplet was seen to go.
+/// middle node gets minus their sum): the authors' code differentiates s = |cross(a, b)|/(|a||b|)
+/// with the wrong sign on the two terms that come from 1/|a| and 1/|b|, so its gradient of its
+/// energy E(s) = c (1 - sqrt(1 - s^2)) is the exact one plus dE/ds * 2 s (a/|a|^2, b/|b|^2),
+/// dE/ds = c s / |cos(theta)|. As forces: dF_j = -2 c s^2/|cos(theta)| a/|a|^2, dF_k likewise
+/// with b. These terms point along the bonds and are second order in the deflection; they are
+/// not the gradient of any energy. Zero for a straight hinge; `None` at exactly 90 degrees,
+/// where the authors' dE/ds is infinite. (Past 90 degrees their energy folds back, E = c (1 -
+/// |cos|): see [`forces`], which flips the exact hinge force there under this rule.)
 #[inline]
 pub fn sign_error_delta<T: Real>(
     e0a: [T; 2],
@@ -131,13 +132,19 @@ pub fn sign_error_delta<T: Real>(
     if !(aa > T::zero() && bb > T::zero()) {
         return Some(([T::zero(); 2], [T::zero(); 2]));
     }
-    let cos = -dot(a, b) / (aa * bb).sqrt();
+    let cos = (dot(a, b) / (aa * bb).sqrt()).abs();
     if !(cos > T::zero()) {
         return None;
     }
     let m = T::from_f64(-2.0) * c * cr * cr / (aa * bb * cos);
     let (mj, mk) = (m / aa, m / bb);
     Some(([mj * a[0], mj * a[1]], [mk * b[0], mk * b[1]]))
+}
+
+/// Whether a hinge is bent past 90 degrees (a.b > 0 with a, b its two arms from the middle).
+#[inline]
+fn past_right_angle<T: Real>(e0a: [T; 2], e0b: [T; 2], da: [T; 2], db: [T; 2]) -> bool {
+    dot(add(e0a, da), add(e0b, db)) > T::zero()
 }
 
 /// The solver-ready arrays of one realization in precision `T`: reference vectors, stiffnesses,
@@ -298,7 +305,13 @@ pub fn forces<T: Real>(t: &Terms<T>, rest: &[T], u: &[T], f: &mut [T]) -> Energy
         let (da, db) = (du_of(u, i, j), du_of(u, i, k));
         let (e, mut fj, mut fk) = triplet_term(t.e0a[m], t.e0b[m], t.c[m], da, db);
         if t.sign_error {
-            // Past 90 degrees the delta is undefined: NaN forces, so the solve reports divergence.
+            // The authors' energy c (1 - |cos|) folds back past 90 degrees: there its exact
+            // force is minus ours. At exactly 90 degrees their force is infinite: NaN, and the
+            // solve reports divergence.
+            if past_right_angle(t.e0a[m], t.e0b[m], da, db) {
+                fj = [-fj[0], -fj[1]];
+                fk = [-fk[0], -fk[1]];
+            }
             let (dj, dk) = sign_error_delta(t.e0a[m], t.e0b[m], t.c[m], da, db)
                 .unwrap_or(([T::from_f64(f64::NAN); 2], [T::from_f64(f64::NAN); 2]));
             fj = add(fj, dj);

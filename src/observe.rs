@@ -39,12 +39,21 @@ impl Observables {
 }
 
 /// Largest force norm over free nodes of a flat force vector.
+/// Largest force norm over free nodes of a flat force vector; NaN if any of them is not finite.
 pub fn max_free_force(free: &[bool], f: &[f64]) -> f64 {
-    free.iter()
+    let norms = free
+        .iter()
         .enumerate()
         .filter(|(_, &fr)| fr)
-        .map(|(i, _)| (f[2 * i] * f[2 * i] + f[2 * i + 1] * f[2 * i + 1]).sqrt())
-        .fold(0.0, f64::max)
+        .map(|(i, _)| (f[2 * i] * f[2 * i] + f[2 * i + 1] * f[2 * i + 1]).sqrt());
+    let mut m: f64 = 0.0;
+    for x in norms {
+        if !x.is_finite() {
+            return f64::NAN;
+        }
+        m = m.max(x);
+    }
+    m
 }
 
 /// Observables of `net` at displacements `u` (flat, f64) after the last protocol step.

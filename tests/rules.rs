@@ -549,3 +549,19 @@ fn a_sweep_folder_refuses_records_of_other_rules() {
     assert!(err.contains("rules"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_poisoned_state_is_reported_as_diverged_not_converged() {
+    // A hinge at exactly 90 degrees: the authors' dE/ds is infinite there, the force NaN. The
+    // residual must see the NaN (a plain max over norms skips it and calls the state converged).
+    let net = hinge_net("sign-error", [1.0, 0.0], [0.0, 1.0]);
+    for method in [Method::Cg, Method::Fire, Method::Newton] {
+        let r = relax::<f64>(&net, &SolveOptions::default_for::<f64>(method));
+        assert!(
+            r.steps.iter().any(|s| s.status == Status::Diverged),
+            "{method:?}: {:?}",
+            r.steps
+        );
+        assert!(!r.converged());
+    }
+}

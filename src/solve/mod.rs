@@ -154,10 +154,16 @@ impl<T: Real> Problem<'_, T> {
     }
 
     /// Largest nodal force norm, relative to the force scale.
+    /// Largest nodal force norm, relative to the force scale; NaN if any force is not finite
+    /// (`max` alone would skip a NaN and report a poisoned state as converged).
     pub fn residual(&self, f: &[T]) -> T {
         let mut m = T::zero();
         for c in f.chunks_exact(2) {
-            m = m.max(c[0] * c[0] + c[1] * c[1]);
+            let q = c[0] * c[0] + c[1] * c[1];
+            if !q.is_finite() {
+                return T::from_f64(f64::NAN);
+            }
+            m = m.max(q);
         }
         m.sqrt() / self.scale
     }
