@@ -429,7 +429,20 @@ fn authors_single_section(out: &mut String, plan: &Plan) {
     out.push('\n');
 }
 
-/// n_c^d of one arm for other N_d ranges of the p_eff fit, under both curves.
+/// The authors' curve labelled 10 kappa_tilde used at kappa_tilde (AUTHORS-CODE.md: their
+/// curves sit where our EMT is at ten times the label); our EMT's curve at 10 kappa_tilde if
+/// there is no such table.
+fn shifted_curve(kappa: f64) -> crate::summary::Curve {
+    let k10 = if kappa == 1e-6 { 1e-5 } else { 1e-4 };
+    match crate::summary::authors_table(k10) {
+        Some(g) => crate::summary::Curve::Tables(vec![(Some(kappa), g.with_kappa_tilde(kappa))]),
+        None => crate::summary::Curve::Emt(Default::default()),
+    }
+}
+
+/// n_c^d of the paper and authors-code arms for other N_d ranges of the p_eff fit, under our EMT,
+/// the authors' curve, and the authors' curve for ten times the simulated kappa_tilde (the
+/// convention factor AUTHORS-CODE.md points to).
 fn fit_range_section(out: &mut String, plan: &Plan, arms: &[ArmStats]) {
     let all = nds(plan);
     let (lo, hi) = (all[0], *all.last().unwrap_or(&1));
@@ -452,17 +465,19 @@ fn fit_range_section(out: &mut String, plan: &Plan, arms: &[ArmStats]) {
         .iter()
         .filter(|a| matches!(a.data.arm.name, "paper" | "authors-code"))
     {
-        for (name, theirs) in [("our EMT", false), ("authors' EMT", true)] {
+        for (name, which) in [
+            ("our EMT", 0),
+            ("authors' EMT", 1),
+            ("authors' curve labelled 10 κ̃", 2),
+        ] {
             let _ = write!(out, "| {} | {name} |", a.data.arm.name);
             for r in ranges {
-                let mut o = super::options(
-                    plan,
-                    if theirs {
-                        crate::summary::Curve::authors()
-                    } else {
-                        crate::summary::Curve::Emt(Default::default())
-                    },
-                );
+                let curve = match which {
+                    0 => crate::summary::Curve::Emt(Default::default()),
+                    1 => crate::summary::Curve::authors(),
+                    _ => shifted_curve(plan.kappa),
+                };
+                let mut o = super::options(plan, curve);
                 o.fit_nd = Some(r);
                 let s = crate::summary::summarize(&a.data.records, &o);
                 let _ = write!(out, " {} |", nc_text(fit(&s, plan.kappa)));
