@@ -78,6 +78,7 @@ fn opts(method: Method, stop: Stop, max_iter: usize) -> SolveOptions {
         method,
         stop,
         max_iter,
+        predictor: false,
     }
 }
 

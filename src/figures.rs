@@ -879,6 +879,13 @@ fn report(
         if plan.quick { "quick" } else { "full" },
         a.out.display()
     );
+    // The ablation study's summary, when it has been run (`fibernet reproduce ablation`).
+    if let Ok(h) = std::fs::read_to_string(a.out.join("ablation").join("headline.md")) {
+        let _ = writeln!(
+            r,
+            "## The paper's n_c^d = 17.2 and the two rule sets\n\n{h}"
+        );
+    }
     let _ = writeln!(r, "## Runs\n\n| dataset | folder | realizations | wall s (this invocation) | solve s (sum over records) |\n|---|---|---|---|---|");
     let mut solve_total = 0.0;
     for (n, dir, k, s, solve) in &d.runs {

@@ -50,10 +50,9 @@ fn quick_ablation_runs_end_to_end_and_reuses_identical_relaxations() {
     let row = |name: &str| {
         report
             .lines()
-            .filter(|l| {
+            .rfind(|l| {
                 l.starts_with(&format!("| {name} | 1.")) || l.starts_with(&format!("| {name} | 0."))
             })
-            .last()
             .unwrap_or_else(|| panic!("no paired row for {name}"))
             .to_string()
     };

@@ -331,7 +331,7 @@ fn ring_dfar_matches_a_hand_computation() {
     let xc = [0.0, 0.1];
     let dot = |f: [f64; 2], x: [f64; 2]| f[0] * (xc[0] - x[0]) + f[1] * (xc[1] - x[1]);
     let ring = dot(f1, [1.0, 0.0]) + dot(f2, [-1.0, 0.0]) + dot(f4, [0.0, 1.0]);
-    let clamped = -(f1[0] + f2[0] * -1.0 + f3[0] * 2.0 + f4[1]);
+    let clamped = -(f1[0] - f2[0] + f3[0] * 2.0 + f4[1]);
     assert!((o.d_far - ring).abs() < 1e-15, "{} vs {ring}", o.d_far);
     assert!(
         (o.d_far_other - clamped).abs() < 1e-15,
@@ -390,7 +390,7 @@ fn authors_bending_gradient_differs_from_finite_differences_by_the_documented_te
     forces(&tw, &tw.rest_final, &u, &mut fw);
     // Central finite differences of the energy.
     let h = 1e-6;
-    let mut grad = vec![0.0; 8];
+    let mut grad = [0.0; 8];
     for q in 0..6 {
         let mut up = u.clone();
         let mut dn = u.clone();

@@ -344,11 +344,14 @@ pub struct ArmStats {
     pub theirs: Summary,
 }
 
+/// n_c^d and its standard error.
+pub type Nc = Option<(f64, f64)>;
+
 /// n_c^d of each inner network of the spread study, under both EMT curves.
 pub struct Spread {
     pub rules: Rules,
-    /// (inner index, realizations at p = 0.55, n_c^d and its standard error: ours, theirs).
-    pub per_inner: Vec<(u64, usize, Option<(f64, f64)>, Option<(f64, f64)>)>,
+    /// (inner index, realizations at p = 0.55, n_c^d under our EMT, under the authors' curve).
+    pub per_inner: Vec<(u64, usize, Nc, Nc)>,
     pub core_s: f64,
 }
 

@@ -84,7 +84,7 @@ fn fit(s: &Summary, kappa: f64) -> Option<&crate::summary::NcFit> {
         .find(|f| f.over == "bending" && f.kappa == kappa && f.p < 1.0)
 }
 
-fn point<'a>(s: &'a Summary, p: f64, nd: usize) -> Option<&'a crate::summary::PointSummary> {
+fn point(s: &Summary, p: f64, nd: usize) -> Option<&crate::summary::PointSummary> {
     s.points.iter().find(|q| q.p == p && q.nd == nd)
 }
 
@@ -401,7 +401,8 @@ fn authors_single_section(out: &mut String, plan: &Plan) {
     );
     let emt = crate::emt::Emt::default();
     let theirs = crate::summary::authors_table(plan.kappa);
-    let rows: Vec<(&str, Option<(Vec<f64>, f64)>)> = vec![
+    type Row<'a> = (&'a str, Option<(Vec<f64>, f64)>);
+    let rows: Vec<Row> = vec![
         ("our EMT", authors_single(&emt, plan.kappa, n)),
         (
             "authors' EMT",
@@ -487,6 +488,74 @@ fn fit_range_section(out: &mut String, plan: &Plan, arms: &[ArmStats]) {
     }
 }
 
+fn arm<'a>(arms: &'a [ArmStats], name: &str) -> Option<&'a ArmStats> {
+    arms.iter().find(|a| a.data.arm.name == name)
+}
+
+/// A few sentences on what the paper's 17.2 corresponds to and what each rule set gives, with
+/// intervals: the head of REPORT.md, and `headline.md` for the project's top-level report.
+fn headline(plan: &Plan, arms: &[ArmStats], across: &[(String, f64, f64)], dir: &Path) -> String {
+    let z = normal_quantile(0.975);
+    let nc = |a: &ArmStats, theirs: bool| {
+        fit(if theirs { &a.theirs } else { &a.ours }, plan.kappa).map_or("–".to_string(), |f| {
+            format!(
+                "{:.1} [{:.1}, {:.1}]",
+                f.n_c,
+                f.n_c - z * f.n_c_se,
+                f.n_c + z * f.n_c_se
+            )
+        })
+    };
+    let spread = |label: &str| {
+        across
+            .iter()
+            .find(|(l, _, _)| l == label)
+            .map_or("not yet measured".to_string(), |(_, lo, hi)| {
+                format!("[{lo:.1}, {hi:.1}]")
+            })
+    };
+    let mut h = String::new();
+    let _ = write!(
+        h,
+        "The paper's n_c^d = {} ± {} (model 1, p = {}, κ̃ = {}, R2 = {}) is the fit error of one line through p_eff on one inner network, made by the authors' code and read through their EMT curve. \
+         From `fibernet reproduce ablation` (`{}/REPORT.md`; 95% intervals):",
+        PAPER_NC.0,
+        PAPER_NC.1,
+        plan.p,
+        plan.kappa,
+        plan.size[1],
+        dir.display()
+    );
+    if let Some(a) = arm(arms, "authors-code") {
+        let _ = write!(
+            h,
+            " with the authors' rules (`--rules authors-code`) fibernet gives n_c^d = {} through their curve and {} through ours; across inner networks {} (their curve).",
+            nc(a, true),
+            nc(a, false),
+            spread("authors-code (authors' EMT)")
+        );
+    }
+    if let Some(a) = arm(arms, "paper") {
+        let _ = write!(
+            h,
+            " With the paper's text (`--rules paper`, the default) it gives {} through our curve and {} through theirs; across inner networks {} (our curve).",
+            nc(a, false),
+            nc(a, true),
+            spread("paper (our EMT)")
+        );
+    }
+    if let (Some(p), Some(a)) = (arm(arms, "paper"), arm(arms, "authors-code")) {
+        if let Some((r, lo, hi, n)) = paired(plan, a, p, plan.p, 1) {
+            let _ = write!(
+                h,
+                " On identical realizations the authors' rules raise ⟨D_far⟩ at N_d = 1 by {r:.2}x [{lo:.2}, {hi:.2}] ({n} pairs)."
+            );
+        }
+    }
+    h.push('\n');
+    h
+}
+
 /// Writes `DIR/REPORT.md` and `DIR/figures/`.
 pub fn write(plan: &Plan, arms: &[ArmStats], spreads: &[Spread], dir: &Path) -> Result<()> {
     figures(plan, arms, &dir.join("figures"))?;
@@ -506,7 +575,13 @@ pub fn write(plan: &Plan, arms: &[ArmStats], spreads: &[Spread], dir: &Path) -> 
         plan.size[1],
         plan.resamples
     );
-    out.push_str("## Arms\n\n");
+    // The spread first: the headline quotes it.
+    let mut spread_text = String::new();
+    let across = spread_section(&mut spread_text, plan, spreads);
+    let head = headline(plan, arms, &across, dir);
+    crate::sweep::write_atomic(&dir.join("headline.md"), head.as_bytes())?;
+    out.push_str(&head);
+    out.push_str("\n## Arms\n\n");
     arms_table(&mut out, plan, arms);
     let total: f64 = arms.iter().map(|a| a.data.own_core_s).sum::<f64>()
         + spreads.iter().map(|s| s.core_s).sum::<f64>();
@@ -521,7 +596,7 @@ pub fn write(plan: &Plan, arms: &[ArmStats], spreads: &[Spread], dir: &Path) -> 
     out.push_str("## Paired ratios against the paper arm\n\nsum D_far(arm) / sum D_far(paper) over the converged realizations both arms have (all regimes), with a paired bootstrap interval (realizations resampled together) and the number of pairs.\n\n");
     paired_table(&mut out, plan, arms);
     out.push_str("\n## Inner-network spread\n\n");
-    let across = spread_section(&mut out, plan, spreads);
+    out.push_str(&spread_text);
     out.push_str("\n## n_c^d by the N_d range of the fit\n\n");
     fit_range_section(&mut out, plan, arms);
     out.push_str("\n## The authors' own numbers through the same analysis\n\n");
