@@ -140,6 +140,15 @@ impl Plan {
                 arm("ring-dfar", rule("ring-dfar"), big, Source::PaperOther),
                 arm("sign-error", rule("sign-error"), small, Source::Own),
                 arm("authors-code", Rules::AUTHORS_CODE, big, Source::Own),
+                // Every rule but the sign error: the authors' networks and measurement with the
+                // exact gradient, whose equilibria always exist (the authors' force has no
+                // reachable zero on part of the N_d >= 30 networks).
+                arm(
+                    "authors-code-exact",
+                    rule("second-shell+prune-all+p1-transverse+outer-patch+ring-dfar"),
+                    half,
+                    Source::Own,
+                ),
                 Arm {
                     name: "authors-code-energy",
                     rules: Rules::AUTHORS_CODE,

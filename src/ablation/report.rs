@@ -106,7 +106,7 @@ fn count(records: &[Value], p: f64) -> usize {
 fn arms_table(out: &mut String, plan: &Plan, arms: &[ArmStats]) {
     let g = plan.nd_grid.first().copied().unwrap_or(5);
     out.push_str(
-        "| # | arm | rules | solver | p = 0.55 realizations (N_d = 1; each N_d >= 5) | p = 1 | own core-hours | records from |\n|---|---|---|---|---|---|---|---|\n",
+        "| # | arm | rules | solver | p = 0.55 realizations (N_d = 1; each N_d >= 5) | not converged at p = 0.55, per N_d | p = 1 | own core-hours | records from |\n|---|---|---|---|---|---|---|---|---|\n",
     );
     for (i, a) in arms.iter().enumerate() {
         let arm = &a.data.arm;
@@ -118,14 +118,21 @@ fn arms_table(out: &mut String, plan: &Plan, arms: &[ArmStats]) {
             Source::PaperBelowP1 => "paper arm below p = 1 (same networks), own p = 1",
             Source::PaperOther => "paper arm's records, `d_far_other` (same relaxations)",
         };
+        let failed: Vec<String> = nds(plan)
+            .iter()
+            .map(|&n| {
+                point(&a.ours, plan.p, n).map_or("–".into(), |q| q.n_not_converged.to_string())
+            })
+            .collect();
         let _ = writeln!(
             out,
-            "| {} | {} | `{}` | {} {} | {n1}; {ng} | {} | {:.2} | {from} |",
+            "| {} | {} | `{}` | {} {} | {n1}; {ng} | {} | {} | {:.2} | {from} |",
             i + 1,
             arm.name,
             arm.rules,
             arm.method,
             arm.stop,
+            failed.join(", "),
             count(recs, 1.0),
             a.data.own_core_s / 3600.0
         );
@@ -587,7 +594,13 @@ pub fn write(plan: &Plan, arms: &[ArmStats], spreads: &[Spread], dir: &Path) -> 
         + spreads.iter().map(|s| s.core_s).sum::<f64>();
     let _ = writeln!(
         out,
-        "\nTotal: {:.2} core-hours (sum of the records' `wall_s`, one thread each).\n",
+        "\nTotal: {:.2} core-hours (sum of the records' `wall_s`, one thread each). \
+         Realizations that did not converge are counted and left out of every mean; under the \
+         authors' gradient (`sign-error`, part of `authors-code`) the solve drives the authors' \
+         force to zero from the exact minimum, and on part of the N_d >= 30 networks that force \
+         has no zero within reach (the iteration stalls at residuals of 1e-6 to 1e-1): those \
+         are the `authors-code` failures, which is why `authors-code-exact` (every rule but the \
+         sign error) is an arm too.\n",
         total / 3600.0
     );
     out.push_str("## ⟨D_far⟩, master curve, μ_m/μ and n_c^d per arm\n\n");
