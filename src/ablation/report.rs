@@ -247,7 +247,7 @@ fn spread_section(out: &mut String, plan: &Plan, spreads: &[Spread]) -> Vec<(Str
     let (ni, np, na) = plan.spread;
     let _ = writeln!(
         out,
-        "{ni} inner networks x {np} placements x {na} annuli per N_d = {:?} (p = 0.55, κ̃ = {}), with the p = 1 normaliser of the arm of the same rules. n_c^d from the weighted p_eff fit of each inner network alone (bending-dominated means).\n",
+        "{ni} inner networks x {np} placements x {na} annuli per N_d = {:?} (p = 0.55, κ̃ = {:e}), with the p = 1 normaliser of the arm of the same rules. n_c^d from the weighted p_eff fit of each inner network alone (bending-dominated means).\n",
         plan.spread_nd, plan.kappa
     );
     out.push_str("| rules | inner | realizations | n_c^d, our EMT | n_c^d, authors' EMT |\n|---|---|---|---|---|\n");
@@ -524,7 +524,7 @@ fn headline(plan: &Plan, arms: &[ArmStats], across: &[(String, f64, f64)], dir: 
     let mut h = String::new();
     let _ = write!(
         h,
-        "The paper's n_c^d = {} ± {} (model 1, p = {}, κ̃ = {}, R2 = {}) is the fit error of one line through p_eff on one inner network, made by the authors' code and read through their EMT curve. \
+        "The paper's n_c^d = {} ± {} (model 1, p = {}, κ̃ = {:e}, R2 = {}) is the fit error of one line through p_eff on one inner network, made by the authors' code and read through their EMT curve. \
          From `fibernet reproduce ablation` (`{}/REPORT.md`; 95% intervals):",
         PAPER_NC.0,
         PAPER_NC.1,
@@ -571,7 +571,7 @@ pub fn write(plan: &Plan, arms: &[ArmStats], spreads: &[Spread], dir: &Path) -> 
         out,
         "# Ablation: the rules of the authors' code, one at a time, on identical realizations\n\n\
          Made by `fibernet reproduce ablation --out {}` (rerun with `--plot-only` to redraw from the records; it resumes an unfinished run). \
-         Model 1, p = {}, κ̃ = {}, R1 = {}, R2 = {}; Newton, f64, force:1e-10 unless the arm says otherwise. \
+         Model 1, p = {}, κ̃ = {:e}, R1 = {}, R2 = {}; Newton, f64, force:1e-10 unless the arm says otherwise. \
          Every arm relaxes the same realizations (master seed 0; the same inner network, dipole placements and annuli), so a rule changes only what it changes. \
          Means are over converged, bending-dominated realizations (as the paper's main text); intervals are 95% percentile bootstraps ({} resamples). \
          μ_m/μ = ⟨D_far(p)⟩ / ⟨D_far(p = 1)⟩ at the same N_d; p_eff from our EMT (src/emt.rs) or the authors' curve (data/emt/, read off the paper's SI figure); n_c^d = 3 N dp_eff/dN_d from a weighted line through p_eff over every N_d (± its standard error).\n",
