@@ -31,7 +31,7 @@ pub enum Curve {
 }
 
 impl Curve {
-    fn for_kappa(&self, kappa: f64) -> Option<&(dyn StiffnessCurve + Sync)> {
+    pub(crate) fn for_kappa(&self, kappa: f64) -> Option<&(dyn StiffnessCurve + Sync)> {
         match self {
             Curve::Emt(e) => Some(e),
             Curve::Tables(t) => t

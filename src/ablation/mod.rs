@@ -17,6 +17,7 @@
 //! Folders resume and may grow: rerunning with a larger plan (`--full`) adds realizations and
 //! keeps what is there (a sweep folder's identity leaves out its sample size).
 
+mod paired;
 mod report;
 
 use crate::ensemble::{RealizationId, RECORDS_FILE};

@@ -1,10 +1,11 @@
 //! `DIR/REPORT.md` and the two figures of the ablation study: the master curves of every arm on
 //! one plot, and n_c^d per arm with its interval under both EMT curves.
 
+use super::paired::Paired;
 use super::{ArmStats, Plan, Source, Spread};
 use crate::ensemble::RealizationId;
 use crate::plot::{Figure, LineStyle, Marker, Panel, Scale, Series, PALETTE};
-use crate::stats::{bootstrap_ratio_ci, normal_quantile, paired_ratio_ci, DEFAULT_LEVEL};
+use crate::stats::{normal_quantile, paired_ratio_ci, DEFAULT_LEVEL};
 use crate::summary::Summary;
 use anyhow::Result;
 use serde_json::Value;
@@ -46,22 +47,8 @@ fn d_far_at(records: &[Value], p: f64, nd: usize, bending: bool) -> BTreeMap<Str
         .collect()
 }
 
-/// The master curve <D_far>_Nd / (N_d <D_far>_1) over bending-dominated realizations, with a
-/// bootstrap interval (the two means are of different realizations).
-fn master(plan: &Plan, a: &ArmStats, nd: usize) -> Option<(f64, f64, f64)> {
-    let num: Vec<f64> = d_far_at(&a.data.records, plan.p, nd, true)
-        .into_values()
-        .collect();
-    let den: Vec<f64> = d_far_at(&a.data.records, plan.p, 1, true)
-        .into_values()
-        .collect();
-    let r = bootstrap_ratio_ci(&num, &den, plan.resamples, DEFAULT_LEVEL, 7 + nd as u64).ok()?;
-    let n = nd as f64;
-    Some((r.ratio / n, r.lo / n, r.hi / n))
-}
-
 /// Paired ratio sum D_far(arm) / sum D_far(paper) over the converged realizations both have.
-fn paired(
+fn paired_ratio(
     plan: &Plan,
     a: &ArmStats,
     paper: &ArmStats,
@@ -84,7 +71,7 @@ fn fit(s: &Summary, kappa: f64) -> Option<&crate::summary::NcFit> {
         .find(|f| f.over == "bending" && f.kappa == kappa && f.p < 1.0)
 }
 
-fn point(s: &Summary, p: f64, nd: usize) -> Option<&crate::summary::PointSummary> {
+pub(super) fn point_of(s: &Summary, p: f64, nd: usize) -> Option<&crate::summary::PointSummary> {
     s.points.iter().find(|q| q.p == p && q.nd == nd)
 }
 
@@ -121,7 +108,7 @@ fn arms_table(out: &mut String, plan: &Plan, arms: &[ArmStats]) {
         let failed: Vec<String> = nds(plan)
             .iter()
             .map(|&n| {
-                point(&a.ours, plan.p, n).map_or("–".into(), |q| q.n_not_converged.to_string())
+                point_of(&a.ours, plan.p, n).map_or("–".into(), |q| q.n_not_converged.to_string())
             })
             .collect();
         let _ = writeln!(
@@ -139,40 +126,64 @@ fn arms_table(out: &mut String, plan: &Plan, arms: &[ArmStats]) {
     }
 }
 
-fn main_table(out: &mut String, plan: &Plan, arms: &[ArmStats]) {
+fn main_table(out: &mut String, plan: &Plan, arms: &[ArmStats], paired: &[Option<Paired>]) {
     let nd_last = *plan.nd_grid.last().unwrap_or(&1);
-    out.push_str("| # | arm | ⟨D_far⟩ at N_d = 1 | D_far(p = 1, N_d = 1) |");
+    out.push_str(
+        "| # | arm | ⟨D_far⟩ at N_d = 1, own sample | paired estimate |  D_far(p = 1, N_d = 1) |",
+    );
     for &n in &plan.nd_grid {
         let _ = write!(out, " master N_d = {n} |");
     }
     let _ = writeln!(
         out,
-        " μ_m/μ at N_d = 1 | μ_m/μ at N_d = {nd_last} | dp_eff/dN_d (ours) | n_c^d, our EMT | n_c^d, authors' EMT | stretching fraction (max over N_d) |"
+        " μ_m/μ at N_d = 1 | μ_m/μ at N_d = {nd_last} | n_c^d, our EMT | n_c^d, authors' EMT | n_c^d own sample (ours; authors') | stretching fraction (max over N_d) |"
     );
-    out.push_str("|---|---|---|---|");
+    out.push_str("|---|---|---|---|---|");
     for _ in &plan.nd_grid {
         out.push_str("---|");
     }
     out.push_str("---|---|---|---|---|---|\n");
-    for (i, a) in arms.iter().enumerate() {
+    for (i, (a, pe)) in arms.iter().zip(paired).enumerate() {
         let s = &a.ours;
-        let d1 = point(s, plan.p, 1)
+        let d1 = point_of(s, plan.p, 1)
             .and_then(|q| q.bending)
             .map_or("–".into(), |m| ci(m.d_far.mean, m.d_far.lo, m.d_far.hi));
-        let p1 = point(s, 1.0, 1)
+        let d1p = pe
+            .as_ref()
+            .and_then(|p| p.points.iter().find(|q| q.nd == 1))
+            .map_or("–".into(), |q| {
+                format!("{} ({} pairs)", ci(q.mean, q.lo, q.hi), q.pairs)
+            });
+        let p1 = point_of(s, 1.0, 1)
             .and_then(|q| q.all)
             .map_or("–".into(), |m| sci(m.d_far.mean));
-        let _ = write!(out, "| {} | {} | {d1} | {p1} |", i + 1, a.data.arm.name);
+        let _ = write!(
+            out,
+            "| {} | {} | {d1} | {d1p} | {p1} |",
+            i + 1,
+            a.data.arm.name
+        );
         for &n in &plan.nd_grid {
-            let m = master(plan, a, n).map_or("–".into(), |(v, lo, hi)| {
-                format!("{} [{}, {}]", g3(v), g3(lo), g3(hi))
-            });
+            let m = pe
+                .as_ref()
+                .and_then(|p| p.master(n))
+                .map_or("–".into(), |(v, lo, hi)| {
+                    format!("{} [{}, {}]", g3(v), g3(lo), g3(hi))
+                });
             let _ = write!(out, " {m} |");
         }
         let mu = |nd: usize| {
-            point(s, plan.p, nd)
-                .and_then(|q| q.mu_ratio_bending)
-                .map_or("–".into(), |r| sci(r.value))
+            let d = pe
+                .as_ref()
+                .and_then(|p| p.points.iter().find(|q| q.nd == nd))
+                .map(|q| q.mean);
+            let p1 = point_of(s, 1.0, nd)
+                .and_then(|q| q.all)
+                .map(|m| m.d_far.mean);
+            match (d, p1) {
+                (Some(d), Some(p1)) => sci(d / p1),
+                _ => "–".into(),
+            }
         };
         let frac = s
             .points
@@ -181,12 +192,18 @@ fn main_table(out: &mut String, plan: &Plan, arms: &[ArmStats]) {
             .map(|q| q.frac_stretching)
             .filter(|f| f.is_finite())
             .fold(0.0, f64::max);
+        let pnc = |curve: crate::summary::Curve| {
+            pe.as_ref()
+                .and_then(|p| p.n_c(plan, a, &curve))
+                .map_or("–".into(), |(v, e)| format!("{v:.1} ± {e:.1}"))
+        };
         let _ = writeln!(
             out,
-            " {} | {} | {} | {} | {} | {:.2} |",
+            " {} | {} | {} | {} | {}; {} | {:.2} |",
             mu(1),
             mu(nd_last),
-            fit(s, plan.kappa).map_or("–".into(), |f| sci(f.slope)),
+            pnc(crate::summary::Curve::Emt(Default::default())),
+            pnc(crate::summary::Curve::authors()),
             nc_text(fit(s, plan.kappa)),
             nc_text(fit(&a.theirs, plan.kappa)),
             frac
@@ -215,7 +232,7 @@ fn paired_table(out: &mut String, plan: &Plan, arms: &[ArmStats]) {
             .map(|n| (plan.p, n))
             .chain(std::iter::once((1.0, 1)));
         for (p, n) in cells {
-            let c = paired(plan, a, paper, p, n).map_or("–".into(), |(r, lo, hi, k)| {
+            let c = paired_ratio(plan, a, paper, p, n).map_or("–".into(), |(r, lo, hi, k)| {
                 format!("{} [{}, {}] ({k})", g3(r), g3(lo), g3(hi))
             });
             let _ = write!(out, " {c} |");
@@ -288,10 +305,10 @@ fn spread_section(out: &mut String, plan: &Plan, spreads: &[Spread]) -> Vec<(Str
     across
 }
 
-fn figures(plan: &Plan, arms: &[ArmStats], dir: &Path) -> Result<()> {
+fn figures(plan: &Plan, arms: &[ArmStats], paired: &[Option<Paired>], dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir)?;
     let mut m = Panel::new()
-        .title("master curve ⟨D_far⟩ / (N_d ⟨D_far⟩_1), bending-dominated, p = 0.55")
+        .title("master curve ⟨D_far⟩ / (N_d ⟨D_far⟩_1), paired estimates, p = 0.55")
         .x_label("N_d")
         .y_label("⟨D_far⟩ / (N_d ⟨D_far⟩₁)")
         .x_scale(Scale::Log10)
@@ -304,10 +321,10 @@ fn figures(plan: &Plan, arms: &[ArmStats], dir: &Path) -> Result<()> {
         Marker::Cross,
         Marker::Plus,
     ];
-    for (i, a) in arms.iter().enumerate() {
+    for (i, (a, pe)) in arms.iter().zip(paired).enumerate() {
         let (mut x, mut y, mut lo, mut hi) = (vec![], vec![], vec![], vec![]);
         for n in nds(plan) {
-            if let Some((v, l, h)) = master(plan, a, n) {
+            if let Some((v, l, h)) = pe.as_ref().and_then(|p| p.master(n)) {
                 x.push(n as f64);
                 y.push(v);
                 lo.push(l);
@@ -331,7 +348,7 @@ fn figures(plan: &Plan, arms: &[ArmStats], dir: &Path) -> Result<()> {
         .save(dir.join("master-curves"))?;
     let z = normal_quantile(0.5 * (1.0 + DEFAULT_LEVEL));
     let mut p = Panel::new()
-        .title("n_c^d per arm (95% intervals from the fit); dashed: the paper's 17.2")
+        .title("n_c^d per arm, paired estimates (95% intervals from the fit); dashed: the paper's 17.2")
         .x_label("arm (numbers as in REPORT.md)")
         .y_label("n_c^d")
         .legend(crate::plot::Legend::TopLeft);
@@ -340,13 +357,17 @@ fn figures(plan: &Plan, arms: &[ArmStats], dir: &Path) -> Result<()> {
         .enumerate()
     {
         let (mut x, mut y, mut lo, mut hi) = (vec![], vec![], vec![], vec![]);
-        for (i, a) in arms.iter().enumerate() {
-            let s = if pick { &a.theirs } else { &a.ours };
-            if let Some(f) = fit(s, plan.kappa) {
+        for (i, (a, pe)) in arms.iter().zip(paired).enumerate() {
+            let curve = if pick {
+                crate::summary::Curve::authors()
+            } else {
+                crate::summary::Curve::Emt(Default::default())
+            };
+            if let Some((v, e)) = pe.as_ref().and_then(|p| p.n_c(plan, a, &curve)) {
                 x.push(i as f64 + 1.0 + if pick { 0.15 } else { -0.15 });
-                y.push(f.n_c);
-                lo.push(f.n_c - z * f.n_c_se);
-                hi.push(f.n_c + z * f.n_c_se);
+                y.push(v);
+                lo.push(v - z * e);
+                hi.push(v + z * e);
             }
         }
         p = p.series(
@@ -501,18 +522,25 @@ fn arm<'a>(arms: &'a [ArmStats], name: &str) -> Option<&'a ArmStats> {
 
 /// A few sentences on what the paper's 17.2 corresponds to and what each rule set gives, with
 /// intervals: the head of REPORT.md, and `headline.md` for the project's top-level report.
-fn headline(plan: &Plan, arms: &[ArmStats], across: &[(String, f64, f64)], dir: &Path) -> String {
+fn headline(
+    plan: &Plan,
+    arms: &[ArmStats],
+    paired: &[Option<Paired>],
+    across: &[(String, f64, f64)],
+    dir: &Path,
+) -> String {
     let z = normal_quantile(0.975);
     let nc = |a: &ArmStats, theirs: bool| {
-        fit(if theirs { &a.theirs } else { &a.ours }, plan.kappa).map_or("–".to_string(), |f| {
-            format!(
-                "{:.1} [{:.1}, {:.1}]",
-                f.n_c,
-                f.n_c - z * f.n_c_se,
-                f.n_c + z * f.n_c_se
-            )
-        })
+        let i = arms.iter().position(|x| std::ptr::eq(x, a))?;
+        let curve = if theirs {
+            crate::summary::Curve::authors()
+        } else {
+            crate::summary::Curve::Emt(Default::default())
+        };
+        let (v, e) = paired[i].as_ref()?.n_c(plan, a, &curve)?;
+        Some(format!("{v:.1} [{:.1}, {:.1}]", v - z * e, v + z * e))
     };
+    let nc = |a: &ArmStats, theirs: bool| nc(a, theirs).unwrap_or_else(|| "–".into());
     let spread = |label: &str| {
         across
             .iter()
@@ -552,7 +580,7 @@ fn headline(plan: &Plan, arms: &[ArmStats], across: &[(String, f64, f64)], dir: 
         );
     }
     if let (Some(p), Some(a)) = (arm(arms, "paper"), arm(arms, "authors-code")) {
-        if let Some((r, lo, hi, n)) = paired(plan, a, p, plan.p, 1) {
+        if let Some((r, lo, hi, n)) = paired_ratio(plan, a, p, plan.p, 1) {
             let _ = write!(
                 h,
                 " On identical realizations the authors' rules raise ⟨D_far⟩ at N_d = 1 by {r:.2}x [{lo:.2}, {hi:.2}] ({n} pairs)."
@@ -565,7 +593,12 @@ fn headline(plan: &Plan, arms: &[ArmStats], across: &[(String, f64, f64)], dir: 
 
 /// Writes `DIR/REPORT.md` and `DIR/figures/`.
 pub fn write(plan: &Plan, arms: &[ArmStats], spreads: &[Spread], dir: &Path) -> Result<()> {
-    figures(plan, arms, &dir.join("figures"))?;
+    let paper = arm(arms, "paper");
+    let paired: Vec<Option<Paired>> = arms
+        .iter()
+        .map(|a| paper.map(|p| Paired::of(plan, a, p)))
+        .collect();
+    figures(plan, arms, &paired, &dir.join("figures"))?;
     let mut out = String::new();
     let _ = writeln!(
         out,
@@ -585,7 +618,7 @@ pub fn write(plan: &Plan, arms: &[ArmStats], spreads: &[Spread], dir: &Path) -> 
     // The spread first: the headline quotes it.
     let mut spread_text = String::new();
     let across = spread_section(&mut spread_text, plan, spreads);
-    let head = headline(plan, arms, &across, dir);
+    let head = headline(plan, arms, &paired, &across, dir);
     crate::sweep::write_atomic(&dir.join("headline.md"), head.as_bytes())?;
     out.push_str(&head);
     out.push_str("\n## Arms\n\n");
@@ -604,7 +637,7 @@ pub fn write(plan: &Plan, arms: &[ArmStats], spreads: &[Spread], dir: &Path) -> 
         total / 3600.0
     );
     out.push_str("## ⟨D_far⟩, master curve, μ_m/μ and n_c^d per arm\n\n");
-    main_table(&mut out, plan, arms);
+    main_table(&mut out, plan, arms, &paired);
     out.push_str("\n![master curves](figures/master-curves.svg)\n\n![n_c^d per arm](figures/nc-per-arm.svg)\n\n");
     out.push_str("## Paired ratios against the paper arm\n\nsum D_far(arm) / sum D_far(paper) over the converged realizations both arms have (all regimes), with a paired bootstrap interval (realizations resampled together) and the number of pairs.\n\n");
     paired_table(&mut out, plan, arms);
@@ -615,16 +648,18 @@ pub fn write(plan: &Plan, arms: &[ArmStats], spreads: &[Spread], dir: &Path) -> 
     out.push_str("\n## The authors' own numbers through the same analysis\n\n");
     authors_single_section(&mut out, plan);
     out.push_str("## Against the paper's n_c^d = 17.2\n\n");
-    for a in arms {
-        for (which, s) in [("our EMT", &a.ours), ("authors' EMT", &a.theirs)] {
-            if let Some(f) = fit(s, plan.kappa) {
+    for (a, pe) in arms.iter().zip(&paired) {
+        for (which, curve) in [
+            ("our EMT", crate::summary::Curve::Emt(Default::default())),
+            ("authors' EMT", crate::summary::Curve::authors()),
+        ] {
+            if let Some((v, e)) = pe.as_ref().and_then(|p| p.n_c(plan, a, &curve)) {
                 let z = normal_quantile(0.975);
-                let (lo, hi) = (f.n_c - z * f.n_c_se, f.n_c + z * f.n_c_se);
+                let (lo, hi) = (v - z * e, v + z * e);
                 let _ = writeln!(
                     out,
-                    "- {} ({which}): n_c^d = {:.1}, fit interval [{lo:.1}, {hi:.1}]: {} 17.2.",
+                    "- {} ({which}): n_c^d = {v:.1}, fit interval [{lo:.1}, {hi:.1}]: {} 17.2.",
                     a.data.arm.name,
-                    f.n_c,
                     if (lo..=hi).contains(&PAPER_NC.0) {
                         "contains"
                     } else {
