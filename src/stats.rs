@@ -274,16 +274,22 @@ pub fn bootstrap_ratio_ci(
         }
         ratios.push(a / b);
     }
+    Ok(ratio_ci(ratio, ratios, level, num.len(), den.len()))
+}
+
+/// The percentile interval of bootstrap `ratios` around the point estimate `ratio`.
+fn ratio_ci(ratio: f64, ratios: Vec<f64>, level: f64, n_num: usize, n_den: usize) -> RatioCi {
+    let resamples = ratios.len();
     let (lo, hi) = percentile_interval(ratios, level);
-    Ok(RatioCi {
+    RatioCi {
         ratio,
         lo: lo.min(ratio),
         hi: hi.max(ratio),
-        n_num: num.len(),
-        n_den: den.len(),
+        n_num,
+        n_den,
         level,
         resamples,
-    })
+    }
 }
 
 /// Percentile-bootstrap confidence interval of `sum(num) / sum(den)` for paired samples
@@ -331,16 +337,7 @@ pub fn paired_ratio_ci(
         }
         ratios.push(a / b);
     }
-    let (lo, hi) = percentile_interval(ratios, level);
-    Ok(RatioCi {
-        ratio,
-        lo: lo.min(ratio),
-        hi: hi.max(ratio),
-        n_num: num.len(),
-        n_den: den.len(),
-        level,
-        resamples,
-    })
+    Ok(ratio_ci(ratio, ratios, level, num.len(), den.len()))
 }
 
 /// A weighted least-squares straight line `y = intercept + slope x`.

@@ -55,6 +55,16 @@ fn prov(s: &Scene) -> Provenance {
     }
 }
 
+/// The record of `s` relaxed by Newton at its default tolerance.
+fn newton_record(s: &Scene) -> fibernet::record::Record {
+    run_cpu(
+        &build(s),
+        &prov(s),
+        &SolveOptions::default_for::<f64>(Method::Newton),
+        Precision::F64,
+    )
+}
+
 #[test]
 fn paper_rules_build_the_committed_network() {
     // The realization of the first record of results/full (R2 = 25, p = 0.55, N_d = 1, all
@@ -217,13 +227,7 @@ fn authors_p1_normaliser_is_reproduced() {
         rules: Rules::AUTHORS_CODE,
         ..Scene::default()
     };
-    let net = build(&s);
-    let rec = run_cpu(
-        &net,
-        &prov(&s),
-        &SolveOptions::default_for::<f64>(Method::Newton),
-        Precision::F64,
-    );
+    let rec = newton_record(&s);
     assert!(rec.converged);
     assert!(
         (rec.d_far / 1.219 - 1.0).abs() < 0.01,
@@ -231,16 +235,10 @@ fn authors_p1_normaliser_is_reproduced() {
         rec.d_far
     );
     // Without p1-transverse the normaliser is the paper's 0.995.
-    let paper = build(&Scene {
+    let rec = newton_record(&Scene {
         rules: Rules::PAPER,
         ..s
     });
-    let rec = run_cpu(
-        &paper,
-        &prov(&s),
-        &SolveOptions::default_for::<f64>(Method::Newton),
-        Precision::F64,
-    );
     assert!((rec.d_far - 0.995).abs() < 0.001, "D_far = {}", rec.d_far);
 }
 
@@ -352,14 +350,7 @@ fn ring_dfar_alone_changes_nothing_on_the_paper_domain() {
     // Without outer-patch the ring is the clamped set, and at equilibrium the ring forces sum
     // to zero, so the reference point does not matter: the two D_far agree to round-off (why
     // the ablation reads the ring-dfar arm off the paper records' d_far_other).
-    let s = scene(8.0, 0.6, 2, "paper");
-    let net = build(&s);
-    let rec = run_cpu(
-        &net,
-        &prov(&s),
-        &SolveOptions::default_for::<f64>(Method::Newton),
-        Precision::F64,
-    );
+    let rec = newton_record(&scene(8.0, 0.6, 2, "paper"));
     assert!(rec.converged);
     assert!(((rec.d_far - rec.d_far_other) / rec.d_far).abs() < 1e-9);
 }
