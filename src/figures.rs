@@ -715,7 +715,11 @@ pub fn cmd_reproduce(a: &ReproduceArgs) -> Result<()> {
         return crate::ablation::run(
             &plan,
             &crate::ablation::Options {
-                out: a.out.join(if a.quick { "ablation-quick" } else { "ablation" }),
+                out: a.out.join(if a.quick {
+                    "ablation-quick"
+                } else {
+                    "ablation"
+                }),
                 plot_only: a.plot_only,
                 threads: a.threads,
                 quiet: a.quiet,
