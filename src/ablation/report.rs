@@ -211,9 +211,10 @@ fn main_table(out: &mut String, plan: &Plan, arms: &[ArmStats], paired: &[Option
     }
 }
 
-fn paired_table(out: &mut String, plan: &Plan, arms: &[ArmStats]) {
-    let Some(paper) = arms.iter().find(|a| a.data.arm.name == "paper") else {
-        out.push_str("(no paper arm yet)\n");
+/// Paired ratios of `rows` (every arm but the reference when empty) against arm `reference`.
+fn paired_table(out: &mut String, plan: &Plan, arms: &[ArmStats], reference: &str, rows: &[&str]) {
+    let Some(paper) = arms.iter().find(|a| a.data.arm.name == reference) else {
+        let _ = writeln!(out, "(no {reference} arm yet)");
         return;
     };
     out.push_str("| arm |");
@@ -225,7 +226,9 @@ fn paired_table(out: &mut String, plan: &Plan, arms: &[ArmStats]) {
         out.push_str("---|");
     }
     out.push_str("---|\n");
-    for a in arms.iter().filter(|a| a.data.arm.name != "paper") {
+    for a in arms.iter().filter(|a| {
+        a.data.arm.name != reference && (rows.is_empty() || rows.contains(&a.data.arm.name))
+    }) {
         let _ = write!(out, "| {} |", a.data.arm.name);
         let cells = nds(plan)
             .into_iter()
@@ -640,7 +643,15 @@ pub fn write(plan: &Plan, arms: &[ArmStats], spreads: &[Spread], dir: &Path) -> 
     main_table(&mut out, plan, arms, &paired);
     out.push_str("\n![master curves](figures/master-curves.svg)\n\n![n_c^d per arm](figures/nc-per-arm.svg)\n\n");
     out.push_str("## Paired ratios against the paper arm\n\nsum D_far(arm) / sum D_far(paper) over the converged realizations both arms have (all regimes), with a paired bootstrap interval (realizations resampled together) and the number of pairs.\n\n");
-    paired_table(&mut out, plan, arms);
+    paired_table(&mut out, plan, arms, "paper", &[]);
+    out.push_str("\nThe same against the authors-code arm, for its two variants: the sign error's effect (`authors-code-exact` has every rule but it) and the energy stop's (`authors-code-energy`: CG stopped on a relative energy change of 1e-7), on their own realizations. Ratios on different subsets of realizations differ beyond their intervals at N_d = 1, where D_far is heavy-tailed (the percentile bootstrap undercovers there): compare rows on the same pairs, as here.\n\n");
+    paired_table(
+        &mut out,
+        plan,
+        arms,
+        "authors-code",
+        &["authors-code-exact", "authors-code-energy"],
+    );
     out.push_str("\n## Inner-network spread\n\n");
     out.push_str(&spread_text);
     out.push_str("\n## n_c^d by the N_d range of the fit\n\n");
