@@ -447,6 +447,8 @@ pub struct BenchReport {
     pub gpu: Option<String>,
     pub measurements: Vec<Measurement>,
     pub size_scaling: Vec<SizePoint>,
+    /// NaN (written as null) when no size was measured.
+    #[serde(deserialize_with = "null_as_nan")]
     pub size_exponent: f64,
     pub targets: Vec<TargetRow>,
     /// Settings not timed on a workload (over the warm-up budget), with the reason.
@@ -665,20 +667,22 @@ pub fn markdown(rep: &BenchReport) -> String {
             s += &format!("| {} | {} | {} |\n", k.workload, k.setting, k.reason);
         }
     }
-    s += &format!(
+    if !rep.size_scaling.is_empty() {
+        s += &format!(
         "\n## Cost against system size (Newton f64, one realization each)\n\nGrowth exponent of wall time in N: {:.2}; of wall time per Newton iteration: {:.2} (the iteration count depends on the realization's conditioning as much as on its size).\n\n| R2 | nodes | wall s | iterations | ms per iteration |\n|---|---|---|---|---|\n",
         rep.size_exponent,
         per_iteration_exponent(&rep.size_scaling)
     );
-    for p in &rep.size_scaling {
-        s += &format!(
-            "| {} | {} | {:.3} | {} | {:.2} |\n",
-            p.r2,
-            p.n_nodes,
-            p.wall_s,
-            p.iterations,
-            1e3 * p.wall_s / p.iterations.max(1) as f64
-        );
+        for p in &rep.size_scaling {
+            s += &format!(
+                "| {} | {} | {:.3} | {} | {:.2} |\n",
+                p.r2,
+                p.n_nodes,
+                p.wall_s,
+                p.iterations,
+                1e3 * p.wall_s / p.iterations.max(1) as f64
+            );
+        }
     }
     if !rep.thread_scaling.is_empty() {
         s += "\n## CPU thread scaling (Newton f64, default tolerance, first workload)\n\n| threads | wall s | realizations/s | speed-up vs 1 thread |\n|---|---|---|---|\n";
@@ -970,6 +974,12 @@ pub fn run_plan(
         thread_scaling: thread_scaling_pts,
         batch_scaling: batch_scaling_pts,
     })
+}
+
+/// A float that JSON may hold as null (serde_json writes NaN so).
+fn null_as_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    use serde::Deserialize;
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// Reads the report that [`write_report`] wrote into `dir` (to redraw it).
