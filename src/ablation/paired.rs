@@ -10,7 +10,8 @@
 //! cancels. For an arm that relaxed every realization of the paper arm it equals the arm's own
 //! mean. Pairs count when both realizations converged and both are bending-dominated; the
 //! interval combines the relative half-widths of the paper mean and of the ratio in
-//! quadrature.
+//! quadrature. The variants of the authors-code arm are estimated the same way through their
+//! ratio to the authors-code arm, on the realizations both have.
 
 use super::{ArmStats, Plan};
 use crate::emt::{p_eff_interval, StiffnessCurve};

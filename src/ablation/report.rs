@@ -311,7 +311,7 @@ fn spread_section(out: &mut String, plan: &Plan, spreads: &[Spread]) -> Vec<(Str
 fn figures(plan: &Plan, arms: &[ArmStats], paired: &[Option<Paired>], dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir)?;
     let mut m = Panel::new()
-        .title("master curve ⟨D_far⟩ / (N_d ⟨D_far⟩_1), paired estimates, p = 0.55")
+        .title("⟨D_far⟩ / (N_d ⟨D_far⟩₁), paired estimates, p = 0.55")
         .x_label("N_d")
         .y_label("⟨D_far⟩ / (N_d ⟨D_far⟩₁)")
         .x_scale(Scale::Log10)
@@ -347,11 +347,11 @@ fn figures(plan: &Plan, arms: &[ArmStats], paired: &[Option<Paired>], dir: &Path
         );
     }
     Figure::new(m)
-        .title("Ablation: master curves of every arm (same realizations)")
+        .title("Ablation: master curves")
         .save(dir.join("master-curves"))?;
     let z = normal_quantile(0.5 * (1.0 + DEFAULT_LEVEL));
     let mut p = Panel::new()
-        .title("n_c^d per arm, paired estimates (95% intervals from the fit); dashed: the paper's 17.2")
+        .title("n_c^d per arm (paired estimates, 95% fit intervals)")
         .x_label("arm (numbers as in REPORT.md)")
         .y_label("n_c^d")
         .legend(crate::plot::Legend::TopLeft);
@@ -596,10 +596,18 @@ fn headline(
 
 /// Writes `DIR/REPORT.md` and `DIR/figures/`.
 pub fn write(plan: &Plan, arms: &[ArmStats], spreads: &[Spread], dir: &Path) -> Result<()> {
-    let paper = arm(arms, "paper");
+    // Variants of the authors-code arm (fewer realizations) are estimated through their paired
+    // ratio to it, every other arm through its ratio to the paper arm.
     let paired: Vec<Option<Paired>> = arms
         .iter()
-        .map(|a| paper.map(|p| Paired::of(plan, a, p)))
+        .map(|a| {
+            let reference = if a.data.arm.name.starts_with("authors-code-") {
+                "authors-code"
+            } else {
+                "paper"
+            };
+            arm(arms, reference).map(|r| Paired::of(plan, a, r))
+        })
         .collect();
     figures(plan, arms, &paired, &dir.join("figures"))?;
     let mut out = String::new();
@@ -640,6 +648,7 @@ pub fn write(plan: &Plan, arms: &[ArmStats], spreads: &[Spread], dir: &Path) -> 
         total / 3600.0
     );
     out.push_str("## ⟨D_far⟩, master curve, μ_m/μ and n_c^d per arm\n\n");
+    out.push_str("The master curve, μ_m/μ and n_c^d come from **paired estimates** (`src/ablation/paired.rs`): an arm's mean at each N_d is the paper arm's mean over its whole sample times the arm's paired ratio to it on the realizations both have (the two variants of `authors-code` through their ratio to `authors-code`). An arm with fewer realizations would otherwise mostly measure which subsample it drew: D_far at N_d = 1 is heavy-tailed. For an arm with every realization of its reference the estimate is its own mean. The own-sample n_c^d is in the last column but one.\n\n");
     main_table(&mut out, plan, arms, &paired);
     out.push_str("\n![master curves](figures/master-curves.svg)\n\n![n_c^d per arm](figures/nc-per-arm.svg)\n\n");
     out.push_str("## Paired ratios against the paper arm\n\nsum D_far(arm) / sum D_far(paper) over the converged realizations both arms have (all regimes), with a paired bootstrap interval (realizations resampled together) and the number of pairs.\n\n");
