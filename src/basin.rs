@@ -34,6 +34,29 @@ pub fn tensions(t: &Terms<f64>, u: &[f64]) -> Vec<f64> {
         .collect()
 }
 
+/// Largest |t_a - t_b| over bonds, relative to the force scale (NaN-safe: a NaN tension gives
+/// infinity, never "same").
+pub fn max_tension_difference(ta: &[f64], tb: &[f64], scale: f64) -> f64 {
+    let mut m: f64 = 0.0;
+    for (x, y) in ta.iter().zip(tb) {
+        let d = (x - y).abs();
+        if !d.is_finite() {
+            return f64::INFINITY;
+        }
+        m = m.max(d);
+    }
+    if ta.len() == tb.len() {
+        m / scale
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// Whether a tension difference (relative to the force scale) is within one basin.
+pub fn same_basin(max_dt: f64) -> bool {
+    max_dt <= BASIN_DT
+}
+
 /// How two states compare.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Comparison {
@@ -55,16 +78,11 @@ pub fn compare(t: &Terms<f64>, scale: f64, a: &[f64], b: &[f64], da: f64, db: f6
         .zip(b.chunks_exact(2))
         .map(|(p, q)| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt())
         .fold(0.0, f64::max);
-    let max_dt = tensions(t, a)
-        .iter()
-        .zip(tensions(t, b))
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f64::max)
-        / scale;
+    let max_dt = max_tension_difference(&tensions(t, a), &tensions(t, b), scale);
     Comparison {
         max_dx,
         max_dt,
         rel_d_far: (da - db).abs() / db.abs(),
-        same: max_dt <= BASIN_DT,
+        same: same_basin(max_dt),
     }
 }

@@ -178,13 +178,8 @@ pub fn basin_columns(
     let mut worst: f64 = 0.0;
     for ((rec, (d_ref, t_ref)), (net, _)) in records.iter().zip(reference).zip(jobs) {
         let Some(t) = &rec.tensions else { continue };
-        let dt = t
-            .iter()
-            .zip(t_ref)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max)
-            / net.force_scale();
-        if dt <= crate::basin::BASIN_DT && rec.d_far.is_finite() {
+        let dt = crate::basin::max_tension_difference(t, t_ref, net.force_scale());
+        if crate::basin::same_basin(dt) && rec.d_far.is_finite() {
             same += 1;
             worst = worst.max((rec.d_far - d_ref).abs() / d_ref.abs());
         }

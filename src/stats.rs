@@ -256,9 +256,7 @@ pub fn bootstrap_ratio_ci(
     level: f64,
     seed: u64,
 ) -> Result<RatioCi, StatsError> {
-    check_values("numerator", num)?;
-    check_values("denominator", den)?;
-    check_bootstrap(resamples, level)?;
+    check_ratio_inputs(num, den, resamples, level)?;
     let dm = mean(den);
     if dm == 0.0 {
         return Err(StatsError::ZeroDenominator("sample"));
@@ -275,6 +273,18 @@ pub fn bootstrap_ratio_ci(
         ratios.push(a / b);
     }
     Ok(ratio_ci(ratio, ratios, level, num.len(), den.len()))
+}
+
+/// The argument checks of both ratio bootstraps.
+fn check_ratio_inputs(
+    num: &[f64],
+    den: &[f64],
+    resamples: usize,
+    level: f64,
+) -> Result<(), StatsError> {
+    check_values("numerator", num)?;
+    check_values("denominator", den)?;
+    check_bootstrap(resamples, level)
 }
 
 /// The percentile interval of bootstrap `ratios` around the point estimate `ratio`.
@@ -307,9 +317,7 @@ pub fn paired_ratio_ci(
     level: f64,
     seed: u64,
 ) -> Result<RatioCi, StatsError> {
-    check_values("numerator", num)?;
-    check_values("denominator", den)?;
-    check_bootstrap(resamples, level)?;
+    check_ratio_inputs(num, den, resamples, level)?;
     if num.len() != den.len() {
         return Err(StatsError::LengthMismatch {
             x: num.len(),

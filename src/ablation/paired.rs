@@ -13,12 +13,10 @@
 //! quadrature. The variants of the authors-code arm are estimated the same way through their
 //! ratio to the authors-code arm, on the realizations both have.
 
+use super::report::d_far_at;
 use super::{ArmStats, Plan};
 use crate::emt::{p_eff_interval, StiffnessCurve};
-use crate::ensemble::RealizationId;
 use crate::stats::{normal_quantile, paired_ratio_ci, weighted_linear_fit, DEFAULT_LEVEL};
-use serde_json::Value;
-use std::collections::BTreeMap;
 
 /// One N_d of a paired estimate.
 #[derive(Clone, Copy, Debug)]
@@ -36,23 +34,6 @@ pub struct Paired {
     pub points: Vec<PairedPoint>,
 }
 
-fn bending_converged(records: &[Value], p: f64, nd: usize) -> BTreeMap<String, f64> {
-    records
-        .iter()
-        .filter(|r| r.get("p").and_then(Value::as_f64) == Some(p))
-        .filter(|r| r.get("nd").and_then(Value::as_u64) == Some(nd as u64))
-        .filter(|r| r.get("converged").and_then(Value::as_bool) == Some(true))
-        .filter(|r| r.get("regime").and_then(Value::as_str) == Some("bending"))
-        .filter_map(|r| {
-            let id = RealizationId::of_record(r)?;
-            Some((
-                format!("{}/{}/{}", id.inner, id.placement, id.annulus),
-                r.get("d_far").and_then(Value::as_f64)?,
-            ))
-        })
-        .collect()
-}
-
 impl Paired {
     pub fn of(plan: &Plan, arm: &ArmStats, paper: &ArmStats) -> Paired {
         let mut points = Vec::new();
@@ -61,8 +42,8 @@ impl Paired {
             else {
                 continue;
             };
-            let a = bending_converged(&arm.data.records, plan.p, nd);
-            let b = bending_converged(&paper.data.records, plan.p, nd);
+            let a = d_far_at(&arm.data.records, plan.p, nd, true);
+            let b = d_far_at(&paper.data.records, plan.p, nd, true);
             let (num, den): (Vec<f64>, Vec<f64>) = a
                 .iter()
                 .filter_map(|(k, v)| b.get(k).map(|w| (*v, *w)))

@@ -32,7 +32,12 @@ fn g3(x: f64) -> String {
 }
 
 /// Converged records at (p, N_d), keyed by realization; bending-dominated only if asked.
-fn d_far_at(records: &[Value], p: f64, nd: usize, bending: bool) -> BTreeMap<String, f64> {
+pub(super) fn d_far_at(
+    records: &[Value],
+    p: f64,
+    nd: usize,
+    bending: bool,
+) -> BTreeMap<String, f64> {
     records
         .iter()
         .filter(|r| r.get("p").and_then(Value::as_f64) == Some(p))
