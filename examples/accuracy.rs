@@ -79,6 +79,8 @@ fn opts(method: Method, stop: Stop, max_iter: usize) -> SolveOptions {
         stop,
         max_iter,
         predictor: false,
+        presolve: None,
+        factorization: Default::default(),
     }
 }
 

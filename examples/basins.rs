@@ -16,114 +16,189 @@ use fibernet::energy::Terms;
 use fibernet::network::Network;
 use fibernet::observe::observe;
 use fibernet::scene::Scene;
-use fibernet::solve::{relax_from, Method, SolveOptions, Start, Stop};
+use fibernet::solve::{relax_from, Method, Presolve, SolveOptions, Start, Stop};
 use fibernet::stats::{bootstrap_mean_ci, DEFAULT_LEVEL};
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
 use std::time::Instant;
 
 struct Setting {
     name: &'static str,
     what: &'static str,
     method: Method,
-    tol: f64,
+    stop: Stop,
     steps: u32,
     predictor: bool,
     /// Perturb the start by this much (uniform in [-a, a] per free coordinate).
     perturb: f64,
+    /// Newton only: a loose FIRE/CG stage before Newton in every protocol step (the hybrid
+    /// path's numerics).
+    presolve: Option<Presolve>,
 }
 
-const SETTINGS: [Setting; 9] = [
+const SETTINGS: [Setting; 16] = [
     Setting {
         name: "newton",
         what: "Newton, 10 steps, force 1e-12 (the reference of every error fibernet reported so far)",
         method: Method::Newton,
-        tol: 1e-12,
+        stop: Stop::Force(1e-12),
         steps: 10,
         predictor: false,
         perturb: 0.0,
+        presolve: None,
     },
     Setting {
         name: "newton-perturbed",
         what: "the same from a start perturbed by 1e-13 (the floor: rounding-level differences)",
         method: Method::Newton,
-        tol: 1e-12,
+        stop: Stop::Force(1e-12),
         steps: 10,
         predictor: false,
         perturb: 1e-13,
+        presolve: None,
     },
     Setting {
         name: "newton-1e-9",
         what: "Newton, 10 steps, force 1e-9",
         method: Method::Newton,
-        tol: 1e-9,
+        stop: Stop::Force(1e-9),
         steps: 10,
         predictor: false,
         perturb: 0.0,
+        presolve: None,
     },
     Setting {
         name: "predictor",
         what: "Newton with the tangent predictor, 10 steps, force 1e-12",
         method: Method::Newton,
-        tol: 1e-12,
+        stop: Stop::Force(1e-12),
         steps: 10,
         predictor: true,
         perturb: 0.0,
+        presolve: None,
     },
     Setting {
         name: "predictor-1e-9",
         what: "Newton with the tangent predictor, 10 steps, force 1e-9",
         method: Method::Newton,
-        tol: 1e-9,
+        stop: Stop::Force(1e-9),
         steps: 10,
         predictor: true,
         perturb: 0.0,
+        presolve: None,
     },
     Setting {
         name: "newton-40-steps",
         what: "plain Newton on a protocol four times finer (40 steps), force 1e-12",
         method: Method::Newton,
-        tol: 1e-12,
+        stop: Stop::Force(1e-12),
         steps: 40,
         predictor: false,
         perturb: 0.0,
+        presolve: None,
     },
     Setting {
         name: "quasi-static",
         what: "Newton with the tangent predictor, 40 steps, force 1e-12 (the branch a finer protocol follows)",
         method: Method::Newton,
-        tol: 1e-12,
+        stop: Stop::Force(1e-12),
         steps: 40,
         predictor: true,
         perturb: 0.0,
+        presolve: None,
     },
     Setting {
         name: "cg",
         what: "CG f64, 10 steps, force 1e-8",
         method: Method::Cg,
-        tol: 1e-8,
+        stop: Stop::Force(1e-8),
         steps: 10,
         predictor: false,
         perturb: 0.0,
+        presolve: None,
     },
     Setting {
         name: "fire",
         what: "FIRE f64, 10 steps, force 1e-8",
         method: Method::Fire,
-        tol: 1e-8,
+        stop: Stop::Force(1e-8),
         steps: 10,
         predictor: false,
         perturb: 0.0,
+        presolve: None,
     },
+    Setting {
+        name: "cg-conventional",
+        what: "CG f64, 10 steps, the conventional stop energy-rel:1e-7 (the authors' rule)",
+        method: Method::Cg,
+        stop: Stop::EnergyRel(1e-7),
+        steps: 10,
+        predictor: false,
+        perturb: 0.0,
+        presolve: None,
+    },
+    Setting {
+        name: "cg-1e-6",
+        what: "CG f64, 10 steps, force 1e-6",
+        method: Method::Cg,
+        stop: Stop::Force(1e-6),
+        steps: 10,
+        predictor: false,
+        perturb: 0.0,
+        presolve: None,
+    },
+    Setting {
+        name: "fire-1e-6",
+        what: "FIRE f64, 10 steps, force 1e-6",
+        method: Method::Fire,
+        stop: Stop::Force(1e-6),
+        steps: 10,
+        predictor: false,
+        perturb: 0.0,
+        presolve: None,
+    },
+    hybrid("hybrid-fire-1e-3", "FIRE f64 to force 1e-3, then Newton to 1e-12, in every one of 10 steps", Method::Fire, 1e-3),
+    hybrid("hybrid-fire-1e-4", "FIRE f64 to force 1e-4, then Newton to 1e-12, in every one of 10 steps", Method::Fire, 1e-4),
+    hybrid("hybrid-fire-1e-5", "FIRE f64 to force 1e-5, then Newton to 1e-12, in every one of 10 steps", Method::Fire, 1e-5),
+    hybrid("hybrid-cg-1e-4", "CG f64 to force 1e-4, then Newton to 1e-12, in every one of 10 steps", Method::Cg, 1e-4),
 ];
 
+const fn hybrid(name: &'static str, what: &'static str, method: Method, tol: f64) -> Setting {
+    Setting {
+        name,
+        what,
+        method: Method::Newton,
+        stop: Stop::Force(1e-12),
+        steps: 10,
+        predictor: false,
+        perturb: 0.0,
+        presolve: Some(Presolve {
+            method,
+            stop: Stop::Force(tol),
+        }),
+    }
+}
+
+#[derive(Serialize, Deserialize)]
 struct Out {
     u: Vec<f64>,
+    /// The minimum the state belongs to: `u` itself when it is force-converged to 1e-9,
+    /// otherwise where Newton (force 1e-12, final rest lengths) goes from `u`.
+    basin_u: Vec<f64>,
     d_far: f64,
     converged: bool,
     iterations: usize,
+    presolve_iterations: usize,
+    /// Newton iterations that classifying a loose end state took (0 for a converged one).
+    polish_iterations: usize,
     wall: f64,
 }
+
+/// Residual below which a state is its own minimum for the basin test (the tension error of a
+/// state is about its residual; `BASIN_DT` is 1e-6).
+const OWN_MINIMUM: f64 = 1e-9;
 
 fn solve(scene: &Scene, s: &Setting, seed: u64) -> Out {
     let net = Network::build(&Scene {
@@ -132,8 +207,9 @@ fn solve(scene: &Scene, s: &Setting, seed: u64) -> Out {
     })
     .expect("W builds");
     let mut opts = SolveOptions::default_for::<f64>(s.method);
-    opts.stop = Stop::Force(s.tol);
+    opts.stop = s.stop;
     opts.predictor = s.predictor;
+    opts.presolve = s.presolve;
     let terms = Terms::<f64>::new(&net);
     let start = if s.perturb > 0.0 {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
@@ -155,13 +231,46 @@ fn solve(scene: &Scene, s: &Setting, seed: u64) -> Out {
     let r = relax_from(&net, &terms, &opts, start, &mut |_, _| {});
     let wall = t0.elapsed().as_secs_f64();
     let o = observe(&net, &terms, &r.u);
+    let residual = r.steps.last().map_or(f64::NAN, |st| st.residual);
+    let (basin_u, polish_iterations) = if residual <= OWN_MINIMUM {
+        (r.u.clone(), 0)
+    } else {
+        let newton = SolveOptions::default_for::<f64>(Method::Newton);
+        let start = Start::At {
+            step: net.steps,
+            u: r.u.clone(),
+        };
+        let p = relax_from(&net, &terms, &newton, start, &mut |_, _| {});
+        let it = p.steps.iter().map(|st| st.iterations).sum();
+        (p.u, it)
+    };
     Out {
         d_far: o.d_far,
         converged: r.converged(),
         iterations: r.steps.iter().map(|s| s.iterations).sum(),
+        presolve_iterations: r.steps.iter().map(|s| s.presolve_iterations).sum(),
+        polish_iterations,
         u: r.u,
+        basin_u,
         wall,
     }
+}
+
+/// One realization under one setting, read from the cache folder when a previous (possibly
+/// killed) run already solved it, else solved and written there atomically.
+fn solve_cached(cache: &Path, scene: &Scene, s: &Setting, k: usize) -> Out {
+    let file = cache.join(format!("{}-{k}.json", s.name));
+    if let Some(o) = std::fs::read_to_string(&file)
+        .ok()
+        .and_then(|t| serde_json::from_str::<Out>(&t).ok())
+    {
+        return o;
+    }
+    let o = solve(scene, s, 1000 + k as u64);
+    let tmp = file.with_extension("tmp");
+    std::fs::write(&tmp, serde_json::to_string(&o).expect("serialises")).expect("cache writes");
+    std::fs::rename(&tmp, &file).expect("cache renames");
+    o
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -198,6 +307,9 @@ fn main() {
             ..Scene::default()
         })
         .collect();
+    // Every solved realization is kept here, so a killed run resumes where it stopped.
+    let cache = Path::new("target/basins-cache");
+    std::fs::create_dir_all(cache).expect("cache folder");
     let t0 = Instant::now();
     // results[realization][setting]
     let results: Vec<Vec<Out>> = scenes
@@ -206,15 +318,19 @@ fn main() {
         .map(|(k, sc)| {
             settings
                 .iter()
-                .map(|s| solve(sc, s, 1000 + k as u64))
+                .map(|s| solve_cached(cache, sc, s, k))
                 .collect()
         })
         .collect();
-    let total = t0.elapsed().as_secs_f64();
+    let total: f64 = results.iter().flatten().map(|o| o.wall).sum();
+    let this_run = t0.elapsed().as_secs_f64();
     println!("# Basin identity on W\n");
     println!(
-        "Made by `cargo run --release --example basins -- {n} {}` ({total:.0} s on this machine's cores).\n",
+        "Made by `cargo run --release --example basins -- {n} {}` ({total:.0} s of solving in all, summed over realizations, one thread each; this invocation {this_run:.0} s, the rest read back from `target/basins-cache`).\n",
         names.join(",")
+    );
+    println!(
+        "A state whose final residual is above {OWN_MINIMUM:e} (CG, FIRE at loose stops) is classified by the minimum Newton reaches from it at the final rest lengths; its D_far error is its own, unpolished.\n"
     );
     println!(
         "W = R2 = 25, p = 0.55, κ̃ = 1e-6, model 1, N_d = 20; realizations placement k/10, annulus k%10 (k < {n}), the committed W grid. \
@@ -235,8 +351,8 @@ fn main() {
                 " (the branch a four times finer protocol follows)"
             }
         );
-        println!("| setting | converged | same minimum | max tension difference / force scale (median, max) | max \\|Δu\\| (median, max) | worst \\|ΔD_far\\|/D_far within the basin | ensemble ⟨D_far⟩ error / 95% half-width | iterations (median) | time per realization (median, s) |");
-        println!("|---|---|---|---|---|---|---|---|---|");
+        println!("| setting | converged | same minimum | max tension difference / force scale (median, max) | max \\|Δu\\| (median, max) | worst \\|ΔD_far\\|/D_far within the basin | ensemble ⟨D_far⟩ error / 95% half-width | iterations (median) | presolve iterations (median) | time per realization (median, s) |");
+        println!("|---|---|---|---|---|---|---|---|---|---|");
         let ref_d: Vec<f64> = results.iter().map(|v| v[r].d_far).collect();
         let ref_ci = bootstrap_mean_ci(&ref_d, 10_000, DEFAULT_LEVEL, 1).ok();
         for (j, s) in settings.iter().enumerate() {
@@ -252,7 +368,7 @@ fn main() {
                 let scale = net.force_scale();
                 let (a, b) = (&v[j], &v[r]);
                 conv += a.converged as usize;
-                let c = compare(&terms, scale, &a.u, &b.u, a.d_far, b.d_far);
+                let c = compare(&terms, scale, &a.basin_u, &b.basin_u, a.d_far, b.d_far);
                 dx.push(c.max_dx);
                 dt.push(c.max_dt);
                 if c.same {
@@ -267,7 +383,7 @@ fn main() {
             let maxdx = dx.iter().cloned().fold(0.0, f64::max);
             let maxdt = dt.iter().cloned().fold(0.0, f64::max);
             println!(
-                "| `{}` | {conv}/{n} | {same}/{n} | {:.1e}, {:.1e} | {:.1e}, {:.1e} | {:.1e} | {:+.3} | {:.0} | {:.2} |",
+                "| `{}` | {conv}/{n} | {same}/{n} | {:.1e}, {:.1e} | {:.1e}, {:.1e} | {:.1e} | {:+.3} | {:.0} | {:.0} | {:.2} |",
                 s.name,
                 median(dt.clone()),
                 maxdt,
@@ -276,6 +392,7 @@ fn main() {
                 worst,
                 mean_err,
                 median(results.iter().map(|v| v[j].iterations as f64).collect()),
+                median(results.iter().map(|v| v[j].presolve_iterations as f64).collect()),
                 median(results.iter().map(|v| v[j].wall).collect()),
             );
         }

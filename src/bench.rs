@@ -6,7 +6,7 @@ use crate::network::Network;
 use crate::record::{Provenance, Record};
 use crate::run::{run_cpu, Precision};
 use crate::scene::Scene;
-use crate::solve::{Method, SolveOptions, Stop};
+use crate::solve::{Method, Presolve, SolveOptions, Stop};
 use rayon::prelude::*;
 use serde::Serialize;
 use std::time::Instant;
@@ -27,13 +27,18 @@ pub struct Setting {
     pub max_iter: usize,
     /// Newton with the tangent predictor between protocol steps.
     pub predictor: bool,
+    /// Newton after a loose FIRE/CG stage in every protocol step (the hybrid path's numerics).
+    pub presolve: Option<Presolve>,
 }
 
 impl Setting {
     pub fn label(&self) -> String {
         format!(
-            "{} {}{} {} {}",
+            "{} {}{}{} {} {}",
             self.backend,
+            self.presolve
+                .map(|p| format!("{}>", p.describe()))
+                .unwrap_or_default(),
             self.method.name(),
             if self.predictor { "+predictor" } else { "" },
             self.precision.name(),
@@ -47,6 +52,8 @@ impl Setting {
             stop: self.stop,
             max_iter: self.max_iter,
             predictor: self.predictor,
+            presolve: self.presolve,
+            factorization: Default::default(),
         }
     }
 }
@@ -329,6 +336,7 @@ fn setting(backend: &str, method: Method, precision: Precision, stop: Stop) -> S
         stop,
         max_iter: 2_000_000,
         predictor: false,
+        presolve: None,
     }
 }
 

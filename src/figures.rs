@@ -96,6 +96,9 @@ fn spec(
         inner: 1,
         placements: g.0,
         annuli: g.1,
+        // The committed reproductions were made before the tangent predictor existed; pinned so
+        // that they resume and read back as they are.
+        predictor: Some(false),
         ..SweepSpec::default()
     }
 }

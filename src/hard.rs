@@ -317,6 +317,8 @@ pub fn run_case(case: &Case, full: bool) -> Vec<Row> {
             stop: Stop::Force(tol),
             max_iter: cap,
             predictor: false,
+            presolve: None,
+            factorization: Default::default(),
         };
         let t0 = Instant::now();
         let out = catch_unwind(AssertUnwindSafe(|| {

@@ -7,7 +7,7 @@ use fibernet::network::Network;
 use fibernet::record::Provenance;
 use fibernet::run::{check_against_newton, run_cpu, Precision};
 use fibernet::scene::{Model, Scene};
-use fibernet::solve::{Method, SolveOptions, Stop};
+use fibernet::solve::{Method, Presolve, SolveOptions, Stop};
 use rayon::prelude::*;
 use std::process::ExitCode;
 
@@ -196,10 +196,20 @@ struct RunArgs {
     /// Iteration cap per protocol step.
     #[arg(long, default_value_t = 2_000_000)]
     max_iter: usize,
-    /// Newton: start each protocol step from the tangent predictor of the previous step's
-    /// minimum (first-order continuation in the rest lengths) when it lowers the energy.
+    /// Newton: do not start each protocol step from the tangent predictor of the previous step's
+    /// minimum (first-order continuation in the rest lengths, on by default: it follows the
+    /// quasi-static branch and takes about a quarter of the iterations on W). Without it Newton
+    /// starts each step from the previous step's minimum, as fibernet did before.
     #[arg(long)]
+    no_predictor: bool,
+    /// The predictor is the default; the flag is accepted so that older commands still run.
+    #[arg(long, hide = true)]
     predictor: bool,
+    /// Newton: relax each protocol step first with FIRE or CG to a loose stop, then polish with
+    /// Newton from there (the numerics of the GPU-CPU hybrid), e.g. fire:force:1e-4 or
+    /// cg:force:1e-4 (results/accuracy/basins.md measures the loose tolerances).
+    #[arg(long, value_name = "METHOD:STOP")]
+    presolve: Option<String>,
     /// Also solve each realization with the f64 Newton reference (force tolerance 1e-12) and
     /// record the measured D_far error as `d_far_check` (this D_far minus Newton's).
     #[arg(long, value_enum)]
@@ -578,7 +588,23 @@ fn cmd_run(a: RunArgs) -> Result<ExitCode> {
         return Ok(bad_input("invalid --max-iter = 0: must be >= 1"));
     }
     opts.max_iter = a.max_iter;
-    opts.predictor = a.predictor;
+    opts.predictor = method == Method::Newton && !a.no_predictor;
+    if a.predictor && a.no_predictor {
+        return Ok(bad_input(
+            "--predictor and --no-predictor contradict each other",
+        ));
+    }
+    if let Some(p) = &a.presolve {
+        if method != Method::Newton {
+            return Ok(bad_input(format!(
+                "--presolve {p} needs --method newton (it is the loose stage before Newton)"
+            )));
+        }
+        opts.presolve = match Presolve::parse(p) {
+            Ok(p) => Some(p),
+            Err(e) => return Ok(bad_input(format!("--presolve: {e}"))),
+        };
+    }
     if a.count == 0 {
         return Ok(bad_input("invalid --count = 0: must be >= 1"));
     }

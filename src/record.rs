@@ -31,6 +31,17 @@ pub struct Record {
     pub method: String,
     pub precision: String,
     pub stop: String,
+    /// Newton started each protocol step from the tangent predictor; absent when not (records
+    /// made before the predictor existed, CG and FIRE, `--no-predictor`).
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub predictor: bool,
+    /// The loose FIRE/CG stage run before Newton in every protocol step (`--presolve`), e.g.
+    /// `fire:force:1e-4`; absent without one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub presolve: Option<String>,
+    /// Iterations of that stage per protocol step; absent without one.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub presolve_iterations: Option<Vec<usize>>,
     pub d_far: f64,
     /// D_far by the other definition: over the ring about the centre node's final position when
     /// `d_far` is the paper's (all clamped nodes about the origin), and the paper's under rule
@@ -137,6 +148,15 @@ impl Record {
             method: opts.method.name().to_string(),
             precision: precision.to_string(),
             stop: opts.stop.describe(),
+            predictor: opts.predictor && opts.method == crate::solve::Method::Newton,
+            presolve: opts.presolve.map(|p| p.describe()),
+            presolve_iterations: opts.presolve.map(|_| {
+                relaxed
+                    .steps
+                    .iter()
+                    .map(|s| s.presolve_iterations)
+                    .collect()
+            }),
             d_far: obs.d_far,
             d_far_other: obs.d_far_other,
             d_loc: obs.d_loc,

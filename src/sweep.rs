@@ -57,6 +57,11 @@ pub struct SweepSpec {
     pub stop: Option<String>,
     /// Iteration cap per protocol step.
     pub max_iter: usize,
+    /// Newton: start each protocol step from the tangent predictor (`SolveOptions::predictor`);
+    /// null for the solver's default (on for Newton), pinned when the sweep starts. Folders made
+    /// before the predictor existed hold `false`.
+    #[serde(default)]
+    pub predictor: Option<bool>,
     /// Final rest length of the dipole bonds.
     pub rest: f64,
     /// Steps of the contraction protocol.
@@ -91,6 +96,7 @@ impl Default for SweepSpec {
             backend: "cpu".into(),
             stop: None,
             max_iter: 2_000_000,
+            predictor: None,
             rest: 0.9,
             steps: 10,
             dr: 0.5,
@@ -163,6 +169,15 @@ impl SweepSpec {
             opts.stop = Stop::parse(s).map_err(|e| field_err("stop".into(), e))?;
         }
         opts.max_iter = self.max_iter;
+        if let Some(p) = self.predictor {
+            if p && method != Method::Newton {
+                return Err(field_err(
+                    "predictor".into(),
+                    "true needs method newton (the tangent predictor uses its Hessian)",
+                ));
+            }
+            opts.predictor = p;
+        }
         Ok(opts)
     }
 
@@ -284,11 +299,16 @@ impl SweepSpec {
         Ok(())
     }
 
-    /// Pins the stop rule: a null `stop` becomes the solver's current default for the method and
-    /// precision, written out, so that a later change of defaults cannot mix rules in one folder.
+    /// Pins the stop rule and the predictor: a null `stop` or `predictor` becomes the solver's
+    /// current default for the method and precision, written out, so that a later change of
+    /// defaults cannot mix rules in one folder.
     pub fn normalize(&mut self) -> Result<()> {
+        let opts = self.solve_options()?;
         if self.stop.is_none() {
-            self.stop = Some(self.solve_options()?.stop.describe());
+            self.stop = Some(opts.stop.describe());
+        }
+        if self.predictor.is_none() {
+            self.predictor = Some(opts.predictor);
         }
         Ok(())
     }
@@ -556,7 +576,8 @@ pub fn run_sweep(spec: &SweepSpec, cfg: &RunConfig) -> Result<Vec<Value>> {
     claim_dir(&cfg.out, spec, cfg.shard)?;
     let (log, mut all) = RecordLog::open(&cfg.out.join(ensemble::RECORDS_FILE))?;
     // Records already there must come from the same solver settings.
-    let stop = spec.solve_options()?.stop.describe();
+    let opts = spec.solve_options()?;
+    let stop = opts.stop.describe();
     for r in &all {
         let (m, s) = (
             r.get("method").and_then(Value::as_str).unwrap_or(""),
@@ -567,6 +588,14 @@ pub fn run_sweep(spec: &SweepSpec, cfg: &RunConfig) -> Result<Vec<Value>> {
                 "{} holds records made with method {m} and stop {s}, not {} and {stop}; use another --out folder",
                 cfg.out.display(),
                 spec.method
+            );
+        }
+        let with = r.get("predictor").and_then(Value::as_bool).unwrap_or(false);
+        if with != opts.predictor {
+            bail!(
+                "{} holds records made {} the tangent predictor; set \"predictor\": {with} in the scene to resume it, or use another --out folder",
+                cfg.out.display(),
+                if with { "with" } else { "without" },
             );
         }
     }
@@ -783,6 +812,10 @@ pub struct SweepArgs {
     /// Stop rule force:TOL or energy-rel:TOL.
     #[arg(long)]
     pub stop: Option<String>,
+    /// Newton: true (the default) or false, whether each protocol step starts from the tangent
+    /// predictor (scene field `predictor`).
+    #[arg(long)]
+    pub predictor: Option<bool>,
     /// Iteration cap per protocol step.
     #[arg(long)]
     pub max_iter: Option<usize>,
@@ -873,6 +906,9 @@ impl SweepArgs {
         );
         if self.stop.is_some() {
             s.stop = self.stop.clone();
+        }
+        if self.predictor.is_some() {
+            s.predictor = self.predictor;
         }
         if self.target_ci.is_some() {
             s.target_ci = self.target_ci;

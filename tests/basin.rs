@@ -8,7 +8,8 @@ use fibernet::energy::Terms;
 use fibernet::network::Network;
 use fibernet::observe::observe;
 use fibernet::scene::Scene;
-use fibernet::solve::{relax_from, Method, SolveOptions, Start, Stop};
+use fibernet::solve::newton::{solve_in_place, Factorization, Pattern};
+use fibernet::solve::{relax_from, Method, Presolve, SolveOptions, Start, Stop};
 
 fn scene(placement: u64, steps: u32) -> Scene {
     Scene {
@@ -25,22 +26,137 @@ struct Solved {
     u: Vec<f64>,
     d_far: f64,
     iterations: usize,
+    presolve_iterations: usize,
 }
 
 fn solve(s: &Scene, predictor: bool, start: Option<Vec<f64>>) -> Solved {
-    let net = Network::build(s).unwrap();
-    let terms = Terms::<f64>::new(&net);
     let mut opts = SolveOptions::default_for::<f64>(Method::Newton);
     opts.stop = Stop::Force(1e-12);
     opts.predictor = predictor;
+    solve_with(s, &opts, start)
+}
+
+fn solve_with(s: &Scene, opts: &SolveOptions, start: Option<Vec<f64>>) -> Solved {
+    let net = Network::build(s).unwrap();
+    let terms = Terms::<f64>::new(&net);
     let start = start.map_or(Start::Reference, |u| Start::At { step: 1, u });
-    let r = relax_from(&net, &terms, &opts, start, &mut |_, _| {});
+    let r = relax_from(&net, &terms, opts, start, &mut |_, _| {});
     assert!(r.converged());
     Solved {
         d_far: observe(&net, &terms, &r.u).d_far,
         iterations: r.steps.iter().map(|s| s.iterations).sum(),
+        presolve_iterations: r.steps.iter().map(|s| s.presolve_iterations).sum(),
         u: r.u,
     }
+}
+
+#[test]
+fn every_factorisation_solves_the_same_system_and_finds_the_same_minimum() {
+    let s = scene(1, 10);
+    let net = Network::build(&s).unwrap();
+    let terms = Terms::<f64>::new(&net);
+    let plain = solve(&s, false, None);
+    let rest = terms.rest_at(net.steps, net.steps);
+    // A well-conditioned system (H + 1e-3 h I) at the minimum, solved by every variant.
+    let auto = Pattern::with_factorization(&terms, Factorization::Auto);
+    let mut vals = Vec::new();
+    auto.assemble(&terms, &rest, &plain.u, &mut vals);
+    let mu = 1e-3 * auto.diag_scale(&vals);
+    let b: Vec<f64> = (0..auto.n())
+        .map(|i| ((i * 37) % 11) as f64 - 5.0)
+        .collect();
+    let mut work = Vec::new();
+    let mut x_auto = b.clone();
+    solve_in_place(&auto.factor(&vals, mu, &mut work).unwrap(), &mut x_auto);
+    let norm = x_auto.iter().map(|v| v * v).sum::<f64>().sqrt();
+    for kind in Factorization::ALL {
+        let pat = Pattern::with_factorization(&terms, kind);
+        assert_eq!(
+            pat.nnz(),
+            auto.nnz(),
+            "{kind:?}: the pattern does not depend on it"
+        );
+        let mut x = b.clone();
+        solve_in_place(&pat.factor(&vals, mu, &mut work).unwrap(), &mut x);
+        let diff = x
+            .iter()
+            .zip(&x_auto)
+            .map(|(p, q)| (p - q) * (p - q))
+            .sum::<f64>()
+            .sqrt();
+        assert!(
+            diff < 1e-10 * norm,
+            "{kind:?}: solutions differ by {}",
+            diff / norm
+        );
+        // The whole protocol lands in the same minimum.
+        let opts = SolveOptions {
+            factorization: kind,
+            ..SolveOptions::default_for::<f64>(Method::Newton)
+        };
+        let r = solve_with(&s, &opts, None);
+        let c = compare(
+            &terms,
+            net.force_scale(),
+            &r.u,
+            &plain.u,
+            r.d_far,
+            plain.d_far,
+        );
+        assert!(c.same && c.rel_d_far < 1e-9, "{kind:?}: {c:?}");
+    }
+}
+
+#[test]
+fn presolve_then_newton_lands_in_newtons_minimum_with_fewer_newton_iterations() {
+    let (mut hybrid_newton, mut plain_newton) = (0, 0);
+    for placement in 0..3 {
+        let s = scene(placement, 10);
+        let net = Network::build(&s).unwrap();
+        let terms = Terms::<f64>::new(&net);
+        let plain = solve(&s, false, None);
+        for method in [Method::Fire, Method::Cg] {
+            let opts = SolveOptions {
+                presolve: Some(Presolve {
+                    method,
+                    stop: Stop::Force(1e-4),
+                }),
+                ..SolveOptions::default_for::<f64>(Method::Newton)
+            };
+            let h = solve_with(&s, &opts, None);
+            let c = compare(
+                &terms,
+                net.force_scale(),
+                &h.u,
+                &plain.u,
+                h.d_far,
+                plain.d_far,
+            );
+            assert!(
+                c.same && c.rel_d_far < 1e-9,
+                "{method:?} placement {placement}: {c:?}"
+            );
+            assert!(h.presolve_iterations > 0, "the loose stage ran");
+            hybrid_newton += h.iterations;
+            plain_newton += plain.iterations;
+        }
+    }
+    assert!(
+        hybrid_newton < plain_newton,
+        "Newton after the loose stage: {hybrid_newton} iterations against {plain_newton}"
+    );
+}
+
+#[test]
+fn presolve_parses_and_refuses_with_the_allowed_values() {
+    let p = Presolve::parse("fire:force:1e-4").unwrap();
+    assert_eq!(p.method, Method::Fire);
+    assert_eq!(p.stop, Stop::Force(1e-4));
+    assert_eq!(Presolve::parse(&p.describe()).unwrap(), p);
+    let e = Presolve::parse("newton:force:1e-4").unwrap_err();
+    assert!(e.contains("fire and cg"), "{e}");
+    assert!(Presolve::parse("fire").is_err());
+    assert!(Presolve::parse("cg:force:-1").is_err());
 }
 
 #[test]

@@ -365,3 +365,32 @@ fn gpu_sweep_agrees_with_the_cpu_sweep() {
         );
     }
 }
+
+#[test]
+fn a_folder_keeps_its_predictor_setting() {
+    let d = tmp("predictor");
+    let mut a = small_args(&d);
+    a.extend(["--no-summary".to_string()]);
+    run_ok(&with(a.clone(), &["--predictor", "false"]));
+    let scene: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("scene.json")).unwrap()).unwrap();
+    assert_eq!(scene["predictor"], serde_json::Value::Bool(false), "pinned");
+    let text = std::fs::read_to_string(d.join("records.jsonl")).unwrap();
+    assert!(!text.contains("\"predictor\""), "records made without it say nothing");
+    // The default (the predictor on) is another solver: refused, with the field named.
+    let (code, err) = run(&a);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("predictor"), "{err}");
+    // The same setting resumes (nothing to do).
+    run_ok(&with(a.clone(), &["--predictor", "false"]));
+    // A new folder pins the default, and its Newton records say so.
+    let e = tmp("predictor-default");
+    let mut b = small_args(&e);
+    b.extend(["--no-summary".to_string()]);
+    run_ok(&b);
+    let scene: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(e.join("scene.json")).unwrap()).unwrap();
+    assert_eq!(scene["predictor"], serde_json::Value::Bool(true));
+    let text = std::fs::read_to_string(e.join("records.jsonl")).unwrap();
+    assert!(text.lines().all(|l| l.contains("\"predictor\":true")), "{text}");
+}

@@ -198,6 +198,8 @@ impl Plan {
             precision: "f64".into(),
             backend: "cpu".into(),
             stop: Some(NEWTON_STOP.into()),
+            // Made before the tangent predictor existed (CG arms have none anyway).
+            predictor: Some(false),
             ..SweepSpec::default()
         }
     }

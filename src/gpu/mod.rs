@@ -336,6 +336,7 @@ pub fn results_of<T: GpuReal>(
                         force_evals: s.log[at + 1] as usize,
                         residual: f32::from_bits(s.log[at + 3]) as f64,
                         status: status_of(s.log[at + 2]),
+                        presolve_iterations: 0,
                     }
                 })
                 .collect();

@@ -86,8 +86,51 @@ pub struct SolveOptions {
     pub max_iter: usize,
     /// Newton only: start each protocol step from the tangent (first-order continuation)
     /// predictor u + H^-1 (dF/drest) drest of the previous step's minimum
-    /// ([`newton::tangent_step`]), when it lowers the new step's energy. Off by default.
+    /// ([`newton::tangent_step`]), when it lowers the new step's energy. On by default for
+    /// Newton: on 100 W realizations it stays on the quasi-static branch on all of them (plain
+    /// Newton leaves it on 2) at a quarter of the iterations (`results/accuracy/basins.md`).
     pub predictor: bool,
+    /// Newton only: in each protocol step, first relax with this minimiser to its (loose) stop
+    /// rule, then polish with Newton from there (the CPU form of the hybrid path, where the
+    /// loose stage runs on the GPU). `None` by default.
+    pub presolve: Option<Presolve>,
+    /// Newton only: how the sparse Cholesky factorisation is organised
+    /// (`results/accuracy/factorization.md` measures the variants).
+    pub factorization: newton::Factorization,
+}
+
+/// The loose first stage of a two-stage (presolve, then Newton) minimisation.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Presolve {
+    /// FIRE or CG.
+    pub method: Method,
+    pub stop: Stop,
+}
+
+impl Presolve {
+    /// Parses `fire:force:1e-4` or `cg:energy-rel:1e-7`.
+    pub fn parse(s: &str) -> Result<Presolve, String> {
+        let (m, stop) = s.split_once(':').ok_or_else(|| {
+            format!("invalid presolve {s:?}: expected METHOD:STOP, e.g. fire:force:1e-4")
+        })?;
+        let method = match m {
+            "fire" => Method::Fire,
+            "cg" => Method::Cg,
+            _ => {
+                return Err(format!(
+                    "invalid presolve method {m:?}: allowed are fire and cg"
+                ))
+            }
+        };
+        Ok(Presolve {
+            method,
+            stop: Stop::parse(stop)?,
+        })
+    }
+
+    pub fn describe(&self) -> String {
+        format!("{}:{}", self.method.name(), self.stop.describe())
+    }
 }
 
 impl SolveOptions {
@@ -114,7 +157,9 @@ impl SolveOptions {
             method,
             stop: Stop::Force(tol),
             max_iter: 2_000_000,
-            predictor: false,
+            predictor: method == Method::Newton,
+            presolve: None,
+            factorization: newton::Factorization::default(),
         }
     }
 }
@@ -184,6 +229,8 @@ pub struct StepStats {
     pub force_evals: usize,
     pub residual: f64,
     pub status: Status,
+    /// Iterations of the presolve stage before Newton ([`SolveOptions::presolve`]); 0 without.
+    pub presolve_iterations: usize,
 }
 
 impl StepStats {
@@ -193,6 +240,7 @@ impl StepStats {
         force_evals: 0,
         residual: 0.0,
         status: Status::Converged,
+        presolve_iterations: 0,
     };
 }
 
@@ -212,7 +260,7 @@ pub fn minimize<T: Real>(p: &Problem<T>, u: Vec<T>, opts: &SolveOptions) -> (Vec
         Method::Fire => drive(p, fire::FireState::init(p, u), opts),
         Method::Cg => drive(p, cg::CgState::init(p, u), opts),
         Method::Newton => {
-            let pat = newton::Pattern::new(p.terms);
+            let pat = newton::Pattern::with_factorization(p.terms, opts.factorization);
             newton::minimize_with(p, &pat, u, opts)
         }
     }
@@ -264,6 +312,7 @@ fn drive<T: Real, M: Minimizer<T>>(
         force_evals: m.force_evals(),
         residual: p.residual(m.forces()).to_f64(),
         status,
+        presolve_iterations: 0,
     };
     (m.into_u(), stats)
 }
@@ -335,7 +384,8 @@ pub fn relax_from<T: Real>(
     };
     let mut steps = Vec::with_capacity(net.steps as usize);
     // Newton's sparsity pattern and symbolic factorisation are the same for every step.
-    let newton_pat = (opts.method == Method::Newton).then(|| newton::Pattern::new(terms));
+    let newton_pat = (opts.method == Method::Newton)
+        .then(|| newton::Pattern::with_factorization(terms, opts.factorization));
     // Rule `sign-error` under Newton: minimise the exact energy, then drive the authors' force to
     // zero from there (`newton::polish_nonconservative`). CG and FIRE use the authors' force
     // throughout.
@@ -363,7 +413,23 @@ pub fn relax_from<T: Real>(
                 }
             }
         }
-        let (u1, st) = match (&newton_pat, &exact) {
+        let mut presolve_iterations = 0;
+        if let (Some(pre), Some(_)) = (opts.presolve, &newton_pat) {
+            let loose = SolveOptions {
+                method: pre.method,
+                stop: pre.stop,
+                predictor: false,
+                presolve: None,
+                ..*opts
+            };
+            let (u0, st0) = minimize(&p, u.clone(), &loose);
+            presolve_iterations = st0.iterations;
+            // A diverged loose stage leaves Newton its own start.
+            if st0.status != Status::Diverged {
+                u = u0;
+            }
+        }
+        let (u1, mut st) = match (&newton_pat, &exact) {
             (Some(pat), Some(ex)) => {
                 let pe = Problem {
                     terms: ex,
@@ -384,6 +450,7 @@ pub fn relax_from<T: Real>(
             (None, _) => minimize(&p, u, opts),
         };
         u = u1;
+        st.presolve_iterations = presolve_iterations;
         steps.push(st);
         each(s, &u);
         if st.status == Status::Diverged {

@@ -3,8 +3,12 @@
 //! * Hessian: exact second derivatives of the bond and hinge terms of [`crate::energy`], assembled
 //!   over the free degrees of freedom only (clamped nodes removed) into the upper triangle of a
 //!   sparse matrix whose pattern is fixed by the network ([`Pattern`]). The symbolic Cholesky
-//!   factorisation (AMD ordering, elimination tree, supernodes) is computed once per network and
-//!   reused by every numeric factorisation, across iterations and protocol steps.
+//!   factorisation (by default AMD on the node graph with each node's x and y adjacent, then
+//!   supernodal; [`Factorization`] lists the measured alternatives) is computed once per network
+//!   and reused by every numeric factorisation, across iterations and protocol steps. One
+//!   analysis shared by all realizations of a size (the p = 1 lattice's pattern) was measured
+//!   and rejected: its factorisation costs 4.9x a realization's own (`results/accuracy/
+//!   factorization.md`).
 //! * Safeguard: Levenberg–Marquardt. The step solves (H + mu I) d = F with mu = lambda * h, h the
 //!   largest diagonal entry of H. lambda starts at 0 (pure Newton); when the factorisation fails
 //!   (H indefinite or singular: compressed bonds, floppy remnants, kappa = 0) lambda grows tenfold
@@ -50,10 +54,17 @@ use super::{dot, drive, Minimizer, Problem, SolveOptions, StepStats};
 use crate::energy::{bond_stretch, forces, Terms};
 use crate::network::Network;
 use crate::real::Real;
-use faer::linalg::solvers::SolveCore;
-use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::perm::PermRef;
+use faer::sparse::linalg::amd;
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
+    SymmetricOrdering,
+};
+use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
-use faer::{Conj, MatMut, Side};
+use faer::{Conj, MatMut, Par, Side};
+use std::sync::Arc;
 
 const NONE: u32 = u32::MAX;
 
@@ -210,11 +221,141 @@ pub struct Pattern {
     bond_slots: Vec<[u32; 16]>,
     /// Slots of the 6x6 local entries of each hinge over (j, i, k).
     tri_slots: Vec<[u32; 36]>,
-    symbolic: Option<SymbolicLlt<usize>>,
+    symbolic: Option<Arc<SymbolicCholesky<usize>>>,
+}
+
+/// How the symbolic Cholesky factorisation is organised (`examples/factor.rs` measures them on
+/// W; `results/accuracy/factorization.md`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Factorization {
+    /// AMD on the scalar pattern; faer picks simplicial or supernodal by its flop estimate
+    /// (simplicial on W).
+    Auto,
+    /// AMD on the scalar pattern, simplicial (column by column).
+    Simplicial,
+    /// AMD on the scalar pattern, supernodal (dense blocks of columns).
+    Supernodal,
+    /// AMD on the node graph (a quarter of the entries), each node's x and y kept adjacent: the
+    /// 2x2 node-block ordering; faer's choice of simplicial or supernodal.
+    NodeBlock,
+    /// The node-block ordering, supernodal: the default, 1.08x `auto` on whole W solves (the
+    /// numeric factorisation 1.41 ms against 1.82 ms) and the cheapest symbolic analysis.
+    #[default]
+    NodeBlockSupernodal,
+}
+
+impl Factorization {
+    pub const ALL: [Factorization; 5] = [
+        Factorization::Auto,
+        Factorization::Simplicial,
+        Factorization::Supernodal,
+        Factorization::NodeBlock,
+        Factorization::NodeBlockSupernodal,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Factorization::Auto => "auto",
+            Factorization::Simplicial => "simplicial",
+            Factorization::Supernodal => "supernodal",
+            Factorization::NodeBlock => "node-block",
+            Factorization::NodeBlockSupernodal => "node-block-supernodal",
+        }
+    }
+}
+
+/// A numeric Cholesky factor L L^T = H + mu I of a [`Pattern`].
+pub struct Factor {
+    symbolic: Arc<SymbolicCholesky<usize>>,
+    values: Vec<f64>,
+}
+
+impl Factor {
+    /// Stored entries of L.
+    pub fn nnz(&self) -> usize {
+        self.values.len()
+    }
+}
+
+/// The symbolic factorisation of the upper-triangle pattern (`col_ptr`, `row_idx`) of order `n`.
+fn symbolic_factor(
+    n: usize,
+    col_ptr: &[usize],
+    row_idx: &[usize],
+    kind: Factorization,
+) -> Option<SymbolicCholesky<usize>> {
+    let sym = SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx);
+    let threshold = match kind {
+        Factorization::Simplicial => SupernodalThreshold::FORCE_SIMPLICIAL,
+        Factorization::Supernodal | Factorization::NodeBlockSupernodal => {
+            SupernodalThreshold::FORCE_SUPERNODAL
+        }
+        Factorization::Auto | Factorization::NodeBlock => SupernodalThreshold::AUTO,
+    };
+    let params = CholeskySymbolicParams {
+        supernodal_flop_ratio_threshold: threshold,
+        ..Default::default()
+    };
+    if !matches!(
+        kind,
+        Factorization::NodeBlock | Factorization::NodeBlockSupernodal
+    ) {
+        return factorize_symbolic_cholesky(sym, Side::Upper, SymmetricOrdering::Amd, params).ok();
+    }
+    let (fwd, inv) = node_block_ordering(n, col_ptr, row_idx)?;
+    let perm = PermRef::new_checked(&fwd, &inv, n);
+    factorize_symbolic_cholesky(sym, Side::Upper, SymmetricOrdering::Custom(perm), params).ok()
+}
+
+/// AMD on the node graph of a pattern whose degrees of freedom come in (x, y) pairs 2i, 2i + 1,
+/// expanded to the degrees of freedom: (forward, inverse) permutations.
+fn node_block_ordering(
+    n: usize,
+    col_ptr: &[usize],
+    row_idx: &[usize],
+) -> Option<(Vec<usize>, Vec<usize>)> {
+    let m = n / 2;
+    let mut ptr = Vec::with_capacity(m + 1);
+    let mut rows = Vec::new();
+    ptr.push(0);
+    for node in 0..m {
+        // Rows of the x column cover those of the y column except y itself (full 2x2 blocks).
+        let c = 2 * node + 1;
+        let mut last = usize::MAX;
+        for &r in &row_idx[col_ptr[c]..col_ptr[c + 1]] {
+            if r / 2 != last {
+                last = r / 2;
+                rows.push(last);
+            }
+        }
+        ptr.push(rows.len());
+    }
+    let g = SymbolicSparseColMatRef::new_checked(m, m, &ptr, None, &rows);
+    let (mut pf, mut pi) = (vec![0usize; m], vec![0usize; m]);
+    let mut buf = MemBuffer::new(amd::order_scratch::<usize>(m, rows.len()));
+    amd::order(
+        &mut pf,
+        &mut pi,
+        g,
+        amd::Control::default(),
+        MemStack::new(&mut buf),
+    )
+    .ok()?;
+    let fwd: Vec<usize> = pf.iter().flat_map(|&v| [2 * v, 2 * v + 1]).collect();
+    let mut inv = vec![0usize; n];
+    for (i, &v) in fwd.iter().enumerate() {
+        inv[v] = i;
+    }
+    Some((fwd, inv))
 }
 
 impl Pattern {
     pub fn new<T: Real>(t: &Terms<T>) -> Pattern {
+        Pattern::with_factorization(t, Factorization::Auto)
+    }
+
+    /// The pattern of `t` with the symbolic factorisation organised as `kind`.
+    pub fn with_factorization<T: Real>(t: &Terms<T>, kind: Factorization) -> Pattern {
         let mut dof = vec![NONE; t.n_nodes];
         let mut n = 0usize;
         for (i, &fr) in t.free.iter().enumerate() {
@@ -299,8 +440,7 @@ impl Pattern {
             .collect();
         let diag = (0..n).map(|c| slot(c, c) as usize).collect();
         let symbolic = if n > 0 {
-            let sym = SymbolicSparseColMatRef::new_checked(n, n, &col_ptr, None, &row_idx);
-            SymbolicLlt::try_new(sym, Side::Upper).ok()
+            symbolic_factor(n, &col_ptr, &row_idx, kind).map(Arc::new)
         } else {
             None
         };
@@ -383,7 +523,7 @@ impl Pattern {
 
     /// Cholesky factorisation of H + mu I (H given by `vals`), or None if it is not positive
     /// definite (or the symbolic factorisation could not be made).
-    pub fn factor(&self, vals: &[f64], mu: f64, work: &mut Vec<f64>) -> Option<Llt<usize, f64>> {
+    pub fn factor(&self, vals: &[f64], mu: f64, work: &mut Vec<f64>) -> Option<Factor> {
         let sym = self.symbolic.as_ref()?;
         work.clear();
         work.extend_from_slice(vals);
@@ -400,7 +540,24 @@ impl Pattern {
             None,
             &self.row_idx,
         );
-        Llt::try_new_with_symbolic(sym.clone(), SparseColMatRef::new(pat, work), Side::Upper).ok()
+        let mut values = vec![0.0; sym.len_val()];
+        let par = Par::Seq;
+        let mut buf =
+            MemBuffer::new(sym.factorize_numeric_llt_scratch::<f64>(par, Default::default()));
+        sym.factorize_numeric_llt(
+            &mut values,
+            SparseColMatRef::new(pat, work),
+            Side::Upper,
+            Default::default(),
+            par,
+            MemStack::new(&mut buf),
+            Default::default(),
+        )
+        .ok()?;
+        Some(Factor {
+            symbolic: sym.clone(),
+            values,
+        })
     }
 
     /// Largest diagonal entry of `vals` (the shift scale).
@@ -419,7 +576,7 @@ impl Pattern {
         vals: &[f64],
         lambda0: f64,
         work: &mut Vec<f64>,
-    ) -> Option<(Llt<usize, f64>, f64)> {
+    ) -> Option<(Factor, f64)> {
         let h = self.diag_scale(vals);
         let mut lambda = lambda0;
         loop {
@@ -439,9 +596,17 @@ impl Pattern {
 }
 
 /// Solves L L^T x = rhs in place.
-pub fn solve_in_place(l: &Llt<usize, f64>, rhs: &mut [f64]) {
+pub fn solve_in_place(l: &Factor, rhs: &mut [f64]) {
     let n = rhs.len();
-    l.solve_in_place_with_conj(Conj::No, MatMut::from_column_major_slice_mut(rhs, n, 1));
+    let sym = &*l.symbolic;
+    let par = Par::Seq;
+    let mut buf = MemBuffer::new(sym.solve_in_place_scratch::<f64>(1, par));
+    LltRef::new(sym, &l.values).solve_in_place_with_conj(
+        Conj::No,
+        MatMut::from_column_major_slice_mut(rhs, n, 1),
+        par,
+        MemStack::new(&mut buf),
+    );
 }
 
 /// Smallest nonzero Levenberg–Marquardt lambda (relative to the largest diagonal entry).
@@ -859,6 +1024,7 @@ pub fn polish_nonconservative<T: Real>(
         } else {
             status
         },
+        presolve_iterations: prior.presolve_iterations,
     };
     (u, stats)
 }
