@@ -54,7 +54,7 @@ struct Params {
     o_nown: u32, o_bown: u32, o_town: u32, o_e0: u32,
     o_len0: u32, o_k: u32, o_rest: u32, o_e0a: u32,
     o_e0b: u32, o_c: u32, o_fb: u32, o_ft: u32,
-    o_ub: u32, o_fo: u32, pad1: u32, pad2: u32,
+    o_ub: u32, o_fo: u32, pause: u32, pad2: u32,
 }
 
 struct Range {
@@ -68,7 +68,7 @@ struct Ctl {
     n_pos: u32, n_neg: u32, backstep: u32, eval: u32,
     phase: u32, op: u32, restart_d: u32, side: u32,
     n_ls: u32, has_hi: u32, hi_inf: u32, has_best: u32,
-    fresh: u32, pad0: u32,
+    fresh: u32, held: u32,
 }
 
 // Per-realization real state: FIRE scalars, reductions, CG line search.
@@ -128,7 +128,9 @@ fn sync() {
 }
 
 // Ends the current protocol step of realization r with `status` and residual `res`: logs it,
-// then either finishes the protocol or resets the minimiser for the next step.
+// then either finishes the protocol or resets the minimiser for the next step; with P.pause the
+// realization then waits for the host (mode done, held = 1), which may replace its positions
+// and sets it going (mode init, held = 0: the forces at the new positions are evaluated first).
 fn finish_step(c: ptr<function, Ctl>, s: ptr<function, Scal>, r: u32, status: u32, res: real) {
     let at = ranges[r].log_off + 4u * ((*c).step - 1u);
     steplog[at] = (*c).iter;
@@ -154,6 +156,11 @@ fn finish_step(c: ptr<function, Ctl>, s: ptr<function, Scal>, r: u32, status: u3
     (*s).alpha = FIRE_ALPHA_START;
     (*s).a_prev = CG_A_START;
     (*s).slope_prev = 0.0;
+    if P.pause != 0u {
+        (*c).mode = MODE_DONE;
+        (*c).eval = 0u;
+        (*c).held = 1u;
+    }
 }
 
 // The drive loop's test (solve::drive) before a minimiser step: diverged, converged, capped?

@@ -9,7 +9,7 @@ use crate::record::Provenance;
 use crate::rules::Rules;
 use crate::run::{run_cpu, Precision};
 use crate::scene::{Model, Scene};
-use crate::solve::{Method, SolveOptions, Stop};
+use crate::solve::{Method, Presolve, SolveOptions, Stop};
 use crate::stats::{bootstrap_mean_ci, DEFAULT_LEVEL};
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -62,6 +62,11 @@ pub struct SweepSpec {
     /// before the predictor existed hold `false`.
     #[serde(default)]
     pub predictor: Option<bool>,
+    /// Newton: a loose FIRE/CG stage before Newton in every protocol step, `fire:force:TOL` or
+    /// `cg:force:TOL`; with backend `gpu` (or `auto` on a hardware GPU) the device runs it and
+    /// the host's cores polish (the hybrid). Null: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub presolve: Option<String>,
     /// Final rest length of the dipole bonds.
     pub rest: f64,
     /// Steps of the contraction protocol.
@@ -97,6 +102,7 @@ impl Default for SweepSpec {
             stop: None,
             max_iter: 2_000_000,
             predictor: None,
+            presolve: None,
             rest: 0.9,
             steps: 10,
             dr: 0.5,
@@ -178,6 +184,15 @@ impl SweepSpec {
             }
             opts.predictor = p;
         }
+        if let Some(p) = &self.presolve {
+            if method != Method::Newton {
+                return Err(field_err(
+                    "presolve".into(),
+                    "needs method newton (it is the loose stage before Newton)",
+                ));
+            }
+            opts.presolve = Some(Presolve::parse(p).map_err(|e| field_err("presolve".into(), e))?);
+        }
         Ok(opts)
     }
 
@@ -213,10 +228,10 @@ impl SweepSpec {
         }
         match self.backend.as_str() {
             "cpu" | "auto" => {}
-            "gpu" if method == Method::Newton => {
+            "gpu" if method == Method::Newton && self.presolve.is_none() => {
                 return Err(field_err(
                     "backend".into(),
-                    "\"gpu\": method newton runs on the CPU only; use method cg or fire on the GPU",
+                    "\"gpu\": method newton runs on the GPU only as the hybrid (set presolve, e.g. \"fire:force:1e-4\"); or use method cg or fire",
                 ))
             }
             "gpu"
@@ -590,6 +605,15 @@ pub fn run_sweep(spec: &SweepSpec, cfg: &RunConfig) -> Result<Vec<Value>> {
                 spec.method
             );
         }
+        let pre = r.get("presolve").and_then(Value::as_str);
+        if pre != spec.presolve.as_deref() {
+            bail!(
+                "{} holds records made with presolve {}, not {}; use another --out folder",
+                cfg.out.display(),
+                pre.unwrap_or("none"),
+                spec.presolve.as_deref().unwrap_or("none"),
+            );
+        }
         let with = r.get("predictor").and_then(Value::as_bool).unwrap_or(false);
         if with != opts.predictor {
             bail!(
@@ -816,6 +840,10 @@ pub struct SweepArgs {
     /// predictor (scene field `predictor`).
     #[arg(long)]
     pub predictor: Option<bool>,
+    /// Newton: a loose FIRE/CG stage before Newton in every step, e.g. fire:force:1e-4 (scene
+    /// field `presolve`; on the GPU backend this is the hybrid).
+    #[arg(long, value_name = "METHOD:STOP")]
+    pub presolve: Option<String>,
     /// Iteration cap per protocol step.
     #[arg(long)]
     pub max_iter: Option<usize>,
@@ -909,6 +937,9 @@ impl SweepArgs {
         }
         if self.predictor.is_some() {
             s.predictor = self.predictor;
+        }
+        if self.presolve.is_some() {
+            s.presolve = self.presolve.clone();
         }
         if self.target_ci.is_some() {
             s.target_ci = self.target_ci;

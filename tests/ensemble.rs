@@ -376,7 +376,10 @@ fn a_folder_keeps_its_predictor_setting() {
         serde_json::from_str(&std::fs::read_to_string(d.join("scene.json")).unwrap()).unwrap();
     assert_eq!(scene["predictor"], serde_json::Value::Bool(false), "pinned");
     let text = std::fs::read_to_string(d.join("records.jsonl")).unwrap();
-    assert!(!text.contains("\"predictor\""), "records made without it say nothing");
+    assert!(
+        !text.contains("\"predictor\""),
+        "records made without it say nothing"
+    );
     // The default (the predictor on) is another solver: refused, with the field named.
     let (code, err) = run(&a);
     assert_eq!(code, 2, "{err}");
@@ -392,5 +395,8 @@ fn a_folder_keeps_its_predictor_setting() {
         serde_json::from_str(&std::fs::read_to_string(e.join("scene.json")).unwrap()).unwrap();
     assert_eq!(scene["predictor"], serde_json::Value::Bool(true));
     let text = std::fs::read_to_string(e.join("records.jsonl")).unwrap();
-    assert!(text.lines().all(|l| l.contains("\"predictor\":true")), "{text}");
+    assert!(
+        text.lines().all(|l| l.contains("\"predictor\":true")),
+        "{text}"
+    );
 }

@@ -97,11 +97,11 @@ fn check_layouts<T: GpuReal>() {
     let m = module::<T>();
     let params = rust_layout!(Params; n_real, nn, nb, nt, iters, method, max_iter, wg, o_bi,
         o_bj, o_ti, o_tj, o_tk, o_free, o_csr, o_inc, o_nown, o_bown, o_town, o_e0, o_len0, o_k,
-        o_rest, o_e0a, o_e0b, o_c, o_fb, o_ft, o_ub, o_fo, pad1, pad2);
+        o_rest, o_e0a, o_e0b, o_c, o_fb, o_ft, o_ub, o_fo, pause, pad2);
     let range = rust_layout!(Range; node_off, n_nodes, bond_off, n_bonds, trip_off, n_trips,
         log_off, steps);
     let ctl = rust_layout!(Ctl; mode, step, iter, evals, n_pos, n_neg, backstep, eval, phase, op,
-        restart_d, side, n_ls, has_hi, hi_inf, has_best, fresh, pad0);
+        restart_d, side, n_ls, has_hi, hi_inf, has_best, fresh, held);
     let scal = rust_layout!(Scal<T>; dt, alpha, scale, tol, s1, s2, m, s3, s4, vv, mix, keep, a,
         lo, s_lo, hi, s_hi, best_a, best_s, a_last, s0, a_prev, slope_prev, beta, res_base, pad0);
     for (name, rust) in [

@@ -336,6 +336,11 @@ fn finish_step<T: GpuReal>(
     s.alpha = self::c(fp.alpha_start);
     s.a_prev = self::c(CgParams::default().a_start);
     s.slope_prev = T::zero();
+    if b.params.pause != 0 {
+        c.mode = MODE_DONE;
+        c.eval = 0;
+        c.held = 1;
+    }
 }
 
 fn drive_check<T: GpuReal>(p: &Params, c: &Ctl, s: &mut Scal<T>) -> u32 {

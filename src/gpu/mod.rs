@@ -42,6 +42,7 @@
 
 pub mod batch;
 pub mod device;
+pub mod hybrid;
 pub mod kernels;
 pub mod types;
 
@@ -283,6 +284,21 @@ fn status_of(code: u32) -> Status {
     }
 }
 
+/// Whether `opts` asks for the GPU–CPU hybrid ([`hybrid`]): Newton after a loose FIRE/CG stage,
+/// which the device runs.
+pub fn is_hybrid(opts: &SolveOptions) -> bool {
+    opts.method == Method::Newton && opts.presolve.is_some()
+}
+
+/// The method and stop rule the device runs for `opts`: the loose stage of the hybrid, else
+/// `opts`' own.
+fn device_stage(opts: &SolveOptions) -> (Method, Stop) {
+    match opts.presolve {
+        Some(p) if opts.method == Method::Newton => (p.method, p.stop),
+        _ => (opts.method, opts.stop),
+    }
+}
+
 /// The device code of a method: FIRE and CG run on the GPU, any other method does not.
 pub fn method_code(method: Method) -> Option<u32> {
     // Matched by name so that methods added to the CPU solver need no change here.
@@ -345,6 +361,40 @@ pub fn results_of<T: GpuReal>(
         .collect()
 }
 
+/// Runs `f` on the device unless it has failed, turning a device failure noticed afterwards and a
+/// panic inside wgpu (some calls on a lost device panic, e.g. creating a buffer) into
+/// [`GpuError::Lost`]: the realizations then go back to the CPU.
+pub(crate) fn guarded<R>(
+    failure: &dyn Fn() -> Option<String>,
+    f: impl FnOnce() -> Result<R, GpuError>,
+) -> Result<R, GpuError> {
+    if let Some(m) = failure() {
+        return Err(GpuError::Lost(m));
+    }
+    let out = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|p| {
+        let msg = p
+            .downcast_ref::<String>()
+            .cloned()
+            .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_else(|| "panic in the GPU driver layer".into());
+        Err(GpuError::Lost(msg))
+    });
+    match (out, failure()) {
+        (Ok(_), Some(m)) => Err(GpuError::Lost(m)),
+        (out, _) => out,
+    }
+}
+
+/// Device iterations a protocol step of `method` may take at `max_iter` minimiser iterations
+/// (CG counts every line-search evaluation as a device iteration).
+fn device_iterations_per_step(code: u32, max_iter: usize) -> u64 {
+    if code == METHOD_FIRE {
+        max_iter as u64 + 3
+    } else {
+        (max_iter as u64 + 2) * 34
+    }
+}
+
 /// Relaxes `items` on `device` in precision `T` (inner function: tests hand in their own
 /// device). Batches are split to respect `limits` and run one after another.
 #[expect(
@@ -387,39 +437,18 @@ pub fn relax_items_on<T: GpuReal>(
     for members in plan {
         let b = batch::pack_one(items, members);
         let steps_max = b.ranges.iter().map(|r| r.steps as u64).max().unwrap_or(1);
-        let per_step = if code == METHOD_FIRE {
-            opts.max_iter as u64 + 3
-        } else {
-            (opts.max_iter as u64 + 2) * 34
-        };
+        let per_step = device_iterations_per_step(code, opts.max_iter);
         let max_chunks = (steps_max * per_step).div_ceil(k as u64) + 2;
         let state = kernels::init_state(&b, tol);
         let params = params_for(&b, code, opts.max_iter, k, kernels.wg);
-        // wgpu panics on some calls to a lost device (e.g. creating a buffer): a panic here is
-        // a device failure like any other, and the realizations go back to the CPU.
-        let run = match failure() {
-            Some(m) => Err(GpuError::Lost(m)),
-            None => std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                let db = DeviceBatch::new(device, queue, kernels, &b, params, &state);
-                let n = db.relax(gopts.layout, k, max_chunks)?;
-                if let Some(m) = failure() {
-                    return Err(GpuError::Lost(m));
-                }
-                let s = db.read_state()?;
-                match failure() {
-                    Some(m) => Err(GpuError::Lost(m)),
-                    None => Ok((n, s)),
-                }
-            }))
-            .unwrap_or_else(|p| {
-                let msg = p
-                    .downcast_ref::<String>()
-                    .cloned()
-                    .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
-                    .unwrap_or_else(|| "panic in the GPU driver layer".into());
-                Err(GpuError::Lost(msg))
-            }),
-        };
+        let run = guarded(failure, || {
+            let db = DeviceBatch::new(device, queue, kernels, &b, params, &state);
+            let n = db.relax(gopts.layout, k, max_chunks)?;
+            if let Some(m) = failure() {
+                return Err(GpuError::Lost(m));
+            }
+            Ok((n, db.read_state()?))
+        });
         match run {
             Ok((n, s)) => {
                 total += n;
@@ -465,16 +494,30 @@ fn relax_in<T: GpuReal>(
         .zip(&terms)
         .map(|(n, t)| BatchItem::of(n, t))
         .collect();
-    let out = relax_items_on(
-        &gpu.device,
-        &gpu.queue,
-        kernels,
-        &gpu.batch_limits(),
-        &items,
-        opts,
-        gopts,
-        &|| gpu.failure(),
-    );
+    let out = if is_hybrid(opts) {
+        hybrid::relax_hybrid_on(
+            &gpu.device,
+            &gpu.queue,
+            kernels,
+            &gpu.batch_limits(),
+            nets,
+            &items,
+            opts,
+            gopts,
+            &|| gpu.failure(),
+        )
+    } else {
+        relax_items_on(
+            &gpu.device,
+            &gpu.queue,
+            kernels,
+            &gpu.batch_limits(),
+            &items,
+            opts,
+            gopts,
+            &|| gpu.failure(),
+        )
+    };
     if out.error.is_none() {
         if let Err(e) = gpu.check() {
             return BatchOutcome {
@@ -503,8 +546,9 @@ pub fn relax_batch_gpu(
     }
 }
 
-/// Records of `jobs` relaxed on the GPU; realizations the device could not finish are reported
-/// on stderr and rerun on the CPU (their records say backend "cpu"). `wall_s` of a GPU record
+/// Records of `jobs` relaxed on the GPU (backend "gpu", or "gpu+cpu" for the hybrid);
+/// realizations the device could not finish are reported on stderr and rerun on the CPU (their
+/// records say backend "cpu"). `wall_s` of a GPU record
 /// is the batch's wall time divided by the number of realizations.
 pub fn run_records(
     gpu: &Gpu,
@@ -527,7 +571,8 @@ pub fn run_records(
         .map(|((net, prov), res)| match res {
             Some(rel) => {
                 let mut p = prov.clone();
-                p.backend = "gpu".into();
+                // The hybrid's loose stage ran on the device, its Newton polish on the host.
+                p.backend = if is_hybrid(opts) { "gpu+cpu" } else { "gpu" }.into();
                 p.adapter = gpu.desc.name.clone();
                 let terms = Terms::<f64>::new(net);
                 let obs = observe(net, &terms, &rel.u);
@@ -587,9 +632,13 @@ pub fn select(
             ))
         }
     };
-    let unsupported = if method_code(opts.method).is_none() {
-        Some(format!("method {} has no GPU version", opts.method.name()))
-    } else if !matches!(opts.stop, Stop::Force(_)) {
+    let (method, stop) = device_stage(opts);
+    let unsupported = if method_code(method).is_none() {
+        Some(format!(
+            "method {} has no GPU version (Newton runs on the GPU only as the hybrid, with --presolve fire:force:TOL or cg:force:TOL)",
+            method.name()
+        ))
+    } else if !matches!(stop, Stop::Force(_)) {
         Some("the GPU solver supports only the force:TOL stop rule".to_string())
     } else {
         None

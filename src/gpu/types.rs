@@ -77,7 +77,9 @@ pub struct Params {
     pub o_ft: u32,
     pub o_ub: u32,
     pub o_fo: u32,
-    pub pad1: u32,
+    /// 1: a finished protocol step (but the last) is handed to the host instead of starting the
+    /// next one: the realization waits with `mode` = done and `held` = 1 (the hybrid path).
+    pub pause: u32,
     pub pad2: u32,
 }
 
@@ -116,7 +118,9 @@ pub struct Ctl {
     pub hi_inf: u32,
     pub has_best: u32,
     pub fresh: u32,
-    pub pad0: u32,
+    /// 1 while the realization waits for the host between protocol steps (`Params::pause`):
+    /// `step` is already the next one, `mode` is done.
+    pub held: u32,
 }
 
 /// Per-realization real state: FIRE scalars, the reductions, and the CG line search.

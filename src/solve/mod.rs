@@ -368,6 +368,117 @@ pub enum Start<T> {
     At { step: u32, u: Vec<T> },
 }
 
+/// What a protocol run prepares once per network: Newton's sparsity pattern and symbolic
+/// factorisation (the same for every step), and under rule `sign-error` the exact terms Newton
+/// minimises before it drives the authors' force to zero.
+pub struct Prepared<T> {
+    newton: Option<newton::Pattern>,
+    exact: Option<Terms<T>>,
+}
+
+impl<T: Real> Prepared<T> {
+    pub fn new(terms: &Terms<T>, opts: &SolveOptions) -> Prepared<T> {
+        let newton = (opts.method == Method::Newton)
+            .then(|| newton::Pattern::with_factorization(terms, opts.factorization));
+        // Rule `sign-error` under Newton: minimise the exact energy, then drive the authors'
+        // force to zero from there (`newton::polish_nonconservative`). CG and FIRE use the
+        // authors' force throughout.
+        let exact = (terms.sign_error && newton.is_some()).then(|| Terms {
+            sign_error: false,
+            ..terms.clone()
+        });
+        Prepared { newton, exact }
+    }
+}
+
+/// The tangent predictor from `u`, the minimum of protocol step s - 1, to step `s`, when it lowers
+/// step s's energy; `u` itself otherwise (and without Newton's pattern in `prep`).
+pub fn predicted<T: Real>(
+    net: &Network,
+    terms: &Terms<T>,
+    prep: &Prepared<T>,
+    s: u32,
+    u: Vec<T>,
+) -> Vec<T> {
+    let Some(pat) = &prep.newton else {
+        return u;
+    };
+    let (before, rest) = (terms.rest_at(s - 1, net.steps), terms.rest_at(s, net.steps));
+    match newton::tangent_step(terms, pat, &u, &before, &rest) {
+        Some(next) => {
+            let e = |v: &[T]| crate::energy::energy(terms, &rest, v).total();
+            if e(&next) < e(&u) {
+                next
+            } else {
+                u
+            }
+        }
+        None => u,
+    }
+}
+
+/// Minimises protocol step `s` (1-based) of `net` from `u`: the tangent predictor first when
+/// `opts` asks for it and `u` is the minimum of step s - 1 (`from_minimum`), then the presolve
+/// stage if any, then the minimiser of `opts`.
+pub fn solve_step<T: Real>(
+    net: &Network,
+    terms: &Terms<T>,
+    prep: &Prepared<T>,
+    opts: &SolveOptions,
+    s: u32,
+    mut u: Vec<T>,
+    from_minimum: bool,
+) -> (Vec<T>, StepStats) {
+    let scale = T::from_f64(net.force_scale());
+    let rest = terms.rest_at(s, net.steps);
+    let p = Problem {
+        terms,
+        rest: &rest,
+        scale,
+    };
+    if opts.predictor && from_minimum {
+        u = predicted(net, terms, prep, s, u);
+    }
+    let mut presolve_iterations = 0;
+    if let (Some(pre), Some(_)) = (opts.presolve, &prep.newton) {
+        let loose = SolveOptions {
+            method: pre.method,
+            stop: pre.stop,
+            predictor: false,
+            presolve: None,
+            ..*opts
+        };
+        let (u0, st0) = minimize(&p, u.clone(), &loose);
+        presolve_iterations = st0.iterations;
+        // A diverged loose stage leaves Newton its own start.
+        if st0.status != Status::Diverged {
+            u = u0;
+        }
+    }
+    let (u1, mut st) = match (&prep.newton, &prep.exact) {
+        (Some(pat), Some(ex)) => {
+            let pe = Problem {
+                terms: ex,
+                rest: &rest,
+                scale,
+            };
+            // A state already at a zero of the authors' force needs no exact minimisation.
+            let mut f = vec![T::zero(); u.len()];
+            p.eval(&u, &mut f);
+            if opts.stop_met(p.residual(&f).to_f64()) {
+                newton::polish_nonconservative(&p, pat, u, opts, StepStats::NONE)
+            } else {
+                let (u0, st0) = newton::minimize_with(&pe, pat, u, opts);
+                newton::polish_nonconservative(&p, pat, u0, opts, st0)
+            }
+        }
+        (Some(pat), None) => newton::minimize_with(&p, pat, u, opts),
+        (None, _) => minimize(&p, u, opts),
+    };
+    st.presolve_iterations = presolve_iterations;
+    (u1, st)
+}
+
 /// [`relax_terms`] from a given start, calling `each(step, u)` after every protocol step.
 pub fn relax_from<T: Real>(
     net: &Network,
@@ -376,81 +487,17 @@ pub fn relax_from<T: Real>(
     start: Start<T>,
     each: &mut dyn FnMut(u32, &[T]),
 ) -> Relaxed<T> {
-    let scale = T::from_f64(net.force_scale());
     // The reference state is the minimum of "step 0" (every bond at its rest length).
     let (first, mut u, minimum_of_previous) = match start {
         Start::Reference => (1, vec![T::zero(); 2 * net.nodes.len()], true),
         Start::At { step, u } => (step.max(1), u, false),
     };
     let mut steps = Vec::with_capacity(net.steps as usize);
-    // Newton's sparsity pattern and symbolic factorisation are the same for every step.
-    let newton_pat = (opts.method == Method::Newton)
-        .then(|| newton::Pattern::with_factorization(terms, opts.factorization));
-    // Rule `sign-error` under Newton: minimise the exact energy, then drive the authors' force to
-    // zero from there (`newton::polish_nonconservative`). CG and FIRE use the authors' force
-    // throughout.
-    let exact = (terms.sign_error && newton_pat.is_some()).then(|| Terms {
-        sign_error: false,
-        ..terms.clone()
-    });
+    let prep = Prepared::new(terms, opts);
     for s in first..=net.steps {
-        let rest = terms.rest_at(s, net.steps);
-        let p = Problem {
-            terms,
-            rest: &rest,
-            scale,
-        };
-        if let (true, Some(pat), true) = (
-            opts.predictor,
-            &newton_pat,
-            s > first || minimum_of_previous,
-        ) {
-            let before = terms.rest_at(s - 1, net.steps);
-            if let Some(next) = newton::tangent_step(terms, pat, &u, &before, &rest) {
-                let e = |v: &[T]| crate::energy::energy(terms, &rest, v).total();
-                if e(&next) < e(&u) {
-                    u = next;
-                }
-            }
-        }
-        let mut presolve_iterations = 0;
-        if let (Some(pre), Some(_)) = (opts.presolve, &newton_pat) {
-            let loose = SolveOptions {
-                method: pre.method,
-                stop: pre.stop,
-                predictor: false,
-                presolve: None,
-                ..*opts
-            };
-            let (u0, st0) = minimize(&p, u.clone(), &loose);
-            presolve_iterations = st0.iterations;
-            // A diverged loose stage leaves Newton its own start.
-            if st0.status != Status::Diverged {
-                u = u0;
-            }
-        }
-        let (u1, mut st) = match (&newton_pat, &exact) {
-            (Some(pat), Some(ex)) => {
-                let pe = Problem {
-                    terms: ex,
-                    rest: &rest,
-                    scale,
-                };
-                // A state already at a zero of the authors' force needs no exact minimisation.
-                let mut f = vec![T::zero(); u.len()];
-                p.eval(&u, &mut f);
-                if opts.stop_met(p.residual(&f).to_f64()) {
-                    newton::polish_nonconservative(&p, pat, u, opts, StepStats::NONE)
-                } else {
-                    let (u0, st0) = newton::minimize_with(&pe, pat, u, opts);
-                    newton::polish_nonconservative(&p, pat, u0, opts, st0)
-                }
-            }
-            (Some(pat), None) => newton::minimize_with(&p, pat, u, opts),
-            (None, _) => minimize(&p, u, opts),
-        };
+        let from_minimum = s > first || minimum_of_previous;
+        let (u1, st) = solve_step(net, terms, &prep, opts, s, u, from_minimum);
         u = u1;
-        st.presolve_iterations = presolve_iterations;
         steps.push(st);
         each(s, &u);
         if st.status == Status::Diverged {
