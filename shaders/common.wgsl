@@ -1,45 +1,14 @@
-// Shared declarations of every fibernet kernel. The host prepends a two-line prelude,
-//   alias real = f32;  const REAL_MAX: real = 3.40282347e38;     (or the f64 pair)
-// and concatenates this file with the kernel files into one module (one entry point per file).
+// Shared declarations of every fibernet kernel. The host prepends a prelude (`real`, REAL_MAX
+// and `finite` per precision, gpu::types::GpuReal::PRELUDE; WG; the state constants; the
+// FIRE/CG parameters) and concatenates this file with the kernel files into one module (one entry point per file).
 // Only + - * / sqrt and comparisons are used on `real`: f64 trig is wrong in naga (PLATFORM.md).
 //
 // Buffers are flat struct-of-arrays over the whole batch; every realization owns a contiguous
 // range of nodes, bonds and triplets (`ranges`), and node indices in `idx` are batch-global.
 
-// Ctl.mode
-const MODE_DONE: u32 = 0u;    // protocol finished (or diverged): costs nothing any more
-const MODE_STEP: u32 = 1u;    // minimising
-const MODE_RESTART: u32 = 2u; // a protocol step just began: forces are evaluated this pass
-const MODE_INIT: u32 = 3u;    // nothing evaluated yet
-
-// Step status, as in solve::Status
-const ST_CONVERGED: u32 = 0u;
-const ST_MAXITER: u32 = 1u;
-const ST_DIVERGED: u32 = 2u;
-const ST_STALLED: u32 = 3u;
-const ST_NONE: u32 = 99u;
-
-const METHOD_FIRE: u32 = 0u;
-const METHOD_CG: u32 = 1u;
-
-// Roles of a CSR incidence entry (entry = id << 3 | role)
-const ROLE_BOND_J: u32 = 0u;  // +f_bond
-const ROLE_BOND_I: u32 = 1u;  // -f_bond
-const ROLE_TRIP_J: u32 = 2u;  // +f_j
-const ROLE_TRIP_K: u32 = 3u;  // +f_k
-const ROLE_TRIP_I: u32 = 4u;  // -(f_j + f_k)
-
-// CG node operations
-const OP_NONE: u32 = 0u;
-const OP_START: u32 = 1u;   // (d = f if restart_d); ub = u; fo = f; u = ub + a d
-const OP_TRIAL: u32 = 2u;   // u = ub + a d
-const OP_RESTORE: u32 = 3u; // u = ub; f = fo
-const OP_DIR: u32 = 4u;     // d = f + beta d
-
-// CG phases
-const PH_CHECK: u32 = 0u;
-const PH_EVAL: u32 = 1u;
-const PH_REEVAL: u32 = 2u;
+// The state constants (Ctl.mode MODE_*, step status ST_*, METHOD_*, incidence roles ROLE_*,
+// CG node operations OP_* and phases PH_*) are written into the prelude by the host from
+// gpu::types::STATE_CONSTANTS, where each is defined and documented once.
 
 // FIRE 2.0 and CG parameters (FIRE_DT_START, FIRE_DT_MAX, FIRE_DT_MIN, FIRE_N_DELAY,
 // FIRE_N_NEG_MAX, FIRE_F_INC, FIRE_F_DEC, FIRE_ALPHA_START, FIRE_F_ALPHA, CG_SIGMA, CG_MAX_EVALS,
@@ -101,9 +70,8 @@ var<workgroup> red_c: array<real, WG>;
 var<workgroup> red_d: array<real, WG>;
 var<workgroup> red_e: array<real, WG>;
 
-fn finite(x: real) -> bool {
-    return abs(x) <= REAL_MAX;
-}
+// finite(x) is defined in the prelude, per precision, on the bit pattern (WGSL may assume that
+// no float is NaN or infinite, so `abs(x) <= REAL_MAX` could be folded to true).
 
 fn dot2(a: vec2<real>, b: vec2<real>) -> real {
     return a.x * b.x + a.y * b.y;

@@ -132,6 +132,7 @@ fn hybrid_sub_batches_and_the_cpu_presolve_agree() {
     let small = BatchLimits {
         max_binding_bytes: 40_000,
         max_workgroups: 65535,
+        wg: 16,
     };
     let plan = fibernet::gpu::batch::plan(&items, &small).unwrap();
     assert!(plan.len() >= 2, "expected a split, got {plan:?}");

@@ -175,3 +175,24 @@ fn wgsl_solver_constants_match_cpu_defaults_f32() {
 fn wgsl_solver_constants_match_cpu_defaults_f64() {
     check_constants::<f64>();
 }
+
+/// Every state constant reaches the shader with its Rust value (they are written into the
+/// prelude from `STATE_CONSTANTS`), and no shader file defines one of its own.
+#[test]
+fn wgsl_state_constants_come_from_rust() {
+    use fibernet::gpu::types::{STATE_CONSTANTS, ST_NONE};
+    assert!(STATE_CONSTANTS.contains(&("ST_NONE", ST_NONE)));
+    for m in [module::<f32>(), module::<f64>()] {
+        for (name, v) in STATE_CONSTANTS {
+            assert_eq!(constant(&m, name), *v as f64, "{name}");
+        }
+    }
+    for (file, src) in SHADERS {
+        for (name, _) in STATE_CONSTANTS {
+            assert!(
+                !src.contains(&format!("const {name}:")),
+                "{file} defines {name} itself"
+            );
+        }
+    }
+}

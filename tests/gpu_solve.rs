@@ -187,6 +187,7 @@ fn split_batches_match_one_batch() {
     let small = BatchLimits {
         max_binding_bytes: 40_000,
         max_workgroups: 65535,
+        wg: 16,
     };
     let plan = fibernet::gpu::batch::plan(&items, &small).unwrap();
     assert!(plan.len() >= 2, "expected a split, got {plan:?}");
@@ -214,6 +215,7 @@ fn split_batches_match_one_batch() {
     let too_small = BatchLimits {
         max_binding_bytes: 100,
         max_workgroups: 65535,
+        wg: 16,
     };
     assert!(fibernet::gpu::batch::plan(&items, &too_small).is_err());
 }
@@ -314,5 +316,50 @@ fn device_lost_realizations_rerun_on_cpu() {
     for r in &recs {
         assert_eq!(r.backend, "cpu");
         assert!(r.converged);
+    }
+}
+
+/// A realization whose forces are not finite (a NaN or infinite bond stiffness) is reported
+/// diverged by the device, as by the CPU, in both precisions; its batch neighbours are not
+/// affected. The device's test reads the bit pattern (WGSL may assume floats are finite).
+#[test]
+fn non_finite_forces_end_diverged_on_the_device() {
+    for precision in [Precision::F32, Precision::F64] {
+        let Some(gpu) = open_for_test(precision == Precision::F64) else {
+            return;
+        };
+        let mut nets = mixed(3);
+        for (r, bad) in [(0, f64::NAN), (1, f64::INFINITY)] {
+            // A bond between two free nodes, so that its force is not masked.
+            let fixed = nets[r].fixed_mask();
+            let b = nets[r]
+                .bonds
+                .iter()
+                .position(|b| !fixed[b.i as usize] && !fixed[b.j as usize])
+                .expect("an inner bond");
+            nets[r].bonds[b].k = bad;
+        }
+        let refs: Vec<&Network> = nets.iter().collect();
+        let o = match precision {
+            Precision::F32 => opts::<f32>(Method::Fire),
+            Precision::F64 => opts::<f64>(Method::Cg),
+        };
+        let out = relax_batch_gpu(&gpu, &refs, &o, precision, &GpuOptions::default());
+        assert!(out.error.is_none(), "{:?}", out.error);
+        for r in 0..2 {
+            let g = out.results[r].as_ref().expect("finished");
+            assert_eq!(
+                g.worst_status(),
+                fibernet::solve::Status::Diverged,
+                "{precision:?} realization {r}: {:?}",
+                g.steps
+            );
+            assert_eq!(g.steps.len(), 1, "stops at the first step");
+        }
+        let ok = out.results[2].as_ref().expect("finished");
+        assert!(
+            ok.converged(),
+            "{precision:?}: the healthy realization converges"
+        );
     }
 }

@@ -15,7 +15,7 @@
 //! * `work` (real): bond forces [2 nb] | triplet forces [4 nt] | CG base u [2 nn] | CG base f [2 nn]
 
 use super::types::{
-    Params, Range, ROLE_BOND_I, ROLE_BOND_J, ROLE_TRIP_I, ROLE_TRIP_J, ROLE_TRIP_K, WG_SOFTWARE,
+    Params, Range, ROLE_BOND_I, ROLE_BOND_J, ROLE_TRIP_I, ROLE_TRIP_J, ROLE_TRIP_K,
 };
 use crate::energy::Terms;
 use crate::real::Real;
@@ -46,13 +46,18 @@ pub struct BatchLimits {
     pub max_binding_bytes: u64,
     /// Largest workgroup count per dispatch dimension.
     pub max_workgroups: u32,
+    /// Workgroup size the kernels run with: a per-node, per-bond or per-triplet dispatch covers
+    /// at most `max_workgroups * wg` items.
+    pub wg: u32,
 }
 
 impl BatchLimits {
-    pub fn from_wgpu(l: &wgpu::Limits) -> BatchLimits {
+    /// The limits of an adapter whose kernels run with workgroup size `wg`.
+    pub fn from_wgpu(l: &wgpu::Limits, wg: u32) -> BatchLimits {
         BatchLimits {
             max_binding_bytes: l.max_storage_buffer_binding_size.min(l.max_buffer_size),
             max_workgroups: l.max_compute_workgroups_per_dimension,
+            wg,
         }
     }
 }
@@ -125,7 +130,7 @@ impl Sizes {
         let g = l.max_workgroups as u64;
         self.max_bytes(sz) <= l.max_binding_bytes
             && self.reals <= g
-            && self.nn.max(self.nb).max(self.nt) <= g * WG_SOFTWARE as u64
+            && self.nn.max(self.nb).max(self.nt) <= g * l.wg as u64
             && self.ni < (1 << 29)
     }
 }

@@ -78,6 +78,9 @@ pub const ENTRIES: [&str; 11] = [
 pub fn shader_source<T: GpuReal>(wg: u32) -> String {
     let mut s = String::from(T::PRELUDE);
     s.push_str(&format!("const WG: u32 = {wg}u;\n"));
+    for (name, v) in super::types::STATE_CONSTANTS {
+        s.push_str(&format!("const {name}: u32 = {v}u;\n"));
+    }
     let fp = crate::solve::fire::FireParams::default();
     let cp = crate::solve::cg::CgParams::default();
     for (name, v) in [

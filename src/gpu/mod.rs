@@ -253,8 +253,10 @@ impl Gpu {
         }
     }
 
+    /// The limits sub-batches are sized by: the adapter's buffer and dispatch limits at the
+    /// workgroup size its kernels run with.
     pub fn batch_limits(&self) -> BatchLimits {
-        BatchLimits::from_wgpu(&self.limits)
+        BatchLimits::from_wgpu(&self.limits, self.wg)
     }
 
     fn check(&self) -> Result<(), GpuError> {

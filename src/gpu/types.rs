@@ -11,35 +11,60 @@ pub const WG: u32 = 64;
 /// invocation groups, so a small workgroup is several times faster there.
 pub const WG_SOFTWARE: u32 = 16;
 
-pub const MODE_DONE: u32 = 0;
-pub const MODE_STEP: u32 = 1;
-pub const MODE_RESTART: u32 = 2;
-pub const MODE_INIT: u32 = 3;
+/// Defines the state constants shared with the shaders once: as Rust `pub const`s, and as the
+/// table [`STATE_CONSTANTS`] that the host writes into the WGSL prelude (`device::shader_source`),
+/// so the two cannot drift.
+macro_rules! state_constants {
+    ($($(#[doc = $doc:literal])* $name:ident = $v:literal;)*) => {
+        $( $(#[doc = $doc])* pub const $name: u32 = $v; )*
+        /// Every state constant by name, as written into the WGSL prelude.
+        pub const STATE_CONSTANTS: &[(&str, u32)] = &[$((stringify!($name), $v)),*];
+    };
+}
 
-pub const ST_CONVERGED: u32 = 0;
-pub const ST_MAXITER: u32 = 1;
-pub const ST_DIVERGED: u32 = 2;
-pub const ST_STALLED: u32 = 3;
-pub const ST_NONE: u32 = 99;
-
-pub const METHOD_FIRE: u32 = 0;
-pub const METHOD_CG: u32 = 1;
-
-pub const ROLE_BOND_J: u32 = 0;
-pub const ROLE_BOND_I: u32 = 1;
-pub const ROLE_TRIP_J: u32 = 2;
-pub const ROLE_TRIP_K: u32 = 3;
-pub const ROLE_TRIP_I: u32 = 4;
-
-pub const OP_NONE: u32 = 0;
-pub const OP_START: u32 = 1;
-pub const OP_TRIAL: u32 = 2;
-pub const OP_RESTORE: u32 = 3;
-pub const OP_DIR: u32 = 4;
-
-pub const PH_CHECK: u32 = 0;
-pub const PH_EVAL: u32 = 1;
-pub const PH_REEVAL: u32 = 2;
+state_constants! {
+    /// Ctl.mode: protocol finished (or diverged, or held for the host): costs nothing any more.
+    MODE_DONE = 0;
+    /// Ctl.mode: minimising.
+    MODE_STEP = 1;
+    /// Ctl.mode: a protocol step just began: forces are evaluated this pass.
+    MODE_RESTART = 2;
+    /// Ctl.mode: nothing evaluated yet.
+    MODE_INIT = 3;
+    /// Step status, as `solve::Status`.
+    ST_CONVERGED = 0;
+    ST_MAXITER = 1;
+    ST_DIVERGED = 2;
+    ST_STALLED = 3;
+    /// No decision yet (the drive loop goes on).
+    ST_NONE = 99;
+    METHOD_FIRE = 0;
+    METHOD_CG = 1;
+    /// Roles of a CSR incidence entry (entry = id << 3 | role): +f_bond.
+    ROLE_BOND_J = 0;
+    /// -f_bond.
+    ROLE_BOND_I = 1;
+    /// +f_j of a hinge.
+    ROLE_TRIP_J = 2;
+    /// +f_k of a hinge.
+    ROLE_TRIP_K = 3;
+    /// -(f_j + f_k) of a hinge.
+    ROLE_TRIP_I = 4;
+    /// CG node operations: none.
+    OP_NONE = 0;
+    /// (d = f if restart_d); ub = u; fo = f; u = ub + a d.
+    OP_START = 1;
+    /// u = ub + a d.
+    OP_TRIAL = 2;
+    /// u = ub; f = fo.
+    OP_RESTORE = 3;
+    /// d = f + beta d.
+    OP_DIR = 4;
+    /// CG phases.
+    PH_CHECK = 0;
+    PH_EVAL = 1;
+    PH_REEVAL = 2;
+}
 
 /// Batch-wide parameters (uniform): sizes, method, and the section offsets of the packed
 /// `idx` (u32), `stat` (real) and `work` (real) buffers.
@@ -173,13 +198,20 @@ pub trait GpuReal: Real + Pod {
 }
 
 impl GpuReal for f32 {
-    const PRELUDE: &'static str = "alias real = f32;\nconst REAL_MAX: real = 3.40282347e38;\n";
+    /// `finite` tests the exponent bits: WGSL lets an implementation assume that no float is
+    /// NaN or infinite, so a float comparison could be folded away.
+    const PRELUDE: &'static str = "alias real = f32;\nconst REAL_MAX: real = 3.40282347e38;\n\
+        fn finite(x: real) -> bool { return (bitcast<u32>(x) & 0x7f800000u) != 0x7f800000u; }\n";
     const NEEDS_F64: bool = false;
 }
 
 impl GpuReal for f64 {
-    const PRELUDE: &'static str =
-        "alias real = f64;\nconst REAL_MAX: real = 1.7976931348623157e308;\n";
+    /// `finite` tests the exponent bits of the value converted to f32 (naga reads an f64 bitcast
+    /// as u64, which needs SHADER_INT64): NaN and infinities stay what they are, and a finite
+    /// value beyond the f32 range (3.4e38, where every quantity of this solver is O(1)) counts
+    /// as non-finite, a divergence either way.
+    const PRELUDE: &'static str = "alias real = f64;\nconst REAL_MAX: real = 1.7976931348623157e308;\n\
+        fn finite(x: real) -> bool { return (bitcast<u32>(f32(x)) & 0x7f800000u) != 0x7f800000u; }\n";
     const NEEDS_F64: bool = true;
 }
 
