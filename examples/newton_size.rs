@@ -1,5 +1,6 @@
 //! Newton before and after the tangent predictor and the node-block supernodal factorisation,
-//! on R2 = 25 and R2 = 50 (p = 0.55, kappa_tilde = 1e-6, model 1, N_d = 1 and 20).
+//! on R2 = 25 and R2 = 50 (R1 = 0.48 R2 as in the size study of `fibernet bench`; p = 0.55,
+//! kappa_tilde = 1e-6, model 1, N_d = 1 and 20).
 //!
 //!   cargo run --release --example newton_size -- [SEEDS] > results/accuracy/newton-size.md
 //!
@@ -62,6 +63,8 @@ fn main() {
             for k in 0..seeds {
                 let scene = Scene {
                     r2,
+                    // As the size study of `fibernet bench`: R1 = 0.48 R2, rounded down.
+                    r1: (0.48 * r2).floor(),
                     nd,
                     placement: k,
                     annulus: k,
@@ -99,7 +102,7 @@ fn main() {
     }
     println!("# Newton on R2 = 25 and 50, before and after\n");
     println!(
-        "Made by `cargo run --release --example newton_size -- {seeds}` ({:.0} s, one thread). p = 0.55, κ̃ = 1e-6, model 1, 10 steps, force 1e-12, {seeds} realizations per row (placement = annulus = k). \
+        "Made by `cargo run --release --example newton_size -- {seeds}` ({:.0} s, one thread). R1 = 0.48 R2 rounded down (the size study's), p = 0.55, κ̃ = 1e-6, model 1, 10 steps, force 1e-12, {seeds} realizations per row (placement = annulus = k). \
          Before: plain Newton, faer's automatic factorisation (simplicial on these networks). After: the tangent predictor and the node-block supernodal factorisation (the defaults of `SolveOptions` but the predictor, which is `--predictor`). \
          Same minimum: bond tensions within {BASIN_DT:e} of the force scale (`src/basin.rs`); where they differ, one of the two left the branch (`results/accuracy/basins.md`).\n",
         t0.elapsed().as_secs_f64()

@@ -141,6 +141,25 @@ pub struct Measurement {
     /// bootstrap interval.
     #[serde(default)]
     pub mean_err_over_ci: f64,
+    /// Where the timed records ran, from their `backend` field: e.g. `gpu 8`, or `gpu 6, cpu 2`
+    /// when the device left realizations to the CPU (their time is in the row).
+    #[serde(default)]
+    pub ran_on: String,
+}
+
+/// `backend count` per distinct record backend, in first-seen order.
+pub fn ran_on(records: &[Record]) -> String {
+    let mut seen: Vec<(&str, usize)> = Vec::new();
+    for r in records {
+        match seen.iter_mut().find(|(b, _)| *b == r.backend) {
+            Some((_, n)) => *n += 1,
+            None => seen.push((&r.backend, 1)),
+        }
+    }
+    seen.iter()
+        .map(|(b, n)| format!("{b} {n}"))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 fn median(v: &mut [f64]) -> f64 {
@@ -260,6 +279,7 @@ pub fn measure(
         basin_fraction,
         err_worst_in_basin,
         mean_err_over_ci,
+        ran_on: ran_on(&records),
     })
 }
 
@@ -268,11 +288,11 @@ pub fn to_csv(ms: &[Measurement]) -> String {
     let mut s = String::from(
         "workload,backend,method,precision,stop,realizations,repeats,wall_s_median,wall_s_min,\
          wall_s_max,realizations_per_s,node_iterations_per_s,err_median,err_worst,converged_fraction,\
-         setting,basin_fraction,err_worst_in_basin,mean_err_over_ci\n",
+         setting,basin_fraction,err_worst_in_basin,mean_err_over_ci,ran_on\n",
     );
     for m in ms {
         s += &format!(
-            "{},{},{},{},{},{},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.3e},{:.3e},{:.3},{},{:.3},{:.3e},{:.3}\n",
+            "{},{},{},{},{},{},{},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.3e},{:.3e},{:.3},{},{:.3},{:.3e},{:.3},\"{}\"\n",
             m.workload,
             m.backend,
             m.method,
@@ -291,7 +311,8 @@ pub fn to_csv(ms: &[Measurement]) -> String {
             m.setting,
             m.basin_fraction,
             m.err_worst_in_basin,
-            m.mean_err_over_ci
+            m.mean_err_over_ci,
+            m.ran_on
         );
     }
     s
@@ -648,10 +669,10 @@ pub fn markdown(rep: &BenchReport) -> String {
             r.conventional_err_worst
         );
     }
-    s += "\n## All settings\n\n| workload | setting | realizations/s | node-iterations/s | median error | worst error | in the reference basin | worst error in the basin | mean error / 95% half-width | converged |\n|---|---|---|---|---|---|---|---|---|---|\n";
+    s += "\n## All settings\n\n| workload | setting | realizations/s | node-iterations/s | median error | worst error | in the reference basin | worst error in the basin | mean error / 95% half-width | converged | ran on (records) |\n|---|---|---|---|---|---|---|---|---|---|---|\n";
     for m in &rep.measurements {
         s += &format!(
-            "| {} | {} | {:.4} | {:.3e} | {:.1e} | {:.1e} | {:.2} | {:.1e} | {:+.2} | {:.2} |\n",
+            "| {} | {} | {:.4} | {:.3e} | {:.1e} | {:.1e} | {:.2} | {:.1e} | {:+.2} | {:.2} | {} |\n",
             m.workload,
             m.setting,
             m.realizations_per_s,
@@ -661,7 +682,8 @@ pub fn markdown(rep: &BenchReport) -> String {
             m.basin_fraction,
             m.err_worst_in_basin,
             m.mean_err_over_ci,
-            m.converged_fraction
+            m.converged_fraction,
+            if m.ran_on.is_empty() { "—" } else { &m.ran_on }
         );
     }
     if !rep.skipped.is_empty() {

@@ -54,6 +54,7 @@ fn measure_warms_up_on_one_realization_and_respects_the_budget() {
     assert_eq!(m.basin_fraction, 1.0);
     assert_eq!(m.err_worst_in_basin, 0.0);
     assert_eq!(m.realizations, 3);
+    assert_eq!(m.ran_on, "cpu 3", "the row says where its records ran");
     assert!(m.wall_s_min <= m.wall_s_median && m.wall_s_median <= m.wall_s_max);
 
     sizes.borrow_mut().clear();
