@@ -1,28 +1,36 @@
 #!/usr/bin/env bash
-# One short loan of a GPU machine, turned into numbers: device facts, the GPU tests and the
-# GPU-session benchmark, in under 8 minutes, all written to the directory given as argument.
+# One short loan of a GPU machine, turned into numbers in at most 8 minutes: the device and its
+# limits, the GPU tests, then `fibernet bench --gpu-session` (W with the hybrid and with f64
+# FIRE/CG at two tolerances, the machine's own all-core CPU Newton as the baseline and the
+# conventional approach, errors against the quasi-static Newton reference computed on that
+# machine's CPU, batch sizes 256, 1024, 4096).
 #
-#   benches/gpu-kit.sh            # here, with network: builds gpu-kit/ (binary + GPU tests)
-#   benches/gpu-run.sh OUT        # there, no network: uses gpu-kit/ (or builds with --offline
-#                                 # when cargo and vendored crates are present)
+#   benches/gpu-kit.sh             # here, with network: builds gpu-kit/ (binary + GPU tests)
+#   benches/gpu-run.sh [OUT]       # there, no network: uses gpu-kit/ (or builds with --offline
+#                                  # when cargo and vendored crates are present)
+#   FIBERNET_GPU_RUN_SMALL=1 benches/gpu-run.sh OUT   # the small plan (a software adapter:
+#                                  # lavapipe runs the whole kit in about 5 minutes)
 #
-# OUT/ receives device.txt, gpu-tests.txt, bench/ (speed-vs-error.json/.csv, pareto-W.svg|png,
-# README.md with the batch-size and roofline tables) and SUMMARY.md. Each stage has its own time
-# limit so that a slow stage cannot starve the next; a failed stage is reported, not fatal. The
-# GPU-session benchmark rewrites its report after every measurement, so a run cut off by its
-# limit still leaves everything it measured.
+# OUT (default results/gpu/<device name>) receives device.txt, gpu-tests.txt, bench/
+# (speed-vs-error.json/.csv, pareto plot, README.md with the adapter's limits, the batch-size and
+# roofline tables) and SUMMARY.md. Each stage has its own time limit so that a slow stage cannot
+# starve the next; a failed stage is reported, not fatal. The benchmark rewrites its report after
+# every measurement and starts none after its deadline, so a cut run keeps what it measured.
 set -u
-out=${1:?usage: benches/gpu-run.sh OUT}
 cd "$(dirname "$0")/.."
-mkdir -p "$out"
 export WGPU_BACKEND=${WGPU_BACKEND:-vulkan}
 export XDG_RUNTIME_DIR=${XDG_RUNTIME_DIR:-/tmp}
 export FIBERNET_REQUIRE_GPU=1
+small=${FIBERNET_GPU_RUN_SMALL:-0}
+device=$(nvidia-smi --query-gpu=name --format=csv,noheader 2>/dev/null | head -1)
+[ -n "$device" ] || device=$([ "$small" = 1 ] && echo lavapipe || echo unknown-gpu)
+out=${1:-results/gpu/$(echo "$device" | tr ' /' '--')}
+mkdir -p "$out"
 kit=${FIBERNET_KIT:-gpu-kit}
 start=$(date +%s)
 stamp() { echo "[$(($(date +%s) - start)) s] $*" | tee -a "$out/SUMMARY.md"; }
 
-echo "# GPU run $(date -u +%Y-%m-%dT%H:%MZ)" > "$out/SUMMARY.md"
+echo "# GPU run $(date -u +%Y-%m-%dT%H:%MZ) on $device" > "$out/SUMMARY.md"
 if [ -x "$kit/fibernet" ]; then
     bin="$kit/fibernet"
     tests=("$kit"/tests/*)
@@ -32,7 +40,7 @@ else
     timeout 300 cargo build --release --offline >"$out/build.txt" 2>&1 || { stamp "build failed (see build.txt)"; exit 1; }
     bin=target/release/fibernet
     mapfile -t tests < <(cargo test --release --offline --no-run --message-format=json \
-        --test gpu_kernels --test gpu_shaders --test gpu_solve 2>/dev/null |
+        --test gpu_kernels --test gpu_shaders --test gpu_solve --test gpu_hybrid 2>/dev/null |
         python3 -c 'import json,sys
 for l in sys.stdin:
     m=json.loads(l)
@@ -43,14 +51,15 @@ fi
     date -u
     uname -a
     nvidia-smi -L 2>&1
-    nvidia-smi --query-gpu=name,memory.total,clocks.max.sm,clocks.max.memory --format=csv 2>&1
-    nproc
+    nvidia-smi --query-gpu=name,memory.total,clocks.max.sm,clocks.max.memory,driver_version --format=csv 2>&1
+    echo "cpu cores: $(nproc)"
+    vulkaninfo --summary 2>&1 | head -40
 } >"$out/device.txt"
-stamp "device: $(nvidia-smi -L 2>/dev/null | head -1)"
+stamp "device: $device, $(nproc) CPU cores"
 
 : >"$out/gpu-tests.txt"
 for t in "${tests[@]}"; do
-    timeout 120 "$t" >>"$out/gpu-tests.txt" 2>&1
+    timeout 90 "$t" >>"$out/gpu-tests.txt" 2>&1
     rc=$?
     if [ "$rc" = 0 ]; then
         stamp "tests $(basename "$t"): ok"
@@ -59,11 +68,10 @@ for t in "${tests[@]}"; do
     fi
 done
 
-# The CPU side at 2 threads: the ratios against "2 CPU cores" are measured in this same run.
-# FIBERNET_GPU_RUN_SMOKE=1 runs the quick plan instead (to try the script on a software adapter).
-plan=(--gpu-session --backends both)
-[ "${FIBERNET_GPU_RUN_SMOKE:-0}" = 1 ] && plan=(--quick --backends gpu)
-RAYON_NUM_THREADS=2 timeout 330 "$bin" bench "${plan[@]}" --out "$out/bench" >"$out/bench.txt" 2>&1
+# All of the machine's cores: the CPU baseline is this machine's own Newton throughput.
+plan=(--gpu-session --backends gpu)
+[ "$small" = 1 ] && plan+=(--small)
+timeout 420 "$bin" bench "${plan[@]}" --out "$out/bench" >"$out/bench.txt" 2>&1
 rc=$?
 if [ "$rc" = 0 ]; then
     stamp "bench: ok"

@@ -38,7 +38,7 @@ struct Setting {
     presolve: Option<Presolve>,
 }
 
-const SETTINGS: [Setting; 16] = [
+const SETTINGS: [Setting; 18] = [
     Setting {
         name: "newton",
         what: "Newton, 10 steps, force 1e-12 (the reference of every error fibernet reported so far)",
@@ -163,6 +163,14 @@ const SETTINGS: [Setting; 16] = [
     hybrid("hybrid-fire-1e-4", "FIRE f64 to force 1e-4, then Newton to 1e-12, in every one of 10 steps", Method::Fire, 1e-4),
     hybrid("hybrid-fire-1e-5", "FIRE f64 to force 1e-5, then Newton to 1e-12, in every one of 10 steps", Method::Fire, 1e-5),
     hybrid("hybrid-cg-1e-4", "CG f64 to force 1e-4, then Newton to 1e-12, in every one of 10 steps", Method::Cg, 1e-4),
+    Setting {
+        predictor: true,
+        ..hybrid("hybrid-fire-1e-3-predictor", "the tangent predictor, then FIRE f64 to force 1e-3, then Newton to 1e-12, in every one of 10 steps (the hybrid's default)", Method::Fire, 1e-3)
+    },
+    Setting {
+        predictor: true,
+        ..hybrid("hybrid-fire-1e-4-predictor", "the tangent predictor, then FIRE f64 to force 1e-4, then Newton to 1e-12, in every one of 10 steps (the hybrid's default)", Method::Fire, 1e-4)
+    },
 ];
 
 const fn hybrid(name: &'static str, what: &'static str, method: Method, tol: f64) -> Setting {

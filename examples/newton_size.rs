@@ -24,6 +24,8 @@ struct Run {
     d_far: f64,
     tensions: Vec<f64>,
     converged: bool,
+    /// Worst step status when not converged.
+    status: String,
 }
 
 fn run(net: &Network, opts: &SolveOptions) -> Run {
@@ -37,6 +39,7 @@ fn run(net: &Network, opts: &SolveOptions) -> Run {
         d_far: observe(net, &terms, &r.u).d_far,
         tensions: tensions(&terms, &r.u),
         converged: r.converged(),
+        status: format!("{:?}", r.worst_status()).to_lowercase(),
     }
 }
 
@@ -47,18 +50,18 @@ fn main() {
         .unwrap_or(3);
     let before = SolveOptions {
         factorization: Factorization::Auto,
+        predictor: false,
         ..SolveOptions::default_for::<f64>(Method::Newton)
     };
-    let after = SolveOptions {
-        predictor: true,
-        ..SolveOptions::default_for::<f64>(Method::Newton)
-    };
+    let after = SolveOptions::default_for::<f64>(Method::Newton);
     let t0 = Instant::now();
     let mut lines = Vec::new();
     for r2 in [25.0, 50.0] {
         for nd in [1usize, 20] {
             let (mut wb, mut wa, mut ib, mut ia) = (0.0, 0.0, 0usize, 0usize);
-            let (mut same, mut conv, mut worst) = (0, 0, 0.0f64);
+            let (mut same, mut worst) = (0, 0.0f64);
+            let (mut conv_b, mut conv_a) = (0, 0);
+            let mut notes = Vec::new();
             let mut nodes = 0;
             for k in 0..seeds {
                 let scene = Scene {
@@ -78,7 +81,13 @@ fn main() {
                 wa += a.wall;
                 ib += b.iterations;
                 ia += a.iterations;
-                conv += (a.converged && b.converged) as usize;
+                conv_b += b.converged as usize;
+                conv_a += a.converged as usize;
+                for (what, x) in [("before", &b), ("after", &a)] {
+                    if !x.converged {
+                        notes.push(format!("k = {k} {what}: {}", x.status));
+                    }
+                }
                 let dt = max_tension_difference(&a.tensions, &b.tensions, net.force_scale());
                 if dt <= BASIN_DT {
                     same += 1;
@@ -91,24 +100,29 @@ fn main() {
             }
             let s = seeds as f64;
             lines.push(format!(
-                "| {r2} | {nodes} | {nd} | {:.2} | {:.0} | {:.2} | {:.0} | {:.2} | {conv}/{seeds} | {same}/{seeds} | {worst:.1e} |",
+                "| {r2} | {nodes} | {nd} | {:.2} | {:.0} | {:.2} | {:.0} | {:.2} | {conv_b}/{seeds}, {conv_a}/{seeds} | {same}/{seeds} | {worst:.1e} | {} |",
                 wb / s,
                 ib as f64 / s,
                 wa / s,
                 ia as f64 / s,
-                wb / wa
+                wb / wa,
+                if notes.is_empty() {
+                    "—".to_string()
+                } else {
+                    notes.join("; ")
+                }
             ));
         }
     }
     println!("# Newton on R2 = 25 and 50, before and after\n");
     println!(
         "Made by `cargo run --release --example newton_size -- {seeds}` ({:.0} s, one thread). R1 = 0.48 R2 rounded down (the size study's), p = 0.55, κ̃ = 1e-6, model 1, 10 steps, force 1e-12, {seeds} realizations per row (placement = annulus = k). \
-         Before: plain Newton, faer's automatic factorisation (simplicial on these networks). After: the tangent predictor and the node-block supernodal factorisation (the defaults of `SolveOptions` but the predictor, which is `--predictor`). \
+         Before: plain Newton, faer's automatic factorisation (simplicial on these networks). After: the tangent predictor and the node-block supernodal factorisation (both the defaults now). \
          Same minimum: bond tensions within {BASIN_DT:e} of the force scale (`src/basin.rs`); where they differ, one of the two left the branch (`results/accuracy/basins.md`).\n",
         t0.elapsed().as_secs_f64()
     );
-    println!("| R2 | nodes | N_d | before: s per realization | before: iterations | after: s per realization | after: iterations | speed-up | both converged | same minimum | worst \\|ΔD_far\\|/D_far in it |");
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("| R2 | nodes | N_d | before: s per realization | before: iterations | after: s per realization | after: iterations | speed-up | converged (before, after) | same minimum | worst \\|ΔD_far\\|/D_far in it | not converged |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     for l in lines {
         println!("{l}");
     }

@@ -347,6 +347,12 @@ pub struct BenchPlan {
     pub warmup_budget_s: Option<f64>,
     /// Measure CPU thread scaling on the first workload.
     pub thread_scaling: bool,
+    /// The GPU settings of the batch-size study, each over `batch_sizes` (empty: FIRE f32 at
+    /// its default tolerance).
+    pub batch_settings: Vec<Setting>,
+    /// No measurement starts after this many seconds of the plan (None: no limit): a
+    /// time-limited loan ends with a report of what fitted, each skip listed.
+    pub deadline_s: Option<f64>,
 }
 
 fn setting(backend: &str, method: Method, precision: Precision, stop: Stop) -> Setting {
@@ -770,14 +776,19 @@ pub fn thread_scaling(jobs: &[Job], setting: &Setting) -> Vec<ThreadPoint> {
 pub const BATCH_SCALING_BUDGET_S: f64 = 60.0;
 
 /// GPU throughput of `setting` for each batch size: `batch` realizations of `base` (placement
-/// and annulus indices 0..batch) relaxed together, after a warm-up of the smallest batch.
+/// and annulus indices 0..batch) relaxed together, after a warm-up of the smallest batch. Each
+/// point is appended to `out` and handed to `saved` (the checkpoint) as it is measured; no size
+/// starts once `stop()` says so.
 pub fn batch_scaling(
     gpu: &crate::gpu::Gpu,
     base: &Scene,
     sizes: &[usize],
     setting: &Setting,
     peak_gbs: Option<f64>,
-) -> crate::error::Result<Vec<BatchPoint>> {
+    stop: &dyn Fn() -> bool,
+    out: &mut Vec<BatchPoint>,
+    saved: &mut dyn FnMut(&[BatchPoint]) -> crate::error::Result<()>,
+) -> crate::error::Result<()> {
     let float_bytes = match setting.precision {
         Precision::F32 => 4,
         Precision::F64 => 8,
@@ -791,13 +802,14 @@ pub fn batch_scaling(
             &crate::gpu::GpuOptions::default(),
         )
     };
-    let mut out = Vec::new();
     let mut warmed = false;
+    let mut last: Option<f64> = None;
     for &b in sizes {
-        if out
-            .last()
-            .is_some_and(|p: &BatchPoint| p.wall_s > BATCH_SCALING_BUDGET_S)
-        {
+        if stop() {
+            eprintln!("  batch {b}: skipped (past the plan's deadline)");
+            break;
+        }
+        if last.is_some_and(|w| w > BATCH_SCALING_BUDGET_S) {
             eprintln!(
                 "  batch {b}: skipped (the previous size took over {BATCH_SCALING_BUDGET_S} s)"
             );
@@ -813,7 +825,13 @@ pub fn batch_scaling(
         let wall = t0.elapsed().as_secs_f64();
         let (mut node_its, mut bytes) = (0.0, 0.0);
         for ((net, _), r) in jobs.iter().zip(&recs) {
-            let its: usize = r.iterations.iter().sum();
+            // The device's iterations: the loose stage's for the hybrid.
+            let its: usize = r
+                .presolve_iterations
+                .as_ref()
+                .unwrap_or(&r.iterations)
+                .iter()
+                .sum();
             node_its += (net.nodes.len() * its) as f64;
             bytes += its as f64
                 * modelled_bytes_per_iteration(
@@ -823,7 +841,8 @@ pub fn batch_scaling(
                     float_bytes,
                 );
         }
-        eprintln!("  batch {b}: {wall:.3} s");
+        eprintln!("  batch {b}: {wall:.3} s ({})", ran_on(&recs));
+        last = Some(wall);
         out.push(BatchPoint {
             batch: b,
             setting: setting.label(),
@@ -833,8 +852,23 @@ pub fn batch_scaling(
             modelled_gb_per_s: bytes / wall / 1e9,
             peak_gb_per_s: peak_gbs,
         });
+        saved(out)?;
     }
-    Ok(out)
+    Ok(())
+}
+
+/// The adapter as the report names it, with the limits that size its batches.
+fn gpu_line(g: &crate::gpu::Gpu) -> String {
+    let l = &g.limits;
+    format!(
+        "{} [workgroup {}; max storage binding {} B, max buffer {} B, {} workgroups per dimension, {} B workgroup memory]",
+        g.desc,
+        g.wg,
+        l.max_storage_buffer_binding_size,
+        l.max_buffer_size,
+        l.max_compute_workgroups_per_dimension,
+        l.max_compute_workgroup_storage_size
+    )
 }
 
 /// Runs a plan: references, every setting on every workload, the size and thread scaling.
@@ -847,6 +881,11 @@ pub fn run_plan(
 ) -> crate::error::Result<BenchReport> {
     let mut measurements = Vec::new();
     let mut skipped = Vec::new();
+    let t_plan = Instant::now();
+    let past_deadline = || {
+        plan.deadline_s
+            .is_some_and(|d| t_plan.elapsed().as_secs_f64() > d)
+    };
     for w in &plan.workloads {
         let jobs = w.networks()?;
         eprintln!(
@@ -886,6 +925,10 @@ pub fn run_plan(
                 plan.warmup_budget_s
             };
             let outcome = match cut.iter().find(|(k, _)| *k == series) {
+                _ if past_deadline() => Err(format!(
+                    "not run: past the plan's deadline of {:.0} s",
+                    plan.deadline_s.unwrap_or(0.0)
+                )),
                 Some((_, why)) => Err(format!("not run: {why}")),
                 None => measure(&w.name, &jobs, s, plan.repeats, &reference, &*run, budget)
                     .map_err(|warm| {
@@ -924,7 +967,7 @@ pub fn run_plan(
                 let partial = BenchReport {
                     command: format!("{command} (partial: written after each measurement)"),
                     cpu_threads: rayon::current_num_threads(),
-                    gpu: gpu.map(|g| g.desc.to_string()),
+                    gpu: gpu.map(gpu_line),
                     targets: target_rows(&measurements),
                     measurements: measurements.clone(),
                     skipped: skipped.clone(),
@@ -949,16 +992,56 @@ pub fn run_plan(
             SolveOptions::default_for::<f64>(Method::Newton).stop,
         );
         thread_scaling_pts = thread_scaling(&jobs, &newton);
-        if let (Some(g), Some(base)) = (gpu, w.scenes.first()) {
-            eprintln!("bench {}: GPU batch-size scaling", w.name);
-            let fire = setting(
+    }
+    if let (Some(g), Some(base)) = (gpu, plan.workloads.first().and_then(|w| w.scenes.first())) {
+        let batch_settings = if plan.batch_settings.is_empty() {
+            vec![setting(
                 "gpu",
                 Method::Fire,
                 Precision::F32,
                 SolveOptions::default_for::<f32>(Method::Fire).stop,
-            );
-            let peak = plan.peak_gbs.or_else(|| known_peak_gbs(&g.desc.name));
-            batch_scaling_pts = batch_scaling(g, base, &plan.batch_sizes, &fire, peak)?;
+            )]
+        } else {
+            plan.batch_settings.clone()
+        };
+        let peak = plan.peak_gbs.or_else(|| known_peak_gbs(&g.desc.name));
+        for bs in &batch_settings {
+            if plan.batch_sizes.is_empty() {
+                break;
+            }
+            eprintln!("bench: GPU batch-size scaling, {}", bs.label());
+            let mut saved = |pts: &[BatchPoint]| -> crate::error::Result<()> {
+                let Some(dir) = &plan.checkpoint else {
+                    return Ok(());
+                };
+                let mut all = batch_scaling_pts.clone();
+                all.extend_from_slice(pts);
+                let partial = BenchReport {
+                    command: format!("{command} (partial: written after each measurement)"),
+                    cpu_threads: rayon::current_num_threads(),
+                    gpu: Some(gpu_line(g)),
+                    targets: target_rows(&measurements),
+                    measurements: measurements.clone(),
+                    skipped: skipped.clone(),
+                    size_scaling: Vec::new(),
+                    size_exponent: f64::NAN,
+                    thread_scaling: thread_scaling_pts.clone(),
+                    batch_scaling: all,
+                };
+                write_report(&partial, dir)
+            };
+            let mut pts = Vec::new();
+            batch_scaling(
+                g,
+                base,
+                &plan.batch_sizes,
+                bs,
+                peak,
+                &past_deadline,
+                &mut pts,
+                &mut saved,
+            )?;
+            batch_scaling_pts.extend(pts);
         }
     }
     let mut size_scaling = Vec::new();
@@ -990,7 +1073,7 @@ pub fn run_plan(
     Ok(BenchReport {
         command: command.to_string(),
         cpu_threads: rayon::current_num_threads(),
-        gpu: gpu.map(|g| g.desc.to_string()),
+        gpu: gpu.map(gpu_line),
         targets: target_rows(&measurements),
         measurements,
         size_scaling,
@@ -1049,49 +1132,121 @@ fn io(dir: &std::path::Path, source: std::io::Error) -> crate::error::Error {
 /// Iteration cap per protocol step of the GPU settings of the GPU-session plan.
 pub const GPU_SESSION_MAX_ITER: usize = 20_000;
 
-/// The plan of `fibernet bench --gpu-session`: what a short loan of a GPU machine should
-/// measure, in a few minutes. Workload W (8 realizations); the GPU at four tolerances of FIRE and
-/// CG in f32 and (where the adapter has it) f64; on the CPU the default Newton and the
-/// conventional approach, for the ratios (run it under `RAYON_NUM_THREADS=2` for the 2-core
-/// comparison); the batch-size scaling up to 4096; no size study.
-pub fn gpu_session_plan(gpu_f64: bool) -> BenchPlan {
-    let w = Scene {
-        nd: 20,
-        ..Scene::default()
-    };
-    let mut settings = vec![
-        conventional("cpu"),
-        setting(
-            "cpu",
+/// Seconds after which the GPU-session plan starts no new measurement: with the tests before
+/// it, the kit (`benches/gpu-run.sh`) stays within 8 minutes of a loan.
+pub const GPU_SESSION_DEADLINE_S: f64 = 360.0;
+
+/// The deadline of the small GPU-session plan (a software adapter, tests included in 8 minutes).
+pub const GPU_SESSION_SMALL_DEADLINE_S: f64 = 240.0;
+
+/// The hybrid setting of `backend` (Newton after a loose `method` stage to force `tol`).
+pub fn hybrid(backend: &str, method: Method, tol: f64) -> Setting {
+    Setting {
+        presolve: Some(Presolve {
+            method,
+            stop: Stop::Force(tol),
+        }),
+        predictor: true,
+        ..setting(
+            backend,
             Method::Newton,
             Precision::F64,
             SolveOptions::default_for::<f64>(Method::Newton).stop,
-        ),
-    ];
-    for method in [Method::Fire, Method::Cg] {
-        for tol in [1e-3, 1e-4, 1e-5, 2e-5] {
-            settings.push(setting("gpu", method, Precision::F32, Stop::Force(tol)));
+        )
+    }
+}
+
+/// The plan of `fibernet bench --gpu-session`: what a short loan of a GPU machine should
+/// measure, in at most [`GPU_SESSION_DEADLINE_S`]. Workload W (16 realizations, errors against
+/// the quasi-static Newton reference computed on that machine's CPU); on the CPU, with all its
+/// cores, Newton with the predictor (the baseline) and the conventional approach; on the GPU
+/// the hybrid (FIRE or CG to force 1e-4, then Newton) and f64 FIRE/CG at force 1e-6 and 1e-8
+/// (capped at [`GPU_SESSION_MAX_ITER`] per step; f32 at 1e-4 and 2e-5 without f64); then the
+/// batch sizes 256, 1024 and 4096 for the hybrid and f64 FIRE at 1e-6. `small` (for a software
+/// adapter): R2 = 10 networks, 4 realizations, FIRE/CG at 1e-4 and 1e-6, batches 4, 16 and 32.
+pub fn gpu_session_plan(gpu_f64: bool, small: bool) -> BenchPlan {
+    let w = if small {
+        Scene {
+            r2: 10.0,
+            r1: 5.0,
+            nd: 4,
+            ..Scene::default()
         }
+    } else {
+        Scene {
+            nd: 20,
+            ..Scene::default()
+        }
+    };
+    let mut settings = vec![
+        Setting {
+            predictor: true,
+            ..setting(
+                "cpu",
+                Method::Newton,
+                Precision::F64,
+                SolveOptions::default_for::<f64>(Method::Newton).stop,
+            )
+        },
+        conventional("cpu"),
+    ];
+    let mut batch_settings = Vec::new();
+    if gpu_f64 {
+        settings.push(hybrid("gpu", Method::Fire, 1e-4));
+        settings.push(hybrid("gpu", Method::Cg, 1e-4));
+        batch_settings.push(hybrid("gpu", Method::Fire, 1e-4));
+    }
+    // The small plan's tolerances are looser: a software adapter takes minutes per setting at
+    // 1e-8.
+    let (loose, tight) = if small { (1e-4, 1e-6) } else { (1e-6, 1e-8) };
+    for method in [Method::Fire, Method::Cg] {
         if gpu_f64 {
-            for tol in [1e-6, 1e-8, 1e-10, 1e-12] {
+            for tol in [loose, tight] {
                 settings.push(setting("gpu", method, Precision::F64, Stop::Force(tol)));
+            }
+        } else {
+            for tol in [1e-4, 2e-5] {
+                settings.push(setting("gpu", method, Precision::F32, Stop::Force(tol)));
             }
         }
     }
-    // Bounded: the tightest tolerances may not be reachable in f32, or in reasonable time.
-    for st in settings.iter_mut().filter(|s| s.backend == "gpu") {
+    batch_settings.push(if gpu_f64 {
+        setting("gpu", Method::Fire, Precision::F64, Stop::Force(loose))
+    } else {
+        setting("gpu", Method::Fire, Precision::F32, Stop::Force(1e-4))
+    });
+    // Bounded: the tightest tolerances may not be reachable in reasonable time.
+    for st in settings
+        .iter_mut()
+        .chain(batch_settings.iter_mut())
+        .filter(|s| s.backend == "gpu" && s.presolve.is_none())
+    {
         st.max_iter = GPU_SESSION_MAX_ITER;
     }
     BenchPlan {
-        workloads: vec![Workload::new("W", &w, 8)],
+        workloads: vec![Workload::new(
+            if small { "W-small" } else { "W" },
+            &w,
+            if small { 4 } else { 16 },
+        )],
         settings,
         repeats: 1,
         scaling_r2: vec![],
-        batch_sizes: vec![1, 16, 256, 1024, 4096],
+        batch_sizes: if small {
+            vec![4, 16, 32]
+        } else {
+            vec![256, 1024, 4096]
+        },
         peak_gbs: None,
         checkpoint: None,
         warmup_budget_s: None,
-        thread_scaling: true,
+        thread_scaling: false,
+        batch_settings,
+        deadline_s: Some(if small {
+            GPU_SESSION_SMALL_DEADLINE_S
+        } else {
+            GPU_SESSION_DEADLINE_S
+        }),
     }
 }
 
@@ -1135,6 +1290,8 @@ pub fn plan(quick: bool, cpu: bool, gpu: bool, gpu_f64: bool) -> BenchPlan {
             checkpoint: None,
             warmup_budget_s: Some(QUICK_WARMUP_BUDGET_S),
             thread_scaling: true,
+            batch_settings: Vec::new(),
+            deadline_s: None,
         }
     } else {
         let mut settings = settings(cpu, gpu, gpu_f64, &[1e-6, 1e-8, 1e-10, 1e-12]);
@@ -1174,6 +1331,8 @@ pub fn plan(quick: bool, cpu: bool, gpu: bool, gpu_f64: bool) -> BenchPlan {
             checkpoint: None,
             warmup_budget_s: Some(FULL_WARMUP_BUDGET_S),
             thread_scaling: true,
+            batch_settings: Vec::new(),
+            deadline_s: None,
         }
     }
 }

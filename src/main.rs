@@ -287,10 +287,16 @@ struct BenchArgs {
     /// study (default: known for H100, H200, A100, L40S by adapter name, else not shown).
     #[arg(long)]
     peak_gbs: Option<f64>,
-    /// The short plan for a borrowed GPU machine (W on the GPU at every tolerance, CPU Newton and
-    /// the conventional approach for the ratios, batch sizes up to 4096); see benches/gpu-run.sh.
+    /// The short plan for a borrowed GPU machine, at most 6 minutes: W on the GPU with the hybrid
+    /// and f64 FIRE/CG at two tolerances, the machine's own CPU Newton (all cores) and the
+    /// conventional approach for the ratios, errors against the quasi-static Newton reference,
+    /// batch sizes 256, 1024 and 4096; see benches/gpu-run.sh.
     #[arg(long, conflicts_with = "quick")]
     gpu_session: bool,
+    /// With --gpu-session: R2 = 10 networks, 4 realizations, batches up to 64 (a software
+    /// adapter runs the kit end to end in a few minutes).
+    #[arg(long, requires = "gpu_session")]
+    small: bool,
     /// Seconds one warm-up realization of a CG or FIRE setting may take before that setting, and
     /// the tighter tolerances of its series, are left out of the plan (listed in the report as not
     /// timed). Default: 10 with --quick, 60 for the full plan, no limit with --gpu-session.
@@ -362,7 +368,7 @@ fn cmd_bench(mut a: BenchArgs) -> Result<ExitCode> {
     };
     let f64_ok = gpu.as_ref().is_some_and(|g| g.desc.f64);
     let mut plan = if a.gpu_session {
-        fibernet::bench::gpu_session_plan(f64_ok)
+        fibernet::bench::gpu_session_plan(f64_ok, a.small)
     } else {
         fibernet::bench::plan(a.quick, cpu, gpu.is_some(), f64_ok)
     };
@@ -399,6 +405,8 @@ fn cmd_bench(mut a: BenchArgs) -> Result<ExitCode> {
         "fibernet bench{}{filters} --backends {} --out {}",
         if a.quick {
             " --quick"
+        } else if a.gpu_session && a.small {
+            " --gpu-session --small"
         } else if a.gpu_session {
             " --gpu-session"
         } else {

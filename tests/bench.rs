@@ -86,6 +86,8 @@ fn a_plan_skips_over_budget_ladders_but_always_runs_newton_and_the_conventional_
         checkpoint: None,
         warmup_budget_s: Some(0.0),
         thread_scaling: true,
+        batch_settings: Vec::new(),
+        deadline_s: None,
     };
     let rep = run_plan(&plan, None, "test").unwrap();
     let timed: Vec<&str> = rep

@@ -7,7 +7,7 @@
 //!   supernodal; [`Factorization`] lists the measured alternatives) is computed once per network
 //!   and reused by every numeric factorisation, across iterations and protocol steps. One
 //!   analysis shared by all realizations of a size (the p = 1 lattice's pattern) was measured
-//!   and rejected: its factorisation costs 4.9x a realization's own (`results/accuracy/
+//!   and rejected: its factorisation costs 3.7x a realization's own (`results/accuracy/
 //!   factorization.md`).
 //! * Safeguard: Levenberg–Marquardt. The step solves (H + mu I) d = F with mu = lambda * h, h the
 //!   largest diagonal entry of H. lambda starts at 0 (pure Newton); when the factorisation fails
@@ -238,8 +238,8 @@ pub enum Factorization {
     /// AMD on the node graph (a quarter of the entries), each node's x and y kept adjacent: the
     /// 2x2 node-block ordering; faer's choice of simplicial or supernodal.
     NodeBlock,
-    /// The node-block ordering, supernodal: the default, 1.08x `auto` on whole W solves (the
-    /// numeric factorisation 1.41 ms against 1.82 ms) and the cheapest symbolic analysis.
+    /// The node-block ordering, supernodal: the default, 1.08x to 1.23x `auto` on whole W solves
+    /// (the numeric factorisation 1.65 ms against 2.17 ms) and the cheapest symbolic analysis.
     #[default]
     NodeBlockSupernodal,
 }
