@@ -776,9 +776,9 @@ pub fn thread_scaling(jobs: &[Job], setting: &Setting) -> Vec<ThreadPoint> {
 pub const BATCH_SCALING_BUDGET_S: f64 = 60.0;
 
 /// GPU throughput of `setting` for each batch size: `batch` realizations of `base` (placement
-/// and annulus indices 0..batch) relaxed together, after a warm-up of the smallest batch. Each
-/// point is appended to `out` and handed to `saved` (the checkpoint) as it is measured; no size
-/// starts once `stop()` says so.
+/// and annulus indices 0..batch) relaxed together, after a warm-up of the smallest batch. The
+/// points so far are handed to `saved` (the checkpoint) after each is measured; no size starts
+/// once `stop()` says so.
 pub fn batch_scaling(
     gpu: &crate::gpu::Gpu,
     base: &Scene,
@@ -786,9 +786,9 @@ pub fn batch_scaling(
     setting: &Setting,
     peak_gbs: Option<f64>,
     stop: &dyn Fn() -> bool,
-    out: &mut Vec<BatchPoint>,
     saved: &mut dyn FnMut(&[BatchPoint]) -> crate::error::Result<()>,
-) -> crate::error::Result<()> {
+) -> crate::error::Result<Vec<BatchPoint>> {
+    let mut out = Vec::new();
     let float_bytes = match setting.precision {
         Precision::F32 => 4,
         Precision::F64 => 8,
@@ -852,9 +852,9 @@ pub fn batch_scaling(
             modelled_gb_per_s: bytes / wall / 1e9,
             peak_gb_per_s: peak_gbs,
         });
-        saved(out)?;
+        saved(&out)?;
     }
-    Ok(())
+    Ok(out)
 }
 
 /// The adapter as the report names it, with the limits that size its batches.
@@ -1030,15 +1030,13 @@ pub fn run_plan(
                 };
                 write_report(&partial, dir)
             };
-            let mut pts = Vec::new();
-            batch_scaling(
+            let pts = batch_scaling(
                 g,
                 base,
                 &plan.batch_sizes,
                 bs,
                 peak,
                 &past_deadline,
-                &mut pts,
                 &mut saved,
             )?;
             batch_scaling_pts.extend(pts);
