@@ -1099,9 +1099,13 @@ pub fn read_report(dir: &std::path::Path) -> crate::error::Result<BenchReport> {
 pub fn write_report(rep: &BenchReport, dir: &std::path::Path) -> crate::error::Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
     let json = serde_json::to_string_pretty(rep).expect("reports serialise");
-    std::fs::write(dir.join("speed-vs-error.json"), json + "\n").map_err(|e| io(dir, e))?;
-    std::fs::write(dir.join("speed-vs-error.csv"), to_csv(&rep.measurements))
+    crate::io::write_atomic(&dir.join("speed-vs-error.json"), (json + "\n").as_bytes())
         .map_err(|e| io(dir, e))?;
+    crate::io::write_atomic(
+        &dir.join("speed-vs-error.csv"),
+        to_csv(&rep.measurements).as_bytes(),
+    )
+    .map_err(|e| io(dir, e))?;
     let mut names: Vec<&str> = rep
         .measurements
         .iter()
@@ -1116,7 +1120,8 @@ pub fn write_report(rep: &BenchReport, dir: &std::path::Path) -> crate::error::R
                 source: std::io::Error::other(e.to_string()),
             })?;
     }
-    std::fs::write(dir.join("README.md"), markdown(rep)).map_err(|e| io(dir, e))?;
+    crate::io::write_atomic(&dir.join("README.md"), markdown(rep).as_bytes())
+        .map_err(|e| io(dir, e))?;
     Ok(())
 }
 

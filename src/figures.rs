@@ -3,7 +3,7 @@
 //! summarises them, draws `results/figures/*.svg|png` and writes `results/REPORT.md` with our
 //! numbers beside the paper's, each with the command that made it.
 
-use crate::ensemble::{Point, RealizationId};
+use crate::ensemble::Point;
 use crate::plot::{Figure, Legend, LineStyle, Marker, Panel, Scale, Series, PALETTE};
 use crate::render::{render_scene, RenderOptions};
 use crate::scene::{Model, Scene};
@@ -236,17 +236,10 @@ impl Data {
     /// D_far of the used realizations of a point (bending-dominated only if `bending`), sorted by
     /// realization.
     fn d_far(&self, pt: &Point, bending: bool) -> Vec<f64> {
-        let key = pt.key();
-        let mut v: Vec<(RealizationId, f64)> = self
-            .records
-            .iter()
-            .filter(|r| Point::of_record(r).map(|p| p.key()).as_deref() == Some(key.as_str()))
-            .filter(|r| self.opts.usable_record(r))
-            .filter(|r| !bending || r.get("regime").and_then(Value::as_str) == Some("bending"))
-            .filter_map(|r| Some((RealizationId::of_record(r)?, r.get("d_far")?.as_f64()?)))
-            .collect();
-        v.sort_by_key(|a| a.0);
-        v.into_iter().map(|x| x.1).collect()
+        crate::summary::selected_d_far(&self.records, pt, &self.opts, bending)
+            .into_iter()
+            .map(|x| x.1)
+            .collect()
     }
 }
 
@@ -827,7 +820,7 @@ pub fn cmd_reproduce(a: &ReproduceArgs) -> Result<()> {
     let path = a
         .out
         .join(report_name(if a.which == "all" { "all" } else { figs[0] }));
-    crate::sweep::write_atomic(&path, report.as_bytes())?;
+    crate::io::write(&path, report.as_bytes())?;
     eprintln!(
         "wrote {} and {} ({total:.0} s)",
         fig_dir.display(),

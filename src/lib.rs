@@ -25,6 +25,7 @@ pub mod error;
 pub mod figures;
 pub mod gpu;
 pub mod hard;
+pub mod io;
 pub mod lattice;
 pub mod netjson;
 pub mod network;

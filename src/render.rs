@@ -161,8 +161,8 @@ pub fn save(svg: &str, base: &Path) -> Result<(PathBuf, PathBuf)> {
     }
     let svg_path = base.with_extension("svg");
     let png_path = base.with_extension("png");
-    crate::sweep::write_atomic(&svg_path, svg.as_bytes())?;
-    crate::sweep::write_atomic(&png_path, &svg_to_png(svg)?)?;
+    crate::io::write(&svg_path, svg.as_bytes())?;
+    crate::io::write(&png_path, &svg_to_png(svg)?)?;
     Ok((svg_path, png_path))
 }
 

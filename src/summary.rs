@@ -283,6 +283,40 @@ fn obs_of(v: &Value) -> Option<(Point, Obs)> {
     ))
 }
 
+impl Obs {
+    /// Whether this realization enters the D_far statistics under `o`: usable (converged, or
+    /// accepted by the options) and, with `bending_only`, bending-dominated. The one selection
+    /// rule: the summary, the sweep's adaptive sampling and the figures all go through it
+    /// ([`selected_d_far`]).
+    fn selected(&self, o: &SummaryOptions, bending_only: bool) -> bool {
+        o.usable(self.converged, self.residual) && (!bending_only || self.bending)
+    }
+}
+
+/// D_far of the realizations of `point` that enter its statistics under `o` (bending-dominated
+/// only with `bending_only`), by realization id, sorted, duplicates dropped: the records the
+/// summary's `n_bending` (or `n_used`) counts.
+pub fn selected_d_far(
+    records: &[Value],
+    point: &Point,
+    o: &SummaryOptions,
+    bending_only: bool,
+) -> Vec<(RealizationId, f64)> {
+    let key = point.key();
+    let mut v: Vec<Obs> = records
+        .iter()
+        .filter_map(obs_of)
+        .filter(|(p, _)| p.key() == key)
+        .map(|(_, x)| x)
+        .collect();
+    v.sort_by_key(|x| x.id);
+    v.dedup_by(|a, b| a.id == b.id);
+    v.into_iter()
+        .filter(|x| x.selected(o, bending_only))
+        .map(|x| (x.id, x.d_far))
+        .collect()
+}
+
 /// Groups records by point (sorted), realizations sorted by id, duplicates dropped.
 fn group(records: &[Value]) -> Vec<(Point, Vec<Obs>)> {
     let mut all: Vec<(Point, Obs)> = records.iter().filter_map(obs_of).collect();
@@ -333,16 +367,18 @@ fn means(sel: &[&Obs], point: &Point, what: u64, o: &SummaryOptions) -> Option<M
 pub fn summarize(records: &[Value], o: &SummaryOptions) -> Summary {
     let groups = group(records);
     let used = |v: &Vec<Obs>| -> Vec<usize> {
-        (0..v.len())
-            .filter(|&i| o.usable(v[i].converged, v[i].residual))
-            .collect()
+        (0..v.len()).filter(|&i| v[i].selected(o, false)).collect()
     };
     let mut points: Vec<PointSummary> = groups
         .par_iter()
         .map(|(pt, v)| {
             let u = used(v);
             let sel_all: Vec<&Obs> = u.iter().map(|&i| &v[i]).collect();
-            let sel_bend: Vec<&Obs> = sel_all.iter().copied().filter(|x| x.bending).collect();
+            let sel_bend: Vec<&Obs> = u
+                .iter()
+                .map(|&i| &v[i])
+                .filter(|x| x.selected(o, true))
+                .collect();
             let n_used = sel_all.len();
             PointSummary {
                 p: pt.p,
@@ -667,9 +703,9 @@ impl Summary {
     /// Writes `summary.json`, `summary.csv` and `fits.csv` into `dir`.
     pub fn write(&self, dir: &Path) -> Result<()> {
         let json = serde_json::to_string_pretty(self)? + "\n";
-        crate::sweep::write_atomic(&dir.join("summary.json"), json.as_bytes())?;
-        crate::sweep::write_atomic(&dir.join("summary.csv"), self.points_csv().as_bytes())?;
-        crate::sweep::write_atomic(&dir.join("fits.csv"), self.fits_csv().as_bytes())
+        crate::io::write(&dir.join("summary.json"), json.as_bytes())?;
+        crate::io::write(&dir.join("summary.csv"), self.points_csv().as_bytes())?;
+        crate::io::write(&dir.join("fits.csv"), self.fits_csv().as_bytes())
     }
 
     /// The summary of one point, if present.

@@ -416,7 +416,7 @@ pub fn claim_dir(dir: &Path, spec: &SweepSpec, shard: Shard) -> Result<()> {
         }
     }
     let text = serde_json::to_string_pretty(spec)? + "\n";
-    write_atomic(&path, text.as_bytes())?;
+    crate::io::write(&path, text.as_bytes())?;
     let shard_path = dir.join("shard.txt");
     if shard_path.exists() {
         let old = std::fs::read_to_string(&shard_path)?;
@@ -428,7 +428,7 @@ pub fn claim_dir(dir: &Path, spec: &SweepSpec, shard: Shard) -> Result<()> {
             );
         }
     }
-    write_atomic(&shard_path, format!("{shard}\n").as_bytes())
+    crate::io::write(&shard_path, format!("{shard}\n").as_bytes())
 }
 
 /// Names the first top-level field in which two specs differ.
@@ -443,13 +443,6 @@ pub fn first_difference(a: &SweepSpec, b: &SweepSpec) -> String {
         }
     }
     "no field".into()
-}
-
-/// Writes through a temporary file renamed into place.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))
 }
 
 fn progress(total: u64, quiet: bool) -> ProgressBar {
@@ -553,19 +546,15 @@ fn run_jobs(
     Ok(())
 }
 
-/// D_far values of the converged, bending-dominated records of a point.
+/// D_far values of the converged, bending-dominated records of a point (the summary's default
+/// selection, `summary::selected_d_far`).
 fn bending_d_far(records: &[Value], point: &Point) -> Vec<(RealizationId, f64)> {
-    let key = point.key();
-    let mut v: Vec<(RealizationId, f64)> = records
-        .iter()
-        .filter(|r| Point::of_record(r).map(|p| p.key()) == Some(key.clone()))
-        .filter(|r| r.get("converged").and_then(Value::as_bool) == Some(true))
-        .filter(|r| r.get("regime").and_then(Value::as_str) == Some("bending"))
-        .filter_map(|r| Some((RealizationId::of_record(r)?, r.get("d_far")?.as_f64()?)))
-        .collect();
-    v.sort_by_key(|a| a.0);
-    v.dedup_by(|a, b| a.0 == b.0);
-    v
+    crate::summary::selected_d_far(
+        records,
+        point,
+        &crate::summary::SummaryOptions::default(),
+        true,
+    )
 }
 
 /// Whether a point's <D_far> is known to `target` relative half-width from these values.
@@ -758,7 +747,7 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Vec<Value>> {
         text.push_str(l);
         text.push('\n');
     }
-    write_atomic(&out.join(ensemble::RECORDS_FILE), text.as_bytes())?;
+    crate::io::write(&out.join(ensemble::RECORDS_FILE), text.as_bytes())?;
     Ok(all)
 }
 

@@ -229,3 +229,53 @@ fn csv_has_one_row_per_point_and_a_stable_header() {
     }
     assert!(s.fits_csv().starts_with("p,kappa,model"));
 }
+
+/// The one selection rule: on a committed sweep folder, for every point, the records the summary
+/// counts (`n_used`, `n_bending`) are exactly those `selected_d_far` returns, which the sweep's
+/// adaptive sampling and the figures use; also with non-converged records accepted by residual,
+/// and with duplicated and unconverged records added.
+#[test]
+fn summary_sweep_and_figures_select_the_same_records() {
+    use fibernet::ensemble::{read_records, Point};
+    use fibernet::summary::selected_d_far;
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("results/data-quick/m1-p055");
+    let mut records = read_records(&dir.join("records.jsonl")).unwrap();
+    assert!(records.len() > 50, "the committed folder");
+    // A duplicate and an unconverged copy of the first record: neither may be counted twice.
+    records.push(records[0].clone());
+    let mut bad = records[1].clone();
+    bad["converged"] = Value::Bool(false);
+    bad["residual"] = json!(1e-3);
+    bad["placement"] = json!(999);
+    records.push(bad);
+    for o in [
+        SummaryOptions::default(),
+        SummaryOptions {
+            accept_residual: Some(1e-2),
+            ..SummaryOptions::default()
+        },
+    ] {
+        let s = summarize(&records, &o);
+        assert!(!s.points.is_empty());
+        for p in &s.points {
+            let pt = Point {
+                p: p.p,
+                kappa: p.kappa,
+                model: p.model,
+                nd: p.nd,
+                r1: p.r1,
+                r2: p.r2,
+            };
+            assert_eq!(
+                selected_d_far(&records, &pt, &o, true).len(),
+                p.n_bending,
+                "{pt:?}"
+            );
+            assert_eq!(
+                selected_d_far(&records, &pt, &o, false).len(),
+                p.n_used,
+                "{pt:?}"
+            );
+        }
+    }
+}

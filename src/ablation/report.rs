@@ -635,7 +635,7 @@ pub fn write(plan: &Plan, arms: &[ArmStats], spreads: &[Spread], dir: &Path) -> 
     let mut spread_text = String::new();
     let across = spread_section(&mut spread_text, plan, spreads);
     let head = headline(plan, arms, &paired, &across, dir);
-    crate::sweep::write_atomic(&dir.join("headline.md"), head.as_bytes())?;
+    crate::io::write(&dir.join("headline.md"), head.as_bytes())?;
     out.push_str(&head);
     out.push_str("\n## Arms\n\n");
     arms_table(&mut out, plan, arms);
@@ -706,7 +706,7 @@ pub fn write(plan: &Plan, arms: &[ArmStats], spreads: &[Spread], dir: &Path) -> 
         );
     }
     let path = dir.join("REPORT.md");
-    crate::sweep::write_atomic(&path, out.as_bytes())?;
+    crate::io::write(&path, out.as_bytes())?;
     eprintln!("wrote {}", path.display());
     Ok(())
 }

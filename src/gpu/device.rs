@@ -437,18 +437,79 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
 
     /// Iterates until every realization is done, reading the flags back every `check_every`
     /// iterations, at most `max_chunks` times. Returns the number of iterations run.
+    ///
+    /// The flags come back double-buffered: chunk i + 1 is submitted before the host waits for
+    /// chunk i's flags, so the device works while the host maps and reads them. When chunk i says
+    /// every realization is done, chunk i + 1 is already queued; it costs one early-exit test per
+    /// thread (every kernel returns at once for a finished realization) and is counted.
     pub fn relax(
         &self,
         layout: Layout,
         check_every: u32,
         max_chunks: u64,
     ) -> Result<u64, GpuError> {
-        let mut total = 0u64;
-        for _ in 0..max_chunks {
-            self.run_iterations(layout, check_every);
-            total += check_every as u64;
-            let ctl = self.read_ctl()?;
+        type Pending = (
+            usize,
+            wgpu::SubmissionIndex,
+            mpsc::Receiver<Result<(), wgpu::BufferAsyncError>>,
+        );
+        let size = self.ctl.size();
+        let staging: [wgpu::Buffer; 2] = std::array::from_fn(|_| {
+            self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("flags"),
+                size,
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            })
+        });
+        let wait = |(slot, idx, rx): Pending| -> Result<Vec<Ctl>, GpuError> {
+            self.device
+                .poll(wgpu::PollType::Wait {
+                    submission_index: Some(idx),
+                    timeout: None,
+                })
+                .map_err(|e| GpuError::Lost(format!("waiting for the device: {e}")))?;
+            match rx.recv() {
+                Ok(Ok(())) => {}
+                Ok(Err(e)) => {
+                    return Err(GpuError::Lost(format!("mapping a readback buffer: {e}")))
+                }
+                Err(_) => return Err(GpuError::Lost("readback callback dropped".into())),
+            }
+            let ctl = {
+                let view = staging[slot]
+                    .get_mapped_range(..)
+                    .map_err(|e| GpuError::Lost(format!("reading a readback buffer: {e:?}")))?;
+                bytemuck::cast_slice::<u8, Ctl>(&view).to_vec()
+            };
+            staging[slot].unmap();
+            Ok(ctl)
+        };
+        let mut inflight: std::collections::VecDeque<Pending> = Default::default();
+        let (mut total, mut chunks, mut slot) = (0u64, 0u64, 0usize);
+        while chunks < max_chunks || !inflight.is_empty() {
+            if chunks < max_chunks && inflight.len() < 2 {
+                self.run_iterations(layout, check_every);
+                let mut enc = self
+                    .device
+                    .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+                enc.copy_buffer_to_buffer(&self.ctl, 0, &staging[slot], 0, size);
+                let idx = self.queue.submit([enc.finish()]);
+                let (tx, rx) = mpsc::channel();
+                staging[slot].map_async(wgpu::MapMode::Read, .., move |r| {
+                    let _ = tx.send(r);
+                });
+                inflight.push_back((slot, idx, rx));
+                total += check_every as u64;
+                chunks += 1;
+                slot ^= 1;
+                continue;
+            }
+            let ctl = wait(inflight.pop_front().expect("a chunk in flight"))?;
             if ctl.iter().all(|c| c.mode == MODE_DONE) {
+                for p in inflight.drain(..) {
+                    wait(p)?;
+                }
                 return Ok(total);
             }
         }
