@@ -20,6 +20,6 @@ for line in sys.stdin:
         print(m["target"]["name"], m["executable"])
 ' | while read -r name exe; do cp "$exe" "$kit/tests/$name"; done
 strip "$kit/fibernet" "$kit"/tests/* 2>/dev/null || true
-git rev-parse HEAD > "$kit/commit.txt"
+{ git rev-parse HEAD; git diff --quiet HEAD -- src shaders Cargo.toml || echo "(with uncommitted changes to src, shaders or Cargo.toml)"; } > "$kit/commit.txt"
 du -sh "$kit"
 ls "$kit" "$kit/tests"

@@ -34,7 +34,7 @@ echo "# GPU run $(date -u +%Y-%m-%dT%H:%MZ) on $device" > "$out/SUMMARY.md"
 if [ -x "$kit/fibernet" ]; then
     bin="$kit/fibernet"
     tests=("$kit"/tests/*)
-    stamp "using the kit of commit $(cat "$kit/commit.txt" 2>/dev/null || echo unknown)"
+    stamp "using the kit of commit $(tr "\n" " " < "$kit/commit.txt" 2>/dev/null || echo unknown)"
 else
     stamp "no kit: building offline"
     timeout 300 cargo build --release --offline >"$out/build.txt" 2>&1 || { stamp "build failed (see build.txt)"; exit 1; }
