@@ -30,7 +30,12 @@ kit=${FIBERNET_KIT:-gpu-kit}
 start=$(date +%s)
 stamp() { echo "[$(($(date +%s) - start)) s] $*" | tee -a "$out/SUMMARY.md"; }
 
-echo "# GPU run $(date -u +%Y-%m-%dT%H:%MZ) on $device" > "$out/SUMMARY.md"
+{
+    echo "# GPU run $(date -u +%Y-%m-%dT%H:%MZ) on $device"
+    echo
+    echo "Made by \`FIBERNET_GPU_RUN_SMALL=$small benches/gpu-run.sh $out\`."
+    echo
+} > "$out/SUMMARY.md"
 if [ -x "$kit/fibernet" ]; then
     bin="$kit/fibernet"
     tests=("$kit"/tests/*)
