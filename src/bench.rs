@@ -88,12 +88,7 @@ impl Workload {
             .map(|s| {
                 Ok((
                     Network::build(s)?,
-                    Provenance {
-                        source: "lattice".into(),
-                        scene: Some(s.clone()),
-                        backend: "cpu".into(),
-                        adapter: "cpu".into(),
-                    },
+                    Provenance::cpu("lattice", Some(s.clone())),
                 ))
             })
             .collect()

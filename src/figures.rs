@@ -1221,21 +1221,5 @@ The paper's p_eff starts at the bare p = 0.55 at small N_d and rises with slope 
 
 /// Pools several summaries' points by key (used by tests).
 pub fn points_by_key(s: &Summary) -> BTreeMap<String, &PointSummary> {
-    s.points
-        .iter()
-        .map(|p| {
-            (
-                Point {
-                    p: p.p,
-                    kappa: p.kappa,
-                    model: p.model,
-                    nd: p.nd,
-                    r1: p.r1,
-                    r2: p.r2,
-                }
-                .key(),
-                p,
-            )
-        })
-        .collect()
+    s.points.iter().map(|p| (p.point().key(), p)).collect()
 }

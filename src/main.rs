@@ -645,15 +645,7 @@ fn cmd_run(a: RunArgs) -> Result<ExitCode> {
             s.annulus += i;
             s
         });
-        jobs.push((
-            net,
-            Provenance {
-                source,
-                scene,
-                backend: "cpu".into(),
-                adapter: "cpu".into(),
-            },
-        ));
+        jobs.push((net, Provenance::cpu(&source, scene)));
     }
     if a.save_state.is_some() || a.start_from.is_some() {
         return cmd_run_state(&a, &jobs, &opts, precision);

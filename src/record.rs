@@ -123,6 +123,19 @@ pub struct Provenance {
     pub adapter: String,
 }
 
+impl Provenance {
+    /// A network built from `scene` (or from a file when `scene` is None, with `source` its
+    /// path), to be run on the CPU.
+    pub fn cpu(source: &str, scene: Option<Scene>) -> Provenance {
+        Provenance {
+            source: source.to_string(),
+            scene,
+            backend: "cpu".into(),
+            adapter: "cpu".into(),
+        }
+    }
+}
+
 impl Record {
     pub fn new<T>(
         prov: &Provenance,

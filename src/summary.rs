@@ -217,6 +217,20 @@ pub struct PointSummary {
     pub note: Option<String>,
 }
 
+impl PointSummary {
+    /// The sweep point this summary is of.
+    pub fn point(&self) -> Point {
+        Point {
+            p: self.p,
+            kappa: self.kappa,
+            model: self.model,
+            nd: self.nd,
+            r1: self.r1,
+            r2: self.r2,
+        }
+    }
+}
+
 /// A line p_eff = a + b N_d through one series, and n_c^d = 3 N b.
 #[derive(Clone, Debug, Serialize)]
 pub struct NcFit {

@@ -392,12 +392,7 @@ pub struct RunConfig {
 pub fn run_one(spec: &SweepSpec, point: &Point, id: &RealizationId) -> Result<String> {
     let scene = id.scene(point, &spec.template())?;
     let net = Network::build(&scene).map_err(|e| anyhow::anyhow!("{}: {e}", job_key(point, id)))?;
-    let prov = Provenance {
-        source: "lattice".into(),
-        scene: Some(scene),
-        backend: "cpu".into(),
-        adapter: "cpu".into(),
-    };
+    let prov = Provenance::cpu("lattice", Some(scene));
     Ok(run_cpu(&net, &prov, &spec.solve_options()?, spec.precision()?).to_json())
 }
 

@@ -137,34 +137,22 @@ fn hybrid_sub_batches_and_the_cpu_presolve_agree() {
     let plan = fibernet::gpu::batch::plan(&items, &small).unwrap();
     assert!(plan.len() >= 2, "expected a split, got {plan:?}");
     let kernels = gpu.kernels::<f64>().expect("f64 kernels");
-    let whole = relax_hybrid_on(
-        &gpu.device,
-        &gpu.queue,
-        kernels,
-        &full,
-        &refs,
-        &items,
-        &o,
-        &GpuOptions {
-            layout: Layout::MultiDispatch,
-            check_every: 64,
-        },
-        &|| None,
-    );
-    let split = relax_hybrid_on(
-        &gpu.device,
-        &gpu.queue,
-        kernels,
-        &small,
-        &refs,
-        &items,
-        &o,
-        &GpuOptions {
-            layout: Layout::MultiDispatch,
-            check_every: 64,
-        },
-        &|| None,
-    );
+    let [whole, split] = [&full, &small].map(|limits| {
+        relax_hybrid_on(
+            &gpu.device,
+            &gpu.queue,
+            kernels,
+            limits,
+            &refs,
+            &items,
+            &o,
+            &GpuOptions {
+                layout: Layout::MultiDispatch,
+                check_every: 64,
+            },
+            &|| None,
+        )
+    });
     assert!(whole.error.is_none() && split.error.is_none());
     for (r, net) in nets.iter().enumerate() {
         let (a, b) = (
@@ -226,12 +214,7 @@ fn hybrid_failure_mid_protocol_leaves_nothing_half_done() {
         .map(|n| {
             (
                 n.clone(),
-                fibernet::record::Provenance {
-                    source: "lattice".into(),
-                    scene: None,
-                    backend: "cpu".into(),
-                    adapter: "cpu".into(),
-                },
+                fibernet::record::Provenance::cpu("lattice", None),
             )
         })
         .collect();

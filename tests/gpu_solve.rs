@@ -297,17 +297,7 @@ fn device_lost_realizations_rerun_on_cpu() {
     let nets = mixed(2);
     let jobs: Vec<(Network, fibernet::record::Provenance)> = nets
         .into_iter()
-        .map(|n| {
-            (
-                n,
-                fibernet::record::Provenance {
-                    source: "lattice".into(),
-                    scene: None,
-                    backend: "cpu".into(),
-                    adapter: "cpu".into(),
-                },
-            )
-        })
+        .map(|n| (n, fibernet::record::Provenance::cpu("lattice", None)))
         .collect();
     gpu.device.destroy();
     let o = opts::<f32>(Method::Fire);

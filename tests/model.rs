@@ -183,12 +183,7 @@ fn opts(method: Method, tol: f64) -> SolveOptions {
 }
 
 fn prov(scene: &Scene) -> Provenance {
-    Provenance {
-        source: "lattice".into(),
-        scene: Some(scene.clone()),
-        backend: "cpu".into(),
-        adapter: "cpu".into(),
-    }
+    Provenance::cpu("lattice", Some(scene.clone()))
 }
 
 fn record(scene: &Scene, method: Method, tol: f64) -> fibernet::record::Record {

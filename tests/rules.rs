@@ -47,12 +47,7 @@ fn node_at(net: &Network, x: [f64; 2]) -> Option<u32> {
 }
 
 fn prov(s: &Scene) -> Provenance {
-    Provenance {
-        source: "lattice".into(),
-        scene: Some(s.clone()),
-        backend: "cpu".into(),
-        adapter: "cpu".into(),
-    }
+    Provenance::cpu("lattice", Some(s.clone()))
 }
 
 /// The record of `s` relaxed by Newton at its default tolerance.

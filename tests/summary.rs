@@ -236,7 +236,7 @@ fn csv_has_one_row_per_point_and_a_stable_header() {
 /// and with duplicated and unconverged records added.
 #[test]
 fn summary_sweep_and_figures_select_the_same_records() {
-    use fibernet::ensemble::{read_records, Point};
+    use fibernet::ensemble::read_records;
     use fibernet::summary::selected_d_far;
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("results/data-quick/m1-p055");
     let mut records = read_records(&dir.join("records.jsonl")).unwrap();
@@ -258,14 +258,7 @@ fn summary_sweep_and_figures_select_the_same_records() {
         let s = summarize(&records, &o);
         assert!(!s.points.is_empty());
         for p in &s.points {
-            let pt = Point {
-                p: p.p,
-                kappa: p.kappa,
-                model: p.model,
-                nd: p.nd,
-                r1: p.r1,
-                r2: p.r2,
-            };
+            let pt = p.point();
             assert_eq!(
                 selected_d_far(&records, &pt, &o, true).len(),
                 p.n_bending,

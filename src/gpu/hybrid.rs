@@ -21,14 +21,13 @@ use super::device::{DeviceBatch, Kernels};
 use super::kernels;
 use super::types::{GpuReal, MODE_DONE, MODE_INIT};
 use super::{
-    device_iterations_per_step, guarded, method_code, params_for, BatchOutcome, GpuError,
-    GpuOptions,
+    device_iterations_per_step, device_plan, guarded, is_hybrid, params_for, run_sub_batches,
+    BatchOutcome, GpuError, GpuOptions,
 };
 use crate::energy::Terms;
 use crate::network::Network;
 use crate::solve::{
     predicted, relax_from, solve_step, Prepared, Relaxed, SolveOptions, Start, Status, StepStats,
-    Stop,
 };
 use rayon::prelude::*;
 
@@ -72,34 +71,18 @@ pub fn relax_hybrid_on<T: GpuReal>(
     gopts: &GpuOptions,
     failure: &dyn Fn() -> Option<String>,
 ) -> BatchOutcome {
-    let mut results: Vec<Option<Relaxed<f64>>> = (0..items.len()).map(|_| None).collect();
-    let loose = opts
-        .presolve
-        .and_then(|p| match (p.stop, method_code(p.method)) {
-            (Stop::Force(t), Some(code)) => Some((t, code)),
-            _ => None,
-        });
-    let Some((tol, code)) = loose else {
-        return BatchOutcome {
-            results,
-            error: Some(GpuError::Unsupported),
-            iterations: 0,
-        };
+    let planned = if is_hybrid(opts) {
+        device_plan(opts, items, limits)
+    } else {
+        Err(GpuError::Unsupported)
     };
-    let plan = match batch::plan(items, limits) {
+    let (tol, code, plan) = match planned {
         Ok(p) => p,
-        Err(e) => {
-            return BatchOutcome {
-                results,
-                error: Some(GpuError::TooLarge(e.to_string())),
-                iterations: 0,
-            }
-        }
+        Err(e) => return BatchOutcome::failed(items.len(), e),
     };
     let newton = polish_options(opts);
     let k = gopts.check_every.max(1);
-    let mut total = 0;
-    for members in plan {
+    run_sub_batches(items.len(), plan, |members| {
         let b = batch::pack_one(items, members);
         let mut hosts: Vec<Host> = b
             .members
@@ -136,7 +119,7 @@ pub fn relax_hybrid_on<T: GpuReal>(
             pause: 1,
             ..params_for(&b, code, opts.max_iter, k, kernels.wg)
         };
-        let run = guarded(failure, || {
+        let n = guarded(failure, || {
             let db = DeviceBatch::new(device, queue, kernels, &b, params, &state);
             let mut n = 0;
             loop {
@@ -150,33 +133,21 @@ pub fn relax_hybrid_on<T: GpuReal>(
                 }
                 db.upload(&state);
             }
-        });
-        match run {
-            Ok(n) => {
-                total += n;
-                for (r, h) in hosts.into_iter().enumerate() {
-                    if h.done {
-                        results[b.members[r]] = Some(Relaxed {
-                            u: h.u,
-                            steps: h.steps,
-                        });
-                    }
-                }
-            }
-            Err(e) => {
-                return BatchOutcome {
-                    results,
-                    error: Some(e),
-                    iterations: total,
-                }
-            }
-        }
-    }
-    BatchOutcome {
-        results,
-        error: None,
-        iterations: total,
-    }
+        })?;
+        let done = hosts
+            .into_iter()
+            .enumerate()
+            .filter(|(_, h)| h.done)
+            .map(|(r, h)| {
+                let relaxed = Relaxed {
+                    u: h.u,
+                    steps: h.steps,
+                };
+                (b.members[r], relaxed)
+            })
+            .collect();
+        Ok((n, done))
+    })
 }
 
 /// Polishes every realization whose device step just ended (held between steps, or finished),

@@ -397,6 +397,63 @@ fn device_iterations_per_step(code: u32, max_iter: usize) -> u64 {
     }
 }
 
+impl BatchOutcome {
+    /// Nothing of `n` realizations relaxed, because of `error`.
+    fn failed(n: usize, error: GpuError) -> BatchOutcome {
+        BatchOutcome {
+            results: (0..n).map(|_| None).collect(),
+            error: Some(error),
+            iterations: 0,
+        }
+    }
+}
+
+/// What the device runs for `opts` over `items`: the stop tolerance and method code of its stage
+/// ([`device_stage`]: the loose stage of the hybrid) and the sub-batches `limits` allow.
+fn device_plan<T: crate::real::Real>(
+    opts: &SolveOptions,
+    items: &[BatchItem<T>],
+    limits: &BatchLimits,
+) -> Result<(f64, u32, Vec<Vec<usize>>), GpuError> {
+    let (method, stop) = device_stage(opts);
+    let (tol, code) = match (stop, method_code(method)) {
+        (Stop::Force(t), Some(code)) => (t, code),
+        _ => return Err(GpuError::Unsupported),
+    };
+    let plan = batch::plan(items, limits).map_err(|e| GpuError::TooLarge(e.to_string()))?;
+    Ok((tol, code, plan))
+}
+
+/// Runs `run` on every sub-batch of `plan` in turn (it returns the device iterations and the
+/// realizations it finished, by index into the caller's list) and gathers one outcome of `n`
+/// realizations; at the first device error it stops, keeping what finished before.
+fn run_sub_batches(
+    n: usize,
+    plan: Vec<Vec<usize>>,
+    mut run: impl FnMut(Vec<usize>) -> Result<(u64, Vec<(usize, Relaxed<f64>)>), GpuError>,
+) -> BatchOutcome {
+    let mut out = BatchOutcome {
+        results: (0..n).map(|_| None).collect(),
+        error: None,
+        iterations: 0,
+    };
+    for members in plan {
+        match run(members) {
+            Ok((its, done)) => {
+                out.iterations += its;
+                for (i, r) in done {
+                    out.results[i] = Some(r);
+                }
+            }
+            Err(e) => {
+                out.error = Some(e);
+                break;
+            }
+        }
+    }
+    out
+}
+
 /// Relaxes `items` on `device` in precision `T` (inner function: tests hand in their own
 /// device). Batches are split to respect `limits` and run one after another.
 #[expect(
@@ -413,65 +470,39 @@ pub fn relax_items_on<T: GpuReal>(
     gopts: &GpuOptions,
     failure: &dyn Fn() -> Option<String>,
 ) -> BatchOutcome {
-    let mut results: Vec<Option<Relaxed<f64>>> = (0..items.len()).map(|_| None).collect();
-    let (tol, code) = match (opts.stop, method_code(opts.method)) {
-        (Stop::Force(t), Some(code)) => (t, code),
-        _ => {
-            return BatchOutcome {
-                results,
-                error: Some(GpuError::Unsupported),
-                iterations: 0,
-            }
-        }
+    // The hybrid's loose stage alone would come back unpolished: `hybrid::relax_hybrid_on`.
+    let planned = if is_hybrid(opts) {
+        Err(GpuError::Unsupported)
+    } else {
+        device_plan(opts, items, limits)
     };
-    let plan = match batch::plan(items, limits) {
+    let (tol, code, plan) = match planned {
         Ok(p) => p,
-        Err(e) => {
-            return BatchOutcome {
-                results,
-                error: Some(GpuError::TooLarge(e.to_string())),
-                iterations: 0,
-            }
-        }
+        Err(e) => return BatchOutcome::failed(items.len(), e),
     };
-    let mut total = 0;
     let k = gopts.check_every.max(1);
-    for members in plan {
+    run_sub_batches(items.len(), plan, |members| {
         let b = batch::pack_one(items, members);
         let steps_max = b.ranges.iter().map(|r| r.steps as u64).max().unwrap_or(1);
         let per_step = device_iterations_per_step(code, opts.max_iter);
         let max_chunks = (steps_max * per_step).div_ceil(k as u64) + 2;
         let state = kernels::init_state(&b, tol);
         let params = params_for(&b, code, opts.max_iter, k, kernels.wg);
-        let run = guarded(failure, || {
+        let (n, s) = guarded(failure, || {
             let db = DeviceBatch::new(device, queue, kernels, &b, params, &state);
             let n = db.relax(gopts.layout, k, max_chunks)?;
             if let Some(m) = failure() {
                 return Err(GpuError::Lost(m));
             }
             Ok((n, db.read_state()?))
-        });
-        match run {
-            Ok((n, s)) => {
-                total += n;
-                for (r, res) in results_of(&b, &s).into_iter().enumerate() {
-                    results[b.members[r]] = res;
-                }
-            }
-            Err(e) => {
-                return BatchOutcome {
-                    results,
-                    error: Some(e),
-                    iterations: total,
-                }
-            }
-        }
-    }
-    BatchOutcome {
-        results,
-        error: None,
-        iterations: total,
-    }
+        })?;
+        let done = results_of(&b, &s)
+            .into_iter()
+            .enumerate()
+            .filter_map(|(r, res)| Some((b.members[r], res?)))
+            .collect();
+        Ok((n, done))
+    })
 }
 
 fn relax_in<T: GpuReal>(
