@@ -1,0 +1,318 @@
+//! `fibernet run`: one realization (or `--count` of them) to JSON records, on the CPU or the GPU.
+
+use super::bad_input;
+use super::scene::SceneArgs;
+use anyhow::Result;
+use clap::{Args, ValueEnum};
+use fibernet::netjson;
+use fibernet::network::Network;
+use fibernet::record::Provenance;
+use fibernet::run::{check_against_newton, run_cpu, Precision};
+use fibernet::solve::{Method, Presolve, SolveOptions, Stop};
+use rayon::prelude::*;
+use std::process::ExitCode;
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub(crate) enum MethodArg {
+    Fire,
+    Cg,
+    Newton,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub(crate) enum PrecisionArg {
+    F32,
+    F64,
+}
+
+#[derive(Args, Debug)]
+pub(crate) struct RunArgs {
+    #[command(flatten)]
+    pub(crate) scene: SceneArgs,
+    /// Relax this network file instead of building one from the scene options.
+    #[arg(long)]
+    pub(crate) network: Option<String>,
+    /// Number of realizations: placement and annulus indices run over i = 0..count
+    /// (placement = placement + i, annulus = annulus + i), in parallel.
+    #[arg(long, default_value_t = 1)]
+    pub(crate) count: usize,
+    /// Minimiser: newton (exact sparse Hessian, the f64 reference and the fastest CPU method;
+    /// f64 only, CPU only), cg (Polak–Ribière+ conjugate gradient) or fire (FIRE 2.0); the GPU
+    /// backend runs cg and fire.
+    #[arg(long, value_enum, default_value = "newton")]
+    pub(crate) method: MethodArg,
+    /// Floating-point precision of the solve (observables are always evaluated in f64).
+    #[arg(long, value_enum, default_value = "f64")]
+    pub(crate) precision: PrecisionArg,
+    /// Stop rule: force:TOL stops when the largest force on a free node is below TOL times the
+    /// dipole force scale (default 1e-10 in f64, 2e-5 in f32); energy-rel:TOL stops on a relative
+    /// energy change below TOL (the authors' rule, kept to measure its error).
+    #[arg(long)]
+    pub(crate) stop: Option<String>,
+    /// Iteration cap per protocol step.
+    #[arg(long, default_value_t = 2_000_000)]
+    pub(crate) max_iter: usize,
+    /// Newton: do not start each protocol step from the tangent predictor of the previous step's
+    /// minimum (first-order continuation in the rest lengths, on by default: it follows the
+    /// quasi-static branch and takes about a quarter of the iterations on W). Without it Newton
+    /// starts each step from the previous step's minimum, as fibernet did before.
+    #[arg(long)]
+    pub(crate) no_predictor: bool,
+    /// The predictor is the default; the flag is accepted so that older commands still run.
+    #[arg(long, hide = true)]
+    pub(crate) predictor: bool,
+    /// Newton: relax each protocol step first with FIRE or CG to a loose stop, then polish with
+    /// Newton from there (the numerics of the GPU-CPU hybrid), e.g. fire:force:1e-4 or
+    /// cg:force:1e-4 (results/accuracy/basins.md measures the loose tolerances).
+    #[arg(long, value_name = "METHOD:STOP")]
+    pub(crate) presolve: Option<String>,
+    /// Also solve each realization with the f64 Newton reference (force tolerance 1e-12) and
+    /// record the measured D_far error as `d_far_check` (this D_far minus Newton's).
+    #[arg(long, value_enum)]
+    pub(crate) check_against: Option<CheckArg>,
+    /// Where to solve: auto (a hardware GPU adapter if there is one, named on stderr, else the
+    /// CPU with a one-line notice; software adapters such as lavapipe count as none), gpu (any
+    /// adapter, lavapipe included; exit code 2 with the reason if none can run the solve) or cpu.
+    #[arg(long, value_enum, default_value = "auto")]
+    pub(crate) backend: BackendArg,
+    /// GPU layout: multi (one dispatch per kernel per iteration; measured faster on lavapipe)
+    /// or persistent (one workgroup per realization looping inside one dispatch).
+    #[arg(long, value_enum, default_value = "multi")]
+    pub(crate) gpu_layout: GpuLayoutArg,
+    /// Write the relaxed state (displacements and positions of every node, JSON; format in
+    /// src/state.rs) to FILE: the final state, or every protocol step with --save-steps. One
+    /// realization (--count 1), on the CPU.
+    #[arg(long)]
+    pub(crate) save_state: Option<String>,
+    /// With --save-state: keep the state after every protocol step, not just the last.
+    #[arg(long, requires = "save_state")]
+    pub(crate) save_steps: bool,
+    /// Start from the last state in FILE (written by --save-state for the same network): the
+    /// protocol resumes at that state's step, so a converged final state costs zero iterations
+    /// and gives the same record. One realization, on the CPU.
+    #[arg(long)]
+    pub(crate) start_from: Option<String>,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum BackendArg {
+    Auto,
+    Gpu,
+    Cpu,
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub(crate) enum GpuLayoutArg {
+    Persistent,
+    Multi,
+}
+
+/// The GPU to run on, per `--backend`; `Err` is the exit code for `--backend gpu` failures.
+pub(crate) fn select_gpu(
+    backend: BackendArg,
+    opts: &SolveOptions,
+    precision: Precision,
+) -> std::result::Result<Option<fibernet::gpu::Gpu>, ExitCode> {
+    let name = match backend {
+        BackendArg::Auto => "auto",
+        BackendArg::Gpu => "gpu",
+        BackendArg::Cpu => "cpu",
+    };
+    fibernet::gpu::select(name, opts, precision)
+        .map_err(|e| bad_input(format!("--backend gpu: {e}")))
+}
+
+#[derive(ValueEnum, Clone, Copy, Debug)]
+pub(crate) enum CheckArg {
+    Newton,
+}
+
+/// `run --save-state` / `--start-from`: one realization on the CPU.
+pub(crate) fn cmd_run_state(
+    a: &RunArgs,
+    jobs: &[(Network, Provenance)],
+    opts: &SolveOptions,
+    precision: Precision,
+) -> Result<ExitCode> {
+    if jobs.len() != 1 {
+        return Ok(bad_input(
+            "--save-state and --start-from work on one realization: use --count 1",
+        ));
+    }
+    if matches!(a.backend, BackendArg::Gpu) {
+        return Ok(bad_input(
+            "--backend gpu: --save-state and --start-from run on the CPU (use --backend cpu)",
+        ));
+    }
+    let (net, prov) = &jobs[0];
+    let start = match &a.start_from {
+        None => None,
+        Some(path) => {
+            let text = match std::fs::read_to_string(path) {
+                Ok(t) => t,
+                Err(e) => return Ok(bad_input(format!("--start-from {path}: {e}"))),
+            };
+            match fibernet::state::from_json(&text, net) {
+                Ok(s) => Some(s),
+                Err(e) => return Ok(bad_input(format!("--start-from {path}: {e}"))),
+            }
+        }
+    };
+    let mut kept = Vec::new();
+    let mut r =
+        fibernet::run::run_cpu_from(net, prov, opts, precision, start.as_ref(), &mut |s, u| {
+            if a.save_steps || s == net.steps {
+                kept.push(fibernet::state::Saved {
+                    step: s,
+                    u: u.to_vec(),
+                });
+            }
+        });
+    if a.check_against.is_some() {
+        check_against_newton(net, &mut r);
+    }
+    if let Some(path) = &a.save_state {
+        let scene = prov
+            .scene
+            .as_ref()
+            .map(|s| serde_json::to_value(fibernet::record::SceneEcho::from(s)))
+            .transpose()?;
+        let text = fibernet::state::to_json(net, scene.as_ref(), &kept);
+        fibernet::io::write(std::path::Path::new(path), (text + "\n").as_bytes())?;
+    }
+    println!("{}", r.to_json());
+    Ok(ExitCode::SUCCESS)
+}
+
+pub(crate) fn cmd_run(a: RunArgs) -> Result<ExitCode> {
+    let scene = match a.scene.scene() {
+        Ok(s) => s,
+        Err(e) => return Ok(bad_input(e)),
+    };
+    let method = match a.method {
+        MethodArg::Fire => Method::Fire,
+        MethodArg::Cg => Method::Cg,
+        MethodArg::Newton => Method::Newton,
+    };
+    let precision = match a.precision {
+        PrecisionArg::F32 => Precision::F32,
+        PrecisionArg::F64 => Precision::F64,
+    };
+    if method == Method::Newton && precision == Precision::F32 {
+        return Ok(bad_input(
+            "--method newton runs in f64 only (it is the reference solver): use --precision f64",
+        ));
+    }
+    let mut opts = match precision {
+        Precision::F32 => SolveOptions::default_for::<f32>(method),
+        Precision::F64 => SolveOptions::default_for::<f64>(method),
+    };
+    if let Some(s) = &a.stop {
+        opts.stop = match Stop::parse(s) {
+            Ok(s) => s,
+            Err(e) => return Ok(bad_input(e)),
+        };
+    }
+    if a.max_iter == 0 {
+        return Ok(bad_input("invalid --max-iter = 0: must be >= 1"));
+    }
+    opts.max_iter = a.max_iter;
+    opts.predictor = method == Method::Newton && !a.no_predictor;
+    if a.predictor && a.no_predictor {
+        return Ok(bad_input(
+            "--predictor and --no-predictor contradict each other",
+        ));
+    }
+    if let Some(p) = &a.presolve {
+        if method != Method::Newton {
+            return Ok(bad_input(format!(
+                "--presolve {p} needs --method newton (it is the loose stage before Newton)"
+            )));
+        }
+        opts.presolve = match Presolve::parse(p) {
+            Ok(p) => Some(p),
+            Err(e) => return Ok(bad_input(format!("--presolve: {e}"))),
+        };
+    }
+    if a.count == 0 {
+        return Ok(bad_input("invalid --count = 0: must be >= 1"));
+    }
+    let mut jobs = Vec::with_capacity(a.count);
+    for i in 0..a.count as u64 {
+        let (net, source) = match &a.network {
+            Some(path) => {
+                let text = match std::fs::read_to_string(path) {
+                    Ok(t) => t,
+                    Err(e) => return Ok(bad_input(format!("{path}: {e}"))),
+                };
+                match netjson::from_json(&text) {
+                    Ok(n) => (n, path.clone()),
+                    Err(e) => return Ok(bad_input(format!("{path}: {e}"))),
+                }
+            }
+            None => {
+                let mut s = scene.clone();
+                s.placement += i;
+                s.annulus += i;
+                match Network::build(&s) {
+                    Ok(n) => (n, "lattice".to_string()),
+                    Err(e) => return Ok(bad_input(e)),
+                }
+            }
+        };
+        let scene = a.network.is_none().then(|| {
+            let mut s = scene.clone();
+            s.placement += i;
+            s.annulus += i;
+            s
+        });
+        jobs.push((net, Provenance::cpu(&source, scene)));
+    }
+    if a.save_state.is_some() || a.start_from.is_some() {
+        return cmd_run_state(&a, &jobs, &opts, precision);
+    }
+    // The authors' bending gradient has no GPU version.
+    let sign_error = jobs.iter().any(|(n, _)| n.rules.sign_error);
+    let gpu = match a.backend {
+        BackendArg::Gpu if sign_error => {
+            return Ok(bad_input(
+                "--backend gpu: rule sign-error runs on the CPU only (use --backend cpu)",
+            ))
+        }
+        BackendArg::Auto if sign_error => None,
+        b => match select_gpu(b, &opts, precision) {
+            Ok(g) => g,
+            Err(code) => return Ok(code),
+        },
+    };
+    let records: Vec<String> = if let Some(gpu) = &gpu {
+        let gopts = fibernet::gpu::GpuOptions {
+            layout: match a.gpu_layout {
+                GpuLayoutArg::Persistent => fibernet::gpu::Layout::Persistent,
+                GpuLayoutArg::Multi => fibernet::gpu::Layout::MultiDispatch,
+            },
+            ..Default::default()
+        };
+        let mut recs = fibernet::gpu::run_records(gpu, &jobs, &opts, precision, &gopts);
+        if a.check_against.is_some() {
+            recs.par_iter_mut()
+                .zip(jobs.par_iter())
+                .for_each(|(r, (net, _))| check_against_newton(net, r));
+        }
+        recs.iter().map(|r| r.to_json()).collect()
+    } else {
+        jobs.par_iter()
+            .map(|(net, prov)| {
+                let mut r = run_cpu(net, prov, &opts, precision);
+                if a.check_against.is_some() {
+                    check_against_newton(net, &mut r);
+                }
+                r.to_json()
+            })
+            .collect()
+    };
+    for r in records {
+        println!("{r}");
+    }
+    Ok(ExitCode::SUCCESS)
+}
