@@ -1,7 +1,8 @@
 // Shared declarations of every fibernet kernel. The host prepends a prelude (`real`, REAL_MAX
 // and `finite` per precision, gpu::types::GpuReal::PRELUDE; WG; the state constants; the
 // FIRE/CG parameters) and concatenates this file with the kernel files into one module (one entry point per file).
-// Only + - * / sqrt and comparisons are used on `real`: f64 trig is wrong in naga (PLATFORM.md).
+// Only + - * / sqrt and comparisons are used on `real`: naga's f64 trigonometric builtins give
+// wrong values, so none is used.
 //
 // Buffers are flat struct-of-arrays over the whole batch; every realization owns a contiguous
 // range of nodes, bonds and triplets (`ranges`), and node indices in `idx` are batch-global.

@@ -214,7 +214,7 @@ fn model_1_at_p_1_keeps_and_ramps_its_transverse_bonds_under_p1_transverse() {
 
 #[test]
 fn authors_p1_normaliser_is_reproduced() {
-    // AUTHORS-CODE: D_far(p = 1, N_d = 1, R2 = 25, model 1) = 1.219 with the authors' code;
+    // D_far(p = 1, N_d = 1, R2 = 25, model 1) = 1.219 with the authors' public code;
     // ours is the exact-gradient, force-converged version of it.
     let s = Scene {
         p: 1.0,

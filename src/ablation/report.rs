@@ -398,7 +398,7 @@ fn figures(plan: &Plan, arms: &[ArmStats], paired: &[Option<Paired>], dir: &Path
     Ok(())
 }
 
-/// The authors' code's own output on one realization (AUTHORS-CODE.md, measured with their code
+/// The authors' code's own output on one realization (their public code, run by us
 /// at R2 = 25, kappa_tilde = 1e-6, model 1, one placement, their energy stop): D_far at N_d = 1,
 /// 5, 10, 20 and at p = 1, N_d = 1.
 pub const AUTHORS_ONE_REALIZATION: [(usize, f64); 4] =
@@ -426,7 +426,7 @@ fn authors_single(
 
 fn authors_single_section(out: &mut String, plan: &Plan) {
     let n = 2347;
-    out.push_str("For scale, the authors' code's own output on one realization (AUTHORS-CODE.md: their code at R2 = 25, κ̃ = 1e-6, model 1, one placement, their energy stop; D_far = ");
+    out.push_str("For scale, the authors' code's own output on one realization (their public code, run at R2 = 25, κ̃ = 1e-6, model 1, one placement, their energy stop; D_far = ");
     for (nd, d) in AUTHORS_ONE_REALIZATION {
         let _ = write!(out, "{} at N_d = {nd}, ", sci(d));
     }
@@ -466,8 +466,8 @@ fn authors_single_section(out: &mut String, plan: &Plan) {
     out.push('\n');
 }
 
-/// The authors' curve labelled 10 kappa_tilde used at kappa_tilde (AUTHORS-CODE.md: their
-/// curves sit where our EMT is at ten times the label); our EMT's curve at 10 kappa_tilde if
+/// The authors' curve labelled 10 kappa_tilde used at kappa_tilde (their curves sit where our
+/// EMT is at ten times the label); our EMT's curve at 10 kappa_tilde if
 /// there is no such table.
 fn shifted_curve(kappa: f64) -> crate::summary::Curve {
     let k10 = if kappa == 1e-6 { 1e-5 } else { 1e-4 };
@@ -479,7 +479,7 @@ fn shifted_curve(kappa: f64) -> crate::summary::Curve {
 
 /// n_c^d of the paper and authors-code arms for other N_d ranges of the p_eff fit, under our EMT,
 /// the authors' curve, and the authors' curve for ten times the simulated kappa_tilde (the
-/// convention factor AUTHORS-CODE.md points to).
+/// convention factor their curves suggest).
 fn fit_range_section(out: &mut String, plan: &Plan, arms: &[ArmStats]) {
     let all = nds(plan);
     let (lo, hi) = (all[0], *all.last().unwrap_or(&1));
