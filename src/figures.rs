@@ -7,6 +7,7 @@ use crate::ensemble::Point;
 use crate::plot::{Figure, Legend, LineStyle, Marker, Panel, Scale, Series, PALETTE};
 use crate::render::{render_scene, RenderOptions};
 use crate::scene::{Model, Scene};
+use crate::scene::{BASE_KAPPA, BASE_P, BASE_R1, BASE_R2};
 use crate::stats::{bootstrap_ratio_ci, DEFAULT_LEVEL};
 use crate::summary::{summarize, PointSummary, Summary, SummaryOptions};
 use crate::sweep::{run_sweep, RunConfig, SweepSpec};
@@ -111,13 +112,13 @@ fn stop_rule(plan: &Plan) -> Option<String> {
 
 fn datasets(plan: &Plan, figs: &[&str]) -> Vec<Dataset> {
     let need = |f: &[&str]| figs.iter().any(|x| f.contains(x));
-    let small = [12.0, 25.0];
+    let small = [BASE_R1, BASE_R2];
     let mut v = Vec::new();
     if need(&["fig2", "fig3", "fig4", "fig6"]) {
         v.push(Dataset {
             name: "m1-p055",
             spec: spec(
-                0.55,
+                BASE_P,
                 plan.kappas.clone(),
                 vec![1],
                 plan.nd.clone(),
@@ -143,7 +144,7 @@ fn datasets(plan: &Plan, figs: &[&str]) -> Vec<Dataset> {
         v.push(Dataset {
             name: "m1-nd1",
             spec: spec(
-                0.55,
+                BASE_P,
                 plan.kappas.clone(),
                 vec![1],
                 vec![1],
@@ -156,7 +157,7 @@ fn datasets(plan: &Plan, figs: &[&str]) -> Vec<Dataset> {
         v.push(Dataset {
             name: "m23-p055",
             spec: spec(
-                0.55,
+                BASE_P,
                 vec![1e-6],
                 vec![2, 3],
                 plan.nd.clone(),
@@ -180,7 +181,7 @@ fn datasets(plan: &Plan, figs: &[&str]) -> Vec<Dataset> {
         v.push(Dataset {
             name: "hist-nd5",
             spec: spec(
-                0.55,
+                BASE_P,
                 vec![1e-6],
                 vec![1, 2, 3],
                 vec![5],
@@ -194,7 +195,7 @@ fn datasets(plan: &Plan, figs: &[&str]) -> Vec<Dataset> {
         v.push(Dataset {
             name: "large-p055",
             spec: spec(
-                0.55,
+                BASE_P,
                 vec![1e-6],
                 vec![1],
                 plan.nd_large.clone(),
@@ -314,7 +315,7 @@ fn ratio_to(
 }
 
 fn fig2(d: &Data, plan: &Plan, dir: &Path) -> Result<()> {
-    let s = [12.0, 25.0];
+    let s = [BASE_R1, BASE_R2];
     let mut a = Panel::new()
         .title("⟨D_far⟩, bending-dominated, p = 0.55")
         .x_label("N_d")
@@ -336,7 +337,7 @@ fn fig2(d: &Data, plan: &Plan, dir: &Path) -> Result<()> {
         .legend(Legend::TopLeft);
     for (i, &k) in plan.kappas.iter().enumerate() {
         let xy = collect(d, &plan.nd, |nd, d| {
-            let m = d.point(0.55, k, 1, nd, 25.0)?.bending?.d_far;
+            let m = d.point(BASE_P, k, 1, nd, BASE_R2)?.bending?.d_far;
             Some((nd as f64, m.mean, m.lo, m.hi))
         });
         if let (Some(&x0), Some(&y0)) = (xy.0.first(), xy.1.first()) {
@@ -353,8 +354,8 @@ fn fig2(d: &Data, plan: &Plan, dir: &Path) -> Result<()> {
         let xy = collect(d, &plan.nd, |nd, d| {
             let (r, lo, hi) = ratio_to(
                 d,
-                &pt(0.55, k, 1, nd, s),
-                &pt(0.55, k, 1, plan.nd[0], s),
+                &pt(BASE_P, k, 1, nd, s),
+                &pt(BASE_P, k, 1, plan.nd[0], s),
                 true,
                 nd as u64,
             )?;
@@ -362,7 +363,7 @@ fn fig2(d: &Data, plan: &Plan, dir: &Path) -> Result<()> {
         });
         b = b.series(series(format!("p = 0.55, {}", kappa_label(k)), xy, i));
         let xy = collect(d, &plan.nd, |nd, d| {
-            let m = d.point(0.55, k, 1, nd, 25.0)?.bending?.d_loc;
+            let m = d.point(BASE_P, k, 1, nd, BASE_R2)?.bending?.d_loc;
             Some((nd as f64, m.mean, m.lo, m.hi))
         });
         c = c.series(series(kappa_label(k), xy, i));
@@ -407,7 +408,7 @@ fn fig3(d: &Data, plan: &Plan, dir: &Path) -> Result<()> {
         .y_scale(Scale::Log10);
     for (i, &k) in plan.kappas.iter().enumerate() {
         let xy = collect(d, &plan.nd, |nd, d| {
-            let m = d.point(0.55, k, 1, nd, 25.0)?.bending?;
+            let m = d.point(BASE_P, k, 1, nd, BASE_R2)?.bending?;
             Some((
                 m.e_stretch.mean.sqrt(),
                 m.d_far.mean,
@@ -418,7 +419,7 @@ fn fig3(d: &Data, plan: &Plan, dir: &Path) -> Result<()> {
         let (sl, _) = loglog_slope(&xy.0, &xy.1);
         a = a.series(series(format!("{}: slope {sl:.2}", kappa_label(k)), xy, i));
         let xy = collect(d, &plan.nd, |nd, d| {
-            let m = d.point(0.55, k, 1, nd, 25.0)?.bending?;
+            let m = d.point(BASE_P, k, 1, nd, BASE_R2)?.bending?;
             Some((m.e_bend.mean, m.d_far.mean, m.d_far.lo, m.d_far.hi))
         });
         let (sl, _) = loglog_slope(&xy.0, &xy.1);
@@ -464,12 +465,12 @@ fn fig4(d: &Data, plan: &Plan, dir: &Path) -> Result<()> {
         .legend(Legend::TopLeft);
     for (i, &k) in plan.kappas.iter().enumerate() {
         let xy = collect(d, &plan.nd, |nd, d| {
-            let r = d.point(0.55, k, 1, nd, 25.0)?.mu_ratio_bending?;
+            let r = d.point(BASE_P, k, 1, nd, BASE_R2)?.mu_ratio_bending?;
             Some((nd as f64, r.value, r.lo, r.hi))
         });
         a = a.series(series(kappa_label(k), xy, i));
         let xy = collect(d, &plan.nd, |nd, d| {
-            let r = d.point(0.55, k, 1, nd, 25.0)?.p_eff_bending?;
+            let r = d.point(BASE_P, k, 1, nd, BASE_R2)?.p_eff_bending?;
             Some((nd as f64, r.value, r.lo, r.hi))
         });
         let fit = d.summary.fits.iter().find(|f| {
@@ -500,7 +501,7 @@ fn fig4(d: &Data, plan: &Plan, dir: &Path) -> Result<()> {
 fn fig5(d: &Data, plan: &Plan, dir: &Path) -> Result<Vec<(u32, usize, usize)>> {
     let mut panels = Vec::new();
     for m in 1..=3u32 {
-        let key = pt(0.55, 1e-6, m, 5, [12.0, 25.0]).key();
+        let key = pt(BASE_P, BASE_KAPPA, m, 5, [BASE_R1, BASE_R2]).key();
         let logs: Vec<f64> = d
             .records
             .iter()
@@ -594,12 +595,12 @@ fn fig6(d: &Data, plan: &Plan, dir: &Path) -> Result<()> {
         .legend(Legend::TopLeft);
     for m in 1..=3u32 {
         let xy = collect(d, &plan.nd, |nd, d| {
-            let x = d.point(0.55, 1e-6, m, nd, 25.0)?.all?.d_far;
+            let x = d.point(BASE_P, BASE_KAPPA, m, nd, BASE_R2)?.all?.d_far;
             Some((nd as f64, x.mean, x.lo, x.hi))
         });
         a = a.series(series(format!("model {m}"), xy, m as usize - 1));
         let xy = collect(d, &plan.nd, |nd, d| {
-            let x = d.point(0.55, 1e-6, m, nd, 25.0)?.p_eff_all?;
+            let x = d.point(BASE_P, BASE_KAPPA, m, nd, BASE_R2)?.p_eff_all?;
             Some((nd as f64, x.value, x.lo, x.hi))
         });
         b = b.series(series(format!("model {m}"), xy, m as usize - 1));
@@ -630,23 +631,26 @@ fn fig_a1(d: &Data, plan: &Plan, dir: &Path) -> Result<()> {
         .y_label("⟨D_far⟩ / ⟨D_far⟩(first N_d)")
         .x_scale(Scale::Log10)
         .y_scale(Scale::Log10);
-    for (i, (size, nds)) in [([12.0, 25.0], &plan.nd), ([24.0, 50.0], &plan.nd_large)]
-        .into_iter()
-        .enumerate()
+    for (i, (size, nds)) in [
+        ([BASE_R1, BASE_R2], &plan.nd),
+        ([24.0, 50.0], &plan.nd_large),
+    ]
+    .into_iter()
+    .enumerate()
     {
         let label = format!("R2 = {}", size[1]);
         let xy = collect(d, nds, |nd, d| {
-            let q = d.point(0.55, 1e-6, 1, nd, size[1])?;
+            let q = d.point(BASE_P, BASE_KAPPA, 1, nd, size[1])?;
             let m = q.bending?.d_far;
             Some((q.phi, m.mean, m.lo, m.hi))
         });
         a = a.series(series(label.clone(), xy, i));
         let xy = collect(d, nds, |nd, d| {
-            let q = d.point(0.55, 1e-6, 1, nd, size[1])?;
+            let q = d.point(BASE_P, BASE_KAPPA, 1, nd, size[1])?;
             let (r, lo, hi) = ratio_to(
                 d,
-                &pt(0.55, 1e-6, 1, nd, size),
-                &pt(0.55, 1e-6, 1, nds[0], size),
+                &pt(BASE_P, BASE_KAPPA, 1, nd, size),
+                &pt(BASE_P, BASE_KAPPA, 1, nds[0], size),
                 true,
                 nd as u64,
             )?;
@@ -983,8 +987,8 @@ fn report(
         for &nd in &plan.nd {
             let mut row = format!("| {nd} |");
             for &k in &plan.kappas {
-                let q = d.point(0.55, k, 1, nd, 25.0);
-                let q1 = d.point(0.55, k, 1, plan.nd[0], 25.0);
+                let q = d.point(BASE_P, k, 1, nd, BASE_R2);
+                let q1 = d.point(BASE_P, k, 1, plan.nd[0], BASE_R2);
                 match q.and_then(|q| q.bending.map(|b| (q, b))) {
                     Some((q, b)) => {
                         let lin = q1
@@ -1006,7 +1010,7 @@ fn report(
                 }
             }
             match d
-                .point(1.0, plan.kappas[0], 1, nd, 25.0)
+                .point(1.0, plan.kappas[0], 1, nd, BASE_R2)
                 .and_then(|q| q.all)
             {
                 Some(m) => {
@@ -1030,8 +1034,12 @@ fn report(
             );
             for &nd in &plan.nd {
                 for w in plan.kappas.windows(2) {
-                    let a0 = d.point(0.55, w[0], 1, nd, 25.0).and_then(|q| q.bending);
-                    let a1 = d.point(0.55, w[1], 1, nd, 25.0).and_then(|q| q.bending);
+                    let a0 = d
+                        .point(BASE_P, w[0], 1, nd, BASE_R2)
+                        .and_then(|q| q.bending);
+                    let a1 = d
+                        .point(BASE_P, w[1], 1, nd, BASE_R2)
+                        .and_then(|q| q.bending);
                     if let (Some(a0), Some(a1)) = (a0, a1) {
                         let _ = writeln!(
                             r,
@@ -1052,7 +1060,7 @@ fn report(
             let pick = |f: fn(&crate::summary::Means) -> f64| -> (Vec<f64>, Vec<f64>) {
                 plan.nd
                     .iter()
-                    .filter_map(|&nd| d.point(0.55, k, 1, nd, 25.0)?.bending)
+                    .filter_map(|&nd| d.point(BASE_P, k, 1, nd, BASE_R2)?.bending)
                     .map(|b| (f(&b), b.d_far.mean))
                     .unzip()
             };
@@ -1072,7 +1080,7 @@ fn report(
         let _ = writeln!(r, "## Fig. 4: μ_m/μ, p_eff and n_c^d (model 1, bending-dominated)\n\nPaper: n_c^d = 17.2 ± 0.1 at R2 = 25 (slope 2.44e-3, N = 2347); 16.7 ± 0.5 at R2 = 50; p_eff similar for the three κ̃.\n\n| N_d | κ̃ | μ_m/μ [95% CI] | p_eff [95% CI] |\n|---|---|---|---|");
         for &k in &plan.kappas {
             for &nd in &plan.nd {
-                if let Some(q) = d.point(0.55, k, 1, nd, 25.0) {
+                if let Some(q) = d.point(BASE_P, k, 1, nd, BASE_R2) {
                     let mu = q
                         .mu_ratio_bending
                         .map(|x| fmt_ci(x.value, x.lo, x.hi))
@@ -1108,7 +1116,7 @@ fn report(
     if has("fig5") {
         let _ = writeln!(r, "## Fig. 5: stretching-dominated fractions at N_d = 5 (p = 0.55, κ̃ = 1e-6)\n\nPaper (1000 realizations each): model 1 all bending-dominated; model 2 a fraction stretching-dominated; model 3 a majority.\n\n| model | stretching-dominated / used | fraction |\n|---|---|---|");
         for m in 1..=3 {
-            if let Some(q) = d.point(0.55, 1e-6, m, 5, 25.0) {
+            if let Some(q) = d.point(BASE_P, BASE_KAPPA, m, 5, BASE_R2) {
                 let _ = writeln!(
                     r,
                     "| {m} | {}/{} | {} |",
@@ -1127,7 +1135,7 @@ fn report(
         let _ = writeln!(r, "## Fig. 6: three models, all networks (p = 0.55, κ̃ = 1e-6)\n\nPaper: models separate from N_d ≈ 10 (model 3 highest), differ by one to two orders of magnitude at 15 ≤ N_d ≤ 35; p_eff starts at p = 0.55 and saturates near p_cf ≈ 2/3 at large N_d.\n\n| N_d | model | ⟨D_far⟩ all | stretching fraction | p_eff (all) |\n|---|---|---|---|---|");
         for &nd in &plan.nd {
             for m in 1..=3 {
-                if let Some(q) = d.point(0.55, 1e-6, m, nd, 25.0) {
+                if let Some(q) = d.point(BASE_P, BASE_KAPPA, m, nd, BASE_R2) {
                     let df = q
                         .all
                         .map(|x| fmt_ci(x.d_far.mean, x.d_far.lo, x.d_far.hi))
@@ -1150,7 +1158,7 @@ fn report(
         let _ = writeln!(r, "## Fig. A1: system size (model 1, p = 0.55, κ̃ = 1e-6)\n\n| R2 | N_d | φ_d | ⟨D_far⟩ bending | n_bend/n |\n|---|---|---|---|---|");
         for (size, nds) in [(25.0, &plan.nd), (50.0, &plan.nd_large)] {
             for &nd in nds {
-                if let Some(q) = d.point(0.55, 1e-6, 1, nd, size) {
+                if let Some(q) = d.point(BASE_P, BASE_KAPPA, 1, nd, size) {
                     let df = q
                         .bending
                         .map(|x| fmt_ci(x.d_far.mean, x.d_far.lo, x.d_far.hi))
@@ -1187,8 +1195,10 @@ fn paper_slope_check(r: &mut String, d: &Data, plan: &Plan) {
     let emt = crate::emt::Emt::default();
     let mut rows = Vec::new();
     for &k in &plan.kappas {
-        let (Some(a), Some(b)) = (d.point(0.55, k, 1, lo, 25.0), d.point(0.55, k, 1, hi, 25.0))
-        else {
+        let (Some(a), Some(b)) = (
+            d.point(BASE_P, k, 1, lo, BASE_R2),
+            d.point(BASE_P, k, 1, hi, BASE_R2),
+        ) else {
             continue;
         };
         let (Some(mu_a), Some(mu_b)) = (a.mu_ratio_bending, b.mu_ratio_bending) else {

@@ -65,14 +65,24 @@ pub struct Scene {
     pub rules: Rules,
 }
 
+/// The paper's base point, where its figures are drawn and `Scene::default` sits: bond
+/// probability p = 0.55, reduced bending stiffness kappa_tilde = 1e-6, R2 = 25 with R1 = 12.
+pub const BASE_P: f64 = 0.55;
+/// See [`BASE_P`].
+pub const BASE_KAPPA: f64 = 1e-6;
+/// See [`BASE_P`].
+pub const BASE_R2: f64 = 25.0;
+/// See [`BASE_P`].
+pub const BASE_R1: f64 = 12.0;
+
 impl Default for Scene {
     fn default() -> Scene {
         Scene {
-            r2: 25.0,
-            r1: 12.0,
+            r2: BASE_R2,
+            r1: BASE_R1,
             dr: 0.5,
-            p: 0.55,
-            kappa: 1e-6,
+            p: BASE_P,
+            kappa: BASE_KAPPA,
             model: Model::M1,
             nd: 1,
             rest: 0.9,
