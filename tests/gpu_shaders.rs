@@ -2,7 +2,7 @@
 //! file) in f32 and f64, every kernel file has its entry point, the WGSL struct layouts equal
 //! the Rust `#[repr(C)]` structs, and the WGSL solver constants equal the CPU defaults.
 
-use fibernet::gpu::device::{shader_source, ENTRIES, SHADERS};
+use fibernet::gpu::device::{shader_source, COMMON, KERNELS};
 use fibernet::gpu::types::{Ctl, GpuReal, Params, Range, Scal};
 use fibernet::solve::cg::CgParams;
 use fibernet::solve::fire::FireParams;
@@ -29,14 +29,20 @@ fn validate<T: GpuReal>() {
     if let Err(e) = v.validate(&m) {
         panic!("WGSL ({}) does not validate: {e:?}", T::NAME);
     }
-    for e in ENTRIES {
+    for k in KERNELS {
         assert!(
             m.entry_points
                 .iter()
-                .any(|ep| ep.name == e && ep.stage == naga::ShaderStage::Compute),
-            "entry point {e} missing"
+                .any(|ep| ep.name == k.name && ep.stage == naga::ShaderStage::Compute),
+            "entry point {} missing",
+            k.name
         );
     }
+    assert_eq!(
+        m.entry_points.len(),
+        KERNELS.len(),
+        "an entry point outside the table"
+    );
 }
 
 #[test]
@@ -51,12 +57,23 @@ fn every_shader_validates_with_naga_f64() {
 
 #[test]
 fn every_kernel_file_has_its_entry_point_and_twin_name() {
-    for (file, src) in SHADERS.iter().skip(1) {
-        let name = file.trim_end_matches(".wgsl");
-        assert!(
-            ENTRIES.contains(&name),
-            "{file} has no registered entry point"
-        );
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
+    let mut files: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|f| f.ends_with(".wgsl") && f != "common.wgsl")
+        .collect();
+    files.sort();
+    let mut names: Vec<String> = KERNELS.iter().map(|k| format!("{}.wgsl", k.name)).collect();
+    names.sort();
+    assert_eq!(
+        files, names,
+        "every shader file is in the kernel table, and only those"
+    );
+    assert!(!COMMON.contains("@compute"), "common.wgsl holds no kernel");
+    for k in KERNELS {
+        let (name, src) = (k.name, k.source);
+        let file = format!("{name}.wgsl");
         assert!(
             src.contains(&format!("fn {name}(")),
             "{file} does not define fn {name}"
@@ -187,7 +204,9 @@ fn wgsl_state_constants_come_from_rust() {
             assert_eq!(constant(&m, name), *v as f64, "{name}");
         }
     }
-    for (file, src) in SHADERS {
+    let files =
+        std::iter::once(("common.wgsl", COMMON)).chain(KERNELS.iter().map(|k| (k.name, k.source)));
+    for (file, src) in files {
         for (name, _) in STATE_CONSTANTS {
             assert!(
                 !src.contains(&format!("const {name}:")),

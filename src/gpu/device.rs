@@ -9,69 +9,68 @@ use super::{GpuError, Layout};
 use std::sync::mpsc;
 use wgpu::util::DeviceExt;
 
-/// The shader files in concatenation order (`common.wgsl` first).
-pub const SHADERS: [(&str, &str); 12] = [
-    ("common.wgsl", include_str!("../../shaders/common.wgsl")),
-    (
-        "bond_force.wgsl",
-        include_str!("../../shaders/bond_force.wgsl"),
-    ),
-    (
-        "triplet_force.wgsl",
-        include_str!("../../shaders/triplet_force.wgsl"),
-    ),
-    (
-        "node_gather.wgsl",
-        include_str!("../../shaders/node_gather.wgsl"),
-    ),
-    (
-        "reduce_forces.wgsl",
-        include_str!("../../shaders/reduce_forces.wgsl"),
-    ),
-    (
-        "fire_control.wgsl",
-        include_str!("../../shaders/fire_control.wgsl"),
-    ),
-    (
-        "fire_velocity.wgsl",
-        include_str!("../../shaders/fire_velocity.wgsl"),
-    ),
-    (
-        "reduce_velocity.wgsl",
-        include_str!("../../shaders/reduce_velocity.wgsl"),
-    ),
-    (
-        "fire_position.wgsl",
-        include_str!("../../shaders/fire_position.wgsl"),
-    ),
-    (
-        "cg_control.wgsl",
-        include_str!("../../shaders/cg_control.wgsl"),
-    ),
-    (
-        "cg_update.wgsl",
-        include_str!("../../shaders/cg_update.wgsl"),
-    ),
-    (
-        "persistent.wgsl",
-        include_str!("../../shaders/persistent.wgsl"),
-    ),
-];
+/// The declarations every kernel shares (`shaders/common.wgsl`), first in the module.
+pub const COMMON: &str = include_str!("../../shaders/common.wgsl");
 
-/// The entry point of each kernel file (same name as the file and as its Rust twin).
-pub const ENTRIES: [&str; 11] = [
-    "bond_force",
-    "triplet_force",
-    "node_gather",
-    "reduce_forces",
-    "fire_control",
-    "fire_velocity",
-    "reduce_velocity",
-    "fire_position",
-    "cg_control",
-    "cg_update",
-    "persistent",
-];
+/// One compute kernel: `shaders/NAME.wgsl` holds one entry point `NAME`, and
+/// `gpu::kernels::NAME` is its CPU twin (same arithmetic, same order).
+#[derive(Clone, Copy, Debug)]
+pub struct Kernel {
+    pub name: &'static str,
+    pub source: &'static str,
+    /// What one invocation works on, which sizes its dispatch.
+    pub domain: Domain,
+}
+
+/// What one invocation of a kernel works on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Domain {
+    /// One bond of the batch per invocation.
+    Bond,
+    /// One hinge of the batch per invocation.
+    Triplet,
+    /// One node of the batch per invocation.
+    Node,
+    /// One realization per invocation (the scalar control kernels).
+    Realization,
+    /// One workgroup per realization (reductions, the persistent layout).
+    RealizationGroup,
+}
+
+/// Writes the kernel table from the kernels' names: each name is the file, the entry point
+/// and the twin, written once.
+macro_rules! kernel_table {
+    ($($name:ident: $domain:ident),* $(,)?) => {
+        /// Every kernel, in the order the module concatenates them.
+        pub const KERNELS: &[Kernel] = &[$(Kernel {
+            name: stringify!($name),
+            source: include_str!(concat!("../../shaders/", stringify!($name), ".wgsl")),
+            domain: Domain::$domain,
+        }),*];
+    };
+}
+
+kernel_table!(
+    bond_force: Bond,
+    triplet_force: Triplet,
+    node_gather: Node,
+    reduce_forces: RealizationGroup,
+    fire_control: Realization,
+    fire_velocity: Node,
+    reduce_velocity: RealizationGroup,
+    fire_position: Node,
+    cg_control: Realization,
+    cg_update: Node,
+    persistent: RealizationGroup,
+);
+
+/// The table entry of kernel `name` (panics on a name outside the table: a programming error).
+pub fn kernel(name: &str) -> &'static Kernel {
+    KERNELS
+        .iter()
+        .find(|k| k.name == name)
+        .unwrap_or_else(|| panic!("no kernel {name} in the table"))
+}
 
 /// The whole WGSL module for precision `T` and workgroup size `wg`: prelude + common.wgsl +
 /// every kernel file.
@@ -105,9 +104,12 @@ pub fn shader_source<T: GpuReal>(wg: u32) -> String {
     ] {
         s.push_str(&format!("const {name}: u32 = {v}u;\n"));
     }
-    for (name, src) in SHADERS {
-        s.push_str(&format!("// ---- {name}\n"));
-        s.push_str(src);
+    s.push_str("// ---- common.wgsl\n");
+    s.push_str(COMMON);
+    s.push('\n');
+    for k in KERNELS {
+        s.push_str(&format!("// ---- {}.wgsl\n", k.name));
+        s.push_str(k.source);
         s.push('\n');
     }
     s
@@ -158,9 +160,10 @@ impl Kernels {
             bind_group_layouts: &[Some(&layout)],
             immediate_size: 0,
         });
-        let pipelines = ENTRIES
+        let pipelines = KERNELS
             .iter()
-            .map(|&e| {
+            .map(|k| {
+                let e = k.name;
                 let p = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                     label: Some(e),
                     layout: Some(&pl),
@@ -315,12 +318,12 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
     fn dispatch(&self, pass: &mut wgpu::ComputePass, name: &str) {
         let p = &self.batch.params;
         let wg = self.kernels.wg;
-        let n = match name {
-            "bond_force" => groups(p.nb, wg),
-            "triplet_force" => groups(p.nt, wg),
-            "node_gather" | "fire_velocity" | "fire_position" | "cg_update" => groups(p.nn, wg),
-            "fire_control" | "cg_control" => groups(p.n_real, wg),
-            _ => p.n_real,
+        let n = match kernel(name).domain {
+            Domain::Bond => groups(p.nb, wg),
+            Domain::Triplet => groups(p.nt, wg),
+            Domain::Node => groups(p.nn, wg),
+            Domain::Realization => groups(p.n_real, wg),
+            Domain::RealizationGroup => p.n_real,
         };
         pass.set_pipeline(self.kernels.get(name));
         pass.dispatch_workgroups(n, 1, 1);
