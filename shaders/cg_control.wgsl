@@ -5,14 +5,14 @@
 //   EVAL   (forces at u = ub + a d): one iteration of the derivative-only line search (bracket,
 //          Illinois-safeguarded secant); op TRIAL for the next point, or accept.
 //   REEVAL (forces at the best point, when it was not the last one evaluated): accept.
-// Accepting computes beta = max(0, PR) from s3 = f.(f - fo) and s4 = fo.fo; op DIR.
+// Accepting computes beta = max(0, PR) from pr_num = f.(f - fo) and fo_dot_fo = fo.fo; op DIR.
 
 fn cg_accept(c: ptr<function, Ctl>, s: ptr<function, Scal>) {
     (*s).a_prev = (*s).a;
     (*s).slope_prev = (*s).s0;
     var beta: real = 0.0;
-    if (*s).s4 > 0.0 {
-        beta = max((*s).s3 / (*s).s4, 0.0);
+    if (*s).fo_dot_fo > 0.0 {
+        beta = max((*s).pr_num / (*s).fo_dot_fo, 0.0);
     }
     (*s).beta = beta;
     (*c).op = OP_DIR;
@@ -43,16 +43,16 @@ fn cg_control_at(r: u32) {
     if c.phase == PH_CHECK {
         end = drive_check(&c, &s);
         if end == ST_NONE {
-            var s0 = -s.s1;
+            var s0 = -s.f_dot_v;
             c.restart_d = 0u;
             if c.fresh != 0u {
                 // d = f at the start of a minimisation.
-                s0 = -s.s2;
+                s0 = -s.f_dot_f;
                 c.restart_d = 1u;
                 c.fresh = 0u;
             } else if !(s0 < 0.0) {
                 c.restart_d = 1u;
-                s0 = -s.s2;
+                s0 = -s.f_dot_f;
             }
             if !(s0 < 0.0) {
                 end = ST_STALLED;
@@ -79,12 +79,12 @@ fn cg_control_at(r: u32) {
             }
         }
     } else if c.phase == PH_EVAL {
-        let sl = -s.s1;
+        let sl = -s.f_dot_v;
         let a = s.a;
         c.n_ls += 1u;
         s.a_last = a;
         var stop = false;
-        if !(finite(sl) && finite(s.s2)) {
+        if !(finite(sl) && finite(s.f_dot_f)) {
             c.has_hi = 1u;
             c.hi_inf = 1u;
             s.hi = a;

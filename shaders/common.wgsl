@@ -44,8 +44,8 @@ struct Ctl {
 // Per-realization real state: FIRE scalars, reductions, CG line search.
 struct Scal {
     dt: real, alpha: real, scale: real, tol: real,
-    s1: real, s2: real, m: real, s3: real,
-    s4: real, vv: real, mix: real, keep: real,
+    f_dot_v: real, f_dot_f: real, f_max2: real, pr_num: real,
+    fo_dot_fo: real, vv: real, mix: real, keep: real,
     a: real, lo: real, s_lo: real, hi: real,
     s_hi: real, best_a: real, best_s: real, a_last: real,
     s0: real, a_prev: real, slope_prev: real, beta: real,
@@ -134,9 +134,9 @@ fn finish_step(c: ptr<function, Ctl>, s: ptr<function, Scal>, r: u32, status: u3
 
 // The drive loop's test (solve::drive) before a minimiser step: diverged, converged, capped?
 fn drive_check(c: ptr<function, Ctl>, s: ptr<function, Scal>) -> u32 {
-    let res = sqrt((*s).m) / (*s).scale;
+    let res = sqrt((*s).f_max2) / (*s).scale;
     (*s).res_base = res;
-    if !(finite(res) && finite((*s).s2)) {
+    if !(finite(res) && finite((*s).f_dot_f)) {
         return ST_DIVERGED;
     }
     if res <= (*s).tol {

@@ -21,7 +21,7 @@ fn fire_control_at(r: u32) {
     var end = drive_check(&c, &s);
     if end == ST_NONE {
         c.backstep = 0u;
-        if s.s1 > 0.0 {
+        if s.f_dot_v > 0.0 {
             c.n_pos += 1u;
             c.n_neg = 0u;
             if c.n_pos > FIRE_N_DELAY {

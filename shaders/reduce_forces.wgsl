@@ -1,6 +1,6 @@
 // Per-realization reductions after a force evaluation, one workgroup per realization:
-//   s1 = f.v (FIRE power, CG f.d), s2 = f.f, m = max_i |f_i|^2 and, for CG,
-//   s3 = sum f (f - fo) (Polak-Ribiere numerator), s4 = fo.fo.
+//   f_dot_v = f.v (FIRE power, CG f.d), f_dot_f = f.f, f_max2 = max_i |f_i|^2 and, for CG,
+//   pr_num = sum f (f - fo) (Polak-Ribiere numerator), fo_dot_fo = fo.fo.
 // Thread t sums nodes t, t + WG, ... in order (x then y), then a tree over the WG partials
 // (stride WG/2 down to 1). kernels::reduce_forces does the same arithmetic in the same order.
 
@@ -49,11 +49,11 @@ fn reduce_forces_wg(r: u32, lid: u32) {
         workgroupBarrier();
     }
     if lid == 0u {
-        scal[r].s1 = red_a[0];
-        scal[r].s2 = red_b[0];
-        scal[r].m = red_c[0];
-        scal[r].s3 = red_d[0];
-        scal[r].s4 = red_e[0];
+        scal[r].f_dot_v = red_a[0];
+        scal[r].f_dot_f = red_b[0];
+        scal[r].f_max2 = red_c[0];
+        scal[r].pr_num = red_d[0];
+        scal[r].fo_dot_fo = red_e[0];
     }
     workgroupBarrier();
 }

@@ -23,7 +23,7 @@ fn reduce_velocity_wg(r: u32, lid: u32) {
     if lid == 0u {
         let vv = red_a[0];
         let vnorm = sqrt(vv);
-        let fnorm = sqrt(scal[r].s2);
+        let fnorm = sqrt(scal[r].f_dot_f);
         let a = scal[r].alpha;
         var mix: real = 0.0;
         if fnorm > 0.0 {

@@ -119,7 +119,7 @@ fn check_layouts<T: GpuReal>() {
         log_off, steps);
     let ctl = rust_layout!(Ctl; mode, step, iter, evals, n_pos, n_neg, backstep, eval, phase, op,
         restart_d, side, n_ls, has_hi, hi_inf, has_best, fresh, held);
-    let scal = rust_layout!(Scal<T>; dt, alpha, scale, tol, s1, s2, m, s3, s4, vv, mix, keep, a,
+    let scal = rust_layout!(Scal<T>; dt, alpha, scale, tol, f_dot_v, f_dot_f, f_max2, pr_num, fo_dot_fo, vv, mix, keep, a,
         lo, s_lo, hi, s_hi, best_a, best_s, a_last, s0, a_prev, slope_prev, beta, res_base, pad0);
     for (name, rust) in [
         ("Params", params),

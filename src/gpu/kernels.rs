@@ -22,7 +22,8 @@ pub struct State<T> {
     pub log: Vec<u32>,
 }
 
-fn c<T: Real>(x: f64) -> T {
+/// A parameter or literal in the kernel's precision (`T::from_f64`).
+fn real<T: Real>(x: f64) -> T {
     T::from_f64(x)
 }
 
@@ -50,11 +51,11 @@ pub fn init_state<T: GpuReal>(b: &Batch<T>, tol: f64) -> State<T> {
             .scale
             .iter()
             .map(|&s| Scal {
-                dt: c(fp.dt_start),
-                alpha: c(fp.alpha_start),
+                dt: real(fp.dt_start),
+                alpha: real(fp.alpha_start),
                 scale: s,
-                tol: c(tol),
-                a_prev: c(cp.a_start),
+                tol: real(tol),
+                a_prev: real(cp.a_start),
                 ..Scal::default()
             })
             .collect(),
@@ -118,7 +119,7 @@ pub fn bond_force<T: GpuReal>(b: &Batch<T>, s: &mut State<T>) {
         let du = sub(ld2(&s.u, j), ld2(&s.u, i));
         let d = add(e0, du);
         let len = dot2(d, d).sqrt();
-        let ext = (c::<T>(2.0) * dot2(e0, du) + dot2(du, du)) / (len + len0);
+        let ext = (real::<T>(2.0) * dot2(e0, du) + dot2(du, du)) / (len + len0);
         let st = ext + (len0 - rest);
         let mut fb = [T::zero(); 2];
         if len > T::zero() {
@@ -288,11 +289,11 @@ pub fn reduce_forces_one<T: GpuReal>(b: &Batch<T>, s: &mut State<T>, r: usize) {
         (a1[lid], a2[lid], am[lid], a3[lid], a4[lid]) = (s1, s2, m, s3, s4);
     }
     let sc = &mut s.scal[r];
-    sc.s1 = tree(a1, |x, y| x + y);
-    sc.s2 = tree(a2, |x, y| x + y);
-    sc.m = tree(am, wmax);
-    sc.s3 = tree(a3, |x, y| x + y);
-    sc.s4 = tree(a4, |x, y| x + y);
+    sc.f_dot_v = tree(a1, |x, y| x + y);
+    sc.f_dot_f = tree(a2, |x, y| x + y);
+    sc.f_max2 = tree(am, wmax);
+    sc.pr_num = tree(a3, |x, y| x + y);
+    sc.fo_dot_fo = tree(a4, |x, y| x + y);
 }
 
 /// Twin of `reduce_forces.wgsl` (all realizations).
@@ -332,9 +333,9 @@ fn finish_step<T: GpuReal>(
     c.backstep = 0;
     c.fresh = 1;
     c.phase = PH_CHECK;
-    s.dt = self::c(fp.dt_start);
-    s.alpha = self::c(fp.alpha_start);
-    s.a_prev = self::c(CgParams::default().a_start);
+    s.dt = self::real(fp.dt_start);
+    s.alpha = self::real(fp.alpha_start);
+    s.a_prev = self::real(CgParams::default().a_start);
     s.slope_prev = T::zero();
     if b.params.pause != 0 {
         c.mode = MODE_DONE;
@@ -344,9 +345,9 @@ fn finish_step<T: GpuReal>(
 }
 
 fn drive_check<T: GpuReal>(p: &Params, c: &Ctl, s: &mut Scal<T>) -> u32 {
-    let res = s.m.sqrt() / s.scale;
+    let res = s.f_max2.sqrt() / s.scale;
     s.res_base = res;
-    if !(res.is_finite() && s.s2.is_finite()) {
+    if !(res.is_finite() && s.f_dot_f.is_finite()) {
         return ST_DIVERGED;
     }
     if res <= s.tol {
@@ -380,12 +381,12 @@ pub fn fire_control<T: GpuReal>(b: &Batch<T>, st: &mut State<T>) {
         let mut end = drive_check(&b.params, &cc, &mut s);
         if end == ST_NONE {
             cc.backstep = 0;
-            if s.s1 > T::zero() {
+            if s.f_dot_v > T::zero() {
                 cc.n_pos += 1;
                 cc.n_neg = 0;
                 if cc.n_pos > fp.n_delay {
-                    s.dt = wmin(s.dt * c(fp.f_inc), c(fp.dt_max));
-                    s.alpha *= c(fp.f_alpha);
+                    s.dt = wmin(s.dt * real(fp.f_inc), real(fp.dt_max));
+                    s.alpha *= real(fp.f_alpha);
                 }
             } else {
                 cc.n_pos = 0;
@@ -395,11 +396,11 @@ pub fn fire_control<T: GpuReal>(b: &Batch<T>, st: &mut State<T>) {
                     cc.iter += 1;
                 } else {
                     if cc.iter >= fp.n_delay {
-                        let dt = s.dt * c(fp.f_dec);
-                        if dt >= c(fp.dt_min) {
+                        let dt = s.dt * real(fp.f_dec);
+                        if dt >= real(fp.dt_min) {
                             s.dt = dt;
                         }
-                        s.alpha = c(fp.alpha_start);
+                        s.alpha = real(fp.alpha_start);
                     }
                     cc.backstep = 1;
                 }
@@ -437,7 +438,7 @@ pub fn fire_velocity<T: GpuReal>(b: &Batch<T>, s: &mut State<T>) {
         let dt = s.scal[r].dt;
         let (mut vx, mut vy) = (s.v[2 * n], s.v[2 * n + 1]);
         if cc.backstep != 0 {
-            let h = c::<T>(0.5) * dt;
+            let h = real::<T>(0.5) * dt;
             s.u[2 * n] -= h * vx;
             s.u[2 * n + 1] -= h * vy;
             vx = T::zero();
@@ -472,7 +473,7 @@ pub fn reduce_velocity<T: GpuReal>(b: &Batch<T>, s: &mut State<T>) {
         let vv = tree(part, |x, y| x + y);
         let sc = &mut s.scal[r];
         let vnorm = vv.sqrt();
-        let fnorm = sc.s2.sqrt();
+        let fnorm = sc.f_dot_f.sqrt();
         let a = sc.alpha;
         sc.vv = vv;
         sc.mix = if fnorm > T::zero() {
@@ -505,8 +506,8 @@ pub fn fire_position<T: GpuReal>(b: &Batch<T>, s: &mut State<T>) {
 fn cg_accept<T: Real>(cc: &mut Ctl, s: &mut Scal<T>) {
     s.a_prev = s.a;
     s.slope_prev = s.s0;
-    s.beta = if s.s4 > T::zero() {
-        wmax(s.s3 / s.s4, T::zero())
+    s.beta = if s.fo_dot_fo > T::zero() {
+        wmax(s.pr_num / s.fo_dot_fo, T::zero())
     } else {
         T::zero()
     };
@@ -541,15 +542,15 @@ pub fn cg_control<T: GpuReal>(b: &Batch<T>, st: &mut State<T>) {
         if cc.phase == PH_CHECK {
             end = drive_check(&b.params, &cc, &mut s);
             if end == ST_NONE {
-                let mut s0 = -s.s1;
+                let mut s0 = -s.f_dot_v;
                 cc.restart_d = 0;
                 if cc.fresh != 0 {
-                    s0 = -s.s2;
+                    s0 = -s.f_dot_f;
                     cc.restart_d = 1;
                     cc.fresh = 0;
                 } else if !(s0 < T::zero()) {
                     cc.restart_d = 1;
-                    s0 = -s.s2;
+                    s0 = -s.f_dot_f;
                 }
                 if !(s0 < T::zero()) {
                     end = ST_STALLED;
@@ -557,7 +558,7 @@ pub fn cg_control<T: GpuReal>(b: &Batch<T>, st: &mut State<T>) {
                 } else {
                     let mut a = s.a_prev;
                     if cc.iter != 0 && s.slope_prev < T::zero() {
-                        a = wmin(s.a_prev * s.slope_prev / s0, s.a_prev * c(10.0));
+                        a = wmin(s.a_prev * s.slope_prev / s0, s.a_prev * real(10.0));
                     }
                     s.s0 = s0;
                     s.a = a;
@@ -576,28 +577,28 @@ pub fn cg_control<T: GpuReal>(b: &Batch<T>, st: &mut State<T>) {
                 }
             }
         } else if cc.phase == PH_EVAL {
-            let sl = -s.s1;
+            let sl = -s.f_dot_v;
             let a = s.a;
             cc.n_ls += 1;
             s.a_last = a;
             let mut stop = false;
-            if !(sl.is_finite() && s.s2.is_finite()) {
+            if !(sl.is_finite() && s.f_dot_f.is_finite()) {
                 cc.has_hi = 1;
                 cc.hi_inf = 1;
                 s.hi = a;
-                s.a = s.lo + (a - s.lo) * c(0.1);
+                s.a = s.lo + (a - s.lo) * real(0.1);
             } else {
                 if cc.has_best == 0 || sl.abs() < s.best_s {
                     cc.has_best = 1;
                     s.best_a = a;
                     s.best_s = sl.abs();
                 }
-                if sl.abs() <= c::<T>(cp.sigma) * s.s0.abs() {
+                if sl.abs() <= real::<T>(cp.sigma) * s.s0.abs() {
                     stop = true;
                 } else {
                     if sl > T::zero() {
                         if cc.side == 1 {
-                            s.s_lo *= c(0.5);
+                            s.s_lo *= real(0.5);
                         }
                         cc.side = 1;
                         cc.has_hi = 1;
@@ -606,7 +607,7 @@ pub fn cg_control<T: GpuReal>(b: &Batch<T>, st: &mut State<T>) {
                         s.s_hi = sl;
                     } else {
                         if cc.side == 2 && cc.has_hi != 0 {
-                            s.s_hi *= c(0.5);
+                            s.s_hi *= real(0.5);
                         }
                         cc.side = 2;
                         s.lo = a;
@@ -615,16 +616,16 @@ pub fn cg_control<T: GpuReal>(b: &Batch<T>, st: &mut State<T>) {
                     if cc.has_hi != 0 && cc.hi_inf == 0 {
                         let x = s.lo - s.s_lo * (s.hi - s.lo) / (s.s_hi - s.s_lo);
                         let w = s.hi - s.lo;
-                        s.a = wmin(wmax(x, s.lo + w * c(0.01)), s.hi - w * c(0.01));
+                        s.a = wmin(wmax(x, s.lo + w * real(0.01)), s.hi - w * real(0.01));
                     } else if cc.has_hi != 0 {
-                        s.a = s.lo + (s.hi - s.lo) * c(0.5);
+                        s.a = s.lo + (s.hi - s.lo) * real(0.5);
                     } else {
                         let x = if s.s_lo > s.s0 {
                             s.lo - s.s_lo * s.lo / (s.s_lo - s.s0)
                         } else {
-                            s.lo * c(8.0)
+                            s.lo * real(8.0)
                         };
-                        s.a = wmin(wmax(x, s.lo * c(2.0)), s.lo * c(8.0));
+                        s.a = wmin(wmax(x, s.lo * real(2.0)), s.lo * real(8.0));
                     }
                 }
             }

@@ -156,11 +156,16 @@ pub struct Scal<T> {
     pub alpha: T,
     pub scale: T,
     pub tol: T,
-    pub s1: T,
-    pub s2: T,
-    pub m: T,
-    pub s3: T,
-    pub s4: T,
+    /// Reduction f.v (the FIRE power; CG: f.d, the line search's slope).
+    pub f_dot_v: T,
+    /// Reduction f.f.
+    pub f_dot_f: T,
+    /// Reduction max over nodes of |f_i|^2 (the residual, squared).
+    pub f_max2: T,
+    /// CG: f.(f - fo), the Polak–Ribière numerator.
+    pub pr_num: T,
+    /// CG: fo.fo, its denominator.
+    pub fo_dot_fo: T,
     pub vv: T,
     pub mix: T,
     pub keep: T,
