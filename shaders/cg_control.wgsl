@@ -25,19 +25,8 @@ fn cg_control_at(r: u32) {
     var s = scal[r];
     c.eval = 0u;
     c.op = OP_NONE;
-    if c.mode == MODE_DONE {
-        ctl[r] = c;
+    if !control_start(&c, r) {
         return;
-    }
-    if c.mode == MODE_INIT {
-        c.mode = MODE_RESTART;
-        c.eval = 1u;
-        ctl[r] = c;
-        return;
-    }
-    if c.mode == MODE_RESTART {
-        c.mode = MODE_STEP;
-        c.phase = PH_CHECK;
     }
     var end = ST_NONE;
     if c.phase == PH_CHECK {

@@ -132,6 +132,28 @@ fn finish_step(c: ptr<function, Ctl>, s: ptr<function, Scal>, r: u32, status: u3
     }
 }
 
+// The start of both control kernels, with c's eval already cleared: a finished realization does
+// nothing (c is stored as it is); one not yet evaluated has its forces evaluated this pass (init
+// -> restart, eval = 1); a restarted step begins minimising (restart -> step, phase check).
+// Returns whether the control goes on this pass.
+fn control_start(c: ptr<function, Ctl>, r: u32) -> bool {
+    if (*c).mode == MODE_DONE {
+        ctl[r] = *c;
+        return false;
+    }
+    if (*c).mode == MODE_INIT {
+        (*c).mode = MODE_RESTART;
+        (*c).eval = 1u;
+        ctl[r] = *c;
+        return false;
+    }
+    if (*c).mode == MODE_RESTART {
+        (*c).mode = MODE_STEP;
+        (*c).phase = PH_CHECK;
+    }
+    return true;
+}
+
 // The drive loop's test (solve::drive) before a minimiser step: diverged, converged, capped?
 fn drive_check(c: ptr<function, Ctl>, s: ptr<function, Scal>) -> u32 {
     let res = sqrt((*s).f_max2) / (*s).scale;

@@ -6,17 +6,8 @@ fn fire_control_at(r: u32) {
     var c = ctl[r];
     var s = scal[r];
     c.eval = 0u;
-    if c.mode == MODE_DONE {
+    if !control_start(&c, r) {
         return;
-    }
-    if c.mode == MODE_INIT {
-        c.mode = MODE_RESTART;
-        c.eval = 1u;
-        ctl[r] = c;
-        return;
-    }
-    if c.mode == MODE_RESTART {
-        c.mode = MODE_STEP;
     }
     var end = drive_check(&c, &s);
     if end == ST_NONE {

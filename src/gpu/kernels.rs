@@ -359,6 +359,25 @@ fn drive_check<T: GpuReal>(p: &Params, c: &Ctl, s: &mut Scal<T>) -> u32 {
     ST_NONE
 }
 
+/// Twin of `control_start` in `common.wgsl`: false when the control does nothing more this pass.
+fn control_start(cc: &mut Ctl, stored: &mut Ctl) -> bool {
+    if cc.mode == MODE_DONE {
+        *stored = *cc;
+        return false;
+    }
+    if cc.mode == MODE_INIT {
+        cc.mode = MODE_RESTART;
+        cc.eval = 1;
+        *stored = *cc;
+        return false;
+    }
+    if cc.mode == MODE_RESTART {
+        cc.mode = MODE_STEP;
+        cc.phase = PH_CHECK;
+    }
+    true
+}
+
 /// Twin of `fire_control.wgsl`.
 pub fn fire_control<T: GpuReal>(b: &Batch<T>, st: &mut State<T>) {
     let fp = FireParams::default();
@@ -366,17 +385,8 @@ pub fn fire_control<T: GpuReal>(b: &Batch<T>, st: &mut State<T>) {
         let mut cc = st.ctl[r];
         let mut s = st.scal[r];
         cc.eval = 0;
-        if cc.mode == MODE_DONE {
+        if !control_start(&mut cc, &mut st.ctl[r]) {
             continue;
-        }
-        if cc.mode == MODE_INIT {
-            cc.mode = MODE_RESTART;
-            cc.eval = 1;
-            st.ctl[r] = cc;
-            continue;
-        }
-        if cc.mode == MODE_RESTART {
-            cc.mode = MODE_STEP;
         }
         let mut end = drive_check(&b.params, &cc, &mut s);
         if end == ST_NONE {
@@ -524,19 +534,8 @@ pub fn cg_control<T: GpuReal>(b: &Batch<T>, st: &mut State<T>) {
         let mut s = st.scal[r];
         cc.eval = 0;
         cc.op = OP_NONE;
-        if cc.mode == MODE_DONE {
-            st.ctl[r] = cc;
+        if !control_start(&mut cc, &mut st.ctl[r]) {
             continue;
-        }
-        if cc.mode == MODE_INIT {
-            cc.mode = MODE_RESTART;
-            cc.eval = 1;
-            st.ctl[r] = cc;
-            continue;
-        }
-        if cc.mode == MODE_RESTART {
-            cc.mode = MODE_STEP;
-            cc.phase = PH_CHECK;
         }
         let mut end = ST_NONE;
         if cc.phase == PH_CHECK {

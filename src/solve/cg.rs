@@ -184,16 +184,5 @@ impl<T: Real> Minimizer<T> for CgState<T> {
         self.iter += 1;
         true
     }
-    fn into_u(self) -> Vec<T> {
-        self.u
-    }
-    fn forces(&self) -> &[T] {
-        &self.f
-    }
-    fn energy(&self) -> T {
-        self.energy
-    }
-    fn force_evals(&self) -> usize {
-        self.evals
-    }
+    super::iterate_accessors!();
 }

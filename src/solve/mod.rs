@@ -244,6 +244,26 @@ impl StepStats {
     };
 }
 
+/// The accessors of [`Minimizer`] for a state whose iterate lives in the fields `u`, `f`,
+/// `energy` and `evals` (every minimiser here), written once.
+macro_rules! iterate_accessors {
+    () => {
+        fn into_u(self) -> Vec<T> {
+            self.u
+        }
+        fn forces(&self) -> &[T] {
+            &self.f
+        }
+        fn energy(&self) -> T {
+            self.energy
+        }
+        fn force_evals(&self) -> usize {
+            self.evals
+        }
+    };
+}
+pub(crate) use iterate_accessors;
+
 /// Common interface of the minimisers.
 pub trait Minimizer<T: Real> {
     /// Advances one iteration; returns false when it can make no further progress.

@@ -883,18 +883,7 @@ impl<T: Real> Minimizer<T> for NewtonState<'_, T> {
         self.best_res = self.best_res.min(r);
         self.since_best < FLOOR_PATIENCE
     }
-    fn into_u(self) -> Vec<T> {
-        self.u
-    }
-    fn forces(&self) -> &[T] {
-        &self.f
-    }
-    fn energy(&self) -> T {
-        self.energy
-    }
-    fn force_evals(&self) -> usize {
-        self.evals
-    }
+    super::iterate_accessors!();
 }
 
 /// Runs Newton from `u` on `p` with a prepared pattern (reused across protocol steps).
