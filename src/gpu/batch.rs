@@ -62,6 +62,21 @@ impl BatchLimits {
     }
 }
 
+/// Consecutive sections of one flat buffer: `take(len)` returns where the next one starts.
+#[derive(Default)]
+struct Sections(u32);
+
+impl Sections {
+    fn take(&mut self, len: usize) -> u32 {
+        let at = self.0;
+        self.0 += len as u32;
+        at
+    }
+    fn len(&self) -> usize {
+        self.0 as usize
+    }
+}
+
 /// Packed batch in precision `T`.
 #[derive(Clone, Debug)]
 pub struct Batch<T> {
@@ -217,50 +232,35 @@ pub fn pack_one<T: Real>(items: &[BatchItem<T>], members: Vec<usize>) -> Batch<T
         nt: nt as u32,
         ..Params::default()
     };
-    // idx sections
-    let mut o = 0u32;
-    let mut sec = |len: usize| {
-        let at = o;
-        o += len as u32;
-        at
-    };
-    p.o_bi = sec(nb);
-    p.o_bj = sec(nb);
-    p.o_ti = sec(nt);
-    p.o_tj = sec(nt);
-    p.o_tk = sec(nt);
-    p.o_free = sec(nn);
-    p.o_csr = sec(nn + 1);
-    p.o_inc = sec(ni);
-    p.o_nown = sec(nn);
-    p.o_bown = sec(nb);
-    p.o_town = sec(nt);
-    let idx_len = o as usize;
-    let mut o = 0u32;
-    let mut sec = |len: usize| {
-        let at = o;
-        o += len as u32;
-        at
-    };
-    p.o_e0 = sec(2 * nb);
-    p.o_len0 = sec(nb);
-    p.o_k = sec(nb);
-    p.o_rest = sec(nb);
-    p.o_e0a = sec(2 * nt);
-    p.o_e0b = sec(2 * nt);
-    p.o_c = sec(nt);
-    let stat_len = o as usize;
-    let mut o = 0u32;
-    let mut sec = |len: usize| {
-        let at = o;
-        o += len as u32;
-        at
-    };
-    p.o_fb = sec(2 * nb);
-    p.o_ft = sec(4 * nt);
-    p.o_ub = sec(2 * nn);
-    p.o_fo = sec(2 * nn);
-    let work_len = o as usize;
+    // Section offsets of the three packed buffers, each laid out in the order given.
+    let mut idx_at = Sections::default();
+    p.o_bi = idx_at.take(nb);
+    p.o_bj = idx_at.take(nb);
+    p.o_ti = idx_at.take(nt);
+    p.o_tj = idx_at.take(nt);
+    p.o_tk = idx_at.take(nt);
+    p.o_free = idx_at.take(nn);
+    p.o_csr = idx_at.take(nn + 1);
+    p.o_inc = idx_at.take(ni);
+    p.o_nown = idx_at.take(nn);
+    p.o_bown = idx_at.take(nb);
+    p.o_town = idx_at.take(nt);
+    let idx_len = idx_at.len();
+    let mut stat_at = Sections::default();
+    p.o_e0 = stat_at.take(2 * nb);
+    p.o_len0 = stat_at.take(nb);
+    p.o_k = stat_at.take(nb);
+    p.o_rest = stat_at.take(nb);
+    p.o_e0a = stat_at.take(2 * nt);
+    p.o_e0b = stat_at.take(2 * nt);
+    p.o_c = stat_at.take(nt);
+    let stat_len = stat_at.len();
+    let mut work_at = Sections::default();
+    p.o_fb = work_at.take(2 * nb);
+    p.o_ft = work_at.take(4 * nt);
+    p.o_ub = work_at.take(2 * nn);
+    p.o_fo = work_at.take(2 * nn);
+    let work_len = work_at.len();
 
     let mut idx = vec![0u32; idx_len.max(4)];
     let mut stat = vec![T::zero(); stat_len.max(4)];
