@@ -7,9 +7,12 @@ use crate::observe::Observables;
 use crate::rules::Rules;
 use crate::scene::Scene;
 use crate::solve::{Relaxed, SolveOptions, Status};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
-#[derive(Clone, Debug, Serialize)]
+/// Read back with `serde_json::from_str::<Record>`: records made by earlier versions lack some
+/// keys, which then take the values those versions implied (`rules` paper, no predictor, no
+/// presolve, `d_far_other` NaN).
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Record {
     /// Where the network came from: "lattice" (built from the scene) or the network file's path.
     pub source: String,
@@ -19,6 +22,7 @@ pub struct Record {
     pub steps: u32,
     /// The rule set the network was built, solved and measured with (`rules.rs`): `paper`,
     /// `authors-code`, or rule names joined by `+`.
+    #[serde(default = "paper_rules")]
     pub rules: Rules,
     #[serde(flatten)]
     pub info: BuildInfo,
@@ -33,26 +37,32 @@ pub struct Record {
     pub stop: String,
     /// Newton started each protocol step from the tangent predictor; absent when not (records
     /// made before the predictor existed, CG and FIRE, `--no-predictor`).
-    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub predictor: bool,
     /// The loose FIRE/CG stage run before Newton in every protocol step (`--presolve`), e.g.
     /// `fire:force:1e-4`; absent without one.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub presolve: Option<String>,
     /// Iterations of that stage per protocol step; absent without one.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub presolve_iterations: Option<Vec<usize>>,
+    #[serde(deserialize_with = "null_as_nan")]
     pub d_far: f64,
     /// D_far by the other definition: over the ring about the centre node's final position when
     /// `d_far` is the paper's (all clamped nodes about the origin), and the paper's under rule
     /// `ring-dfar`.
+    #[serde(default = "nan", deserialize_with = "null_as_nan")]
     pub d_far_other: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub d_loc: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub e_stretch: f64,
+    #[serde(deserialize_with = "null_as_nan")]
     pub e_bend: f64,
     /// "bending" when E_stretch < E_bend, else "stretching".
     pub regime: String,
     /// Largest force on a free node after the last step, relative to the force scale.
+    #[serde(deserialize_with = "null_as_nan")]
     pub residual: f64,
     pub converged: bool,
     /// Worst status over the protocol steps.
@@ -64,11 +74,11 @@ pub struct Record {
     /// Estimated error of `d_far` (this minus the fully converged value) implied by the final
     /// residual: minus one Newton correction, -(grad D_far . H^-1 F), see
     /// `solve::newton::d_far_correction`. Absent when the Hessian could not be factorised.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub d_far_err_est: Option<f64>,
     /// Measured error of `d_far` against the f64 Newton reference (`--check-against newton`):
     /// this `d_far` minus Newton's. Absent unless asked for (or if the reference did not converge).
-    #[serde(skip_serializing_if = "Option::is_none")]
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub d_far_check: Option<f64>,
     /// Bond tensions k (L - r) of the final state (not written: for basin comparisons in
     /// memory, `basin.rs`).
@@ -76,8 +86,21 @@ pub struct Record {
     pub tensions: Option<Vec<f64>>,
 }
 
+fn paper_rules() -> Rules {
+    Rules::PAPER
+}
+
+fn nan() -> f64 {
+    f64::NAN
+}
+
+/// JSON has no NaN: serde_json writes a NaN observable as null, read back as NaN.
+fn null_as_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
 /// The scene parameters as they appear in a record.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct SceneEcho {
     pub r2: f64,
     pub r1: f64,

@@ -272,3 +272,43 @@ fn summary_sweep_and_figures_select_the_same_records() {
         }
     }
 }
+
+/// Records are typed both ways: every committed record line reads back into `Record` and writes
+/// out as the same JSON (records of earlier versions, lacking later keys, gain exactly those
+/// keys at their implied values).
+#[test]
+fn every_committed_record_reads_back_into_a_record() {
+    use fibernet::record::Record;
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("results");
+    let mut files = Vec::new();
+    let mut stack = vec![root];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if p.file_name().is_some_and(|n| n == "records.jsonl") {
+                files.push(p);
+            }
+        }
+    }
+    assert!(files.len() > 10, "the committed folders: {files:?}");
+    let implied = ["rules", "d_far_other", "dropped_dipole_bonds"];
+    let mut n = 0;
+    for f in &files {
+        for (i, line) in std::fs::read_to_string(f).unwrap().lines().enumerate() {
+            let rec: Record = serde_json::from_str(line)
+                .unwrap_or_else(|e| panic!("{}:{}: {e}", f.display(), i + 1));
+            let mut back: Value = serde_json::from_str(&rec.to_json()).unwrap();
+            let orig: Value = serde_json::from_str(line).unwrap();
+            for k in implied {
+                if orig.get(k).is_none() {
+                    back.as_object_mut().unwrap().remove(k);
+                }
+            }
+            assert_eq!(back, orig, "{}:{}", f.display(), i + 1);
+            n += 1;
+        }
+    }
+    assert!(n > 1000, "{n} records");
+}
