@@ -71,10 +71,12 @@ fn measure(
     // A tiny shift makes the factorisation succeed at a state where H is singular (floppy
     // modes); the cost does not depend on it.
     let mu = 1e-12 * pat.diag_scale(&vals);
-    let l = pat.factor(&vals, mu, &mut work).expect("factorises");
+    // The numeric factorisation into storage allocated once, as Newton's iterations do.
+    let mut l = pat.new_factor().expect("a symbolic factorisation");
+    assert!(pat.factor_into(&vals, mu, &mut work, &mut l), "factorises");
     row.fill.push(l.nnz() as f64);
     row.factor.push(median_time(reps, || {
-        pat.factor(&vals, mu, &mut work).expect("factorises");
+        assert!(pat.factor_into(&vals, mu, &mut work, &mut l));
     }));
     let mut f = vec![0.0; u.len()];
     row.forces.push(median_time(reps, || {
@@ -85,7 +87,7 @@ fn measure(
     let mut x = rhs0.clone();
     row.solve.push(median_time(reps, || {
         x.copy_from_slice(&rhs0);
-        solve_in_place(&l, &mut x);
+        solve_in_place(&mut l, &mut x);
     }));
     x
 }

@@ -67,7 +67,7 @@ fn every_factorisation_solves_the_same_system_and_finds_the_same_minimum() {
         .collect();
     let mut work = Vec::new();
     let mut x_auto = b.clone();
-    solve_in_place(&auto.factor(&vals, mu, &mut work).unwrap(), &mut x_auto);
+    solve_in_place(&mut auto.factor(&vals, mu, &mut work).unwrap(), &mut x_auto);
     let norm = x_auto.iter().map(|v| v * v).sum::<f64>().sqrt();
     for kind in Factorization::ALL {
         let pat = Pattern::with_factorization(&terms, kind);
@@ -77,7 +77,7 @@ fn every_factorisation_solves_the_same_system_and_finds_the_same_minimum() {
             "{kind:?}: the pattern does not depend on it"
         );
         let mut x = b.clone();
-        solve_in_place(&pat.factor(&vals, mu, &mut work).unwrap(), &mut x);
+        solve_in_place(&mut pat.factor(&vals, mu, &mut work).unwrap(), &mut x);
         let diff = x
             .iter()
             .zip(&x_auto)

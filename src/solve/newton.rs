@@ -264,10 +264,14 @@ impl Factorization {
     }
 }
 
-/// A numeric Cholesky factor L L^T = H + mu I of a [`Pattern`].
+/// A numeric Cholesky factor L L^T = H + mu I of a [`Pattern`], with the scratch space of its
+/// factorisation and solves: allocated once ([`Pattern::new_factor`]) and refilled by every
+/// factorisation of a Newton solve ([`Pattern::factor_into`]).
 pub struct Factor {
     symbolic: Arc<SymbolicCholesky<usize>>,
     values: Vec<f64>,
+    factor_scratch: MemBuffer,
+    solve_scratch: MemBuffer,
 }
 
 impl Factor {
@@ -521,17 +525,30 @@ impl Pattern {
         }
     }
 
-    /// Cholesky factorisation of H + mu I (H given by `vals`), or None if it is not positive
-    /// definite (or the symbolic factorisation could not be made).
-    pub fn factor(&self, vals: &[f64], mu: f64, work: &mut Vec<f64>) -> Option<Factor> {
+    /// Storage for this pattern's factors (None without a symbolic factorisation).
+    pub fn new_factor(&self) -> Option<Factor> {
         let sym = self.symbolic.as_ref()?;
+        Some(Factor {
+            symbolic: sym.clone(),
+            values: vec![0.0; sym.len_val()],
+            factor_scratch: MemBuffer::new(
+                sym.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
+            ),
+            solve_scratch: MemBuffer::new(sym.solve_in_place_scratch::<f64>(1, Par::Seq)),
+        })
+    }
+
+    /// Cholesky factorisation of H + mu I (H given by `vals`) into `f` (from
+    /// [`Pattern::new_factor`]); false if it is not positive definite, and `f` then holds no
+    /// usable factor.
+    pub fn factor_into(&self, vals: &[f64], mu: f64, work: &mut Vec<f64>, f: &mut Factor) -> bool {
         work.clear();
         work.extend_from_slice(vals);
         for &d in &self.diag {
             work[d] += mu;
         }
         if work.iter().any(|v| !v.is_finite()) {
-            return None;
+            return false;
         }
         let pat = SymbolicSparseColMatRef::new_checked(
             self.n,
@@ -540,24 +557,23 @@ impl Pattern {
             None,
             &self.row_idx,
         );
-        let mut values = vec![0.0; sym.len_val()];
-        let par = Par::Seq;
-        let mut buf =
-            MemBuffer::new(sym.factorize_numeric_llt_scratch::<f64>(par, Default::default()));
-        sym.factorize_numeric_llt(
-            &mut values,
-            SparseColMatRef::new(pat, work),
-            Side::Upper,
-            Default::default(),
-            par,
-            MemStack::new(&mut buf),
-            Default::default(),
-        )
-        .ok()?;
-        Some(Factor {
-            symbolic: sym.clone(),
-            values,
-        })
+        f.symbolic
+            .factorize_numeric_llt(
+                &mut f.values,
+                SparseColMatRef::new(pat, work),
+                Side::Upper,
+                Default::default(),
+                Par::Seq,
+                MemStack::new(&mut f.factor_scratch),
+                Default::default(),
+            )
+            .is_ok()
+    }
+
+    /// [`Pattern::factor_into`] a new factor: for one-off factorisations.
+    pub fn factor(&self, vals: &[f64], mu: f64, work: &mut Vec<f64>) -> Option<Factor> {
+        let mut f = self.new_factor()?;
+        self.factor_into(vals, mu, work, &mut f).then_some(f)
     }
 
     /// Largest diagonal entry of `vals` (the shift scale).
@@ -569,19 +585,20 @@ impl Pattern {
             .max(f64::MIN_POSITIVE)
     }
 
-    /// Factorises H + lambda h I with the smallest lambda in {lambda0, 10 lambda0, ...} (starting
-    /// at `LAMBDA_MIN` when lambda0 = 0) that succeeds; returns the factor and the lambda used.
-    pub fn factor_shifted(
+    /// Factorises H + lambda h I into `f` with the smallest lambda in {lambda0, 10 lambda0, ...}
+    /// (starting at `LAMBDA_MIN` when lambda0 = 0) that succeeds; returns the lambda used.
+    pub fn factor_shifted_into(
         &self,
         vals: &[f64],
         lambda0: f64,
         work: &mut Vec<f64>,
-    ) -> Option<(Factor, f64)> {
+        f: &mut Factor,
+    ) -> Option<f64> {
         let h = self.diag_scale(vals);
         let mut lambda = lambda0;
         loop {
-            if let Some(l) = self.factor(vals, lambda * h, work) {
-                return Some((l, lambda));
+            if self.factor_into(vals, lambda * h, work, f) {
+                return Some(lambda);
             }
             lambda = if lambda < LAMBDA_MIN {
                 LAMBDA_MIN
@@ -593,19 +610,28 @@ impl Pattern {
             }
         }
     }
+
+    /// [`Pattern::factor_shifted_into`] a new factor: for one-off factorisations.
+    pub fn factor_shifted(
+        &self,
+        vals: &[f64],
+        lambda0: f64,
+        work: &mut Vec<f64>,
+    ) -> Option<(Factor, f64)> {
+        let mut f = self.new_factor()?;
+        let lambda = self.factor_shifted_into(vals, lambda0, work, &mut f)?;
+        Some((f, lambda))
+    }
 }
 
 /// Solves L L^T x = rhs in place.
-pub fn solve_in_place(l: &Factor, rhs: &mut [f64]) {
+pub fn solve_in_place(l: &mut Factor, rhs: &mut [f64]) {
     let n = rhs.len();
-    let sym = &*l.symbolic;
-    let par = Par::Seq;
-    let mut buf = MemBuffer::new(sym.solve_in_place_scratch::<f64>(1, par));
-    LltRef::new(sym, &l.values).solve_in_place_with_conj(
+    LltRef::new(&l.symbolic, &l.values).solve_in_place_with_conj(
         Conj::No,
         MatMut::from_column_major_slice_mut(rhs, n, 1),
-        par,
-        MemStack::new(&mut buf),
+        Par::Seq,
+        MemStack::new(&mut l.solve_scratch),
     );
 }
 
@@ -661,6 +687,8 @@ pub struct NewtonState<'a, T> {
     since_best: usize,
     vals: Vec<f64>,
     work: Vec<f64>,
+    /// The factor storage every iteration refills (None when the pattern has no factorisation).
+    fac: Option<Factor>,
     rhs: Vec<f64>,
     d: Vec<T>,
     d2: Vec<T>,
@@ -695,6 +723,7 @@ impl<'a, T: Real> NewtonState<'a, T> {
             since_best: 0,
             vals: Vec::new(),
             work: Vec::new(),
+            fac: pat.new_factor(),
             rhs: Vec::new(),
         }
     }
@@ -730,15 +759,15 @@ impl<'a, T: Real> NewtonState<'a, T> {
     /// returned.
     fn curved_step(&mut self, p: &Problem<T>, s0: f64, e0: f64, noise: f64) -> Option<f64> {
         let h = self.pat.diag_scale(&self.vals);
-        let mut work = std::mem::take(&mut self.work);
-        let factor = self
-            .pat
-            .factor(&self.vals, self.params.correction_shift * h, &mut work);
-        self.work = work;
-        let llt = factor?;
+        // The step's own factor has been used: its storage takes the shifted one.
+        let fac = self.fac.as_mut()?;
+        let mu = self.params.correction_shift * h;
+        if !self.pat.factor_into(&self.vals, mu, &mut self.work, fac) {
+            return None;
+        }
         self.factorizations += 1;
         self.pat.gather(&self.f_trial, &mut self.rhs);
-        solve_in_place(&llt, &mut self.rhs);
+        solve_in_place(fac, &mut self.rhs);
         if self.rhs.iter().any(|x| !x.is_finite()) {
             return None;
         }
@@ -788,16 +817,19 @@ impl<T: Real> Minimizer<T> for NewtonState<'_, T> {
             return false;
         }
         self.pat.assemble(p.terms, p.rest, &self.u, &mut self.vals);
-        let Some((llt, lambda)) = self
-            .pat
-            .factor_shifted(&self.vals, self.lambda, &mut self.work)
+        let Some(fac) = self.fac.as_mut() else {
+            return false;
+        };
+        let Some(lambda) =
+            self.pat
+                .factor_shifted_into(&self.vals, self.lambda, &mut self.work, fac)
         else {
             return false;
         };
         self.factorizations += 1;
         self.lambda = lambda;
         self.pat.gather(&self.f, &mut self.rhs);
-        solve_in_place(&llt, &mut self.rhs);
+        solve_in_place(fac, &mut self.rhs);
         if self.rhs.iter().any(|x| !x.is_finite()) {
             self.lambda = (self.lambda * 100.0).max(LAMBDA_MIN);
             return self.lambda <= LAMBDA_MAX;
@@ -915,7 +947,7 @@ pub fn tangent_step<T: Real>(
     let mut vals = Vec::new();
     pat.assemble(t, before, u, &mut vals);
     let mut work = Vec::new();
-    let (llt, _) = pat.factor_shifted(&vals, 0.0, &mut work)?;
+    let (mut llt, _) = pat.factor_shifted(&vals, 0.0, &mut work)?;
     let mut df = vec![T::zero(); u.len()];
     for b in 0..t.n_bonds() {
         let dr = after[b] - before[b];
@@ -936,7 +968,7 @@ pub fn tangent_step<T: Real>(
     }
     let mut rhs = Vec::new();
     pat.gather(&df, &mut rhs);
-    solve_in_place(&llt, &mut rhs);
+    solve_in_place(&mut llt, &mut rhs);
     let mut step = vec![T::zero(); u.len()];
     pat.scatter(&rhs, &mut step);
     Some(u.iter().zip(&step).map(|(&a, &b)| a + b).collect())
@@ -967,6 +999,7 @@ pub fn polish_nonconservative<T: Real>(
     let mut r = p.residual(&f).to_f64();
     let (mut best, mut since_best, mut it) = (r, 0, 0);
     let (mut vals, mut work, mut rhs) = (Vec::new(), Vec::new(), Vec::new());
+    let mut fac = pat.new_factor();
     let mut du = vec![T::zero(); u.len()];
     let mut status = super::Status::Converged;
     while !(r <= tol) {
@@ -983,12 +1016,16 @@ pub fn polish_nonconservative<T: Real>(
             break;
         }
         pat.assemble(p.terms, p.rest, &u, &mut vals);
-        let Some((llt, _)) = pat.factor_shifted(&vals, 0.0, &mut work) else {
+        let factored = match fac.as_mut() {
+            Some(l) => pat.factor_shifted_into(&vals, 0.0, &mut work, l).map(|_| l),
+            None => None,
+        };
+        let Some(l) = factored else {
             status = super::Status::Stalled;
             break;
         };
         pat.gather(&f, &mut rhs);
-        solve_in_place(&llt, &mut rhs);
+        solve_in_place(l, &mut rhs);
         pat.scatter(&rhs, &mut du);
         for (x, d) in u.iter_mut().zip(&du) {
             *x += *d;
@@ -1034,10 +1071,10 @@ pub fn d_far_correction(net: &Network, terms: &Terms<f64>, u: &[f64]) -> Option<
     let mut vals = Vec::new();
     pat.assemble(terms, rest, u, &mut vals);
     let mut work = Vec::new();
-    let (llt, _) = pat.factor_shifted(&vals, 0.0, &mut work)?;
+    let (mut llt, _) = pat.factor_shifted(&vals, 0.0, &mut work)?;
     let mut rhs = Vec::new();
     pat.gather(&f, &mut rhs);
-    solve_in_place(&llt, &mut rhs);
+    solve_in_place(&mut llt, &mut rhs);
     let mut du = vec![0.0; u.len()];
     pat.scatter(&rhs, &mut du);
     let mut hdu = vec![0.0; u.len()];
