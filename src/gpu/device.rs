@@ -208,6 +208,8 @@ pub struct DeviceBatch<'a, T> {
     scal: wgpu::Buffer,
     log: wgpu::Buffer,
     group: wgpu::BindGroup,
+    /// The two readback buffers of the double-buffered flag reads ([`DeviceBatch::relax`]).
+    flags: [wgpu::Buffer; 2],
 }
 
 fn groups(n: u32, wg: u32) -> u32 {
@@ -279,6 +281,14 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
             layout: &kernels.layout,
             entries: &entries,
         });
+        let flags = std::array::from_fn(|_| {
+            device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("flags"),
+                size: ctl.size(),
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            })
+        });
         DeviceBatch {
             device,
             queue,
@@ -294,6 +304,7 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
             scal,
             log,
             group,
+            flags,
         }
     }
 
@@ -457,14 +468,7 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
             mpsc::Receiver<Result<(), wgpu::BufferAsyncError>>,
         );
         let size = self.ctl.size();
-        let staging: [wgpu::Buffer; 2] = std::array::from_fn(|_| {
-            self.device.create_buffer(&wgpu::BufferDescriptor {
-                label: Some("flags"),
-                size,
-                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-                mapped_at_creation: false,
-            })
-        });
+        let staging = &self.flags;
         let wait = |(slot, idx, rx): Pending| -> Result<Vec<Ctl>, GpuError> {
             self.device
                 .poll(wgpu::PollType::Wait {

@@ -48,10 +48,27 @@ struct Host {
     prep: Prepared<f64>,
     /// Displacements of the last polished step (f64, the record's).
     u: Vec<f64>,
-    /// Where the device starts the next step: `u`, or the tangent predictor from it.
-    next: Vec<f64>,
+    /// The tangent predictor from `u` to the next step, where the device starts it (None: at
+    /// `u` itself).
+    predicted: Option<Vec<f64>>,
     steps: Vec<StepStats>,
     done: bool,
+}
+
+impl Host {
+    /// Writes where realization `r`'s next device step starts into the device state.
+    fn write_start<T: GpuReal>(
+        &self,
+        b: &batch::Batch<T>,
+        state: &mut kernels::State<T>,
+        r: usize,
+    ) {
+        let start = self.predicted.as_deref().unwrap_or(&self.u);
+        let n0 = 2 * b.ranges[r].node_off as usize;
+        for (d, &x) in state.u[n0..n0 + start.len()].iter_mut().zip(start) {
+            *d = T::from_f64(x);
+        }
+    }
 }
 
 /// Relaxes `nets` with the hybrid: `opts.method` is Newton and `opts.presolve` the device's
@@ -92,16 +109,14 @@ pub fn relax_hybrid_on<T: GpuReal>(
                 let prep = Prepared::new(&terms, &newton);
                 let u = vec![0.0; 2 * nets[m].nodes.len()];
                 // The reference state is the minimum of step 0: the predictor applies to step 1.
-                let next = if opts.predictor {
-                    predicted(nets[m], &terms, &prep, 1, u.clone())
-                } else {
-                    u.clone()
-                };
+                let predicted = opts
+                    .predictor
+                    .then(|| predicted(nets[m], &terms, &prep, 1, u.clone()));
                 Host {
                     prep,
                     terms,
                     u,
-                    next,
+                    predicted,
                     steps: Vec::new(),
                     done: false,
                 }
@@ -110,10 +125,7 @@ pub fn relax_hybrid_on<T: GpuReal>(
         let max_chunks = device_iterations_per_step(code, opts.max_iter).div_ceil(k as u64) + 2;
         let mut state = kernels::init_state(&b, tol);
         for (r, h) in hosts.iter().enumerate() {
-            let n0 = 2 * b.ranges[r].node_off as usize;
-            for (d, &x) in state.u[n0..n0 + h.next.len()].iter_mut().zip(&h.next) {
-                *d = T::from_f64(x);
-            }
+            h.write_start(&b, &mut state, r);
         }
         let params = super::types::Params {
             pause: 1,
@@ -205,11 +217,8 @@ fn polish_round<T: GpuReal>(
         st.force_evals += loose_evals;
         h.steps.push(st);
         h.done = s >= net.steps || st.status == Status::Diverged;
-        h.next = if predictor && !h.done {
-            predicted(net, &h.terms, &h.prep, s + 1, u1.clone())
-        } else {
-            u1.clone()
-        };
+        h.predicted =
+            (predictor && !h.done).then(|| predicted(net, &h.terms, &h.prep, s + 1, u1.clone()));
         h.u = u1;
     });
     let mut going = false;
@@ -223,14 +232,8 @@ fn polish_round<T: GpuReal>(
             c.held = 0;
             continue;
         }
-        let rg = b.ranges[r];
-        let n0 = 2 * rg.node_off as usize;
-        for (d, &x) in state.u[n0..n0 + 2 * rg.n_nodes as usize]
-            .iter_mut()
-            .zip(&h.next)
-        {
-            *d = T::from_f64(x);
-        }
+        h.write_start(b, state, r);
+        let c = &mut state.ctl[r];
         // As at the start of a protocol: the forces at the new positions are evaluated in the
         // first pass (the device's force buffer still holds the loose state's).
         c.held = 0;
