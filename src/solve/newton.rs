@@ -238,8 +238,8 @@ pub enum Factorization {
     /// AMD on the node graph (a quarter of the entries), each node's x and y kept adjacent: the
     /// 2x2 node-block ordering; faer's choice of simplicial or supernodal.
     NodeBlock,
-    /// The node-block ordering, supernodal: the default, 1.08x to 1.23x `auto` on whole W solves
-    /// (the numeric factorisation 1.65 ms against 2.17 ms) and the cheapest symbolic analysis.
+    /// The node-block ordering, supernodal: the default, 1.2x `auto` on whole W solves (the
+    /// numeric factorisation 1.55 ms against 2.10 ms) and the cheapest symbolic analysis.
     #[default]
     NodeBlockSupernodal,
 }
