@@ -8,6 +8,10 @@
 //! comma-separated subset of the names below (default all but cg and fire, which take a minute
 //! or more per realization on W).
 //!
+//! Every solved realization is kept in `target/basins-cache/SETTING-K.json`, so a killed run
+//! resumes; the cache is keyed by the setting's name only, so delete it after changing a setting
+//! or the solver.
+//!
 //! Two states of one network at the same final rest lengths are the same minimum when every
 //! bond's tension agrees within `BASIN_DT` of the dipole force scale (`fibernet::basin`).
 
