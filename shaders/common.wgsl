@@ -38,7 +38,7 @@ struct Ctl {
     n_pos: u32, n_neg: u32, backstep: u32, eval: u32,
     phase: u32, op: u32, restart_d: u32, side: u32,
     n_ls: u32, has_hi: u32, hi_inf: u32, has_best: u32,
-    fresh: u32, held: u32,
+    fresh: u32, held: u32, passes: u32,
 }
 
 // Per-realization real state: FIRE scalars, reductions, CG line search.
@@ -133,7 +133,7 @@ fn finish_step(c: ptr<function, Ctl>, s: ptr<function, Scal>, r: u32, status: u3
 }
 
 // The start of both control kernels, with c's eval already cleared: a finished realization does
-// nothing (c is stored as it is); one not yet evaluated has its forces evaluated this pass (init
+// nothing (c is stored as it is); any other counts the pass (passes); one not yet evaluated has its forces evaluated this pass (init
 // -> restart, eval = 1); a restarted step begins minimising (restart -> step, phase check).
 // Returns whether the control goes on this pass.
 fn control_start(c: ptr<function, Ctl>, r: u32) -> bool {
@@ -141,6 +141,7 @@ fn control_start(c: ptr<function, Ctl>, r: u32) -> bool {
         ctl[r] = *c;
         return false;
     }
+    (*c).passes += 1u;
     if (*c).mode == MODE_INIT {
         (*c).mode = MODE_RESTART;
         (*c).eval = 1u;

@@ -149,6 +149,7 @@ fn hybrid_sub_batches_and_the_cpu_presolve_agree() {
             &GpuOptions {
                 layout: Layout::MultiDispatch,
                 check_every: 64,
+                ..GpuOptions::default()
             },
             &|| None,
         )

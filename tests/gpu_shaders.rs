@@ -118,7 +118,7 @@ fn check_layouts<T: GpuReal>() {
     let range = rust_layout!(Range; node_off, n_nodes, bond_off, n_bonds, trip_off, n_trips,
         log_off, steps);
     let ctl = rust_layout!(Ctl; mode, step, iter, evals, n_pos, n_neg, backstep, eval, phase, op,
-        restart_d, side, n_ls, has_hi, hi_inf, has_best, fresh, held);
+        restart_d, side, n_ls, has_hi, hi_inf, has_best, fresh, held, passes);
     let scal = rust_layout!(Scal<T>; dt, alpha, scale, tol, f_dot_v, f_dot_f, f_max2, pr_num, fo_dot_fo, vv, mix, keep, a,
         lo, s_lo, hi, s_hi, best_a, best_s, a_last, s0, a_prev, slope_prev, beta, res_base, pad0);
     for (name, rust) in [

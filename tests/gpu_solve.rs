@@ -130,6 +130,7 @@ fn run_case<T: fibernet::real::Real>(
     let gopts = GpuOptions {
         layout,
         check_every: 128,
+        ..GpuOptions::default()
     };
     let t0 = Instant::now();
     let out = relax_batch_gpu(&gpu, &refs, &o, precision, &gopts);
@@ -170,7 +171,8 @@ fn multi_dispatch_f64_fire_matches_cpu_reference() {
     run_case::<f64>(6, Method::Fire, Precision::F64, Layout::MultiDispatch);
 }
 
-/// Limits small enough to force several batches give the same results as one batch.
+/// Limits small enough to force several sub-batches (or fewer refilled slots than realizations)
+/// give the same results as one batch.
 #[test]
 fn split_batches_match_one_batch() {
     let Some(gpu) = open_for_test(false) else {
@@ -192,7 +194,7 @@ fn split_batches_match_one_batch() {
     let plan = fibernet::gpu::batch::plan(&items, &small).unwrap();
     assert!(plan.len() >= 2, "expected a split, got {plan:?}");
     let k = gpu.kernels::<f32>().unwrap();
-    let run = |l: &BatchLimits| {
+    let run = |l: &BatchLimits, refill: bool| {
         relax_items_on(
             &gpu.device,
             &gpu.queue,
@@ -200,17 +202,27 @@ fn split_batches_match_one_batch() {
             l,
             &items,
             &o,
-            &GpuOptions::default(),
+            &GpuOptions {
+                refill,
+                ..GpuOptions::default()
+            },
             &|| gpu.failure(),
         )
     };
-    let a = run(&small);
-    let b = run(&gpu.batch_limits());
-    assert!(a.error.is_none() && b.error.is_none());
-    for (x, y) in a.results.iter().zip(&b.results) {
-        let (x, y) = (x.as_ref().unwrap(), y.as_ref().unwrap());
-        assert_eq!(x.u, y.u, "split and unsplit runs differ");
-        assert_eq!(x.steps, y.steps);
+    // Sub-batches at the small limits, refilled slots at the small limits (fewer slots than
+    // realizations), one batch at the adapter's.
+    let b = run(&gpu.batch_limits(), true);
+    assert!(b.error.is_none());
+    for (what, a) in [
+        ("sub-batches", run(&small, false)),
+        ("refilled slots", run(&small, true)),
+    ] {
+        assert!(a.error.is_none());
+        for (x, y) in a.results.iter().zip(&b.results) {
+            let (x, y) = (x.as_ref().unwrap(), y.as_ref().unwrap());
+            assert_eq!(x.u, y.u, "{what} and one batch differ");
+            assert_eq!(x.steps, y.steps);
+        }
     }
     let too_small = BatchLimits {
         max_binding_bytes: 100,
@@ -256,6 +268,7 @@ fn layout_timing() {
                     &GpuOptions {
                         layout,
                         check_every,
+                        ..GpuOptions::default()
                     },
                 );
                 let t = t0.elapsed().as_secs_f64();

@@ -79,6 +79,14 @@ pub(crate) struct RunArgs {
     /// or persistent (one workgroup per realization looping inside one dispatch).
     #[arg(long, value_enum, default_value = "multi")]
     pub(crate) gpu_layout: GpuLayoutArg,
+    /// GPU: at most N realizations on the device at once (default: as many as the adapter's
+    /// buffer limits allow). Each finished realization's slot takes the next one.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    pub(crate) gpu_slots: Option<u64>,
+    /// GPU: run the realizations in sub-batches one after another, each waiting for its slowest,
+    /// instead of refilling finished slots (for comparison; results are the same bit for bit).
+    #[arg(long)]
+    pub(crate) gpu_no_refill: bool,
     /// Write the relaxed state (displacements and positions of every node, JSON; format in
     /// src/state.rs) to FILE: the final state, or every protocol step with --save-steps. One
     /// realization (--count 1), on the CPU.
@@ -291,6 +299,8 @@ pub(crate) fn cmd_run(a: RunArgs) -> Result<ExitCode> {
                 GpuLayoutArg::Persistent => fibernet::gpu::Layout::Persistent,
                 GpuLayoutArg::Multi => fibernet::gpu::Layout::MultiDispatch,
             },
+            slots: a.gpu_slots.map(|n| n as usize),
+            refill: !a.gpu_no_refill,
             ..Default::default()
         };
         let mut recs = fibernet::gpu::run_records(gpu, &jobs, &opts, precision, &gopts);

@@ -2,9 +2,9 @@
 //! back only every K iterations. Every function takes `&Device, &Queue` so that tests can hand
 //! in their own.
 
-use super::batch::Batch;
+use super::batch::{Batch, Image};
 use super::kernels::State;
-use super::types::{Ctl, GpuReal, Params, Scal, METHOD_FIRE, MODE_DONE};
+use super::types::{Ctl, GpuReal, Params, Range, Scal, METHOD_FIRE, MODE_DONE};
 use super::{GpuError, Layout};
 use std::sync::mpsc;
 use wgpu::util::DeviceExt;
@@ -192,6 +192,9 @@ impl Kernels {
     }
 }
 
+/// A slot's displacements and step log, as read back by [`DeviceBatch::read_slots`].
+pub type SlotResult<T> = (Vec<T>, Vec<u32>);
+
 /// A batch resident on the device.
 pub struct DeviceBatch<'a, T> {
     device: &'a wgpu::Device,
@@ -200,6 +203,9 @@ pub struct DeviceBatch<'a, T> {
     pub batch: &'a Batch<T>,
     pub params: Params,
     params_buf: wgpu::Buffer,
+    ranges: wgpu::Buffer,
+    idx: wgpu::Buffer,
+    stat: wgpu::Buffer,
     u: wgpu::Buffer,
     v: wgpu::Buffer,
     f: wgpu::Buffer,
@@ -296,6 +302,9 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
             batch,
             params,
             params_buf,
+            ranges,
+            idx,
+            stat,
             u,
             v,
             f,
@@ -318,6 +327,116 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
         q.write_buffer(&self.ctl, 0, bytemuck::cast_slice(&state.ctl));
         q.write_buffer(&self.scal, 0, bytemuck::cast_slice(&state.scal));
         q.write_buffer(&self.log, 0, bytemuck::cast_slice(&state.log));
+    }
+
+    /// Puts the realization of `image` into slot `s` (its range, static data and a fresh state:
+    /// displacements `u0`, or zero, velocities, forces, work and log zero, and `ctl`, `scal` as
+    /// given). The writes take effect before the next submitted work, after the work already
+    /// submitted.
+    pub fn load(&self, s: usize, image: &Image<T>, u0: Option<&[T]>, ctl: Ctl, scal: Scal<T>) {
+        let q = self.queue;
+        let p = &self.batch.params;
+        let sz = std::mem::size_of::<T>() as u64;
+        let rg = image.range;
+        q.write_buffer(
+            &self.ranges,
+            (s * std::mem::size_of::<Range>()) as u64,
+            bytemuck::bytes_of(&rg),
+        );
+        for (at, part) in image.idx_parts(p) {
+            q.write_buffer(&self.idx, 4 * at as u64, bytemuck::cast_slice(part));
+        }
+        for (at, part) in image.stat_parts(p) {
+            q.write_buffer(&self.stat, sz * at as u64, bytemuck::cast_slice(part));
+        }
+        let (rn, rb, rt) = image.room();
+        let zeros = |n: usize| vec![T::zero(); n];
+        let n0 = 2 * rg.node_off as u64;
+        let mut u = zeros(2 * rn);
+        if let Some(u0) = u0 {
+            u[..u0.len()].copy_from_slice(u0);
+        }
+        q.write_buffer(&self.u, sz * n0, bytemuck::cast_slice(&u));
+        let z = zeros(2 * rn);
+        for buf in [&self.v, &self.f] {
+            q.write_buffer(buf, sz * n0, bytemuck::cast_slice(&z));
+        }
+        for (at, n) in [
+            (p.o_fb as u64 + 2 * rg.bond_off as u64, 2 * rb),
+            (p.o_ft as u64 + 4 * rg.trip_off as u64, 4 * rt),
+            (p.o_ub as u64 + n0, 2 * rn),
+            (p.o_fo as u64 + n0, 2 * rn),
+        ] {
+            q.write_buffer(&self.work, sz * at, bytemuck::cast_slice(&zeros(n)));
+        }
+        let log = vec![0u32; 4 * rg.steps as usize];
+        q.write_buffer(&self.log, 4 * rg.log_off as u64, bytemuck::cast_slice(&log));
+        q.write_buffer(
+            &self.ctl,
+            (s * std::mem::size_of::<Ctl>()) as u64,
+            bytemuck::bytes_of(&ctl),
+        );
+        q.write_buffer(
+            &self.scal,
+            (s * std::mem::size_of::<Scal<T>>()) as u64,
+            bytemuck::cast_slice(std::slice::from_ref(&scal)),
+        );
+    }
+
+    /// Reads the displacements and the step log of realization slots `ranges` back (one copy,
+    /// one wait): per range, its `2 n_nodes` displacements and `4 steps` log entries.
+    pub fn read_slots(&self, ranges: &[Range]) -> Result<Vec<SlotResult<T>>, GpuError> {
+        let sz = std::mem::size_of::<T>() as u64;
+        let mut spans = Vec::new();
+        for rg in ranges {
+            spans.push((
+                &self.u,
+                sz * 2 * rg.node_off as u64,
+                sz * 2 * rg.n_nodes as u64,
+            ));
+            spans.push((&self.log, 4 * rg.log_off as u64, 16 * rg.steps as u64));
+        }
+        let bytes = self.read_spans(&spans)?;
+        Ok(bytes
+            .chunks(2)
+            .map(|p| {
+                (
+                    bytemuck::pod_collect_to_vec(&p[0]),
+                    bytemuck::pod_collect_to_vec(&p[1]),
+                )
+            })
+            .collect())
+    }
+
+    /// The bytes of several buffer spans `(buffer, offset, length)` (multiples of 4), copied into
+    /// one staging buffer and read with one wait.
+    fn read_spans(&self, spans: &[(&wgpu::Buffer, u64, u64)]) -> Result<Vec<Vec<u8>>, GpuError> {
+        let total: u64 = spans.iter().map(|s| s.2).sum();
+        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size: total.max(4),
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut enc = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+        let mut at = 0;
+        for &(src, off, len) in spans {
+            if len > 0 {
+                enc.copy_buffer_to_buffer(src, off, &staging, at, len);
+            }
+            at += len;
+        }
+        let idx = self.queue.submit([enc.finish()]);
+        let view = map_and_read(self.device, &staging, idx)?;
+        let mut out = Vec::with_capacity(spans.len());
+        let mut at = 0usize;
+        for &(_, _, len) in spans {
+            out.push(view[at..at + len as usize].to_vec());
+            at += len as usize;
+        }
+        Ok(out)
     }
 
     pub fn set_params(&mut self, params: Params) {
@@ -398,38 +517,8 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
     }
 
     fn read<U: bytemuck::Pod>(&self, src: &wgpu::Buffer) -> Result<Vec<U>, GpuError> {
-        let size = src.size();
-        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("readback"),
-            size,
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let mut enc = self
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-        enc.copy_buffer_to_buffer(src, 0, &staging, 0, size);
-        self.queue.submit([enc.finish()]);
-        let (tx, rx) = mpsc::channel();
-        staging.map_async(wgpu::MapMode::Read, .., move |r| {
-            let _ = tx.send(r);
-        });
-        self.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| GpuError::Lost(format!("waiting for the device: {e}")))?;
-        match rx.recv() {
-            Ok(Ok(())) => {}
-            Ok(Err(e)) => return Err(GpuError::Lost(format!("mapping a readback buffer: {e}"))),
-            Err(_) => return Err(GpuError::Lost("readback callback dropped".into())),
-        }
-        let data = {
-            let view = staging
-                .get_mapped_range(..)
-                .map_err(|e| GpuError::Lost(format!("reading a readback buffer: {e:?}")))?;
-            bytemuck::cast_slice::<u8, U>(&view).to_vec()
-        };
-        staging.unmap();
-        Ok(data)
+        let bytes = self.read_spans(&[(src, 0, src.size())])?;
+        Ok(bytemuck::pod_collect_to_vec(&bytes[0]))
     }
 
     pub fn read_ctl(&self) -> Result<Vec<Ctl>, GpuError> {
@@ -451,75 +540,93 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
 
     /// Iterates until every realization is done, reading the flags back every `check_every`
     /// iterations, at most `max_chunks` times. Returns the number of iterations run.
-    ///
-    /// The flags come back double-buffered: chunk i + 1 is submitted before the host waits for
-    /// chunk i's flags, so the device works while the host maps and reads them. When chunk i says
-    /// every realization is done, chunk i + 1 is already queued; it costs one early-exit test per
-    /// thread (every kernel returns at once for a finished realization) and is counted.
     pub fn relax(
         &self,
         layout: Layout,
         check_every: u32,
         max_chunks: u64,
     ) -> Result<u64, GpuError> {
-        type Pending = (
-            usize,
-            wgpu::SubmissionIndex,
-            mpsc::Receiver<Result<(), wgpu::BufferAsyncError>>,
-        );
+        self.relax_with(layout, check_every, max_chunks, |_, ctl| {
+            Ok(!ctl.iter().all(|c| c.mode == MODE_DONE))
+        })
+    }
+
+    /// Iterates in chunks of `check_every` iterations, at most `max_chunks`, handing every
+    /// chunk's flags (the `ctl` array after it) to `on_flags` with the chunk's number, until
+    /// `on_flags` says stop. Returns the number of iterations run.
+    ///
+    /// The flags come back double-buffered: chunk i + 1 is submitted before the host waits for
+    /// chunk i's flags, so the device works while the host maps and reads them. When chunk i's
+    /// flags stop the loop, chunk i + 1 is already queued; it costs one early-exit test per
+    /// thread (every kernel returns at once for a finished realization) and is counted. Whatever
+    /// `on_flags` writes into the device (a refilled slot, [`DeviceBatch::load`]) takes effect
+    /// from chunk i + 2: flags of chunks before that still show the old contents.
+    pub fn relax_with(
+        &self,
+        layout: Layout,
+        check_every: u32,
+        max_chunks: u64,
+        mut on_flags: impl FnMut(u64, &[Ctl]) -> Result<bool, GpuError>,
+    ) -> Result<u64, GpuError> {
         let size = self.ctl.size();
         let staging = &self.flags;
-        let wait = |(slot, idx, rx): Pending| -> Result<Vec<Ctl>, GpuError> {
-            self.device
-                .poll(wgpu::PollType::Wait {
-                    submission_index: Some(idx),
-                    timeout: None,
-                })
-                .map_err(|e| GpuError::Lost(format!("waiting for the device: {e}")))?;
-            match rx.recv() {
-                Ok(Ok(())) => {}
-                Ok(Err(e)) => {
-                    return Err(GpuError::Lost(format!("mapping a readback buffer: {e}")))
-                }
-                Err(_) => return Err(GpuError::Lost("readback callback dropped".into())),
-            }
-            let ctl = {
-                let view = staging[slot]
-                    .get_mapped_range(..)
-                    .map_err(|e| GpuError::Lost(format!("reading a readback buffer: {e:?}")))?;
-                bytemuck::cast_slice::<u8, Ctl>(&view).to_vec()
-            };
-            staging[slot].unmap();
-            Ok(ctl)
-        };
-        let mut inflight: std::collections::VecDeque<Pending> = Default::default();
-        let (mut total, mut chunks, mut slot) = (0u64, 0u64, 0usize);
+        // (chunk number, readback buffer, submission).
+        let mut inflight: std::collections::VecDeque<(u64, usize, wgpu::SubmissionIndex)> =
+            Default::default();
+        let (mut total, mut chunks) = (0u64, 0u64);
         while chunks < max_chunks || !inflight.is_empty() {
             if chunks < max_chunks && inflight.len() < 2 {
                 self.run_iterations(layout, check_every);
+                let slot = (chunks % 2) as usize;
                 let mut enc = self
                     .device
                     .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
                 enc.copy_buffer_to_buffer(&self.ctl, 0, &staging[slot], 0, size);
                 let idx = self.queue.submit([enc.finish()]);
-                let (tx, rx) = mpsc::channel();
-                staging[slot].map_async(wgpu::MapMode::Read, .., move |r| {
-                    let _ = tx.send(r);
-                });
-                inflight.push_back((slot, idx, rx));
+                inflight.push_back((chunks, slot, idx));
                 total += check_every as u64;
                 chunks += 1;
-                slot ^= 1;
                 continue;
             }
-            let ctl = wait(inflight.pop_front().expect("a chunk in flight"))?;
-            if ctl.iter().all(|c| c.mode == MODE_DONE) {
-                for p in inflight.drain(..) {
-                    wait(p)?;
+            let (chunk, slot, idx) = inflight.pop_front().expect("a chunk in flight");
+            let bytes = map_and_read(self.device, &staging[slot], idx)?;
+            let ctl: Vec<Ctl> = bytemuck::pod_collect_to_vec(&bytes);
+            if !on_flags(chunk, &ctl)? {
+                for (_, slot, idx) in inflight.drain(..) {
+                    map_and_read(self.device, &staging[slot], idx)?;
                 }
                 return Ok(total);
             }
         }
         Ok(total)
     }
+}
+
+/// Maps `staging` once submission `idx` (which fills it) is done, and returns a copy of its bytes.
+fn map_and_read(
+    device: &wgpu::Device,
+    staging: &wgpu::Buffer,
+    idx: wgpu::SubmissionIndex,
+) -> Result<Vec<u8>, GpuError> {
+    let (tx, rx) = mpsc::channel();
+    staging.map_async(wgpu::MapMode::Read, .., move |r| {
+        let _ = tx.send(r);
+    });
+    device
+        .poll(wgpu::PollType::Wait {
+            submission_index: Some(idx),
+            timeout: None,
+        })
+        .map_err(|e| GpuError::Lost(format!("waiting for the device: {e}")))?;
+    match rx.recv() {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => return Err(GpuError::Lost(format!("mapping a readback buffer: {e}"))),
+        Err(_) => return Err(GpuError::Lost("readback callback dropped".into())),
+    }
+    let bytes = staging
+        .get_mapped_range(..)
+        .map_err(|e| GpuError::Lost(format!("reading a readback buffer: {e:?}")))?
+        .to_vec();
+    staging.unmap();
+    Ok(bytes)
 }

@@ -22,7 +22,7 @@ use super::kernels;
 use super::types::{GpuReal, MODE_DONE, MODE_INIT};
 use super::{
     device_iterations_per_step, device_plan, guarded, is_hybrid, params_for, run_sub_batches,
-    BatchOutcome, GpuError, GpuOptions,
+    BatchOutcome, GpuError, GpuOptions, SubBatch,
 };
 use crate::energy::Terms;
 use crate::network::Network;
@@ -89,7 +89,7 @@ pub fn relax_hybrid_on<T: GpuReal>(
     failure: &dyn Fn() -> Option<String>,
 ) -> BatchOutcome {
     let planned = if is_hybrid(opts) {
-        device_plan(opts, items, limits)
+        device_plan(opts, items, limits, gopts)
     } else {
         Err(GpuError::Unsupported)
     };
@@ -155,10 +155,13 @@ pub fn relax_hybrid_on<T: GpuReal>(
                     u: h.u,
                     steps: h.steps,
                 };
-                (b.members[r], relaxed)
+                (b.members[r], relaxed, state.ctl[r].passes as u64)
             })
             .collect();
-        Ok((n, done))
+        Ok(SubBatch {
+            iterations: n,
+            done,
+        })
     })
 }
 

@@ -31,35 +31,54 @@ fn real<T: Real>(x: f64) -> T {
 /// `MODE_INIT`, force tolerance `tol` (relative to each realization's force scale).
 pub fn init_state<T: GpuReal>(b: &Batch<T>, tol: f64) -> State<T> {
     let nn2 = (2 * b.params.nn as usize).max(4);
-    let fp = FireParams::default();
-    let cp = CgParams::default();
     State {
         u: vec![T::zero(); nn2],
         v: vec![T::zero(); nn2],
         f: vec![T::zero(); nn2],
         work: vec![T::zero(); b.work_len],
-        ctl: (0..b.n_real())
-            .map(|_| Ctl {
-                mode: MODE_INIT,
-                step: 1,
-                evals: 1,
-                fresh: 1,
-                ..Ctl::default()
-            })
-            .collect(),
-        scal: b
-            .scale
+        ctl: b
+            .ranges
             .iter()
-            .map(|&s| Scal {
-                dt: real(fp.dt_start),
-                alpha: real(fp.alpha_start),
-                scale: s,
-                tol: real(tol),
-                a_prev: real(cp.a_start),
-                ..Scal::default()
+            .map(|rg| {
+                if rg.n_nodes == 0 {
+                    // An empty realization (a slotted batch's padding owner) is done at once.
+                    Ctl {
+                        mode: MODE_DONE,
+                        ..Ctl::default()
+                    }
+                } else {
+                    start_ctl()
+                }
             })
             .collect(),
+        scal: b.scale.iter().map(|&s| start_scal(s, tol)).collect(),
         log: vec![0; b.log_len],
+    }
+}
+
+/// The integer state a realization starts its protocol in.
+pub fn start_ctl() -> Ctl {
+    Ctl {
+        mode: MODE_INIT,
+        step: 1,
+        evals: 1,
+        fresh: 1,
+        ..Ctl::default()
+    }
+}
+
+/// The real state a realization of force scale `scale` starts its protocol in, with stop
+/// tolerance `tol`.
+pub fn start_scal<T: GpuReal>(scale: T, tol: f64) -> Scal<T> {
+    let fp = FireParams::default();
+    let cp = CgParams::default();
+    Scal {
+        dt: real(fp.dt_start),
+        alpha: real(fp.alpha_start),
+        scale,
+        tol: real(tol),
+        a_prev: real(cp.a_start),
+        ..Scal::default()
     }
 }
 
@@ -365,6 +384,7 @@ fn control_start(cc: &mut Ctl, stored: &mut Ctl) -> bool {
         *stored = *cc;
         return false;
     }
+    cc.passes += 1;
     if cc.mode == MODE_INIT {
         cc.mode = MODE_RESTART;
         cc.eval = 1;

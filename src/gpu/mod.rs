@@ -5,12 +5,15 @@
 //! * `shaders/*.wgsl` hold one kernel each (shared declarations in `common.wgsl`, concatenated at
 //!   pipeline creation with a prelude that sets `real` to f32 or f64);
 //! * [`kernels`] holds a CPU twin of every kernel (same name, same arithmetic, same order);
-//! * [`device`] creates the pipelines and runs the iteration loop in one of two [`Layout`]s.
+//! * [`device`] creates the pipelines and runs the iteration loop in one of two [`Layout`]s;
+//! * [`engine`] runs a queue of realizations through a fixed set of device slots, refilling each
+//!   slot as its realization finishes (the default; [`GpuOptions::refill`]);
+//! * [`hybrid`] is the accurate path: the device's loose FIRE/CG stage, polished by host Newton.
 //!
 //! FIRE 2.0 and nonlinear CG run the protocol's rest-length steps on the device: each
 //! realization has its own step counter, and rest lengths are computed in-shader from len0,
 //! rest_final and the step index. The host reads the per-realization mode flags back every
-//! `check_every` iterations and stops when all are done. Only the `force:TOL` stop rule is
+//! `check_every` iterations and refills finished slots, or stops when all are done. Only the `force:TOL` stop rule is
 //! implemented on the device.
 //!
 //! ## Layouts, and the default
@@ -42,6 +45,7 @@
 
 pub mod batch;
 pub mod device;
+pub mod engine;
 pub mod hybrid;
 pub mod kernels;
 pub mod types;
@@ -82,15 +86,24 @@ pub struct GpuOptions {
     pub layout: Layout,
     /// Iterations between reads of the convergence flags.
     pub check_every: u32,
+    /// At most this many realizations on the device at once (None: as many as the adapter's
+    /// limits allow).
+    pub slots: Option<usize>,
+    /// In-flight refill ([`engine`]): a finished realization's slot takes the next one. Without
+    /// it, the realizations run in sub-batches one after another, each waiting for its slowest.
+    /// The hybrid always runs in sub-batches.
+    pub refill: bool,
 }
 
 impl Default for GpuOptions {
     /// Multi-dispatch layout (measured faster than the persistent one on lavapipe, see the
-    /// module doc), flags read every 256 iterations.
+    /// module doc), flags read every 256 iterations, as many slots as fit, refill on.
     fn default() -> Self {
         GpuOptions {
             layout: Layout::MultiDispatch,
             check_every: 256,
+            slots: None,
+            refill: true,
         }
     }
 }
@@ -273,8 +286,14 @@ impl Gpu {
 pub struct BatchOutcome {
     pub results: Vec<Option<Relaxed<f64>>>,
     pub error: Option<GpuError>,
-    /// Device iterations run (summed over batches).
+    /// Device iterations run (summed over sub-batches): the device's time, in iterations.
     pub iterations: u64,
+    /// Device iterations times the realizations resident in them (summed over sub-batches):
+    /// the realization-iterations the device had room for.
+    pub slot_iterations: u64,
+    /// Per realization, the device iterations it was active in (`Ctl::passes`; 0 where it did not
+    /// finish). Their sum over `slot_iterations` is the device's occupancy.
+    pub passes: Vec<u64>,
 }
 
 fn status_of(code: u32) -> Status {
@@ -329,12 +348,12 @@ pub fn params_for<T>(
     }
 }
 
-/// Final results of a batch from its device state.
+/// Final results of a batch's members from its device state.
 pub fn results_of<T: GpuReal>(
     b: &batch::Batch<T>,
     s: &kernels::State<T>,
 ) -> Vec<Option<Relaxed<f64>>> {
-    (0..b.n_real())
+    (0..b.members.len())
         .map(|r| {
             let c = s.ctl[r];
             if c.mode != MODE_DONE {
@@ -342,25 +361,34 @@ pub fn results_of<T: GpuReal>(
             }
             let rg = b.ranges[r];
             let n0 = 2 * rg.node_off as usize;
-            let u = s.u[n0..n0 + 2 * rg.n_nodes as usize]
-                .iter()
-                .map(|x| x.to_f64())
-                .collect();
-            let steps = (0..c.step as usize)
-                .map(|k| {
-                    let at = rg.log_off as usize + 4 * k;
-                    StepStats {
-                        iterations: s.log[at] as usize,
-                        force_evals: s.log[at + 1] as usize,
-                        residual: f32::from_bits(s.log[at + 3]) as f64,
-                        status: status_of(s.log[at + 2]),
-                        presolve_iterations: 0,
-                    }
-                })
-                .collect();
-            Some(Relaxed { u, steps })
+            let l0 = rg.log_off as usize;
+            Some(relaxed_of(
+                &c,
+                &s.u[n0..n0 + 2 * rg.n_nodes as usize],
+                &s.log[l0..l0 + 4 * rg.steps as usize],
+            ))
         })
         .collect()
+}
+
+/// The result of a finished realization from its control state, its displacements and its own
+/// step log (4 entries per protocol step).
+pub fn relaxed_of<T: GpuReal>(c: &types::Ctl, u: &[T], log: &[u32]) -> Relaxed<f64> {
+    let steps = log
+        .chunks(4)
+        .take(c.step as usize)
+        .map(|l| StepStats {
+            iterations: l[0] as usize,
+            force_evals: l[1] as usize,
+            residual: f32::from_bits(l[3]) as f64,
+            status: status_of(l[2]),
+            presolve_iterations: 0,
+        })
+        .collect();
+    Relaxed {
+        u: u.iter().map(|x| x.to_f64()).collect(),
+        steps,
+    }
 }
 
 /// Runs `f` on the device unless it has failed, turning a device failure noticed afterwards and a
@@ -398,51 +426,79 @@ fn device_iterations_per_step(code: u32, max_iter: usize) -> u64 {
 }
 
 impl BatchOutcome {
+    /// Nothing of `n` realizations relaxed yet.
+    fn empty(n: usize) -> BatchOutcome {
+        BatchOutcome {
+            results: (0..n).map(|_| None).collect(),
+            error: None,
+            iterations: 0,
+            slot_iterations: 0,
+            passes: vec![0; n],
+        }
+    }
+
     /// Nothing of `n` realizations relaxed, because of `error`.
     fn failed(n: usize, error: GpuError) -> BatchOutcome {
         BatchOutcome {
-            results: (0..n).map(|_| None).collect(),
             error: Some(error),
-            iterations: 0,
+            ..BatchOutcome::empty(n)
         }
+    }
+
+    /// The device iterations the finished realizations were active in.
+    pub fn busy_iterations(&self) -> u64 {
+        self.passes.iter().sum()
     }
 }
 
-/// What the device runs for `opts` over `items`: the stop tolerance and method code of its stage
-/// ([`device_stage`]: the loose stage of the hybrid) and the sub-batches `limits` allow.
+/// The stop tolerance and method code the device runs for `opts` ([`device_stage`]: the loose
+/// stage of the hybrid).
+fn device_stage_code(opts: &SolveOptions) -> Result<(f64, u32), GpuError> {
+    match device_stage(opts) {
+        (method, Stop::Force(t)) => Ok((t, method_code(method).ok_or(GpuError::Unsupported)?)),
+        _ => Err(GpuError::Unsupported),
+    }
+}
+
+/// What the device runs for `opts` over `items`: [`device_stage_code`] and the sub-batches
+/// `limits` and `gopts.slots` allow.
 fn device_plan<T: crate::real::Real>(
     opts: &SolveOptions,
     items: &[BatchItem<T>],
     limits: &BatchLimits,
+    gopts: &GpuOptions,
 ) -> Result<(f64, u32, Vec<Vec<usize>>), GpuError> {
-    let (method, stop) = device_stage(opts);
-    let (tol, code) = match (stop, method_code(method)) {
-        (Stop::Force(t), Some(code)) => (t, code),
-        _ => return Err(GpuError::Unsupported),
-    };
-    let plan = batch::plan(items, limits).map_err(|e| GpuError::TooLarge(e.to_string()))?;
+    let (tol, code) = device_stage_code(opts)?;
+    let cap = gopts.slots.unwrap_or(usize::MAX);
+    let plan =
+        batch::plan_capped(items, limits, cap).map_err(|e| GpuError::TooLarge(e.to_string()))?;
     Ok((tol, code, plan))
 }
 
-/// Runs `run` on every sub-batch of `plan` in turn (it returns the device iterations and the
-/// realizations it finished, by index into the caller's list) and gathers one outcome of `n`
+/// What one sub-batch returned: its device iterations and the realizations it finished, by index
+/// into the caller's list, with the device iterations each was active in.
+struct SubBatch {
+    iterations: u64,
+    done: Vec<(usize, Relaxed<f64>, u64)>,
+}
+
+/// Runs `run` on every sub-batch of `plan` in turn and gathers one outcome of `n`
 /// realizations; at the first device error it stops, keeping what finished before.
 fn run_sub_batches(
     n: usize,
     plan: Vec<Vec<usize>>,
-    mut run: impl FnMut(Vec<usize>) -> Result<(u64, Vec<(usize, Relaxed<f64>)>), GpuError>,
+    mut run: impl FnMut(Vec<usize>) -> Result<SubBatch, GpuError>,
 ) -> BatchOutcome {
-    let mut out = BatchOutcome {
-        results: (0..n).map(|_| None).collect(),
-        error: None,
-        iterations: 0,
-    };
+    let mut out = BatchOutcome::empty(n);
     for members in plan {
+        let resident = members.len() as u64;
         match run(members) {
-            Ok((its, done)) => {
-                out.iterations += its;
-                for (i, r) in done {
+            Ok(sub) => {
+                out.iterations += sub.iterations;
+                out.slot_iterations += sub.iterations * resident;
+                for (i, r, passes) in sub.done {
                     out.results[i] = Some(r);
+                    out.passes[i] = passes;
                 }
             }
             Err(e) => {
@@ -455,7 +511,8 @@ fn run_sub_batches(
 }
 
 /// Relaxes `items` on `device` in precision `T` (inner function: tests hand in their own
-/// device). Batches are split to respect `limits` and run one after another.
+/// device): through refilled slots ([`engine`]) with `gopts.refill`, else in sub-batches that
+/// respect `limits` and `gopts.slots`, one after another.
 #[expect(
     clippy::too_many_arguments,
     reason = "the inner entry point takes every input explicitly"
@@ -471,11 +528,15 @@ pub fn relax_items_on<T: GpuReal>(
     failure: &dyn Fn() -> Option<String>,
 ) -> BatchOutcome {
     // The hybrid's loose stage alone would come back unpolished: `hybrid::relax_hybrid_on`.
-    let planned = if is_hybrid(opts) {
-        Err(GpuError::Unsupported)
-    } else {
-        device_plan(opts, items, limits)
-    };
+    if is_hybrid(opts) {
+        return BatchOutcome::failed(items.len(), GpuError::Unsupported);
+    }
+    if gopts.refill {
+        return engine::relax_refill_on(
+            device, queue, kernels, limits, items, opts, gopts, failure,
+        );
+    }
+    let planned = device_plan(opts, items, limits, gopts);
     let (tol, code, plan) = match planned {
         Ok(p) => p,
         Err(e) => return BatchOutcome::failed(items.len(), e),
@@ -499,9 +560,12 @@ pub fn relax_items_on<T: GpuReal>(
         let done = results_of(&b, &s)
             .into_iter()
             .enumerate()
-            .filter_map(|(r, res)| Some((b.members[r], res?)))
+            .filter_map(|(r, res)| Some((b.members[r], res?, s.ctl[r].passes as u64)))
             .collect();
-        Ok((n, done))
+        Ok(SubBatch {
+            iterations: n,
+            done,
+        })
     })
 }
 
@@ -513,13 +577,7 @@ fn relax_in<T: GpuReal>(
 ) -> BatchOutcome {
     let kernels = match gpu.kernels::<T>() {
         Ok(k) => k,
-        Err(e) => {
-            return BatchOutcome {
-                results: nets.iter().map(|_| None).collect(),
-                error: Some(e),
-                iterations: 0,
-            }
-        }
+        Err(e) => return BatchOutcome::failed(nets.len(), e),
     };
     let terms: Vec<Terms<T>> = nets.iter().map(|n| Terms::<T>::new(n)).collect();
     let items: Vec<BatchItem<T>> = nets
@@ -554,9 +612,9 @@ fn relax_in<T: GpuReal>(
     if out.error.is_none() {
         if let Err(e) = gpu.check() {
             return BatchOutcome {
-                results: nets.iter().map(|_| None).collect(),
-                error: Some(e),
                 iterations: out.iterations,
+                slot_iterations: out.slot_iterations,
+                ..BatchOutcome::failed(nets.len(), e)
             };
         }
     }

@@ -146,6 +146,9 @@ pub struct Ctl {
     /// 1 while the realization waits for the host between protocol steps (`Params::pause`):
     /// `step` is already the next one, `mode` is done.
     pub held: u32,
+    /// Device iterations (passes of the control kernel) this realization has been active in, over
+    /// its whole protocol: what it cost the device.
+    pub passes: u32,
 }
 
 /// Per-realization real state: FIRE scalars, the reductions, and the CG line search.
