@@ -1,8 +1,8 @@
 //! The GPU–CPU hybrid (`gpu::hybrid`) on small cases (R2 = 6..8): the device's loose FIRE/CG
 //! stage, paused after every protocol step for the host's Newton polish, ends in the same minimum
 //! as pure Newton on the CPU (bond tensions within `BASIN_DT`, D_far within 1e-9), with Newton's
-//! tolerance met in every step; the device did the loose iterations; a batch whose sub-batches
-//! are split by small limits gives the same minima; the device's loose stage is the CPU's
+//! tolerance met in every step; the device did the loose iterations; fewer slots than realizations
+//! (refilled as they finish) give the same results bit for bit; the device's loose stage is the CPU's
 //! `--presolve` stage (same minimum, with the tangent predictor between steps on both); a device
 //! lost after a step returns nothing half done, and records say where each part ran.
 
@@ -110,7 +110,7 @@ fn hybrid_lands_in_newtons_minimum_with_the_loose_stage_on_the_device() {
 }
 
 #[test]
-fn hybrid_sub_batches_and_the_cpu_presolve_agree() {
+fn hybrid_refilled_slots_and_the_cpu_presolve_agree() {
     let Some(gpu) = open_for_test(true) else {
         return;
     };
@@ -134,8 +134,12 @@ fn hybrid_sub_batches_and_the_cpu_presolve_agree() {
         max_workgroups: 65535,
         wg: 16,
     };
-    let plan = fibernet::gpu::batch::plan(&items, &small).unwrap();
-    assert!(plan.len() >= 2, "expected a split, got {plan:?}");
+    let room = fibernet::gpu::batch::Sizes::slot(&items);
+    let fit = fibernet::gpu::batch::slots_that_fit::<f64>(&room, &small);
+    assert!(
+        (1..nets.len()).contains(&fit),
+        "expected fewer slots than realizations, got {fit}"
+    );
     let kernels = gpu.kernels::<f64>().expect("f64 kernels");
     let [whole, split] = [&full, &small].map(|limits| {
         relax_hybrid_on(
@@ -160,6 +164,10 @@ fn hybrid_sub_batches_and_the_cpu_presolve_agree() {
             whole.results[r].as_ref().unwrap(),
             split.results[r].as_ref().unwrap(),
         );
+        // A realization's arithmetic does not depend on its slot or on when it is polished.
+        assert_eq!(a.u, b.u, "refilled slots: realization {r}");
+        assert_eq!(a.steps, b.steps, "refilled slots: realization {r}");
+        assert_eq!(whole.passes[r], split.passes[r]);
         same_minimum(net, a, b, &format!("split realization {r}"));
         // The CPU's presolve path: CPU FIRE to the same loose stop, then Newton.
         let cpu = relax::<f64>(net, &o);

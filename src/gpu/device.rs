@@ -383,6 +383,21 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
         );
     }
 
+    /// Sets slot `s`'s realization going again from displacements `u` (its own nodes) with
+    /// control state `ctl` (the hybrid's next step). Takes effect as [`DeviceBatch::load`] does.
+    pub fn restart(&self, s: usize, u: &[T], ctl: Ctl) {
+        let sz = std::mem::size_of::<T>() as u64;
+        // A slot's first node is the same whatever realization occupies it.
+        let n0 = 2 * self.batch.ranges[s].node_off as u64;
+        self.queue
+            .write_buffer(&self.u, sz * n0, bytemuck::cast_slice(u));
+        self.queue.write_buffer(
+            &self.ctl,
+            (s * std::mem::size_of::<Ctl>()) as u64,
+            bytemuck::bytes_of(&ctl),
+        );
+    }
+
     /// Reads the displacements and the step log of realization slots `ranges` back (one copy,
     /// one wait): per range, its `2 n_nodes` displacements and `4 steps` log entries.
     pub fn read_slots(&self, ranges: &[Range]) -> Result<Vec<SlotResult<T>>, GpuError> {

@@ -49,20 +49,10 @@ pub fn relax_refill_on<T: GpuReal>(
         return BatchOutcome::empty(0);
     }
     let room = Sizes::slot(items);
-    let n_slots = batch::slots_that_fit::<T>(&room, limits)
-        .min(gopts.slots.unwrap_or(usize::MAX).max(1))
-        .min(n);
-    if n_slots == 0 {
-        return BatchOutcome::failed(
-            n,
-            GpuError::TooLarge(format!(
-                "one slot for the largest realization ({} nodes, {} bonds, {} hinges) exceeds the adapter limits",
-                room.nn - 1,
-                room.nb,
-                room.nt
-            )),
-        );
-    }
+    let n_slots = match slot_count::<T>(&room, limits, gopts, n) {
+        Ok(s) => s,
+        Err(e) => return BatchOutcome::failed(n, e),
+    };
     let k = gopts.check_every.max(1);
     let per_step = super::device_iterations_per_step(code, opts.max_iter);
     // A safety net only (a realization at its iteration cap ends by itself): every realization
@@ -121,4 +111,24 @@ pub fn relax_refill_on<T: GpuReal>(
         }
     }
     out
+}
+
+/// How many slots of `room` a batch of `n` realizations gets: as many as `limits` allow, at most
+/// `gopts.slots` and `n`; an error if not even one fits.
+pub(crate) fn slot_count<T: GpuReal>(
+    room: &Sizes,
+    limits: &BatchLimits,
+    gopts: &GpuOptions,
+    n: usize,
+) -> Result<usize, GpuError> {
+    let fit = batch::slots_that_fit::<T>(room, limits);
+    if fit == 0 {
+        return Err(GpuError::TooLarge(format!(
+            "one slot for the largest realization ({} nodes, {} bonds, {} hinges) exceeds the adapter limits",
+            room.nn - 1,
+            room.nb,
+            room.nt
+        )));
+    }
+    Ok(fit.min(gopts.slots.unwrap_or(usize::MAX).max(1)).min(n))
 }

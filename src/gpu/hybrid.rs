@@ -1,35 +1,43 @@
 //! The GPU–CPU hybrid: accurate ensembles with the GPU doing the bulk of the iterations.
 //!
-//! Per protocol step the device relaxes the whole batch with FIRE or CG to a loose force
-//! tolerance (`SolveOptions::presolve`), then hands every realization to the host
-//! (`Params::pause`: a finished step parks the realization with `held` = 1), whose cores polish
-//! each one with f64 Newton from that state ([`crate::solve::solve_step`], the same step the CPU
-//! path runs with `--presolve`); the polished positions go back to the device, which starts the
-//! next step from them (with the tangent predictor, the default, from the predictor the host
-//! computes with the factor of the polished minimum, as the CPU path starts its steps). The
-//! records are Newton's: its tolerance, its minimum; the loose stage's
-//! iterations are `presolve_iterations`. A step whose loose stage diverged is polished from the
-//! previous step's minimum and the rest of that protocol runs on the CPU.
+//! Per protocol step the device relaxes a realization with FIRE or CG to a loose force tolerance
+//! (`SolveOptions::presolve`), then hands it to the host (`Params::pause`: a finished step parks
+//! the realization with `held` = 1), whose cores polish it with f64 Newton from that state
+//! ([`crate::solve::solve_step`], the same step the CPU path runs with `--presolve`); the polished
+//! positions go back to the device, which starts the next step from them (with the tangent
+//! predictor, the default, from the predictor the host computes with the factor of the polished
+//! minimum, as the CPU path starts its steps). The records are Newton's: its tolerance, its
+//! minimum; the loose stage's iterations are `presolve_iterations`. A step whose loose stage
+//! diverged is polished from the previous step's minimum and the rest of that protocol runs on
+//! the CPU.
+//!
+//! Pipelined per realization, on the slots of [`super::engine`]: every `check_every` iterations
+//! the host reads back the realizations whose device step ended and hands each to a polishing
+//! job on its thread pool; the device goes on with the others meanwhile. A polished realization
+//! goes back into its slot for its next step, and a slot whose realization finished its protocol
+//! takes the next one. So the device never waits for a whole batch's polish, nor the host for a
+//! whole batch's loose stage; the host waits only when every slot is being polished. A
+//! realization's arithmetic is the same wherever and whenever it runs, so its record is too.
 //!
 //! The loose stage runs in f64 (the device's f32 floor, about 1e-6 of the force scale, is far
 //! below the loose tolerances measured in `results/accuracy/basins.md`, but an f32 loose stage
-//! has not been measured). Sub-batches run one after another; the device idles while the host
-//! polishes (on a GPU machine the polish is the bound: `results/hybrid/README.md`).
+//! has not been measured). On a GPU machine the polish is the bound on W
+//! (`results/hybrid/README.md`).
 
-use super::batch::{self, BatchItem, BatchLimits};
+use super::batch::{self, BatchItem, BatchLimits, Image, Sizes};
 use super::device::{DeviceBatch, Kernels};
-use super::kernels;
-use super::types::{GpuReal, MODE_DONE, MODE_INIT};
+use super::kernels::{self, start_ctl, start_scal};
+use super::types::{Ctl, GpuReal, Params, Range, MODE_DONE, MODE_INIT, ST_DIVERGED};
 use super::{
-    device_iterations_per_step, device_plan, guarded, is_hybrid, params_for, run_sub_batches,
-    BatchOutcome, GpuError, GpuOptions, SubBatch,
+    device_iterations_per_step, device_stage_code, guarded, is_hybrid, params_for, BatchOutcome,
+    GpuError, GpuOptions,
 };
 use crate::energy::Terms;
 use crate::network::Network;
 use crate::solve::{
     predicted, relax_from, solve_step, Prepared, Relaxed, SolveOptions, Start, Status, StepStats,
 };
-use rayon::prelude::*;
+use std::sync::mpsc;
 
 /// The Newton options of the polish: `opts` without the loose stage, and without the predictor
 /// inside the step (the device's end state is no minimum to predict from; the predictor runs
@@ -56,23 +64,110 @@ struct Host {
 }
 
 impl Host {
-    /// Writes where realization `r`'s next device step starts into the device state.
-    fn write_start<T: GpuReal>(
-        &self,
-        b: &batch::Batch<T>,
-        state: &mut kernels::State<T>,
-        r: usize,
-    ) {
-        let start = self.predicted.as_deref().unwrap_or(&self.u);
-        let n0 = 2 * b.ranges[r].node_off as usize;
-        for (d, &x) in state.u[n0..n0 + start.len()].iter_mut().zip(start) {
-            *d = T::from_f64(x);
+    /// The host side of `net` before its protocol: with `predictor`, the device starts step 1
+    /// from the predictor of the reference state (the minimum of step 0).
+    fn new(net: &Network, newton: &SolveOptions, predictor: bool) -> Host {
+        let terms = Terms::<f64>::new(net);
+        let prep = Prepared::new(&terms, newton);
+        let u = vec![0.0; 2 * net.nodes.len()];
+        let predicted = predictor.then(|| predicted(net, &terms, &prep, 1, u.clone()));
+        Host {
+            prep,
+            terms,
+            u,
+            predicted,
+            steps: Vec::new(),
+            done: false,
         }
+    }
+
+    /// Where the next device step starts, in the device's precision.
+    fn start<T: GpuReal>(&self) -> Vec<T> {
+        let start = self.predicted.as_deref().unwrap_or(&self.u);
+        start.iter().map(|&x| T::from_f64(x)).collect()
+    }
+
+    /// Polishes the device step that just ended (control state `c`, end displacements `u_dev`,
+    /// the realization's own step log `log`) with Newton (`newton`; `predictor`: the next start
+    /// is the tangent predictor from the minimum). Returns whether the protocol goes on on the
+    /// device.
+    fn polish<T: GpuReal>(
+        &mut self,
+        net: &Network,
+        newton: &SolveOptions,
+        predictor: bool,
+        c: &Ctl,
+        u_dev: &[T],
+        log: &[u32],
+    ) -> bool {
+        // The step the device just ended: `step` has already moved on when held.
+        let s = if c.held == 1 { c.step - 1 } else { c.step };
+        let at = 4 * (s as usize - 1);
+        let (loose_iters, loose_evals, loose_status) =
+            (log[at] as usize, log[at + 1] as usize, log[at + 2]);
+        if loose_status == ST_DIVERGED {
+            // Newton from the previous minimum, then the rest of the protocol on the CPU.
+            let start = Start::At {
+                step: s,
+                u: self.u.clone(),
+            };
+            let cpu = SolveOptions {
+                predictor,
+                ..*newton
+            };
+            let rest = relax_from(net, &self.terms, &cpu, start, &mut |_, _| {});
+            self.steps.extend(rest.steps);
+            self.u = rest.u;
+            self.done = true;
+            return false;
+        }
+        let u0: Vec<f64> = u_dev.iter().map(|x| x.to_f64()).collect();
+        let (u1, mut st) = solve_step(net, &self.terms, &self.prep, newton, s, u0, false);
+        st.presolve_iterations = loose_iters;
+        st.force_evals += loose_evals;
+        self.steps.push(st);
+        self.done = s >= net.steps || st.status == Status::Diverged;
+        self.predicted = (predictor && !self.done)
+            .then(|| predicted(net, &self.terms, &self.prep, s + 1, u1.clone()));
+        self.u = u1;
+        !self.done
     }
 }
 
+/// What a host job did with a slot's realization, and what the slot does next.
+enum Then {
+    /// Polished, and its protocol goes on: the device starts its next step with this control
+    /// state.
+    Restart(Ctl),
+    /// Polished, and its protocol is finished.
+    Finished,
+    /// Prepared (a new realization for the slot): the device starts its protocol.
+    Load,
+}
+
+/// What a host job sends back: the slot, the realization, and its host side with what comes next
+/// (or the job's panic, raised again by the device loop).
+type Back = (usize, usize, std::thread::Result<(Host, Then)>);
+
+/// Runs `job` for slot `s` and realization `r` on the pool of `scope`; its outcome comes back on
+/// `tx`'s channel.
+fn spawn<'s>(
+    scope: &rayon::Scope<'s>,
+    tx: &mpsc::Sender<Back>,
+    s: usize,
+    r: usize,
+    job: impl FnOnce() -> (Host, Then) + Send + 's,
+) {
+    let tx = tx.clone();
+    scope.spawn(move |_| {
+        let done = std::panic::catch_unwind(std::panic::AssertUnwindSafe(job));
+        let _ = tx.send((s, r, done));
+    });
+}
+
 /// Relaxes `nets` with the hybrid: `opts.method` is Newton and `opts.presolve` the device's
-/// loose stage (FIRE or CG with a `force:TOL` rule). `items` are the device's view of `nets`.
+/// loose stage (FIRE or CG with a `force:TOL` rule). `items` are the device's view of `nets`;
+/// at most `gopts.slots` of them are on the device at once (as many as `limits` allow if none).
 #[expect(
     clippy::too_many_arguments,
     reason = "the inner entry point takes every input explicitly"
@@ -88,161 +183,162 @@ pub fn relax_hybrid_on<T: GpuReal>(
     gopts: &GpuOptions,
     failure: &dyn Fn() -> Option<String>,
 ) -> BatchOutcome {
-    let planned = if is_hybrid(opts) {
-        device_plan(opts, items, limits, gopts)
+    let n = items.len();
+    let staged = if is_hybrid(opts) {
+        device_stage_code(opts)
     } else {
         Err(GpuError::Unsupported)
     };
-    let (tol, code, plan) = match planned {
-        Ok(p) => p,
-        Err(e) => return BatchOutcome::failed(items.len(), e),
+    let (tol, code) = match staged {
+        Ok(x) => x,
+        Err(e) => return BatchOutcome::failed(n, e),
+    };
+    if n == 0 {
+        return BatchOutcome::empty(0);
+    }
+    let room = Sizes::slot(items);
+    let n_slots = match super::engine::slot_count::<T>(&room, limits, gopts, n) {
+        Ok(s) => s,
+        Err(e) => return BatchOutcome::failed(n, e),
     };
     let newton = polish_options(opts);
+    let predictor = opts.predictor;
     let k = gopts.check_every.max(1);
-    run_sub_batches(items.len(), plan, |members| {
-        let b = batch::pack_one(items, members);
-        let mut hosts: Vec<Host> = b
-            .members
-            .par_iter()
-            .map(|&m| {
-                let terms = Terms::<f64>::new(nets[m]);
-                let prep = Prepared::new(&terms, &newton);
-                let u = vec![0.0; 2 * nets[m].nodes.len()];
-                // The reference state is the minimum of step 0: the predictor applies to step 1.
-                let predicted = opts
-                    .predictor
-                    .then(|| predicted(nets[m], &terms, &prep, 1, u.clone()));
-                Host {
-                    prep,
-                    terms,
-                    u,
-                    predicted,
-                    steps: Vec::new(),
-                    done: false,
-                }
-            })
+    let per_step = device_iterations_per_step(code, opts.max_iter);
+    // A safety net only: every realization one after another, with two chunks per hand-over.
+    let max_chunks: u64 = items
+        .iter()
+        .map(|it| it.steps as u64 * (per_step.div_ceil(k as u64) + 3) + 2)
+        .sum::<u64>()
+        + 2;
+    let b = batch::pack_slots(items, &room, (0..n_slots).collect());
+    let mut state = kernels::init_state(&b, tol);
+    let mut hosts: Vec<Option<Host>> = (0..n).map(|_| None).collect();
+    {
+        use rayon::prelude::*;
+        let first: Vec<Host> = (0..n_slots)
+            .into_par_iter()
+            .map(|m| Host::new(nets[m], &newton, predictor))
             .collect();
-        let max_chunks = device_iterations_per_step(code, opts.max_iter).div_ceil(k as u64) + 2;
-        let mut state = kernels::init_state(&b, tol);
-        for (r, h) in hosts.iter().enumerate() {
-            h.write_start(&b, &mut state, r);
+        for (s, h) in first.into_iter().enumerate() {
+            let n0 = 2 * b.ranges[s].node_off as usize;
+            let start = h.start::<T>();
+            state.u[n0..n0 + start.len()].copy_from_slice(&start);
+            hosts[s] = Some(h);
         }
-        let params = super::types::Params {
-            pause: 1,
-            ..params_for(&b, code, opts.max_iter, k, kernels.wg)
-        };
-        let n = guarded(failure, || {
-            let db = DeviceBatch::new(device, queue, kernels, &b, params, &state);
-            let mut n = 0;
-            loop {
-                n += db.relax(gopts.layout, k, max_chunks)?;
-                if let Some(m) = failure() {
-                    return Err(GpuError::Lost(m));
-                }
-                state = db.read_state()?;
-                if !polish_round(&b, nets, &newton, opts.predictor, &mut state, &mut hosts) {
-                    return Ok(n);
-                }
-                db.upload(&state);
-            }
-        })?;
-        let done = hosts
-            .into_iter()
-            .enumerate()
-            .filter(|(_, h)| h.done)
-            .map(|(r, h)| {
-                let relaxed = Relaxed {
-                    u: h.u,
-                    steps: h.steps,
-                };
-                (b.members[r], relaxed, state.ctl[r].passes as u64)
-            })
-            .collect();
-        Ok(SubBatch {
-            iterations: n,
-            done,
-        })
-    })
-}
-
-/// Polishes every realization whose device step just ended (held between steps, or finished),
-/// writes the polished positions (or, with `predictor`, the tangent predictor from them to the
-/// next step, as the CPU path starts its steps) back into `state` and sets the held ones going.
-/// Returns whether any realization goes on on the device.
-fn polish_round<T: GpuReal>(
-    b: &batch::Batch<T>,
-    nets: &[&Network],
-    newton: &SolveOptions,
-    predictor: bool,
-    state: &mut kernels::State<T>,
-    hosts: &mut [Host],
-) -> bool {
-    let ctl = &state.ctl;
-    let (u_dev, log) = (&state.u, &state.log);
-    hosts.par_iter_mut().enumerate().for_each(|(r, h)| {
-        let c = ctl[r];
-        if h.done || c.mode != MODE_DONE {
-            return;
-        }
-        let rg = b.ranges[r];
-        let net = nets[b.members[r]];
-        // The step the device just ended: `step` has already moved on when held.
-        let s = if c.held == 1 { c.step - 1 } else { c.step };
-        if s as usize != h.steps.len() + 1 {
-            return;
-        }
-        let at = rg.log_off as usize + 4 * (s as usize - 1);
-        let (loose_iters, loose_evals, loose_status) =
-            (log[at] as usize, log[at + 1] as usize, log[at + 2]);
-        let n0 = 2 * rg.node_off as usize;
-        if loose_status == super::types::ST_DIVERGED {
-            // Newton from the previous minimum, then the rest of the protocol on the CPU.
-            let start = Start::At {
-                step: s,
-                u: h.u.clone(),
-            };
-            let cpu = SolveOptions {
-                predictor,
-                ..*newton
-            };
-            let rest = relax_from(net, &h.terms, &cpu, start, &mut |_, _| {});
-            h.steps.extend(rest.steps);
-            h.u = rest.u;
-            h.done = true;
-            return;
-        }
-        let u0: Vec<f64> = u_dev[n0..n0 + 2 * rg.n_nodes as usize]
-            .iter()
-            .map(|x| x.to_f64())
-            .collect();
-        let (u1, mut st) = solve_step(net, &h.terms, &h.prep, newton, s, u0, false);
-        st.presolve_iterations = loose_iters;
-        st.force_evals += loose_evals;
-        h.steps.push(st);
-        h.done = s >= net.steps || st.status == Status::Diverged;
-        h.predicted =
-            (predictor && !h.done).then(|| predicted(net, &h.terms, &h.prep, s + 1, u1.clone()));
-        h.u = u1;
-    });
-    let mut going = false;
-    for (r, h) in hosts.iter().enumerate() {
-        let c = &mut state.ctl[r];
-        if c.held != 1 {
-            continue;
-        }
-        if h.done {
-            // Finished on the host (a diverged step): the device forgets it.
-            c.held = 0;
-            continue;
-        }
-        h.write_start(b, state, r);
-        let c = &mut state.ctl[r];
-        // As at the start of a protocol: the forces at the new positions are evaluated in the
-        // first pass (the device's force buffer still holds the loose state's).
-        c.held = 0;
-        c.mode = MODE_INIT;
-        c.eval = 0;
-        going = true;
     }
-    going
+    let params = Params {
+        pause: 1,
+        ..params_for(&b, code, opts.max_iter, k, kernels.wg)
+    };
+    let mut out = BatchOutcome::empty(n);
+    // Per slot: its realization and the first chunk whose flags show its current device step;
+    // whether it is being polished.
+    let mut occupant: Vec<Option<(usize, u64)>> = (0..n_slots).map(|s| Some((s, 0))).collect();
+    let mut at_host = vec![false; n_slots];
+    let mut ranges: Vec<Range> = b.ranges[..n_slots].to_vec();
+    let mut next = n_slots;
+    let (tx, rx) = mpsc::channel::<Back>();
+    let newton = &newton;
+    let run = rayon::in_place_scope(|scope| {
+        guarded(failure, || {
+            let db = DeviceBatch::new(device, queue, kernels, &b, params, &state);
+            db.relax_with(gopts.layout, k, max_chunks, |chunk, ctl| {
+                // Hand every realization whose device step ended to a polishing job.
+                let ended: Vec<usize> = (0..n_slots)
+                    .filter(|&s| {
+                        matches!(occupant[s], Some((_, from)) if from <= chunk)
+                            && !at_host[s]
+                            && ctl[s].mode == MODE_DONE
+                    })
+                    .collect();
+                if !ended.is_empty() {
+                    if let Some(m) = failure() {
+                        return Err(GpuError::Lost(m));
+                    }
+                    let spans: Vec<Range> = ended.iter().map(|&s| ranges[s]).collect();
+                    for (&s, (u, log)) in ended.iter().zip(db.read_slots(&spans)?) {
+                        let (r, _) = occupant[s].expect("an occupied slot");
+                        let mut h = hosts[r].take().expect("the realization's host side");
+                        let c = ctl[s];
+                        out.passes[r] = c.passes as u64;
+                        at_host[s] = true;
+                        spawn(scope, &tx, s, r, move || {
+                            let goes_on = h.polish(nets[r], newton, predictor, &c, &u, &log);
+                            // As at the start of a protocol: the forces at the new positions
+                            // are evaluated in the first pass.
+                            let then = if goes_on {
+                                Then::Restart(Ctl {
+                                    held: 0,
+                                    mode: MODE_INIT,
+                                    eval: 0,
+                                    ..c
+                                })
+                            } else {
+                                Then::Finished
+                            };
+                            (h, then)
+                        });
+                    }
+                }
+                // Take the host's work back; wait for some if the device has nothing to run.
+                let mut back: Vec<Back> = rx.try_iter().collect();
+                let idle = (0..n_slots).all(|s| occupant[s].is_none() || at_host[s]);
+                if back.is_empty() && idle && at_host.iter().any(|&a| a) {
+                    back.push(rx.recv().expect("a host job"));
+                    back.extend(rx.try_iter());
+                }
+                for (s, r, done) in back {
+                    let (h, then) = done.unwrap_or_else(|p| std::panic::resume_unwind(p));
+                    at_host[s] = false;
+                    match then {
+                        Then::Restart(c) => db.restart(s, &h.start::<T>(), c),
+                        Then::Load => {
+                            let (at, inc_off) = batch::slot_at(s, &room);
+                            let im =
+                                Image::new(&items[r], s as u32, at, inc_off, &room, n_slots as u32);
+                            let u0 = h.start::<T>();
+                            db.load(s, &im, Some(&u0), start_ctl(), start_scal(im.scale, tol));
+                            ranges[s] = im.range;
+                        }
+                        Then::Finished => {
+                            out.results[r] = Some(Relaxed {
+                                u: h.u,
+                                steps: h.steps,
+                            });
+                            occupant[s] = None;
+                            if next < n {
+                                // The next realization's host side is prepared on the pool.
+                                let m = next;
+                                next += 1;
+                                occupant[s] = Some((m, u64::MAX));
+                                at_host[s] = true;
+                                spawn(scope, &tx, s, m, move || {
+                                    (Host::new(nets[m], newton, predictor), Then::Load)
+                                });
+                            }
+                            continue;
+                        }
+                    }
+                    hosts[r] = Some(h);
+                    // The writes show from chunk + 2 on (chunk + 1 is already queued).
+                    occupant[s] = Some((r, chunk + 2));
+                }
+                Ok(occupant.iter().any(Option::is_some))
+            })
+        })
+    });
+    match run {
+        Ok(iterations) => {
+            out.iterations = iterations;
+            out.slot_iterations = iterations * n_slots as u64;
+        }
+        Err(e) => out.error = Some(e),
+    }
+    for (p, r) in out.passes.iter_mut().zip(&out.results) {
+        if r.is_none() {
+            *p = 0;
+        }
+    }
+    out
 }

@@ -654,6 +654,13 @@ pub fn run_records(
     let out = relax_batch_gpu(gpu, &nets, opts, precision, gopts);
     let wall = t0.elapsed().as_secs_f64() / jobs.len().max(1) as f64;
     let missing = out.results.iter().filter(|r| r.is_none()).count();
+    if out.slot_iterations > 0 {
+        eprintln!(
+            "fibernet: GPU {} device iterations, slots busy {:.1} % of them",
+            out.iterations,
+            100.0 * out.busy_iterations() as f64 / out.slot_iterations as f64
+        );
+    }
     if let Some(e) = &out.error {
         eprintln!("fibernet: GPU run failed: {e}; rerunning {missing} unfinished realization(s) on the CPU");
     }
