@@ -45,7 +45,7 @@ else
     timeout 300 cargo build --release --offline >"$out/build.txt" 2>&1 || { stamp "build failed (see build.txt)"; exit 1; }
     bin=target/release/fibernet
     mapfile -t tests < <(cargo test --release --offline --no-run --message-format=json \
-        --test gpu_kernels --test gpu_shaders --test gpu_solve --test gpu_hybrid 2>/dev/null |
+        --test gpu_kernels --test gpu_shaders --test gpu_solve --test gpu_hybrid --test gpu_refill 2>/dev/null |
         python3 -c 'import json,sys
 for l in sys.stdin:
     m=json.loads(l)
