@@ -81,6 +81,7 @@ fn opts(method: Method, stop: Stop, max_iter: usize) -> SolveOptions {
         predictor: false,
         presolve: None,
         factorization: Default::default(),
+        params: Default::default(),
     }
 }
 

@@ -45,7 +45,7 @@ fn main() {
             rest: &rest,
             scale: net.force_scale(),
         };
-        let mut m = NewtonState::init(&p, &pat, u);
+        let mut m = NewtonState::init(&p, &pat, u, Default::default());
         let mut stop = "iteration cap";
         while m.iter < maxit {
             let (e0, ev0, c0) = (m.energy, m.evals, m.curved);

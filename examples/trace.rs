@@ -30,9 +30,9 @@ fn main() {
     let u = vec![0.0; 2 * net.nodes.len()];
     let t0 = std::time::Instant::now();
     let mut m: Box<dyn Minimizer<f64>> = if method == "cg" {
-        Box::new(CgState::init(&p, u))
+        Box::new(CgState::init(&p, u, Default::default()))
     } else {
-        Box::new(FireState::init(&p, u))
+        Box::new(FireState::init(&p, u, Default::default()))
     };
     for i in 0..iters {
         if i % (iters / 20).max(1) == 0 {

@@ -54,6 +54,7 @@ impl Setting {
             predictor: self.predictor,
             presolve: self.presolve,
             factorization: Default::default(),
+            params: Default::default(),
         }
     }
 }

@@ -319,6 +319,7 @@ pub fn run_case(case: &Case, full: bool) -> Vec<Row> {
             predictor: false,
             presolve: None,
             factorization: Default::default(),
+            params: Default::default(),
         };
         let t0 = Instant::now();
         let out = catch_unwind(AssertUnwindSafe(|| {

@@ -77,10 +77,16 @@ fn hybrid_lands_in_newtons_minimum_with_the_loose_stage_on_the_device() {
     };
     let nets = nets(6);
     let refs: Vec<&Network> = nets.iter().collect();
-    for method in [Method::Fire, Method::Cg] {
+    // The loose stage in f64 with FIRE and CG, and in f32 with FIRE (its floor, about 1e-6 of
+    // the force scale, is below the loose tolerance 1e-4).
+    for (method, precision) in [
+        (Method::Fire, Precision::F64),
+        (Method::Cg, Precision::F64),
+        (Method::Fire, Precision::F32),
+    ] {
         let o = hybrid_opts(method);
         assert!(is_hybrid(&o));
-        let out = relax_batch_gpu(&gpu, &refs, &o, Precision::F64, &GpuOptions::default());
+        let out = relax_batch_gpu(&gpu, &refs, &o, precision, &GpuOptions::default());
         assert!(out.error.is_none(), "{method:?}: {:?}", out.error);
         assert!(out.iterations > 0, "the device ran the loose stage");
         for (r, net) in nets.iter().enumerate() {
@@ -104,7 +110,12 @@ fn hybrid_lands_in_newtons_minimum_with_the_loose_stage_on_the_device() {
                 "{method:?} {r}: a loose stage in every step: {:?}",
                 h.steps
             );
-            same_minimum(net, h, &newton(net), &format!("{method:?} realization {r}"));
+            same_minimum(
+                net,
+                h,
+                &newton(net),
+                &format!("{method:?} {precision:?} realization {r}"),
+            );
         }
     }
 }

@@ -179,6 +179,7 @@ fn opts(method: Method, tol: f64) -> SolveOptions {
         predictor: false,
         presolve: None,
         factorization: Default::default(),
+        params: Default::default(),
     }
 }
 

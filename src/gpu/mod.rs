@@ -122,6 +122,9 @@ pub enum GpuError {
     Lost(String),
     #[error("the GPU solver supports only --method fire|cg with the force:TOL stop rule")]
     Unsupported,
+    /// The kernels are compiled with the default FIRE and CG parameters.
+    #[error("{0}")]
+    Params(String),
     #[error("{0}")]
     TooLarge(String),
 }
@@ -454,9 +457,30 @@ impl BatchOutcome {
 /// The stop tolerance and method code the device runs for `opts` ([`device_stage`]: the loose
 /// stage of the hybrid).
 fn device_stage_code(opts: &SolveOptions) -> Result<(f64, u32), GpuError> {
+    device_params(opts).map_err(GpuError::Params)?;
     match device_stage(opts) {
         (method, Stop::Force(t)) => Ok((t, method_code(method).ok_or(GpuError::Unsupported)?)),
         _ => Err(GpuError::Unsupported),
+    }
+}
+
+/// Whether the device can run `opts`' minimiser parameters: its kernels are compiled with the
+/// defaults (`device::shader_source`), so FIRE and CG must use those.
+fn device_params(opts: &SolveOptions) -> Result<(), String> {
+    let d = crate::solve::MinimizerParams::default();
+    let (method, _) = device_stage(opts);
+    let same = match method {
+        Method::Fire => opts.params.fire == d.fire,
+        Method::Cg => opts.params.cg == d.cg,
+        Method::Newton => true,
+    };
+    if same {
+        Ok(())
+    } else {
+        Err(format!(
+            "the GPU kernels are compiled with the default {} parameters; these differ: run on the CPU",
+            method.name()
+        ))
     }
 }
 
@@ -739,7 +763,7 @@ pub fn select(
     } else if !matches!(stop, Stop::Force(_)) {
         Some("the GPU solver supports only the force:TOL stop rule".to_string())
     } else {
-        None
+        device_params(opts).err()
     };
     if let Some(why) = unsupported {
         return if forced { Err(why) } else { Ok(None) };

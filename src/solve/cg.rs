@@ -47,10 +47,10 @@ pub struct CgState<T> {
 }
 
 impl<T: Real> CgState<T> {
-    pub fn init(p: &Problem<T>, u: Vec<T>) -> CgState<T> {
+    /// The state at `u`, searching lines with `params`.
+    pub fn init(p: &Problem<T>, u: Vec<T>, params: CgParams) -> CgState<T> {
         let mut f = vec![T::zero(); u.len()];
         let energy = p.eval(&u, &mut f).total();
-        let params = CgParams::default();
         CgState {
             d: f.clone(),
             trial: u.clone(),

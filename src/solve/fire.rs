@@ -53,11 +53,8 @@ pub struct FireState<T> {
 }
 
 impl<T: Real> FireState<T> {
-    pub fn init(p: &Problem<T>, u: Vec<T>) -> FireState<T> {
-        Self::init_with(p, u, FireParams::default())
-    }
-
-    pub fn init_with(p: &Problem<T>, u: Vec<T>, params: FireParams) -> FireState<T> {
+    /// The state at `u`, integrating with `params`.
+    pub fn init(p: &Problem<T>, u: Vec<T>, params: FireParams) -> FireState<T> {
         let mut f = vec![T::zero(); u.len()];
         let energy = p.eval(&u, &mut f).total();
         FireState {

@@ -97,6 +97,18 @@ pub struct SolveOptions {
     /// Newton only: how the sparse Cholesky factorisation is organised
     /// (`results/accuracy/factorization.md` measures the variants).
     pub factorization: newton::Factorization,
+    /// The minimisers' own parameters (FIRE's integrator, the line searches of CG and Newton).
+    pub params: MinimizerParams,
+}
+
+/// The parameters of every minimiser, handed to its state at construction (`FireState::init`,
+/// `CgState::init`, `NewtonState::init`). The GPU kernels are compiled with the defaults and
+/// refuse others (`gpu::GpuError::Params`).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct MinimizerParams {
+    pub fire: fire::FireParams,
+    pub cg: cg::CgParams,
+    pub newton: newton::NewtonParams,
 }
 
 /// The loose first stage of a two-stage (presolve, then Newton) minimisation.
@@ -160,6 +172,7 @@ impl SolveOptions {
             predictor: method == Method::Newton,
             presolve: None,
             factorization: newton::Factorization::default(),
+            params: MinimizerParams::default(),
         }
     }
 }
@@ -277,8 +290,8 @@ pub trait Minimizer<T: Real> {
 /// Runs a minimiser from `u` until the stop rule holds or the cap is reached.
 pub fn minimize<T: Real>(p: &Problem<T>, u: Vec<T>, opts: &SolveOptions) -> (Vec<T>, StepStats) {
     match opts.method {
-        Method::Fire => drive(p, fire::FireState::init(p, u), opts),
-        Method::Cg => drive(p, cg::CgState::init(p, u), opts),
+        Method::Fire => drive(p, fire::FireState::init(p, u, opts.params.fire), opts),
+        Method::Cg => drive(p, cg::CgState::init(p, u, opts.params.cg), opts),
         Method::Newton => {
             let pat = newton::Pattern::with_factorization(p.terms, opts.factorization);
             newton::minimize_with(p, &pat, u, opts)

@@ -699,7 +699,13 @@ pub struct NewtonState<'a, T> {
 }
 
 impl<'a, T: Real> NewtonState<'a, T> {
-    pub fn init(p: &Problem<T>, pat: &'a Pattern, u: Vec<T>) -> NewtonState<'a, T> {
+    /// The state at `u`, with the factorisation pattern `pat` and line-search `params`.
+    pub fn init(
+        p: &Problem<T>,
+        pat: &'a Pattern,
+        u: Vec<T>,
+        params: NewtonParams,
+    ) -> NewtonState<'a, T> {
         let mut f = vec![T::zero(); u.len()];
         let energy = p.eval(&u, &mut f).total();
         NewtonState {
@@ -719,7 +725,7 @@ impl<'a, T: Real> NewtonState<'a, T> {
             evals: 1,
             factorizations: 0,
             curved: 0,
-            params: NewtonParams::default(),
+            params,
             since_best: 0,
             vals: Vec::new(),
             work: Vec::new(),
@@ -925,7 +931,7 @@ pub fn minimize_with<T: Real>(
     u: Vec<T>,
     opts: &SolveOptions,
 ) -> (Vec<T>, StepStats) {
-    drive(p, NewtonState::init(p, pat, u), opts)
+    drive(p, NewtonState::init(p, pat, u, opts.params.newton), opts)
 }
 
 /// The tangent (first-order continuation) predictor between protocol steps: at a minimum `u`
@@ -1258,8 +1264,7 @@ mod tests {
         let pat = Pattern::new(&t);
         let run = |params: NewtonParams| {
             let u = vec![0.0; 2 * t.n_nodes];
-            let mut m = NewtonState::init(&p, &pat, u);
-            m.params = params;
+            let mut m = NewtonState::init(&p, &pat, u, params);
             while p.residual(m.forces()) > 1e-12 && m.iter < 5000 {
                 assert!(
                     m.step(&p),
