@@ -83,6 +83,16 @@ fn every_kernel_file_has_its_entry_point_and_twin_name() {
             1,
             "{file} must hold exactly one kernel"
         );
+        // Its twin: src/gpu/kernels/NAME.rs defines `pub fn NAME`.
+        let twin = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("src/gpu/kernels")
+            .join(format!("{name}.rs"));
+        let twin = std::fs::read_to_string(&twin)
+            .unwrap_or_else(|e| panic!("{name}'s twin {}: {e}", twin.display()));
+        assert!(
+            twin.contains(&format!("pub fn {name}<")),
+            "src/gpu/kernels/{name}.rs does not define the twin {name}"
+        );
     }
 }
 
