@@ -10,9 +10,9 @@
 //! `write_all` on a file opened for appending, then flushed and synced; a run killed mid-write can
 //! leave at most one torn last line, which [`RecordLog::open`] cuts off before appending again.
 
+use crate::record::Record;
 use crate::rng::mix64;
 use crate::scene::Scene;
-use serde_json::Value;
 use std::collections::BTreeSet;
 use std::fs::{File, OpenOptions};
 use std::io::{Read, Seek, SeekFrom, Write};
@@ -23,7 +23,7 @@ use std::sync::Mutex;
 pub const RECORDS_FILE: &str = "records.jsonl";
 
 /// One sweep point: everything but the realization indices.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Point {
     pub p: f64,
     pub kappa: f64,
@@ -53,15 +53,16 @@ impl Point {
         )
     }
 
-    /// The point of a record, read from its scene keys.
-    pub fn of_record(v: &Value) -> Option<Point> {
+    /// The point of a record, read from its scene (None for a network-file record).
+    pub fn of_record(r: &Record) -> Option<Point> {
+        let s = r.scene.as_ref()?;
         Some(Point {
-            p: v.get("p")?.as_f64()?,
-            kappa: v.get("kappa")?.as_f64()?,
-            model: v.get("model")?.as_u64()? as u32,
-            nd: v.get("nd")?.as_u64()? as usize,
-            r1: v.get("r1")?.as_f64()?,
-            r2: v.get("r2")?.as_f64()?,
+            p: s.p,
+            kappa: s.kappa,
+            model: s.model,
+            nd: s.nd,
+            r1: s.r1,
+            r2: s.r2,
         })
     }
 }
@@ -75,12 +76,13 @@ pub struct RealizationId {
 }
 
 impl RealizationId {
-    /// The realization's id as read from a record.
-    pub fn of_record(v: &Value) -> Option<RealizationId> {
+    /// The realization's id as read from a record's scene (None for a network-file record).
+    pub fn of_record(r: &Record) -> Option<RealizationId> {
+        let s = r.scene.as_ref()?;
         Some(RealizationId {
-            inner: v.get("inner")?.as_u64()?,
-            placement: v.get("placement")?.as_u64()?,
-            annulus: v.get("annulus")?.as_u64()?,
+            inner: s.inner,
+            placement: s.placement,
+            annulus: s.annulus,
         })
     }
 
@@ -136,8 +138,8 @@ pub fn job_key(point: &Point, id: &RealizationId) -> String {
     )
 }
 
-/// The key of a record (None if it lacks scene keys, e.g. a network-file record).
-pub fn record_key(v: &Value) -> Option<String> {
+/// The key of a record (None if it has no scene, e.g. a network-file record).
+pub fn record_key(v: &Record) -> Option<String> {
     Some(job_key(
         &Point::of_record(v)?,
         &RealizationId::of_record(v)?,
@@ -212,13 +214,14 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> LogError + '_ {
     }
 }
 
-/// Reads every complete record line of a log (a torn last line, with no newline, is ignored).
-pub fn read_records(path: &Path) -> Result<Vec<Value>, LogError> {
+/// Reads every complete record line of a log into a [`Record`] (a torn last line, with no
+/// newline, is ignored).
+pub fn read_records(path: &Path) -> Result<Vec<Record>, LogError> {
     Ok(read_record_lines(path)?.into_iter().map(|x| x.1).collect())
 }
 
 /// As [`read_records`], with each record's line as written.
-pub fn read_record_lines(path: &Path) -> Result<Vec<(String, Value)>, LogError> {
+pub fn read_record_lines(path: &Path) -> Result<Vec<(String, Record)>, LogError> {
     let text = match std::fs::read_to_string(path) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
@@ -227,7 +230,7 @@ pub fn read_record_lines(path: &Path) -> Result<Vec<(String, Value)>, LogError> 
     parse_lines(path, &text)
 }
 
-fn parse_lines(path: &Path, text: &str) -> Result<Vec<(String, Value)>, LogError> {
+fn parse_lines(path: &Path, text: &str) -> Result<Vec<(String, Record)>, LogError> {
     let complete = match text.rfind('\n') {
         Some(i) => &text[..=i],
         None => "",
@@ -237,7 +240,7 @@ fn parse_lines(path: &Path, text: &str) -> Result<Vec<(String, Value)>, LogError
         if line.trim().is_empty() {
             continue;
         }
-        let v: Value = serde_json::from_str(line).map_err(|e| LogError::Parse {
+        let v: Record = serde_json::from_str(line).map_err(|e| LogError::Parse {
             path: path.to_path_buf(),
             line: i + 1,
             reason: e.to_string(),
@@ -256,7 +259,7 @@ pub struct RecordLog {
 impl RecordLog {
     /// Opens (creating) `path` for appending; cuts a torn last line off first. Returns the log and
     /// the records already in it.
-    pub fn open(path: &Path) -> Result<(RecordLog, Vec<Value>), LogError> {
+    pub fn open(path: &Path) -> Result<(RecordLog, Vec<Record>), LogError> {
         let mut file = OpenOptions::new()
             .read(true)
             .write(true)
@@ -303,6 +306,6 @@ impl RecordLog {
 }
 
 /// The keys of a set of records (records without scene keys are skipped).
-pub fn done_keys(records: &[Value]) -> BTreeSet<String> {
+pub fn done_keys(records: &[Record]) -> BTreeSet<String> {
     records.iter().filter_map(record_key).collect()
 }

@@ -5,6 +5,7 @@
 
 use crate::ensemble::Point;
 use crate::plot::{Figure, Legend, LineStyle, Marker, Panel, Scale, Series, PALETTE};
+use crate::record::Record;
 use crate::render::{render_scene, RenderOptions};
 use crate::scene::{Model, Scene};
 use crate::scene::{BASE_KAPPA, BASE_P, BASE_R1, BASE_R2};
@@ -12,7 +13,6 @@ use crate::stats::{bootstrap_ratio_ci, DEFAULT_LEVEL};
 use crate::summary::{summarize, PointSummary, Summary, SummaryOptions};
 use crate::sweep::{run_sweep, RunConfig, SweepSpec};
 use anyhow::{bail, Result};
-use serde_json::Value;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -220,7 +220,7 @@ fn datasets(plan: &Plan, figs: &[&str]) -> Vec<Dataset> {
 
 /// Records and summary of the pooled datasets, with provenance for the report.
 pub struct Data {
-    pub records: Vec<Value>,
+    pub records: Vec<Record>,
     pub summary: Summary,
     /// The selection rules of the summary.
     pub opts: SummaryOptions,
@@ -508,8 +508,7 @@ fn fig5(d: &Data, plan: &Plan, dir: &Path) -> Result<Vec<(u32, usize, usize)>> {
             .filter(|r| Point::of_record(r).map(|p| p.key()).as_deref() == Some(key.as_str()))
             .filter(|r| d.opts.usable_record(r))
             .filter_map(|r| {
-                let es = r.get("e_stretch")?.as_f64()?;
-                let eb = r.get("e_bend")?.as_f64()?;
+                let (es, eb) = (r.e_stretch, r.e_bend);
                 (es > 0.0 && eb > 0.0).then(|| (es / eb).log10())
             })
             .collect();
@@ -768,10 +767,7 @@ pub fn cmd_reproduce(a: &ReproduceArgs) -> Result<()> {
         }
         let opts = summary_options(&plan);
         summarize(&recs, &opts).write(&dir)?;
-        let solve_s: f64 = recs
-            .iter()
-            .filter_map(|r| r.get("wall_s").and_then(Value::as_f64))
-            .sum();
+        let solve_s: f64 = recs.iter().map(|r| r.wall_s).sum();
         runs.push((
             ds.name.to_string(),
             dir,
@@ -784,14 +780,12 @@ pub fn cmd_reproduce(a: &ReproduceArgs) -> Result<()> {
     if a.plot_only {
         // Draw what the folders hold: a partial or reduced run (e.g. N_d in steps of 5) should
         // not fill the tables with empty rows for the plan's other values.
-        let has = |key: &str, x: f64| {
-            records
-                .iter()
-                .any(|r| r.get(key).and_then(Value::as_f64) == Some(x))
+        let has = |f: &dyn Fn(&crate::record::SceneEcho) -> bool| {
+            records.iter().any(|r| r.scene.as_ref().is_some_and(f))
         };
-        plan.nd.retain(|&n| has("nd", n as f64));
-        plan.nd_large.retain(|&n| has("nd", n as f64));
-        plan.kappas.retain(|&k| has("kappa", k));
+        plan.nd.retain(|&n| has(&|s| s.nd == n));
+        plan.nd_large.retain(|&n| has(&|s| s.nd == n));
+        plan.kappas.retain(|&k| has(&|s| s.kappa == k));
     }
     let opts = summary_options(&plan);
     let summary = summarize(&records, &opts);
@@ -904,15 +898,7 @@ fn report(
     let mut solvers: Vec<String> = d
         .records
         .iter()
-        .map(|rec| {
-            let f = |k: &str| {
-                rec.get(k)
-                    .and_then(Value::as_str)
-                    .unwrap_or("?")
-                    .to_string()
-            };
-            format!("{} {} {}", f("method"), f("precision"), f("stop"))
-        })
+        .map(|rec| format!("{} {} {}", rec.method, rec.precision, rec.stop))
         .collect();
     solvers.sort();
     solvers.dedup();
@@ -1205,7 +1191,7 @@ fn paper_slope_check(r: &mut String, d: &Data, plan: &Plan) {
             continue;
         };
         // The paper's p_eff starts at the bare p at small N_d.
-        let p0 = a.p;
+        let p0 = a.point.p;
         let p1 = p0 + PAPER_SLOPE * (hi - lo) as f64;
         let needed = emt.mu_ratio(p1, k) / emt.mu_ratio(p0, k);
         rows.push(format!(

@@ -11,6 +11,7 @@
 
 use crate::emt::{p_eff_interval, Emt, GTable, StiffnessCurve};
 use crate::ensemble::{Point, RealizationId};
+use crate::record::Record;
 use crate::rng::mix64;
 use crate::stats::{
     bootstrap_mean_ci, bootstrap_ratio_ci, constraints_per_dipole, packing_fraction,
@@ -19,7 +20,6 @@ use crate::stats::{
 use anyhow::{Context, Result};
 use rayon::prelude::*;
 use serde::Serialize;
-use serde_json::Value;
 use std::path::Path;
 
 /// Where the G(p) curve that maps mu_m/mu to p_eff comes from.
@@ -129,13 +129,8 @@ impl SummaryOptions {
     }
 
     /// [`SummaryOptions::usable`] of a record.
-    pub fn usable_record(&self, v: &Value) -> bool {
-        self.usable(
-            v.get("converged").and_then(Value::as_bool) == Some(true),
-            v.get("residual")
-                .and_then(Value::as_f64)
-                .unwrap_or(f64::INFINITY),
-        )
+    pub fn usable_record(&self, r: &Record) -> bool {
+        self.usable(r.converged, residual_of(r))
     }
 }
 
@@ -182,12 +177,9 @@ pub struct Interval {
 /// The statistics of one sweep point.
 #[derive(Clone, Debug, Serialize)]
 pub struct PointSummary {
-    pub p: f64,
-    pub kappa: f64,
-    pub model: u32,
-    pub nd: usize,
-    pub r1: f64,
-    pub r2: f64,
+    /// The sweep point (its fields are the first keys of the JSON object).
+    #[serde(flatten)]
+    pub point: Point,
     /// Node count N of the domain (before pruning), used for n_c^d.
     pub n_domain: usize,
     /// Dipole packing fraction (Appendix A).
@@ -220,14 +212,7 @@ pub struct PointSummary {
 impl PointSummary {
     /// The sweep point this summary is of.
     pub fn point(&self) -> Point {
-        Point {
-            p: self.p,
-            kappa: self.kappa,
-            model: self.model,
-            nd: self.nd,
-            r1: self.r1,
-            r2: self.r2,
-        }
+        self.point
     }
 }
 
@@ -279,20 +264,32 @@ struct Obs {
     n_domain: usize,
 }
 
-fn obs_of(v: &Value) -> Option<(Point, Obs)> {
-    let f = |k: &str| v.get(k).and_then(Value::as_f64);
+/// The final residual of a record; one that JSON could not hold (written as null, read back as
+/// NaN) counts as infinite, so no residual tolerance accepts it.
+fn residual_of(r: &Record) -> f64 {
+    if r.residual.is_finite() {
+        r.residual
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// The point and observables of a record; None for a record without a scene or with an
+/// observable that JSON could not hold (written as null, read back as NaN).
+fn obs_of(r: &Record) -> Option<(Point, Obs)> {
+    let finite = |x: f64| x.is_finite().then_some(x);
     Some((
-        Point::of_record(v)?,
+        Point::of_record(r)?,
         Obs {
-            id: RealizationId::of_record(v)?,
-            d_far: f("d_far")?,
-            d_loc: f("d_loc")?,
-            e_stretch: f("e_stretch")?,
-            e_bend: f("e_bend")?,
-            converged: v.get("converged")?.as_bool()?,
-            residual: f("residual").unwrap_or(f64::INFINITY),
-            bending: v.get("regime")?.as_str()? == "bending",
-            n_domain: v.get("n_domain").and_then(Value::as_u64).unwrap_or(0) as usize,
+            id: RealizationId::of_record(r)?,
+            d_far: finite(r.d_far)?,
+            d_loc: finite(r.d_loc)?,
+            e_stretch: finite(r.e_stretch)?,
+            e_bend: finite(r.e_bend)?,
+            converged: r.converged,
+            residual: residual_of(r),
+            bending: r.regime == "bending",
+            n_domain: r.info.n_domain,
         },
     ))
 }
@@ -311,7 +308,7 @@ impl Obs {
 /// only with `bending_only`), by realization id, sorted, duplicates dropped: the records the
 /// summary's `n_bending` (or `n_used`) counts.
 pub fn selected_d_far(
-    records: &[Value],
+    records: &[Record],
     point: &Point,
     o: &SummaryOptions,
     bending_only: bool,
@@ -332,7 +329,7 @@ pub fn selected_d_far(
 }
 
 /// Groups records by point (sorted), realizations sorted by id, duplicates dropped.
-fn group(records: &[Value]) -> Vec<(Point, Vec<Obs>)> {
+fn group(records: &[Record]) -> Vec<(Point, Vec<Obs>)> {
     let mut all: Vec<(Point, Obs)> = records.iter().filter_map(obs_of).collect();
     all.sort_by(|a, b| a.0.cmp_key(&b.0).then(a.1.id.cmp(&b.1.id)));
     all.dedup_by(|a, b| a.0.cmp_key(&b.0).is_eq() && a.1.id == b.1.id);
@@ -378,7 +375,7 @@ fn means(sel: &[&Obs], point: &Point, what: u64, o: &SummaryOptions) -> Option<M
 }
 
 /// Summarises a set of records.
-pub fn summarize(records: &[Value], o: &SummaryOptions) -> Summary {
+pub fn summarize(records: &[Record], o: &SummaryOptions) -> Summary {
     let groups = group(records);
     let used = |v: &Vec<Obs>| -> Vec<usize> {
         (0..v.len()).filter(|&i| v[i].selected(o, false)).collect()
@@ -395,12 +392,7 @@ pub fn summarize(records: &[Value], o: &SummaryOptions) -> Summary {
                 .collect();
             let n_used = sel_all.len();
             PointSummary {
-                p: pt.p,
-                kappa: pt.kappa,
-                model: pt.model,
-                nd: pt.nd,
-                r1: pt.r1,
-                r2: pt.r2,
+                point: *pt,
                 n_domain: v.iter().map(|x| x.n_domain).max().unwrap_or(0),
                 phi: packing_fraction(pt.nd, pt.r1),
                 n_all: v.len(),
@@ -483,10 +475,10 @@ pub fn summarize(records: &[Value], o: &SummaryOptions) -> Summary {
         ps.mu_ratio_bending = rb;
         ps.mu_ratio_all = ra;
         let mut notes = notes;
-        if let Some(curve) = o.curve.for_kappa(ps.kappa) {
+        if let Some(curve) = o.curve.for_kappa(ps.point.kappa) {
             for (r, slot) in [(rb, &mut ps.p_eff_bending), (ra, &mut ps.p_eff_all)] {
                 if let Some(r) = r {
-                    match p_eff_interval(curve, r.value, r.lo, r.hi, ps.kappa) {
+                    match p_eff_interval(curve, r.value, r.lo, r.hi, ps.point.kappa) {
                         Ok(pe) => {
                             *slot = Some(Interval {
                                 value: pe.p_eff,
@@ -498,8 +490,8 @@ pub fn summarize(records: &[Value], o: &SummaryOptions) -> Summary {
                     }
                 }
             }
-        } else if ps.p != 1.0 {
-            notes.push(format!("no G(p) table for kappa = {}", ps.kappa));
+        } else if ps.point.p != 1.0 {
+            notes.push(format!("no G(p) table for kappa = {}", ps.point.kappa));
         }
         notes.dedup();
         ps.note = (!notes.is_empty()).then(|| notes.join("; "));
@@ -520,7 +512,11 @@ pub fn summarize(records: &[Value], o: &SummaryOptions) -> Summary {
 fn fit_all(points: &[PointSummary], o: &SummaryOptions) -> Vec<NcFit> {
     let z = crate::stats::normal_quantile(0.5 * (1.0 + o.level));
     let mut fits = Vec::new();
-    let mut series: Vec<&PointSummary> = points.iter().filter(|p| p.p < 1.0).collect();
+    let mut series: Vec<&Point> = points
+        .iter()
+        .map(|p| &p.point)
+        .filter(|p| p.p < 1.0)
+        .collect();
     series.dedup_by(|a, b| {
         a.p == b.p && a.kappa == b.kappa && a.model == b.model && a.r1 == b.r1 && a.r2 == b.r2
     });
@@ -531,6 +527,7 @@ fn fit_all(points: &[PointSummary], o: &SummaryOptions) -> Vec<NcFit> {
             let mut s = Vec::new();
             let mut n_domain = 0;
             for q in points.iter().filter(|q| {
+                let q = &q.point;
                 q.p == head.p
                     && q.kappa == head.kappa
                     && q.model == head.model
@@ -546,7 +543,7 @@ fn fit_all(points: &[PointSummary], o: &SummaryOptions) -> Vec<NcFit> {
                 if let Some(pe) = pe {
                     let sigma = (pe.hi - pe.lo) / (2.0 * z);
                     if sigma > 0.0 && sigma.is_finite() {
-                        x.push(q.nd as f64);
+                        x.push(q.point.nd as f64);
                         y.push(pe.value);
                         s.push(sigma);
                         n_domain = n_domain.max(q.n_domain);
@@ -649,13 +646,14 @@ impl Summary {
         }
         let mut out = head.join(",") + "\n";
         for p in &self.points {
+            let pt = &p.point;
             let mut row = vec![
-                num(p.p),
-                num(p.kappa),
-                p.model.to_string(),
-                p.nd.to_string(),
-                num(p.r1),
-                num(p.r2),
+                num(pt.p),
+                num(pt.kappa),
+                pt.model.to_string(),
+                pt.nd.to_string(),
+                num(pt.r1),
+                num(pt.r2),
                 p.n_domain.to_string(),
                 num(p.phi),
                 p.n_all.to_string(),
@@ -731,9 +729,10 @@ impl Summary {
         nd: usize,
         r2: f64,
     ) -> Option<&PointSummary> {
-        self.points
-            .iter()
-            .find(|q| q.p == p && q.kappa == kappa && q.model == model && q.nd == nd && q.r2 == r2)
+        self.points.iter().find(|q| {
+            let q = &q.point;
+            q.p == p && q.kappa == kappa && q.model == model && q.nd == nd && q.r2 == r2
+        })
     }
 }
 

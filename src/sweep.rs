@@ -5,7 +5,7 @@
 
 use crate::ensemble::{self, grid, job_key, Point, RealizationId, RecordLog, Shard};
 use crate::network::Network;
-use crate::record::Provenance;
+use crate::record::{Provenance, Record};
 use crate::rules::Rules;
 use crate::run::{run_cpu, Precision};
 use crate::scene::{Model, Scene};
@@ -501,7 +501,7 @@ fn run_jobs(
     jobs: Vec<(Point, RealizationId)>,
     log: &RecordLog,
     done: &mut BTreeSet<String>,
-    all: &mut Vec<Value>,
+    all: &mut Vec<Record>,
     pb: &ProgressBar,
 ) -> Result<()> {
     let todo: Vec<(Point, RealizationId)> = jobs
@@ -532,7 +532,7 @@ fn run_jobs(
     };
     for line in lines {
         let line = line?;
-        let v: Value = serde_json::from_str(&line)?;
+        let v: Record = serde_json::from_str(&line)?;
         if let Some(k) = ensemble::record_key(&v) {
             done.insert(k);
         }
@@ -543,7 +543,7 @@ fn run_jobs(
 
 /// D_far values of the converged, bending-dominated records of a point (the summary's default
 /// selection, `summary::selected_d_far`).
-fn bending_d_far(records: &[Value], point: &Point) -> Vec<(RealizationId, f64)> {
+fn bending_d_far(records: &[Record], point: &Point) -> Vec<(RealizationId, f64)> {
     crate::summary::selected_d_far(
         records,
         point,
@@ -563,8 +563,43 @@ pub fn precise_enough(values: &[f64], target: f64) -> bool {
     }
 }
 
+/// Refuses to resume a folder whose records were made with other solver settings (method, stop
+/// rule, presolve, predictor) than `spec`'s.
+fn check_same_solver(spec: &SweepSpec, records: &[Record], out: &Path) -> Result<()> {
+    let opts = spec.solve_options()?;
+    let stop = opts.stop.describe();
+    for r in records {
+        let (m, s) = (r.method.as_str(), r.stop.as_str());
+        if m != spec.method || s != stop {
+            bail!(
+                "{} holds records made with method {m} and stop {s}, not {} and {stop}; use another --out folder",
+                out.display(),
+                spec.method
+            );
+        }
+        let pre = r.presolve.as_deref();
+        if pre != spec.presolve.as_deref() {
+            bail!(
+                "{} holds records made with presolve {}, not {}; use another --out folder",
+                out.display(),
+                pre.unwrap_or("none"),
+                spec.presolve.as_deref().unwrap_or("none"),
+            );
+        }
+        let with = r.predictor;
+        if with != opts.predictor {
+            bail!(
+                "{} holds records made {} the tangent predictor; set \"predictor\": {with} in the scene to resume it, or use another --out folder",
+                out.display(),
+                if with { "with" } else { "without" },
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Runs a sweep into `cfg.out`; returns every record of the folder afterwards.
-pub fn run_sweep(spec: &SweepSpec, cfg: &RunConfig) -> Result<Vec<Value>> {
+pub fn run_sweep(spec: &SweepSpec, cfg: &RunConfig) -> Result<Vec<Record>> {
     spec.validate()?;
     let mut pinned = spec.clone();
     pinned.normalize()?;
@@ -575,38 +610,7 @@ pub fn run_sweep(spec: &SweepSpec, cfg: &RunConfig) -> Result<Vec<Value>> {
     claim_dir(&cfg.out, spec, cfg.shard)?;
     let (log, mut all) = RecordLog::open(&cfg.out.join(ensemble::RECORDS_FILE))?;
     // Records already there must come from the same solver settings.
-    let opts = spec.solve_options()?;
-    let stop = opts.stop.describe();
-    for r in &all {
-        let (m, s) = (
-            r.get("method").and_then(Value::as_str).unwrap_or(""),
-            r.get("stop").and_then(Value::as_str).unwrap_or(""),
-        );
-        if m != spec.method || s != stop {
-            bail!(
-                "{} holds records made with method {m} and stop {s}, not {} and {stop}; use another --out folder",
-                cfg.out.display(),
-                spec.method
-            );
-        }
-        let pre = r.get("presolve").and_then(Value::as_str);
-        if pre != spec.presolve.as_deref() {
-            bail!(
-                "{} holds records made with presolve {}, not {}; use another --out folder",
-                cfg.out.display(),
-                pre.unwrap_or("none"),
-                spec.presolve.as_deref().unwrap_or("none"),
-            );
-        }
-        let with = r.get("predictor").and_then(Value::as_bool).unwrap_or(false);
-        if with != opts.predictor {
-            bail!(
-                "{} holds records made {} the tangent predictor; set \"predictor\": {with} in the scene to resume it, or use another --out folder",
-                cfg.out.display(),
-                if with { "with" } else { "without" },
-            );
-        }
-    }
+    check_same_solver(spec, &all, &cfg.out)?;
     let mut done = ensemble::done_keys(&all);
     let points = spec.points();
     let base: Vec<(Point, RealizationId)> = points
@@ -677,7 +681,7 @@ pub fn run_sweep(spec: &SweepSpec, cfg: &RunConfig) -> Result<Vec<Value>> {
 }
 
 /// Reads a sweep folder: its scene, shard and records.
-pub fn read_dir(dir: &Path) -> Result<(SweepSpec, Shard, Vec<Value>)> {
+pub fn read_dir(dir: &Path) -> Result<(SweepSpec, Shard, Vec<Record>)> {
     let spec = SweepSpec::from_file(&dir.join(SCENE_FILE))
         .with_context(|| format!("{} is not a sweep folder", dir.display()))?;
     let shard = match std::fs::read_to_string(dir.join("shard.txt")) {
@@ -690,7 +694,7 @@ pub fn read_dir(dir: &Path) -> Result<(SweepSpec, Shard, Vec<Value>)> {
 
 /// Combines shard folders into `out`, refusing different scenes and duplicate realizations.
 /// Returns the merged records.
-pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Vec<Value>> {
+pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Vec<Record>> {
     if inputs.is_empty() {
         bail!("merge needs at least one input folder");
     }
@@ -950,10 +954,7 @@ pub fn cmd_sweep(a: &SweepArgs) -> Result<()> {
         quiet: a.quiet,
     };
     let records = run_sweep(&spec, &cfg)?;
-    let n_bad = records
-        .iter()
-        .filter(|r| r.get("converged").and_then(Value::as_bool) == Some(false))
-        .count();
+    let n_bad = records.iter().filter(|r| !r.converged).count();
     eprintln!(
         "{}: {} records ({} not converged)",
         cfg.out.display(),

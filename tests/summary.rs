@@ -3,6 +3,7 @@
 //! slope, order independence, CSV shape, and the packing fraction.
 
 use fibernet::emt::Emt;
+use fibernet::record::Record;
 use fibernet::summary::{summarize, SummaryOptions};
 use serde_json::{json, Value};
 
@@ -15,15 +16,22 @@ fn rec(
     d_far: f64,
     regime: &str,
     converged: bool,
-) -> Value {
-    json!({
+) -> Record {
+    // The keys the summary reads, and the rest of a record at fixed values.
+    serde_json::from_value(json!({
         "source": "lattice", "r2": 25.0, "r1": 12.0, "dr": 0.5, "p": p, "kappa": 1e-6, "model": 1,
         "nd": nd, "rest": 0.9, "seed": 0, "inner": 0, "placement": placement, "annulus": annulus,
         "n_domain": 2347, "d_far": d_far, "d_loc": 0.54 * nd as f64, "e_stretch": 1e-9,
         "e_bend": if regime == "bending" { 1e-7 } else { 1e-10 }, "regime": regime,
         "converged": converged, "residual": if converged { 1e-12 } else { 1e-3 },
-        "wall_s": 1.0 + placement as f64
-    })
+        "wall_s": 1.0 + placement as f64,
+        "steps": 10, "dropped_nodes": 0, "dropped_bonds": 0, "dropped_dipoles": 0,
+        "n_nodes": 2347, "n_bonds": 0, "n_triplets": 0, "n_dipoles": nd, "backend": "cpu",
+        "adapter": "cpu", "method": "newton", "precision": "f64", "stop": "force:1e-10",
+        "status": if converged { "converged" } else { "stalled" }, "iterations": [],
+        "force_evals": 0
+    }))
+    .unwrap()
 }
 
 fn opts() -> SummaryOptions {
@@ -73,7 +81,7 @@ fn a_stalled_step_with_a_final_residual_below_tolerance_can_be_accepted() {
         rec(0.55, 1, 1, 0, 3.0, "bending", false),
         rec(0.55, 1, 2, 0, 5.0, "bending", false),
     ];
-    r[1]["residual"] = json!(5e-11);
+    r[1].residual = 5e-11;
     let strict = summarize(&r, &opts());
     assert_eq!(strict.points[0].n_used, 1);
     let s = summarize(
@@ -93,7 +101,7 @@ fn a_stalled_step_with_a_final_residual_below_tolerance_can_be_accepted() {
 
 #[test]
 fn summary_ignores_record_order_duplicates_and_wall_time() {
-    let mut r: Vec<Value> = (0..12)
+    let mut r: Vec<Record> = (0..12)
         .map(|i| {
             rec(
                 0.55,
@@ -110,7 +118,7 @@ fn summary_ignores_record_order_duplicates_and_wall_time() {
     r.reverse();
     r.push(r[0].clone());
     for x in r.iter_mut() {
-        x["wall_s"] = json!(99.0);
+        x.wall_s = 99.0;
     }
     let b = serde_json::to_string(&summarize(&r, &opts())).unwrap();
     assert_eq!(a, b);
@@ -189,7 +197,7 @@ fn mu_ratio_p_eff_and_n_c_recover_a_known_slope() {
 
 #[test]
 fn csv_has_one_row_per_point_and_a_stable_header() {
-    let r: Vec<Value> = (0..6)
+    let r: Vec<Record> = (0..6)
         .map(|i| {
             rec(
                 0.55,
@@ -244,9 +252,9 @@ fn summary_sweep_and_figures_select_the_same_records() {
     // A duplicate and an unconverged copy of the first record: neither may be counted twice.
     records.push(records[0].clone());
     let mut bad = records[1].clone();
-    bad["converged"] = Value::Bool(false);
-    bad["residual"] = json!(1e-3);
-    bad["placement"] = json!(999);
+    bad.converged = false;
+    bad.residual = 1e-3;
+    bad.scene.as_mut().unwrap().placement = 999;
     records.push(bad);
     for o in [
         SummaryOptions::default(),
@@ -278,7 +286,6 @@ fn summary_sweep_and_figures_select_the_same_records() {
 /// keys at their implied values).
 #[test]
 fn every_committed_record_reads_back_into_a_record() {
-    use fibernet::record::Record;
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("results");
     let mut files = Vec::new();
     let mut stack = vec![root];

@@ -21,11 +21,11 @@ mod paired;
 mod report;
 
 use crate::ensemble::{RealizationId, RECORDS_FILE};
+use crate::record::Record;
 use crate::rules::Rules;
 use crate::summary::{summarize, Curve, Summary, SummaryOptions};
 use crate::sweep::{run_sweep, RunConfig, SweepSpec};
 use anyhow::Result;
-use serde_json::Value;
 use std::path::{Path, PathBuf};
 
 /// Placements x annuli of an arm's `nd1` and `grid` folders.
@@ -278,7 +278,7 @@ pub struct Options {
 }
 
 /// Records of one folder (empty if it does not exist yet).
-fn read(dir: &Path) -> Result<Vec<Value>> {
+fn read(dir: &Path) -> Result<Vec<Record>> {
     let path = dir.join(RECORDS_FILE);
     if !path.exists() {
         return Ok(Vec::new());
@@ -289,7 +289,7 @@ fn read(dir: &Path) -> Result<Vec<Value>> {
 /// The records of one arm, with `d_far` as that arm defines it.
 pub struct ArmData {
     pub arm: Arm,
-    pub records: Vec<Value>,
+    pub records: Vec<Record>,
     /// Core-seconds of the relaxations this arm ran itself (sum of `wall_s`).
     pub own_core_s: f64,
 }
@@ -299,11 +299,7 @@ fn arm_records(data: &Path, arm: &Arm) -> Result<ArmData> {
     let paper = |set: &str| read(&data.join("paper").join(set));
     let mut own_core_s = 0.0;
     let mut records = Vec::new();
-    let wall = |v: &[Value]| -> f64 {
-        v.iter()
-            .filter_map(|r| r.get("wall_s").and_then(Value::as_f64))
-            .sum()
-    };
+    let wall = |v: &[Record]| -> f64 { v.iter().map(|r| r.wall_s).sum() };
     match arm.source {
         Source::Own => {
             for set in ["nd1", "grid", "p1"] {
@@ -321,12 +317,12 @@ fn arm_records(data: &Path, arm: &Arm) -> Result<ArmData> {
         }
         Source::PaperOther => {
             for set in ["nd1", "grid", "p1"] {
+                // A record without the other definition (made before it was recorded) is not
+                // one of this arm's.
                 for mut r in paper(set)? {
-                    let other = r.get("d_far_other").cloned();
-                    if let (Some(o), Some(m)) = (other, r.as_object_mut()) {
-                        let d = m.insert("d_far".into(), o);
-                        m.insert("d_far_other".into(), d.unwrap_or(Value::Null));
-                        m.insert("rules".into(), Value::from(arm.rules.to_string()));
+                    if !r.d_far_other.is_nan() {
+                        std::mem::swap(&mut r.d_far, &mut r.d_far_other);
+                        r.rules = arm.rules;
                         records.push(r);
                     }
                 }
@@ -367,7 +363,7 @@ pub struct Spread {
     pub core_s: f64,
 }
 
-fn inner_of(r: &Value) -> Option<u64> {
+fn inner_of(r: &Record) -> Option<u64> {
     RealizationId::of_record(r).map(|id| id.inner)
 }
 
@@ -386,13 +382,10 @@ fn spread(plan: &Plan, data: &Path, rules: Rules) -> Result<Spread> {
         "authors-code"
     };
     let p1 = read(&data.join(arm_name).join("p1"))?;
-    let core_s = recs
-        .iter()
-        .filter_map(|r| r.get("wall_s").and_then(Value::as_f64))
-        .sum();
+    let core_s = recs.iter().map(|r| r.wall_s).sum();
     let mut per_inner = Vec::new();
     for k in 0..plan.spread.0 {
-        let mut sel: Vec<Value> = recs
+        let mut sel: Vec<Record> = recs
             .iter()
             .filter(|r| inner_of(r) == Some(k))
             .cloned()

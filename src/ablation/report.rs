@@ -5,10 +5,10 @@ use super::paired::Paired;
 use super::{ArmStats, Plan, Source, Spread};
 use crate::ensemble::RealizationId;
 use crate::plot::{Figure, LineStyle, Marker, Panel, Scale, Series, PALETTE};
+use crate::record::Record;
 use crate::stats::{normal_quantile, paired_ratio_ci, DEFAULT_LEVEL};
 use crate::summary::Summary;
 use anyhow::Result;
-use serde_json::Value;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -32,22 +32,25 @@ fn g3(x: f64) -> String {
 }
 
 /// Converged records at (p, N_d), keyed by realization; bending-dominated only if asked.
+/// Records whose D_far JSON could not hold (read back as NaN) are left out.
 pub(super) fn d_far_at(
-    records: &[Value],
+    records: &[Record],
     p: f64,
     nd: usize,
     bending: bool,
 ) -> BTreeMap<String, f64> {
     records
         .iter()
-        .filter(|r| r.get("p").and_then(Value::as_f64) == Some(p))
-        .filter(|r| r.get("nd").and_then(Value::as_u64) == Some(nd as u64))
-        .filter(|r| r.get("converged").and_then(Value::as_bool) == Some(true))
-        .filter(|r| !bending || r.get("regime").and_then(Value::as_str) == Some("bending"))
+        .filter(|r| r.scene.as_ref().is_some_and(|s| s.p == p && s.nd == nd))
+        .filter(|r| r.converged)
+        .filter(|r| !bending || r.regime == "bending")
+        .filter(|r| r.d_far.is_finite())
         .filter_map(|r| {
             let id = RealizationId::of_record(r)?;
-            let d = r.get("d_far").and_then(Value::as_f64)?;
-            Some((format!("{}/{}/{}", id.inner, id.placement, id.annulus), d))
+            Some((
+                format!("{}/{}/{}", id.inner, id.placement, id.annulus),
+                r.d_far,
+            ))
         })
         .collect()
 }
@@ -77,7 +80,7 @@ fn fit(s: &Summary, kappa: f64) -> Option<&crate::summary::NcFit> {
 }
 
 pub(super) fn point_of(s: &Summary, p: f64, nd: usize) -> Option<&crate::summary::PointSummary> {
-    s.points.iter().find(|q| q.p == p && q.nd == nd)
+    s.points.iter().find(|q| q.point.p == p && q.point.nd == nd)
 }
 
 fn nc_text(f: Option<&crate::summary::NcFit>) -> String {
@@ -88,10 +91,10 @@ fn nds(plan: &Plan) -> Vec<usize> {
     std::iter::once(1).chain(plan.nd_grid.clone()).collect()
 }
 
-fn count(records: &[Value], p: f64) -> usize {
+fn count(records: &[Record], p: f64) -> usize {
     records
         .iter()
-        .filter(|r| r.get("p").and_then(Value::as_f64) == Some(p))
+        .filter(|r| r.scene.as_ref().is_some_and(|s| s.p == p))
         .count()
 }
 
@@ -193,7 +196,7 @@ fn main_table(out: &mut String, plan: &Plan, arms: &[ArmStats], paired: &[Option
         let frac = s
             .points
             .iter()
-            .filter(|q| q.p == plan.p)
+            .filter(|q| q.point.p == plan.p)
             .map(|q| q.frac_stretching)
             .filter(|f| f.is_finite())
             .fold(0.0, f64::max);
