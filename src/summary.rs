@@ -374,127 +374,144 @@ fn means(sel: &[&Obs], point: &Point, what: u64, o: &SummaryOptions) -> Option<M
     })
 }
 
-/// Summarises a set of records.
+/// The indices of the realizations of one point that enter its means under `o`.
+fn used(v: &[Obs], o: &SummaryOptions) -> Vec<usize> {
+    (0..v.len()).filter(|&i| v[i].selected(o, false)).collect()
+}
+
+/// Counts and means of one point; the ratios to p = 1, p_eff and the note are filled in later
+/// ([`ratios_to_p1`], [`attach_p_eff`]).
+fn point_stats(pt: &Point, v: &[Obs], o: &SummaryOptions) -> PointSummary {
+    let u = used(v, o);
+    let sel_all: Vec<&Obs> = u.iter().map(|&i| &v[i]).collect();
+    let sel_bend: Vec<&Obs> = u
+        .iter()
+        .map(|&i| &v[i])
+        .filter(|x| x.selected(o, true))
+        .collect();
+    let n_used = sel_all.len();
+    PointSummary {
+        point: *pt,
+        n_domain: v.iter().map(|x| x.n_domain).max().unwrap_or(0),
+        phi: packing_fraction(pt.nd, pt.r1),
+        n_all: v.len(),
+        n_not_converged: v.iter().filter(|x| !x.converged).count(),
+        n_accepted_by_residual: v
+            .iter()
+            .filter(|x| !x.converged && !o.include_unconverged && o.usable(false, x.residual))
+            .count(),
+        n_used,
+        n_bending: sel_bend.len(),
+        n_stretching: n_used - sel_bend.len(),
+        frac_stretching: if n_used > 0 {
+            (n_used - sel_bend.len()) as f64 / n_used as f64
+        } else {
+            f64::NAN
+        },
+        bending: means(&sel_bend, pt, 0, o),
+        all: means(&sel_all, pt, 10, o),
+        mu_ratio_bending: None,
+        mu_ratio_all: None,
+        p_eff_bending: None,
+        p_eff_all: None,
+        note: None,
+    }
+}
+
+/// mu_m/mu of one point (bending-dominated, all): its D_far over that of the p = 1 point of the
+/// same kappa, model, N_d and size, with notes on what is missing.
+type Ratios = (Option<Interval>, Option<Interval>, Vec<String>);
+
+fn ratios_to_p1(groups: &[(Point, Vec<Obs>)], pt: &Point, v: &[Obs], o: &SummaryOptions) -> Ratios {
+    let mut notes = Vec::new();
+    if pt.p == 1.0 {
+        return (None, None, notes);
+    }
+    let den = groups.iter().find(|(q, _)| {
+        q.p == 1.0
+            && q.kappa == pt.kappa
+            && q.model == pt.model
+            && q.nd == pt.nd
+            && q.r1 == pt.r1
+            && q.r2 == pt.r2
+    });
+    let Some((_, dv)) = den else {
+        notes.push("no p = 1 point for mu_m/mu".to_string());
+        return (None, None, notes);
+    };
+    let d: Vec<f64> = used(dv, o).iter().map(|&i| dv[i].d_far).collect();
+    let u = used(v, o);
+    let all: Vec<f64> = u.iter().map(|&i| v[i].d_far).collect();
+    let bend: Vec<f64> = u
+        .iter()
+        .filter(|&&i| v[i].bending)
+        .map(|&i| v[i].d_far)
+        .collect();
+    let ratio = |num: &[f64], k: u64, notes: &mut Vec<String>| match bootstrap_ratio_ci(
+        num,
+        &d,
+        o.resamples,
+        o.level,
+        seed_for(o.seed, pt, k),
+    ) {
+        Ok(r) => Some(Interval {
+            value: r.ratio,
+            lo: r.lo,
+            hi: r.hi,
+        }),
+        Err(e) => {
+            notes.push(format!("mu_m/mu: {e}"));
+            None
+        }
+    };
+    let rb = ratio(&bend, 20, &mut notes);
+    let ra = ratio(&all, 21, &mut notes);
+    (rb, ra, notes)
+}
+
+/// Puts a point's ratios in, maps them to p_eff through the curve for its kappa, and writes the
+/// notes of both steps.
+fn attach_p_eff(ps: &mut PointSummary, ratios: Ratios, o: &SummaryOptions) {
+    let (rb, ra, mut notes) = ratios;
+    ps.mu_ratio_bending = rb;
+    ps.mu_ratio_all = ra;
+    let kappa = ps.point.kappa;
+    if let Some(curve) = o.curve.for_kappa(kappa) {
+        for (r, slot) in [(rb, &mut ps.p_eff_bending), (ra, &mut ps.p_eff_all)] {
+            if let Some(r) = r {
+                match p_eff_interval(curve, r.value, r.lo, r.hi, kappa) {
+                    Ok(pe) => {
+                        *slot = Some(Interval {
+                            value: pe.p_eff,
+                            lo: pe.lo,
+                            hi: pe.hi,
+                        })
+                    }
+                    Err(e) => notes.push(format!("p_eff: {e}")),
+                }
+            }
+        }
+    } else if ps.point.p != 1.0 {
+        notes.push(format!("no G(p) table for kappa = {kappa}"));
+    }
+    notes.dedup();
+    ps.note = (!notes.is_empty()).then(|| notes.join("; "));
+}
+
+/// Summarises a set of records: per point its counts and means, its ratio to p = 1 and p_eff;
+/// then the n_c^d fits per series.
 pub fn summarize(records: &[Record], o: &SummaryOptions) -> Summary {
     let groups = group(records);
-    let used = |v: &Vec<Obs>| -> Vec<usize> {
-        (0..v.len()).filter(|&i| v[i].selected(o, false)).collect()
-    };
     let mut points: Vec<PointSummary> = groups
         .par_iter()
-        .map(|(pt, v)| {
-            let u = used(v);
-            let sel_all: Vec<&Obs> = u.iter().map(|&i| &v[i]).collect();
-            let sel_bend: Vec<&Obs> = u
-                .iter()
-                .map(|&i| &v[i])
-                .filter(|x| x.selected(o, true))
-                .collect();
-            let n_used = sel_all.len();
-            PointSummary {
-                point: *pt,
-                n_domain: v.iter().map(|x| x.n_domain).max().unwrap_or(0),
-                phi: packing_fraction(pt.nd, pt.r1),
-                n_all: v.len(),
-                n_not_converged: v.iter().filter(|x| !x.converged).count(),
-                n_accepted_by_residual: v
-                    .iter()
-                    .filter(|x| {
-                        !x.converged && !o.include_unconverged && o.usable(false, x.residual)
-                    })
-                    .count(),
-                n_used,
-                n_bending: sel_bend.len(),
-                n_stretching: n_used - sel_bend.len(),
-                frac_stretching: if n_used > 0 {
-                    (n_used - sel_bend.len()) as f64 / n_used as f64
-                } else {
-                    f64::NAN
-                },
-                bending: means(&sel_bend, pt, 0, o),
-                all: means(&sel_all, pt, 10, o),
-                mu_ratio_bending: None,
-                mu_ratio_all: None,
-                p_eff_bending: None,
-                p_eff_all: None,
-                note: None,
-            }
-        })
+        .map(|(pt, v)| point_stats(pt, v, o))
         .collect();
-    // Ratios to the p = 1 point of the same kappa, model, N_d and size.
-    let ratios: Vec<(Option<Interval>, Option<Interval>, Vec<String>)> = groups
+    let ratios: Vec<Ratios> = groups
         .par_iter()
-        .map(|(pt, v)| {
-            let mut notes = Vec::new();
-            if pt.p == 1.0 {
-                return (None, None, notes);
-            }
-            let den = groups.iter().find(|(q, _)| {
-                q.p == 1.0
-                    && q.kappa == pt.kappa
-                    && q.model == pt.model
-                    && q.nd == pt.nd
-                    && q.r1 == pt.r1
-                    && q.r2 == pt.r2
-            });
-            let Some((_, dv)) = den else {
-                notes.push("no p = 1 point for mu_m/mu".to_string());
-                return (None, None, notes);
-            };
-            let d: Vec<f64> = used(dv).iter().map(|&i| dv[i].d_far).collect();
-            let u = used(v);
-            let all: Vec<f64> = u.iter().map(|&i| v[i].d_far).collect();
-            let bend: Vec<f64> = u
-                .iter()
-                .filter(|&&i| v[i].bending)
-                .map(|&i| v[i].d_far)
-                .collect();
-            let ratio = |num: &[f64], k: u64, notes: &mut Vec<String>| match bootstrap_ratio_ci(
-                num,
-                &d,
-                o.resamples,
-                o.level,
-                seed_for(o.seed, pt, k),
-            ) {
-                Ok(r) => Some(Interval {
-                    value: r.ratio,
-                    lo: r.lo,
-                    hi: r.hi,
-                }),
-                Err(e) => {
-                    notes.push(format!("mu_m/mu: {e}"));
-                    None
-                }
-            };
-            let rb = ratio(&bend, 20, &mut notes);
-            let ra = ratio(&all, 21, &mut notes);
-            (rb, ra, notes)
-        })
+        .map(|(pt, v)| ratios_to_p1(&groups, pt, v, o))
         .collect();
-    for (ps, (rb, ra, notes)) in points.iter_mut().zip(ratios) {
-        ps.mu_ratio_bending = rb;
-        ps.mu_ratio_all = ra;
-        let mut notes = notes;
-        if let Some(curve) = o.curve.for_kappa(ps.point.kappa) {
-            for (r, slot) in [(rb, &mut ps.p_eff_bending), (ra, &mut ps.p_eff_all)] {
-                if let Some(r) = r {
-                    match p_eff_interval(curve, r.value, r.lo, r.hi, ps.point.kappa) {
-                        Ok(pe) => {
-                            *slot = Some(Interval {
-                                value: pe.p_eff,
-                                lo: pe.lo,
-                                hi: pe.hi,
-                            })
-                        }
-                        Err(e) => notes.push(format!("p_eff: {e}")),
-                    }
-                }
-            }
-        } else if ps.point.p != 1.0 {
-            notes.push(format!("no G(p) table for kappa = {}", ps.point.kappa));
-        }
-        notes.dedup();
-        ps.note = (!notes.is_empty()).then(|| notes.join("; "));
+    for (ps, r) in points.iter_mut().zip(ratios) {
+        attach_p_eff(ps, r, o);
     }
     let fits = fit_all(&points, o);
     Summary {
