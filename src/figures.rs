@@ -226,7 +226,7 @@ pub struct Data {
     pub opts: SummaryOptions,
     /// (dataset, folder, realizations, wall seconds of this invocation, sum of the records'
     /// solve times).
-    pub runs: Vec<(String, PathBuf, usize, f64, f64)>,
+    pub runs: Vec<Run>,
 }
 
 impl Data {
@@ -706,44 +706,100 @@ pub struct ReproduceArgs {
 /// Runs `fibernet reproduce`.
 pub fn cmd_reproduce(a: &ReproduceArgs) -> Result<()> {
     if a.which == "ablation" {
-        let plan = if a.quick {
-            crate::ablation::Plan::quick()
-        } else {
-            crate::ablation::Plan::paper(a.full)
-        };
-        return crate::ablation::run(
-            &plan,
-            &crate::ablation::Options {
-                out: a.out.join(if a.quick {
-                    "ablation-quick"
-                } else {
-                    "ablation"
-                }),
-                plot_only: a.plot_only,
-                threads: a.threads,
-                quiet: a.quiet,
-            },
-        );
+        return reproduce_ablation(a);
     }
-    let figs: Vec<&str> = if a.which == "all" {
-        FIGURES.to_vec()
-    } else if let Some(f) = FIGURES.iter().find(|f| f.eq_ignore_ascii_case(&a.which)) {
-        vec![*f]
-    } else {
-        bail!(
-            "unknown figure {:?}: allowed are {}, all and ablation",
-            a.which,
-            FIGURES.join(", ")
-        );
-    };
+    let figs = figures_of(&a.which)?;
     let mut plan = Plan::new(a.quick);
     let t0 = Instant::now();
     let data_root = a.out.join(if a.quick { "data-quick" } else { "data" });
     let fig_dir = a.out.join("figures");
+    let (records, runs) = load_datasets(&plan, &figs, a, &data_root)?;
+    if a.plot_only {
+        // Draw what the folders hold: a partial or reduced run (e.g. N_d in steps of 5) should
+        // not fill the tables with empty rows for the plan's other values.
+        retain_recorded(&mut plan, &records);
+    }
+    let opts = summary_options(&plan);
+    let summary = summarize(&records, &opts);
+    // The combined summary covers every dataset only when every figure was asked for; a single
+    // figure leaves the combined one (and the other figures' report) as they were.
+    if a.which == "all" {
+        summary.write(&data_root)?;
+    }
+    let data = Data {
+        records,
+        summary,
+        opts,
+        runs,
+    };
+    let strained = draw(&data, &plan, &figs, &fig_dir)?;
+    let total = t0.elapsed().as_secs_f64();
+    let report = crate::figures::report(&data, &plan, &figs, &strained, total, a);
+    let path = a
+        .out
+        .join(report_name(if a.which == "all" { "all" } else { figs[0] }));
+    crate::io::write(&path, report.as_bytes())?;
+    eprintln!(
+        "wrote {} and {} ({total:.0} s)",
+        fig_dir.display(),
+        path.display()
+    );
+    Ok(())
+}
+
+/// `fibernet reproduce ablation`: the study's plan and folder.
+fn reproduce_ablation(a: &ReproduceArgs) -> Result<()> {
+    let plan = if a.quick {
+        crate::ablation::Plan::quick()
+    } else {
+        crate::ablation::Plan::paper(a.full)
+    };
+    crate::ablation::run(
+        &plan,
+        &crate::ablation::Options {
+            out: a.out.join(if a.quick {
+                "ablation-quick"
+            } else {
+                "ablation"
+            }),
+            plot_only: a.plot_only,
+            threads: a.threads,
+            quiet: a.quiet,
+        },
+    )
+}
+
+/// The figures `which` names: one of [`FIGURES`] (any case) or all of them.
+fn figures_of(which: &str) -> Result<Vec<&'static str>> {
+    if which == "all" {
+        Ok(FIGURES.to_vec())
+    } else if let Some(f) = FIGURES.iter().find(|f| f.eq_ignore_ascii_case(which)) {
+        Ok(vec![*f])
+    } else {
+        bail!(
+            "unknown figure {:?}: allowed are {}, all and ablation",
+            which,
+            FIGURES.join(", ")
+        );
+    }
+}
+
+/// A dataset's line in the report's Runs table: (dataset, folder, realizations, wall seconds of
+/// this invocation, sum of the records' solve times).
+pub type Run = (String, PathBuf, usize, f64, f64);
+
+/// Runs (or, with --plot-only, reads) every dataset the figures need and writes each folder's
+/// summary; returns the pooled records and each dataset's line of the Runs table.
+fn load_datasets(
+    plan: &Plan,
+    figs: &[&str],
+    a: &ReproduceArgs,
+    data_root: &Path,
+) -> Result<(Vec<Record>, Vec<Run>)> {
     let mut records = Vec::new();
     let mut runs = Vec::new();
-    for mut ds in datasets(&plan, &figs) {
-        ds.spec.stop = stop_rule(&plan);
+    for mut ds in datasets(plan, figs) {
+        ds.spec.stop = stop_rule(plan);
         let dir = data_root.join(ds.name);
         let t = Instant::now();
         eprintln!("sweep {} -> {}", ds.name, dir.display());
@@ -765,7 +821,7 @@ pub fn cmd_reproduce(a: &ReproduceArgs) -> Result<()> {
             runs.push((ds.name.to_string(), dir, 0, 0.0, 0.0));
             continue;
         }
-        let opts = summary_options(&plan);
+        let opts = summary_options(plan);
         summarize(&recs, &opts).write(&dir)?;
         let solve_s: f64 = recs.iter().map(|r| r.wall_s).sum();
         runs.push((
@@ -777,54 +833,36 @@ pub fn cmd_reproduce(a: &ReproduceArgs) -> Result<()> {
         ));
         records.extend(recs);
     }
-    if a.plot_only {
-        // Draw what the folders hold: a partial or reduced run (e.g. N_d in steps of 5) should
-        // not fill the tables with empty rows for the plan's other values.
-        let has = |f: &dyn Fn(&crate::record::SceneEcho) -> bool| {
-            records.iter().any(|r| r.scene.as_ref().is_some_and(f))
-        };
-        plan.nd.retain(|&n| has(&|s| s.nd == n));
-        plan.nd_large.retain(|&n| has(&|s| s.nd == n));
-        plan.kappas.retain(|&k| has(&|s| s.kappa == k));
-    }
-    let opts = summary_options(&plan);
-    let summary = summarize(&records, &opts);
-    // The combined summary covers every dataset only when every figure was asked for; a single
-    // figure leaves the combined one (and the other figures' report) as they were.
-    if a.which == "all" {
-        summary.write(&data_root)?;
-    }
-    let data = Data {
-        records,
-        summary,
-        opts,
-        runs,
+    Ok((records, runs))
+}
+
+/// Keeps only the plan's N_d and kappa_tilde values that some record has.
+fn retain_recorded(plan: &mut Plan, records: &[Record]) {
+    let has = |f: &dyn Fn(&crate::record::SceneEcho) -> bool| {
+        records.iter().any(|r| r.scene.as_ref().is_some_and(f))
     };
+    plan.nd.retain(|&n| has(&|s| s.nd == n));
+    plan.nd_large.retain(|&n| has(&|s| s.nd == n));
+    plan.kappas.retain(|&k| has(&|s| s.kappa == k));
+}
+
+/// Draws the figures into `dir`; returns Fig. 5's strained-bond counts of the snapshots (empty
+/// without Fig. 5).
+fn draw(d: &Data, plan: &Plan, figs: &[&str], dir: &Path) -> Result<Vec<(u32, usize, usize)>> {
     let mut strained = Vec::new();
-    for f in &figs {
+    for f in figs {
         eprintln!("drawing {f}");
         match *f {
-            "fig2" => fig2(&data, &plan, &fig_dir)?,
-            "fig3" => fig3(&data, &plan, &fig_dir)?,
-            "fig4" => fig4(&data, &plan, &fig_dir)?,
-            "fig5" => strained = fig5(&data, &plan, &fig_dir)?,
-            "fig6" => fig6(&data, &plan, &fig_dir)?,
-            "figA1" => fig_a1(&data, &plan, &fig_dir)?,
+            "fig2" => fig2(d, plan, dir)?,
+            "fig3" => fig3(d, plan, dir)?,
+            "fig4" => fig4(d, plan, dir)?,
+            "fig5" => strained = fig5(d, plan, dir)?,
+            "fig6" => fig6(d, plan, dir)?,
+            "figA1" => fig_a1(d, plan, dir)?,
             _ => unreachable!(),
         }
     }
-    let total = t0.elapsed().as_secs_f64();
-    let report = crate::figures::report(&data, &plan, &figs, &strained, total, a);
-    let path = a
-        .out
-        .join(report_name(if a.which == "all" { "all" } else { figs[0] }));
-    crate::io::write(&path, report.as_bytes())?;
-    eprintln!(
-        "wrote {} and {} ({total:.0} s)",
-        fig_dir.display(),
-        path.display()
-    );
-    Ok(())
+    Ok(strained)
 }
 
 /// `REPORT.md` for `all`, `REPORT-<figure>.md` for one figure.
@@ -860,13 +898,46 @@ fn report(
     total_s: f64,
     a: &ReproduceArgs,
 ) -> String {
+    let mut r = String::new();
+    report_intro(&mut r, plan, a, total_s);
+    runs_table(&mut r, d);
+    solver_and_counts(&mut r, d, plan);
+    convergence_counts(&mut r, d);
+    let has = |f: &str| figs.contains(&f);
+    if has("fig2") || has("fig4") {
+        fig2_table(&mut r, d, plan);
+        if plan.kappas.len() >= 2 {
+            kappa_scaling_table(&mut r, d, plan);
+        }
+    }
+    if has("fig3") {
+        fig3_slopes(&mut r, d, plan);
+    }
+    if has("fig4") {
+        fig4_tables(&mut r, d, plan);
+    }
+    if has("fig5") {
+        fig5_fractions(&mut r, d, strained);
+    }
+    if has("fig6") {
+        fig6_table(&mut r, d, plan);
+    }
+    if has("figA1") {
+        fig_a1_table(&mut r, d, plan);
+    }
+    differences(&mut r);
+    r
+}
+
+/// The title, the command that made the report and, when the ablation study has been run, its
+/// headline.
+fn report_intro(r: &mut String, plan: &Plan, a: &ReproduceArgs, total_s: f64) {
     let cmd = format!(
         "fibernet reproduce {}{}{}",
         a.which,
         if a.quick { " --quick" } else { "" },
         if a.plot_only { " --plot-only" } else { "" }
     );
-    let mut r = String::new();
     let _ = writeln!(r, "# fibernet: reproduction of Kumar, Quint & Dasbiswas\n");
     let _ = writeln!(
         r,
@@ -884,6 +955,10 @@ fn report(
             "## The paper's n_c^d = 17.2 and the two rule sets\n\n{h}"
         );
     }
+}
+
+/// The datasets, their folders, realizations and times.
+fn runs_table(r: &mut String, d: &Data) {
     let _ = writeln!(r, "## Runs\n\n| dataset | folder | realizations | wall s (this invocation) | solve s (sum over records) |\n|---|---|---|---|---|");
     let mut solve_total = 0.0;
     for (n, dir, k, s, solve) in &d.runs {
@@ -895,6 +970,10 @@ fn report(
         );
     }
     let _ = writeln!(r, "\nSum of solve times over all records: {solve_total:.0} s (per-realization wall time on one thread; a resumed invocation reports only its own wall time above).");
+}
+
+/// The solver of the records and the realization counts of the plan.
+fn solver_and_counts(r: &mut String, d: &Data, plan: &Plan) {
     let mut solvers: Vec<String> = d
         .records
         .iter()
@@ -934,6 +1013,10 @@ fn report(
             ""
         }
     );
+}
+
+/// The realizations flagged not converged, and how many of them are averaged.
+fn convergence_counts(r: &mut String, d: &Data) {
     let nc: usize = d.summary.points.iter().map(|p| p.n_not_converged).sum();
     let na: usize = d
         .summary
@@ -950,224 +1033,240 @@ fn report(
          `summary.csv` columns `n_not_converged`, `n_accepted_by_residual`.\n",
         nc - na
     );
-    let has = |f: &str| figs.contains(&f);
-    if has("fig2") || has("fig4") {
-        let _ = writeln!(
-            r,
-            "## Fig. 2: ⟨D_far⟩ against N_d (model 1, p = 0.55, bending-dominated)\n"
+}
+
+/// Fig. 2's table: <D_far> per N_d and kappa_tilde, its linearity, and p = 1.
+fn fig2_table(r: &mut String, d: &Data, plan: &Plan) {
+    let _ = writeln!(
+        r,
+        "## Fig. 2: ⟨D_far⟩ against N_d (model 1, p = 0.55, bending-dominated)\n"
+    );
+    let _ = writeln!(r, "Paper: linear at small N_d, upward curvature (onset of nonlinearity) at N_d ≳ 15 for all κ̃; ⟨D_far⟩ roughly linear in κ̃; p = 1 linear in N_d.\n");
+    let mut head = "| N_d |".to_string();
+    let mut sep = "|---|".to_string();
+    for &k in &plan.kappas {
+        let _ = write!(
+            head,
+            " ⟨D_far⟩ κ̃={} | n_bend/n | ⟨D_far⟩/(N_d ⟨D_far⟩₁) |",
+            sci(k)
         );
-        let _ = writeln!(r, "Paper: linear at small N_d, upward curvature (onset of nonlinearity) at N_d ≳ 15 for all κ̃; ⟨D_far⟩ roughly linear in κ̃; p = 1 linear in N_d.\n");
-        let mut head = "| N_d |".to_string();
-        let mut sep = "|---|".to_string();
+        sep.push_str("---|---|---|");
+    }
+    head.push_str(" ⟨D_far⟩ p=1 | D_far/D_loc p=1 |");
+    sep.push_str("---|---|");
+    let _ = writeln!(r, "{head}\n{sep}");
+    for &nd in &plan.nd {
+        let mut row = format!("| {nd} |");
         for &k in &plan.kappas {
-            let _ = write!(
-                head,
-                " ⟨D_far⟩ κ̃={} | n_bend/n | ⟨D_far⟩/(N_d ⟨D_far⟩₁) |",
-                sci(k)
-            );
-            sep.push_str("---|---|---|");
-        }
-        head.push_str(" ⟨D_far⟩ p=1 | D_far/D_loc p=1 |");
-        sep.push_str("---|---|");
-        let _ = writeln!(r, "{head}\n{sep}");
-        for &nd in &plan.nd {
-            let mut row = format!("| {nd} |");
-            for &k in &plan.kappas {
-                let q = d.point(BASE_P, k, 1, nd, BASE_R2);
-                let q1 = d.point(BASE_P, k, 1, plan.nd[0], BASE_R2);
-                match q.and_then(|q| q.bending.map(|b| (q, b))) {
-                    Some((q, b)) => {
-                        let lin = q1
-                            .and_then(|q1| q1.bending)
-                            .map(|b1| {
-                                b.d_far.mean / (nd as f64 * b1.d_far.mean / plan.nd[0] as f64)
-                            })
-                            .unwrap_or(f64::NAN);
-                        let _ = write!(
-                            row,
-                            " {} | {}/{} | {} |",
-                            fmt_ci(b.d_far.mean, b.d_far.lo, b.d_far.hi),
-                            q.n_bending,
-                            q.n_used,
-                            g3(lin)
-                        );
-                    }
-                    None => row.push_str(" – | – | – |"),
-                }
-            }
-            match d
-                .point(1.0, plan.kappas[0], 1, nd, BASE_R2)
-                .and_then(|q| q.all)
-            {
-                Some(m) => {
+            let q = d.point(BASE_P, k, 1, nd, BASE_R2);
+            let q1 = d.point(BASE_P, k, 1, plan.nd[0], BASE_R2);
+            match q.and_then(|q| q.bending.map(|b| (q, b))) {
+                Some((q, b)) => {
+                    let lin = q1
+                        .and_then(|q1| q1.bending)
+                        .map(|b1| b.d_far.mean / (nd as f64 * b1.d_far.mean / plan.nd[0] as f64))
+                        .unwrap_or(f64::NAN);
                     let _ = write!(
                         row,
-                        " {} | {} |",
-                        fmt_ci(m.d_far.mean, m.d_far.lo, m.d_far.hi),
-                        g3(m.d_far.mean / m.d_loc.mean)
+                        " {} | {}/{} | {} |",
+                        fmt_ci(b.d_far.mean, b.d_far.lo, b.d_far.hi),
+                        q.n_bending,
+                        q.n_used,
+                        g3(lin)
                     );
                 }
-                None => row.push_str(" – | – |"),
-            }
-            let _ = writeln!(r, "{row}");
-        }
-        let _ = writeln!(r, "\nThe column ⟨D_far⟩/(N_d ⟨D_far⟩₁) is 1 for a linear response; values above 1 beyond their scatter mark the nonlinearity. p = 1, model 1: D_far/D_loc ≈ 1.6–1.8 is expected, since model 1 removes the six transverse bonds of every dipole from the otherwise full lattice.\n");
-        // kappa scaling.
-        if plan.kappas.len() >= 2 {
-            let _ = writeln!(
-                r,
-                "### D_far linear in κ̃\n\n| N_d | κ̃₁ → κ̃₂ | ⟨D_far⟩(κ̃₂)/⟨D_far⟩(κ̃₁) |\n|---|---|---|"
-            );
-            for &nd in &plan.nd {
-                for w in plan.kappas.windows(2) {
-                    let a0 = d
-                        .point(BASE_P, w[0], 1, nd, BASE_R2)
-                        .and_then(|q| q.bending);
-                    let a1 = d
-                        .point(BASE_P, w[1], 1, nd, BASE_R2)
-                        .and_then(|q| q.bending);
-                    if let (Some(a0), Some(a1)) = (a0, a1) {
-                        let _ = writeln!(
-                            r,
-                            "| {nd} | {} → {} | {} |",
-                            sci(w[0]),
-                            sci(w[1]),
-                            g3(a1.d_far.mean / a0.d_far.mean)
-                        );
-                    }
-                }
-            }
-            let _ = writeln!(r, "\nPaper: ⟨D_far⟩ increases approximately linearly with κ̃ (ratio ≈ 10 per decade).\n");
-        }
-    }
-    if has("fig3") {
-        let _ = writeln!(r, "## Fig. 3: ⟨D_far⟩ against ⟨E_stretch⟩^1/2 and ⟨E_bend⟩\n\nPaper: D_far ∝ E_stretch^1/2 and D_far ∝ E_bend (log–log slopes 1 in both panels).\n\n| κ̃ | slope vs E_stretch^1/2 | slope vs E_bend |\n|---|---|---|");
-        for &k in &plan.kappas {
-            let pick = |f: fn(&crate::summary::Means) -> f64| -> (Vec<f64>, Vec<f64>) {
-                plan.nd
-                    .iter()
-                    .filter_map(|&nd| d.point(BASE_P, k, 1, nd, BASE_R2)?.bending)
-                    .map(|b| (f(&b), b.d_far.mean))
-                    .unzip()
-            };
-            let (x1, y1) = pick(|b| b.e_stretch.mean.sqrt());
-            let (x2, y2) = pick(|b| b.e_bend.mean);
-            let _ = writeln!(
-                r,
-                "| {} | {} | {} |",
-                sci(k),
-                g3(loglog_slope(&x1, &y1).0),
-                g3(loglog_slope(&x2, &y2).0)
-            );
-        }
-        let _ = writeln!(r, "\nSlopes: unweighted least squares of log ⟨D_far⟩ on log of the energy means over the N_d values above.\n");
-    }
-    if has("fig4") {
-        let _ = writeln!(r, "## Fig. 4: μ_m/μ, p_eff and n_c^d (model 1, bending-dominated)\n\nPaper: n_c^d = 17.2 ± 0.1 at R2 = 25 (slope 2.44e-3, N = 2347); 16.7 ± 0.5 at R2 = 50; p_eff similar for the three κ̃.\n\n| N_d | κ̃ | μ_m/μ [95% CI] | p_eff [95% CI] |\n|---|---|---|---|");
-        for &k in &plan.kappas {
-            for &nd in &plan.nd {
-                if let Some(q) = d.point(BASE_P, k, 1, nd, BASE_R2) {
-                    let mu = q
-                        .mu_ratio_bending
-                        .map(|x| fmt_ci(x.value, x.lo, x.hi))
-                        .unwrap_or("–".into());
-                    let pe = q
-                        .p_eff_bending
-                        .map(|x| fmt_ci(x.value, x.lo, x.hi))
-                        .unwrap_or_else(|| q.note.clone().unwrap_or("–".into()));
-                    let _ = writeln!(r, "| {nd} | {} | {mu} | {pe} |", sci(k));
-                }
+                None => row.push_str(" – | – | – |"),
             }
         }
-        let _ = writeln!(r, "\n### n_c^d (weighted fit of p_eff against N_d over N_d = {}..{}; σ from the p_eff intervals)\n\n| model | R2 | κ̃ | over | points | slope dp_eff/dN_d | n_c^d ± se | reduced χ² |\n|---|---|---|---|---|---|---|---|", plan.fit_nd.0, plan.fit_nd.1);
-        for f in &d.summary.fits {
-            let _ = writeln!(
-                r,
-                "| {} | {} | {} | {} | {} | {} ± {} | {:.1} ± {:.1} | {} |",
-                f.model,
-                f.r2,
-                sci(f.kappa),
-                f.over,
-                f.n_points,
-                g3(f.slope),
-                g3(f.slope_se),
-                f.n_c,
-                f.n_c_se,
-                f.reduced_chi2.map(g3).unwrap_or("–".into())
-            );
+        match d
+            .point(1.0, plan.kappas[0], 1, nd, BASE_R2)
+            .and_then(|q| q.all)
+        {
+            Some(m) => {
+                let _ = write!(
+                    row,
+                    " {} | {} |",
+                    fmt_ci(m.d_far.mean, m.d_far.lo, m.d_far.hi),
+                    g3(m.d_far.mean / m.d_loc.mean)
+                );
+            }
+            None => row.push_str(" – | – |"),
         }
-        let _ = writeln!(r, "\nn_c^d = 3 N dp_eff/dN_d with N = n_domain of the records (2347 at R2 = 25). The standard error takes the bootstrap intervals as Gaussian σ (half-width / 1.96); a reduced χ² far from 1 says the line or the σ are off.\n");
-        paper_slope_check(&mut r, d, plan);
+        let _ = writeln!(r, "{row}");
     }
-    if has("fig5") {
-        let _ = writeln!(r, "## Fig. 5: stretching-dominated fractions at N_d = 5 (p = 0.55, κ̃ = 1e-6)\n\nPaper (1000 realizations each): model 1 all bending-dominated; model 2 a fraction stretching-dominated; model 3 a majority.\n\n| model | stretching-dominated / used | fraction |\n|---|---|---|");
-        for m in 1..=3 {
-            if let Some(q) = d.point(BASE_P, BASE_KAPPA, m, 5, BASE_R2) {
+    let _ = writeln!(r, "\nThe column ⟨D_far⟩/(N_d ⟨D_far⟩₁) is 1 for a linear response; values above 1 beyond their scatter mark the nonlinearity. p = 1, model 1: D_far/D_loc ≈ 1.6–1.8 is expected, since model 1 removes the six transverse bonds of every dipole from the otherwise full lattice.\n");
+}
+
+/// <D_far> against kappa_tilde: the ratio between neighbouring kappa_tilde per N_d.
+fn kappa_scaling_table(r: &mut String, d: &Data, plan: &Plan) {
+    let _ = writeln!(
+        r,
+        "### D_far linear in κ̃\n\n| N_d | κ̃₁ → κ̃₂ | ⟨D_far⟩(κ̃₂)/⟨D_far⟩(κ̃₁) |\n|---|---|---|"
+    );
+    for &nd in &plan.nd {
+        for w in plan.kappas.windows(2) {
+            let a0 = d
+                .point(BASE_P, w[0], 1, nd, BASE_R2)
+                .and_then(|q| q.bending);
+            let a1 = d
+                .point(BASE_P, w[1], 1, nd, BASE_R2)
+                .and_then(|q| q.bending);
+            if let (Some(a0), Some(a1)) = (a0, a1) {
                 let _ = writeln!(
                     r,
-                    "| {m} | {}/{} | {} |",
-                    q.n_stretching,
-                    q.n_used,
+                    "| {nd} | {} → {} | {} |",
+                    sci(w[0]),
+                    sci(w[1]),
+                    g3(a1.d_far.mean / a0.d_far.mean)
+                );
+            }
+        }
+    }
+    let _ = writeln!(
+        r,
+        "\nPaper: ⟨D_far⟩ increases approximately linearly with κ̃ (ratio ≈ 10 per decade).\n"
+    );
+}
+
+/// Fig. 3's log-log slopes of <D_far> against the two energies.
+fn fig3_slopes(r: &mut String, d: &Data, plan: &Plan) {
+    let _ = writeln!(r, "## Fig. 3: ⟨D_far⟩ against ⟨E_stretch⟩^1/2 and ⟨E_bend⟩\n\nPaper: D_far ∝ E_stretch^1/2 and D_far ∝ E_bend (log–log slopes 1 in both panels).\n\n| κ̃ | slope vs E_stretch^1/2 | slope vs E_bend |\n|---|---|---|");
+    for &k in &plan.kappas {
+        let pick = |f: fn(&crate::summary::Means) -> f64| -> (Vec<f64>, Vec<f64>) {
+            plan.nd
+                .iter()
+                .filter_map(|&nd| d.point(BASE_P, k, 1, nd, BASE_R2)?.bending)
+                .map(|b| (f(&b), b.d_far.mean))
+                .unzip()
+        };
+        let (x1, y1) = pick(|b| b.e_stretch.mean.sqrt());
+        let (x2, y2) = pick(|b| b.e_bend.mean);
+        let _ = writeln!(
+            r,
+            "| {} | {} | {} |",
+            sci(k),
+            g3(loglog_slope(&x1, &y1).0),
+            g3(loglog_slope(&x2, &y2).0)
+        );
+    }
+    let _ = writeln!(r, "\nSlopes: unweighted least squares of log ⟨D_far⟩ on log of the energy means over the N_d values above.\n");
+}
+
+/// Fig. 4's mu_m/mu and p_eff per point, the n_c^d fits and the paper's slope check.
+fn fig4_tables(r: &mut String, d: &Data, plan: &Plan) {
+    let _ = writeln!(r, "## Fig. 4: μ_m/μ, p_eff and n_c^d (model 1, bending-dominated)\n\nPaper: n_c^d = 17.2 ± 0.1 at R2 = 25 (slope 2.44e-3, N = 2347); 16.7 ± 0.5 at R2 = 50; p_eff similar for the three κ̃.\n\n| N_d | κ̃ | μ_m/μ [95% CI] | p_eff [95% CI] |\n|---|---|---|---|");
+    for &k in &plan.kappas {
+        for &nd in &plan.nd {
+            if let Some(q) = d.point(BASE_P, k, 1, nd, BASE_R2) {
+                let mu = q
+                    .mu_ratio_bending
+                    .map(|x| fmt_ci(x.value, x.lo, x.hi))
+                    .unwrap_or("–".into());
+                let pe = q
+                    .p_eff_bending
+                    .map(|x| fmt_ci(x.value, x.lo, x.hi))
+                    .unwrap_or_else(|| q.note.clone().unwrap_or("–".into()));
+                let _ = writeln!(r, "| {nd} | {} | {mu} | {pe} |", sci(k));
+            }
+        }
+    }
+    let _ = writeln!(r, "\n### n_c^d (weighted fit of p_eff against N_d over N_d = {}..{}; σ from the p_eff intervals)\n\n| model | R2 | κ̃ | over | points | slope dp_eff/dN_d | n_c^d ± se | reduced χ² |\n|---|---|---|---|---|---|---|---|", plan.fit_nd.0, plan.fit_nd.1);
+    for f in &d.summary.fits {
+        let _ = writeln!(
+            r,
+            "| {} | {} | {} | {} | {} | {} ± {} | {:.1} ± {:.1} | {} |",
+            f.model,
+            f.r2,
+            sci(f.kappa),
+            f.over,
+            f.n_points,
+            g3(f.slope),
+            g3(f.slope_se),
+            f.n_c,
+            f.n_c_se,
+            f.reduced_chi2.map(g3).unwrap_or("–".into())
+        );
+    }
+    let _ = writeln!(r, "\nn_c^d = 3 N dp_eff/dN_d with N = n_domain of the records (2347 at R2 = 25). The standard error takes the bootstrap intervals as Gaussian σ (half-width / 1.96); a reduced χ² far from 1 says the line or the σ are off.\n");
+    paper_slope_check(r, d, plan);
+}
+
+/// Fig. 5's stretching-dominated fractions and the snapshots' strained bonds.
+fn fig5_fractions(r: &mut String, d: &Data, strained: &[(u32, usize, usize)]) {
+    let _ = writeln!(r, "## Fig. 5: stretching-dominated fractions at N_d = 5 (p = 0.55, κ̃ = 1e-6)\n\nPaper (1000 realizations each): model 1 all bending-dominated; model 2 a fraction stretching-dominated; model 3 a majority.\n\n| model | stretching-dominated / used | fraction |\n|---|---|---|");
+    for m in 1..=3 {
+        if let Some(q) = d.point(BASE_P, BASE_KAPPA, m, 5, BASE_R2) {
+            let _ = writeln!(
+                r,
+                "| {m} | {}/{} | {} |",
+                q.n_stretching,
+                q.n_used,
+                g3(q.frac_stretching)
+            );
+        }
+    }
+    for (m, up, down) in strained {
+        let _ = writeln!(r, "\nSnapshot `fig5_model{m}_network.svg` (placement 0, annulus 0): {up} bonds stretched and {down} compressed beyond |ε| = 1e-6.");
+    }
+    let _ = writeln!(r);
+}
+
+/// Fig. 6's three models: <D_far> over all networks, stretching fraction, p_eff.
+fn fig6_table(r: &mut String, d: &Data, plan: &Plan) {
+    let _ = writeln!(r, "## Fig. 6: three models, all networks (p = 0.55, κ̃ = 1e-6)\n\nPaper: models separate from N_d ≈ 10 (model 3 highest), differ by one to two orders of magnitude at 15 ≤ N_d ≤ 35; p_eff starts at p = 0.55 and saturates near p_cf ≈ 2/3 at large N_d.\n\n| N_d | model | ⟨D_far⟩ all | stretching fraction | p_eff (all) |\n|---|---|---|---|---|");
+    for &nd in &plan.nd {
+        for m in 1..=3 {
+            if let Some(q) = d.point(BASE_P, BASE_KAPPA, m, nd, BASE_R2) {
+                let df = q
+                    .all
+                    .map(|x| fmt_ci(x.d_far.mean, x.d_far.lo, x.d_far.hi))
+                    .unwrap_or("–".into());
+                let pe = q
+                    .p_eff_all
+                    .map(|x| fmt_ci(x.value, x.lo, x.hi))
+                    .unwrap_or_else(|| q.note.clone().unwrap_or("–".into()));
+                let _ = writeln!(
+                    r,
+                    "| {nd} | {m} | {df} | {} | {pe} |",
                     g3(q.frac_stretching)
                 );
             }
         }
-        for (m, up, down) in strained {
-            let _ = writeln!(r, "\nSnapshot `fig5_model{m}_network.svg` (placement 0, annulus 0): {up} bonds stretched and {down} compressed beyond |ε| = 1e-6.");
-        }
-        let _ = writeln!(r);
     }
-    if has("fig6") {
-        let _ = writeln!(r, "## Fig. 6: three models, all networks (p = 0.55, κ̃ = 1e-6)\n\nPaper: models separate from N_d ≈ 10 (model 3 highest), differ by one to two orders of magnitude at 15 ≤ N_d ≤ 35; p_eff starts at p = 0.55 and saturates near p_cf ≈ 2/3 at large N_d.\n\n| N_d | model | ⟨D_far⟩ all | stretching fraction | p_eff (all) |\n|---|---|---|---|---|");
-        for &nd in &plan.nd {
-            for m in 1..=3 {
-                if let Some(q) = d.point(BASE_P, BASE_KAPPA, m, nd, BASE_R2) {
-                    let df = q
-                        .all
-                        .map(|x| fmt_ci(x.d_far.mean, x.d_far.lo, x.d_far.hi))
-                        .unwrap_or("–".into());
-                    let pe = q
-                        .p_eff_all
-                        .map(|x| fmt_ci(x.value, x.lo, x.hi))
-                        .unwrap_or_else(|| q.note.clone().unwrap_or("–".into()));
-                    let _ = writeln!(
-                        r,
-                        "| {nd} | {m} | {df} | {} | {pe} |",
-                        g3(q.frac_stretching)
-                    );
-                }
+    let _ = writeln!(r);
+}
+
+/// Fig. A1's two system sizes.
+fn fig_a1_table(r: &mut String, d: &Data, plan: &Plan) {
+    let _ = writeln!(r, "## Fig. A1: system size (model 1, p = 0.55, κ̃ = 1e-6)\n\n| R2 | N_d | φ_d | ⟨D_far⟩ bending | n_bend/n |\n|---|---|---|---|---|");
+    for (size, nds) in [(25.0, &plan.nd), (50.0, &plan.nd_large)] {
+        for &nd in nds {
+            if let Some(q) = d.point(BASE_P, BASE_KAPPA, 1, nd, size) {
+                let df = q
+                    .bending
+                    .map(|x| fmt_ci(x.d_far.mean, x.d_far.lo, x.d_far.hi))
+                    .unwrap_or("–".into());
+                let _ = writeln!(
+                    r,
+                    "| {size} | {nd} | {} | {df} | {}/{} |",
+                    g3(q.phi),
+                    q.n_bending,
+                    q.n_used
+                );
             }
         }
-        let _ = writeln!(r);
     }
-    if has("figA1") {
-        let _ = writeln!(r, "## Fig. A1: system size (model 1, p = 0.55, κ̃ = 1e-6)\n\n| R2 | N_d | φ_d | ⟨D_far⟩ bending | n_bend/n |\n|---|---|---|---|---|");
-        for (size, nds) in [(25.0, &plan.nd), (50.0, &plan.nd_large)] {
-            for &nd in nds {
-                if let Some(q) = d.point(BASE_P, BASE_KAPPA, 1, nd, size) {
-                    let df = q
-                        .bending
-                        .map(|x| fmt_ci(x.d_far.mean, x.d_far.lo, x.d_far.hi))
-                        .unwrap_or("–".into());
-                    let _ = writeln!(
-                        r,
-                        "| {size} | {nd} | {} | {df} | {}/{} |",
-                        g3(q.phi),
-                        q.n_bending,
-                        q.n_used
-                    );
-                }
-            }
-        }
-        let _ = writeln!(r, "\nPaper: the two sizes agree in ⟨D_far⟩ against φ_d and collapse after normalisation (R2 = 25 by N_d = 1, R2 = 50 by N_d = 4).\n");
-    }
+    let _ = writeln!(r, "\nPaper: the two sizes agree in ⟨D_far⟩ against φ_d and collapse after normalisation (R2 = 25 by N_d = 1, R2 = 50 by N_d = 4).\n");
+}
+
+/// Where and why we differ from the paper.
+fn differences(r: &mut String) {
     let _ = writeln!(r, "## Where we differ from the paper, and why\n\n\
 - Stopping rule: we stop on the largest residual force (1e-10 of the dipole force scale) with a Newton solver; the authors' code stops conjugate gradient on a relative energy change of 1e-7 with no force test, which on nine R2 = 25 realizations left D_far 0.5% to 73% from the converged value, with either sign (results/accuracy/stopping-rules.md). D_far is the hard number to converge; D_loc is not.\n\
 - Bending gradient: the authors' code has a sign error in the 1/r terms of the bending force; ours is the exact gradient of Eq. 1 (checked against finite differences in tests/model.rs).\n\
 - Geometry: dr = 0.5 (the paper's node counts, N = 2347), not the printed 0.1; floppy clusters that do not reach the boundary are dropped (recorded per realization as dropped_nodes/bonds).\n\
 - EMT: the p_eff map is our reconstruction of the Das–MacKintosh–Levine EMT (written out in the docs of src/emt.rs), not the authors' digitised curves; with `fibernet summarize DIR --g-table KAPPA=FILE` a user can supply their own G(p). The curve is steep between p = 0.6 and 0.7, so small errors in μ_m/μ move p_eff little there but the n_c^d slope is sensitive to the low-N_d points.\n\
 - Sample size: see Runs above; the quick mode's intervals are wide, and the fractions of stretching-dominated networks have binomial errors of roughly ±sqrt(f(1-f)/n).\n");
-    r
 }
 
 /// The paper's slope dp_eff/dN_d (2.44e-3 at R2 = 25) read back through our EMT: the growth of
