@@ -287,22 +287,7 @@ fn status_name(s: Status) -> &'static str {
 pub fn run_case(case: &Case, full: bool) -> Vec<Row> {
     let net = match &case.net {
         Ok(n) => n,
-        Err(e) => {
-            return vec![Row {
-                case: case.name.clone(),
-                method: "-",
-                precision: "-",
-                status: "not built".into(),
-                reason: e.clone(),
-                residual: f64::NAN,
-                iterations: 0,
-                d_far: f64::NAN,
-                d_ref: None,
-                err_est: None,
-                verdict: Verdict::Explicit,
-                wall_s: 0.0,
-            }]
-        }
+        Err(e) => return vec![not_built(case, e)],
     };
     let mut d_ref: Option<f64> = None;
     let mut rows = Vec::new();
@@ -311,7 +296,8 @@ pub fn run_case(case: &Case, full: bool) -> Vec<Row> {
         .iter()
         .map(|p| (p[0] * p[0] + p[1] * p[1]).sqrt())
         .fold(0.0, f64::max);
-    for (method, prec, tol, cap) in settings(full) {
+    for setting in settings(full) {
+        let (method, prec, tol, cap) = setting;
         let opts = SolveOptions {
             method,
             stop: Stop::Force(tol),
@@ -357,77 +343,8 @@ pub fn run_case(case: &Case, full: bool) -> Vec<Row> {
         row.iterations = o.iterations;
         row.d_far = o.d_far;
         row.err_est = o.err_est;
+        (row.verdict, row.reason) = judge(&o, setting, d_ref, net, r2);
         let finite = o.d_far.is_finite() && o.residual.is_finite();
-        let (verdict, reason) = match o.status {
-            Status::Converged if !finite => (Verdict::Broken, "converged but D_far is NaN".into()),
-            Status::Converged => match d_ref {
-                None if method == Method::Newton => (
-                    Verdict::Agrees,
-                    format!("reference, residual {:.1e}", o.residual),
-                ),
-                None => (
-                    Verdict::Unchecked,
-                    "Newton reference did not converge".into(),
-                ),
-                Some(d) => {
-                    let rel = if prec == "f32" { 1e-3 } else { 1e-6 };
-                    let allowed = rel * d.abs() + 1e-12 * net.force_scale() * r2;
-                    let diff = o.d_far - d;
-                    let est = o.err_est.map_or(0.0, f64::abs);
-                    if diff.abs() <= allowed {
-                        (
-                            Verdict::Agrees,
-                            format!("|diff| {:.1e} <= allowed {:.1e}", diff.abs(), allowed),
-                        )
-                    } else if est >= 0.1 * diff.abs() && est > allowed {
-                        (
-                            Verdict::Flagged,
-                            format!(
-                                "|diff| {:.1e} > allowed {:.1e}; estimate {:.1e} flags it",
-                                diff.abs(),
-                                allowed,
-                                est
-                            ),
-                        )
-                    } else {
-                        (
-                            Verdict::Disagrees,
-                            format!("|diff| {:.1e} > allowed {:.1e}", diff.abs(), allowed),
-                        )
-                    }
-                }
-            },
-            Status::MaxIter => (
-                Verdict::Explicit,
-                format!(
-                    "iteration cap {cap}/step reached, residual {:.1e} > {tol:.0e}",
-                    o.residual
-                ),
-            ),
-            Status::Stalled if method == Method::Newton && finite && o.residual <= FLOOR_REF => (
-                Verdict::Explicit,
-                format!(
-                    "energy round-off floor at residual {:.1e} (tolerance {tol:.0e}); used as the reference",
-                    o.residual
-                ),
-            ),
-            Status::Stalled => (
-                Verdict::Explicit,
-                format!(
-                    "no progress above round-off at residual {:.1e} (tolerance {tol:.0e})",
-                    o.residual
-                ),
-            ),
-            Status::Diverged => (
-                Verdict::Explicit,
-                format!(
-                    "non-finite energy or force at protocol step {} of {}",
-                    o.steps_done, o.steps
-                ),
-            ),
-        };
-        row.verdict = verdict;
-        row.reason = reason;
         let floor_ref = o.status == Status::Stalled && o.residual <= FLOOR_REF;
         if method == Method::Newton && (o.status == Status::Converged || floor_ref) && finite {
             d_ref = Some(o.d_far);
@@ -435,6 +352,110 @@ pub fn run_case(case: &Case, full: bool) -> Vec<Row> {
         rows.push(row);
     }
     rows
+}
+
+/// The one row of a case whose network could not be built.
+fn not_built(case: &Case, why: &str) -> Row {
+    Row {
+        case: case.name.clone(),
+        method: "-",
+        precision: "-",
+        status: "not built".into(),
+        reason: why.to_string(),
+        residual: f64::NAN,
+        iterations: 0,
+        d_far: f64::NAN,
+        d_ref: None,
+        err_est: None,
+        verdict: Verdict::Explicit,
+        wall_s: 0.0,
+    }
+}
+
+/// The verdict on one run of `setting` (method, precision, tolerance, cap) and its reason:
+/// a converged run is judged against the Newton reference `d_ref` (none yet: the Newton run is
+/// the reference), any other status must be explicit.
+fn judge(
+    o: &Outcome,
+    setting: (Method, &str, f64, usize),
+    d_ref: Option<f64>,
+    net: &Network,
+    r2: f64,
+) -> (Verdict, String) {
+    let (method, prec, tol, cap) = setting;
+    let finite = o.d_far.is_finite() && o.residual.is_finite();
+    match o.status {
+        Status::Converged if !finite => (Verdict::Broken, "converged but D_far is NaN".into()),
+        Status::Converged => match d_ref {
+            None if method == Method::Newton => (
+                Verdict::Agrees,
+                format!("reference, residual {:.1e}", o.residual),
+            ),
+            None => (
+                Verdict::Unchecked,
+                "Newton reference did not converge".into(),
+            ),
+            Some(d) => against_reference(o, d, prec, net, r2),
+        },
+        Status::MaxIter => (
+            Verdict::Explicit,
+            format!(
+                "iteration cap {cap}/step reached, residual {:.1e} > {tol:.0e}",
+                o.residual
+            ),
+        ),
+        Status::Stalled if method == Method::Newton && finite && o.residual <= FLOOR_REF => (
+            Verdict::Explicit,
+            format!(
+                "energy round-off floor at residual {:.1e} (tolerance {tol:.0e}); used as the reference",
+                o.residual
+            ),
+        ),
+        Status::Stalled => (
+            Verdict::Explicit,
+            format!(
+                "no progress above round-off at residual {:.1e} (tolerance {tol:.0e})",
+                o.residual
+            ),
+        ),
+        Status::Diverged => (
+            Verdict::Explicit,
+            format!(
+                "non-finite energy or force at protocol step {} of {}",
+                o.steps_done, o.steps
+            ),
+        ),
+    }
+}
+
+/// A converged run against the reference D_far `d`: agrees within the tolerance of its
+/// precision, is flagged when its own error estimate shows the difference, else disagrees.
+fn against_reference(o: &Outcome, d: f64, prec: &str, net: &Network, r2: f64) -> (Verdict, String) {
+    let rel = if prec == "f32" { 1e-3 } else { 1e-6 };
+    let allowed = rel * d.abs() + 1e-12 * net.force_scale() * r2;
+    let diff = o.d_far - d;
+    let est = o.err_est.map_or(0.0, f64::abs);
+    if diff.abs() <= allowed {
+        (
+            Verdict::Agrees,
+            format!("|diff| {:.1e} <= allowed {:.1e}", diff.abs(), allowed),
+        )
+    } else if est >= 0.1 * diff.abs() && est > allowed {
+        (
+            Verdict::Flagged,
+            format!(
+                "|diff| {:.1e} > allowed {:.1e}; estimate {:.1e} flags it",
+                diff.abs(),
+                allowed,
+                est
+            ),
+        )
+    } else {
+        (
+            Verdict::Disagrees,
+            format!("|diff| {:.1e} > allowed {:.1e}", diff.abs(), allowed),
+        )
+    }
 }
 
 /// The suite's table (Markdown).
