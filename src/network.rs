@@ -120,7 +120,9 @@ impl Network {
         }
     }
 
-    /// Builds the realization of `scene` (validated first), under `scene.rules`.
+    /// Builds the realization of `scene` (validated first), under `scene.rules`: the lattice
+    /// domain, diluted; the dipoles placed and their bonds forced; dangling bonds pruned and
+    /// components that do not reach the clamped ring dropped; the rest renumbered.
     pub fn build(scene: &Scene) -> Result<Network> {
         scene.validate()?;
         let rules = scene.rules;
@@ -154,41 +156,136 @@ impl Network {
             n_domain: (0..n).filter(|&i| !dom.beyond(i)).count(),
             ..BuildInfo::default()
         };
-        if rules.prune_all {
-            let none = vec![false; lattice_bonds.len()];
-            let no_clamp = vec![false; n];
-            let before: Vec<bool> = present.clone();
-            info.dropped_bonds += prune_dangling(n, &lattice_bonds, &mut present, &none, &no_clamp);
-            info.dropped_dipole_bonds = (0..lattice_bonds.len())
-                .filter(|&b| forced.protected[b] && before[b] && !present[b])
-                .count();
-            for (b, &(i, j)) in lattice_bonds.iter().enumerate() {
-                if dom.ring[i] && dom.ring[j] {
-                    present[b] = true;
-                }
-            }
-        } else {
-            info.dropped_bonds += prune_dangling(
-                n,
-                &lattice_bonds,
-                &mut present,
-                &forced.protected,
-                &dom.fixed,
-            );
-        }
+        prune(
+            &dom,
+            &lattice_bonds,
+            &forced,
+            rules,
+            &mut present,
+            &mut info,
+        );
         let reached = reaches_boundary(n, &lattice_bonds, &present, &dom.fixed);
+        drop_floating(&dom, &lattice_bonds, &reached, &mut present, &mut info);
+        let kept = Kept::of(&dom, &lattice_bonds, &present, &mut info);
+        let (bonds, bond_new) =
+            renumber_bonds(&dom, &lattice_bonds, &present, &forced, &kept, scene);
+        let mut dipoles = Vec::new();
+        for (c, outer, radial) in forced.hexagons {
+            if !reached[c] {
+                info.dropped_dipoles += 1;
+                continue;
+            }
+            let arms: Vec<(usize, usize)> = outer
+                .into_iter()
+                .zip(radial)
+                .filter(|&(_, rb)| present[rb])
+                .collect();
+            dipoles.push(Dipole {
+                center: kept.new_index[c],
+                outer: arms.iter().map(|&(o, _)| kept.new_index[o]).collect(),
+                bonds: arms.iter().map(|&(_, rb)| bond_new[rb]).collect(),
+            });
+        }
+        let triplets = hinges(
+            &dom,
+            &bond_of,
+            &present,
+            &kept.keep,
+            &kept.new_index,
+            scene.kappa,
+        );
+        let centre = dom
+            .index((0, 0))
+            .map(|c| kept.new_index[c])
+            .filter(|&c| c != u32::MAX);
+        Ok(Network {
+            nodes: kept.nodes,
+            fixed: kept.fixed,
+            bonds,
+            triplets,
+            dipoles,
+            steps: scene.steps,
+            info,
+            rules,
+            centre,
+            ring: kept.ring,
+        })
+    }
+}
+
+/// Removes dangling bonds: by the paper's rules never a forced dipole bond nor one at a clamped
+/// node; under rule `prune-all` any bond, counting the dipole bonds it takes out, after which the
+/// bonds between ring nodes are forced on.
+fn prune(
+    dom: &Domain,
+    lattice_bonds: &[(usize, usize)],
+    forced: &Forced,
+    rules: Rules,
+    present: &mut [bool],
+    info: &mut BuildInfo,
+) {
+    let n = dom.len();
+    if rules.prune_all {
+        let none = vec![false; lattice_bonds.len()];
+        let no_clamp = vec![false; n];
+        let before: Vec<bool> = present.to_vec();
+        info.dropped_bonds += prune_dangling(n, lattice_bonds, present, &none, &no_clamp);
+        info.dropped_dipole_bonds = (0..lattice_bonds.len())
+            .filter(|&b| forced.protected[b] && before[b] && !present[b])
+            .count();
         for (b, &(i, j)) in lattice_bonds.iter().enumerate() {
-            // A bond touching a node beyond the ring ends a hinge on a free node only if its other
-            // end is on the ring; bonds between two nodes beyond carry nothing and are dropped.
-            let inert = dom.beyond(i) && dom.beyond(j);
-            if present[b] && (!reached[i] || inert) {
-                present[b] = false;
-                if !inert {
-                    info.dropped_bonds += 1;
-                }
+            if dom.ring[i] && dom.ring[j] {
+                present[b] = true;
             }
         }
-        // Keep the clamped ring and every node that still carries a bond.
+    } else {
+        info.dropped_bonds +=
+            prune_dangling(n, lattice_bonds, present, &forced.protected, &dom.fixed);
+    }
+}
+
+/// Drops the bonds of components that do not reach the clamped boundary (`reached`: per node),
+/// and the bonds between two nodes beyond the ring.
+fn drop_floating(
+    dom: &Domain,
+    lattice_bonds: &[(usize, usize)],
+    reached: &[bool],
+    present: &mut [bool],
+    info: &mut BuildInfo,
+) {
+    for (b, &(i, j)) in lattice_bonds.iter().enumerate() {
+        // A bond touching a node beyond the ring ends a hinge on a free node only if its other
+        // end is on the ring; bonds between two nodes beyond carry nothing and are dropped.
+        let inert = dom.beyond(i) && dom.beyond(j);
+        if present[b] && (!reached[i] || inert) {
+            present[b] = false;
+            if !inert {
+                info.dropped_bonds += 1;
+            }
+        }
+    }
+}
+
+/// The nodes a network keeps (the clamped ring and every node that still carries a bond),
+/// renumbered in lattice order.
+struct Kept {
+    /// Per lattice node.
+    keep: Vec<bool>,
+    /// Per lattice node: its index in the network, u32::MAX if dropped.
+    new_index: Vec<u32>,
+    nodes: Vec<[f64; 2]>,
+    fixed: Vec<u32>,
+    ring: Vec<u32>,
+}
+
+impl Kept {
+    fn of(
+        dom: &Domain,
+        lattice_bonds: &[(usize, usize)],
+        present: &[bool],
+        info: &mut BuildInfo,
+    ) -> Kept {
+        let n = dom.len();
         let mut degree = vec![0usize; n];
         for (b, &(i, j)) in lattice_bonds.iter().enumerate() {
             if present[b] {
@@ -214,59 +311,45 @@ impl Network {
                 nodes.push(dom.positions[i]);
             }
         }
-        let mut bond_new = vec![u32::MAX; lattice_bonds.len()];
-        let mut bonds = Vec::new();
-        for (b, &(i, j)) in lattice_bonds.iter().enumerate() {
-            if present[b] {
-                bond_new[b] = bonds.len() as u32;
-                let len0 = dist(dom.positions[i], dom.positions[j]);
-                bonds.push(Bond {
-                    i: new_index[i],
-                    j: new_index[j],
-                    rest: if forced.ramped[b] {
-                        scene.rest * len0
-                    } else {
-                        len0
-                    },
-                    k: 1.0,
-                });
-            }
-        }
-        let mut dipoles = Vec::new();
-        for (c, outer, radial) in forced.hexagons {
-            if !reached[c] {
-                info.dropped_dipoles += 1;
-                continue;
-            }
-            let arms: Vec<(usize, usize)> = outer
-                .into_iter()
-                .zip(radial)
-                .filter(|&(_, rb)| present[rb])
-                .collect();
-            dipoles.push(Dipole {
-                center: new_index[c],
-                outer: arms.iter().map(|&(o, _)| new_index[o]).collect(),
-                bonds: arms.iter().map(|&(_, rb)| bond_new[rb]).collect(),
-            });
-        }
-        let triplets = hinges(&dom, &bond_of, &present, &keep, &new_index, scene.kappa);
-        let centre = dom
-            .index((0, 0))
-            .map(|c| new_index[c])
-            .filter(|&c| c != u32::MAX);
-        Ok(Network {
+        Kept {
+            keep,
+            new_index,
             nodes,
             fixed,
-            bonds,
-            triplets,
-            dipoles,
-            steps: scene.steps,
-            info,
-            rules,
-            centre,
             ring,
-        })
+        }
     }
+}
+
+/// The present bonds in lattice order between the kept nodes, the ramped ones at the dipole
+/// rest length; and per lattice bond its index among them (u32::MAX if absent).
+fn renumber_bonds(
+    dom: &Domain,
+    lattice_bonds: &[(usize, usize)],
+    present: &[bool],
+    forced: &Forced,
+    kept: &Kept,
+    scene: &Scene,
+) -> (Vec<Bond>, Vec<u32>) {
+    let mut bond_new = vec![u32::MAX; lattice_bonds.len()];
+    let mut bonds = Vec::new();
+    for (b, &(i, j)) in lattice_bonds.iter().enumerate() {
+        if present[b] {
+            bond_new[b] = bonds.len() as u32;
+            let len0 = dist(dom.positions[i], dom.positions[j]);
+            bonds.push(Bond {
+                i: kept.new_index[i],
+                j: kept.new_index[j],
+                rest: if forced.ramped[b] {
+                    scene.rest * len0
+                } else {
+                    len0
+                },
+                k: 1.0,
+            });
+        }
+    }
+    (bonds, bond_new)
 }
 
 /// The dipoles' forced bonds, per lattice bond: `protected` from the paper's dangling-bond pass
