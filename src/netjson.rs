@@ -73,10 +73,71 @@ fn tuple<'a>(v: &'a Value, what: &str, len: usize) -> Result<&'a Vec<Value>> {
     }
 }
 
-/// Reads a network from JSON text.
+/// Reads a network from JSON text: the required keys `nodes`, `fixed`, `bonds`, then the
+/// optional ones, each checked against what came before.
 pub fn from_json(text: &str) -> Result<Network> {
     let v: Value = serde_json::from_str(text).map_err(|e| bad(format!("not valid JSON: {e}")))?;
-    let nodes: Vec<[f64; 2]> = array(key(&v, "nodes", "")?, "\"nodes\"")?
+    let nodes = read_nodes(&v)?;
+    let n = nodes.len();
+    let fixed = read_fixed(&v, n)?;
+    let bonds = read_bonds(&v, &nodes)?;
+    let triplets = match v.get("triplets") {
+        None => Vec::new(),
+        Some(t) => read_triplets(t, n)?,
+    };
+    let dipoles = match v.get("dipoles") {
+        None => Vec::new(),
+        Some(d) => read_dipoles(d, n, bonds.len())?,
+    };
+    let steps = match v.get("protocol") {
+        None => 10,
+        Some(p) => read_steps(p)?,
+    };
+    // Our own exports carry what the build dropped; other producers need not.
+    let info = v
+        .get("info")
+        .and_then(|i| serde_json::from_value::<BuildInfo>(i.clone()).ok())
+        .unwrap_or(BuildInfo {
+            n_domain: n,
+            ..BuildInfo::default()
+        });
+    // Rules that act on the solve and the observables (`ring-dfar`, `sign-error`) travel with
+    // the network; the build rules are recorded for provenance only.
+    let rules = match v.get("rules") {
+        None => Rules::PAPER,
+        Some(r) => r
+            .as_str()
+            .ok_or_else(|| bad(format!("rules = {r} must be a string such as \"paper\"")))
+            .and_then(|s| Rules::parse(s).map_err(|e| bad(format!("key \"rules\": {e}"))))?,
+    };
+    let centre = match v.get("centre") {
+        None | Some(Value::Null) => None,
+        Some(c) => match c.as_u64() {
+            Some(c) if (c as usize) < n => Some(c as u32),
+            _ => return Err(bad(format!("centre = {c} must be a node index below {n}"))),
+        },
+    };
+    let ring = match v.get("ring") {
+        None | Some(Value::Null) => fixed.clone(),
+        Some(r) => read_ring(r, &fixed)?,
+    };
+    Ok(Network {
+        info,
+        nodes,
+        fixed,
+        bonds,
+        triplets,
+        dipoles,
+        steps,
+        rules,
+        centre,
+        ring,
+    })
+}
+
+/// `nodes`: a non-empty list of [x, y].
+fn read_nodes(v: &Value) -> Result<Vec<[f64; 2]>> {
+    let nodes: Vec<[f64; 2]> = array(key(v, "nodes", "")?, "\"nodes\"")?
         .iter()
         .enumerate()
         .map(|(n, p)| {
@@ -88,11 +149,15 @@ pub fn from_json(text: &str) -> Result<Network> {
             ])
         })
         .collect::<Result<_>>()?;
-    let n = nodes.len();
-    if n == 0 {
+    if nodes.is_empty() {
         return Err(bad("\"nodes\" is empty"));
     }
-    let mut fixed = array(key(&v, "fixed", "")?, "\"fixed\"")?
+    Ok(nodes)
+}
+
+/// `fixed`: the clamped nodes, at least one, none twice; returned ascending.
+fn read_fixed(v: &Value, n: usize) -> Result<Vec<u32>> {
+    let mut fixed = array(key(v, "fixed", "")?, "\"fixed\"")?
         .iter()
         .enumerate()
         .map(|(m, i)| index(i, &format!("fixed[{m}]"), n))
@@ -106,8 +171,15 @@ pub fn from_json(text: &str) -> Result<Network> {
     if let Some(w) = fixed.windows(2).find(|w| w[0] == w[1]) {
         return Err(bad(format!("\"fixed\" lists node {} twice", w[0])));
     }
+    Ok(fixed)
+}
+
+/// `bonds`: [i, j, rest, k] between two distinct, separate nodes, no pair twice, rest and k
+/// non-negative.
+fn read_bonds(v: &Value, nodes: &[[f64; 2]]) -> Result<Vec<Bond>> {
+    let n = nodes.len();
     let mut seen = HashSet::new();
-    let bonds = array(key(&v, "bonds", "")?, "\"bonds\"")?
+    array(key(v, "bonds", "")?, "\"bonds\"")?
         .iter()
         .enumerate()
         .map(|(m, b)| {
@@ -140,122 +212,84 @@ pub fn from_json(text: &str) -> Result<Network> {
             }
             Ok(Bond { i, j, rest, k })
         })
-        .collect::<Result<Vec<_>>>()?;
-    let triplets = match v.get("triplets") {
-        None => Vec::new(),
-        Some(t) => array(t, "\"triplets\"")?
-            .iter()
-            .enumerate()
-            .map(|(m, t)| {
-                let w = format!("triplets[{m}]");
-                let a = tuple(t, &w, 4)?;
-                let j = index(&a[0], &format!("{w}[0] (j)"), n)?;
-                let i = index(&a[1], &format!("{w}[1] (i, middle)"), n)?;
-                let k = index(&a[2], &format!("{w}[2] (k)"), n)?;
-                let c = number(&a[3], &format!("{w}[3] (c)"))?;
-                if i == j || i == k || j == k {
-                    return Err(bad(format!("{w} repeats a node: [{j}, {i}, {k}]")));
-                }
-                if c < 0.0 {
-                    return Err(bad(format!("{w}[3] (c) = {c} must be >= 0")));
-                }
-                Ok(Triplet { j, i, k, c })
-            })
-            .collect::<Result<Vec<_>>>()?,
-    };
-    let dipoles = match v.get("dipoles") {
-        None => Vec::new(),
-        Some(d) => array(d, "\"dipoles\"")?
-            .iter()
-            .enumerate()
-            .map(|(m, d)| {
-                let w = format!("dipoles[{m}]");
-                let at = format!(" in {w}");
-                let center = index(key(d, "center", &at)?, &format!("{w}.center"), n)?;
-                let outer = array(key(d, "outer", &at)?, &format!("{w}.outer"))?
-                    .iter()
-                    .enumerate()
-                    .map(|(q, o)| index(o, &format!("{w}.outer[{q}]"), n))
-                    .collect::<Result<Vec<_>>>()?;
-                let db = array(key(d, "bonds", &at)?, &format!("{w}.bonds"))?
-                    .iter()
-                    .enumerate()
-                    .map(|(q, b)| index(b, &format!("{w}.bonds[{q}] (bond index)"), bonds.len()))
-                    .collect::<Result<Vec<_>>>()?;
-                Ok(Dipole {
-                    center,
-                    outer,
-                    bonds: db,
-                })
-            })
-            .collect::<Result<Vec<_>>>()?,
-    };
-    let steps = match v.get("protocol") {
-        None => 10,
-        Some(p) => {
-            let s = key(p, "steps", " in \"protocol\"")?;
-            match s.as_u64() {
-                Some(s) if (1..=10_000).contains(&s) => s as u32,
-                _ => {
-                    return Err(bad(format!(
-                        "protocol.steps = {s} must be an integer in [1, 10000]"
-                    )))
-                }
+        .collect::<Result<Vec<_>>>()
+}
+
+/// `triplets`: [j, i, k, c] with three distinct nodes, i the middle one, c non-negative.
+fn read_triplets(t: &Value, n: usize) -> Result<Vec<Triplet>> {
+    array(t, "\"triplets\"")?
+        .iter()
+        .enumerate()
+        .map(|(m, t)| {
+            let w = format!("triplets[{m}]");
+            let a = tuple(t, &w, 4)?;
+            let j = index(&a[0], &format!("{w}[0] (j)"), n)?;
+            let i = index(&a[1], &format!("{w}[1] (i, middle)"), n)?;
+            let k = index(&a[2], &format!("{w}[2] (k)"), n)?;
+            let c = number(&a[3], &format!("{w}[3] (c)"))?;
+            if i == j || i == k || j == k {
+                return Err(bad(format!("{w} repeats a node: [{j}, {i}, {k}]")));
             }
-        }
-    };
-    // Our own exports carry what the build dropped; other producers need not.
-    let info = v
-        .get("info")
-        .and_then(|i| serde_json::from_value::<BuildInfo>(i.clone()).ok())
-        .unwrap_or(BuildInfo {
-            n_domain: n,
-            ..BuildInfo::default()
-        });
-    // Rules that act on the solve and the observables (`ring-dfar`, `sign-error`) travel with
-    // the network; the build rules are recorded for provenance only.
-    let rules = match v.get("rules") {
-        None => Rules::PAPER,
-        Some(r) => r
-            .as_str()
-            .ok_or_else(|| bad(format!("rules = {r} must be a string such as \"paper\"")))
-            .and_then(|s| Rules::parse(s).map_err(|e| bad(format!("key \"rules\": {e}"))))?,
-    };
-    let centre = match v.get("centre") {
-        None | Some(Value::Null) => None,
-        Some(c) => match c.as_u64() {
-            Some(c) if (c as usize) < n => Some(c as u32),
-            _ => return Err(bad(format!("centre = {c} must be a node index below {n}"))),
-        },
-    };
-    let ring = match v.get("ring") {
-        None | Some(Value::Null) => fixed.clone(),
-        Some(r) => {
-            let set: HashSet<u32> = fixed.iter().copied().collect();
-            let list = r
-                .as_array()
-                .ok_or_else(|| bad(format!("ring = {r} must be a list of clamped node indices")))?;
-            list.iter()
+            if c < 0.0 {
+                return Err(bad(format!("{w}[3] (c) = {c} must be >= 0")));
+            }
+            Ok(Triplet { j, i, k, c })
+        })
+        .collect::<Result<Vec<_>>>()
+}
+
+/// `dipoles`: {center, outer, bonds} with node and bond indices in range.
+fn read_dipoles(d: &Value, n: usize, n_bonds: usize) -> Result<Vec<Dipole>> {
+    array(d, "\"dipoles\"")?
+        .iter()
+        .enumerate()
+        .map(|(m, d)| {
+            let w = format!("dipoles[{m}]");
+            let at = format!(" in {w}");
+            let center = index(key(d, "center", &at)?, &format!("{w}.center"), n)?;
+            let outer = array(key(d, "outer", &at)?, &format!("{w}.outer"))?
+                .iter()
                 .enumerate()
-                .map(|(k, x)| match x.as_u64() {
-                    Some(i) if set.contains(&(i as u32)) => Ok(i as u32),
-                    _ => Err(bad(format!("ring[{k}] = {x} must be a clamped node index"))),
-                })
-                .collect::<Result<Vec<u32>>>()?
-        }
-    };
-    Ok(Network {
-        info,
-        nodes,
-        fixed,
-        bonds,
-        triplets,
-        dipoles,
-        steps,
-        rules,
-        centre,
-        ring,
-    })
+                .map(|(q, o)| index(o, &format!("{w}.outer[{q}]"), n))
+                .collect::<Result<Vec<_>>>()?;
+            let db = array(key(d, "bonds", &at)?, &format!("{w}.bonds"))?
+                .iter()
+                .enumerate()
+                .map(|(q, b)| index(b, &format!("{w}.bonds[{q}] (bond index)"), n_bonds))
+                .collect::<Result<Vec<_>>>()?;
+            Ok(Dipole {
+                center,
+                outer,
+                bonds: db,
+            })
+        })
+        .collect::<Result<Vec<_>>>()
+}
+
+/// `protocol.steps`: an integer in [1, 10000].
+fn read_steps(p: &Value) -> Result<u32> {
+    let s = key(p, "steps", " in \"protocol\"")?;
+    match s.as_u64() {
+        Some(s) if (1..=10_000).contains(&s) => Ok(s as u32),
+        _ => Err(bad(format!(
+            "protocol.steps = {s} must be an integer in [1, 10000]"
+        ))),
+    }
+}
+
+/// `ring`: a list of clamped nodes.
+fn read_ring(r: &Value, fixed: &[u32]) -> Result<Vec<u32>> {
+    let set: HashSet<u32> = fixed.iter().copied().collect();
+    let list = r
+        .as_array()
+        .ok_or_else(|| bad(format!("ring = {r} must be a list of clamped node indices")))?;
+    list.iter()
+        .enumerate()
+        .map(|(k, x)| match x.as_u64() {
+            Some(i) if set.contains(&(i as u32)) => Ok(i as u32),
+            _ => Err(bad(format!("ring[{k}] = {x} must be a clamped node index"))),
+        })
+        .collect::<Result<Vec<u32>>>()
 }
 
 /// Writes a network as JSON (the format above). Floats round-trip exactly.
