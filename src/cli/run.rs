@@ -189,85 +189,14 @@ pub(crate) fn cmd_run(a: RunArgs) -> Result<ExitCode> {
         Ok(s) => s,
         Err(e) => return Ok(bad_input(e)),
     };
-    let method = match a.method {
-        MethodArg::Fire => Method::Fire,
-        MethodArg::Cg => Method::Cg,
-        MethodArg::Newton => Method::Newton,
+    let (opts, precision) = match solve_options(&a) {
+        Ok(x) => x,
+        Err(code) => return Ok(code),
     };
-    let precision = match a.precision {
-        PrecisionArg::F32 => Precision::F32,
-        PrecisionArg::F64 => Precision::F64,
+    let jobs = match jobs(&a, &scene) {
+        Ok(j) => j,
+        Err(code) => return Ok(code),
     };
-    if method == Method::Newton && precision == Precision::F32 {
-        return Ok(bad_input(
-            "--method newton runs in f64 only (it is the reference solver): use --precision f64",
-        ));
-    }
-    let mut opts = match precision {
-        Precision::F32 => SolveOptions::default_for::<f32>(method),
-        Precision::F64 => SolveOptions::default_for::<f64>(method),
-    };
-    if let Some(s) = &a.stop {
-        opts.stop = match Stop::parse(s) {
-            Ok(s) => s,
-            Err(e) => return Ok(bad_input(e)),
-        };
-    }
-    if a.max_iter == 0 {
-        return Ok(bad_input("invalid --max-iter = 0: must be >= 1"));
-    }
-    opts.max_iter = a.max_iter;
-    opts.predictor = method == Method::Newton && !a.no_predictor;
-    if a.predictor && a.no_predictor {
-        return Ok(bad_input(
-            "--predictor and --no-predictor contradict each other",
-        ));
-    }
-    if let Some(p) = &a.presolve {
-        if method != Method::Newton {
-            return Ok(bad_input(format!(
-                "--presolve {p} needs --method newton (it is the loose stage before Newton)"
-            )));
-        }
-        opts.presolve = match Presolve::parse(p) {
-            Ok(p) => Some(p),
-            Err(e) => return Ok(bad_input(format!("--presolve: {e}"))),
-        };
-    }
-    if a.count == 0 {
-        return Ok(bad_input("invalid --count = 0: must be >= 1"));
-    }
-    let mut jobs = Vec::with_capacity(a.count);
-    for i in 0..a.count as u64 {
-        let (net, source) = match &a.network {
-            Some(path) => {
-                let text = match std::fs::read_to_string(path) {
-                    Ok(t) => t,
-                    Err(e) => return Ok(bad_input(format!("{path}: {e}"))),
-                };
-                match netjson::from_json(&text) {
-                    Ok(n) => (n, path.clone()),
-                    Err(e) => return Ok(bad_input(format!("{path}: {e}"))),
-                }
-            }
-            None => {
-                let mut s = scene.clone();
-                s.placement += i;
-                s.annulus += i;
-                match Network::build(&s) {
-                    Ok(n) => (n, "lattice".to_string()),
-                    Err(e) => return Ok(bad_input(e)),
-                }
-            }
-        };
-        let scene = a.network.is_none().then(|| {
-            let mut s = scene.clone();
-            s.placement += i;
-            s.annulus += i;
-            s
-        });
-        jobs.push((net, Provenance::cpu(&source, scene)));
-    }
     if a.save_state.is_some() || a.start_from.is_some() {
         return cmd_run_state(&a, &jobs, &opts, precision);
     }
@@ -285,7 +214,112 @@ pub(crate) fn cmd_run(a: RunArgs) -> Result<ExitCode> {
             Err(code) => return Ok(code),
         },
     };
-    let records: Vec<String> = if let Some(gpu) = &gpu {
+    for r in records(&a, &jobs, &opts, precision, gpu.as_ref()) {
+        println!("{r}");
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The solver settings and precision of the flags; Err: the exit code of a bad combination.
+fn solve_options(a: &RunArgs) -> std::result::Result<(SolveOptions, Precision), ExitCode> {
+    let method = match a.method {
+        MethodArg::Fire => Method::Fire,
+        MethodArg::Cg => Method::Cg,
+        MethodArg::Newton => Method::Newton,
+    };
+    let precision = match a.precision {
+        PrecisionArg::F32 => Precision::F32,
+        PrecisionArg::F64 => Precision::F64,
+    };
+    if method == Method::Newton && precision == Precision::F32 {
+        return Err(bad_input(
+            "--method newton runs in f64 only (it is the reference solver): use --precision f64",
+        ));
+    }
+    let mut opts = match precision {
+        Precision::F32 => SolveOptions::default_for::<f32>(method),
+        Precision::F64 => SolveOptions::default_for::<f64>(method),
+    };
+    if let Some(s) = &a.stop {
+        opts.stop = Stop::parse(s).map_err(bad_input)?;
+    }
+    if a.max_iter == 0 {
+        return Err(bad_input("invalid --max-iter = 0: must be >= 1"));
+    }
+    opts.max_iter = a.max_iter;
+    opts.predictor = method == Method::Newton && !a.no_predictor;
+    if a.predictor && a.no_predictor {
+        return Err(bad_input(
+            "--predictor and --no-predictor contradict each other",
+        ));
+    }
+    if let Some(p) = &a.presolve {
+        if method != Method::Newton {
+            return Err(bad_input(format!(
+                "--presolve {p} needs --method newton (it is the loose stage before Newton)"
+            )));
+        }
+        opts.presolve = match Presolve::parse(p) {
+            Ok(p) => Some(p),
+            Err(e) => return Err(bad_input(format!("--presolve: {e}"))),
+        };
+    }
+    Ok((opts, precision))
+}
+
+/// The `--count` networks to relax with their provenance: the network file each time, or the
+/// scene's realizations with placement and annulus indices counted up from the scene's.
+fn jobs(
+    a: &RunArgs,
+    scene: &fibernet::scene::Scene,
+) -> std::result::Result<Vec<(Network, Provenance)>, ExitCode> {
+    if a.count == 0 {
+        return Err(bad_input("invalid --count = 0: must be >= 1"));
+    }
+    let mut jobs = Vec::with_capacity(a.count);
+    for i in 0..a.count as u64 {
+        let (net, source) = match &a.network {
+            Some(path) => {
+                let text = match std::fs::read_to_string(path) {
+                    Ok(t) => t,
+                    Err(e) => return Err(bad_input(format!("{path}: {e}"))),
+                };
+                match netjson::from_json(&text) {
+                    Ok(n) => (n, path.clone()),
+                    Err(e) => return Err(bad_input(format!("{path}: {e}"))),
+                }
+            }
+            None => {
+                let mut s = scene.clone();
+                s.placement += i;
+                s.annulus += i;
+                match Network::build(&s) {
+                    Ok(n) => (n, "lattice".to_string()),
+                    Err(e) => return Err(bad_input(e)),
+                }
+            }
+        };
+        let scene = a.network.is_none().then(|| {
+            let mut s = scene.clone();
+            s.placement += i;
+            s.annulus += i;
+            s
+        });
+        jobs.push((net, Provenance::cpu(&source, scene)));
+    }
+    Ok(jobs)
+}
+
+/// Relaxes the jobs (on `gpu` when there is one, else on the CPU's threads), checked against
+/// Newton when asked; one JSON record line each, in order.
+fn records(
+    a: &RunArgs,
+    jobs: &[(Network, Provenance)],
+    opts: &SolveOptions,
+    precision: Precision,
+    gpu: Option<&fibernet::gpu::Gpu>,
+) -> Vec<String> {
+    if let Some(gpu) = gpu {
         let gopts = fibernet::gpu::GpuOptions {
             layout: match a.gpu_layout {
                 GpuLayoutArg::Persistent => fibernet::gpu::Layout::Persistent,
@@ -293,7 +327,7 @@ pub(crate) fn cmd_run(a: RunArgs) -> Result<ExitCode> {
             },
             ..Default::default()
         };
-        let mut recs = fibernet::gpu::run_records(gpu, &jobs, &opts, precision, &gopts);
+        let mut recs = fibernet::gpu::run_records(gpu, jobs, opts, precision, &gopts);
         if a.check_against.is_some() {
             recs.par_iter_mut()
                 .zip(jobs.par_iter())
@@ -303,16 +337,12 @@ pub(crate) fn cmd_run(a: RunArgs) -> Result<ExitCode> {
     } else {
         jobs.par_iter()
             .map(|(net, prov)| {
-                let mut r = run_cpu(net, prov, &opts, precision);
+                let mut r = run_cpu(net, prov, opts, precision);
                 if a.check_against.is_some() {
                     check_against_newton(net, &mut r);
                 }
                 r.to_json()
             })
             .collect()
-    };
-    for r in records {
-        println!("{r}");
     }
-    Ok(ExitCode::SUCCESS)
 }
