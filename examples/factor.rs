@@ -92,21 +92,34 @@ fn measure(
     x
 }
 
-fn main() {
-    let n: usize = std::env::args()
-        .nth(1)
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(10);
-    let reps = 15;
-    let kinds = Factorization::ALL;
-    let mut rows = vec![Row::default(); kinds.len()];
-    let mut full = Row::default();
-    let mut dofs = Vec::new();
-    // Whole solves per variant: wall s, iterations, |dD_far|/D_far and max tension difference
-    // against `auto`.
-    let mut solves: Vec<Vec<[f64; 4]>> = vec![Vec::new(); kinds.len()];
-    let t0 = Instant::now();
-    for k in 0..n as u64 {
+/// What the study measures, over all realizations.
+struct Study {
+    /// Per variant: the pieces of one Newton iteration.
+    rows: Vec<Row>,
+    /// The shared p = 1 pattern (`auto`).
+    full: Row,
+    /// Free degrees of freedom of each realization.
+    dofs: Vec<f64>,
+    /// Whole solves per variant: wall s, iterations, |dD_far|/D_far and max tension difference
+    /// against `auto`.
+    solves: Vec<Vec<[f64; 4]>>,
+}
+
+impl Study {
+    fn new() -> Study {
+        let kinds = Factorization::ALL.len();
+        Study {
+            rows: vec![Row::default(); kinds],
+            full: Row::default(),
+            dofs: Vec::new(),
+            solves: vec![Vec::new(); kinds],
+        }
+    }
+
+    /// Realization `k` of W (placement = annulus = k): relaxed, then solved whole by every
+    /// variant, then one iteration's pieces timed at its final state, for every variant and for
+    /// the shared pattern.
+    fn add(&mut self, k: u64, reps: usize) {
         let scene = Scene {
             nd: 20,
             placement: k,
@@ -119,30 +132,48 @@ fn main() {
         let r = relax::<f64>(&net, &opts);
         let terms = Terms::<f64>::new(&net);
         let rest = terms.rest_at(net.steps, net.steps);
-        dofs.push(2.0 * (net.nodes.len() - net.fixed.len()) as f64);
+        self.dofs
+            .push(2.0 * (net.nodes.len() - net.fixed.len()) as f64);
+        self.whole_solves(&net, &terms, &opts);
+        self.iteration_pieces(&terms, &rest, &r.u, reps);
+        // The shared pattern: the same scene at p = 1 (every lattice bond and hinge), at its
+        // reference state.
+        let full_net = Network::build(&Scene { p: 1.0, ..scene }).expect("p = 1 builds");
+        let ft = Terms::<f64>::new(&full_net);
+        let frest = ft.rest_at(1, full_net.steps);
+        let fu = vec![0.0; 2 * full_net.nodes.len()];
+        measure(&ft, &frest, &fu, Factorization::Auto, reps, &mut self.full);
+    }
+
+    /// One whole solve of `net` per variant, compared with the first (`auto`).
+    fn whole_solves(&mut self, net: &Network, terms: &Terms<f64>, opts: &SolveOptions) {
         let mut ref_t: Vec<f64> = Vec::new();
         let mut ref_d = 0.0;
-        for (j, kind) in kinds.iter().enumerate() {
+        for (j, kind) in Factorization::ALL.iter().enumerate() {
             let o = SolveOptions {
                 factorization: *kind,
-                ..opts
+                ..*opts
             };
             let t1 = Instant::now();
-            let rk = relax::<f64>(&net, &o);
+            let rk = relax::<f64>(net, &o);
             let wall = t1.elapsed().as_secs_f64();
             let it: usize = rk.steps.iter().map(|s| s.iterations).sum();
-            let t = tensions(&terms, &rk.u);
-            let d = observe(&net, &terms, &rk.u).d_far;
+            let t = tensions(terms, &rk.u);
+            let d = observe(net, terms, &rk.u).d_far;
             if j == 0 {
                 ref_t = t.clone();
                 ref_d = d;
             }
             let dt = max_tension_difference(&t, &ref_t, net.force_scale());
-            solves[j].push([wall, it as f64, ((d - ref_d) / ref_d).abs(), dt]);
+            self.solves[j].push([wall, it as f64, ((d - ref_d) / ref_d).abs(), dt]);
         }
+    }
+
+    /// One Newton iteration's pieces at `u` per variant, and each solution against `auto`'s.
+    fn iteration_pieces(&mut self, terms: &Terms<f64>, rest: &[f64], u: &[f64], reps: usize) {
         let mut x_auto: Vec<f64> = Vec::new();
-        for (kind, row) in kinds.iter().zip(rows.iter_mut()) {
-            let x = measure(&terms, &rest, &r.u, *kind, reps, row);
+        for (kind, row) in Factorization::ALL.iter().zip(self.rows.iter_mut()) {
+            let x = measure(terms, rest, u, *kind, reps, row);
             if *kind == Factorization::Auto {
                 x_auto = x;
             } else {
@@ -156,73 +187,90 @@ fn main() {
                 row.agree = row.agree.max(diff / norm);
             }
         }
-        // The shared pattern: the same scene at p = 1 (every lattice bond and hinge), at its
-        // reference state.
-        let full_net = Network::build(&Scene { p: 1.0, ..scene }).expect("p = 1 builds");
-        let ft = Terms::<f64>::new(&full_net);
-        let frest = ft.rest_at(1, full_net.steps);
-        let fu = vec![0.0; 2 * full_net.nodes.len()];
-        measure(&ft, &frest, &fu, Factorization::Auto, reps, &mut full);
+    }
+
+    /// The table of one iteration's pieces per variant and for the shared pattern.
+    fn print_pieces(&self, n: usize, reps: usize, secs: f64) {
+        println!("# Newton's linear algebra on W, per factorisation variant\n");
+        println!(
+            "Made by `cargo run --release --example factor -- {n}` ({:.0} s; one thread; {n} W realizations, placement = annulus = k; {:.0} free degrees of freedom on average). \
+             Each realization is relaxed first (Newton with the tangent predictor, force 1e-12) and the Hessian taken at its final state. \
+             Times are medians of {reps} repeats, then averaged over realizations, in milliseconds. \
+             The shared pattern is the p = 1 network of the same scene: every lattice bond and hinge, the pattern each W realization's pattern is contained in, so one symbolic analysis could serve every realization of the size; its numeric factorisation is what an iteration would cost with it.\n",
+            secs,
+            mean(&self.dofs)
+        );
+        println!("| variant | pattern + symbolic analysis (once per realization) | entries of L | numeric factorisation | two triangular solves | Hessian assembly | one force evaluation | solution against `auto` (max relative) |");
+        println!("|---|---|---|---|---|---|---|---|");
+        let ms = |v: &[f64]| format!("{:.2}", 1e3 * mean(v));
+        for (kind, row) in Factorization::ALL.iter().zip(&self.rows) {
+            println!(
+                "| `{}` | {} | {:.0} | {} | {} | {} | {} | {} |",
+                kind.name(),
+                ms(&row.setup),
+                mean(&row.fill),
+                ms(&row.factor),
+                ms(&row.solve),
+                ms(&row.assemble),
+                ms(&row.forces),
+                if *kind == Factorization::Auto {
+                    "—".to_string()
+                } else {
+                    format!("{:.1e}", row.agree)
+                }
+            );
+        }
+        let full = &self.full;
+        println!(
+            "| shared p = 1 pattern (`auto`) | {} (once per size) | {:.0} | {} | {} | {} | {} | — |",
+            ms(&full.setup),
+            mean(&full.fill),
+            ms(&full.factor),
+            ms(&full.solve),
+            ms(&full.assemble),
+            ms(&full.forces),
+        );
+    }
+
+    /// The table of whole solves per variant.
+    fn print_solves(&self, n: usize) {
+        println!("\n## Whole W solves per variant\n");
+        println!(
+            "Newton with the tangent predictor, 10 steps, force 1e-12, on the same {n} realizations, variants run one after another per realization. \
+             Same minimum: every bond tension within {BASIN_DT:e} of the force scale of `auto`'s (`src/basin.rs`).\n"
+        );
+        println!("| variant | time per realization (mean, s) | x `auto` | iterations (mean) | same minimum as `auto` | worst \\|ΔD_far\\|/D_far in it |");
+        println!("|---|---|---|---|---|---|");
+        let base = mean(&self.solves[0].iter().map(|r| r[0]).collect::<Vec<_>>());
+        for (kind, v) in Factorization::ALL.iter().zip(&self.solves) {
+            let wall = mean(&v.iter().map(|r| r[0]).collect::<Vec<_>>());
+            let same: Vec<&[f64; 4]> = v.iter().filter(|r| r[3] <= BASIN_DT).collect();
+            println!(
+                "| `{}` | {:.3} | {:.2} | {:.0} | {}/{} | {:.1e} |",
+                kind.name(),
+                wall,
+                base / wall,
+                mean(&v.iter().map(|r| r[1]).collect::<Vec<_>>()),
+                same.len(),
+                v.len(),
+                same.iter().map(|r| r[2]).fold(0.0, f64::max),
+            );
+        }
+    }
+}
+
+fn main() {
+    let n: usize = std::env::args()
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(10);
+    let reps = 15;
+    let mut study = Study::new();
+    let t0 = Instant::now();
+    for k in 0..n as u64 {
+        study.add(k, reps);
         eprintln!("realization {k} done ({:.0} s)", t0.elapsed().as_secs_f64());
     }
-    println!("# Newton's linear algebra on W, per factorisation variant\n");
-    println!(
-        "Made by `cargo run --release --example factor -- {n}` ({:.0} s; one thread; {n} W realizations, placement = annulus = k; {:.0} free degrees of freedom on average). \
-         Each realization is relaxed first (Newton with the tangent predictor, force 1e-12) and the Hessian taken at its final state. \
-         Times are medians of {reps} repeats, then averaged over realizations, in milliseconds. \
-         The shared pattern is the p = 1 network of the same scene: every lattice bond and hinge, the pattern each W realization's pattern is contained in, so one symbolic analysis could serve every realization of the size; its numeric factorisation is what an iteration would cost with it.\n",
-        t0.elapsed().as_secs_f64(),
-        mean(&dofs)
-    );
-    println!("| variant | pattern + symbolic analysis (once per realization) | entries of L | numeric factorisation | two triangular solves | Hessian assembly | one force evaluation | solution against `auto` (max relative) |");
-    println!("|---|---|---|---|---|---|---|---|");
-    let ms = |v: &[f64]| format!("{:.2}", 1e3 * mean(v));
-    for (kind, row) in kinds.iter().zip(&rows) {
-        println!(
-            "| `{}` | {} | {:.0} | {} | {} | {} | {} | {} |",
-            kind.name(),
-            ms(&row.setup),
-            mean(&row.fill),
-            ms(&row.factor),
-            ms(&row.solve),
-            ms(&row.assemble),
-            ms(&row.forces),
-            if *kind == Factorization::Auto {
-                "—".to_string()
-            } else {
-                format!("{:.1e}", row.agree)
-            }
-        );
-    }
-    println!(
-        "| shared p = 1 pattern (`auto`) | {} (once per size) | {:.0} | {} | {} | {} | {} | — |",
-        ms(&full.setup),
-        mean(&full.fill),
-        ms(&full.factor),
-        ms(&full.solve),
-        ms(&full.assemble),
-        ms(&full.forces),
-    );
-    println!("\n## Whole W solves per variant\n");
-    println!(
-        "Newton with the tangent predictor, 10 steps, force 1e-12, on the same {n} realizations, variants run one after another per realization. \
-         Same minimum: every bond tension within {BASIN_DT:e} of the force scale of `auto`'s (`src/basin.rs`).\n"
-    );
-    println!("| variant | time per realization (mean, s) | x `auto` | iterations (mean) | same minimum as `auto` | worst \\|ΔD_far\\|/D_far in it |");
-    println!("|---|---|---|---|---|---|");
-    let base = mean(&solves[0].iter().map(|r| r[0]).collect::<Vec<_>>());
-    for (kind, v) in kinds.iter().zip(&solves) {
-        let wall = mean(&v.iter().map(|r| r[0]).collect::<Vec<_>>());
-        let same: Vec<&[f64; 4]> = v.iter().filter(|r| r[3] <= BASIN_DT).collect();
-        println!(
-            "| `{}` | {:.3} | {:.2} | {:.0} | {}/{} | {:.1e} |",
-            kind.name(),
-            wall,
-            base / wall,
-            mean(&v.iter().map(|r| r[1]).collect::<Vec<_>>()),
-            same.len(),
-            v.len(),
-            same.iter().map(|r| r[2]).fold(0.0, f64::max),
-        );
-    }
+    study.print_pieces(n, reps, t0.elapsed().as_secs_f64());
+    study.print_solves(n);
 }
