@@ -11,6 +11,7 @@
 
 use crate::emt::{p_eff_interval, Emt, GTable, StiffnessCurve};
 use crate::ensemble::{Point, RealizationId};
+use crate::record::Record;
 use crate::rng::mix64;
 use crate::stats::{
     bootstrap_mean_ci, bootstrap_ratio_ci, constraints_per_dipole, packing_fraction,
@@ -19,7 +20,6 @@ use crate::stats::{
 use anyhow::{Context, Result};
 use rayon::prelude::*;
 use serde::Serialize;
-use serde_json::Value;
 use std::path::Path;
 
 /// Where the G(p) curve that maps mu_m/mu to p_eff comes from.
@@ -129,13 +129,8 @@ impl SummaryOptions {
     }
 
     /// [`SummaryOptions::usable`] of a record.
-    pub fn usable_record(&self, v: &Value) -> bool {
-        self.usable(
-            v.get("converged").and_then(Value::as_bool) == Some(true),
-            v.get("residual")
-                .and_then(Value::as_f64)
-                .unwrap_or(f64::INFINITY),
-        )
+    pub fn usable_record(&self, r: &Record) -> bool {
+        self.usable(r.converged, residual_of(r))
     }
 }
 
@@ -182,12 +177,9 @@ pub struct Interval {
 /// The statistics of one sweep point.
 #[derive(Clone, Debug, Serialize)]
 pub struct PointSummary {
-    pub p: f64,
-    pub kappa: f64,
-    pub model: u32,
-    pub nd: usize,
-    pub r1: f64,
-    pub r2: f64,
+    /// The sweep point (its fields are the first keys of the JSON object).
+    #[serde(flatten)]
+    pub point: Point,
     /// Node count N of the domain (before pruning), used for n_c^d.
     pub n_domain: usize,
     /// Dipole packing fraction (Appendix A).
@@ -220,14 +212,7 @@ pub struct PointSummary {
 impl PointSummary {
     /// The sweep point this summary is of.
     pub fn point(&self) -> Point {
-        Point {
-            p: self.p,
-            kappa: self.kappa,
-            model: self.model,
-            nd: self.nd,
-            r1: self.r1,
-            r2: self.r2,
-        }
+        self.point
     }
 }
 
@@ -279,20 +264,32 @@ struct Obs {
     n_domain: usize,
 }
 
-fn obs_of(v: &Value) -> Option<(Point, Obs)> {
-    let f = |k: &str| v.get(k).and_then(Value::as_f64);
+/// The final residual of a record; one that JSON could not hold (written as null, read back as
+/// NaN) counts as infinite, so no residual tolerance accepts it.
+fn residual_of(r: &Record) -> f64 {
+    if r.residual.is_finite() {
+        r.residual
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// The point and observables of a record; None for a record without a scene or with an
+/// observable that JSON could not hold (written as null, read back as NaN).
+fn obs_of(r: &Record) -> Option<(Point, Obs)> {
+    let finite = |x: f64| x.is_finite().then_some(x);
     Some((
-        Point::of_record(v)?,
+        Point::of_record(r)?,
         Obs {
-            id: RealizationId::of_record(v)?,
-            d_far: f("d_far")?,
-            d_loc: f("d_loc")?,
-            e_stretch: f("e_stretch")?,
-            e_bend: f("e_bend")?,
-            converged: v.get("converged")?.as_bool()?,
-            residual: f("residual").unwrap_or(f64::INFINITY),
-            bending: v.get("regime")?.as_str()? == "bending",
-            n_domain: v.get("n_domain").and_then(Value::as_u64).unwrap_or(0) as usize,
+            id: RealizationId::of_record(r)?,
+            d_far: finite(r.d_far)?,
+            d_loc: finite(r.d_loc)?,
+            e_stretch: finite(r.e_stretch)?,
+            e_bend: finite(r.e_bend)?,
+            converged: r.converged,
+            residual: residual_of(r),
+            bending: r.regime == "bending",
+            n_domain: r.info.n_domain,
         },
     ))
 }
@@ -311,7 +308,7 @@ impl Obs {
 /// only with `bending_only`), by realization id, sorted, duplicates dropped: the records the
 /// summary's `n_bending` (or `n_used`) counts.
 pub fn selected_d_far(
-    records: &[Value],
+    records: &[Record],
     point: &Point,
     o: &SummaryOptions,
     bending_only: bool,
@@ -332,7 +329,7 @@ pub fn selected_d_far(
 }
 
 /// Groups records by point (sorted), realizations sorted by id, duplicates dropped.
-fn group(records: &[Value]) -> Vec<(Point, Vec<Obs>)> {
+fn group(records: &[Record]) -> Vec<(Point, Vec<Obs>)> {
     let mut all: Vec<(Point, Obs)> = records.iter().filter_map(obs_of).collect();
     all.sort_by(|a, b| a.0.cmp_key(&b.0).then(a.1.id.cmp(&b.1.id)));
     all.dedup_by(|a, b| a.0.cmp_key(&b.0).is_eq() && a.1.id == b.1.id);
@@ -377,132 +374,144 @@ fn means(sel: &[&Obs], point: &Point, what: u64, o: &SummaryOptions) -> Option<M
     })
 }
 
-/// Summarises a set of records.
-pub fn summarize(records: &[Value], o: &SummaryOptions) -> Summary {
-    let groups = group(records);
-    let used = |v: &Vec<Obs>| -> Vec<usize> {
-        (0..v.len()).filter(|&i| v[i].selected(o, false)).collect()
+/// The indices of the realizations of one point that enter its means under `o`.
+fn used(v: &[Obs], o: &SummaryOptions) -> Vec<usize> {
+    (0..v.len()).filter(|&i| v[i].selected(o, false)).collect()
+}
+
+/// Counts and means of one point; the ratios to p = 1, p_eff and the note are filled in later
+/// ([`ratios_to_p1`], [`attach_p_eff`]).
+fn point_stats(pt: &Point, v: &[Obs], o: &SummaryOptions) -> PointSummary {
+    let u = used(v, o);
+    let sel_all: Vec<&Obs> = u.iter().map(|&i| &v[i]).collect();
+    let sel_bend: Vec<&Obs> = u
+        .iter()
+        .map(|&i| &v[i])
+        .filter(|x| x.selected(o, true))
+        .collect();
+    let n_used = sel_all.len();
+    PointSummary {
+        point: *pt,
+        n_domain: v.iter().map(|x| x.n_domain).max().unwrap_or(0),
+        phi: packing_fraction(pt.nd, pt.r1),
+        n_all: v.len(),
+        n_not_converged: v.iter().filter(|x| !x.converged).count(),
+        n_accepted_by_residual: v
+            .iter()
+            .filter(|x| !x.converged && !o.include_unconverged && o.usable(false, x.residual))
+            .count(),
+        n_used,
+        n_bending: sel_bend.len(),
+        n_stretching: n_used - sel_bend.len(),
+        frac_stretching: if n_used > 0 {
+            (n_used - sel_bend.len()) as f64 / n_used as f64
+        } else {
+            f64::NAN
+        },
+        bending: means(&sel_bend, pt, 0, o),
+        all: means(&sel_all, pt, 10, o),
+        mu_ratio_bending: None,
+        mu_ratio_all: None,
+        p_eff_bending: None,
+        p_eff_all: None,
+        note: None,
+    }
+}
+
+/// mu_m/mu of one point (bending-dominated, all): its D_far over that of the p = 1 point of the
+/// same kappa, model, N_d and size, with notes on what is missing.
+type Ratios = (Option<Interval>, Option<Interval>, Vec<String>);
+
+fn ratios_to_p1(groups: &[(Point, Vec<Obs>)], pt: &Point, v: &[Obs], o: &SummaryOptions) -> Ratios {
+    let mut notes = Vec::new();
+    if pt.p == 1.0 {
+        return (None, None, notes);
+    }
+    let den = groups.iter().find(|(q, _)| {
+        q.p == 1.0
+            && q.kappa == pt.kappa
+            && q.model == pt.model
+            && q.nd == pt.nd
+            && q.r1 == pt.r1
+            && q.r2 == pt.r2
+    });
+    let Some((_, dv)) = den else {
+        notes.push("no p = 1 point for mu_m/mu".to_string());
+        return (None, None, notes);
     };
+    let d: Vec<f64> = used(dv, o).iter().map(|&i| dv[i].d_far).collect();
+    let u = used(v, o);
+    let all: Vec<f64> = u.iter().map(|&i| v[i].d_far).collect();
+    let bend: Vec<f64> = u
+        .iter()
+        .filter(|&&i| v[i].bending)
+        .map(|&i| v[i].d_far)
+        .collect();
+    let ratio = |num: &[f64], k: u64, notes: &mut Vec<String>| match bootstrap_ratio_ci(
+        num,
+        &d,
+        o.resamples,
+        o.level,
+        seed_for(o.seed, pt, k),
+    ) {
+        Ok(r) => Some(Interval {
+            value: r.ratio,
+            lo: r.lo,
+            hi: r.hi,
+        }),
+        Err(e) => {
+            notes.push(format!("mu_m/mu: {e}"));
+            None
+        }
+    };
+    let rb = ratio(&bend, 20, &mut notes);
+    let ra = ratio(&all, 21, &mut notes);
+    (rb, ra, notes)
+}
+
+/// Puts a point's ratios in, maps them to p_eff through the curve for its kappa, and writes the
+/// notes of both steps.
+fn attach_p_eff(ps: &mut PointSummary, ratios: Ratios, o: &SummaryOptions) {
+    let (rb, ra, mut notes) = ratios;
+    ps.mu_ratio_bending = rb;
+    ps.mu_ratio_all = ra;
+    let kappa = ps.point.kappa;
+    if let Some(curve) = o.curve.for_kappa(kappa) {
+        for (r, slot) in [(rb, &mut ps.p_eff_bending), (ra, &mut ps.p_eff_all)] {
+            if let Some(r) = r {
+                match p_eff_interval(curve, r.value, r.lo, r.hi, kappa) {
+                    Ok(pe) => {
+                        *slot = Some(Interval {
+                            value: pe.p_eff,
+                            lo: pe.lo,
+                            hi: pe.hi,
+                        })
+                    }
+                    Err(e) => notes.push(format!("p_eff: {e}")),
+                }
+            }
+        }
+    } else if ps.point.p != 1.0 {
+        notes.push(format!("no G(p) table for kappa = {kappa}"));
+    }
+    notes.dedup();
+    ps.note = (!notes.is_empty()).then(|| notes.join("; "));
+}
+
+/// Summarises a set of records: per point its counts and means, its ratio to p = 1 and p_eff;
+/// then the n_c^d fits per series.
+pub fn summarize(records: &[Record], o: &SummaryOptions) -> Summary {
+    let groups = group(records);
     let mut points: Vec<PointSummary> = groups
         .par_iter()
-        .map(|(pt, v)| {
-            let u = used(v);
-            let sel_all: Vec<&Obs> = u.iter().map(|&i| &v[i]).collect();
-            let sel_bend: Vec<&Obs> = u
-                .iter()
-                .map(|&i| &v[i])
-                .filter(|x| x.selected(o, true))
-                .collect();
-            let n_used = sel_all.len();
-            PointSummary {
-                p: pt.p,
-                kappa: pt.kappa,
-                model: pt.model,
-                nd: pt.nd,
-                r1: pt.r1,
-                r2: pt.r2,
-                n_domain: v.iter().map(|x| x.n_domain).max().unwrap_or(0),
-                phi: packing_fraction(pt.nd, pt.r1),
-                n_all: v.len(),
-                n_not_converged: v.iter().filter(|x| !x.converged).count(),
-                n_accepted_by_residual: v
-                    .iter()
-                    .filter(|x| {
-                        !x.converged && !o.include_unconverged && o.usable(false, x.residual)
-                    })
-                    .count(),
-                n_used,
-                n_bending: sel_bend.len(),
-                n_stretching: n_used - sel_bend.len(),
-                frac_stretching: if n_used > 0 {
-                    (n_used - sel_bend.len()) as f64 / n_used as f64
-                } else {
-                    f64::NAN
-                },
-                bending: means(&sel_bend, pt, 0, o),
-                all: means(&sel_all, pt, 10, o),
-                mu_ratio_bending: None,
-                mu_ratio_all: None,
-                p_eff_bending: None,
-                p_eff_all: None,
-                note: None,
-            }
-        })
+        .map(|(pt, v)| point_stats(pt, v, o))
         .collect();
-    // Ratios to the p = 1 point of the same kappa, model, N_d and size.
-    let ratios: Vec<(Option<Interval>, Option<Interval>, Vec<String>)> = groups
+    let ratios: Vec<Ratios> = groups
         .par_iter()
-        .map(|(pt, v)| {
-            let mut notes = Vec::new();
-            if pt.p == 1.0 {
-                return (None, None, notes);
-            }
-            let den = groups.iter().find(|(q, _)| {
-                q.p == 1.0
-                    && q.kappa == pt.kappa
-                    && q.model == pt.model
-                    && q.nd == pt.nd
-                    && q.r1 == pt.r1
-                    && q.r2 == pt.r2
-            });
-            let Some((_, dv)) = den else {
-                notes.push("no p = 1 point for mu_m/mu".to_string());
-                return (None, None, notes);
-            };
-            let d: Vec<f64> = used(dv).iter().map(|&i| dv[i].d_far).collect();
-            let u = used(v);
-            let all: Vec<f64> = u.iter().map(|&i| v[i].d_far).collect();
-            let bend: Vec<f64> = u
-                .iter()
-                .filter(|&&i| v[i].bending)
-                .map(|&i| v[i].d_far)
-                .collect();
-            let ratio = |num: &[f64], k: u64, notes: &mut Vec<String>| match bootstrap_ratio_ci(
-                num,
-                &d,
-                o.resamples,
-                o.level,
-                seed_for(o.seed, pt, k),
-            ) {
-                Ok(r) => Some(Interval {
-                    value: r.ratio,
-                    lo: r.lo,
-                    hi: r.hi,
-                }),
-                Err(e) => {
-                    notes.push(format!("mu_m/mu: {e}"));
-                    None
-                }
-            };
-            let rb = ratio(&bend, 20, &mut notes);
-            let ra = ratio(&all, 21, &mut notes);
-            (rb, ra, notes)
-        })
+        .map(|(pt, v)| ratios_to_p1(&groups, pt, v, o))
         .collect();
-    for (ps, (rb, ra, notes)) in points.iter_mut().zip(ratios) {
-        ps.mu_ratio_bending = rb;
-        ps.mu_ratio_all = ra;
-        let mut notes = notes;
-        if let Some(curve) = o.curve.for_kappa(ps.kappa) {
-            for (r, slot) in [(rb, &mut ps.p_eff_bending), (ra, &mut ps.p_eff_all)] {
-                if let Some(r) = r {
-                    match p_eff_interval(curve, r.value, r.lo, r.hi, ps.kappa) {
-                        Ok(pe) => {
-                            *slot = Some(Interval {
-                                value: pe.p_eff,
-                                lo: pe.lo,
-                                hi: pe.hi,
-                            })
-                        }
-                        Err(e) => notes.push(format!("p_eff: {e}")),
-                    }
-                }
-            }
-        } else if ps.p != 1.0 {
-            notes.push(format!("no G(p) table for kappa = {}", ps.kappa));
-        }
-        notes.dedup();
-        ps.note = (!notes.is_empty()).then(|| notes.join("; "));
+    for (ps, r) in points.iter_mut().zip(ratios) {
+        attach_p_eff(ps, r, o);
     }
     let fits = fit_all(&points, o);
     Summary {
@@ -520,7 +529,11 @@ pub fn summarize(records: &[Value], o: &SummaryOptions) -> Summary {
 fn fit_all(points: &[PointSummary], o: &SummaryOptions) -> Vec<NcFit> {
     let z = crate::stats::normal_quantile(0.5 * (1.0 + o.level));
     let mut fits = Vec::new();
-    let mut series: Vec<&PointSummary> = points.iter().filter(|p| p.p < 1.0).collect();
+    let mut series: Vec<&Point> = points
+        .iter()
+        .map(|p| &p.point)
+        .filter(|p| p.p < 1.0)
+        .collect();
     series.dedup_by(|a, b| {
         a.p == b.p && a.kappa == b.kappa && a.model == b.model && a.r1 == b.r1 && a.r2 == b.r2
     });
@@ -531,6 +544,7 @@ fn fit_all(points: &[PointSummary], o: &SummaryOptions) -> Vec<NcFit> {
             let mut s = Vec::new();
             let mut n_domain = 0;
             for q in points.iter().filter(|q| {
+                let q = &q.point;
                 q.p == head.p
                     && q.kappa == head.kappa
                     && q.model == head.model
@@ -546,7 +560,7 @@ fn fit_all(points: &[PointSummary], o: &SummaryOptions) -> Vec<NcFit> {
                 if let Some(pe) = pe {
                     let sigma = (pe.hi - pe.lo) / (2.0 * z);
                     if sigma > 0.0 && sigma.is_finite() {
-                        x.push(q.nd as f64);
+                        x.push(q.point.nd as f64);
                         y.push(pe.value);
                         s.push(sigma);
                         n_domain = n_domain.max(q.n_domain);
@@ -649,13 +663,14 @@ impl Summary {
         }
         let mut out = head.join(",") + "\n";
         for p in &self.points {
+            let pt = &p.point;
             let mut row = vec![
-                num(p.p),
-                num(p.kappa),
-                p.model.to_string(),
-                p.nd.to_string(),
-                num(p.r1),
-                num(p.r2),
+                num(pt.p),
+                num(pt.kappa),
+                pt.model.to_string(),
+                pt.nd.to_string(),
+                num(pt.r1),
+                num(pt.r2),
                 p.n_domain.to_string(),
                 num(p.phi),
                 p.n_all.to_string(),
@@ -731,9 +746,10 @@ impl Summary {
         nd: usize,
         r2: f64,
     ) -> Option<&PointSummary> {
-        self.points
-            .iter()
-            .find(|q| q.p == p && q.kappa == kappa && q.model == model && q.nd == nd && q.r2 == r2)
+        self.points.iter().find(|q| {
+            let q = &q.point;
+            q.p == p && q.kappa == kappa && q.model == model && q.nd == nd && q.r2 == r2
+        })
     }
 }
 
