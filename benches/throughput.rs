@@ -2,7 +2,7 @@
 //! is present) through the same code as `fibernet bench`. The full study is
 //! `fibernet bench [--quick]`, whose outputs are committed under results/bench/.
 
-use fibernet::bench::{plan, run_plan, write_report};
+use fibernet::tools::bench::{plan, run_plan, write_report};
 
 fn main() {
     let gpu = fibernet::gpu::Gpu::open().ok().filter(|g| !g.desc.software);
@@ -20,5 +20,5 @@ fn main() {
     p.repeats = 3;
     let rep = run_plan(&p, gpu.as_ref(), "cargo bench").expect("the benchmark runs");
     write_report(&rep, std::path::Path::new("target/cargo-bench")).expect("writes the report");
-    print!("{}", fibernet::bench::markdown(&rep));
+    print!("{}", fibernet::tools::bench::markdown(&rep));
 }

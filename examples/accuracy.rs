@@ -8,11 +8,11 @@
 //! network: rel = (D_far - D_far_newton) / |D_far_newton|. `est` is the record's d_far_err_est
 //! (minus one Newton correction) relative to |D_far_newton|.
 
-use fibernet::energy::Terms;
-use fibernet::network::Network;
-use fibernet::observe::observe;
+use fibernet::model::energy::Terms;
+use fibernet::model::network::Network;
+use fibernet::model::observe::observe;
+use fibernet::model::scene::Scene;
 use fibernet::run::newton_reference;
-use fibernet::scene::Scene;
 use fibernet::solve::newton::d_far_correction;
 use fibernet::solve::{relax, relax_terms, Method, Relaxed, SolveOptions, Stop};
 use rayon::prelude::*;

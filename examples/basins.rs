@@ -13,15 +13,15 @@
 //! or the solver.
 //!
 //! Two states of one network at the same final rest lengths are the same minimum when every
-//! bond's tension agrees within `BASIN_DT` of the dipole force scale (`fibernet::basin`).
+//! bond's tension agrees within `BASIN_DT` of the dipole force scale (`fibernet::solve::basin`).
 
-use fibernet::basin::{compare, BASIN_DT};
-use fibernet::energy::Terms;
-use fibernet::network::Network;
-use fibernet::observe::observe;
-use fibernet::scene::Scene;
+use fibernet::analysis::stats::{bootstrap_mean_ci, DEFAULT_LEVEL};
+use fibernet::model::energy::Terms;
+use fibernet::model::network::Network;
+use fibernet::model::observe::observe;
+use fibernet::model::scene::Scene;
+use fibernet::solve::basin::{compare, BASIN_DT};
 use fibernet::solve::{relax_from, Method, Presolve, SolveOptions, Start, Stop};
-use fibernet::stats::{bootstrap_mean_ci, DEFAULT_LEVEL};
 use rand::{Rng, SeedableRng};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -346,7 +346,7 @@ fn main() {
     );
     println!(
         "W = R2 = 25, p = 0.55, κ̃ = 1e-6, model 1, N_d = 20; realizations placement k/10, annulus k%10 (k < {n}), the committed W grid. \
-         Two converged states are **the same minimum** when every bond's tension k (L − r) agrees within {BASIN_DT:e} of the dipole force scale (0.1); see `src/basin.rs` for why tensions and not positions (zero-energy mechanisms leave positions undetermined: the max |Δu| column shows it).\n"
+         Two converged states are **the same minimum** when every bond's tension k (L − r) agrees within {BASIN_DT:e} of the dipole force scale (0.1); see `src/solve/basin.rs` for why tensions and not positions (zero-energy mechanisms leave positions undetermined: the max |Δu| column shows it).\n"
     );
     for s in &settings {
         println!("- `{}`: {}", s.name, s.what);

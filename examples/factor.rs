@@ -11,11 +11,11 @@
 //! tangent predictor, force 1e-12) and the Hessian is taken at its final state, where the last
 //! iterations of a solve are; timings are medians of repeats on one thread.
 
-use fibernet::basin::{max_tension_difference, tensions, BASIN_DT};
-use fibernet::energy::{forces, Terms};
-use fibernet::network::Network;
-use fibernet::observe::observe;
-use fibernet::scene::Scene;
+use fibernet::model::energy::{forces, Terms};
+use fibernet::model::network::Network;
+use fibernet::model::observe::observe;
+use fibernet::model::scene::Scene;
+use fibernet::solve::basin::{max_tension_difference, tensions, BASIN_DT};
 use fibernet::solve::newton::{solve_in_place, Factorization, Pattern};
 use fibernet::solve::{relax, Method, SolveOptions};
 use std::time::Instant;
@@ -237,7 +237,7 @@ impl Study {
         println!("\n## Whole W solves per variant\n");
         println!(
             "Newton with the tangent predictor, 10 steps, force 1e-12, on the same {n} realizations, variants run one after another per realization. \
-             Same minimum: every bond tension within {BASIN_DT:e} of the force scale of `auto`'s (`src/basin.rs`).\n"
+             Same minimum: every bond tension within {BASIN_DT:e} of the force scale of `auto`'s (`src/solve/basin.rs`).\n"
         );
         println!("| variant | time per realization (mean, s) | x `auto` | iterations (mean) | same minimum as `auto` | worst \\|ΔD_far\\|/D_far in it |");
         println!("|---|---|---|---|---|---|");

@@ -7,13 +7,13 @@
 //!
 //! N realizations (default 8: placements and annuli 0..N).
 
-use fibernet::basin::compare;
-use fibernet::energy::Terms;
 use fibernet::gpu::{relax_batch_gpu, Gpu, GpuOptions};
-use fibernet::network::Network;
-use fibernet::observe::observe;
+use fibernet::model::energy::Terms;
+use fibernet::model::network::Network;
+use fibernet::model::observe::observe;
+use fibernet::model::scene::Scene;
 use fibernet::run::Precision;
-use fibernet::scene::Scene;
+use fibernet::solve::basin::compare;
 use fibernet::solve::{relax, Method, Presolve, Relaxed, SolveOptions, Stop};
 use rayon::prelude::*;
 use std::time::Instant;

@@ -7,13 +7,13 @@
 //! SEEDS realizations per row (default 3; placement = annulus = k). "Before" is plain Newton with
 //! faer's automatic (simplicial, scalar AMD) factorisation, the solver before these changes;
 //! "after" is the tangent predictor with the default factorisation. Both stop at force 1e-12.
-//! The two end states are compared by bond tensions (`src/basin.rs`).
+//! The two end states are compared by bond tensions (`src/solve/basin.rs`).
 
-use fibernet::basin::{max_tension_difference, tensions, BASIN_DT};
-use fibernet::energy::Terms;
-use fibernet::network::Network;
-use fibernet::observe::observe;
-use fibernet::scene::Scene;
+use fibernet::model::energy::Terms;
+use fibernet::model::network::Network;
+use fibernet::model::observe::observe;
+use fibernet::model::scene::Scene;
+use fibernet::solve::basin::{max_tension_difference, tensions, BASIN_DT};
 use fibernet::solve::newton::Factorization;
 use fibernet::solve::{relax, Method, SolveOptions};
 use std::time::Instant;
@@ -118,7 +118,7 @@ fn main() {
     println!(
         "Made by `cargo run --release --example newton_size -- {seeds}` ({:.0} s, one thread). R1 = 0.48 R2 rounded down (the size study's), p = 0.55, κ̃ = 1e-6, model 1, 10 steps, force 1e-12, {seeds} realizations per row (placement = annulus = k). \
          Before: plain Newton, faer's automatic factorisation (simplicial on these networks). After: the tangent predictor and the node-block supernodal factorisation (both the defaults now). \
-         Same minimum: bond tensions within {BASIN_DT:e} of the force scale (`src/basin.rs`); where they differ, one of the two left the branch (`results/accuracy/basins.md`).\n",
+         Same minimum: bond tensions within {BASIN_DT:e} of the force scale (`src/solve/basin.rs`); where they differ, one of the two left the branch (`results/accuracy/basins.md`).\n",
         t0.elapsed().as_secs_f64()
     );
     println!("| R2 | nodes | N_d | before: s per realization | before: iterations | after: s per realization | after: iterations | speed-up | converged (before, after) | same minimum | worst \\|ΔD_far\\|/D_far in it | not converged |");

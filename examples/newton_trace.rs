@@ -7,9 +7,9 @@
 //! residual (relative to the force scale), energy decrease, Levenberg–Marquardt lambda after the
 //! iteration, force evaluations, and whether the stretch-restoring curved step was taken; one
 //! summary line per protocol step on stderr.
-use fibernet::energy::Terms;
-use fibernet::network::Network;
-use fibernet::scene::Scene;
+use fibernet::model::energy::Terms;
+use fibernet::model::network::Network;
+use fibernet::model::scene::Scene;
 use fibernet::solve::newton::{NewtonState, Pattern};
 use fibernet::solve::{Minimizer, Problem};
 

@@ -1,6 +1,6 @@
-use fibernet::energy::Terms;
-use fibernet::network::Network;
-use fibernet::scene::Scene;
+use fibernet::model::energy::Terms;
+use fibernet::model::network::Network;
+use fibernet::model::scene::Scene;
 use fibernet::solve::{cg::CgState, fire::FireState, Minimizer, Problem};
 
 fn main() {

@@ -3,16 +3,18 @@
 //! macroscopic contractility of elastic fiber networks".
 //!
 //! Data flows one way (`docs/architecture.md` draws it and says how to extend each stage):
-//! [`scene::Scene`] (what to simulate) -> [`network::Network`] (one realization, built by the
-//! named [`rules`]) -> [`solve`] or [`gpu`] (relaxation through the contraction protocol) ->
-//! [`observe`] (D_far, D_loc, energies) -> [`record::Record`] (one JSON line) -> [`sweep`]
-//! (ensembles of records, resumable) -> [`summary`] (means, intervals, p_eff) -> [`figures`]
-//! (the paper's figures and report). The modules are declared below in that order.
+//! [`model::scene::Scene`] (what to simulate) -> [`model::network::Network`] (one realization,
+//! built by the named [`model::rules`]) -> [`solve`] or [`gpu`] (relaxation through the
+//! contraction protocol) -> [`model::observe`] (D_far, D_loc, energies) -> [`run::record::Record`]
+//! (one JSON line) -> [`ensemble::sweep`] (ensembles of records, resumable) ->
+//! [`ensemble::summary`] (means, intervals, p_eff, with [`analysis`]) -> [`report::figures`] (the
+//! paper's figures and report). The folders are declared below in that order, and each uses only
+//! the ones above it.
 //!
 //! One realization from Rust:
 //!
 //! ```
-//! use fibernet::{energy::Terms, network::Network, observe::observe, scene::Scene};
+//! use fibernet::model::{energy::Terms, network::Network, observe::observe, scene::Scene};
 //! use fibernet::solve::{relax, Method, SolveOptions};
 //!
 //! let scene = Scene { r2: 8.0, r1: 4.0, nd: 2, ..Scene::default() };
@@ -36,35 +38,19 @@
 pub mod error;
 pub mod io;
 pub mod real;
-// Model: scene -> network -> energy.
-pub mod scene;
-pub mod rng;
-pub mod lattice;
-pub mod rules;
-pub mod network;
-pub mod netjson;
-pub mod energy;
-// Solve: one realization through the protocol, on the CPU or the GPU.
+// What one realization is: scene -> network -> energy, observables.
+pub mod model;
+// Relaxing it through the protocol, on the CPU (and which minimum a solve reached).
 pub mod solve;
-pub mod gpu;
-// One realization: observables, record, saved state.
-pub mod observe;
-pub mod record;
+// One realization end to end: record, saved state.
 pub mod run;
-pub mod state;
-// Ensembles.
+// Many realizations at once on a GPU (and the GPU-CPU hybrid).
+pub mod gpu;
+// Statistics and the effective-medium theory, on plain numbers.
+pub mod analysis;
+// Ensembles: ids, the record log, sweeps, summaries.
 pub mod ensemble;
-pub mod sweep;
-// Analysis.
-pub mod stats;
-pub mod emt;
-pub mod summary;
-// Reports.
-pub mod plot;
-pub mod render;
-pub mod figures;
-pub mod ablation;
-// Tools: solver comparisons.
-pub mod basin;
-pub mod bench;
-pub mod hard;
+// Figures, reports, drawings, the rule ablation.
+pub mod report;
+// Solver comparisons: speed against error, hard cases.
+pub mod tools;

@@ -62,15 +62,15 @@ enum Cmd {
     ///
     /// Example: fibernet sweep docs/example-scene.json --out runs/m1 (see docs/scene-format.md)
     #[command(allow_negative_numbers = true)]
-    Sweep(Box<fibernet::sweep::SweepArgs>),
+    Sweep(Box<fibernet::ensemble::sweep::SweepArgs>),
     /// Combine shard folders (sweep --shard I/N) into one, refusing different scenes or duplicates.
-    Merge(Box<fibernet::sweep::MergeArgs>),
+    Merge(Box<fibernet::ensemble::sweep::MergeArgs>),
     /// Statistics of sweep folders: summary.json, summary.csv, fits.csv.
-    Summarize(fibernet::summary::SummarizeArgs),
+    Summarize(fibernet::ensemble::summary::SummarizeArgs),
     /// Reproduce the paper's figures (fig2..fig6, figA1, all) and results/REPORT.md (REPORT-figN.md for one figure).
-    Reproduce(fibernet::figures::ReproduceArgs),
+    Reproduce(fibernet::report::figures::ReproduceArgs),
     /// Draw one relaxed realization as SVG and PNG (bonds coloured by strain).
-    Render(fibernet::render::RenderArgs),
+    Render(fibernet::report::render::RenderArgs),
     /// Speed against error: throughput and D_far error of every solver setting.
     ///
     /// For each backend x method (FIRE, CG, Newton) x precision x force tolerance, and the
@@ -101,11 +101,11 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
         Cmd::Run(a) => cmd_run(a),
         Cmd::CheckHard { full } => Ok(cmd_check_hard(full)),
         Cmd::Export { scene, out } => cli::export::cmd_export(&scene, &out),
-        Cmd::Sweep(a) => ensemble_cmd(fibernet::sweep::cmd_sweep(&a)),
-        Cmd::Merge(a) => ensemble_cmd(fibernet::sweep::cmd_merge(&a)),
-        Cmd::Summarize(a) => ensemble_cmd(fibernet::summary::cmd_summarize(&a)),
-        Cmd::Reproduce(a) => ensemble_cmd(fibernet::figures::cmd_reproduce(&a)),
-        Cmd::Render(a) => ensemble_cmd(fibernet::render::cmd_render(&a)),
+        Cmd::Sweep(a) => ensemble_cmd(fibernet::ensemble::sweep::cmd_sweep(&a)),
+        Cmd::Merge(a) => ensemble_cmd(fibernet::ensemble::sweep::cmd_merge(&a)),
+        Cmd::Summarize(a) => ensemble_cmd(fibernet::ensemble::summary::cmd_summarize(&a)),
+        Cmd::Reproduce(a) => ensemble_cmd(fibernet::report::figures::cmd_reproduce(&a)),
+        Cmd::Render(a) => ensemble_cmd(fibernet::report::render::cmd_render(&a)),
         Cmd::Bench(a) => cmd_bench(a),
     }
 }

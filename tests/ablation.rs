@@ -3,8 +3,8 @@
 //! relaxations where a rule cannot change them, paired ratios, the spread, the report and its
 //! figures — on a small lattice.
 
-use fibernet::ablation::{run, Options, Plan};
-use fibernet::sweep::SweepSpec;
+use fibernet::ensemble::sweep::SweepSpec;
+use fibernet::report::ablation::{run, Options, Plan};
 use std::path::Path;
 
 #[test]

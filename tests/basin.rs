@@ -3,11 +3,11 @@
 //! basin rule puts rounding-level differences in one minimum although zero-energy mechanisms move
 //! positions.
 
-use fibernet::basin::{compare, BASIN_DT};
-use fibernet::energy::Terms;
-use fibernet::network::Network;
-use fibernet::observe::observe;
-use fibernet::scene::Scene;
+use fibernet::model::energy::Terms;
+use fibernet::model::network::Network;
+use fibernet::model::observe::observe;
+use fibernet::model::scene::Scene;
+use fibernet::solve::basin::{compare, BASIN_DT};
 use fibernet::solve::newton::{solve_in_place, Factorization, Pattern};
 use fibernet::solve::{relax_from, Method, Presolve, SolveOptions, Start, Stop};
 

@@ -1,12 +1,12 @@
 //! The benchmark harness: warm-up budget, series cut-off, error against the reference and the
 //! per-target table, on tiny domains (no timing is asserted).
 
-use fibernet::bench::{
+use fibernet::model::scene::Scene;
+use fibernet::run::Precision;
+use fibernet::solve::{Method, Stop};
+use fibernet::tools::bench::{
     conventional, measure, run_batch_cpu, run_plan, target_rows, BenchPlan, Setting, Workload,
 };
-use fibernet::run::Precision;
-use fibernet::scene::Scene;
-use fibernet::solve::{Method, Stop};
 use std::cell::RefCell;
 
 fn tiny() -> Scene {
@@ -39,7 +39,7 @@ fn measure_warms_up_on_one_realization_and_respects_the_budget() {
         .map(|r| (r.d_far, r.tensions.clone().unwrap()))
         .collect();
     let sizes = RefCell::new(Vec::new());
-    let run = |j: &[fibernet::bench::Job], s: &Setting| {
+    let run = |j: &[fibernet::tools::bench::Job], s: &Setting| {
         sizes.borrow_mut().push(j.len());
         std::thread::sleep(std::time::Duration::from_millis(5));
         run_batch_cpu(j, s)
@@ -118,6 +118,6 @@ fn a_plan_skips_over_budget_ladders_but_always_runs_newton_and_the_conventional_
         assert!((ratio - expect).abs() <= 1e-12 * expect);
     }
     // The markdown says what was not timed.
-    let md = fibernet::bench::markdown(&rep);
+    let md = fibernet::tools::bench::markdown(&rep);
     assert!(md.contains("## Settings not timed"));
 }

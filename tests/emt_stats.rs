@@ -1,18 +1,18 @@
-//! Tests of the analysis layer: the EMT (src/emt.rs) against its reference and regression
+//! Tests of the analysis layer: the EMT (src/analysis/emt.rs) against its reference and regression
 //! values and its physical limits, the bootstrap and fit routines against known answers, and the
 //! SVG/PNG plotting.
 
 use std::sync::OnceLock;
 use std::time::Instant;
 
-use fibernet::emt::{
+use fibernet::analysis::emt::{
     p_eff_interval, Emt, EmtError, GTable, StiffnessCurve, P_BENDING_THRESHOLD, P_CENTRAL_FORCE,
 };
-use fibernet::plot::{Figure, Legend, LineStyle, Marker, Panel, Scale, Series};
-use fibernet::stats::{
+use fibernet::analysis::stats::{
     bootstrap_mean_ci, bootstrap_ratio_ci, constraints_per_dipole, packing_fraction,
     weighted_linear_fit, StatsError, DEFAULT_LEVEL, DEFAULT_RESAMPLES,
 };
+use fibernet::report::plot::{Figure, Legend, LineStyle, Marker, Panel, Scale, Series};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use resvg::usvg;

@@ -6,15 +6,15 @@
 //! `--presolve` stage (same minimum, with the tangent predictor between steps on both); a device
 //! lost after a step returns nothing half done, and records say where each part ran.
 
-use fibernet::basin::{max_tension_difference, tensions, BASIN_DT};
-use fibernet::energy::Terms;
 use fibernet::gpu::batch::{BatchItem, BatchLimits};
 use fibernet::gpu::hybrid::relax_hybrid_on;
 use fibernet::gpu::{is_hybrid, open_for_test, relax_batch_gpu, GpuOptions, Layout};
-use fibernet::network::Network;
-use fibernet::observe::observe;
+use fibernet::model::energy::Terms;
+use fibernet::model::network::Network;
+use fibernet::model::observe::observe;
+use fibernet::model::scene::{Model, Scene};
 use fibernet::run::Precision;
-use fibernet::scene::{Model, Scene};
+use fibernet::solve::basin::{max_tension_difference, tensions, BASIN_DT};
 use fibernet::solve::{relax, Method, Presolve, Relaxed, SolveOptions, Stop};
 
 /// Mixed small networks, N_d = 1 and 3, bending-held (p = 0.7, kappa 1e-4: several Newton
@@ -229,12 +229,12 @@ fn hybrid_failure_mid_protocol_leaves_nothing_half_done() {
         out.results.iter().all(Option::is_none),
         "no half-done protocol comes back"
     );
-    let jobs: Vec<(Network, fibernet::record::Provenance)> = nets
+    let jobs: Vec<(Network, fibernet::run::record::Provenance)> = nets
         .iter()
         .map(|n| {
             (
                 n.clone(),
-                fibernet::record::Provenance::cpu("lattice", None),
+                fibernet::run::record::Provenance::cpu("lattice", None),
             )
         })
         .collect();

@@ -9,14 +9,14 @@
 //! 3e-2 element-wise relative on such components in f32, 2e-5 norm-wise... see the report).
 //! Integer state (modes, counters, step logs) must be equal.
 
-use fibernet::energy::Terms;
 use fibernet::gpu::batch::{pack_one, Batch, BatchItem};
 use fibernet::gpu::device::DeviceBatch;
 use fibernet::gpu::kernels::{self, State};
 use fibernet::gpu::types::{GpuReal, Tolerance, METHOD_CG, METHOD_FIRE};
 use fibernet::gpu::{open_for_test, params_for, Gpu, Layout};
-use fibernet::network::Network;
-use fibernet::scene::{Model, Scene};
+use fibernet::model::energy::Terms;
+use fibernet::model::network::Network;
+use fibernet::model::scene::{Model, Scene};
 
 fn nets() -> Vec<Network> {
     let mut out = Vec::new();

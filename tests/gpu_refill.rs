@@ -5,12 +5,12 @@
 //! (roughly their sum over the slots), where sub-batches cost the slowest of each sub-batch.
 //! The slotted packing (padding owned by the empty realization) is checked on the CPU twins.
 
-use fibernet::energy::Terms;
 use fibernet::gpu::batch::{pack_one, pack_slots, BatchItem, Sizes};
 use fibernet::gpu::kernels;
 use fibernet::gpu::{open_for_test, relax_items_on, BatchOutcome, GpuOptions, Layout};
-use fibernet::network::Network;
-use fibernet::scene::{Model, Scene};
+use fibernet::model::energy::Terms;
+use fibernet::model::network::Network;
+use fibernet::model::scene::{Model, Scene};
 use fibernet::solve::{Method, SolveOptions};
 
 /// Iterations between flag reads in these tests.

@@ -8,14 +8,14 @@
 //! device runs the same FIRE/CG arithmetic as the CPU, but its reductions are summed in a tree,
 //! so trajectories part in the last bits and both end anywhere inside the force-tolerance ball.
 
-use fibernet::energy::Terms;
 use fibernet::gpu::batch::{BatchItem, BatchLimits};
 use fibernet::gpu::types::Tolerance;
 use fibernet::gpu::{open_for_test, relax_batch_gpu, relax_items_on, GpuOptions, Layout};
-use fibernet::network::Network;
-use fibernet::observe::observe;
+use fibernet::model::energy::Terms;
+use fibernet::model::network::Network;
+use fibernet::model::observe::observe;
+use fibernet::model::scene::{Model, Scene};
 use fibernet::run::{displacements_f64, Precision};
-use fibernet::scene::{Model, Scene};
 use fibernet::solve::{relax, Method, Relaxed, SolveOptions};
 use rayon::prelude::*;
 use std::time::Instant;
@@ -308,9 +308,9 @@ fn device_lost_realizations_rerun_on_cpu() {
         return;
     };
     let nets = mixed(2);
-    let jobs: Vec<(Network, fibernet::record::Provenance)> = nets
+    let jobs: Vec<(Network, fibernet::run::record::Provenance)> = nets
         .into_iter()
-        .map(|n| (n, fibernet::record::Provenance::cpu("lattice", None)))
+        .map(|n| (n, fibernet::run::record::Provenance::cpu("lattice", None)))
         .collect();
     gpu.device.destroy();
     let o = opts::<f32>(Method::Fire);

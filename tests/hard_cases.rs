@@ -1,9 +1,9 @@
 //! The hard-case suite on small domains (R2 = 10..12): every method and precision either
 //! converges and agrees with the f64 Newton reference within its tolerance, or stops with an
-//! explicit status and reason; never NaN, never a panic (see `fibernet::hard`). The full-size
+//! explicit status and reason; never NaN, never a panic (see `fibernet::tools::hard`). The full-size
 //! suite is `fibernet check-hard --full` (results/accuracy/hard-cases.md).
 
-use fibernet::hard::{cases, run_case, table, Verdict};
+use fibernet::tools::hard::{cases, run_case, table, Verdict};
 
 fn check(name: &str) {
     let case = cases(false)

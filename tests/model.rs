@@ -1,13 +1,13 @@
 //! Physics and structure of the model: gradients, invariants, dipole conservation, scaling with
 //! kappa, network construction rules, determinism, and the network file round trip.
 
-use fibernet::energy::{bond_term, energy, forces, triplet_term, Terms};
-use fibernet::lattice::Domain;
-use fibernet::netjson;
-use fibernet::network::{dilute, Network};
-use fibernet::record::Provenance;
+use fibernet::model::energy::{bond_term, energy, forces, triplet_term, Terms};
+use fibernet::model::lattice::Domain;
+use fibernet::model::netjson;
+use fibernet::model::network::{dilute, Network};
+use fibernet::model::scene::{Model, Scene};
+use fibernet::run::record::Provenance;
 use fibernet::run::{run_cpu, Precision};
-use fibernet::scene::{Model, Scene};
 use fibernet::solve::{Method, SolveOptions, Stop};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -187,7 +187,7 @@ fn prov(scene: &Scene) -> Provenance {
     Provenance::cpu("lattice", Some(scene.clone()))
 }
 
-fn record(scene: &Scene, method: Method, tol: f64) -> fibernet::record::Record {
+fn record(scene: &Scene, method: Method, tol: f64) -> fibernet::run::record::Record {
     let net = Network::build(scene).unwrap();
     run_cpu(&net, &prov(scene), &opts(method, tol), Precision::F64)
 }
@@ -423,7 +423,7 @@ fn pruning_leaves_no_dangling_bonds_but_keeps_dipole_arms() {
 #[test]
 fn same_inputs_give_identical_records_and_export_import_round_trips() {
     let scene = small(0.6, 1e-4, Model::M2, 2);
-    let strip = |r: &fibernet::record::Record| {
+    let strip = |r: &fibernet::run::record::Record| {
         let mut v: serde_json::Value = serde_json::from_str(&r.to_json()).unwrap();
         v.as_object_mut().unwrap().remove("wall_s");
         v.as_object_mut().unwrap().remove("source");

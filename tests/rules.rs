@@ -1,15 +1,15 @@
-//! The rules of the authors' code (`src/rules.rs`, `docs/rules.md`), each shown to do what the
+//! The rules of the authors' code (`src/model/rules.rs`, `docs/rules.md`), each shown to do what the
 //! authors' code does on a small lattice (R2 = 6..10), and the paper's rules shown unchanged.
 
-use fibernet::energy::{energy, forces, sign_error_delta, Terms};
-use fibernet::lattice::{patch_side, Domain};
-use fibernet::netjson;
-use fibernet::network::Network;
-use fibernet::observe::observe;
-use fibernet::record::Provenance;
-use fibernet::rules::Rules;
+use fibernet::model::energy::{energy, forces, sign_error_delta, Terms};
+use fibernet::model::lattice::{patch_side, Domain};
+use fibernet::model::netjson;
+use fibernet::model::network::Network;
+use fibernet::model::observe::observe;
+use fibernet::model::rules::Rules;
+use fibernet::model::scene::{Model, Scene};
+use fibernet::run::record::Provenance;
 use fibernet::run::{run_cpu, Precision};
-use fibernet::scene::{Model, Scene};
 use fibernet::solve::{relax, Method, SolveOptions, Status, Stop};
 use std::collections::HashMap;
 use std::process::Command;
@@ -51,7 +51,7 @@ fn prov(s: &Scene) -> Provenance {
 }
 
 /// The record of `s` relaxed by Newton at its default tolerance.
-fn newton_record(s: &Scene) -> fibernet::record::Record {
+fn newton_record(s: &Scene) -> fibernet::run::record::Record {
     run_cpu(
         &build(s),
         &prov(s),

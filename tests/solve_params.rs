@@ -3,9 +3,9 @@
 //! reaches the same minimum), and the GPU, whose kernels are compiled with the defaults, refuses
 //! other FIRE/CG parameters instead of silently running the defaults.
 
-use fibernet::network::Network;
+use fibernet::model::network::Network;
+use fibernet::model::scene::Scene;
 use fibernet::run::Precision;
-use fibernet::scene::Scene;
 use fibernet::solve::{relax, Method, SolveOptions, Stop};
 
 fn net() -> Network {

@@ -2,9 +2,9 @@
 //! bending/all selections, mu_m/mu against p = 1, p_eff by EMT, the n_c^d fit recovering a known
 //! slope, order independence, CSV shape, and the packing fraction.
 
-use fibernet::emt::Emt;
-use fibernet::record::Record;
-use fibernet::summary::{summarize, SummaryOptions};
+use fibernet::analysis::emt::Emt;
+use fibernet::ensemble::summary::{summarize, SummaryOptions};
+use fibernet::run::record::Record;
 use serde_json::{json, Value};
 
 #[allow(clippy::too_many_arguments)]
@@ -171,7 +171,7 @@ fn mu_ratio_p_eff_and_n_c_recover_a_known_slope() {
             "{pe:?}"
         );
         assert!(pe.lo < pe.value && pe.value < pe.hi);
-        assert!((q.phi - fibernet::stats::packing_fraction(nd, 12.0)).abs() < 1e-15);
+        assert!((q.phi - fibernet::analysis::stats::packing_fraction(nd, 12.0)).abs() < 1e-15);
     }
     let f = s
         .fits
@@ -245,7 +245,7 @@ fn csv_has_one_row_per_point_and_a_stable_header() {
 #[test]
 fn summary_sweep_and_figures_select_the_same_records() {
     use fibernet::ensemble::read_records;
-    use fibernet::summary::selected_d_far;
+    use fibernet::ensemble::summary::selected_d_far;
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("results/data-quick/m1-p055");
     let mut records = read_records(&dir.join("records.jsonl")).unwrap();
     assert!(records.len() > 50, "the committed folder");

@@ -70,8 +70,8 @@ pub(crate) fn cmd_bench(mut a: BenchArgs) -> Result<ExitCode> {
     }
     if a.replot {
         let dir = std::path::Path::new(&out);
-        let rep = fibernet::bench::read_report(dir)?;
-        fibernet::bench::write_report(&rep, dir)?;
+        let rep = fibernet::tools::bench::read_report(dir)?;
+        fibernet::tools::bench::write_report(&rep, dir)?;
         return Ok(ExitCode::SUCCESS);
     }
     let (cpu, want_gpu, forced) = match a.backends.as_str() {
@@ -108,9 +108,9 @@ pub(crate) fn cmd_bench(mut a: BenchArgs) -> Result<ExitCode> {
     };
     let f64_ok = gpu.as_ref().is_some_and(|g| g.desc.f64);
     let mut plan = if a.gpu_session {
-        fibernet::bench::gpu_session_plan(f64_ok, a.small)
+        fibernet::tools::bench::gpu_session_plan(f64_ok, a.small)
     } else {
-        fibernet::bench::plan(a.quick, cpu, gpu.is_some(), f64_ok)
+        fibernet::tools::bench::plan(a.quick, cpu, gpu.is_some(), f64_ok)
     };
     plan.peak_gbs = a.peak_gbs;
     if !a.workload.is_empty() {
@@ -157,8 +157,8 @@ pub(crate) fn cmd_bench(mut a: BenchArgs) -> Result<ExitCode> {
     ) + &a
         .warmup_budget
         .map_or(String::new(), |b| format!(" --warmup-budget {b}"));
-    let rep = fibernet::bench::run_plan(&plan, gpu.as_ref(), &command)?;
-    fibernet::bench::write_report(&rep, std::path::Path::new(&out))?;
-    print!("{}", fibernet::bench::markdown(&rep));
+    let rep = fibernet::tools::bench::run_plan(&plan, gpu.as_ref(), &command)?;
+    fibernet::tools::bench::write_report(&rep, std::path::Path::new(&out))?;
+    print!("{}", fibernet::tools::bench::markdown(&rep));
     Ok(ExitCode::SUCCESS)
 }

@@ -4,16 +4,16 @@ use rayon::prelude::*;
 use std::process::ExitCode;
 
 pub(crate) fn cmd_check_hard(full: bool) -> ExitCode {
-    let cases = fibernet::hard::cases(full);
+    let cases = fibernet::tools::hard::cases(full);
     let rows: Vec<_> = cases
         .par_iter()
-        .flat_map(|c| fibernet::hard::run_case(c, full))
+        .flat_map(|c| fibernet::tools::hard::run_case(c, full))
         .collect();
     for c in &cases {
         println!("- {}: {}", c.name, c.what);
     }
     println!();
-    print!("{}", fibernet::hard::table(&rows));
+    print!("{}", fibernet::tools::hard::table(&rows));
     let bad = rows.iter().filter(|r| !r.verdict.ok()).count();
     println!("\n{} runs, {} failed", rows.len(), bad);
     if bad == 0 {

@@ -3,8 +3,8 @@
 use super::bad_input;
 use super::scene::SceneArgs;
 use anyhow::{Context, Result};
-use fibernet::netjson;
-use fibernet::network::Network;
+use fibernet::model::netjson;
+use fibernet::model::network::Network;
 use std::process::ExitCode;
 
 /// Builds the scene of `scene` and writes its network to `out` ("-": standard output).

@@ -4,9 +4,9 @@ use super::bad_input;
 use super::scene::SceneArgs;
 use anyhow::Result;
 use clap::{Args, ValueEnum};
-use fibernet::netjson;
-use fibernet::network::Network;
-use fibernet::record::Provenance;
+use fibernet::model::netjson;
+use fibernet::model::network::Network;
+use fibernet::run::record::Provenance;
 use fibernet::run::{check_against_newton, run_cpu, Precision};
 use fibernet::solve::{Method, Presolve, SolveOptions, Stop};
 use rayon::prelude::*;
@@ -88,7 +88,7 @@ pub(crate) struct RunArgs {
     #[arg(long)]
     pub(crate) gpu_no_refill: bool,
     /// Write the relaxed state (displacements and positions of every node, JSON; format in
-    /// src/state.rs) to FILE: the final state, or every protocol step with --save-steps. One
+    /// src/run/state.rs) to FILE: the final state, or every protocol step with --save-steps. One
     /// realization (--count 1), on the CPU.
     #[arg(long)]
     pub(crate) save_state: Option<String>,
@@ -160,7 +160,7 @@ pub(crate) fn cmd_run_state(
                 Ok(t) => t,
                 Err(e) => return Ok(bad_input(format!("--start-from {path}: {e}"))),
             };
-            match fibernet::state::from_json(&text, net) {
+            match fibernet::run::state::from_json(&text, net) {
                 Ok(s) => Some(s),
                 Err(e) => return Ok(bad_input(format!("--start-from {path}: {e}"))),
             }
@@ -170,7 +170,7 @@ pub(crate) fn cmd_run_state(
     let mut r =
         fibernet::run::run_cpu_from(net, prov, opts, precision, start.as_ref(), &mut |s, u| {
             if a.save_steps || s == net.steps {
-                kept.push(fibernet::state::Saved {
+                kept.push(fibernet::run::state::Saved {
                     step: s,
                     u: u.to_vec(),
                 });
@@ -183,9 +183,9 @@ pub(crate) fn cmd_run_state(
         let scene = prov
             .scene
             .as_ref()
-            .map(|s| serde_json::to_value(fibernet::record::SceneEcho::from(s)))
+            .map(|s| serde_json::to_value(fibernet::run::record::SceneEcho::from(s)))
             .transpose()?;
-        let text = fibernet::state::to_json(net, scene.as_ref(), &kept);
+        let text = fibernet::run::state::to_json(net, scene.as_ref(), &kept);
         fibernet::io::write(std::path::Path::new(path), (text + "\n").as_bytes())?;
     }
     println!("{}", r.to_json());
@@ -279,7 +279,7 @@ fn solve_options(a: &RunArgs) -> std::result::Result<(SolveOptions, Precision), 
 /// scene's realizations with placement and annulus indices counted up from the scene's.
 fn jobs(
     a: &RunArgs,
-    scene: &fibernet::scene::Scene,
+    scene: &fibernet::model::scene::Scene,
 ) -> std::result::Result<Vec<(Network, Provenance)>, ExitCode> {
     if a.count == 0 {
         return Err(bad_input("invalid --count = 0: must be >= 1"));

@@ -1,7 +1,7 @@
 //! `--p`, `--kappa`, ... : the scene options shared by `run` and `export`.
 
 use clap::Args;
-use fibernet::scene::{Model, Scene};
+use fibernet::model::scene::{Model, Scene};
 
 #[derive(Args, Debug, Clone)]
 pub(crate) struct SceneArgs {
@@ -52,7 +52,7 @@ pub(crate) struct SceneArgs {
     /// on one at a time: second-shell, prune-all, p1-transverse, outer-patch, ring-dfar,
     /// sign-error. docs/rules.md says what each does and what it changes.
     #[arg(long, default_value = "paper")]
-    pub(crate) rules: fibernet::rules::Rules,
+    pub(crate) rules: fibernet::model::rules::Rules,
 }
 
 impl SceneArgs {

@@ -17,7 +17,7 @@
 use super::types::{
     Params, Range, ROLE_BOND_I, ROLE_BOND_J, ROLE_TRIP_I, ROLE_TRIP_J, ROLE_TRIP_K,
 };
-use crate::energy::Terms;
+use crate::model::energy::Terms;
 use crate::real::Real;
 
 /// One realization to pack: its solver arrays, force scale and number of protocol steps.
@@ -30,7 +30,7 @@ pub struct BatchItem<'a, T> {
 
 impl<'a, T> BatchItem<'a, T> {
     /// The item of `net`, whose solver arrays are `terms`.
-    pub fn of(net: &crate::network::Network, terms: &'a Terms<T>) -> BatchItem<'a, T> {
+    pub fn of(net: &crate::model::network::Network, terms: &'a Terms<T>) -> BatchItem<'a, T> {
         BatchItem {
             terms,
             scale: net.force_scale(),

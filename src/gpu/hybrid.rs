@@ -32,8 +32,8 @@ use super::{
     device_iterations_per_step, device_stage_code, guarded, is_hybrid, params_for, BatchOutcome,
     GpuError, GpuOptions,
 };
-use crate::energy::Terms;
-use crate::network::Network;
+use crate::model::energy::Terms;
+use crate::model::network::Network;
 use crate::solve::{
     predicted, relax_from, solve_step, Prepared, Relaxed, SolveOptions, Start, Status, StepStats,
 };

@@ -50,10 +50,10 @@ pub mod hybrid;
 pub mod kernels;
 pub mod types;
 
-use crate::energy::Terms;
-use crate::network::Network;
-use crate::observe::observe;
-use crate::record::{Provenance, Record};
+use crate::model::energy::Terms;
+use crate::model::network::Network;
+use crate::model::observe::observe;
+use crate::run::record::{Provenance, Record};
 use crate::run::{run_cpu, Precision};
 use crate::solve::{Method, Relaxed, SolveOptions, Status, StepStats, Stop};
 use batch::{BatchItem, BatchLimits};

@@ -4,12 +4,13 @@
 //! [`cg::CgState`]); [`minimize`] drives one to convergence and [`relax`] runs the protocol:
 //! the ramped rest lengths are lowered in `steps` equal steps with a full minimisation after each.
 
+pub mod basin;
 pub mod cg;
 pub mod fire;
 pub mod newton;
 
-use crate::energy::{forces, Energy, Terms};
-use crate::network::Network;
+use crate::model::energy::{forces, Energy, Terms};
+use crate::model::network::Network;
 use crate::real::Real;
 use serde::Serialize;
 
@@ -439,7 +440,7 @@ pub fn predicted<T: Real>(
     let (before, rest) = (terms.rest_at(s - 1, net.steps), terms.rest_at(s, net.steps));
     match newton::tangent_step(terms, pat, &u, &before, &rest) {
         Some(next) => {
-            let e = |v: &[T]| crate::energy::energy(terms, &rest, v).total();
+            let e = |v: &[T]| crate::model::energy::energy(terms, &rest, v).total();
             if e(&next) < e(&u) {
                 next
             } else {

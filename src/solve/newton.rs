@@ -1,6 +1,6 @@
 //! Newton's method with the exact sparse Hessian: the f64 reference solver.
 //!
-//! * Hessian: exact second derivatives of the bond and hinge terms of [`crate::energy`], assembled
+//! * Hessian: exact second derivatives of the bond and hinge terms of [`crate::model::energy`], assembled
 //!   over the free degrees of freedom only (clamped nodes removed) into the upper triangle of a
 //!   sparse matrix whose pattern is fixed by the network ([`Pattern`]). The symbolic Cholesky
 //!   factorisation (by default AMD on the node graph with each node's x and y adjacent, then
@@ -51,8 +51,8 @@
 //! block [[H, -H], [-H, H]] over (i, j).
 
 use super::{dot, drive, Minimizer, Problem, SolveOptions, StepStats};
-use crate::energy::{bond_stretch, forces, Terms};
-use crate::network::Network;
+use crate::model::energy::{bond_stretch, forces, Terms};
+use crate::model::network::Network;
 use crate::real::Real;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::perm::PermRef;
@@ -1097,7 +1097,7 @@ pub fn d_far_correction(net: &Network, terms: &Terms<f64>, u: &[f64]) -> Option<
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::scene::Scene;
+    use crate::model::scene::Scene;
     use crate::solve::{Method, Status, Stop};
     use rand::{Rng, SeedableRng};
     use rand_chacha::ChaCha8Rng;
@@ -1189,8 +1189,8 @@ mod tests {
                 let (mut bp, mut bm) = (db, db);
                 bp[q] += h;
                 bm[q] -= h;
-                let (_, fjp, fkp) = crate::energy::triplet_term(e0a, e0b, c, da, bp);
-                let (_, fjm, fkm) = crate::energy::triplet_term(e0a, e0b, c, da, bm);
+                let (_, fjp, fkp) = crate::model::energy::triplet_term(e0a, e0b, c, da, bp);
+                let (_, fjm, fkm) = crate::model::energy::triplet_term(e0a, e0b, c, da, bm);
                 for p in 0..2 {
                     // F_j = -dE/da, F_k = -dE/db.
                     let fd_ab = -(fjp[p] - fjm[p]) / (2.0 * h);
@@ -1281,8 +1281,8 @@ mod tests {
         });
         assert!(curved > 0, "the curved step was never taken");
         assert_eq!(none, 0);
-        let dc = crate::observe::observe(&net, &t, &u_c).d_far;
-        let dp = crate::observe::observe(&net, &t, &u_p).d_far;
+        let dc = crate::model::observe::observe(&net, &t, &u_c).d_far;
+        let dp = crate::model::observe::observe(&net, &t, &u_p).d_far;
         assert!(
             (dc - dp).abs() <= 1e-8 * dp.abs(),
             "curved {dc:e} ({it_c} its) plain {dp:e} ({it_p} its)"
@@ -1303,8 +1303,8 @@ mod tests {
         let rc = crate::solve::relax::<f64>(&net, &cg);
         assert!(rc.converged());
         let t = Terms::<f64>::new(&net);
-        let on = crate::observe::observe(&net, &t, &rn.u);
-        let oc = crate::observe::observe(&net, &t, &rc.u);
+        let on = crate::model::observe::observe(&net, &t, &rn.u);
+        let oc = crate::model::observe::observe(&net, &t, &rc.u);
         let rel = (on.d_far - oc.d_far).abs() / on.d_far.abs();
         assert!(
             rel < 1e-6,

@@ -15,8 +15,10 @@
 
 use super::report::d_far_at;
 use super::{ArmStats, Plan};
-use crate::emt::{p_eff_interval, StiffnessCurve};
-use crate::stats::{normal_quantile, paired_ratio_ci, weighted_linear_fit, DEFAULT_LEVEL};
+use crate::analysis::emt::{p_eff_interval, StiffnessCurve};
+use crate::analysis::stats::{
+    normal_quantile, paired_ratio_ci, weighted_linear_fit, DEFAULT_LEVEL,
+};
 
 /// One N_d of a paired estimate.
 #[derive(Clone, Copy, Debug)]
@@ -82,7 +84,7 @@ impl Paired {
         &self,
         plan: &Plan,
         arm: &ArmStats,
-        curve: &crate::summary::Curve,
+        curve: &crate::ensemble::summary::Curve,
     ) -> Option<(f64, f64)> {
         let c: &dyn StiffnessCurve = curve.for_kappa(plan.kappa)?;
         let z = normal_quantile(0.5 * (1.0 + DEFAULT_LEVEL));

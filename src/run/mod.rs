@@ -1,10 +1,13 @@
 //! One realization from network to record, on the CPU, in a chosen precision.
 
-use crate::energy::Terms;
-use crate::network::Network;
-use crate::observe::observe;
+pub mod record;
+pub mod state;
+
+use crate::model::energy::Terms;
+use crate::model::network::Network;
+use crate::model::observe::observe;
 use crate::real::Real;
-use crate::record::{Provenance, Record};
+use crate::run::record::{Provenance, Record};
 use crate::solve::newton::d_far_correction;
 use crate::solve::{relax, relax_from, Method, Relaxed, SolveOptions, Start, Stop};
 use serde::Serialize;
@@ -36,7 +39,7 @@ fn run_in<T: Real>(
     net: &Network,
     prov: &Provenance,
     opts: &SolveOptions,
-    start: Option<&crate::state::Saved>,
+    start: Option<&crate::run::state::Saved>,
     keep: &mut dyn FnMut(u32, &[f64]),
 ) -> Record {
     let t0 = Instant::now();
@@ -69,7 +72,7 @@ pub fn finish_record(rec: &mut Record, net: &Network, terms: &Terms<f64>, u: &[f
     } else {
         None
     };
-    rec.tensions = Some(crate::basin::tensions(terms, u));
+    rec.tensions = Some(crate::solve::basin::tensions(terms, u));
 }
 
 /// Tolerance of the Newton reference (relative force); its round-off floor on the workload is
@@ -109,7 +112,7 @@ pub fn quasi_static_reference(net: &Network) -> Option<(f64, Vec<f64>)> {
     let terms = Terms::<f64>::new(net);
     Some((
         observe(net, &terms, &r.u).d_far,
-        crate::basin::tensions(&terms, &r.u),
+        crate::solve::basin::tensions(&terms, &r.u),
     ))
 }
 
@@ -135,7 +138,7 @@ pub fn run_cpu_from(
     prov: &Provenance,
     opts: &SolveOptions,
     precision: Precision,
-    start: Option<&crate::state::Saved>,
+    start: Option<&crate::run::state::Saved>,
     keep: &mut dyn FnMut(u32, &[f64]),
 ) -> Record {
     match precision {

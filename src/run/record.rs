@@ -2,10 +2,10 @@
 //! Serialised as one JSON object with stable key names (documented in the README). Everything
 //! but `wall_s` is a deterministic function of the inputs.
 
-use crate::network::{BuildInfo, Network};
-use crate::observe::Observables;
-use crate::rules::Rules;
-use crate::scene::Scene;
+use crate::model::network::{BuildInfo, Network};
+use crate::model::observe::Observables;
+use crate::model::rules::Rules;
+use crate::model::scene::Scene;
 use crate::solve::{Relaxed, SolveOptions, Status};
 use serde::{Deserialize, Serialize};
 

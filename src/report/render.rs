@@ -4,9 +4,9 @@
 //! light grey otherwise; dipole bonds green with the centre node marked; clamped nodes black.
 //! Written as SVG and rasterised to PNG with resvg (no text, so no fonts are needed).
 
-use crate::network::Network;
+use crate::model::network::Network;
+use crate::model::scene::{Model, Scene};
 use crate::run::displacements_f64;
-use crate::scene::{Model, Scene};
 use crate::solve::{relax, Method, SolveOptions, Stop};
 use anyhow::{Context, Result};
 use resvg::{tiny_skia, usvg};
@@ -234,7 +234,7 @@ pub struct RenderArgs {
     pub out: PathBuf,
     /// Rule set (paper, authors-code, or rule names joined by +; docs/rules.md).
     #[arg(long, default_value = "paper")]
-    pub rules: crate::rules::Rules,
+    pub rules: crate::model::rules::Rules,
 }
 
 /// Runs `fibernet render`.

@@ -20,7 +20,7 @@
 //! network it is applied to (node, bond and hinge counts and protocol steps); an error names the
 //! first key that does not fit.
 
-use crate::network::Network;
+use crate::model::network::Network;
 use serde_json::{json, Value};
 
 /// One saved state: the protocol step it was taken after and the displacements (flat,

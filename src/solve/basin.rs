@@ -17,7 +17,7 @@
 //! exact value. D_far is reported within the basin, not used to define it: two minima can have
 //! close D_far.
 
-use crate::energy::{bond_stretch, Terms};
+use crate::model::energy::{bond_stretch, Terms};
 
 /// Largest tension difference, relative to the dipole force scale, of two states in the same
 /// minimum.

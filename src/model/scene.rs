@@ -2,7 +2,7 @@
 //! and the three stream indices. Validation gives one-line errors that name the field.
 
 use crate::error::{Error, Result};
-use crate::rules::Rules;
+use crate::model::rules::Rules;
 use serde::{Deserialize, Serialize};
 
 /// How the six transverse bonds between a dipole's outer nodes are treated (paper Sec. 3.4).

@@ -20,11 +20,11 @@
 mod paired;
 mod report;
 
+use crate::ensemble::summary::{summarize, Curve, Summary, SummaryOptions};
+use crate::ensemble::sweep::{run_sweep, RunConfig, SweepSpec};
 use crate::ensemble::{RealizationId, RECORDS_FILE};
-use crate::record::Record;
-use crate::rules::Rules;
-use crate::summary::{summarize, Curve, Summary, SummaryOptions};
-use crate::sweep::{run_sweep, RunConfig, SweepSpec};
+use crate::model::rules::Rules;
+use crate::run::record::Record;
 use anyhow::Result;
 use std::path::{Path, PathBuf};
 
@@ -162,7 +162,7 @@ impl Plan {
             spread: (5, 5, 5),
             spread_nd: vec![1, 10, 20, 40],
             spread_rules: vec![Rules::PAPER, Rules::AUTHORS_CODE],
-            resamples: crate::stats::DEFAULT_RESAMPLES,
+            resamples: crate::analysis::stats::DEFAULT_RESAMPLES,
         }
     }
 

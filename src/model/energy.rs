@@ -13,7 +13,7 @@
 //!   Forces: F_j = -c s perp(a)/|a|^2, F_k = c s perp(b)/|b|^2, F_i = -(F_j + F_k), with
 //!   s = cross(a, b)/(|a||b|) and perp(v) = (-v_y, v_x).
 
-use crate::network::Network;
+use crate::model::network::Network;
 use crate::real::Real;
 
 #[inline]

@@ -15,8 +15,8 @@
 //! wrong is an error naming the key and index.
 
 use crate::error::{Error, Result};
-use crate::network::{Bond, BuildInfo, Dipole, Network, Triplet};
-use crate::rules::Rules;
+use crate::model::network::{Bond, BuildInfo, Dipole, Network, Triplet};
+use crate::model::rules::Rules;
 use serde_json::{json, Value};
 use std::collections::HashSet;
 

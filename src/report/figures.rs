@@ -3,15 +3,15 @@
 //! summarises them, draws `results/figures/*.svg|png` and writes `results/REPORT.md` with our
 //! numbers beside the paper's, each with the command that made it.
 
+use crate::analysis::stats::{bootstrap_ratio_ci, DEFAULT_LEVEL};
+use crate::ensemble::summary::{summarize, PointSummary, Summary, SummaryOptions};
+use crate::ensemble::sweep::{run_sweep, RunConfig, SweepSpec};
 use crate::ensemble::Point;
-use crate::plot::{Figure, Legend, LineStyle, Marker, Panel, Scale, Series, PALETTE};
-use crate::record::Record;
-use crate::render::{render_scene, RenderOptions};
-use crate::scene::{Model, Scene};
-use crate::scene::{BASE_KAPPA, BASE_P, BASE_R1, BASE_R2};
-use crate::stats::{bootstrap_ratio_ci, DEFAULT_LEVEL};
-use crate::summary::{summarize, PointSummary, Summary, SummaryOptions};
-use crate::sweep::{run_sweep, RunConfig, SweepSpec};
+use crate::model::scene::{Model, Scene};
+use crate::model::scene::{BASE_KAPPA, BASE_P, BASE_R1, BASE_R2};
+use crate::report::plot::{Figure, Legend, LineStyle, Marker, Panel, Scale, Series, PALETTE};
+use crate::report::render::{render_scene, RenderOptions};
+use crate::run::record::Record;
 use anyhow::{bail, Result};
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -237,7 +237,7 @@ impl Data {
     /// D_far of the used realizations of a point (bending-dominated only if `bending`), sorted by
     /// realization.
     fn d_far(&self, pt: &Point, bending: bool) -> Vec<f64> {
-        crate::summary::selected_d_far(&self.records, pt, &self.opts, bending)
+        crate::ensemble::summary::selected_d_far(&self.records, pt, &self.opts, bending)
             .into_iter()
             .map(|x| x.1)
             .collect()
@@ -734,7 +734,7 @@ pub fn cmd_reproduce(a: &ReproduceArgs) -> Result<()> {
     };
     let strained = draw(&data, &plan, &figs, &fig_dir)?;
     let total = t0.elapsed().as_secs_f64();
-    let report = crate::figures::report(&data, &plan, &figs, &strained, total, a);
+    let report = crate::report::figures::report(&data, &plan, &figs, &strained, total, a);
     let path = a
         .out
         .join(report_name(if a.which == "all" { "all" } else { figs[0] }));
@@ -750,13 +750,13 @@ pub fn cmd_reproduce(a: &ReproduceArgs) -> Result<()> {
 /// `fibernet reproduce ablation`: the study's plan and folder.
 fn reproduce_ablation(a: &ReproduceArgs) -> Result<()> {
     let plan = if a.quick {
-        crate::ablation::Plan::quick()
+        crate::report::ablation::Plan::quick()
     } else {
-        crate::ablation::Plan::paper(a.full)
+        crate::report::ablation::Plan::paper(a.full)
     };
-    crate::ablation::run(
+    crate::report::ablation::run(
         &plan,
-        &crate::ablation::Options {
+        &crate::report::ablation::Options {
             out: a.out.join(if a.quick {
                 "ablation-quick"
             } else {
@@ -838,7 +838,7 @@ fn load_datasets(
 
 /// Keeps only the plan's N_d and kappa_tilde values that some record has.
 fn retain_recorded(plan: &mut Plan, records: &[Record]) {
-    let has = |f: &dyn Fn(&crate::record::SceneEcho) -> bool| {
+    let has = |f: &dyn Fn(&crate::run::record::SceneEcho) -> bool| {
         records.iter().any(|r| r.scene.as_ref().is_some_and(f))
     };
     plan.nd.retain(|&n| has(&|s| s.nd == n));
@@ -1132,7 +1132,7 @@ fn kappa_scaling_table(r: &mut String, d: &Data, plan: &Plan) {
 fn fig3_slopes(r: &mut String, d: &Data, plan: &Plan) {
     let _ = writeln!(r, "## Fig. 3: ⟨D_far⟩ against ⟨E_stretch⟩^1/2 and ⟨E_bend⟩\n\nPaper: D_far ∝ E_stretch^1/2 and D_far ∝ E_bend (log–log slopes 1 in both panels).\n\n| κ̃ | slope vs E_stretch^1/2 | slope vs E_bend |\n|---|---|---|");
     for &k in &plan.kappas {
-        let pick = |f: fn(&crate::summary::Means) -> f64| -> (Vec<f64>, Vec<f64>) {
+        let pick = |f: fn(&crate::ensemble::summary::Means) -> f64| -> (Vec<f64>, Vec<f64>) {
             plan.nd
                 .iter()
                 .filter_map(|&nd| d.point(BASE_P, k, 1, nd, BASE_R2)?.bending)
@@ -1265,7 +1265,7 @@ fn differences(r: &mut String) {
 - Stopping rule: we stop on the largest residual force (1e-10 of the dipole force scale) with a Newton solver; the authors' code stops conjugate gradient on a relative energy change of 1e-7 with no force test, which on nine R2 = 25 realizations left D_far 0.5% to 73% from the converged value, with either sign (results/accuracy/stopping-rules.md). D_far is the hard number to converge; D_loc is not.\n\
 - Bending gradient: the authors' code has a sign error in the 1/r terms of the bending force; ours is the exact gradient of Eq. 1 (checked against finite differences in tests/model.rs).\n\
 - Geometry: dr = 0.5 (the paper's node counts, N = 2347), not the printed 0.1; floppy clusters that do not reach the boundary are dropped (recorded per realization as dropped_nodes/bonds).\n\
-- EMT: the p_eff map is our reconstruction of the Das–MacKintosh–Levine EMT (written out in the docs of src/emt.rs), not the authors' digitised curves; with `fibernet summarize DIR --g-table KAPPA=FILE` a user can supply their own G(p). The curve is steep between p = 0.6 and 0.7, so small errors in μ_m/μ move p_eff little there but the n_c^d slope is sensitive to the low-N_d points.\n\
+- EMT: the p_eff map is our reconstruction of the Das–MacKintosh–Levine EMT (written out in the docs of src/analysis/emt.rs), not the authors' digitised curves; with `fibernet summarize DIR --g-table KAPPA=FILE` a user can supply their own G(p). The curve is steep between p = 0.6 and 0.7, so small errors in μ_m/μ move p_eff little there but the n_c^d slope is sensitive to the low-N_d points.\n\
 - Sample size: see Runs above; the quick mode's intervals are wide, and the fractions of stretching-dominated networks have binomial errors of roughly ±sqrt(f(1-f)/n).\n");
 }
 
@@ -1277,7 +1277,7 @@ fn paper_slope_check(r: &mut String, d: &Data, plan: &Plan) {
     let (Some(&lo), Some(&hi)) = (plan.nd.iter().min(), plan.nd.iter().max()) else {
         return;
     };
-    let emt = crate::emt::Emt::default();
+    let emt = crate::analysis::emt::Emt::default();
     let mut rows = Vec::new();
     for &k in &plan.kappas {
         let (Some(a), Some(b)) = (

@@ -11,7 +11,7 @@
 //! drawn on a log axis (bound `<= 0`) run to the edge of the plot area.
 //!
 //! ```no_run
-//! use fibernet::plot::{Figure, Panel, Scale, Series};
+//! use fibernet::report::plot::{Figure, Panel, Scale, Series};
 //! let nd = vec![1.0, 5.0, 10.0, 20.0];
 //! let d = vec![1e-4, 8e-4, 3e-3, 2e-2];
 //! let panel = Panel::new()
@@ -940,7 +940,7 @@ fn font_database() -> Arc<fontdb::Database> {
         db.load_system_fonts();
         if db.is_empty() {
             eprintln!(
-                "warning: fibernet::plot found no system fonts; PNG figures are written without \
+                "warning: fibernet::report::plot found no system fonts; PNG figures are written without \
                  text (install e.g. fonts-dejavu-core)"
             );
         } else {

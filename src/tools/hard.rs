@@ -10,12 +10,12 @@
 //! (d_far_err_est) shows it, i.e. |estimate| >= |error| / 10 and the estimate itself exceeds the
 //! tolerance; it `DISAGREES` (a silent wrong number, a failure) when the estimate misses it.
 
-use crate::energy::Terms;
-use crate::netjson;
-use crate::network::Network;
-use crate::observe::observe;
+use crate::model::energy::Terms;
+use crate::model::netjson;
+use crate::model::network::Network;
+use crate::model::observe::observe;
+use crate::model::scene::{Model, Scene};
 use crate::real::Real;
-use crate::scene::{Model, Scene};
 use crate::solve::newton::d_far_correction;
 use crate::solve::{relax, Method, SolveOptions, Status, Stop};
 use serde_json::{json, Value};

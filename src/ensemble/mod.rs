@@ -10,9 +10,12 @@
 //! `write_all` on a file opened for appending, then flushed and synced; a run killed mid-write can
 //! leave at most one torn last line, which [`RecordLog::open`] cuts off before appending again.
 
-use crate::record::Record;
-use crate::rng::mix64;
-use crate::scene::Scene;
+pub mod sweep;
+pub mod summary;
+
+use crate::model::rng::mix64;
+use crate::model::scene::Scene;
+use crate::run::record::Record;
 use std::collections::BTreeSet;
 use std::fs::{File, OpenOptions};
 use std::io::{Read, Seek, SeekFrom, Write};
@@ -97,7 +100,7 @@ impl RealizationId {
             r1: point.r1,
             p: point.p,
             kappa: point.kappa,
-            model: crate::scene::Model::from_number(point.model)?,
+            model: crate::model::scene::Model::from_number(point.model)?,
             nd: point.nd,
             inner: self.inner,
             placement: self.placement,

@@ -3,10 +3,10 @@
 //! Appendix B) or read from a network JSON file.
 
 use crate::error::{Error, Result};
-use crate::lattice::{hex_distance, neighbours, Domain, DIRS};
-use crate::rng::{stream, Purpose};
-use crate::rules::Rules;
-use crate::scene::{Model, Scene};
+use crate::model::lattice::{hex_distance, neighbours, Domain, DIRS};
+use crate::model::rng::{stream, Purpose};
+use crate::model::rules::Rules;
+use crate::model::scene::{Model, Scene};
 use rand::Rng;
 use serde::Serialize;
 use std::collections::{HashMap, VecDeque};

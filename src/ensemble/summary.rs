@@ -9,14 +9,14 @@
 //! and the point, and `wall_s` is never read. A resumed sweep's summary is byte-identical to an
 //! uninterrupted one's.
 
-use crate::emt::{p_eff_interval, Emt, GTable, StiffnessCurve};
-use crate::ensemble::{Point, RealizationId};
-use crate::record::Record;
-use crate::rng::mix64;
-use crate::stats::{
+use crate::analysis::emt::{p_eff_interval, Emt, GTable, StiffnessCurve};
+use crate::analysis::stats::{
     bootstrap_mean_ci, bootstrap_ratio_ci, constraints_per_dipole, packing_fraction,
     weighted_linear_fit, DEFAULT_LEVEL, DEFAULT_RESAMPLES,
 };
+use crate::ensemble::{Point, RealizationId};
+use crate::model::rng::mix64;
+use crate::run::record::Record;
 use anyhow::{Context, Result};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -24,7 +24,7 @@ use std::path::Path;
 
 /// Where the G(p) curve that maps mu_m/mu to p_eff comes from.
 pub enum Curve {
-    /// The effective-medium theory of src/emt.rs.
+    /// The effective-medium theory of src/analysis/emt.rs.
     Emt(Emt),
     /// User tables, each for one kappa_tilde (or for all if `None`).
     Tables(Vec<(Option<f64>, GTable)>),
@@ -44,7 +44,7 @@ impl Curve {
 
     fn describe(&self) -> String {
         match self {
-            Curve::Emt(_) => "emt (reconstruction, src/emt.rs)".into(),
+            Curve::Emt(_) => "emt (reconstruction, src/analysis/emt.rs)".into(),
             Curve::Tables(t) => format!("G(p) tables ({})", t.len()),
         }
     }
@@ -94,11 +94,11 @@ pub const AUTHORS_KAPPAS: [f64; 3] = [1e-6, 1e-5, 1e-4];
 /// The authors' EMT curve at `kappa_tilde` (one of [`AUTHORS_KAPPAS`]), from `data/emt/`.
 pub fn authors_table(kappa_tilde: f64) -> Option<GTable> {
     let text = if kappa_tilde == 1e-6 {
-        include_str!("../data/emt/authors-kappa1e-6.csv")
+        include_str!("../../data/emt/authors-kappa1e-6.csv")
     } else if kappa_tilde == 1e-5 {
-        include_str!("../data/emt/authors-kappa1e-5.csv")
+        include_str!("../../data/emt/authors-kappa1e-5.csv")
     } else if kappa_tilde == 1e-4 {
-        include_str!("../data/emt/authors-kappa1e-4.csv")
+        include_str!("../../data/emt/authors-kappa1e-4.csv")
     } else {
         return None;
     };
@@ -527,7 +527,7 @@ pub fn summarize(records: &[Record], o: &SummaryOptions) -> Summary {
 }
 
 fn fit_all(points: &[PointSummary], o: &SummaryOptions) -> Vec<NcFit> {
-    let z = crate::stats::normal_quantile(0.5 * (1.0 + o.level));
+    let z = crate::analysis::stats::normal_quantile(0.5 * (1.0 + o.level));
     let mut fits = Vec::new();
     let mut series: Vec<&Point> = points
         .iter()

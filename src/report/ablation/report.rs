@@ -3,11 +3,11 @@
 
 use super::paired::Paired;
 use super::{ArmStats, Plan, Source, Spread};
+use crate::analysis::stats::{normal_quantile, paired_ratio_ci, DEFAULT_LEVEL};
+use crate::ensemble::summary::Summary;
 use crate::ensemble::RealizationId;
-use crate::plot::{Figure, LineStyle, Marker, Panel, Scale, Series, PALETTE};
-use crate::record::Record;
-use crate::stats::{normal_quantile, paired_ratio_ci, DEFAULT_LEVEL};
-use crate::summary::Summary;
+use crate::report::plot::{Figure, LineStyle, Marker, Panel, Scale, Series, PALETTE};
+use crate::run::record::Record;
 use anyhow::Result;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -73,17 +73,21 @@ fn paired_ratio(
     Some((r.ratio, r.lo, r.hi, num.len()))
 }
 
-fn fit(s: &Summary, kappa: f64) -> Option<&crate::summary::NcFit> {
+fn fit(s: &Summary, kappa: f64) -> Option<&crate::ensemble::summary::NcFit> {
     s.fits
         .iter()
         .find(|f| f.over == "bending" && f.kappa == kappa && f.p < 1.0)
 }
 
-pub(super) fn point_of(s: &Summary, p: f64, nd: usize) -> Option<&crate::summary::PointSummary> {
+pub(super) fn point_of(
+    s: &Summary,
+    p: f64,
+    nd: usize,
+) -> Option<&crate::ensemble::summary::PointSummary> {
     s.points.iter().find(|q| q.point.p == p && q.point.nd == nd)
 }
 
-fn nc_text(f: Option<&crate::summary::NcFit>) -> String {
+fn nc_text(f: Option<&crate::ensemble::summary::NcFit>) -> String {
     f.map_or("–".into(), |f| format!("{:.1} ± {:.1}", f.n_c, f.n_c_se))
 }
 
@@ -200,7 +204,7 @@ fn main_table(out: &mut String, plan: &Plan, arms: &[ArmStats], paired: &[Option
             .map(|q| q.frac_stretching)
             .filter(|f| f.is_finite())
             .fold(0.0, f64::max);
-        let pnc = |curve: crate::summary::Curve| {
+        let pnc = |curve: crate::ensemble::summary::Curve| {
             pe.as_ref()
                 .and_then(|p| p.n_c(plan, a, &curve))
                 .map_or("–".into(), |(v, e)| format!("{v:.1} ± {e:.1}"))
@@ -210,8 +214,8 @@ fn main_table(out: &mut String, plan: &Plan, arms: &[ArmStats], paired: &[Option
             " {} | {} | {} | {} | {}; {} | {:.2} |",
             mu(1),
             mu(nd_last),
-            pnc(crate::summary::Curve::Emt(Default::default())),
-            pnc(crate::summary::Curve::authors()),
+            pnc(crate::ensemble::summary::Curve::Emt(Default::default())),
+            pnc(crate::ensemble::summary::Curve::authors()),
             nc_text(fit(s, plan.kappa)),
             nc_text(fit(&a.theirs, plan.kappa)),
             frac
@@ -323,7 +327,7 @@ fn figures(plan: &Plan, arms: &[ArmStats], paired: &[Option<Paired>], dir: &Path
         .x_label("N_d")
         .y_label("⟨D_far⟩ / (N_d ⟨D_far⟩₁)")
         .x_scale(Scale::Log10)
-        .legend(crate::plot::Legend::TopLeft);
+        .legend(crate::report::plot::Legend::TopLeft);
     let markers = [
         Marker::Circle,
         Marker::Square,
@@ -362,7 +366,7 @@ fn figures(plan: &Plan, arms: &[ArmStats], paired: &[Option<Paired>], dir: &Path
         .title("n_c^d per arm (paired estimates, 95% fit intervals)")
         .x_label("arm (numbers as in REPORT.md)")
         .y_label("n_c^d")
-        .legend(crate::plot::Legend::TopLeft);
+        .legend(crate::report::plot::Legend::TopLeft);
     for (j, (label, pick)) in [("our EMT", false), ("authors' EMT", true)]
         .into_iter()
         .enumerate()
@@ -370,9 +374,9 @@ fn figures(plan: &Plan, arms: &[ArmStats], paired: &[Option<Paired>], dir: &Path
         let (mut x, mut y, mut lo, mut hi) = (vec![], vec![], vec![], vec![]);
         for (i, (a, pe)) in arms.iter().zip(paired).enumerate() {
             let curve = if pick {
-                crate::summary::Curve::authors()
+                crate::ensemble::summary::Curve::authors()
             } else {
-                crate::summary::Curve::Emt(Default::default())
+                crate::ensemble::summary::Curve::Emt(Default::default())
             };
             if let Some((v, e)) = pe.as_ref().and_then(|p| p.n_c(plan, a, &curve)) {
                 x.push(i as f64 + 1.0 + if pick { 0.15 } else { -0.15 });
@@ -413,7 +417,7 @@ pub const AUTHORS_P1: f64 = 1.219;
 /// mu = D_far(N_d) / (N_d D_far(p = 1, 1)) (D_far at p = 1 is linear in N_d to 0.2%,
 /// `results/full`), an unweighted line over N_d, n_c^d = 3 N slope.
 fn authors_single(
-    curve: &dyn crate::emt::StiffnessCurve,
+    curve: &dyn crate::analysis::emt::StiffnessCurve,
     kappa: f64,
     n: usize,
 ) -> Option<(Vec<f64>, f64)> {
@@ -423,7 +427,7 @@ fn authors_single(
         x.push(nd as f64);
         y.push(curve.p_eff(d / (nd as f64 * AUTHORS_P1), kappa).ok()?);
     }
-    let f = crate::stats::weighted_linear_fit(&x, &y, &vec![1.0; x.len()]).ok()?;
+    let f = crate::analysis::stats::weighted_linear_fit(&x, &y, &vec![1.0; x.len()]).ok()?;
     Some((y, 3.0 * n as f64 * f.slope))
 }
 
@@ -438,8 +442,8 @@ fn authors_single_section(out: &mut String, plan: &Plan) {
         "and {AUTHORS_P1} at p = 1, N_d = 1) read through the same analysis (μ_m/μ = D_far / (N_d D_far(p = 1, 1)), an unweighted line through p_eff over N_d = 1..20, N = {n}):
 "
     );
-    let emt = crate::emt::Emt::default();
-    let theirs = crate::summary::authors_table(plan.kappa);
+    let emt = crate::analysis::emt::Emt::default();
+    let theirs = crate::ensemble::summary::authors_table(plan.kappa);
     type Row<'a> = (&'a str, Option<(Vec<f64>, f64)>);
     let rows: Vec<Row> = vec![
         ("our EMT", authors_single(&emt, plan.kappa, n)),
@@ -472,11 +476,13 @@ fn authors_single_section(out: &mut String, plan: &Plan) {
 /// The authors' curve labelled 10 kappa_tilde used at kappa_tilde (their curves sit where our
 /// EMT is at ten times the label); our EMT's curve at 10 kappa_tilde if
 /// there is no such table.
-fn shifted_curve(kappa: f64) -> crate::summary::Curve {
+fn shifted_curve(kappa: f64) -> crate::ensemble::summary::Curve {
     let k10 = if kappa == 1e-6 { 1e-5 } else { 1e-4 };
-    match crate::summary::authors_table(k10) {
-        Some(g) => crate::summary::Curve::Tables(vec![(Some(kappa), g.with_kappa_tilde(kappa))]),
-        None => crate::summary::Curve::Emt(Default::default()),
+    match crate::ensemble::summary::authors_table(k10) {
+        Some(g) => {
+            crate::ensemble::summary::Curve::Tables(vec![(Some(kappa), g.with_kappa_tilde(kappa))])
+        }
+        None => crate::ensemble::summary::Curve::Emt(Default::default()),
     }
 }
 
@@ -513,13 +519,13 @@ fn fit_range_section(out: &mut String, plan: &Plan, arms: &[ArmStats]) {
             let _ = write!(out, "| {} | {name} |", a.data.arm.name);
             for r in ranges {
                 let curve = match which {
-                    0 => crate::summary::Curve::Emt(Default::default()),
-                    1 => crate::summary::Curve::authors(),
+                    0 => crate::ensemble::summary::Curve::Emt(Default::default()),
+                    1 => crate::ensemble::summary::Curve::authors(),
                     _ => shifted_curve(plan.kappa),
                 };
                 let mut o = super::options(plan, curve);
                 o.fit_nd = Some(r);
-                let s = crate::summary::summarize(&a.data.records, &o);
+                let s = crate::ensemble::summary::summarize(&a.data.records, &o);
                 let _ = write!(out, " {} |", nc_text(fit(&s, plan.kappa)));
             }
             out.push('\n');
@@ -544,9 +550,9 @@ fn headline(
     let nc = |a: &ArmStats, theirs: bool| {
         let i = arms.iter().position(|x| std::ptr::eq(x, a))?;
         let curve = if theirs {
-            crate::summary::Curve::authors()
+            crate::ensemble::summary::Curve::authors()
         } else {
-            crate::summary::Curve::Emt(Default::default())
+            crate::ensemble::summary::Curve::Emt(Default::default())
         };
         let (v, e) = paired[i].as_ref()?.n_c(plan, a, &curve)?;
         Some(format!("{v:.1} [{:.1}, {:.1}]", v - z * e, v + z * e))
@@ -626,7 +632,7 @@ pub fn write(plan: &Plan, arms: &[ArmStats], spreads: &[Spread], dir: &Path) -> 
          Model 1, p = {}, κ̃ = {:e}, R1 = {}, R2 = {}; Newton, f64, force:1e-10 unless the arm says otherwise. \
          Every arm relaxes the same realizations (master seed 0; the same inner network, dipole placements and annuli), so a rule changes only what it changes. \
          Means are over converged, bending-dominated realizations (as the paper's main text); intervals are 95% percentile bootstraps ({} resamples). \
-         μ_m/μ = ⟨D_far(p)⟩ / ⟨D_far(p = 1)⟩ at the same N_d; p_eff from our EMT (src/emt.rs) or the authors' curve (data/emt/, read off the paper's SI figure); n_c^d = 3 N dp_eff/dN_d from a weighted line through p_eff over every N_d (± its standard error).\n",
+         μ_m/μ = ⟨D_far(p)⟩ / ⟨D_far(p = 1)⟩ at the same N_d; p_eff from our EMT (src/analysis/emt.rs) or the authors' curve (data/emt/, read off the paper's SI figure); n_c^d = 3 N dp_eff/dN_d from a weighted line through p_eff over every N_d (± its standard error).\n",
         dir.display(),
         plan.p,
         plan.kappa,
@@ -656,7 +662,7 @@ pub fn write(plan: &Plan, arms: &[ArmStats], spreads: &[Spread], dir: &Path) -> 
         total / 3600.0
     );
     out.push_str("## ⟨D_far⟩, master curve, μ_m/μ and n_c^d per arm\n\n");
-    out.push_str("The master curve, μ_m/μ and n_c^d come from **paired estimates** (`src/ablation/paired.rs`): an arm's mean at each N_d is the paper arm's mean over its whole sample times the arm's paired ratio to it on the realizations both have (the two variants of `authors-code` through their ratio to `authors-code`). An arm with fewer realizations would otherwise mostly measure which subsample it drew: D_far at N_d = 1 is heavy-tailed. For an arm with every realization of its reference the estimate is its own mean. The own-sample n_c^d is in the last column but one.\n\n");
+    out.push_str("The master curve, μ_m/μ and n_c^d come from **paired estimates** (`src/report/ablation/paired.rs`): an arm's mean at each N_d is the paper arm's mean over its whole sample times the arm's paired ratio to it on the realizations both have (the two variants of `authors-code` through their ratio to `authors-code`). An arm with fewer realizations would otherwise mostly measure which subsample it drew: D_far at N_d = 1 is heavy-tailed. For an arm with every realization of its reference the estimate is its own mean. The own-sample n_c^d is in the last column but one.\n\n");
     main_table(&mut out, plan, arms, &paired);
     out.push_str("\n![master curves](figures/master-curves.svg)\n\n![n_c^d per arm](figures/nc-per-arm.svg)\n\n");
     out.push_str("## Paired ratios against the paper arm\n\nsum D_far(arm) / sum D_far(paper) over the converged realizations both arms have (all regimes), with a paired bootstrap interval (realizations resampled together) and the number of pairs.\n\n");
@@ -678,8 +684,11 @@ pub fn write(plan: &Plan, arms: &[ArmStats], spreads: &[Spread], dir: &Path) -> 
     out.push_str("## Against the paper's n_c^d = 17.2\n\n");
     for (a, pe) in arms.iter().zip(&paired) {
         for (which, curve) in [
-            ("our EMT", crate::summary::Curve::Emt(Default::default())),
-            ("authors' EMT", crate::summary::Curve::authors()),
+            (
+                "our EMT",
+                crate::ensemble::summary::Curve::Emt(Default::default()),
+            ),
+            ("authors' EMT", crate::ensemble::summary::Curve::authors()),
         ] {
             if let Some((v, e)) = pe.as_ref().and_then(|p| p.n_c(plan, a, &curve)) {
                 let z = normal_quantile(0.975);

@@ -10,8 +10,8 @@
 //!   initial value, the negative of the active force F^a_j; positive for contraction.
 //! * E_stretch, E_bend: the two terms of Eq. 1; bending-dominated when E_stretch < E_bend.
 
-use crate::energy::{forces, passive_forces, Terms};
-use crate::network::Network;
+use crate::model::energy::{forces, passive_forces, Terms};
+use crate::model::network::Network;
 use serde::Serialize;
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]

@@ -2,10 +2,10 @@
 //! workload, and the D_far error of its records against an f64 reference solve of the same
 //! networks. Timing excludes a warm-up run, repeats several times, and reports median and spread.
 
-use crate::network::Network;
-use crate::record::{Provenance, Record};
+use crate::model::network::Network;
+use crate::model::scene::Scene;
+use crate::run::record::{Provenance, Record};
 use crate::run::{run_cpu, Precision};
-use crate::scene::Scene;
 use crate::solve::{Method, Presolve, SolveOptions, Stop};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -200,14 +200,14 @@ pub fn basin_columns(
     let mut worst: f64 = 0.0;
     for ((rec, (d_ref, t_ref)), (net, _)) in records.iter().zip(reference).zip(jobs) {
         let Some(t) = &rec.tensions else { continue };
-        let dt = crate::basin::max_tension_difference(t, t_ref, net.force_scale());
-        if crate::basin::same_basin(dt) && rec.d_far.is_finite() {
+        let dt = crate::solve::basin::max_tension_difference(t, t_ref, net.force_scale());
+        if crate::solve::basin::same_basin(dt) && rec.d_far.is_finite() {
             same += 1;
             worst = worst.max((rec.d_far - d_ref).abs() / d_ref.abs());
         }
     }
     let refs: Vec<f64> = reference.iter().map(|r| r.0).collect();
-    let mean_err = match crate::stats::bootstrap_mean_ci(&refs, 2000, 0.95, 3) {
+    let mean_err = match crate::analysis::stats::bootstrap_mean_ci(&refs, 2000, 0.95, 3) {
         Ok(ci) if records.iter().all(|r| r.d_far.is_finite()) => {
             let m = records.iter().map(|r| r.d_far).sum::<f64>() / records.len() as f64;
             (m - ci.mean) / ci.half_width()
@@ -579,15 +579,15 @@ pub fn target_rows(ms: &[Measurement]) -> Vec<TargetRow> {
 
 /// The Pareto plot: throughput against worst D_far error, one series per (backend, method,
 /// precision), points along the tolerance.
-pub fn pareto_figure(ms: &[Measurement], workload: &str) -> crate::plot::Figure {
-    use crate::plot::{Figure, LineStyle, Panel, Scale, Series};
+pub fn pareto_figure(ms: &[Measurement], workload: &str) -> crate::report::plot::Figure {
+    use crate::report::plot::{Figure, LineStyle, Panel, Scale, Series};
     let mut panel = Panel::new()
         .title(format!("Speed against error ({workload})"))
         .x_label("worst relative D_far error vs f64 Newton")
         .y_label("realizations per second")
         .x_scale(Scale::Log10)
         .y_scale(Scale::Log10)
-        .legend(crate::plot::Legend::TopLeft);
+        .legend(crate::report::plot::Legend::TopLeft);
     // Head-room above the data for the legend.
     let rates = ms
         .iter()
@@ -650,7 +650,7 @@ pub fn markdown(rep: &BenchReport) -> String {
           tangent predictor on a protocol four times finer, force tolerance 1e-12 (the branch \
           finer protocols converge to; `results/accuracy/basins.md`). A setting's realization is \
           in the reference's basin when every bond tension agrees within 1e-6 of the dipole \
-          force scale (`src/basin.rs`). Errors are |D_far - D_far(reference)| / |D_far(reference)|; \
+          force scale (`src/solve/basin.rs`). Errors are |D_far - D_far(reference)| / |D_far(reference)|; \
           the fastest setting per target has every realization in the basin and its worst error \
           there within the target. Mean error is (ensemble mean - reference mean) over the \
           half-width of the reference mean's 95% bootstrap interval. Throughput is whole-batch \
@@ -1383,7 +1383,7 @@ pub fn plan(quick: bool, cpu: bool, gpu: bool, gpu_f64: bool) -> BenchPlan {
                     "W-nd40-model3",
                     &Scene {
                         nd: 40,
-                        model: crate::scene::Model::M3,
+                        model: crate::model::scene::Model::M3,
                         ..w.clone()
                     },
                     2,

@@ -3,14 +3,14 @@
 //! in `DIR/records.jsonl`, resumable after a kill, shardable, with optional adaptive sampling
 //! (`target_ci`), and summarised at the end (`summary.rs`).
 
+use crate::analysis::stats::{bootstrap_mean_ci, DEFAULT_LEVEL};
 use crate::ensemble::{self, grid, job_key, Point, RealizationId, RecordLog, Shard};
-use crate::network::Network;
-use crate::record::{Provenance, Record};
-use crate::rules::Rules;
+use crate::model::network::Network;
+use crate::model::rules::Rules;
+use crate::model::scene::{Model, Scene};
+use crate::run::record::{Provenance, Record};
 use crate::run::{run_cpu, Precision};
-use crate::scene::{Model, Scene};
 use crate::solve::{Method, Presolve, SolveOptions, Stop};
-use crate::stats::{bootstrap_mean_ci, DEFAULT_LEVEL};
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use rayon::prelude::*;
@@ -544,10 +544,10 @@ fn run_jobs(
 /// D_far values of the converged, bending-dominated records of a point (the summary's default
 /// selection, `summary::selected_d_far`).
 fn bending_d_far(records: &[Record], point: &Point) -> Vec<(RealizationId, f64)> {
-    crate::summary::selected_d_far(
+    crate::ensemble::summary::selected_d_far(
         records,
         point,
-        &crate::summary::SummaryOptions::default(),
+        &crate::ensemble::summary::SummaryOptions::default(),
         true,
     )
 }
@@ -869,7 +869,7 @@ pub struct SweepArgs {
     #[arg(long)]
     pub no_summary: bool,
     #[command(flatten)]
-    pub summary: crate::summary::SummaryArgs,
+    pub summary: crate::ensemble::summary::SummaryArgs,
 }
 
 impl SweepArgs {
@@ -962,7 +962,7 @@ pub fn cmd_sweep(a: &SweepArgs) -> Result<()> {
         n_bad
     );
     if !a.no_summary {
-        let s = crate::summary::summarize(&records, &a.summary.options()?);
+        let s = crate::ensemble::summary::summarize(&records, &a.summary.options()?);
         s.write(&cfg.out)?;
         eprintln!(
             "wrote {}/summary.json, summary.csv, fits.csv",
@@ -985,7 +985,7 @@ pub struct MergeArgs {
     #[arg(long)]
     pub no_summary: bool,
     #[command(flatten)]
-    pub summary: crate::summary::SummaryArgs,
+    pub summary: crate::ensemble::summary::SummaryArgs,
 }
 
 /// Runs `fibernet merge`.
@@ -998,7 +998,7 @@ pub fn cmd_merge(a: &MergeArgs) -> Result<()> {
         a.out.display()
     );
     if !a.no_summary {
-        crate::summary::summarize(&records, &a.summary.options()?).write(&a.out)?;
+        crate::ensemble::summary::summarize(&records, &a.summary.options()?).write(&a.out)?;
     }
     Ok(())
 }
