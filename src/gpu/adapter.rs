@@ -1,0 +1,248 @@
+//! The adapter: opening the device ([`Gpu::open`], with its limits and failure reports),
+//! choosing whether a run uses it ([`select`], `--backend`), and the tests' way to require one
+//! ([`open_for_test`]).
+
+use super::batch::BatchLimits;
+use super::device::Kernels;
+use super::types::{self, GpuReal};
+use super::{device_params, device_stage, method_code, GpuError};
+use crate::run::Precision;
+use crate::solve::{SolveOptions, Stop};
+use std::sync::{Arc, Mutex, OnceLock};
+
+/// The adapter, for records and the stderr banner.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct AdapterDesc {
+    pub name: String,
+    pub backend: String,
+    pub driver: String,
+    pub f64: bool,
+    /// A software rasteriser on the CPU (lavapipe/llvmpipe, WARP): `--backend auto` skips it.
+    pub software: bool,
+}
+
+impl std::fmt::Display for AdapterDesc {
+    fn fmt(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        write!(
+            f,
+            "{} (backend {}, driver {}, f64 {})",
+            self.name,
+            self.backend,
+            self.driver,
+            if self.f64 { "yes" } else { "no" }
+        )
+    }
+}
+
+/// An open device with its pipelines (built on first use, per precision).
+pub struct Gpu {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub desc: AdapterDesc,
+    pub limits: wgpu::Limits,
+    /// Workgroup size of the kernels: `types::WG` on hardware, `types::WG_SOFTWARE` on
+    /// software adapters; `FIBERNET_GPU_WG` (a power of two, 8..=256) overrides it.
+    pub wg: u32,
+    failure: Arc<Mutex<Option<String>>>,
+    k32: OnceLock<Kernels>,
+    k64: OnceLock<Kernels>,
+}
+
+impl Gpu {
+    /// Opens the default adapter (honours WGPU_BACKEND and the other wgpu variables).
+    pub fn open() -> Result<Gpu, GpuError> {
+        let instance =
+            wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+            power_preference: wgpu::PowerPreference::HighPerformance,
+            ..Default::default()
+        }))
+        .map_err(|e| GpuError::NoAdapter(e.to_string()))?;
+        let info = adapter.get_info();
+        let f64 = adapter.features().contains(wgpu::Features::SHADER_F64);
+        let desc = AdapterDesc {
+            name: info.name.clone(),
+            backend: info.backend.to_string(),
+            driver: format!("{} {}", info.driver, info.driver_info)
+                .trim()
+                .to_string(),
+            f64,
+            software: info.device_type == wgpu::DeviceType::Cpu,
+        };
+        let limits = adapter.limits();
+        if limits.max_storage_buffers_per_shader_stage < 10 {
+            return Err(GpuError::TooFewBuffers(
+                limits.max_storage_buffers_per_shader_stage,
+            ));
+        }
+        let features = if f64 {
+            wgpu::Features::SHADER_F64
+        } else {
+            wgpu::Features::empty()
+        };
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("fibernet"),
+            required_features: features,
+            required_limits: limits.clone(),
+            ..Default::default()
+        }))
+        .map_err(|e| GpuError::RequestDevice(e.to_string()))?;
+        Ok(Gpu::from_device(device, queue, desc, limits))
+    }
+
+    /// Wraps a device the caller created (tests hand in their own).
+    pub fn from_device(
+        device: wgpu::Device,
+        queue: wgpu::Queue,
+        desc: AdapterDesc,
+        limits: wgpu::Limits,
+    ) -> Gpu {
+        let failure = Arc::new(Mutex::new(None));
+        let f1 = failure.clone();
+        device.set_device_lost_callback(move |reason, msg| {
+            *f1.lock().unwrap() = Some(format!("device lost ({reason:?}): {msg}"));
+        });
+        let f2 = failure.clone();
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            let mut g = f2.lock().unwrap();
+            if g.is_none() {
+                *g = Some(format!("device error: {e}"));
+            }
+        }));
+        let wg = std::env::var("FIBERNET_GPU_WG")
+            .ok()
+            .and_then(|v| v.parse::<u32>().ok())
+            .filter(|w| w.is_power_of_two() && (8..=256).contains(w))
+            .unwrap_or(if desc.software {
+                types::WG_SOFTWARE
+            } else {
+                types::WG
+            });
+        Gpu {
+            device,
+            queue,
+            desc,
+            limits,
+            wg,
+            failure,
+            k32: OnceLock::new(),
+            k64: OnceLock::new(),
+        }
+    }
+
+    /// The failure reported by the device, if any (device lost, validation error).
+    pub fn failure(&self) -> Option<String> {
+        self.failure.lock().unwrap().clone()
+    }
+
+    pub fn kernels<T: GpuReal>(&self) -> Result<&Kernels, GpuError> {
+        if T::NEEDS_F64 {
+            if !self.desc.f64 {
+                return Err(GpuError::NoF64(self.desc.name.clone()));
+            }
+            Ok(self
+                .k64
+                .get_or_init(|| Kernels::new::<f64>(&self.device, self.wg)))
+        } else {
+            Ok(self
+                .k32
+                .get_or_init(|| Kernels::new::<f32>(&self.device, self.wg)))
+        }
+    }
+
+    /// The limits sub-batches are sized by: the adapter's buffer and dispatch limits at the
+    /// workgroup size its kernels run with.
+    pub fn batch_limits(&self) -> BatchLimits {
+        BatchLimits::from_wgpu(&self.limits, self.wg)
+    }
+
+    pub(super) fn check(&self) -> Result<(), GpuError> {
+        match self.failure() {
+            Some(m) => Err(GpuError::Lost(m)),
+            None => Ok(()),
+        }
+    }
+}
+
+/// Opens the default GPU for a test. With `FIBERNET_REQUIRE_GPU=1` a missing adapter (or one
+/// without f64 when `need_f64`) panics, so CI fails instead of skipping; otherwise it prints a
+/// notice and returns `None`.
+pub fn open_for_test(need_f64: bool) -> Option<Gpu> {
+    let require = std::env::var("FIBERNET_REQUIRE_GPU").is_ok_and(|v| v == "1");
+    match Gpu::open() {
+        Ok(g) if need_f64 && !g.desc.f64 => {
+            if require && std::env::var("FIBERNET_REQUIRE_F64").is_ok_and(|v| v == "1") {
+                panic!("FIBERNET_REQUIRE_F64=1 but {} has no SHADER_F64", g.desc);
+            }
+            eprintln!("notice: {} has no SHADER_F64; f64 GPU test not run", g.desc);
+            None
+        }
+        Ok(g) => Some(g),
+        Err(e) => {
+            if require {
+                panic!("FIBERNET_REQUIRE_GPU=1 but no usable GPU adapter: {e}");
+            }
+            eprintln!("notice: no GPU adapter ({e}); GPU test not run");
+            None
+        }
+    }
+}
+
+/// The GPU a run should use, per a backend name: `cpu` none; `auto` a hardware adapter that can
+/// run this solve, else none (with a one-line notice on stderr; software adapters such as lavapipe
+/// count as none); `gpu` any adapter that can run it, else `Err` with the reason.
+pub fn select(
+    backend: &str,
+    opts: &SolveOptions,
+    precision: Precision,
+) -> std::result::Result<Option<Gpu>, String> {
+    let forced = match backend {
+        "cpu" => return Ok(None),
+        "gpu" => true,
+        "auto" => false,
+        other => {
+            return Err(format!(
+                "unknown backend {other:?}: allowed are auto, gpu, cpu"
+            ))
+        }
+    };
+    let (method, stop) = device_stage(opts);
+    let unsupported = if method_code(method).is_none() {
+        Some(format!(
+            "method {} has no GPU version (Newton runs on the GPU only as the hybrid, with --presolve fire:force:TOL or cg:force:TOL)",
+            method.name()
+        ))
+    } else if !matches!(stop, Stop::Force(_)) {
+        Some("the GPU solver supports only the force:TOL stop rule".to_string())
+    } else {
+        device_params(opts).err()
+    };
+    if let Some(why) = unsupported {
+        return if forced { Err(why) } else { Ok(None) };
+    }
+    let gpu = match Gpu::open() {
+        Ok(g) => g,
+        Err(e) if forced => return Err(e.to_string()),
+        Err(e) => {
+            eprintln!("fibernet: {e}; running on the CPU");
+            return Ok(None);
+        }
+    };
+    if precision == Precision::F64 && !gpu.desc.f64 {
+        let e = GpuError::NoF64(gpu.desc.name.clone());
+        if forced {
+            return Err(e.to_string());
+        }
+        eprintln!("fibernet: {e}; running on the CPU");
+        return Ok(None);
+    }
+    if !forced && gpu.desc.software {
+        eprintln!(
+            "fibernet: only a software adapter ({}) was found; running on the CPU (--backend gpu uses it)",
+            gpu.desc
+        );
+        return Ok(None);
+    }
+    eprintln!("fibernet: using GPU {}", gpu.desc);
+    Ok(Some(gpu))
+}
