@@ -79,6 +79,6 @@ fn the_gpu_refuses_parameters_it_was_not_compiled_with() {
         out.error
     );
     assert!(out.results[0].is_none());
-    let why = fibernet::gpu::select("gpu", &o, Precision::F32).err();
+    let why = fibernet::gpu::select(fibernet::gpu::Backend::Gpu, &o, Precision::F32).err();
     assert!(why.is_some_and(|w| w.contains("default fire parameters")));
 }

@@ -4,6 +4,7 @@ use super::bad_input;
 use super::scene::SceneArgs;
 use anyhow::Result;
 use clap::{Args, ValueEnum};
+use fibernet::gpu::Backend;
 use fibernet::model::netjson;
 use fibernet::model::network::Network;
 use fibernet::run::record::Provenance;
@@ -11,19 +12,6 @@ use fibernet::run::{check_against_newton, run_cpu, Precision};
 use fibernet::solve::{Method, Presolve, SolveOptions, Stop};
 use rayon::prelude::*;
 use std::process::ExitCode;
-
-#[derive(ValueEnum, Clone, Copy, Debug)]
-pub(crate) enum MethodArg {
-    Fire,
-    Cg,
-    Newton,
-}
-
-#[derive(ValueEnum, Clone, Copy, Debug)]
-pub(crate) enum PrecisionArg {
-    F32,
-    F64,
-}
 
 #[derive(Args, Debug)]
 pub(crate) struct RunArgs {
@@ -40,10 +28,10 @@ pub(crate) struct RunArgs {
     /// f64 only, CPU only), cg (Polak–Ribière+ conjugate gradient) or fire (FIRE 2.0); the GPU
     /// backend runs cg and fire.
     #[arg(long, value_enum, default_value = "newton")]
-    pub(crate) method: MethodArg,
+    pub(crate) method: Method,
     /// Floating-point precision of the solve (observables are always evaluated in f64).
     #[arg(long, value_enum, default_value = "f64")]
-    pub(crate) precision: PrecisionArg,
+    pub(crate) precision: Precision,
     /// Stop rule: force:TOL stops when the largest force on a free node is below TOL times the
     /// dipole force scale (default 1e-10 in f64, 2e-5 in f32); energy-rel:TOL stops on a relative
     /// energy change below TOL (the authors' rule, kept to measure its error).
@@ -74,7 +62,7 @@ pub(crate) struct RunArgs {
     /// CPU with a one-line notice; software adapters such as lavapipe count as none), gpu (any
     /// adapter, lavapipe included; exit code 2 with the reason if none can run the solve) or cpu.
     #[arg(long, value_enum, default_value = "auto")]
-    pub(crate) backend: BackendArg,
+    pub(crate) backend: Backend,
     /// GPU layout: multi (one dispatch per kernel per iteration; measured faster on lavapipe)
     /// or persistent (one workgroup per realization looping inside one dispatch).
     #[arg(long, value_enum, default_value = "multi")]
@@ -102,13 +90,6 @@ pub(crate) struct RunArgs {
     pub(crate) start_from: Option<String>,
 }
 
-#[derive(ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub(crate) enum BackendArg {
-    Auto,
-    Gpu,
-    Cpu,
-}
-
 #[derive(ValueEnum, Clone, Copy, Debug)]
 pub(crate) enum GpuLayoutArg {
     Persistent,
@@ -117,16 +98,11 @@ pub(crate) enum GpuLayoutArg {
 
 /// The GPU to run on, per `--backend`; `Err` is the exit code for `--backend gpu` failures.
 pub(crate) fn select_gpu(
-    backend: BackendArg,
+    backend: Backend,
     opts: &SolveOptions,
     precision: Precision,
 ) -> std::result::Result<Option<fibernet::gpu::Gpu>, ExitCode> {
-    let name = match backend {
-        BackendArg::Auto => "auto",
-        BackendArg::Gpu => "gpu",
-        BackendArg::Cpu => "cpu",
-    };
-    fibernet::gpu::select(name, opts, precision)
+    fibernet::gpu::select(backend, opts, precision)
         .map_err(|e| bad_input(format!("--backend gpu: {e}")))
 }
 
@@ -147,7 +123,7 @@ pub(crate) fn cmd_run_state(
             "--save-state and --start-from work on one realization: use --count 1",
         ));
     }
-    if matches!(a.backend, BackendArg::Gpu) {
+    if matches!(a.backend, Backend::Gpu) {
         return Ok(bad_input(
             "--backend gpu: --save-state and --start-from run on the CPU (use --backend cpu)",
         ));
@@ -211,12 +187,12 @@ pub(crate) fn cmd_run(a: RunArgs) -> Result<ExitCode> {
     // The authors' bending gradient has no GPU version.
     let sign_error = jobs.iter().any(|(n, _)| n.rules.sign_error);
     let gpu = match a.backend {
-        BackendArg::Gpu if sign_error => {
+        Backend::Gpu if sign_error => {
             return Ok(bad_input(
                 "--backend gpu: rule sign-error runs on the CPU only (use --backend cpu)",
             ))
         }
-        BackendArg::Auto if sign_error => None,
+        Backend::Auto if sign_error => None,
         b => match select_gpu(b, &opts, precision) {
             Ok(g) => g,
             Err(code) => return Ok(code),
@@ -230,15 +206,7 @@ pub(crate) fn cmd_run(a: RunArgs) -> Result<ExitCode> {
 
 /// The solver settings and precision of the flags; Err: the exit code of a bad combination.
 fn solve_options(a: &RunArgs) -> std::result::Result<(SolveOptions, Precision), ExitCode> {
-    let method = match a.method {
-        MethodArg::Fire => Method::Fire,
-        MethodArg::Cg => Method::Cg,
-        MethodArg::Newton => Method::Newton,
-    };
-    let precision = match a.precision {
-        PrecisionArg::F32 => Precision::F32,
-        PrecisionArg::F64 => Precision::F64,
-    };
+    let (method, precision) = (a.method, a.precision);
     if method == Method::Newton && precision == Precision::F32 {
         return Err(bad_input(
             "--method newton runs in f64 only (it is the reference solver): use --precision f64",

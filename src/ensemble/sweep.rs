@@ -5,6 +5,8 @@
 
 use crate::analysis::stats::{bootstrap_mean_ci, DEFAULT_LEVEL};
 use crate::ensemble::{self, grid, job_key, Point, RealizationId, RecordLog, Shard};
+use crate::error::choice;
+use crate::gpu::Backend;
 use crate::model::network::Network;
 use crate::model::rules::Rules;
 use crate::model::scene::{Model, Scene};
@@ -142,26 +144,15 @@ impl SweepSpec {
     }
 
     pub fn method(&self) -> Result<Method> {
-        match self.method.as_str() {
-            "newton" => Ok(Method::Newton),
-            "cg" => Ok(Method::Cg),
-            "fire" => Ok(Method::Fire),
-            m => Err(field_err(
-                "method".into(),
-                format!("{m:?}: allowed are newton, cg, fire"),
-            )),
-        }
+        choice(&self.method).map_err(|e| field_err("method".into(), e))
     }
 
     pub fn precision(&self) -> Result<Precision> {
-        match self.precision.as_str() {
-            "f64" => Ok(Precision::F64),
-            "f32" => Ok(Precision::F32),
-            m => Err(field_err(
-                "precision".into(),
-                format!("{m:?}: allowed are f64, f32"),
-            )),
-        }
+        choice(&self.precision).map_err(|e| field_err("precision".into(), e))
+    }
+
+    pub fn backend(&self) -> Result<Backend> {
+        choice(&self.backend).map_err(|e| field_err("backend".into(), e))
     }
 
     /// Solver options from method, precision, stop and max_iter.
@@ -226,15 +217,15 @@ impl SweepSpec {
                 "method newton runs in f64 only",
             ));
         }
-        match self.backend.as_str() {
-            "cpu" | "auto" => {}
-            "gpu" if method == Method::Newton && self.presolve.is_none() => {
+        match self.backend()? {
+            Backend::Cpu | Backend::Auto => {}
+            Backend::Gpu if method == Method::Newton && self.presolve.is_none() => {
                 return Err(field_err(
                     "backend".into(),
                     "\"gpu\": method newton runs on the GPU only as the hybrid (set presolve, e.g. \"fire:force:1e-4\"); or use method cg or fire",
                 ))
             }
-            "gpu"
+            Backend::Gpu
                 if self
                     .stop
                     .as_deref()
@@ -245,19 +236,13 @@ impl SweepSpec {
                     "\"gpu\": the GPU solver supports only the force:TOL stop rule",
                 ))
             }
-            "gpu" if self.rules.sign_error => {
+            Backend::Gpu if self.rules.sign_error => {
                 return Err(field_err(
                     "backend".into(),
                     "\"gpu\": rule sign-error runs on the CPU only",
                 ))
             }
-            "gpu" => {}
-            b => {
-                return Err(field_err(
-                    "backend".into(),
-                    format!("{b:?}: allowed are cpu, gpu, auto"),
-                ))
-            }
+            Backend::Gpu => {}
         }
         if self.max_iter == 0 {
             return Err(field_err("max_iter".into(), "must be >= 1"));
@@ -624,9 +609,9 @@ pub fn run_sweep(spec: &SweepSpec, cfg: &RunConfig) -> Result<Vec<Record>> {
         .count() as u64;
     // The authors' bending gradient has no GPU version (validate refuses backend "gpu").
     let backend = if spec.rules.sign_error {
-        "cpu"
+        Backend::Cpu
     } else {
-        &spec.backend
+        spec.backend()?
     };
     let gpu = crate::gpu::select(backend, &spec.solve_options()?, spec.precision()?)
         .map_err(|e| anyhow::anyhow!("scene field `backend`: \"gpu\": {e}"))?;

@@ -188,23 +188,31 @@ pub fn open_for_test(need_f64: bool) -> Option<Gpu> {
     }
 }
 
-/// The GPU a run should use, per a backend name: `cpu` none; `auto` a hardware adapter that can
-/// run this solve, else none (with a one-line notice on stderr; software adapters such as lavapipe
-/// count as none); `gpu` any adapter that can run it, else `Err` with the reason.
+/// Where a run is asked to solve (the one enum for `--backend` and the scene field `backend`;
+/// a record's `backend` says where it did: `cpu`, `gpu`, or `gpu+cpu` for the hybrid).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Backend {
+    /// A hardware GPU adapter if one can run the solve, else the CPU.
+    Auto,
+    /// Any GPU adapter (lavapipe included), or an error saying why not.
+    Gpu,
+    /// The CPU.
+    Cpu,
+}
+
+/// The GPU a run should use, per `backend`: `Cpu` none; `Auto` a hardware adapter that can run
+/// this solve, else none (with a one-line notice on stderr; software adapters such as lavapipe
+/// count as none); `Gpu` any adapter that can run it, else `Err` with the reason.
 pub fn select(
-    backend: &str,
+    backend: Backend,
     opts: &SolveOptions,
     precision: Precision,
 ) -> std::result::Result<Option<Gpu>, String> {
     let forced = match backend {
-        "cpu" => return Ok(None),
-        "gpu" => true,
-        "auto" => false,
-        other => {
-            return Err(format!(
-                "unknown backend {other:?}: allowed are auto, gpu, cpu"
-            ))
-        }
+        Backend::Cpu => return Ok(None),
+        Backend::Gpu => true,
+        Backend::Auto => false,
     };
     let (method, stop) = device_stage(opts);
     let unsupported = if method_code(method).is_none() {

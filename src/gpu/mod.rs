@@ -63,7 +63,7 @@ use device::{DeviceBatch, Kernels};
 use std::time::Instant;
 use types::{GpuReal, Params, METHOD_CG, METHOD_FIRE, MODE_DONE};
 
-pub use adapter::{open_for_test, select, AdapterDesc, Gpu};
+pub use adapter::{open_for_test, select, AdapterDesc, Backend, Gpu};
 
 /// How the iterations are laid out on the device.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -214,9 +214,9 @@ pub struct RenderArgs {
     pub placement: u64,
     #[arg(long, default_value_t = 0)]
     pub annulus: u64,
-    /// Minimiser (f64): newton, cg or fire.
-    #[arg(long, default_value = "newton")]
-    pub method: String,
+    /// Minimiser (f64).
+    #[arg(long, value_enum, default_value = "newton")]
+    pub method: Method,
     /// Stop rule force:TOL or energy-rel:TOL (default force:1e-10).
     #[arg(long)]
     pub stop: Option<String>,
@@ -256,12 +256,7 @@ pub fn cmd_render(a: &RenderArgs) -> Result<()> {
         rules: a.rules,
     };
     scene.validate()?;
-    let method = match a.method.as_str() {
-        "newton" => Method::Newton,
-        "cg" => Method::Cg,
-        "fire" => Method::Fire,
-        m => anyhow::bail!("invalid --method {m:?}: allowed are newton, cg, fire"),
-    };
+    let method = a.method;
     let mut opts = SolveOptions::default_for::<f64>(method);
     if let Some(s) = &a.stop {
         opts.stop = Stop::parse(s).map_err(|e| anyhow::anyhow!(e))?;

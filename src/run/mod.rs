@@ -13,11 +13,13 @@ use crate::solve::{relax, relax_from, Method, Relaxed, SolveOptions, Start, Stop
 use serde::Serialize;
 use std::time::Instant;
 
-/// Floating-point precision of a solve.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+/// Floating-point precision of a solve (the one enum for flags, scene files and records).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Precision {
+    /// Single precision: the GPU's fast path; forces floor near 1e-6 of the force scale.
     F32,
+    /// Double precision: every method, Newton included.
     F64,
 }
 

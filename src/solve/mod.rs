@@ -14,8 +14,8 @@ use crate::model::network::Network;
 use crate::real::Real;
 use serde::Serialize;
 
-/// Which minimiser.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+/// Which minimiser (the one enum for flags, scene files and records).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Method {
     /// FIRE 2.0 (Guénolé et al. 2020), semi-implicit Euler.
