@@ -4,11 +4,10 @@ mod cli;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
-use cli::bad_input;
 use cli::bench::{cmd_bench, BenchArgs};
-use cli::check::cmd_check_hard;
+use cli::check::{cmd_check_hard, CheckArgs};
+use cli::export::ExportArgs;
 use cli::run::{cmd_run, RunArgs};
-use cli::scene::SceneArgs;
 use std::process::ExitCode;
 
 /// Relax disordered elastic fiber networks with embedded contractile force dipoles and measure
@@ -37,11 +36,7 @@ enum Cmd {
     /// floppy, ill-conditioned, buckling and degenerate networks, each judged against the f64
     /// Newton reference. Exits 1 if any run is a silent wrong number (NaN, a panic, or a
     /// converged D_far that disagrees with Newton without its error estimate saying so).
-    CheckHard {
-        /// The sizes (R2 = 25; N_d = 40 in R2 = 16; the R2 = 50 case) instead of R2 = 10.
-        #[arg(long)]
-        full: bool,
-    },
+    CheckHard(CheckArgs),
     /// Relax one realization (or --count of them in parallel) and print one JSON record each.
     ///
     /// Example: fibernet run --p 0.55 --kappa 1e-6 --model 1 --nd 10
@@ -51,13 +46,7 @@ enum Cmd {
     ///
     /// The file can be relaxed by `fibernet run --network FILE` or by any other program.
     #[command(allow_negative_numbers = true)]
-    Export {
-        #[command(flatten)]
-        scene: SceneArgs,
-        /// Output file ("-" for standard output).
-        #[arg(long, short, default_value = "-")]
-        out: String,
-    },
+    Export(ExportArgs),
     /// Run a sweep (scene file and/or flags) into a folder of JSON-line records; resumable.
     ///
     /// Example: fibernet sweep docs/example-scene.json --out runs/m1 (see docs/scene-format.md)
@@ -82,10 +71,7 @@ enum Cmd {
 }
 
 fn main() -> ExitCode {
-    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
-        // The Vulkan loader complains on stderr without it; nothing here needs a real one.
-        std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
-    }
+    cli::quiet_vulkan_loader();
     let cli = Cli::parse();
     match real_main(cli) {
         Ok(code) => code,
@@ -99,21 +85,13 @@ fn main() -> ExitCode {
 fn real_main(cli: Cli) -> Result<ExitCode> {
     match cli.cmd {
         Cmd::Run(a) => cmd_run(a),
-        Cmd::CheckHard { full } => Ok(cmd_check_hard(full)),
-        Cmd::Export { scene, out } => cli::export::cmd_export(&scene, &out),
-        Cmd::Sweep(a) => ensemble_cmd(fibernet::ensemble::sweep::cmd_sweep(&a)),
-        Cmd::Merge(a) => ensemble_cmd(fibernet::ensemble::sweep::cmd_merge(&a)),
-        Cmd::Summarize(a) => ensemble_cmd(fibernet::ensemble::summary::cmd_summarize(&a)),
-        Cmd::Reproduce(a) => ensemble_cmd(fibernet::report::figures::cmd_reproduce(&a)),
-        Cmd::Render(a) => ensemble_cmd(fibernet::report::render::cmd_render(&a)),
+        Cmd::CheckHard(a) => Ok(cmd_check_hard(&a)),
+        Cmd::Export(a) => cli::export::cmd_export(&a),
+        Cmd::Sweep(a) => cli::ensemble_cmd(fibernet::ensemble::sweep::cmd_sweep(&a)),
+        Cmd::Merge(a) => cli::ensemble_cmd(fibernet::ensemble::sweep::cmd_merge(&a)),
+        Cmd::Summarize(a) => cli::ensemble_cmd(fibernet::ensemble::summary::cmd_summarize(&a)),
+        Cmd::Reproduce(a) => cli::ensemble_cmd(fibernet::report::figures::cmd_reproduce(&a)),
+        Cmd::Render(a) => cli::ensemble_cmd(fibernet::report::render::cmd_render(&a)),
         Cmd::Bench(a) => cmd_bench(a),
-    }
-}
-
-/// Ensemble commands report any failure as one line and exit 2.
-fn ensemble_cmd(r: Result<()>) -> Result<ExitCode> {
-    match r {
-        Ok(()) => Ok(ExitCode::SUCCESS),
-        Err(e) => Ok(bad_input(format!("{e:#}"))),
     }
 }

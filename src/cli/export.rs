@@ -3,12 +3,23 @@
 use super::bad_input;
 use super::scene::SceneArgs;
 use anyhow::{Context, Result};
+use clap::Args;
 use fibernet::model::netjson;
 use fibernet::model::network::Network;
 use std::process::ExitCode;
 
-/// Builds the scene of `scene` and writes its network to `out` ("-": standard output).
-pub(crate) fn cmd_export(scene: &SceneArgs, out: &str) -> Result<ExitCode> {
+#[derive(Args, Debug)]
+pub(crate) struct ExportArgs {
+    #[command(flatten)]
+    pub(crate) scene: SceneArgs,
+    /// Output file ("-" for standard output).
+    #[arg(long, short, default_value = "-")]
+    pub(crate) out: String,
+}
+
+/// Builds the scene of `a.scene` and writes its network to `a.out` ("-": standard output).
+pub(crate) fn cmd_export(a: &ExportArgs) -> Result<ExitCode> {
+    let (scene, out) = (&a.scene, a.out.as_str());
     let scene = match scene.scene() {
         Ok(s) => s,
         Err(e) => return Ok(bad_input(e)),

@@ -15,3 +15,19 @@ pub(crate) fn bad_input(e: impl std::fmt::Display) -> ExitCode {
     eprintln!("error: {e}");
     ExitCode::from(2)
 }
+
+/// Ensemble commands report any failure as one line and exit 2.
+pub(crate) fn ensemble_cmd(r: anyhow::Result<()>) -> anyhow::Result<ExitCode> {
+    match r {
+        Ok(()) => Ok(ExitCode::SUCCESS),
+        Err(e) => Ok(bad_input(format!("{e:#}"))),
+    }
+}
+
+/// Sets XDG_RUNTIME_DIR if unset: the Vulkan loader complains on stderr without it, and nothing
+/// here needs a real one.
+pub(crate) fn quiet_vulkan_loader() {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_none() {
+        std::env::set_var("XDG_RUNTIME_DIR", std::env::temp_dir());
+    }
+}
