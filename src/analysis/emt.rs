@@ -50,6 +50,10 @@
 //! by `theta = pi sign(t) |t|^3`, Jacobian `3 pi t^2`. The integrand is even in `q`, so only
 //! `t_1 > 0` is stored, with doubled weight. [`Emt::new`] precomputes `A` and `B` at every node
 //! once; each evaluation of `a*, b*` is then one pass over the stored nodes.
+//!
+//! Length: the theory is written out in this doc (about 50 lines), then the lattice sums, the
+//! self-consistency solve, the inverse map and their tests; the derivation and the code that
+//! follows it stay side by side.
 
 use std::f64::consts::PI;
 

@@ -8,6 +8,10 @@
 //! realization before resampling, each bootstrap has its own seed derived from the summary seed
 //! and the point, and `wall_s` is never read. A resumed sweep's summary is byte-identical to an
 //! uninterrupted one's.
+//!
+//! Length: the summary's stages (selection, per-point statistics, ratios to the p = 1 point,
+//! p_eff, the n_c^d fits) and its command are one pipeline over the same types; each function is
+//! short, the file is long because the pipeline is.
 
 use crate::analysis::emt::{p_eff_interval, Emt, GTable, StiffnessCurve};
 use crate::analysis::stats::{

@@ -1,8 +1,10 @@
 //! Packing realizations into flat struct-of-arrays buffers.
 //!
-//! Any mix of realizations (different sizes, models, N_d, imported networks) is concatenated
-//! without padding: realization r owns nodes `node_off..node_off + n_nodes` and likewise bonds
-//! and triplets ([`Range`]); node indices are batch-global. Each node has a CSR list of its
+//! Any mix of realizations (different sizes, models, N_d, imported networks) is concatenated,
+//! without padding ([`pack_one`]) or in slots padded to the largest realization
+//! ([`pack_slots`], for the in-flight refill): realization r owns nodes
+//! `node_off..node_off + n_nodes` and likewise bonds and triplets ([`Range`]); node indices are
+//! batch-global. Each node has a CSR list of its
 //! incident entries (`id << 3 | role`: bond ends j/i, triplet slots j/k/i), ordered bonds by
 //! index then triplets by index — the accumulation order of `energy::forces` — so nodes gather
 //! their forces without atomics. [`pack`] splits the input into several batches when one would
@@ -13,6 +15,9 @@
 //!   node owner [nn] | bond owner [nb] | triplet owner [nt]
 //! * `stat` (real): e0 [2 nb] | len0, k, rest_final [nb] | e0a, e0b [2 nt] | c [nt]
 //! * `work` (real): bond forces [2 nb] | triplet forces [4 nt] | CG base u [2 nn] | CG base f [2 nn]
+//!
+//! Length: the buffer layout, the per-realization images that fill it, the adapter-limit plan and
+//! the slot sizing are one description of the same flat buffers.
 
 use super::types::{
     Params, Range, ROLE_BOND_I, ROLE_BOND_J, ROLE_TRIP_I, ROLE_TRIP_J, ROLE_TRIP_K,

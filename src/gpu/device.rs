@@ -1,6 +1,10 @@
 //! Pipelines and device buffers of a batch; the iteration loop that reads convergence flags
 //! back only every K iterations. Every function takes `&Device, &Queue` so that tests can hand
 //! in their own.
+//!
+//! Length: the kernel table, the pipelines, the device-resident batch with its slot loads and
+//! readbacks, and the chunked loop share the buffers' layout; they are kept together so that every
+//! buffer offset is computed in one file.
 
 use super::batch::{Batch, Image};
 use super::kernels::State;

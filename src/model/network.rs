@@ -1,6 +1,10 @@
 //! One realization: reference positions, bonds with rest lengths and stiffnesses, bending
 //! triplets, the clamped set and the dipoles. Built from a [`Scene`] (paper Sec. 2 and
 //! Appendix B) or read from a network JSON file.
+//!
+//! Length: the builder's stages (dilution, pruning, floating clusters, renumbering, dipole
+//! placement and its jamming limit) are one construction in the order the paper gives it;
+//! splitting them across files would separate each stage from the invariants the next relies on.
 
 use crate::error::{Error, Result};
 use crate::model::lattice::{hex_distance, neighbours, Domain, DIRS};

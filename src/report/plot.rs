@@ -21,6 +21,10 @@
 //!     .series(Series::new("kappa = 1e-6", nd, d).error_bars(vec![0.9e-4; 4], vec![1.1e-4; 4]));
 //! Figure::new(panel).save("results/dfar").unwrap();
 //! ```
+//!
+//! Length: a whole plotting library (axes and ticks, lines, markers, error bars, bands, legends,
+//! SVG text, PNG output) with no dependency beyond `resvg`; it is one cohesive unit that the rest
+//! of the program only calls through `Figure` and `Panel`.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};

@@ -1,5 +1,8 @@
 //! `DIR/REPORT.md` and the two figures of the ablation study: the master curves of every arm on
 //! one plot, and n_c^d per arm with its interval under both EMT curves.
+//!
+//! Length: one report with its tables and its two figures; every table reads the same per-arm
+//! summaries, so they stay in one file.
 
 use super::paired::Paired;
 use super::{ArmStats, Plan, Source, Spread};
