@@ -29,7 +29,11 @@ pub enum Error {
 pub type Result<T> = std::result::Result<T, Error>;
 
 impl Error {
-    pub fn param(field: &'static str, value: impl ToString, allowed: impl ToString) -> Error {
+    pub(crate) fn param(
+        field: &'static str,
+        value: impl ToString,
+        allowed: impl ToString,
+    ) -> Error {
         Error::Param {
             field,
             value: value.to_string(),
@@ -41,7 +45,7 @@ impl Error {
 /// The variant of `E` named `s` (as clap and serde spell it), or the message
 /// "`s`: allowed are a, b, c" naming every variant: one parser for the method, precision and
 /// backend names of scene files, flags and records.
-pub fn choice<E: clap::ValueEnum>(s: &str) -> std::result::Result<E, String> {
+pub(crate) fn choice<E: clap::ValueEnum>(s: &str) -> std::result::Result<E, String> {
     E::from_str(s, false).map_err(|_| {
         let names: Vec<String> = E::value_variants()
             .iter()

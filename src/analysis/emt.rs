@@ -63,7 +63,8 @@ use thiserror::Error;
 const HALF_SQRT_3: f64 = 0.866_025_403_784_438_6;
 
 /// The three bond directions `e_1, e_2, e_3` of the triangular lattice (unit length).
-pub const BOND_DIRECTIONS: [[f64; 2]; 3] = [[1.0, 0.0], [0.5, HALF_SQRT_3], [-0.5, HALF_SQRT_3]];
+pub(crate) const BOND_DIRECTIONS: [[f64; 2]; 3] =
+    [[1.0, 0.0], [0.5, HALF_SQRT_3], [-0.5, HALF_SQRT_3]];
 
 /// Rigidity threshold of this EMT, `p_b = (sqrt(33) - 3) / 6`: the root of `p + p^2 = 2/3`.
 /// Below it both moduli vanish.
@@ -73,7 +74,7 @@ pub const P_BENDING_THRESHOLD: f64 = 0.457_427_107_756_338_1;
 pub const P_CENTRAL_FORCE: f64 = 2.0 / 3.0;
 
 /// Bracket of the self-consistent `r = kappa_m / mu_m` (`[1e-14, 1e10]`).
-pub const R_BRACKET: (f64, f64) = (1e-14, 1e10);
+pub(crate) const R_BRACKET: (f64, f64) = (1e-14, 1e10);
 
 /// Errors of the EMT and of user-supplied stiffness curves.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -188,7 +189,7 @@ pub fn p_eff_interval<C: StiffnessCurve + ?Sized>(
 /// # Panics
 /// If `n == 0`.
 #[must_use]
-pub fn gauss_legendre(n: usize) -> (Vec<f64>, Vec<f64>) {
+pub(crate) fn gauss_legendre(n: usize) -> (Vec<f64>, Vec<f64>) {
     assert!(n > 0, "Gauss-Legendre rule needs at least one node");
     let mut nodes = vec![0.0; n];
     let mut weights = vec![0.0; n];
@@ -269,7 +270,7 @@ impl Sym2 {
 /// `A = sum_n s_n e_n e_n^T`, `B = sum_n s_n^2 f_n f_n^T`, `s_n = 2 (1 - cos theta_n)`,
 /// `theta_3 = theta_2 - theta_1`. The dynamical matrix is `D = mu_m A + kappa_m B`.
 #[must_use]
-pub fn stiffness_matrices(theta1: f64, theta2: f64) -> (Sym2, Sym2) {
+pub(crate) fn stiffness_matrices(theta1: f64, theta2: f64) -> (Sym2, Sym2) {
     let thetas = [theta1, theta2, theta2 - theta1];
     let mut a = Sym2::default();
     let mut b = Sym2::default();
@@ -348,7 +349,7 @@ impl Emt {
     /// `mu_m / mu` to `1e-10` relative for `p` in `(p_b, 1]`, `kappa_tilde` in `[1e-7, 1e-2]`,
     /// where the self-consistent `r` stays below 0.2. About 0.5 ms per [`Emt::mu_ratio`] and
     /// 20 ms per [`Emt::p_eff`] on one core (timed in `tests/emt_stats.rs`).
-    pub const DEFAULT_NODES_PER_AXIS: usize = 128;
+    pub(crate) const DEFAULT_NODES_PER_AXIS: usize = 128;
 
     /// Tolerance of the root in `ln r` and of the bisection in `p`.
     const LN_R_TOL: f64 = 1e-12;
@@ -791,7 +792,7 @@ impl GTable {
 
     /// Attaches the `kappa_tilde` the curve was made for.
     #[must_use]
-    pub fn with_kappa_tilde(mut self, kappa_tilde: f64) -> Self {
+    pub(crate) fn with_kappa_tilde(mut self, kappa_tilde: f64) -> Self {
         self.kappa_tilde = Some(kappa_tilde);
         self
     }
@@ -839,7 +840,7 @@ impl GTable {
 
     /// `(mu_first, mu_last)` of the table.
     #[must_use]
-    pub fn ratio_range(&self) -> (f64, f64) {
+    pub(crate) fn ratio_range(&self) -> (f64, f64) {
         (self.ln_mu[0].exp(), self.ln_mu[self.ln_mu.len() - 1].exp())
     }
 

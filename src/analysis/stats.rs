@@ -23,7 +23,7 @@ pub const DEFAULT_LEVEL: f64 = 0.95;
 
 /// Area of the regular hexagon of side 1.5 (lattice units) given to each dipole in Appendix A:
 /// `3 sqrt(3) / 2 * 1.5^2 = 5.84567...` (the figure caption prints 5.84567).
-pub const DIPOLE_HEXAGON_AREA: f64 = 5.845_671_475_544_961;
+pub(crate) const DIPOLE_HEXAGON_AREA: f64 = 5.845_671_475_544_961;
 
 /// Errors of the statistics routines; each names the offending input.
 #[derive(Debug, Clone, PartialEq, Error)]
@@ -310,7 +310,7 @@ fn ratio_ci(ratio: f64, ratios: Vec<f64>, level: f64, n_num: usize, n_den: usize
 /// # Errors
 /// As [`bootstrap_mean_ci`] for either sample; [`StatsError::ZeroDenominator`] if a sum of `den`
 /// is zero; [`StatsError::LengthMismatch`] if the samples differ in length.
-pub fn paired_ratio_ci(
+pub(crate) fn paired_ratio_ci(
     num: &[f64],
     den: &[f64],
     resamples: usize,
@@ -383,7 +383,7 @@ impl Fit {
 
     /// `chi2 / dof`; `None` for `dof = 0`.
     #[must_use]
-    pub fn reduced_chi2(&self) -> Option<f64> {
+    pub(crate) fn reduced_chi2(&self) -> Option<f64> {
         (self.dof > 0).then(|| self.chi2 / self.dof as f64)
     }
 }
@@ -488,7 +488,7 @@ pub fn constraints_per_dipole(slope_dpeff_dnd: f64, slope_se: f64, n_nodes: usiz
 /// Standard normal quantile `Phi^-1(q)` for `q` in (0, 1): Acklam's rational approximation
 /// (relative error below 1.2e-9). `NaN` outside (0, 1).
 #[must_use]
-pub fn normal_quantile(q: f64) -> f64 {
+pub(crate) fn normal_quantile(q: f64) -> f64 {
     const A: [f64; 6] = [
         -3.969_683_028_665_376e1,
         2.209_460_984_245_205e2,

@@ -23,7 +23,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
 /// File name of the record log inside a sweep folder.
-pub const RECORDS_FILE: &str = "records.jsonl";
+pub(crate) const RECORDS_FILE: &str = "records.jsonl";
 
 /// One sweep point: everything but the realization indices.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
@@ -38,7 +38,7 @@ pub struct Point {
 
 impl Point {
     /// A total order: model, size, kappa, p, N_d (numerically).
-    pub fn cmp_key(&self, o: &Point) -> std::cmp::Ordering {
+    pub(crate) fn cmp_key(&self, o: &Point) -> std::cmp::Ordering {
         self.model
             .cmp(&o.model)
             .then(self.r2.total_cmp(&o.r2))
@@ -57,7 +57,7 @@ impl Point {
     }
 
     /// The point of a record, read from its scene (None for a network-file record).
-    pub fn of_record(r: &Record) -> Option<Point> {
+    pub(crate) fn of_record(r: &Record) -> Option<Point> {
         let s = r.scene.as_ref()?;
         Some(Point {
             p: s.p,
@@ -80,7 +80,7 @@ pub struct RealizationId {
 
 impl RealizationId {
     /// The realization's id as read from a record's scene (None for a network-file record).
-    pub fn of_record(r: &Record) -> Option<RealizationId> {
+    pub(crate) fn of_record(r: &Record) -> Option<RealizationId> {
         let s = r.scene.as_ref()?;
         Some(RealizationId {
             inner: s.inner,
@@ -131,7 +131,7 @@ pub fn grid(inner: u64, from: u64, to: u64, annuli: u64) -> Vec<RealizationId> {
 
 /// The identity of one realization as text: point and indices. Two records with the same key
 /// describe the same computation.
-pub fn job_key(point: &Point, id: &RealizationId) -> String {
+pub(crate) fn job_key(point: &Point, id: &RealizationId) -> String {
     format!(
         "{},inner={},placement={},annulus={}",
         point.key(),
@@ -142,7 +142,7 @@ pub fn job_key(point: &Point, id: &RealizationId) -> String {
 }
 
 /// The key of a record (None if it has no scene, e.g. a network-file record).
-pub fn record_key(v: &Record) -> Option<String> {
+pub(crate) fn record_key(v: &Record) -> Option<String> {
     Some(job_key(
         &Point::of_record(v)?,
         &RealizationId::of_record(v)?,
@@ -174,7 +174,7 @@ impl Shard {
 
     /// Whether the realization with this key belongs to the shard. The assignment hashes the
     /// key (FNV-1a, then a 64-bit mixer), so it depends on nothing but the realization.
-    pub fn owns(&self, key: &str) -> bool {
+    pub(crate) fn owns(&self, key: &str) -> bool {
         if self.count == 1 {
             return true;
         }
@@ -224,7 +224,7 @@ pub fn read_records(path: &Path) -> Result<Vec<Record>, LogError> {
 }
 
 /// As [`read_records`], with each record's line as written.
-pub fn read_record_lines(path: &Path) -> Result<Vec<(String, Record)>, LogError> {
+pub(crate) fn read_record_lines(path: &Path) -> Result<Vec<(String, Record)>, LogError> {
     let text = match std::fs::read_to_string(path) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
@@ -309,6 +309,6 @@ impl RecordLog {
 }
 
 /// The keys of a set of records (records without scene keys are skipped).
-pub fn done_keys(records: &[Record]) -> BTreeSet<String> {
+pub(crate) fn done_keys(records: &[Record]) -> BTreeSet<String> {
     records.iter().filter_map(record_key).collect()
 }

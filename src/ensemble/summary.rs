@@ -66,7 +66,7 @@ impl Curve {
     }
 
     /// Parses `--g-table` arguments `FILE` or `KAPPA=FILE`.
-    pub fn from_args(args: &[String]) -> Result<Curve> {
+    pub(crate) fn from_args(args: &[String]) -> Result<Curve> {
         if args.is_empty() {
             return Ok(Curve::Emt(Emt::default()));
         }
@@ -93,10 +93,10 @@ impl Curve {
 }
 
 /// The kappa_tilde values of the authors' EMT curves.
-pub const AUTHORS_KAPPAS: [f64; 3] = [1e-6, 1e-5, 1e-4];
+pub(crate) const AUTHORS_KAPPAS: [f64; 3] = [1e-6, 1e-5, 1e-4];
 
 /// The authors' EMT curve at `kappa_tilde` (one of [`AUTHORS_KAPPAS`]), from `data/emt/`.
-pub fn authors_table(kappa_tilde: f64) -> Option<GTable> {
+pub(crate) fn authors_table(kappa_tilde: f64) -> Option<GTable> {
     let text = if kappa_tilde == 1e-6 {
         include_str!("../../data/emt/authors-kappa1e-6.csv")
     } else if kappa_tilde == 1e-5 {
@@ -128,12 +128,12 @@ pub struct SummaryOptions {
 
 impl SummaryOptions {
     /// Whether a realization enters the means.
-    pub fn usable(&self, converged: bool, residual: f64) -> bool {
+    pub(crate) fn usable(&self, converged: bool, residual: f64) -> bool {
         self.include_unconverged || converged || self.accept_residual.is_some_and(|t| residual <= t)
     }
 
     /// [`SummaryOptions::usable`] of a record.
-    pub fn usable_record(&self, r: &Record) -> bool {
+    pub(crate) fn usable_record(&self, r: &Record) -> bool {
         self.usable(r.converged, residual_of(r))
     }
 }

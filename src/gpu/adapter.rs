@@ -91,7 +91,7 @@ impl Gpu {
     }
 
     /// Wraps a device the caller created (tests hand in their own).
-    pub fn from_device(
+    pub(crate) fn from_device(
         device: wgpu::Device,
         queue: wgpu::Queue,
         desc: AdapterDesc,

@@ -7,8 +7,8 @@
 //! batch-global. Each node has a CSR list of its
 //! incident entries (`id << 3 | role`: bond ends j/i, triplet slots j/k/i), ordered bonds by
 //! index then triplets by index — the accumulation order of `energy::forces` — so nodes gather
-//! their forces without atomics. [`pack`] splits the input into several batches when one would
-//! exceed the adapter's limits.
+//! their forces without atomics. [`plan`] splits the input into several batches when one would
+//! exceed the adapter's limits ([`plan`]).
 //!
 //! Buffer sections (element offsets in [`Params`]):
 //! * `idx` (u32): bi, bj [nb] | ti, tj, tk [nt] | free [nn] | csr [nn + 1] | inc [ni] |
@@ -58,7 +58,7 @@ pub struct BatchLimits {
 
 impl BatchLimits {
     /// The limits of an adapter whose kernels run with workgroup size `wg`.
-    pub fn from_wgpu(l: &wgpu::Limits, wg: u32) -> BatchLimits {
+    pub(crate) fn from_wgpu(l: &wgpu::Limits, wg: u32) -> BatchLimits {
         BatchLimits {
             max_binding_bytes: l.max_storage_buffer_binding_size.min(l.max_buffer_size),
             max_workgroups: l.max_compute_workgroups_per_dimension,
@@ -206,7 +206,7 @@ pub fn plan<T: Real>(
 }
 
 /// As [`plan`], with at most `cap` realizations per batch.
-pub fn plan_capped<T: Real>(
+pub(crate) fn plan_capped<T: Real>(
     items: &[BatchItem<T>],
     limits: &BatchLimits,
     cap: usize,
@@ -263,17 +263,6 @@ pub fn slots_that_fit<T: Real>(room: &Sizes, limits: &BatchLimits) -> usize {
         }
     }
     lo as usize
-}
-
-/// Packs `items` into batches that respect `limits`.
-pub fn pack<T: Real>(
-    items: &[BatchItem<T>],
-    limits: &BatchLimits,
-) -> Result<Vec<Batch<T>>, TooLarge> {
-    Ok(plan(items, limits)?
-        .into_iter()
-        .map(|m| pack_one(items, m))
-        .collect())
 }
 
 /// One realization's entries of every packed section, with batch-global indices, ready to be
@@ -422,7 +411,7 @@ impl<T: Real> Image<T> {
 
     /// Every index section: its element offset in the `idx` buffer of a batch laid out by `p`,
     /// and its entries.
-    pub fn idx_parts(&self, p: &Params) -> [(u32, &[u32]); 11] {
+    pub(crate) fn idx_parts(&self, p: &Params) -> [(u32, &[u32]); 11] {
         let (n0, b0, t0) = (
             self.range.node_off,
             self.range.bond_off,
@@ -444,7 +433,7 @@ impl<T: Real> Image<T> {
     }
 
     /// Every real section: its element offset in the `stat` buffer, and its entries.
-    pub fn stat_parts(&self, p: &Params) -> [(u32, &[T]); 7] {
+    pub(crate) fn stat_parts(&self, p: &Params) -> [(u32, &[T]); 7] {
         let (b0, t0) = (self.range.bond_off, self.range.trip_off);
         [
             (p.o_e0 + 2 * b0, &self.e0),
@@ -465,7 +454,7 @@ impl<T: Real> Image<T> {
 
 /// Where slot `s` of a batch of slots of `room` starts: its ranges (counts zero) and its first
 /// incidence entry.
-pub fn slot_at(s: usize, room: &Sizes) -> (Range, u32) {
+pub(crate) fn slot_at(s: usize, room: &Sizes) -> (Range, u32) {
     let s = s as u64;
     let at = Range {
         node_off: (s * room.nn) as u32,

@@ -206,7 +206,8 @@ pub struct DeviceBatch<'a, T> {
     kernels: &'a Kernels,
     pub batch: &'a Batch<T>,
     pub params: Params,
-    params_buf: wgpu::Buffer,
+    /// The uniform `params` (written once at creation; read through the bind group).
+    _params_buf: wgpu::Buffer,
     ranges: wgpu::Buffer,
     idx: wgpu::Buffer,
     stat: wgpu::Buffer,
@@ -305,7 +306,7 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
             kernels,
             batch,
             params,
-            params_buf,
+            _params_buf: params_buf,
             ranges,
             idx,
             stat,
@@ -321,23 +322,18 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
         }
     }
 
-    /// Replaces the device state by `state`.
-    pub fn upload(&self, state: &State<T>) {
-        let q = self.queue;
-        q.write_buffer(&self.u, 0, bytemuck::cast_slice(&state.u));
-        q.write_buffer(&self.v, 0, bytemuck::cast_slice(&state.v));
-        q.write_buffer(&self.f, 0, bytemuck::cast_slice(&state.f));
-        q.write_buffer(&self.work, 0, bytemuck::cast_slice(&state.work));
-        q.write_buffer(&self.ctl, 0, bytemuck::cast_slice(&state.ctl));
-        q.write_buffer(&self.scal, 0, bytemuck::cast_slice(&state.scal));
-        q.write_buffer(&self.log, 0, bytemuck::cast_slice(&state.log));
-    }
-
     /// Puts the realization of `image` into slot `s` (its range, static data and a fresh state:
     /// displacements `u0`, or zero, velocities, forces, work and log zero, and `ctl`, `scal` as
     /// given). The writes take effect before the next submitted work, after the work already
     /// submitted.
-    pub fn load(&self, s: usize, image: &Image<T>, u0: Option<&[T]>, ctl: Ctl, scal: Scal<T>) {
+    pub(crate) fn load(
+        &self,
+        s: usize,
+        image: &Image<T>,
+        u0: Option<&[T]>,
+        ctl: Ctl,
+        scal: Scal<T>,
+    ) {
         let q = self.queue;
         let p = &self.batch.params;
         let sz = std::mem::size_of::<T>() as u64;
@@ -389,7 +385,7 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
 
     /// Sets slot `s`'s realization going again from displacements `u` (its own nodes) with
     /// control state `ctl` (the hybrid's next step). Takes effect as [`DeviceBatch::load`] does.
-    pub fn restart(&self, s: usize, u: &[T], ctl: Ctl) {
+    pub(crate) fn restart(&self, s: usize, u: &[T], ctl: Ctl) {
         let sz = std::mem::size_of::<T>() as u64;
         // A slot's first node is the same whatever realization occupies it.
         let n0 = 2 * self.batch.ranges[s].node_off as u64;
@@ -404,7 +400,7 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
 
     /// Reads the displacements and the step log of realization slots `ranges` back (one copy,
     /// one wait): per range, its `2 n_nodes` displacements and `4 steps` log entries.
-    pub fn read_slots(&self, ranges: &[Range]) -> Result<Vec<SlotResult<T>>, GpuError> {
+    pub(crate) fn read_slots(&self, ranges: &[Range]) -> Result<Vec<SlotResult<T>>, GpuError> {
         let sz = std::mem::size_of::<T>() as u64;
         let mut spans = Vec::new();
         for rg in ranges {
@@ -458,12 +454,6 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
         Ok(out)
     }
 
-    pub fn set_params(&mut self, params: Params) {
-        self.params = params;
-        self.queue
-            .write_buffer(&self.params_buf, 0, bytemuck::bytes_of(&params));
-    }
-
     fn dispatch(&self, pass: &mut wgpu::ComputePass, name: &str) {
         let p = &self.batch.params;
         let wg = self.kernels.wg;
@@ -499,7 +489,7 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
     }
 
     /// The kernel sequence of one iteration in the multi-dispatch layout.
-    pub fn iteration_kernels(&self) -> &'static [&'static str] {
+    pub(crate) fn iteration_kernels(&self) -> &'static [&'static str] {
         if self.params.method == METHOD_FIRE {
             &[
                 "reduce_forces",
@@ -540,10 +530,6 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
         Ok(bytemuck::pod_collect_to_vec(&bytes[0]))
     }
 
-    pub fn read_ctl(&self) -> Result<Vec<Ctl>, GpuError> {
-        self.read(&self.ctl)
-    }
-
     /// Reads every state buffer back.
     pub fn read_state(&self) -> Result<State<T>, GpuError> {
         Ok(State {
@@ -580,7 +566,7 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
     /// thread (every kernel returns at once for a finished realization) and is counted. Whatever
     /// `on_flags` writes into the device (a refilled slot, [`DeviceBatch::load`]) takes effect
     /// from chunk i + 2: flags of chunks before that still show the old contents.
-    pub fn relax_with(
+    pub(crate) fn relax_with(
         &self,
         layout: Layout,
         check_every: u32,

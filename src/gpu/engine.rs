@@ -30,7 +30,7 @@ use crate::solve::SolveOptions;
     clippy::too_many_arguments,
     reason = "the inner entry point takes every input explicitly"
 )]
-pub fn relax_refill_on<T: GpuReal>(
+pub(crate) fn relax_refill_on<T: GpuReal>(
     device: &wgpu::Device,
     queue: &wgpu::Queue,
     kernels: &Kernels,

@@ -173,7 +173,7 @@ fn device_stage(opts: &SolveOptions) -> (Method, Stop) {
 }
 
 /// The device code of a method: FIRE and CG run on the GPU, any other method does not.
-pub fn method_code(method: Method) -> Option<u32> {
+pub(crate) fn method_code(method: Method) -> Option<u32> {
     // Matched by name so that methods added to the CPU solver need no change here.
     match method.name() {
         "fire" => Some(METHOD_FIRE),
@@ -201,7 +201,7 @@ pub fn params_for<T>(
 }
 
 /// Final results of a batch's members from its device state.
-pub fn results_of<T: GpuReal>(
+pub(crate) fn results_of<T: GpuReal>(
     b: &batch::Batch<T>,
     s: &kernels::State<T>,
 ) -> Vec<Option<Relaxed<f64>>> {
@@ -225,7 +225,7 @@ pub fn results_of<T: GpuReal>(
 
 /// The result of a finished realization from its control state, its displacements and its own
 /// step log (4 entries per protocol step).
-pub fn relaxed_of<T: GpuReal>(c: &types::Ctl, u: &[T], log: &[u32]) -> Relaxed<f64> {
+pub(crate) fn relaxed_of<T: GpuReal>(c: &types::Ctl, u: &[T], log: &[u32]) -> Relaxed<f64> {
     let steps = log
         .chunks(4)
         .take(c.step as usize)

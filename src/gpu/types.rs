@@ -6,10 +6,10 @@ use crate::real::Real;
 use bytemuck::{Pod, Zeroable};
 
 /// Default workgroup size of every kernel (`WG` in the prelude) on hardware adapters.
-pub const WG: u32 = 64;
+pub(crate) const WG: u32 = 64;
 /// Workgroup size on software adapters (lavapipe): its barriers switch between SIMD-8
 /// invocation groups, so a small workgroup is several times faster there.
-pub const WG_SOFTWARE: u32 = 16;
+pub(crate) const WG_SOFTWARE: u32 = 16;
 
 /// Defines the state constants shared with the shaders once: as Rust `pub const`s, and as the
 /// table [`STATE_CONSTANTS`] that the host writes into the WGSL prelude (`device::shader_source`),

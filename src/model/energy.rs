@@ -34,7 +34,7 @@ fn add<T: Real>(a: [T; 2], b: [T; 2]) -> [T; 2] {
 /// Stretch of a bond, |d| - rest, and the bond vector d, for reference vector `e0` of length
 /// `len0` and relative displacement `du`.
 #[inline]
-pub fn bond_stretch<T: Real>(e0: [T; 2], len0: T, rest: T, du: [T; 2]) -> (T, [T; 2], T) {
+pub(crate) fn bond_stretch<T: Real>(e0: [T; 2], len0: T, rest: T, du: [T; 2]) -> (T, [T; 2], T) {
     let d = add(e0, du);
     let len = dot(d, d).sqrt();
     let two = T::from_f64(2.0);
@@ -59,7 +59,7 @@ pub fn bond_term<T: Real>(e0: [T; 2], len0: T, rest: T, k: T, du: [T; 2]) -> (T,
 /// Same as [`bond_term`] but with the extension computed the naive way, |X_j + u_j - X_i - u_i|
 /// minus the rest length from absolute positions: kept only for the precision study.
 #[inline]
-pub fn bond_term_naive<T: Real>(xi: [T; 2], xj: [T; 2], rest: T, k: T) -> (T, [T; 2]) {
+pub(crate) fn bond_term_naive<T: Real>(xi: [T; 2], xj: [T; 2], rest: T, k: T) -> (T, [T; 2]) {
     let d = [xj[0] - xi[0], xj[1] - xi[1]];
     let len = dot(d, d).sqrt();
     let s = len - rest;
@@ -349,12 +349,12 @@ pub fn energy<T: Real>(t: &Terms<T>, rest: &[T], u: &[T]) -> Energy<T> {
 
 /// Forces with every bond's rest length forced to its initial length ("passive" forces, used by
 /// D_loc, paper Appendix C: the rest-length change is left out).
-pub fn passive_forces<T: Real>(t: &Terms<T>, u: &[T], f: &mut [T]) -> Energy<T> {
+pub(crate) fn passive_forces<T: Real>(t: &Terms<T>, u: &[T], f: &mut [T]) -> Energy<T> {
     forces(t, &t.len0, u, f)
 }
 
 /// Naive-formulation forces from absolute positions x = X + u (precision study only).
-pub fn forces_naive<T: Real>(t: &Terms<T>, rest: &[T], u: &[T], f: &mut [T]) -> Energy<T> {
+pub(crate) fn forces_naive<T: Real>(t: &Terms<T>, rest: &[T], u: &[T], f: &mut [T]) -> Energy<T> {
     f.iter_mut().for_each(|v| *v = T::zero());
     let pos = |i: u32| {
         let i = i as usize;

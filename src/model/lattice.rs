@@ -10,7 +10,7 @@ use std::collections::HashMap;
 pub const H: f64 = 0.866_025_403_784_438_6;
 
 /// The three bond directions in lattice steps: e1, e2, e2 - e1. Their negatives complete the six.
-pub const DIRS: [(i32, i32); 3] = [(1, 0), (0, 1), (-1, 1)];
+pub(crate) const DIRS: [(i32, i32); 3] = [(1, 0), (0, 1), (-1, 1)];
 
 /// Position of lattice node (a, b).
 #[inline]
@@ -19,7 +19,7 @@ pub fn position(a: i32, b: i32) -> [f64; 2] {
 }
 
 /// Lattice distance (number of bonds on the shortest lattice path) between two nodes.
-pub fn hex_distance(p: (i32, i32), q: (i32, i32)) -> i32 {
+pub(crate) fn hex_distance(p: (i32, i32), q: (i32, i32)) -> i32 {
     let da = p.0 - q.0;
     let db = p.1 - q.1;
     (da.abs() + db.abs() + (da + db).abs()) / 2

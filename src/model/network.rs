@@ -501,7 +501,7 @@ fn dist(p: [f64; 2], q: [f64; 2]) -> f64 {
 }
 
 /// Candidate dipole centres: |X| <= R1, with the whole hexagon in the domain and off the ring.
-pub fn candidate_centres(dom: &Domain, r1: f64) -> Vec<usize> {
+pub(crate) fn candidate_centres(dom: &Domain, r1: f64) -> Vec<usize> {
     (0..dom.len())
         .filter(|&i| {
             let (a, b) = dom.coords[i];

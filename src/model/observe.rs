@@ -40,7 +40,7 @@ impl Observables {
 
 /// Largest force norm over free nodes of a flat force vector.
 /// Largest force norm over free nodes of a flat force vector; NaN if any of them is not finite.
-pub fn max_free_force(free: &[bool], f: &[f64]) -> f64 {
+pub(crate) fn max_free_force(free: &[bool], f: &[f64]) -> f64 {
     let norms = free
         .iter()
         .enumerate()

@@ -30,7 +30,7 @@ pub struct Rules {
 }
 
 /// The rule names, in canonical order, with a one-line description each.
-pub const RULE_NAMES: [(&str, &str); 6] = [
+pub(crate) const RULE_NAMES: [(&str, &str); 6] = [
     (
         "second-shell",
         "force the bond continuing each radial dipole bond outward (c-n1-n2 straight fibers)",

@@ -67,13 +67,13 @@ pub struct Scene {
 
 /// The paper's base point, where its figures are drawn and `Scene::default` sits: bond
 /// probability p = 0.55, reduced bending stiffness kappa_tilde = 1e-6, R2 = 25 with R1 = 12.
-pub const BASE_P: f64 = 0.55;
+pub(crate) const BASE_P: f64 = 0.55;
 /// See [`BASE_P`].
-pub const BASE_KAPPA: f64 = 1e-6;
+pub(crate) const BASE_KAPPA: f64 = 1e-6;
 /// See [`BASE_P`].
-pub const BASE_R2: f64 = 25.0;
+pub(crate) const BASE_R2: f64 = 25.0;
 /// See [`BASE_P`].
-pub const BASE_R1: f64 = 12.0;
+pub(crate) const BASE_R1: f64 = 12.0;
 
 impl Default for Scene {
     fn default() -> Scene {

@@ -64,7 +64,7 @@ impl Color {
 }
 
 /// Okabe–Ito palette (colour-blind safe), in the order series take them; yellow last.
-pub const PALETTE: [Color; 8] = [
+pub(crate) const PALETTE: [Color; 8] = [
     Color(0x00, 0x72, 0xb2), // blue
     Color(0xd5, 0x5e, 0x00), // vermillion
     Color(0x00, 0x9e, 0x73), // bluish green
@@ -195,7 +195,7 @@ impl Series {
 
     /// Colour (default: the next colour of [`PALETTE`]).
     #[must_use]
-    pub fn color(mut self, color: Color) -> Self {
+    pub(crate) fn color(mut self, color: Color) -> Self {
         self.color = Some(color);
         self
     }
@@ -364,7 +364,7 @@ impl AxisMap {
 
     /// Ticks in the range; see [`ticks`].
     #[must_use]
-    pub fn ticks(&self) -> Vec<Tick> {
+    pub(crate) fn ticks(&self) -> Vec<Tick> {
         ticks(self.scale, self.range.0, self.range.1)
     }
 }
@@ -386,7 +386,7 @@ pub struct Tick {
 /// `2..9` times each decade for a log axis, or labelled `1, 2, 5` multiples when the range
 /// spans less than two decades.
 #[must_use]
-pub fn ticks(scale: Scale, lo: f64, hi: f64) -> Vec<Tick> {
+pub(crate) fn ticks(scale: Scale, lo: f64, hi: f64) -> Vec<Tick> {
     let (lo, hi) = if lo <= hi { (lo, hi) } else { (hi, lo) };
     if !(lo.is_finite() && hi.is_finite()) || lo == hi {
         return Vec::new();
@@ -847,7 +847,7 @@ impl Figure {
     ///
     /// # Errors
     /// [`PlotError::Svg`] or [`PlotError::Png`].
-    pub fn to_png(&self) -> Result<Vec<u8>, PlotError> {
+    pub(crate) fn to_png(&self) -> Result<Vec<u8>, PlotError> {
         let svg = self.to_svg();
         let opt = usvg::Options {
             fontdb: font_database(),

@@ -36,7 +36,7 @@ impl Default for RenderOptions {
 
 /// Strain of every bond at displacements `u` (2 per node), relative to the bond's final rest
 /// length, computed without cancellation.
-pub fn bond_strains(net: &Network, u: &[f64]) -> Vec<f64> {
+pub(crate) fn bond_strains(net: &Network, u: &[f64]) -> Vec<f64> {
     net.bonds
         .iter()
         .map(|b| {
@@ -54,7 +54,7 @@ pub fn bond_strains(net: &Network, u: &[f64]) -> Vec<f64> {
 }
 
 /// The SVG picture of `net` deformed by `u`.
-pub fn network_svg(net: &Network, u: &[f64], o: &RenderOptions) -> String {
+pub(crate) fn network_svg(net: &Network, u: &[f64], o: &RenderOptions) -> String {
     let extent = net
         .nodes
         .iter()
@@ -140,7 +140,7 @@ pub fn network_svg(net: &Network, u: &[f64], o: &RenderOptions) -> String {
 }
 
 /// Rasterises an SVG string (shapes only) to PNG bytes.
-pub fn svg_to_png(svg: &str) -> Result<Vec<u8>> {
+pub(crate) fn svg_to_png(svg: &str) -> Result<Vec<u8>> {
     let tree = usvg::Tree::from_str(svg, &usvg::Options::default()).context("parsing the SVG")?;
     let size = tree.size();
     let mut pixmap =
@@ -168,7 +168,7 @@ pub fn save(svg: &str, base: &Path) -> Result<(PathBuf, PathBuf)> {
 
 /// Builds, relaxes (f64) and draws the realization of `scene`; returns the strain counts
 /// (stretched, compressed above threshold) with the paths written.
-pub fn render_scene(
+pub(crate) fn render_scene(
     scene: &Scene,
     opts: &SolveOptions,
     o: &RenderOptions,

@@ -68,7 +68,7 @@ fn run_in<T: Real>(
 
 /// The untimed parts of a record: the D_far error estimate (one Hessian factorisation) and the
 /// bond tensions of the final state (for basin comparisons).
-pub fn finish_record(rec: &mut Record, net: &Network, terms: &Terms<f64>, u: &[f64]) {
+pub(crate) fn finish_record(rec: &mut Record, net: &Network, terms: &Terms<f64>, u: &[f64]) {
     rec.d_far_err_est = if rec.d_far.is_finite() {
         d_far_correction(net, terms, u).map(|c| -c)
     } else {
@@ -79,7 +79,7 @@ pub fn finish_record(rec: &mut Record, net: &Network, terms: &Terms<f64>, u: &[f
 
 /// Tolerance of the Newton reference (relative force); its round-off floor on the workload is
 /// about 1e-15.
-pub const REFERENCE_TOL: f64 = 1e-12;
+pub(crate) const REFERENCE_TOL: f64 = 1e-12;
 
 /// D_far of the f64 Newton reference solution of `net` (force tolerance [`REFERENCE_TOL`]),
 /// or None if some protocol step did not converge.
@@ -99,7 +99,7 @@ pub fn newton_reference(net: &Network) -> Option<f64> {
 /// the branch that finer protocols converge to (`results/accuracy/basins.md`), which plain
 /// Newton on the ten-step protocol leaves on some W realizations. Returns D_far and the bond
 /// tensions, or None if a step did not converge.
-pub fn quasi_static_reference(net: &Network) -> Option<(f64, Vec<f64>)> {
+pub(crate) fn quasi_static_reference(net: &Network) -> Option<(f64, Vec<f64>)> {
     let fine = Network {
         steps: 4 * net.steps,
         ..net.clone()

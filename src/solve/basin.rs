@@ -53,7 +53,7 @@ pub fn max_tension_difference(ta: &[f64], tb: &[f64], scale: f64) -> f64 {
 }
 
 /// Whether a tension difference (relative to the force scale) is within one basin.
-pub fn same_basin(max_dt: f64) -> bool {
+pub(crate) fn same_basin(max_dt: f64) -> bool {
     max_dt <= BASIN_DT
 }
 

@@ -149,7 +149,7 @@ impl Presolve {
 impl SolveOptions {
     /// Whether a force residual (relative) meets a force stop rule; an energy rule is never met
     /// by a residual alone.
-    pub fn stop_met(&self, residual: f64) -> bool {
+    pub(crate) fn stop_met(&self, residual: f64) -> bool {
         matches!(self.stop, Stop::Force(t) if residual <= t)
     }
 
@@ -249,7 +249,7 @@ pub struct StepStats {
 
 impl StepStats {
     /// Nothing done yet.
-    pub const NONE: StepStats = StepStats {
+    pub(crate) const NONE: StepStats = StepStats {
         iterations: 0,
         force_evals: 0,
         residual: 0.0,
@@ -289,7 +289,11 @@ pub trait Minimizer<T: Real> {
 }
 
 /// Runs a minimiser from `u` until the stop rule holds or the cap is reached.
-pub fn minimize<T: Real>(p: &Problem<T>, u: Vec<T>, opts: &SolveOptions) -> (Vec<T>, StepStats) {
+pub(crate) fn minimize<T: Real>(
+    p: &Problem<T>,
+    u: Vec<T>,
+    opts: &SolveOptions,
+) -> (Vec<T>, StepStats) {
     match opts.method {
         Method::Fire => drive(p, fire::FireState::init(p, u, opts.params.fire), opts),
         Method::Cg => drive(p, cg::CgState::init(p, u, opts.params.cg), opts),
@@ -427,7 +431,7 @@ impl<T: Real> Prepared<T> {
 
 /// The tangent predictor from `u`, the minimum of protocol step s - 1, to step `s`, when it lowers
 /// step s's energy; `u` itself otherwise (and without Newton's pattern in `prep`).
-pub fn predicted<T: Real>(
+pub(crate) fn predicted<T: Real>(
     net: &Network,
     terms: &Terms<T>,
     prep: &Prepared<T>,
@@ -454,7 +458,7 @@ pub fn predicted<T: Real>(
 /// Minimises protocol step `s` (1-based) of `net` from `u`: the tangent predictor first when
 /// `opts` asks for it and `u` is the minimum of step s - 1 (`from_minimum`), then the presolve
 /// stage if any, then the minimiser of `opts`.
-pub fn solve_step<T: Real>(
+pub(crate) fn solve_step<T: Real>(
     net: &Network,
     terms: &Terms<T>,
     prep: &Prepared<T>,

@@ -228,7 +228,7 @@ pub fn cases(full: bool) -> Vec<Case> {
 
 /// A Newton run that stops at its round-off floor with a residual at most this (relative to the
 /// force scale) still serves as the reference; its row says so.
-pub const FLOOR_REF: f64 = 1e-10;
+pub(crate) const FLOOR_REF: f64 = 1e-10;
 
 /// The runs of the suite: (method, precision, stop tolerance, iteration cap per step).
 pub fn settings(full: bool) -> Vec<(Method, &'static str, f64, usize)> {

@@ -84,7 +84,7 @@ pub fn init_state<T: GpuReal>(b: &Batch<T>, tol: f64) -> State<T> {
 }
 
 /// The integer state a realization starts its protocol in.
-pub fn start_ctl() -> Ctl {
+pub(crate) fn start_ctl() -> Ctl {
     Ctl {
         mode: MODE_INIT,
         step: 1,
@@ -96,7 +96,7 @@ pub fn start_ctl() -> Ctl {
 
 /// The real state a realization of force scale `scale` starts its protocol in, with stop
 /// tolerance `tol`.
-pub fn start_scal<T: GpuReal>(scale: T, tol: f64) -> Scal<T> {
+pub(crate) fn start_scal<T: GpuReal>(scale: T, tol: f64) -> Scal<T> {
     let fp = FireParams::default();
     let cp = CgParams::default();
     Scal {
@@ -257,7 +257,7 @@ fn owner<T>(b: &Batch<T>, n: usize) -> usize {
 }
 
 /// One force evaluation of every realization whose `eval` flag is set.
-pub fn evaluate<T: GpuReal>(b: &Batch<T>, s: &mut State<T>) {
+pub(crate) fn evaluate<T: GpuReal>(b: &Batch<T>, s: &mut State<T>) {
     bond_force(b, s);
     triplet_force(b, s);
     node_gather(b, s);

@@ -3,7 +3,7 @@
 use super::*;
 
 /// Twin of `reduce_forces.wgsl` for realization `r`.
-pub fn reduce_forces_one<T: GpuReal>(b: &Batch<T>, s: &mut State<T>, r: usize) {
+pub(crate) fn reduce_forces_one<T: GpuReal>(b: &Batch<T>, s: &mut State<T>, r: usize) {
     let mode = s.ctl[r].mode;
     if mode == MODE_DONE || mode == MODE_INIT {
         return;

@@ -229,7 +229,7 @@ impl Plan {
     }
 
     /// The spread study's sweep for `rules` (p = 0.55; its p = 1 normaliser is the arm's).
-    pub fn spread_spec(&self, rules: Rules) -> SweepSpec {
+    pub(crate) fn spread_spec(&self, rules: Rules) -> SweepSpec {
         let mut s = self.base_spec();
         s.rules = rules;
         s.nd = self.spread_nd.clone();

@@ -17,7 +17,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 /// The paper's constraint count and its quoted fit error (R2 = 25, kappa_tilde = 1e-6).
-pub const PAPER_NC: (f64, f64) = (17.2, 0.1);
+pub(crate) const PAPER_NC: (f64, f64) = (17.2, 0.1);
 
 fn sci(x: f64) -> String {
     if x == 0.0 || !x.is_finite() {
@@ -411,10 +411,10 @@ fn figures(plan: &Plan, arms: &[ArmStats], paired: &[Option<Paired>], dir: &Path
 /// The authors' code's own output on one realization (their public code, run by us
 /// at R2 = 25, kappa_tilde = 1e-6, model 1, one placement, their energy stop): D_far at N_d = 1,
 /// 5, 10, 20 and at p = 1, N_d = 1.
-pub const AUTHORS_ONE_REALIZATION: [(usize, f64); 4] =
+pub(crate) const AUTHORS_ONE_REALIZATION: [(usize, f64); 4] =
     [(1, 1.832e-5), (5, 6.665e-5), (10, 1.298e-4), (20, 5.151e-4)];
 /// D_far(p = 1, N_d = 1) of the authors' code.
-pub const AUTHORS_P1: f64 = 1.219;
+pub(crate) const AUTHORS_P1: f64 = 1.219;
 
 /// n_c^d that the authors' single-realization numbers give through an EMT curve: p_eff of
 /// mu = D_far(N_d) / (N_d D_far(p = 1, 1)) (D_far at p = 1 is linear in N_d to 0.2%,
