@@ -151,13 +151,11 @@ fn hybrid_refilled_slots_and_the_cpu_presolve_agree() {
         (1..nets.len()).contains(&fit),
         "expected fewer slots than realizations, got {fit}"
     );
-    let kernels = gpu.kernels::<f64>().expect("f64 kernels");
-    let [whole, split] = [&full, &small].map(|limits| {
+    let no_failure = || None;
+    let on = gpu.ctx::<f64>(&no_failure).expect("f64 kernels");
+    let [whole, split] = [full, small].map(|limits| {
         relax_hybrid_on(
-            &gpu.device,
-            &gpu.queue,
-            kernels,
-            limits,
+            &on.with_limits(limits),
             &refs,
             &items,
             &o,
@@ -166,7 +164,6 @@ fn hybrid_refilled_slots_and_the_cpu_presolve_agree() {
                 check_every: 64,
                 ..GpuOptions::default()
             },
-            &|| None,
         )
     });
     assert!(whole.error.is_none() && split.error.is_none());
@@ -210,15 +207,11 @@ fn hybrid_failure_mid_protocol_leaves_nothing_half_done() {
             .then(|| "device lost (test)".to_string())
     };
     let out = relax_hybrid_on(
-        &gpu.device,
-        &gpu.queue,
-        gpu.kernels::<f64>().unwrap(),
-        &gpu.batch_limits(),
+        &gpu.ctx::<f64>(&failure).unwrap(),
         &refs,
         &items,
         &o,
         &GpuOptions::default(),
-        &failure,
     );
     assert!(
         matches!(out.error, Some(fibernet::gpu::GpuError::Lost(_))),

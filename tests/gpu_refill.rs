@@ -95,13 +95,11 @@ fn refill_finishes_every_realization_and_the_counter_follows_the_sum() {
         .map(|(n, t)| BatchItem::of(n, t))
         .collect();
     let o = opts();
-    let kern = gpu.kernels::<f32>().unwrap();
+    let failure = || gpu.failure();
+    let on = gpu.ctx::<f32>(&failure).unwrap();
     let run = |refill: bool, slots: usize, layout: Layout| -> BatchOutcome {
         let out = relax_items_on(
-            &gpu.device,
-            &gpu.queue,
-            kern,
-            &gpu.batch_limits(),
+            &on,
             &items,
             &o,
             &GpuOptions {
@@ -110,7 +108,6 @@ fn refill_finishes_every_realization_and_the_counter_follows_the_sum() {
                 slots: Some(slots),
                 refill,
             },
-            &|| gpu.failure(),
         );
         assert!(out.error.is_none(), "GPU error: {:?}", out.error);
         assert!(
@@ -180,20 +177,17 @@ fn refill_with_spare_slots_and_an_empty_queue() {
         .zip(&terms)
         .map(|(n, t)| BatchItem::of(n, t))
         .collect();
-    let kern = gpu.kernels::<f32>().unwrap();
+    let failure = || gpu.failure();
+    let on = gpu.ctx::<f32>(&failure).unwrap();
     for n in [items.len(), 0] {
         let out = relax_items_on(
-            &gpu.device,
-            &gpu.queue,
-            kern,
-            &gpu.batch_limits(),
+            &on,
             &items[..n],
             &opts(),
             &GpuOptions {
                 slots: Some(8),
                 ..GpuOptions::default()
             },
-            &|| gpu.failure(),
         );
         assert!(out.error.is_none(), "{:?}", out.error);
         assert_eq!(out.results.len(), n);

@@ -193,20 +193,17 @@ fn split_batches_match_one_batch() {
     };
     let plan = fibernet::gpu::batch::plan(&items, &small).unwrap();
     assert!(plan.len() >= 2, "expected a split, got {plan:?}");
-    let k = gpu.kernels::<f32>().unwrap();
+    let failure = || gpu.failure();
+    let on = gpu.ctx::<f32>(&failure).unwrap();
     let run = |l: &BatchLimits, refill: bool| {
         relax_items_on(
-            &gpu.device,
-            &gpu.queue,
-            k,
-            l,
+            &on.with_limits(*l),
             &items,
             &o,
             &GpuOptions {
                 refill,
                 ..GpuOptions::default()
             },
-            &|| gpu.failure(),
         )
     };
     // Sub-batches at the small limits, refilled slots at the small limits (fewer slots than

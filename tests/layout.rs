@@ -50,7 +50,9 @@ fn uses(text: &str) -> Vec<String> {
 #[test]
 fn every_folder_uses_only_the_ones_declared_before_it() {
     let order = declared();
-    for m in ["model", "solve", "run", "gpu", "analysis", "ensemble", "report", "tools"] {
+    for m in [
+        "model", "solve", "run", "gpu", "analysis", "ensemble", "report", "tools",
+    ] {
         assert!(order.iter().any(|d| d == m), "lib.rs declares {m}");
     }
     let rank = |m: &str| order.iter().position(|d| d == m);

@@ -150,6 +150,21 @@ impl Gpu {
         }
     }
 
+    /// The device context of precision `T`'s pipelines, with `failure` as its failure report
+    /// (normally `&|| gpu.failure()`).
+    pub fn ctx<'a, T: GpuReal>(
+        &'a self,
+        failure: &'a dyn Fn() -> Option<String>,
+    ) -> Result<super::DeviceCtx<'a>, GpuError> {
+        Ok(super::DeviceCtx {
+            device: &self.device,
+            queue: &self.queue,
+            kernels: self.kernels::<T>()?,
+            limits: self.batch_limits(),
+            failure,
+        })
+    }
+
     /// The limits sub-batches are sized by: the adapter's buffer and dispatch limits at the
     /// workgroup size its kernels run with.
     pub fn batch_limits(&self) -> BatchLimits {

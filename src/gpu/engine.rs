@@ -16,30 +16,31 @@
 //! finished slots and writes the new ones (one round trip per chunk with any finished slot).
 
 use super::batch::{self, BatchItem, BatchLimits, Image, Sizes};
-use super::device::{DeviceBatch, Kernels};
+use super::device::DeviceBatch;
 use super::kernels::{self, start_ctl, start_scal};
 use super::types::{GpuReal, Range, MODE_DONE};
 use super::{
-    device_stage_code, guarded, params_for, relaxed_of, BatchOutcome, GpuError, GpuOptions,
+    device_stage_code, guarded, params_for, relaxed_of, BatchOutcome, DeviceCtx, GpuError,
+    GpuOptions,
 };
 use crate::solve::SolveOptions;
 
 /// Relaxes `items` through at most `gopts.slots` device slots (as many as `limits` allow if
 /// none), refilling each slot as its realization finishes. FIRE or CG with a `force:TOL` rule.
-#[expect(
-    clippy::too_many_arguments,
-    reason = "the inner entry point takes every input explicitly"
-)]
 pub(crate) fn relax_refill_on<T: GpuReal>(
-    device: &wgpu::Device,
-    queue: &wgpu::Queue,
-    kernels: &Kernels,
-    limits: &BatchLimits,
+    on: &DeviceCtx,
     items: &[BatchItem<T>],
     opts: &SolveOptions,
     gopts: &GpuOptions,
-    failure: &dyn Fn() -> Option<String>,
 ) -> BatchOutcome {
+    let DeviceCtx {
+        device,
+        queue,
+        kernels,
+        failure,
+        ..
+    } = *on;
+    let limits = &on.limits;
     let n = items.len();
     let (tol, code) = match device_stage_code(opts) {
         Ok(x) => x,

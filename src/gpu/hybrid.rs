@@ -24,13 +24,13 @@
 //! has not been measured). On a GPU machine the polish is the bound on W
 //! (`results/hybrid/README.md`).
 
-use super::batch::{self, BatchItem, BatchLimits, Image, Sizes};
-use super::device::{DeviceBatch, Kernels};
+use super::batch::{self, BatchItem, Image, Sizes};
+use super::device::DeviceBatch;
 use super::kernels::{self, start_ctl, start_scal};
 use super::types::{Ctl, GpuReal, Params, Range, MODE_DONE, MODE_INIT, ST_DIVERGED};
 use super::{
     device_iterations_per_step, device_stage_code, guarded, is_hybrid, params_for, BatchOutcome,
-    GpuError, GpuOptions,
+    DeviceCtx, GpuError, GpuOptions,
 };
 use crate::model::energy::Terms;
 use crate::model::network::Network;
@@ -168,21 +168,21 @@ fn spawn<'s>(
 /// Relaxes `nets` with the hybrid: `opts.method` is Newton and `opts.presolve` the device's
 /// loose stage (FIRE or CG with a `force:TOL` rule). `items` are the device's view of `nets`;
 /// at most `gopts.slots` of them are on the device at once (as many as `limits` allow if none).
-#[expect(
-    clippy::too_many_arguments,
-    reason = "the inner entry point takes every input explicitly"
-)]
 pub fn relax_hybrid_on<T: GpuReal>(
-    device: &wgpu::Device,
-    queue: &wgpu::Queue,
-    kernels: &Kernels,
-    limits: &BatchLimits,
+    on: &DeviceCtx,
     nets: &[&Network],
     items: &[BatchItem<T>],
     opts: &SolveOptions,
     gopts: &GpuOptions,
-    failure: &dyn Fn() -> Option<String>,
 ) -> BatchOutcome {
+    let DeviceCtx {
+        device,
+        queue,
+        kernels,
+        failure,
+        ..
+    } = *on;
+    let limits = &on.limits;
     let n = items.len();
     let staged = if is_hybrid(opts) {
         device_stage_code(opts)

@@ -383,33 +383,49 @@ fn run_sub_batches(
     out
 }
 
-/// Relaxes `items` on `device` in precision `T` (inner function: tests hand in their own
-/// device): through refilled slots ([`engine`]) with `gopts.refill`, else in sub-batches that
-/// respect `limits` and `gopts.slots`, one after another.
-#[expect(
-    clippy::too_many_arguments,
-    reason = "the inner entry point takes every input explicitly"
-)]
+/// Where device work runs: the device and queue, the pipelines of one precision, the limits that
+/// size sub-batches and slots, and how to ask whether the device has failed ([`Gpu::failure`]
+/// for an open adapter; tests hand in their own).
+#[derive(Clone, Copy)]
+pub struct DeviceCtx<'a> {
+    pub device: &'a wgpu::Device,
+    pub queue: &'a wgpu::Queue,
+    pub kernels: &'a Kernels,
+    pub limits: BatchLimits,
+    pub failure: &'a dyn Fn() -> Option<String>,
+}
+
+impl<'a> DeviceCtx<'a> {
+    /// The same device with other limits (tests: forcing splits and fewer slots).
+    pub fn with_limits(self, limits: BatchLimits) -> DeviceCtx<'a> {
+        DeviceCtx { limits, ..self }
+    }
+}
+
+/// Relaxes `items` on `on` in precision `T`: through refilled slots ([`engine`]) with
+/// `gopts.refill`, else in sub-batches that respect the limits and `gopts.slots`, one after
+/// another.
 pub fn relax_items_on<T: GpuReal>(
-    device: &wgpu::Device,
-    queue: &wgpu::Queue,
-    kernels: &Kernels,
-    limits: &BatchLimits,
+    on: &DeviceCtx,
     items: &[BatchItem<T>],
     opts: &SolveOptions,
     gopts: &GpuOptions,
-    failure: &dyn Fn() -> Option<String>,
 ) -> BatchOutcome {
+    let DeviceCtx {
+        device,
+        queue,
+        kernels,
+        failure,
+        ..
+    } = *on;
     // The hybrid's loose stage alone would come back unpolished: `hybrid::relax_hybrid_on`.
     if is_hybrid(opts) {
         return BatchOutcome::failed(items.len(), GpuError::Unsupported);
     }
     if gopts.refill {
-        return engine::relax_refill_on(
-            device, queue, kernels, limits, items, opts, gopts, failure,
-        );
+        return engine::relax_refill_on(on, items, opts, gopts);
     }
-    let planned = device_plan(opts, items, limits, gopts);
+    let planned = device_plan(opts, items, &on.limits, gopts);
     let (tol, code, plan) = match planned {
         Ok(p) => p,
         Err(e) => return BatchOutcome::failed(items.len(), e),
@@ -448,8 +464,9 @@ fn relax_in<T: GpuReal>(
     opts: &SolveOptions,
     gopts: &GpuOptions,
 ) -> BatchOutcome {
-    let kernels = match gpu.kernels::<T>() {
-        Ok(k) => k,
+    let failure = || gpu.failure();
+    let on = match gpu.ctx::<T>(&failure) {
+        Ok(on) => on,
         Err(e) => return BatchOutcome::failed(nets.len(), e),
     };
     let terms: Vec<Terms<T>> = nets.iter().map(|n| Terms::<T>::new(n)).collect();
@@ -459,28 +476,9 @@ fn relax_in<T: GpuReal>(
         .map(|(n, t)| BatchItem::of(n, t))
         .collect();
     let out = if is_hybrid(opts) {
-        hybrid::relax_hybrid_on(
-            &gpu.device,
-            &gpu.queue,
-            kernels,
-            &gpu.batch_limits(),
-            nets,
-            &items,
-            opts,
-            gopts,
-            &|| gpu.failure(),
-        )
+        hybrid::relax_hybrid_on(&on, nets, &items, opts, gopts)
     } else {
-        relax_items_on(
-            &gpu.device,
-            &gpu.queue,
-            kernels,
-            &gpu.batch_limits(),
-            &items,
-            opts,
-            gopts,
-            &|| gpu.failure(),
-        )
+        relax_items_on(&on, &items, opts, gopts)
     };
     if out.error.is_none() {
         if let Err(e) = gpu.check() {
