@@ -16,7 +16,6 @@
 //! finished slots and writes the new ones (one round trip per chunk with any finished slot).
 
 use super::batch::{self, BatchItem, BatchLimits, Image, Sizes};
-use super::device::DeviceBatch;
 use super::kernels::{self, start_ctl, start_scal};
 use super::types::{GpuReal, Range, MODE_DONE};
 use super::{
@@ -33,13 +32,6 @@ pub(crate) fn relax_refill_on<T: GpuReal>(
     opts: &SolveOptions,
     gopts: &GpuOptions,
 ) -> BatchOutcome {
-    let DeviceCtx {
-        device,
-        queue,
-        kernels,
-        failure,
-        ..
-    } = *on;
     let limits = &on.limits;
     let n = items.len();
     let (tol, code) = match device_stage_code(opts) {
@@ -65,14 +57,14 @@ pub(crate) fn relax_refill_on<T: GpuReal>(
         + 2;
     let b = batch::pack_slots(items, &room, (0..n_slots).collect());
     let state = kernels::init_state(&b, tol);
-    let params = params_for(&b, code, opts.max_iter, k, kernels.wg);
+    let params = params_for(&b, code, opts.max_iter, k, on.kernels.wg);
     let mut out = BatchOutcome::empty(n);
     // Per slot: its realization and the first chunk whose flags show it.
     let mut occupant: Vec<Option<(usize, u64)>> = (0..n_slots).map(|s| Some((s, 0))).collect();
     let mut ranges: Vec<Range> = b.ranges[..n_slots].to_vec();
     let mut next = n_slots;
-    let run = guarded(failure, || {
-        let db = DeviceBatch::new(device, queue, kernels, &b, params, &state);
+    let run = guarded(on.failure, || {
+        let db = on.batch(&b, params, &state);
         db.relax_with(gopts.layout, k, max_chunks, |chunk, ctl| {
             let done: Vec<usize> = (0..n_slots)
                 .filter(|&s| {

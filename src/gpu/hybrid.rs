@@ -25,7 +25,6 @@
 //! (`results/hybrid/README.md`).
 
 use super::batch::{self, BatchItem, Image, Sizes};
-use super::device::DeviceBatch;
 use super::kernels::{self, start_ctl, start_scal};
 use super::types::{Ctl, GpuReal, Params, Range, MODE_DONE, MODE_INIT, ST_DIVERGED};
 use super::{
@@ -175,13 +174,6 @@ pub fn relax_hybrid_on<T: GpuReal>(
     opts: &SolveOptions,
     gopts: &GpuOptions,
 ) -> BatchOutcome {
-    let DeviceCtx {
-        device,
-        queue,
-        kernels,
-        failure,
-        ..
-    } = *on;
     let limits = &on.limits;
     let n = items.len();
     let staged = if is_hybrid(opts) {
@@ -229,7 +221,7 @@ pub fn relax_hybrid_on<T: GpuReal>(
     }
     let params = Params {
         pause: 1,
-        ..params_for(&b, code, opts.max_iter, k, kernels.wg)
+        ..params_for(&b, code, opts.max_iter, k, on.kernels.wg)
     };
     let mut out = BatchOutcome::empty(n);
     // Per slot: its realization and the first chunk whose flags show its current device step;
@@ -241,8 +233,8 @@ pub fn relax_hybrid_on<T: GpuReal>(
     let (tx, rx) = mpsc::channel::<Back>();
     let newton = &newton;
     let run = rayon::in_place_scope(|scope| {
-        guarded(failure, || {
-            let db = DeviceBatch::new(device, queue, kernels, &b, params, &state);
+        guarded(on.failure, || {
+            let db = on.batch(&b, params, &state);
             db.relax_with(gopts.layout, k, max_chunks, |chunk, ctl| {
                 // Hand every realization whose device step ended to a polishing job.
                 let ended: Vec<usize> = (0..n_slots)
@@ -253,7 +245,7 @@ pub fn relax_hybrid_on<T: GpuReal>(
                     })
                     .collect();
                 if !ended.is_empty() {
-                    if let Some(m) = failure() {
+                    if let Some(m) = (on.failure)() {
                         return Err(GpuError::Lost(m));
                     }
                     let spans: Vec<Range> = ended.iter().map(|&s| ranges[s]).collect();

@@ -396,6 +396,16 @@ pub struct DeviceCtx<'a> {
 }
 
 impl<'a> DeviceCtx<'a> {
+    /// Uploads `batch` with `params` and `state` to this device.
+    pub fn batch<T: GpuReal>(
+        &self,
+        batch: &'a batch::Batch<T>,
+        params: Params,
+        state: &kernels::State<T>,
+    ) -> DeviceBatch<'a, T> {
+        DeviceBatch::new(self.device, self.queue, self.kernels, batch, params, state)
+    }
+
     /// The same device with other limits (tests: forcing splits and fewer slots).
     pub fn with_limits(self, limits: BatchLimits) -> DeviceCtx<'a> {
         DeviceCtx { limits, ..self }
@@ -411,13 +421,6 @@ pub fn relax_items_on<T: GpuReal>(
     opts: &SolveOptions,
     gopts: &GpuOptions,
 ) -> BatchOutcome {
-    let DeviceCtx {
-        device,
-        queue,
-        kernels,
-        failure,
-        ..
-    } = *on;
     // The hybrid's loose stage alone would come back unpolished: `hybrid::relax_hybrid_on`.
     if is_hybrid(opts) {
         return BatchOutcome::failed(items.len(), GpuError::Unsupported);
@@ -437,11 +440,11 @@ pub fn relax_items_on<T: GpuReal>(
         let per_step = device_iterations_per_step(code, opts.max_iter);
         let max_chunks = (steps_max * per_step).div_ceil(k as u64) + 2;
         let state = kernels::init_state(&b, tol);
-        let params = params_for(&b, code, opts.max_iter, k, kernels.wg);
-        let (n, s) = guarded(failure, || {
-            let db = DeviceBatch::new(device, queue, kernels, &b, params, &state);
+        let params = params_for(&b, code, opts.max_iter, k, on.kernels.wg);
+        let (n, s) = guarded(on.failure, || {
+            let db = on.batch(&b, params, &state);
             let n = db.relax(gopts.layout, k, max_chunks)?;
-            if let Some(m) = failure() {
+            if let Some(m) = (on.failure)() {
                 return Err(GpuError::Lost(m));
             }
             Ok((n, db.read_state()?))
