@@ -133,11 +133,7 @@ fn hybrid_refilled_slots_and_the_cpu_presolve_agree() {
         ..hybrid_opts(Method::Fire)
     };
     let terms: Vec<Terms<f64>> = nets.iter().map(Terms::<f64>::new).collect();
-    let items: Vec<BatchItem<f64>> = nets
-        .iter()
-        .zip(&terms)
-        .map(|(n, t)| BatchItem::of(n, t))
-        .collect();
+    let items: Vec<BatchItem<f64>> = BatchItem::all(&nets, &terms);
     // Limits that split the batch (f64 buffers of ~5 kB per realization).
     let full = gpu.batch_limits();
     let small = BatchLimits {
@@ -195,11 +191,7 @@ fn hybrid_failure_mid_protocol_leaves_nothing_half_done() {
     let refs: Vec<&Network> = nets.iter().collect();
     let o = hybrid_opts(Method::Fire);
     let terms: Vec<Terms<f64>> = nets.iter().map(Terms::<f64>::new).collect();
-    let items: Vec<BatchItem<f64>> = nets
-        .iter()
-        .zip(&terms)
-        .map(|(n, t)| BatchItem::of(n, t))
-        .collect();
+    let items: Vec<BatchItem<f64>> = BatchItem::all(&nets, &terms);
     let calls = std::sync::atomic::AtomicUsize::new(0);
     // Asked before the device work and after every protocol step: fail after the first step.
     let failure = || {

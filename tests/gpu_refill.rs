@@ -89,11 +89,7 @@ fn refill_finishes_every_realization_and_the_counter_follows_the_sum() {
     };
     let nets = queue();
     let terms: Vec<Terms<f32>> = nets.iter().map(Terms::new).collect();
-    let items: Vec<BatchItem<f32>> = nets
-        .iter()
-        .zip(&terms)
-        .map(|(n, t)| BatchItem::of(n, t))
-        .collect();
+    let items: Vec<BatchItem<f32>> = BatchItem::all(&nets, &terms);
     let o = opts();
     let failure = || gpu.failure();
     let on = gpu.ctx::<f32>(&failure).unwrap();
@@ -172,11 +168,7 @@ fn refill_with_spare_slots_and_an_empty_queue() {
     };
     let nets = &queue()[1..3];
     let terms: Vec<Terms<f32>> = nets.iter().map(Terms::new).collect();
-    let items: Vec<BatchItem<f32>> = nets
-        .iter()
-        .zip(&terms)
-        .map(|(n, t)| BatchItem::of(n, t))
-        .collect();
+    let items: Vec<BatchItem<f32>> = BatchItem::all(nets, &terms);
     let failure = || gpu.failure();
     let on = gpu.ctx::<f32>(&failure).unwrap();
     for n in [items.len(), 0] {
@@ -202,11 +194,7 @@ fn refill_with_spare_slots_and_an_empty_queue() {
 fn slotted_packing_matches_unpadded_packing_on_the_twins() {
     let nets = queue();
     let terms: Vec<Terms<f64>> = nets.iter().map(Terms::new).collect();
-    let items: Vec<BatchItem<f64>> = nets
-        .iter()
-        .zip(&terms)
-        .map(|(n, t)| BatchItem::of(n, t))
-        .collect();
+    let items: Vec<BatchItem<f64>> = BatchItem::all(&nets, &terms);
     let room = Sizes::slot(&items);
     for method in [
         fibernet::gpu::types::METHOD_FIRE,

@@ -180,11 +180,7 @@ fn split_batches_match_one_batch() {
     };
     let nets = mixed(6);
     let terms: Vec<Terms<f32>> = nets.iter().map(Terms::new).collect();
-    let items: Vec<BatchItem<f32>> = nets
-        .iter()
-        .zip(&terms)
-        .map(|(n, t)| BatchItem::of(n, t))
-        .collect();
+    let items: Vec<BatchItem<f32>> = BatchItem::all(&nets, &terms);
     let o = opts::<f32>(Method::Fire);
     let small = BatchLimits {
         max_binding_bytes: 40_000,

@@ -34,6 +34,17 @@ pub struct BatchItem<'a, T> {
 }
 
 impl<'a, T> BatchItem<'a, T> {
+    /// The items of `nets`, whose solver arrays are `terms` (one each, in order).
+    pub fn all<N: std::borrow::Borrow<crate::model::network::Network>>(
+        nets: &[N],
+        terms: &'a [Terms<T>],
+    ) -> Vec<BatchItem<'a, T>> {
+        nets.iter()
+            .zip(terms)
+            .map(|(n, t)| BatchItem::of(n.borrow(), t))
+            .collect()
+    }
+
     /// The item of `net`, whose solver arrays are `terms`.
     pub fn of(net: &crate::model::network::Network, terms: &'a Terms<T>) -> BatchItem<'a, T> {
         BatchItem {

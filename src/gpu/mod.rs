@@ -473,11 +473,7 @@ fn relax_in<T: GpuReal>(
         Err(e) => return BatchOutcome::failed(nets.len(), e),
     };
     let terms: Vec<Terms<T>> = nets.iter().map(|n| Terms::<T>::new(n)).collect();
-    let items: Vec<BatchItem<T>> = nets
-        .iter()
-        .zip(&terms)
-        .map(|(n, t)| BatchItem::of(n, t))
-        .collect();
+    let items: Vec<BatchItem<T>> = BatchItem::all(nets, &terms);
     let out = if is_hybrid(opts) {
         hybrid::relax_hybrid_on(&on, nets, &items, opts, gopts)
     } else {
