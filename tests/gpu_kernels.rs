@@ -46,7 +46,7 @@ fn nets() -> Vec<Network> {
 
 fn batch<T: GpuReal>(nets: &[Network]) -> Batch<T> {
     let terms: Vec<Terms<T>> = nets.iter().map(Terms::new).collect();
-    let items: Vec<BatchItem<T>> = BatchItem::all(&nets, &terms);
+    let items: Vec<BatchItem<T>> = BatchItem::all(nets, &terms);
     pack_one(&items, (0..nets.len()).collect())
 }
 
