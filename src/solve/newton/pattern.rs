@@ -1,0 +1,498 @@
+//! The sparse linear algebra of Newton: the fixed sparsity pattern of the free-DOF Hessian
+//! ([`Pattern`]: assembly, gather and scatter between all-node and free-DOF vectors), the
+//! symbolic Cholesky analysis and its orderings ([`Factorization`]), the reusable numeric factor
+//! ([`Factor`]) with the Levenberg–Marquardt shift schedule, and the triangular solves
+//! ([`solve_in_place`]).
+
+use super::hessian::{bond_block, triplet_block};
+use super::{LAMBDA_MAX, LAMBDA_MIN};
+use crate::model::energy::Terms;
+use crate::real::Real;
+use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::perm::PermRef;
+use faer::sparse::linalg::amd;
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
+    SymmetricOrdering,
+};
+use faer::sparse::linalg::SupernodalThreshold;
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use faer::{Conj, MatMut, Par, Side};
+use std::sync::Arc;
+
+const NONE: u32 = u32::MAX;
+
+/// The fixed sparsity pattern of the free-DOF Hessian (upper triangle, CSC) with, for every term,
+/// the value slot of each of its local entries, and the symbolic Cholesky factorisation.
+pub struct Pattern {
+    /// First free DOF of each node, or NONE for clamped nodes.
+    dof: Vec<u32>,
+    pub(super) n: usize,
+    col_ptr: Vec<usize>,
+    row_idx: Vec<usize>,
+    diag: Vec<usize>,
+    /// Slots of the 4x4 local entries of each bond, row-major over (i.x, i.y, j.x, j.y).
+    bond_slots: Vec<[u32; 16]>,
+    /// Slots of the 6x6 local entries of each hinge over (j, i, k).
+    tri_slots: Vec<[u32; 36]>,
+    symbolic: Option<Arc<SymbolicCholesky<usize>>>,
+}
+
+/// How the symbolic Cholesky factorisation is organised (`examples/factor.rs` measures them on
+/// W; `results/accuracy/factorization.md`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Factorization {
+    /// AMD on the scalar pattern; faer picks simplicial or supernodal by its flop estimate
+    /// (simplicial on W).
+    Auto,
+    /// AMD on the scalar pattern, simplicial (column by column).
+    Simplicial,
+    /// AMD on the scalar pattern, supernodal (dense blocks of columns).
+    Supernodal,
+    /// AMD on the node graph (a quarter of the entries), each node's x and y kept adjacent: the
+    /// 2x2 node-block ordering; faer's choice of simplicial or supernodal.
+    NodeBlock,
+    /// The node-block ordering, supernodal: the default, 1.2x `auto` on whole W solves (the
+    /// numeric factorisation 1.55 ms against 2.10 ms) and the cheapest symbolic analysis.
+    #[default]
+    NodeBlockSupernodal,
+}
+
+impl Factorization {
+    pub const ALL: [Factorization; 5] = [
+        Factorization::Auto,
+        Factorization::Simplicial,
+        Factorization::Supernodal,
+        Factorization::NodeBlock,
+        Factorization::NodeBlockSupernodal,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Factorization::Auto => "auto",
+            Factorization::Simplicial => "simplicial",
+            Factorization::Supernodal => "supernodal",
+            Factorization::NodeBlock => "node-block",
+            Factorization::NodeBlockSupernodal => "node-block-supernodal",
+        }
+    }
+}
+
+/// A numeric Cholesky factor L L^T = H + mu I of a [`Pattern`], with the scratch space of its
+/// factorisation and solves: allocated once ([`Pattern::new_factor`]) and refilled by every
+/// factorisation of a Newton solve ([`Pattern::factor_into`]).
+pub struct Factor {
+    symbolic: Arc<SymbolicCholesky<usize>>,
+    values: Vec<f64>,
+    factor_scratch: MemBuffer,
+    solve_scratch: MemBuffer,
+}
+
+impl Factor {
+    /// Stored entries of L.
+    pub fn nnz(&self) -> usize {
+        self.values.len()
+    }
+}
+
+/// The symbolic factorisation of the upper-triangle pattern (`col_ptr`, `row_idx`) of order `n`.
+fn symbolic_factor(
+    n: usize,
+    col_ptr: &[usize],
+    row_idx: &[usize],
+    kind: Factorization,
+) -> Option<SymbolicCholesky<usize>> {
+    let sym = SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx);
+    let threshold = match kind {
+        Factorization::Simplicial => SupernodalThreshold::FORCE_SIMPLICIAL,
+        Factorization::Supernodal | Factorization::NodeBlockSupernodal => {
+            SupernodalThreshold::FORCE_SUPERNODAL
+        }
+        Factorization::Auto | Factorization::NodeBlock => SupernodalThreshold::AUTO,
+    };
+    let params = CholeskySymbolicParams {
+        supernodal_flop_ratio_threshold: threshold,
+        ..Default::default()
+    };
+    if !matches!(
+        kind,
+        Factorization::NodeBlock | Factorization::NodeBlockSupernodal
+    ) {
+        return factorize_symbolic_cholesky(sym, Side::Upper, SymmetricOrdering::Amd, params).ok();
+    }
+    let (fwd, inv) = node_block_ordering(n, col_ptr, row_idx)?;
+    let perm = PermRef::new_checked(&fwd, &inv, n);
+    factorize_symbolic_cholesky(sym, Side::Upper, SymmetricOrdering::Custom(perm), params).ok()
+}
+
+/// AMD on the node graph of a pattern whose degrees of freedom come in (x, y) pairs 2i, 2i + 1,
+/// expanded to the degrees of freedom: (forward, inverse) permutations.
+fn node_block_ordering(
+    n: usize,
+    col_ptr: &[usize],
+    row_idx: &[usize],
+) -> Option<(Vec<usize>, Vec<usize>)> {
+    let m = n / 2;
+    let mut ptr = Vec::with_capacity(m + 1);
+    let mut rows = Vec::new();
+    ptr.push(0);
+    for node in 0..m {
+        // Rows of the x column cover those of the y column except y itself (full 2x2 blocks).
+        let c = 2 * node + 1;
+        let mut last = usize::MAX;
+        for &r in &row_idx[col_ptr[c]..col_ptr[c + 1]] {
+            if r / 2 != last {
+                last = r / 2;
+                rows.push(last);
+            }
+        }
+        ptr.push(rows.len());
+    }
+    let g = SymbolicSparseColMatRef::new_checked(m, m, &ptr, None, &rows);
+    let (mut pf, mut pi) = (vec![0usize; m], vec![0usize; m]);
+    let mut buf = MemBuffer::new(amd::order_scratch::<usize>(m, rows.len()));
+    amd::order(
+        &mut pf,
+        &mut pi,
+        g,
+        amd::Control::default(),
+        MemStack::new(&mut buf),
+    )
+    .ok()?;
+    let fwd: Vec<usize> = pf.iter().flat_map(|&v| [2 * v, 2 * v + 1]).collect();
+    let mut inv = vec![0usize; n];
+    for (i, &v) in fwd.iter().enumerate() {
+        inv[v] = i;
+    }
+    Some((fwd, inv))
+}
+
+impl Pattern {
+    pub fn new<T: Real>(t: &Terms<T>) -> Pattern {
+        Pattern::with_factorization(t, Factorization::Auto)
+    }
+
+    /// The pattern of `t` with the symbolic factorisation organised as `kind`.
+    pub fn with_factorization<T: Real>(t: &Terms<T>, kind: Factorization) -> Pattern {
+        let mut dof = vec![NONE; t.n_nodes];
+        let mut n = 0usize;
+        for (i, &fr) in t.free.iter().enumerate() {
+            if fr {
+                dof[i] = n as u32;
+                n += 2;
+            }
+        }
+        let local = |nodes: &[u32]| -> Vec<u32> {
+            nodes
+                .iter()
+                .flat_map(|&nd| {
+                    let d = dof[nd as usize];
+                    if d == NONE {
+                        [NONE, NONE]
+                    } else {
+                        [d, d + 1]
+                    }
+                })
+                .collect()
+        };
+        // Columns as sorted row lists.
+        let mut cols: Vec<Vec<usize>> = (0..n).map(|c| vec![c]).collect();
+        let mut add_pairs = |l: &[u32]| {
+            for &r in l {
+                for &c in l {
+                    if r != NONE && c != NONE && r <= c {
+                        cols[c as usize].push(r as usize);
+                    }
+                }
+            }
+        };
+        let bond_local: Vec<Vec<u32>> = (0..t.n_bonds())
+            .map(|b| local(&[t.bi[b], t.bj[b]]))
+            .collect();
+        let tri_local: Vec<Vec<u32>> = (0..t.n_triplets())
+            .map(|m| local(&[t.tj[m], t.ti[m], t.tk[m]]))
+            .collect();
+        bond_local.iter().for_each(|l| add_pairs(l));
+        tri_local.iter().for_each(|l| add_pairs(l));
+        let mut col_ptr = Vec::with_capacity(n + 1);
+        let mut row_idx = Vec::new();
+        col_ptr.push(0);
+        for c in cols.iter_mut() {
+            c.sort_unstable();
+            c.dedup();
+            row_idx.extend_from_slice(c);
+            col_ptr.push(row_idx.len());
+        }
+        let slot = |r: usize, c: usize| -> u32 {
+            let rows = &row_idx[col_ptr[c]..col_ptr[c + 1]];
+            (col_ptr[c] + rows.binary_search(&r).expect("entry in pattern")) as u32
+        };
+        let slots_of = |l: &[u32], out: &mut [u32]| {
+            let m = l.len();
+            for p in 0..m {
+                for q in 0..m {
+                    let (r, c) = (l[p], l[q]);
+                    out[p * m + q] = if r != NONE && c != NONE && r <= c {
+                        slot(r as usize, c as usize)
+                    } else {
+                        NONE
+                    };
+                }
+            }
+        };
+        let bond_slots = bond_local
+            .iter()
+            .map(|l| {
+                let mut s = [NONE; 16];
+                slots_of(l, &mut s);
+                s
+            })
+            .collect();
+        let tri_slots = tri_local
+            .iter()
+            .map(|l| {
+                let mut s = [NONE; 36];
+                slots_of(l, &mut s);
+                s
+            })
+            .collect();
+        let diag = (0..n).map(|c| slot(c, c) as usize).collect();
+        let symbolic = if n > 0 {
+            symbolic_factor(n, &col_ptr, &row_idx, kind).map(Arc::new)
+        } else {
+            None
+        };
+        Pattern {
+            dof,
+            n,
+            col_ptr,
+            row_idx,
+            diag,
+            bond_slots,
+            tri_slots,
+            symbolic,
+        }
+    }
+
+    /// Number of free degrees of freedom.
+    pub fn n(&self) -> usize {
+        self.n
+    }
+
+    /// Stored entries of the upper triangle.
+    pub fn nnz(&self) -> usize {
+        self.row_idx.len()
+    }
+
+    /// Assembles the free-DOF Hessian at `u` into `vals` (length `nnz`).
+    pub fn assemble<T: Real>(&self, t: &Terms<T>, rest: &[T], u: &[T], vals: &mut Vec<f64>) {
+        vals.clear();
+        vals.resize(self.nnz(), 0.0);
+        for b in 0..t.n_bonds() {
+            let blk = bond_block(t, rest, u, b);
+            let s = &self.bond_slots[b];
+            for p in 0..4 {
+                for q in 0..4 {
+                    let k = s[p * 4 + q];
+                    if k != NONE {
+                        vals[k as usize] += blk[p / 2][q / 2][p % 2][q % 2];
+                    }
+                }
+            }
+        }
+        for m in 0..t.n_triplets() {
+            let blk = triplet_block(t, u, m);
+            let s = &self.tri_slots[m];
+            for p in 0..6 {
+                for q in 0..6 {
+                    let k = s[p * 6 + q];
+                    if k != NONE {
+                        vals[k as usize] += blk[p / 2][q / 2][p % 2][q % 2];
+                    }
+                }
+            }
+        }
+    }
+
+    /// Free-DOF part of a flat all-node vector.
+    pub fn gather<T: Real>(&self, full: &[T], out: &mut Vec<f64>) {
+        out.clear();
+        out.resize(self.n, 0.0);
+        for (i, &d) in self.dof.iter().enumerate() {
+            if d != NONE {
+                out[d as usize] = full[2 * i].to_f64();
+                out[d as usize + 1] = full[2 * i + 1].to_f64();
+            }
+        }
+    }
+
+    /// Scatters a free-DOF vector into a flat all-node one (zero on clamped nodes).
+    pub fn scatter<T: Real>(&self, free: &[f64], full: &mut [T]) {
+        for (i, &d) in self.dof.iter().enumerate() {
+            let (x, y) = if d != NONE {
+                (free[d as usize], free[d as usize + 1])
+            } else {
+                (0.0, 0.0)
+            };
+            full[2 * i] = T::from_f64(x);
+            full[2 * i + 1] = T::from_f64(y);
+        }
+    }
+
+    /// Storage for this pattern's factors (None without a symbolic factorisation).
+    pub fn new_factor(&self) -> Option<Factor> {
+        let sym = self.symbolic.as_ref()?;
+        Some(Factor {
+            symbolic: sym.clone(),
+            values: vec![0.0; sym.len_val()],
+            factor_scratch: MemBuffer::new(
+                sym.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
+            ),
+            solve_scratch: MemBuffer::new(sym.solve_in_place_scratch::<f64>(1, Par::Seq)),
+        })
+    }
+
+    /// Cholesky factorisation of H + mu I (H given by `vals`) into `f` (from
+    /// [`Pattern::new_factor`]); false if it is not positive definite, and `f` then holds no
+    /// usable factor.
+    pub fn factor_into(&self, vals: &[f64], mu: f64, work: &mut Vec<f64>, f: &mut Factor) -> bool {
+        work.clear();
+        work.extend_from_slice(vals);
+        for &d in &self.diag {
+            work[d] += mu;
+        }
+        if work.iter().any(|v| !v.is_finite()) {
+            return false;
+        }
+        let pat = SymbolicSparseColMatRef::new_checked(
+            self.n,
+            self.n,
+            &self.col_ptr,
+            None,
+            &self.row_idx,
+        );
+        f.symbolic
+            .factorize_numeric_llt(
+                &mut f.values,
+                SparseColMatRef::new(pat, work),
+                Side::Upper,
+                Default::default(),
+                Par::Seq,
+                MemStack::new(&mut f.factor_scratch),
+                Default::default(),
+            )
+            .is_ok()
+    }
+
+    /// [`Pattern::factor_into`] a new factor: for one-off factorisations.
+    pub fn factor(&self, vals: &[f64], mu: f64, work: &mut Vec<f64>) -> Option<Factor> {
+        let mut f = self.new_factor()?;
+        self.factor_into(vals, mu, work, &mut f).then_some(f)
+    }
+
+    /// Largest diagonal entry of `vals` (the shift scale).
+    pub fn diag_scale(&self, vals: &[f64]) -> f64 {
+        self.diag
+            .iter()
+            .map(|&d| vals[d].abs())
+            .fold(0.0, f64::max)
+            .max(f64::MIN_POSITIVE)
+    }
+
+    /// Factorises H + lambda h I into `f` with the smallest lambda in {lambda0, 10 lambda0, ...}
+    /// (starting at `LAMBDA_MIN` when lambda0 = 0) that succeeds; returns the lambda used.
+    pub fn factor_shifted_into(
+        &self,
+        vals: &[f64],
+        lambda0: f64,
+        work: &mut Vec<f64>,
+        f: &mut Factor,
+    ) -> Option<f64> {
+        let h = self.diag_scale(vals);
+        let mut lambda = lambda0;
+        loop {
+            if self.factor_into(vals, lambda * h, work, f) {
+                return Some(lambda);
+            }
+            lambda = if lambda < LAMBDA_MIN {
+                LAMBDA_MIN
+            } else {
+                lambda * 10.0
+            };
+            if lambda > LAMBDA_MAX {
+                return None;
+            }
+        }
+    }
+
+    /// [`Pattern::factor_shifted_into`] a new factor: for one-off factorisations.
+    pub fn factor_shifted(
+        &self,
+        vals: &[f64],
+        lambda0: f64,
+        work: &mut Vec<f64>,
+    ) -> Option<(Factor, f64)> {
+        let mut f = self.new_factor()?;
+        let lambda = self.factor_shifted_into(vals, lambda0, work, &mut f)?;
+        Some((f, lambda))
+    }
+}
+
+/// Solves L L^T x = rhs in place.
+pub fn solve_in_place(l: &mut Factor, rhs: &mut [f64]) {
+    let n = rhs.len();
+    LltRef::new(&l.symbolic, &l.values).solve_in_place_with_conj(
+        Conj::No,
+        MatMut::from_column_major_slice_mut(rhs, n, 1),
+        Par::Seq,
+        MemStack::new(&mut l.solve_scratch),
+    );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::solve::newton::hess_vec;
+    use crate::solve::newton::tests::{random, small};
+
+    #[test]
+    fn assembled_matrix_is_the_free_block_of_the_hessian() {
+        let net = small(1e-3);
+        let t = Terms::<f64>::new(&net);
+        let rest = t.rest_at(10, 10);
+        let u = random(2 * t.n_nodes, 0.1, 3);
+        let pat = Pattern::new(&t);
+        let mut vals = Vec::new();
+        pat.assemble(&t, &rest, &u, &mut vals);
+        // v zero on clamped nodes; the free rows of H v equal the symmetric sparse product.
+        let mut v = random(2 * t.n_nodes, 1.0, 4);
+        for (i, &fr) in t.free.iter().enumerate() {
+            if !fr {
+                v[2 * i] = 0.0;
+                v[2 * i + 1] = 0.0;
+            }
+        }
+        let mut hv = vec![0.0; v.len()];
+        hess_vec(&t, &rest, &u, &v, &mut hv);
+        let mut vf = Vec::new();
+        pat.gather(&v, &mut vf);
+        let mut y = vec![0.0; pat.n()];
+        for c in 0..pat.n() {
+            for k in pat.col_ptr[c]..pat.col_ptr[c + 1] {
+                let r = pat.row_idx[k];
+                y[r] += vals[k] * vf[c];
+                if r != c {
+                    y[c] += vals[k] * vf[r];
+                }
+            }
+        }
+        let mut hvf = Vec::new();
+        pat.gather(&hv, &mut hvf);
+        let err = y
+            .iter()
+            .zip(&hvf)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(err < 1e-12, "{err:e}");
+    }
+}
