@@ -1,0 +1,472 @@
+//! Newton's method with the exact sparse Hessian: the f64 reference solver.
+//!
+//! * Hessian: exact second derivatives of the bond and hinge terms of [`crate::model::energy`], assembled
+//!   over the free degrees of freedom only (clamped nodes removed) into the upper triangle of a
+//!   sparse matrix whose pattern is fixed by the network ([`Pattern`]). The symbolic Cholesky
+//!   factorisation (by default AMD on the node graph with each node's x and y adjacent, then
+//!   supernodal; [`Factorization`] lists the measured alternatives) is computed once per network
+//!   and reused by every numeric factorisation, across iterations and protocol steps. One
+//!   analysis shared by all realizations of a size (the p = 1 lattice's pattern) was measured
+//!   and rejected: its factorisation costs 3.7x a realization's own (`results/accuracy/
+//!   factorization.md`).
+//! * Safeguard: Levenberg–Marquardt. The step solves (H + mu I) d = F with mu = lambda * h, h the
+//!   largest diagonal entry of H. lambda starts at 0 (pure Newton); when the factorisation fails
+//!   (H indefinite or singular: compressed bonds, floppy remnants, kappa = 0) lambda grows tenfold
+//!   until it succeeds; it shrinks tenfold after every full step that the line search accepts at
+//!   once, and grows after a step that had to be cut.
+//! * Line search on the directional derivative phi'(a) = -F(u + a d).d, as in `cg.rs`: near the
+//!   minimum energy differences are below round-off while phi' is still resolvable. The full step
+//!   a = 1 is tried first; it is accepted when phi'(a) <= sigma |phi'(0)| and the energy did not
+//!   rise by more than its round-off.
+//! * Stretch-restoring correction (curved step). In a network held mostly by bending, the Newton
+//!   step moves floppy directions (rotations of bonds and of rigid clusters) along their tangent;
+//!   a bond of length L turned by a transverse displacement w is stretched by w^2 / 2L, a second
+//!   order error in the stiffest direction, so the full step is rejected although the floppy
+//!   motion was right. When the full step fails, the residual force at u + d (mostly that
+//!   spurious stretch) is solved with a strongly shifted Hessian, (H + c h I) d2 = F(u + d),
+//!   c = [`NewtonParams::correction_shift`]: the shift leaves the stiff stretching directions
+//!   almost exact and suppresses the floppy ones, so d2 pulls the bonds back to length without
+//!   undoing the floppy motion. The step then follows the curve x(t) = u + t d + t^2 d2 (second
+//!   order along the curved valley, like geodesic acceleration in Levenberg–Marquardt); because the
+//!   energy along such a valley is much flatter than the Hessian predicts, t is extended beyond 1
+//!   while phi'(t) stays steeply negative (secant on phi', at most 4x per trial). On W this cuts
+//!   the iterations about 3.5-fold, and it is what lets R2 = 50 converge at all.
+//! * Otherwise a is cut on the straight line (secant on phi', kept within [0.1, 0.9]).
+//! * Stopping: whatever rule [`super::Stop`] says; the round-off floor is detected as "no new best
+//!   residual and no resolvable energy decrease for [`FLOOR_PATIENCE`] iterations" (status
+//!   `stalled`), so the safeguard never stops while the energy still falls.
+//!
+//! Precision: the linear algebra is always f64; the forces and the iterate are in `T`. The
+//! command line runs Newton in f64 only (it is the reference); `T = f32` works in the library (an
+//! f64 Hessian steering f32 forces) and is used by the hard-case suite.
+//!
+//! Hinge term, with a = x_j - x_i, b = x_k - x_i, A = |a|, B = |b|, a^ = a/A, b^ = b/B,
+//! g = a^.b^ and E = c (1 + g):
+//!   dg/da = (b^ - g a^)/A,                     dg/db = (a^ - g b^)/B,
+//!   d2g/da2 = (3g a^a^T - a^b^T - b^a^T - g I)/A^2,
+//!   d2g/db2 = (3g b^b^T - a^b^T - b^a^T - g I)/B^2,
+//!   d2g/dadb = (I - a^a^T - b^b^T + g a^b^T)/(AB),
+//! and with da/dx_j = I, db/dx_k = I, da/dx_i = db/dx_i = -I the 6x6 block over (j, i, k).
+//! Bond term E = k/2 (L - r)^2, n = d/L: d2E/dd2 = k (n n^T + (L - r)/L (I - n n^T)), and the 4x4
+//! block [[H, -H], [-H, H]] over (i, j).
+
+use super::{dot, drive, Minimizer, Problem, SolveOptions, StepStats};
+use crate::real::Real;
+
+mod hessian;
+mod pattern;
+mod continuation;
+
+pub use continuation::*;
+pub use hessian::*;
+pub use pattern::*;
+
+/// Iterations without a new best residual and without a resolvable energy decrease after which
+/// Newton reports the round-off floor (status `stalled`).
+pub const FLOOR_PATIENCE: usize = 8;
+
+/// Smallest nonzero Levenberg–Marquardt lambda (relative to the largest diagonal entry).
+pub const LAMBDA_MIN: f64 = 1e-12;
+/// Largest lambda: beyond it the step is a vanishing gradient step and Newton gives up.
+pub const LAMBDA_MAX: f64 = 1e6;
+
+/// Relative round-off of the energy (a sum of nonnegative terms; about 5x the typical
+/// accumulated round-off of the ~30k terms of an R2 = 50 network).
+pub const ENERGY_NOISE: f64 = 1e-13;
+
+/// Line-search parameters of Newton.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NewtonParams {
+    /// Accept when phi'(a) <= sigma |phi'(0)|.
+    pub sigma: f64,
+    /// Trial steps per line search.
+    pub max_evals: usize,
+    /// Shift of the stretch-restoring correction, relative to the largest diagonal entry of H
+    /// (0 switches the correction off). 3e-4 is the best of 1e-4, 3e-4 and 1e-3 on R2 = 50;
+    /// 1e-3 is slightly faster on R2 = 25.
+    pub correction_shift: f64,
+    /// Extensions of t beyond 1 along the corrected curve.
+    pub curve_extensions: usize,
+}
+
+impl Default for NewtonParams {
+    fn default() -> Self {
+        NewtonParams {
+            sigma: 0.9,
+            max_evals: 40,
+            correction_shift: 3e-4,
+            curve_extensions: 6,
+        }
+    }
+}
+
+/// The explicit state of a Newton minimisation.
+pub struct NewtonState<'a, T> {
+    pat: &'a Pattern,
+    pub u: Vec<T>,
+    pub f: Vec<T>,
+    pub energy: T,
+    pub lambda: f64,
+    pub iter: usize,
+    pub evals: usize,
+    pub factorizations: usize,
+    /// Iterations that took the stretch-restoring curved step.
+    pub curved: usize,
+    pub params: NewtonParams,
+    best_res: f64,
+    since_best: usize,
+    vals: Vec<f64>,
+    work: Vec<f64>,
+    /// The factor storage every iteration refills (None when the pattern has no factorisation).
+    fac: Option<Factor>,
+    rhs: Vec<f64>,
+    d: Vec<T>,
+    d2: Vec<T>,
+    trial: Vec<T>,
+    f_trial: Vec<T>,
+    best: Vec<T>,
+    f_best: Vec<T>,
+}
+
+impl<'a, T: Real> NewtonState<'a, T> {
+    /// The state at `u`, with the factorisation pattern `pat` and line-search `params`.
+    pub fn init(
+        p: &Problem<T>,
+        pat: &'a Pattern,
+        u: Vec<T>,
+        params: NewtonParams,
+    ) -> NewtonState<'a, T> {
+        let mut f = vec![T::zero(); u.len()];
+        let energy = p.eval(&u, &mut f).total();
+        NewtonState {
+            pat,
+            best_res: p.residual(&f).to_f64(),
+            d: vec![T::zero(); u.len()],
+            d2: vec![T::zero(); u.len()],
+            trial: u.clone(),
+            f_trial: f.clone(),
+            best: u.clone(),
+            f_best: f.clone(),
+            u,
+            f,
+            energy,
+            lambda: 0.0,
+            iter: 0,
+            evals: 1,
+            factorizations: 0,
+            curved: 0,
+            params,
+            since_best: 0,
+            vals: Vec::new(),
+            work: Vec::new(),
+            fac: pat.new_factor(),
+            rhs: Vec::new(),
+        }
+    }
+
+    fn eval_at(&mut self, p: &Problem<T>, a: T) -> (T, T) {
+        for ((t, &x), &d) in self.trial.iter_mut().zip(&self.u).zip(&self.d) {
+            *t = x + a * d;
+        }
+        let e = p.eval(&self.trial, &mut self.f_trial).total();
+        self.evals += 1;
+        (-dot(&self.f_trial, &self.d), e)
+    }
+
+    /// Energy at x(t) = u + t d + t^2 d2 (into `trial`, forces into `f_trial`) and the slope
+    /// phi'(t) = -F(x(t)).(d + 2 t d2).
+    fn eval_curve(&mut self, p: &Problem<T>, t: f64) -> (f64, f64) {
+        let (tt, t2) = (T::from_f64(t), T::from_f64(t * t));
+        for i in 0..self.trial.len() {
+            self.trial[i] = self.u[i] + tt * self.d[i] + t2 * self.d2[i];
+        }
+        let e = p.eval(&self.trial, &mut self.f_trial).total().to_f64();
+        self.evals += 1;
+        let two_t = T::from_f64(2.0 * t);
+        let mut s = T::zero();
+        for i in 0..self.trial.len() {
+            s += self.f_trial[i] * (self.d[i] + two_t * self.d2[i]);
+        }
+        (e, -s.to_f64())
+    }
+
+    /// The stretch-restoring curved step (module docs), entered with the rejected full step in
+    /// `trial`/`f_trial`. On success the accepted point is in `trial`/`f_trial` and its energy is
+    /// returned.
+    fn curved_step(&mut self, p: &Problem<T>, s0: f64, e0: f64, noise: f64) -> Option<f64> {
+        let h = self.pat.diag_scale(&self.vals);
+        // The step's own factor has been used: its storage takes the shifted one.
+        let fac = self.fac.as_mut()?;
+        let mu = self.params.correction_shift * h;
+        if !self.pat.factor_into(&self.vals, mu, &mut self.work, fac) {
+            return None;
+        }
+        self.factorizations += 1;
+        self.pat.gather(&self.f_trial, &mut self.rhs);
+        solve_in_place(fac, &mut self.rhs);
+        if self.rhs.iter().any(|x| !x.is_finite()) {
+            return None;
+        }
+        self.pat.scatter(&self.rhs, &mut self.d2);
+        let sigma = self.params.sigma;
+        let ok = |e: f64, s: f64, t: f64| {
+            e.is_finite() && s.is_finite() && e <= e0 - 1e-4 * t * s0 + noise && s <= sigma * s0
+        };
+        let (e1, s1) = self.eval_curve(p, 1.0);
+        if !ok(e1, s1, 1.0) {
+            return None;
+        }
+        // Extend t while the energy keeps falling steeply along the curve.
+        let (mut t, mut e, mut s) = (1.0, e1, s1);
+        let mut have_best = false;
+        for _ in 0..self.params.curve_extensions {
+            if !(s < -0.1 * s0) {
+                break;
+            }
+            if !have_best {
+                self.best.copy_from_slice(&self.trial);
+                self.f_best.copy_from_slice(&self.f_trial);
+                have_best = true;
+            }
+            // Secant root of phi' between 0 (slope -s0) and t (slope s), within [1.5 t, 4 t].
+            let tn = (t * s0 / (s0 + s)).clamp(1.5 * t, 4.0 * t);
+            let (en, sn) = self.eval_curve(p, tn);
+            if !(en.is_finite() && sn.is_finite() && en < e) {
+                break;
+            }
+            (t, e, s) = (tn, en, sn);
+            self.best.copy_from_slice(&self.trial);
+            self.f_best.copy_from_slice(&self.f_trial);
+        }
+        if have_best {
+            std::mem::swap(&mut self.trial, &mut self.best);
+            std::mem::swap(&mut self.f_trial, &mut self.f_best);
+        }
+        self.curved += 1;
+        Some(e)
+    }
+}
+
+impl<T: Real> Minimizer<T> for NewtonState<'_, T> {
+    fn step(&mut self, p: &Problem<T>) -> bool {
+        if self.pat.n == 0 {
+            return false;
+        }
+        self.pat.assemble(p.terms, p.rest, &self.u, &mut self.vals);
+        let Some(fac) = self.fac.as_mut() else {
+            return false;
+        };
+        let Some(lambda) =
+            self.pat
+                .factor_shifted_into(&self.vals, self.lambda, &mut self.work, fac)
+        else {
+            return false;
+        };
+        self.factorizations += 1;
+        self.lambda = lambda;
+        self.pat.gather(&self.f, &mut self.rhs);
+        solve_in_place(fac, &mut self.rhs);
+        if self.rhs.iter().any(|x| !x.is_finite()) {
+            self.lambda = (self.lambda * 100.0).max(LAMBDA_MIN);
+            return self.lambda <= LAMBDA_MAX;
+        }
+        self.pat.scatter(&self.rhs, &mut self.d);
+        let s0 = -dot(&self.f, &self.d);
+        if !(s0 < T::zero()) {
+            // At the round-off floor the Newton direction is no longer a resolvable descent one.
+            return false;
+        }
+        let s0abs = s0.abs().to_f64();
+        let e0 = self.energy.to_f64();
+        // Energy round-off, floored absolutely.
+        let noise = ENERGY_NOISE * e0.abs() + 1e-300;
+        let sigma = self.params.sigma;
+        let mut a = 1.0f64;
+        let mut accepted: Option<(f64, f64)> = None;
+        let mut first = true;
+        for _ in 0..self.params.max_evals {
+            let (s, e) = self.eval_at(p, T::from_f64(a));
+            let (s, e) = (s.to_f64(), e.to_f64());
+            let finite = s.is_finite() && e.is_finite();
+            let e_ok = finite && e <= e0 + 1e-4 * a * s0.to_f64() + noise;
+            if finite && e_ok && s <= sigma * s0abs {
+                accepted = Some((a, e));
+                break;
+            }
+            if first && finite && self.params.correction_shift > 0.0 {
+                if let Some(e) = self.curved_step(p, s0abs, e0, noise) {
+                    // A successful curved step counts as a full step for the shift schedule.
+                    accepted = Some((1.0, e));
+                    break;
+                }
+            }
+            first = false;
+            a = if finite && s > 0.0 {
+                // Secant root of phi' between 0 and a.
+                let x = a * s0abs / (s + s0abs);
+                x.clamp(0.1 * a, 0.9 * a)
+            } else if finite {
+                0.5 * a
+            } else {
+                0.25 * a
+            };
+        }
+        let e_prev = e0;
+        match accepted {
+            Some((a, e)) => {
+                // The trial buffers hold the last trial, which is the accepted one.
+                std::mem::swap(&mut self.u, &mut self.trial);
+                std::mem::swap(&mut self.f, &mut self.f_trial);
+                self.energy = T::from_f64(e);
+                if first {
+                    self.lambda = if self.lambda / 10.0 < LAMBDA_MIN {
+                        0.0
+                    } else {
+                        self.lambda / 10.0
+                    };
+                } else if a < 0.5 {
+                    self.lambda = (self.lambda * 10.0).max(LAMBDA_MIN);
+                }
+            }
+            None => {
+                self.lambda = (self.lambda * 100.0).max(LAMBDA_MIN);
+                if self.lambda > LAMBDA_MAX {
+                    return false;
+                }
+            }
+        }
+        self.iter += 1;
+        // Round-off floor detection.
+        let r = p.residual(&self.f).to_f64();
+        let de = e_prev - self.energy.to_f64();
+        // Only full, unshifted Newton steps that neither halve the best residual nor lower the
+        // energy resolvably count towards the floor: in a nonconvex stretch the shift or the cut
+        // steps show that the quadratic model does not hold yet.
+        let at_floor_step = first && self.lambda == 0.0;
+        if r < 0.5 * self.best_res || de > noise || !at_floor_step {
+            self.since_best = 0;
+        } else {
+            self.since_best += 1;
+        }
+        self.best_res = self.best_res.min(r);
+        self.since_best < FLOOR_PATIENCE
+    }
+    super::iterate_accessors!();
+}
+
+/// Runs Newton from `u` on `p` with a prepared pattern (reused across protocol steps).
+pub fn minimize_with<T: Real>(
+    p: &Problem<T>,
+    pat: &Pattern,
+    u: Vec<T>,
+    opts: &SolveOptions,
+) -> (Vec<T>, StepStats) {
+    drive(p, NewtonState::init(p, pat, u, opts.params.newton), opts)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::energy::Terms;
+    use crate::model::network::Network;
+    use crate::model::scene::Scene;
+    use crate::solve::{Method, Status, Stop};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    pub(super) fn small(kappa: f64) -> Network {
+        let s = Scene {
+            r2: 8.0,
+            r1: 4.0,
+            p: 0.8,
+            kappa,
+            nd: 2,
+            ..Scene::default()
+        };
+        Network::build(&s).unwrap()
+    }
+
+    pub(super) fn random(n: usize, amp: f64, seed: u64) -> Vec<f64> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        (0..n).map(|_| amp * (rng.random::<f64>() - 0.5)).collect()
+    }
+
+    #[test]
+    fn curved_step_is_taken_and_finds_the_same_minimum() {
+        // Bending-held network (p = 0.55, kappa = 1e-6): the regime the correction is for.
+        let s = Scene {
+            r2: 10.0,
+            r1: 5.0,
+            nd: 3,
+            ..Scene::default()
+        };
+        let net = Network::build(&s).unwrap();
+        let t = Terms::<f64>::new(&net);
+        // The whole contraction in one step: far from the minimum, strongly nonlinear.
+        let rest = t.rest_at(net.steps, net.steps);
+        let p = Problem {
+            terms: &t,
+            rest: &rest,
+            scale: net.force_scale(),
+        };
+        let pat = Pattern::new(&t);
+        let run = |params: NewtonParams| {
+            let u = vec![0.0; 2 * t.n_nodes];
+            let mut m = NewtonState::init(&p, &pat, u, params);
+            while p.residual(m.forces()) > 1e-12 && m.iter < 5000 {
+                assert!(
+                    m.step(&p),
+                    "stopped at residual {:e}",
+                    p.residual(m.forces())
+                );
+            }
+            (m.iter, m.curved, m.u.clone())
+        };
+        let (it_c, curved, u_c) = run(NewtonParams::default());
+        let (it_p, none, u_p) = run(NewtonParams {
+            correction_shift: 0.0,
+            ..NewtonParams::default()
+        });
+        assert!(curved > 0, "the curved step was never taken");
+        assert_eq!(none, 0);
+        let dc = crate::model::observe::observe(&net, &t, &u_c).d_far;
+        let dp = crate::model::observe::observe(&net, &t, &u_p).d_far;
+        assert!(
+            (dc - dp).abs() <= 1e-8 * dp.abs(),
+            "curved {dc:e} ({it_c} its) plain {dp:e} ({it_p} its)"
+        );
+        eprintln!("iterations: curved {it_c} ({curved} curved steps), plain {it_p}");
+    }
+
+    #[test]
+    fn newton_converges_to_round_off_and_agrees_with_cg() {
+        let net = small(1e-4);
+        let mut newton = SolveOptions::default_for::<f64>(Method::Newton);
+        newton.stop = Stop::Force(1e-12);
+        let rn = crate::solve::relax::<f64>(&net, &newton);
+        assert!(rn.converged(), "{:?}", rn.steps);
+        assert!(rn.steps.iter().all(|s| s.residual <= 1e-12));
+        let mut cg = SolveOptions::default_for::<f64>(Method::Cg);
+        cg.stop = Stop::Force(1e-11);
+        let rc = crate::solve::relax::<f64>(&net, &cg);
+        assert!(rc.converged());
+        let t = Terms::<f64>::new(&net);
+        let on = crate::model::observe::observe(&net, &t, &rn.u);
+        let oc = crate::model::observe::observe(&net, &t, &rc.u);
+        let rel = (on.d_far - oc.d_far).abs() / on.d_far.abs();
+        assert!(
+            rel < 1e-6,
+            "newton {} cg {} rel {rel:e}",
+            on.d_far,
+            oc.d_far
+        );
+        // The first-order error estimate of the CG answer predicts the measured difference.
+        let est = d_far_correction(&net, &t, &rc.u).unwrap();
+        let meas = on.d_far - oc.d_far;
+        assert!(
+            (est - meas).abs() <= 0.2 * meas.abs() + 1e-12 * on.d_far.abs(),
+            "estimate {est:e} measured {meas:e}"
+        );
+        let _ = Status::Converged;
+    }
+}
