@@ -23,7 +23,7 @@ pub enum Method {
     /// Nonlinear conjugate gradient, Polak–Ribière+, with a derivative-only line search.
     Cg,
     /// Newton with the exact sparse Hessian, Levenberg–Marquardt safeguard and a line search
-    /// (the f64 reference; see `newton.rs`).
+    /// (the f64 reference; see `solve/newton/`).
     Newton,
 }
 
