@@ -18,7 +18,7 @@ use crate::solve::{Problem, SolveOptions, StepStats};
 /// length changes of k n (r_after - r_before) on the end j, minus it on the end i (the force
 /// change at fixed positions; n the unit bond vector from i to j). One factorisation; `None`
 /// when H cannot be factorised.
-pub fn tangent_step<T: Real>(
+pub(crate) fn tangent_step<T: Real>(
     t: &Terms<T>,
     pat: &Pattern,
     u: &[T],
@@ -66,7 +66,7 @@ pub fn tangent_step<T: Real>(
 /// the force tolerance of `opts` (1e-10 for an energy rule), at the iteration cap, or when the
 /// residual has not improved for [`FLOOR_PATIENCE`] iterations (`stalled`). `prior` is the
 /// exact-energy minimisation that led to `u`; its counts are added in.
-pub fn polish_nonconservative<T: Real>(
+pub(crate) fn polish_nonconservative<T: Real>(
     p: &Problem<T>,
     pat: &Pattern,
     mut u: Vec<T>,

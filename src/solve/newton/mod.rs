@@ -63,16 +63,16 @@ pub use pattern::*;
 
 /// Iterations without a new best residual and without a resolvable energy decrease after which
 /// Newton reports the round-off floor (status `stalled`).
-pub const FLOOR_PATIENCE: usize = 8;
+pub(crate) const FLOOR_PATIENCE: usize = 8;
 
 /// Smallest nonzero Levenberg–Marquardt lambda (relative to the largest diagonal entry).
-pub const LAMBDA_MIN: f64 = 1e-12;
+pub(crate) const LAMBDA_MIN: f64 = 1e-12;
 /// Largest lambda: beyond it the step is a vanishing gradient step and Newton gives up.
-pub const LAMBDA_MAX: f64 = 1e6;
+pub(crate) const LAMBDA_MAX: f64 = 1e6;
 
 /// Relative round-off of the energy (a sum of nonnegative terms; about 5x the typical
 /// accumulated round-off of the ~30k terms of an R2 = 50 network).
-pub const ENERGY_NOISE: f64 = 1e-13;
+pub(crate) const ENERGY_NOISE: f64 = 1e-13;
 
 /// Line-search parameters of Newton.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -355,7 +355,7 @@ impl<T: Real> Minimizer<T> for NewtonState<'_, T> {
 }
 
 /// Runs Newton from `u` on `p` with a prepared pattern (reused across protocol steps).
-pub fn minimize_with<T: Real>(
+pub(crate) fn minimize_with<T: Real>(
     p: &Problem<T>,
     pat: &Pattern,
     u: Vec<T>,

@@ -401,7 +401,7 @@ impl Pattern {
 
     /// Factorises H + lambda h I into `f` with the smallest lambda in {lambda0, 10 lambda0, ...}
     /// (starting at `LAMBDA_MIN` when lambda0 = 0) that succeeds; returns the lambda used.
-    pub fn factor_shifted_into(
+    pub(crate) fn factor_shifted_into(
         &self,
         vals: &[f64],
         lambda0: f64,
@@ -426,7 +426,7 @@ impl Pattern {
     }
 
     /// [`Pattern::factor_shifted_into`] a new factor: for one-off factorisations.
-    pub fn factor_shifted(
+    pub(crate) fn factor_shifted(
         &self,
         vals: &[f64],
         lambda0: f64,

@@ -91,7 +91,7 @@ fn median(v: &mut [f64]) -> f64 {
 }
 
 /// Relative D_far errors of `records` against `reference` D_far values.
-pub fn relative_errors(records: &[Record], reference: &[f64]) -> Vec<f64> {
+pub(crate) fn relative_errors(records: &[Record], reference: &[f64]) -> Vec<f64> {
     records
         .iter()
         .zip(reference)
@@ -111,7 +111,7 @@ pub type Reference = (f64, Vec<f64>);
 
 /// Basin agreement of `records` with `reference`: (fraction in the basin, worst relative D_far
 /// error within it, ensemble-mean error over the reference mean's 95% half-width).
-pub fn basin_columns(
+pub(crate) fn basin_columns(
     jobs: &[(Network, Provenance)],
     records: &[Record],
     reference: &[Reference],
@@ -209,7 +209,7 @@ pub struct SizePoint {
 }
 
 /// Least-squares slope of log(wall) against log(N): the growth exponent.
-pub fn growth_exponent(points: &[SizePoint]) -> f64 {
+pub(crate) fn growth_exponent(points: &[SizePoint]) -> f64 {
     let xs: Vec<f64> = points.iter().map(|p| (p.n_nodes as f64).ln()).collect();
     let ys: Vec<f64> = points.iter().map(|p| p.wall_s.ln()).collect();
     let n = xs.len() as f64;
@@ -220,7 +220,7 @@ pub fn growth_exponent(points: &[SizePoint]) -> f64 {
 }
 
 /// Growth exponent of the wall time per iteration in N (NaN with fewer than two points).
-pub fn per_iteration_exponent(points: &[SizePoint]) -> f64 {
+pub(crate) fn per_iteration_exponent(points: &[SizePoint]) -> f64 {
     if points.len() < 2 {
         return f64::NAN;
     }
@@ -240,7 +240,7 @@ pub fn per_iteration_exponent(points: &[SizePoint]) -> f64 {
 /// its constant and three displacements and writes two forces; each node reads its incidence
 /// list (about 9 entries of index plus role) and the force slots they name, and reads and
 /// writes u, v and f. Floats are `float_bytes` wide, indices 4. A model, not a counter reading.
-pub fn modelled_bytes_per_iteration(
+pub(crate) fn modelled_bytes_per_iteration(
     nodes: usize,
     bonds: usize,
     triplets: usize,
@@ -279,7 +279,7 @@ pub struct BatchPoint {
 
 /// Peak DRAM bandwidth in GB/s of a few datacentre GPUs, by adapter name (vendor sheets; the
 /// SXM figure for H100). None for anything else: pass `--peak-gbs`.
-pub fn known_peak_gbs(adapter: &str) -> Option<f64> {
+pub(crate) fn known_peak_gbs(adapter: &str) -> Option<f64> {
     let a = adapter.to_ascii_uppercase();
     [
         ("H200", 4800.0),
@@ -323,13 +323,13 @@ pub fn thread_scaling(jobs: &[Job], setting: &Setting) -> Vec<ThreadPoint> {
 }
 
 /// A batch size is not attempted once the previous one took longer than this (seconds).
-pub const BATCH_SCALING_BUDGET_S: f64 = 60.0;
+pub(crate) const BATCH_SCALING_BUDGET_S: f64 = 60.0;
 
 /// GPU throughput of `setting` for each batch size: `batch` realizations of `base` (placement
 /// and annulus indices 0..batch) relaxed together, after a warm-up of the smallest batch. The
 /// points so far are handed to `saved` (the checkpoint) after each is measured; no size starts
 /// once `stop()` says so.
-pub fn batch_scaling(
+pub(crate) fn batch_scaling(
     gpu: &crate::gpu::Gpu,
     base: &Scene,
     sizes: &[usize],

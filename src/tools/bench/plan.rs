@@ -29,7 +29,7 @@ pub struct Setting {
 }
 
 impl Setting {
-    pub fn label(&self) -> String {
+    pub(crate) fn label(&self) -> String {
         format!(
             "{} {}{}{} {} {}",
             self.backend,
@@ -181,14 +181,14 @@ pub fn settings(cpu: bool, gpu: bool, gpu_f64: bool, f64_tols: &[f64]) -> Vec<Se
 }
 
 /// Iteration cap per protocol step of the GPU settings of the GPU-session plan.
-pub const GPU_SESSION_MAX_ITER: usize = 20_000;
+pub(crate) const GPU_SESSION_MAX_ITER: usize = 20_000;
 
 /// Seconds after which the GPU-session plan starts no new measurement: with the tests before
 /// it, the kit (`benches/gpu-run.sh`) stays within 8 minutes of a loan.
-pub const GPU_SESSION_DEADLINE_S: f64 = 360.0;
+pub(crate) const GPU_SESSION_DEADLINE_S: f64 = 360.0;
 
 /// The deadline of the small GPU-session plan (a software adapter, tests included in 8 minutes).
-pub const GPU_SESSION_SMALL_DEADLINE_S: f64 = 240.0;
+pub(crate) const GPU_SESSION_SMALL_DEADLINE_S: f64 = 240.0;
 
 /// The hybrid setting of `backend` (Newton after a loose `method` stage to force `tol`).
 pub fn hybrid(backend: &str, method: Method, tol: f64) -> Setting {
@@ -303,16 +303,16 @@ pub fn gpu_session_plan(gpu_f64: bool, small: bool) -> BenchPlan {
 
 /// Per-step iteration cap of the CG and FIRE settings of the full plan: a setting that cannot
 /// reach its tolerance stops there (its converged fraction says so) instead of running for hours.
-pub const FULL_PLAN_MAX_ITER: usize = 50_000;
+pub(crate) const FULL_PLAN_MAX_ITER: usize = 50_000;
 
 /// Warm-up budget of `fibernet bench --quick` (seconds for one realization): a CG/FIRE setting
 /// over it is not timed, nor the tighter tolerances of its series. It keeps the quick plan within
 /// a few minutes on 2 cores.
-pub const QUICK_WARMUP_BUDGET_S: f64 = 10.0;
+pub(crate) const QUICK_WARMUP_BUDGET_S: f64 = 10.0;
 
 /// Warm-up budget of the full plan: about an hour on 2 cores, CG and FIRE reaching force 1e-8
 /// on W.
-pub const FULL_WARMUP_BUDGET_S: f64 = 60.0;
+pub(crate) const FULL_WARMUP_BUDGET_S: f64 = 60.0;
 
 /// The plan of `fibernet bench`: `quick` fits in a few minutes on 2 cores (R2 = 10, four
 /// realizations, two repeats, f64 tolerances down to 1e-10); the full plan runs the paper's

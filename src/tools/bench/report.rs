@@ -43,7 +43,7 @@ pub fn to_csv(ms: &[Measurement]) -> String {
 
 /// The fastest setting with every realization in the reference's basin and a worst error within
 /// it of at most `target`, if any.
-pub fn fastest_within(ms: &[Measurement], target: f64) -> Option<&Measurement> {
+pub(crate) fn fastest_within(ms: &[Measurement], target: f64) -> Option<&Measurement> {
     ms.iter()
         .filter(|m| {
             m.basin_fraction >= 1.0 && m.err_worst_in_basin <= target && m.converged_fraction > 0.0
@@ -124,7 +124,7 @@ pub fn target_rows(ms: &[Measurement]) -> Vec<TargetRow> {
 
 /// The Pareto plot: throughput against worst D_far error, one series per (backend, method,
 /// precision), points along the tolerance.
-pub fn pareto_figure(ms: &[Measurement], workload: &str) -> crate::report::plot::Figure {
+pub(crate) fn pareto_figure(ms: &[Measurement], workload: &str) -> crate::report::plot::Figure {
     use crate::report::plot::{Figure, LineStyle, Panel, Scale, Series};
     let mut panel = Panel::new()
         .title(format!("Speed against error ({workload})"))
