@@ -1,0 +1,370 @@
+//! The scene file of a sweep (`DIR/scene.json`, `docs/scene-format.md`): [`SweepSpec`], its
+//! defaults, the solver options it names, its validation (the error names the first bad field,
+//! `p[1]`, `sizes[0]`, ...), its normalisation (the stop rule and predictor pinned when a sweep
+//! starts), its expansion into sweep points and base realizations, and its identity, the part of
+//! it that two folders must share to hold compatible records ([`first_difference`] names where
+//! two differ).
+
+use crate::ensemble::{grid, Point, RealizationId};
+use crate::error::choice;
+use crate::gpu::Backend;
+use crate::model::network::Network;
+use crate::model::rules::Rules;
+use crate::model::scene::{Model, Scene};
+use crate::run::Precision;
+use crate::solve::{Method, Presolve, SolveOptions, Stop};
+use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use std::path::Path;
+
+/// What a sweep simulates. Every list is swept as a Cartesian product; each product point gets
+/// `inner x placements x annuli` realizations (more with `target_ci`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SweepSpec {
+    /// Bond probabilities.
+    pub p: Vec<f64>,
+    /// Reduced bending stiffnesses kappa_tilde.
+    pub kappa: Vec<f64>,
+    /// Dipole models (1, 2, 3).
+    pub model: Vec<u32>,
+    /// Dipole numbers N_d.
+    pub nd: Vec<usize>,
+    /// System sizes as [R1, R2] pairs.
+    pub sizes: Vec<[f64; 2]>,
+    /// Number of inner networks.
+    pub inner: u64,
+    /// Number of dipole placements per inner network.
+    pub placements: u64,
+    /// Number of outer-annulus networks per placement.
+    pub annuli: u64,
+    /// Master seed of every random stream.
+    pub seed: u64,
+    /// Minimiser: "newton", "cg" or "fire".
+    pub method: String,
+    /// "f64" or "f32".
+    pub precision: String,
+    /// "cpu", "gpu" (cg and fire; fails if no adapter can run the solve) or "auto" (a hardware
+    /// GPU when there is one and the method has a GPU version, else the CPU).
+    pub backend: String,
+    /// Stop rule, `force:TOL` or `energy-rel:TOL`; null for the precision's default.
+    pub stop: Option<String>,
+    /// Iteration cap per protocol step.
+    pub max_iter: usize,
+    /// Newton: start each protocol step from the tangent predictor (`SolveOptions::predictor`);
+    /// null for the solver's default (on for Newton), pinned when the sweep starts. Folders made
+    /// before the predictor existed hold `false`.
+    #[serde(default)]
+    pub predictor: Option<bool>,
+    /// Newton: a loose FIRE/CG stage before Newton in every protocol step, `fire:force:TOL` or
+    /// `cg:force:TOL`; with backend `gpu` (or `auto` on a hardware GPU) the device runs it and
+    /// the host's cores polish (the hybrid). Null: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub presolve: Option<String>,
+    /// Final rest length of the dipole bonds.
+    pub rest: f64,
+    /// Steps of the contraction protocol.
+    pub steps: u32,
+    /// Half-width of the clamped ring.
+    pub dr: f64,
+    /// Adaptive sampling: add placements to a point until the 95% CI half-width of <D_far>
+    /// (bending-dominated, converged) is below `target_ci` times the mean. Null: off.
+    pub target_ci: Option<f64>,
+    /// Cap on realizations per point under adaptive sampling.
+    pub max_realizations: u64,
+    /// Rule set (`paper`, `authors-code`, or rule names joined by `+`; `docs/rules.md`). A
+    /// folder holds records of one rule set only.
+    #[serde(skip_serializing_if = "Rules::is_paper")]
+    pub rules: Rules,
+}
+
+impl Default for SweepSpec {
+    fn default() -> SweepSpec {
+        SweepSpec {
+            p: vec![0.55],
+            kappa: vec![1e-6],
+            model: vec![1],
+            nd: vec![1],
+            sizes: vec![[12.0, 25.0]],
+            inner: 1,
+            placements: 10,
+            annuli: 10,
+            seed: 0,
+            method: "newton".into(),
+            precision: "f64".into(),
+            backend: "cpu".into(),
+            stop: None,
+            max_iter: 2_000_000,
+            predictor: None,
+            presolve: None,
+            rest: 0.9,
+            steps: 10,
+            dr: 0.5,
+            target_ci: None,
+            max_realizations: 1000,
+            rules: Rules::PAPER,
+        }
+    }
+}
+
+fn field_err(field: String, msg: impl std::fmt::Display) -> anyhow::Error {
+    anyhow::anyhow!("scene field `{field}`: {msg}")
+}
+
+impl SweepSpec {
+    /// Reads and validates a scene file.
+    pub fn from_file(path: &Path) -> Result<SweepSpec> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let spec: SweepSpec =
+            serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        spec.validate()
+            .with_context(|| format!("{}", path.display()))?;
+        Ok(spec)
+    }
+
+    /// The scene of every parameter but the sweep lists (first value of each list).
+    pub fn template(&self) -> Scene {
+        Scene {
+            dr: self.dr,
+            rest: self.rest,
+            steps: self.steps,
+            seed: self.seed,
+            rules: self.rules,
+            ..Scene::default()
+        }
+    }
+
+    pub fn method(&self) -> Result<Method> {
+        choice(&self.method).map_err(|e| field_err("method".into(), e))
+    }
+
+    pub fn precision(&self) -> Result<Precision> {
+        choice(&self.precision).map_err(|e| field_err("precision".into(), e))
+    }
+
+    pub fn backend(&self) -> Result<Backend> {
+        choice(&self.backend).map_err(|e| field_err("backend".into(), e))
+    }
+
+    /// Solver options from method, precision, stop and max_iter.
+    pub fn solve_options(&self) -> Result<SolveOptions> {
+        let method = self.method()?;
+        let mut opts = match self.precision()? {
+            Precision::F32 => SolveOptions::default_for::<f32>(method),
+            Precision::F64 => SolveOptions::default_for::<f64>(method),
+        };
+        if let Some(s) = &self.stop {
+            opts.stop = Stop::parse(s).map_err(|e| field_err("stop".into(), e))?;
+        }
+        opts.max_iter = self.max_iter;
+        if let Some(p) = self.predictor {
+            if p && method != Method::Newton {
+                return Err(field_err(
+                    "predictor".into(),
+                    "true needs method newton (the tangent predictor uses its Hessian)",
+                ));
+            }
+            opts.predictor = p;
+        }
+        if let Some(p) = &self.presolve {
+            if method != Method::Newton {
+                return Err(field_err(
+                    "presolve".into(),
+                    "needs method newton (it is the loose stage before Newton)",
+                ));
+            }
+            opts.presolve = Some(Presolve::parse(p).map_err(|e| field_err("presolve".into(), e))?);
+        }
+        Ok(opts)
+    }
+
+    /// Checks every field; the error names the first bad one (`p[1]`, `sizes[0]`, ...).
+    pub fn validate(&self) -> Result<()> {
+        for (name, empty) in [
+            ("p", self.p.is_empty()),
+            ("kappa", self.kappa.is_empty()),
+            ("model", self.model.is_empty()),
+            ("nd", self.nd.is_empty()),
+            ("sizes", self.sizes.is_empty()),
+        ] {
+            if empty {
+                return Err(field_err(name.into(), "must list at least one value"));
+            }
+        }
+        for (name, n) in [
+            ("inner", self.inner),
+            ("placements", self.placements),
+            ("annuli", self.annuli),
+        ] {
+            if n == 0 {
+                return Err(field_err(name.into(), "must be >= 1"));
+            }
+        }
+        let method = self.method()?;
+        let precision = self.precision()?;
+        if method == Method::Newton && precision == Precision::F32 {
+            return Err(field_err(
+                "precision".into(),
+                "method newton runs in f64 only",
+            ));
+        }
+        match self.backend()? {
+            Backend::Cpu | Backend::Auto => {}
+            Backend::Gpu if method == Method::Newton && self.presolve.is_none() => {
+                return Err(field_err(
+                    "backend".into(),
+                    "\"gpu\": method newton runs on the GPU only as the hybrid (set presolve, e.g. \"fire:force:1e-4\"); or use method cg or fire",
+                ))
+            }
+            Backend::Gpu
+                if self
+                    .stop
+                    .as_deref()
+                    .is_some_and(|s| s.starts_with("energy-rel")) =>
+            {
+                return Err(field_err(
+                    "backend".into(),
+                    "\"gpu\": the GPU solver supports only the force:TOL stop rule",
+                ))
+            }
+            Backend::Gpu if self.rules.sign_error => {
+                return Err(field_err(
+                    "backend".into(),
+                    "\"gpu\": rule sign-error runs on the CPU only",
+                ))
+            }
+            Backend::Gpu => {}
+        }
+        if self.max_iter == 0 {
+            return Err(field_err("max_iter".into(), "must be >= 1"));
+        }
+        self.solve_options()?;
+        if let Some(t) = self.target_ci {
+            if !(t > 0.0 && t < 1.0) {
+                return Err(field_err(
+                    "target_ci".into(),
+                    format!("{t}: must lie in (0, 1), e.g. 0.05"),
+                ));
+            }
+        }
+        if self.max_realizations == 0 {
+            return Err(field_err("max_realizations".into(), "must be >= 1"));
+        }
+        let t = self.template();
+        t.validate().map_err(|e| field_err("scene".into(), e))?;
+        let check = |field: String, s: Scene| s.validate().map_err(|e| field_err(field, e));
+        for (i, &p) in self.p.iter().enumerate() {
+            check(format!("p[{i}]"), Scene { p, ..t.clone() })?;
+        }
+        for (i, &kappa) in self.kappa.iter().enumerate() {
+            check(format!("kappa[{i}]"), Scene { kappa, ..t.clone() })?;
+        }
+        for (i, &m) in self.model.iter().enumerate() {
+            Model::from_number(m).map_err(|e| field_err(format!("model[{i}]"), e))?;
+        }
+        for (i, &[r1, r2]) in self.sizes.iter().enumerate() {
+            check(
+                format!("sizes[{i}]"),
+                Scene {
+                    r1,
+                    r2,
+                    ..t.clone()
+                },
+            )?;
+        }
+        // N_d must fit every size: build the largest once per size and model.
+        let nd_max = *self.nd.iter().max().expect("non-empty");
+        for (i, &[r1, r2]) in self.sizes.iter().enumerate() {
+            for &m in &self.model {
+                let s = Scene {
+                    r1,
+                    r2,
+                    nd: nd_max,
+                    model: Model::from_number(m)?,
+                    p: 1.0,
+                    ..t.clone()
+                };
+                Network::build(&s).map_err(|e| field_err(format!("nd (with sizes[{i}])"), e))?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Pins the stop rule and the predictor: a null `stop` or `predictor` becomes the solver's
+    /// current default for the method and precision, written out, so that a later change of
+    /// defaults cannot mix rules in one folder.
+    pub fn normalize(&mut self) -> Result<()> {
+        let opts = self.solve_options()?;
+        if self.stop.is_none() {
+            self.stop = Some(opts.stop.describe());
+        }
+        if self.predictor.is_none() {
+            self.predictor = Some(opts.predictor);
+        }
+        Ok(())
+    }
+
+    /// The sweep points in their canonical order.
+    pub fn points(&self) -> Vec<Point> {
+        let mut v = Vec::new();
+        for &m in &self.model {
+            for &[r1, r2] in &self.sizes {
+                for &kappa in &self.kappa {
+                    for &p in &self.p {
+                        for &nd in &self.nd {
+                            v.push(Point {
+                                p,
+                                kappa,
+                                model: m,
+                                nd,
+                                r1,
+                                r2,
+                            });
+                        }
+                    }
+                }
+            }
+        }
+        v.sort_by(|a, b| a.cmp_key(b));
+        v.dedup_by(|a, b| a.cmp_key(b).is_eq());
+        v
+    }
+
+    /// The base realizations of every point.
+    pub fn base_ids(&self) -> Vec<RealizationId> {
+        grid(self.inner, 0, self.placements, self.annuli)
+    }
+
+    /// The spec with the fields that do not change any record blanked out (adaptive-sampling
+    /// settings): two folders whose specs agree here hold compatible records.
+    ///
+    /// The sample size (`inner`, `placements`, `annuli`) is not part of it either: records are
+    /// keyed by realization, so a folder may grow (rerun with more placements) and keeps what
+    /// it has.
+    pub fn identity(&self) -> SweepSpec {
+        SweepSpec {
+            target_ci: None,
+            max_realizations: 0,
+            inner: 0,
+            placements: 0,
+            annuli: 0,
+            ..self.clone()
+        }
+    }
+}
+
+/// Names the first top-level field in which two specs differ.
+pub fn first_difference(a: &SweepSpec, b: &SweepSpec) -> String {
+    let va = serde_json::to_value(a).expect("spec serialises");
+    let vb = serde_json::to_value(b).expect("spec serialises");
+    if let (Value::Object(ma), Value::Object(mb)) = (&va, &vb) {
+        for (k, x) in ma {
+            if mb.get(k) != Some(x) {
+                return format!("field `{k}`: {x} vs {}", mb.get(k).unwrap_or(&Value::Null));
+            }
+        }
+    }
+    "no field".into()
+}
