@@ -94,7 +94,7 @@ pub struct GpuOptions {
     pub slots: Option<usize>,
     /// In-flight refill ([`engine`]): a finished realization's slot takes the next one. Without
     /// it, the realizations run in sub-batches one after another, each waiting for its slowest.
-    /// The hybrid always runs in sub-batches.
+    /// The hybrid always runs on refilled slots (pipelined per realization, [`hybrid`]).
     pub refill: bool,
 }
 
