@@ -24,9 +24,10 @@
 //! has not been measured). On a GPU machine the polish is the bound on W
 //! (`results/hybrid/README.md`).
 
-use super::batch::{self, BatchItem, Image, Sizes};
-use super::kernels::{self, start_ctl, start_scal};
-use super::types::{Ctl, GpuReal, Params, Range, MODE_DONE, MODE_INIT, ST_DIVERGED};
+use super::batch::BatchItem;
+use super::engine::Slots;
+use super::kernels;
+use super::types::{Ctl, GpuReal, Params, MODE_INIT, ST_DIVERGED};
 use super::{
     device_iterations_per_step, device_stage_code, guarded, is_hybrid, params_for, BatchOutcome,
     DeviceCtx, GpuError, GpuOptions,
@@ -174,7 +175,6 @@ pub fn relax_hybrid_on<T: GpuReal>(
     opts: &SolveOptions,
     gopts: &GpuOptions,
 ) -> BatchOutcome {
-    let limits = &on.limits;
     let n = items.len();
     let staged = if is_hybrid(opts) {
         device_stage_code(opts)
@@ -188,11 +188,11 @@ pub fn relax_hybrid_on<T: GpuReal>(
     if n == 0 {
         return BatchOutcome::empty(0);
     }
-    let room = Sizes::slot(items);
-    let n_slots = match super::engine::slot_count::<T>(&room, limits, gopts, n) {
-        Ok(s) => s,
+    let (mut slots, b) = match Slots::new(items, &on.limits, gopts, tol) {
+        Ok(x) => x,
         Err(e) => return BatchOutcome::failed(n, e),
     };
+    let n_slots = slots.len();
     let newton = polish_options(opts);
     let predictor = opts.predictor;
     let k = gopts.check_every.max(1);
@@ -203,7 +203,6 @@ pub fn relax_hybrid_on<T: GpuReal>(
         .map(|it| it.steps as u64 * (per_step.div_ceil(k as u64) + 3) + 2)
         .sum::<u64>()
         + 2;
-    let b = batch::pack_slots(items, &room, (0..n_slots).collect());
     let mut state = kernels::init_state(&b, tol);
     let mut hosts: Vec<Option<Host>> = (0..n).map(|_| None).collect();
     {
@@ -224,12 +223,8 @@ pub fn relax_hybrid_on<T: GpuReal>(
         ..params_for(&b, code, opts.max_iter, k, on.kernels.wg)
     };
     let mut out = BatchOutcome::empty(n);
-    // Per slot: its realization and the first chunk whose flags show its current device step;
-    // whether it is being polished.
-    let mut occupant: Vec<Option<(usize, u64)>> = (0..n_slots).map(|s| Some((s, 0))).collect();
+    // Per slot: whether its realization is at the host (being polished or prepared).
     let mut at_host = vec![false; n_slots];
-    let mut ranges: Vec<Range> = b.ranges[..n_slots].to_vec();
-    let mut next = n_slots;
     let (tx, rx) = mpsc::channel::<Back>();
     let newton = &newton;
     let run = rayon::in_place_scope(|scope| {
@@ -237,20 +232,13 @@ pub fn relax_hybrid_on<T: GpuReal>(
             let db = on.batch(&b, params, &state);
             db.relax_with(gopts.layout, k, max_chunks, |chunk, ctl| {
                 // Hand every realization whose device step ended to a polishing job.
-                let ended: Vec<usize> = (0..n_slots)
-                    .filter(|&s| {
-                        matches!(occupant[s], Some((_, from)) if from <= chunk)
-                            && !at_host[s]
-                            && ctl[s].mode == MODE_DONE
-                    })
-                    .collect();
+                let ended = slots.done(chunk, ctl, |s| at_host[s]);
                 if !ended.is_empty() {
                     if let Some(m) = (on.failure)() {
                         return Err(GpuError::Lost(m));
                     }
-                    let spans: Vec<Range> = ended.iter().map(|&s| ranges[s]).collect();
-                    for (&s, (u, log)) in ended.iter().zip(db.read_slots(&spans)?) {
-                        let (r, _) = occupant[s].expect("an occupied slot");
+                    for (&s, (u, log)) in ended.iter().zip(slots.read(&db, &ended)?) {
+                        let r = slots.occupant(s);
                         let mut h = hosts[r].take().expect("the realization's host side");
                         let c = ctl[s];
                         out.passes[r] = c.passes as u64;
@@ -275,8 +263,8 @@ pub fn relax_hybrid_on<T: GpuReal>(
                 }
                 // Take the host's work back; wait for some if the device has nothing to run.
                 let mut back: Vec<Back> = rx.try_iter().collect();
-                let idle = (0..n_slots).all(|s| occupant[s].is_none() || at_host[s]);
-                if back.is_empty() && idle && at_host.iter().any(|&a| a) {
+                let running = (0..n_slots).any(|s| slots.is_occupied(s) && !at_host[s]);
+                if back.is_empty() && !running && at_host.iter().any(|&a| a) {
                     back.push(rx.recv().expect("a host job"));
                     back.extend(rx.try_iter());
                 }
@@ -284,26 +272,19 @@ pub fn relax_hybrid_on<T: GpuReal>(
                     let (h, then) = done.unwrap_or_else(|p| std::panic::resume_unwind(p));
                     at_host[s] = false;
                     match then {
-                        Then::Restart(c) => db.restart(s, &h.start::<T>(), c),
-                        Then::Load => {
-                            let (at, inc_off) = batch::slot_at(s, &room);
-                            let im =
-                                Image::new(&items[r], s as u32, at, inc_off, &room, n_slots as u32);
-                            let u0 = h.start::<T>();
-                            db.load(s, &im, Some(&u0), start_ctl(), start_scal(im.scale, tol));
-                            ranges[s] = im.range;
+                        Then::Restart(c) => {
+                            db.restart(s, &h.start::<T>(), c);
+                            slots.going(s, r, chunk);
                         }
+                        Then::Load => slots.load(&db, s, r, Some(&h.start::<T>()), chunk),
                         Then::Finished => {
+                            slots.free(s);
                             out.results[r] = Some(Relaxed {
                                 u: h.u,
                                 steps: h.steps,
                             });
-                            occupant[s] = None;
-                            if next < n {
+                            if let Some(m) = slots.take_next(s) {
                                 // The next realization's host side is prepared on the pool.
-                                let m = next;
-                                next += 1;
-                                occupant[s] = Some((m, u64::MAX));
                                 at_host[s] = true;
                                 spawn(scope, &tx, s, m, move || {
                                     (Host::new(nets[m], newton, predictor), Then::Load)
@@ -313,17 +294,15 @@ pub fn relax_hybrid_on<T: GpuReal>(
                         }
                     }
                     hosts[r] = Some(h);
-                    // The writes show from chunk + 2 on (chunk + 1 is already queued).
-                    occupant[s] = Some((r, chunk + 2));
                 }
-                Ok(occupant.iter().any(Option::is_some))
+                Ok(slots.any())
             })
         })
     });
     match run {
         Ok(iterations) => {
             out.iterations = iterations;
-            out.slot_iterations = iterations * n_slots as u64;
+            out.slot_iterations = iterations * slots.len() as u64;
         }
         Err(e) => out.error = Some(e),
     }
