@@ -79,6 +79,7 @@ fn opts(method: Method, stop: Stop, max_iter: usize) -> SolveOptions {
         stop,
         max_iter,
         predictor: false,
+        step_control: false,
         presolve: None,
         factorization: Default::default(),
         params: Default::default(),

@@ -177,6 +177,7 @@ fn opts(method: Method, tol: f64) -> SolveOptions {
         stop: Stop::Force(tol),
         max_iter: 1_000_000,
         predictor: false,
+        step_control: false,
         presolve: None,
         factorization: Default::default(),
         params: Default::default(),

@@ -46,6 +46,11 @@ pub(crate) struct RunArgs {
     /// starts each step from the previous step's minimum, as fibernet did before.
     #[arg(long)]
     pub(crate) no_predictor: bool,
+    /// Newton: do not subdivide a protocol step whose solve shows that it was too big to follow
+    /// the quasi-static branch (protocol step control, on by default; records list the
+    /// sub-steps of each protocol step as `substeps`).
+    #[arg(long)]
+    pub(crate) no_step_control: bool,
     /// The predictor is the default; the flag is accepted so that older commands still run.
     #[arg(long, hide = true)]
     pub(crate) predictor: bool,
@@ -224,6 +229,7 @@ fn solve_options(a: &RunArgs) -> std::result::Result<(SolveOptions, Precision), 
     }
     opts.max_iter = a.max_iter;
     opts.predictor = method == Method::Newton && !a.no_predictor;
+    opts.step_control = method == Method::Newton && !a.no_step_control;
     if a.predictor && a.no_predictor {
         return Err(bad_input(
             "--predictor and --no-predictor contradict each other",

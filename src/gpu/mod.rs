@@ -235,6 +235,7 @@ pub(crate) fn relaxed_of<T: GpuReal>(c: &types::Ctl, u: &[T], log: &[u32]) -> Re
             residual: f32::from_bits(l[3]) as f64,
             status: status_of(l[2]),
             presolve_iterations: 0,
+            substeps: 1,
         })
         .collect();
     Relaxed {

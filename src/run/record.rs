@@ -43,6 +43,14 @@ pub struct Record {
     /// `fire:force:1e-4`; absent without one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub presolve: Option<String>,
+    /// Newton ran with protocol step control (`SolveOptions::step_control`); absent when not
+    /// (records made before step control existed, CG and FIRE, `--no-step-control`).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub step_control: bool,
+    /// Sub-steps each protocol step was solved in under step control (1: not subdivided);
+    /// absent without step control.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub substeps: Option<Vec<usize>>,
     /// Iterations of that stage per protocol step; absent without one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub presolve_iterations: Option<Vec<usize>>,
@@ -185,6 +193,9 @@ impl Record {
             precision: precision.to_string(),
             stop: opts.stop.describe(),
             predictor: opts.predictor && opts.method == crate::solve::Method::Newton,
+            step_control: opts.step_control && opts.method == crate::solve::Method::Newton,
+            substeps: (opts.step_control && opts.method == crate::solve::Method::Newton)
+                .then(|| relaxed.steps.iter().map(|s| s.substeps).collect()),
             presolve: opts.presolve.map(|p| p.describe()),
             presolve_iterations: opts.presolve.map(|_| {
                 relaxed

@@ -91,6 +91,10 @@ pub struct SolveOptions {
     /// Newton: on 100 W realizations it stays on the quasi-static branch on all of them (plain
     /// Newton leaves it on 2) at a quarter of the iterations (`results/accuracy/basins.md`).
     pub predictor: bool,
+    /// Newton only: protocol step control ([`step_control`]): a protocol step whose solve shows
+    /// that it was too big for the quasi-static branch to be followed is redone as two half
+    /// steps, recursively. On by default for Newton.
+    pub step_control: bool,
     /// Newton only: in each protocol step, first relax with this minimiser to its (loose) stop
     /// rule, then polish with Newton from there (the CPU form of the hybrid path, where the
     /// loose stage runs on the GPU). `None` by default.
@@ -171,6 +175,7 @@ impl SolveOptions {
             stop: Stop::Force(tol),
             max_iter: 2_000_000,
             predictor: method == Method::Newton,
+            step_control: method == Method::Newton,
             presolve: None,
             factorization: newton::Factorization::default(),
             params: MinimizerParams::default(),
@@ -245,6 +250,9 @@ pub struct StepStats {
     pub status: Status,
     /// Iterations of the presolve stage before Newton ([`SolveOptions::presolve`]); 0 without.
     pub presolve_iterations: usize,
+    /// Sub-steps the protocol step was solved in ([`SolveOptions::step_control`]); 1 when it was
+    /// not subdivided.
+    pub substeps: usize,
 }
 
 impl StepStats {
@@ -255,6 +263,7 @@ impl StepStats {
         residual: 0.0,
         status: Status::Converged,
         presolve_iterations: 0,
+        substeps: 1,
     };
 }
 
@@ -351,6 +360,7 @@ fn drive<T: Real, M: Minimizer<T>>(
         residual: p.residual(m.forces()).to_f64(),
         status,
         presolve_iterations: 0,
+        substeps: 1,
     };
     (m.into_u(), stats)
 }

@@ -303,6 +303,7 @@ pub fn run_case(case: &Case, full: bool) -> Vec<Row> {
             stop: Stop::Force(tol),
             max_iter: cap,
             predictor: false,
+            step_control: false,
             presolve: None,
             factorization: Default::default(),
             params: Default::default(),

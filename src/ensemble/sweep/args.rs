@@ -86,6 +86,10 @@ pub struct SweepArgs {
     /// predictor (scene field `predictor`).
     #[arg(long)]
     pub predictor: Option<bool>,
+    /// Newton: true (the default) or false, whether a protocol step too big for the quasi-static
+    /// branch is subdivided (scene field `step_control`).
+    #[arg(long)]
+    pub step_control: Option<bool>,
     /// Newton: a loose FIRE/CG stage before Newton in every step, e.g. fire:force:1e-4 (scene
     /// field `presolve`; on the GPU backend this is the hybrid).
     #[arg(long, value_name = "METHOD:STOP")]
@@ -183,6 +187,9 @@ impl SweepArgs {
         }
         if self.predictor.is_some() {
             s.predictor = self.predictor;
+        }
+        if self.step_control.is_some() {
+            s.step_control = self.step_control;
         }
         if self.presolve.is_some() {
             s.presolve = self.presolve.clone();

@@ -207,7 +207,7 @@ pub fn precise_enough(values: &[f64], target: f64) -> bool {
 }
 
 /// Refuses to resume a folder whose records were made with other solver settings (method, stop
-/// rule, presolve, predictor) than `spec`'s.
+/// rule, presolve, predictor, step control) than `spec`'s.
 fn check_same_solver(spec: &SweepSpec, records: &[Record], out: &Path) -> Result<()> {
     let opts = spec.solve_options()?;
     let stop = opts.stop.describe();
@@ -233,6 +233,14 @@ fn check_same_solver(spec: &SweepSpec, records: &[Record], out: &Path) -> Result
         if with != opts.predictor {
             bail!(
                 "{} holds records made {} the tangent predictor; set \"predictor\": {with} in the scene to resume it, or use another --out folder",
+                out.display(),
+                if with { "with" } else { "without" },
+            );
+        }
+        let with = r.step_control;
+        if with != opts.step_control {
+            bail!(
+                "{} holds records made {} protocol step control; set \"step_control\": {with} in the scene to resume it, or use another --out folder",
                 out.display(),
                 if with { "with" } else { "without" },
             );

@@ -57,6 +57,11 @@ pub struct SweepSpec {
     /// before the predictor existed hold `false`.
     #[serde(default)]
     pub predictor: Option<bool>,
+    /// Newton: protocol step control (`SolveOptions::step_control`); null for the solver's
+    /// default (on for Newton), pinned when the sweep starts. Folders made before step control
+    /// existed hold `false`.
+    #[serde(default)]
+    pub step_control: Option<bool>,
     /// Newton: a loose FIRE/CG stage before Newton in every protocol step, `fire:force:TOL` or
     /// `cg:force:TOL`; with backend `gpu` (or `auto` on a hardware GPU) the device runs it and
     /// the host's cores polish (the hybrid). Null: none.
@@ -97,6 +102,7 @@ impl Default for SweepSpec {
             stop: None,
             max_iter: 2_000_000,
             predictor: None,
+            step_control: None,
             presolve: None,
             rest: 0.9,
             steps: 10,
@@ -167,6 +173,15 @@ impl SweepSpec {
                 ));
             }
             opts.predictor = p;
+        }
+        if let Some(c) = self.step_control {
+            if c && method != Method::Newton {
+                return Err(field_err(
+                    "step_control".into(),
+                    "true needs method newton (step control follows Newton's solves)",
+                ));
+            }
+            opts.step_control = c;
         }
         if let Some(p) = &self.presolve {
             if method != Method::Newton {
@@ -292,7 +307,8 @@ impl SweepSpec {
         Ok(())
     }
 
-    /// Pins the stop rule and the predictor: a null `stop` or `predictor` becomes the solver's
+    /// Pins the stop rule, the predictor and step control: a null `stop`, `predictor` or
+    /// `step_control` becomes the solver's
     /// current default for the method and precision, written out, so that a later change of
     /// defaults cannot mix rules in one folder.
     pub fn normalize(&mut self) -> Result<()> {
@@ -302,6 +318,9 @@ impl SweepSpec {
         }
         if self.predictor.is_none() {
             self.predictor = Some(opts.predictor);
+        }
+        if self.step_control.is_none() {
+            self.step_control = Some(opts.step_control);
         }
         Ok(())
     }
@@ -350,6 +369,9 @@ impl SweepSpec {
             inner: 0,
             placements: 0,
             annuli: 0,
+            // A folder written before step control existed holds no `step_control`: it was
+            // made without.
+            step_control: Some(self.step_control.unwrap_or(false)),
             ..self.clone()
         }
     }

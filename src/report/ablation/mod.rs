@@ -198,8 +198,9 @@ impl Plan {
             precision: "f64".into(),
             backend: "cpu".into(),
             stop: Some(NEWTON_STOP.into()),
-            // Made before the tangent predictor existed (CG arms have none anyway).
+            // Made before the tangent predictor and step control existed (CG arms have neither).
             predictor: Some(false),
+            step_control: Some(false),
             ..SweepSpec::default()
         }
     }

@@ -103,9 +103,10 @@ fn spec(
         inner: 1,
         placements: g.0,
         annuli: g.1,
-        // The committed reproductions were made before the tangent predictor existed; pinned so
-        // that they resume and read back as they are.
+        // The committed reproductions were made before the tangent predictor and step control
+        // existed; pinned so that they resume and read back as they are.
         predictor: Some(false),
+        step_control: Some(false),
         ..SweepSpec::default()
     }
 }

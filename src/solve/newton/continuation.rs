@@ -135,6 +135,7 @@ pub(crate) fn polish_nonconservative<T: Real>(
             status
         },
         presolve_iterations: prior.presolve_iterations,
+        substeps: prior.substeps,
     };
     (u, stats)
 }

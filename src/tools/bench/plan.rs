@@ -49,6 +49,8 @@ impl Setting {
             stop: self.stop,
             max_iter: self.max_iter,
             predictor: self.predictor,
+            // The predictor settings are Newton's default path, which subdivides steps too.
+            step_control: self.predictor,
             presolve: self.presolve,
             factorization: Default::default(),
             params: Default::default(),
