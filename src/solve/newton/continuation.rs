@@ -31,7 +31,7 @@ pub(crate) fn tangent_step<T: Real>(
     let mut vals = Vec::new();
     pat.assemble(t, before, u, &mut vals);
     let mut work = Vec::new();
-    let (mut llt, _) = pat.factor_shifted(&vals, 0.0, &mut work)?;
+    let (mut llt, _) = pat.factor_shifted(&vals, super::LAMBDA_MIN, &mut work)?;
     let mut df = vec![T::zero(); u.len()];
     for b in 0..t.n_bonds() {
         let dr = after[b] - before[b];
@@ -101,7 +101,9 @@ pub(crate) fn polish_nonconservative<T: Real>(
         }
         pat.assemble(p.terms, p.rest, &u, &mut vals);
         let factored = match fac.as_mut() {
-            Some(l) => pat.factor_shifted_into(&vals, 0.0, &mut work, l).map(|_| l),
+            Some(l) => pat
+                .factor_shifted_into(&vals, super::LAMBDA_MIN, &mut work, l)
+                .map(|_| l),
             None => None,
         };
         let Some(l) = factored else {
@@ -156,7 +158,7 @@ pub fn d_far_correction(net: &Network, terms: &Terms<f64>, u: &[f64]) -> Option<
     let mut vals = Vec::new();
     pat.assemble(terms, rest, u, &mut vals);
     let mut work = Vec::new();
-    let (mut llt, _) = pat.factor_shifted(&vals, 0.0, &mut work)?;
+    let (mut llt, _) = pat.factor_shifted(&vals, super::LAMBDA_MIN, &mut work)?;
     let mut rhs = Vec::new();
     pat.gather(&f, &mut rhs);
     solve_in_place(&mut llt, &mut rhs);

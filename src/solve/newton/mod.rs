@@ -10,7 +10,7 @@
 //!   and rejected: its factorisation costs 3.7x a realization's own (`results/accuracy/
 //!   factorization.md`).
 //! * Safeguard: Levenberg–Marquardt. The step solves (H + mu I) d = F with mu = lambda * h, h the
-//!   largest diagonal entry of H. lambda starts at 0 (pure Newton); when the factorisation fails
+//!   largest diagonal entry of H. lambda starts at [`LAMBDA_MIN`] (never 0); when the factorisation fails
 //!   (H indefinite or singular: compressed bonds, floppy remnants, kappa = 0) lambda grows tenfold
 //!   until it succeeds; it shrinks tenfold after every full step that the line search accepts at
 //!   once, and grows after a step that had to be cut.
@@ -32,6 +32,13 @@
 //!   while phi'(t) stays steeply negative (secant on phi', at most 4x per trial). On W this cuts
 //!   the iterations about 3.5-fold, and it is what lets R2 = 50 converge at all.
 //! * Otherwise a is cut on the straight line (secant on phi', kept within [0.1, 0.9]).
+//! * Creeping along a near-mechanism. When the residual has not halved for [`CREEP_PATIENCE`]
+//!   iterations, Newton also tries the curved step after an accepted full step that still
+//!   descends at its end (phi'(1) < 0: the full step undershoots a long, nearly flat valley) and
+//!   keeps it when it ends lower, and lambda shrinks by [`CREEP_LAMBDA_DECAY`] instead of
+//!   tenfold. Without this, Newton settles into a limit cycle on networks that creep along a
+//!   floppy mechanism (`shared/networks/hard-dr01-nd10.json`: 3,797 iterations in the first
+//!   protocol step, 33 with it; `shared/reviews/newton-profile.md` §5).
 //! * Stopping: whatever rule [`super::Stop`] says; the round-off floor is detected as "no new best
 //!   residual and no resolvable energy decrease for [`FLOOR_PATIENCE`] iterations" (status
 //!   `stalled`), so the safeguard never stops while the energy still falls.
@@ -65,8 +72,22 @@ pub use pattern::*;
 /// Newton reports the round-off floor (status `stalled`).
 pub(crate) const FLOOR_PATIENCE: usize = 8;
 
-/// Smallest nonzero Levenberg–Marquardt lambda (relative to the largest diagonal entry).
+/// Smallest Levenberg–Marquardt lambda (relative to the largest diagonal entry). Newton never
+/// tries lambda = 0: floppy modes (free nodes without bonds, kinks, rigid clusters on one pivot)
+/// leave the Hessian singular or slightly indefinite even at converged states, so an unshifted
+/// factorisation fails almost always and only costs time (`shared/reviews/newton-profile.md`
+/// measured 35 failed attempts per W realization).
 pub(crate) const LAMBDA_MIN: f64 = 1e-12;
+
+/// Iterations without halving the residual after which Newton is "creeping" (a near-mechanism
+/// that the full step follows only a little at a time) and tries the curved step also after an
+/// accepted full step that ended still descending.
+pub(crate) const CREEP_PATIENCE: usize = 16;
+
+/// Factor by which lambda shrinks after an accepted full step while creeping (10 otherwise). On
+/// `shared/networks/hard-dr01-nd10.json`: 1017 iterations with 10, 697 with 3, 641-735 with 2 to
+/// 5; 1 (never shrinking) takes 61,649.
+pub(crate) const CREEP_LAMBDA_DECAY: f64 = 3.0;
 /// Largest lambda: beyond it the step is a vanishing gradient step and Newton gives up.
 pub(crate) const LAMBDA_MAX: f64 = 1e6;
 
@@ -115,6 +136,9 @@ pub struct NewtonState<'a, T> {
     pub params: NewtonParams,
     best_res: f64,
     since_best: usize,
+    /// Residual when it was last halved, and iterations since.
+    creep_ref: f64,
+    since_halved: usize,
     vals: Vec<f64>,
     work: Vec<f64>,
     /// The factor storage every iteration refills (None when the pattern has no factorisation).
@@ -141,6 +165,8 @@ impl<'a, T: Real> NewtonState<'a, T> {
         NewtonState {
             pat,
             best_res: p.residual(&f).to_f64(),
+            creep_ref: p.residual(&f).to_f64(),
+            since_halved: 0,
             d: vec![T::zero(); u.len()],
             d2: vec![T::zero(); u.len()],
             trial: u.clone(),
@@ -150,7 +176,7 @@ impl<'a, T: Real> NewtonState<'a, T> {
             u,
             f,
             energy,
-            lambda: 0.0,
+            lambda: LAMBDA_MIN,
             iter: 0,
             evals: 1,
             factorizations: 0,
@@ -291,6 +317,20 @@ impl<T: Real> Minimizer<T> for NewtonState<'_, T> {
             let e_ok = finite && e <= e0 + 1e-4 * a * s0.to_f64() + noise;
             if finite && e_ok && s <= sigma * s0abs {
                 accepted = Some((a, e));
+                // Creeping along a near-mechanism: a full step that still descends at its end
+                // (phi'(1) < 0) undershoots, and the curved step with its extension can go much
+                // further along the valley. Kept only when it ends lower.
+                let creeping = self.since_halved >= CREEP_PATIENCE;
+                if first && creeping && s < 0.0 && self.params.correction_shift > 0.0 {
+                    match self.curved_step(p, s0abs, e0, noise) {
+                        Some(ec) if ec < e => accepted = Some((1.0, ec)),
+                        _ => {
+                            // The curve left `trial` elsewhere: back to the full step.
+                            let (_, e1) = self.eval_at(p, T::from_f64(1.0));
+                            accepted = Some((1.0, e1.to_f64()));
+                        }
+                    }
+                }
                 break;
             }
             if first && finite && self.params.correction_shift > 0.0 {
@@ -319,11 +359,15 @@ impl<T: Real> Minimizer<T> for NewtonState<'_, T> {
                 std::mem::swap(&mut self.f, &mut self.f_trial);
                 self.energy = T::from_f64(e);
                 if first {
-                    self.lambda = if self.lambda / 10.0 < LAMBDA_MIN {
-                        0.0
+                    // While creeping, lambda comes down slowly: the Hessian there turns
+                    // indefinite every few iterations, and a shift brought down tenfold each
+                    // time gives steps that overshoot along the near-mechanism.
+                    let decay = if self.since_halved >= CREEP_PATIENCE {
+                        CREEP_LAMBDA_DECAY
                     } else {
-                        self.lambda / 10.0
+                        10.0
                     };
+                    self.lambda = (self.lambda / decay).max(LAMBDA_MIN);
                 } else if a < 0.5 {
                     self.lambda = (self.lambda * 10.0).max(LAMBDA_MIN);
                 }
@@ -342,13 +386,19 @@ impl<T: Real> Minimizer<T> for NewtonState<'_, T> {
         // Only full, unshifted Newton steps that neither halve the best residual nor lower the
         // energy resolvably count towards the floor: in a nonconvex stretch the shift or the cut
         // steps show that the quadratic model does not hold yet.
-        let at_floor_step = first && self.lambda == 0.0;
+        let at_floor_step = first && self.lambda <= LAMBDA_MIN;
         if r < 0.5 * self.best_res || de > noise || !at_floor_step {
             self.since_best = 0;
         } else {
             self.since_best += 1;
         }
         self.best_res = self.best_res.min(r);
+        if r < 0.5 * self.creep_ref {
+            self.creep_ref = r;
+            self.since_halved = 0;
+        } else {
+            self.since_halved += 1;
+        }
         self.since_best < FLOOR_PATIENCE
     }
     super::iterate_accessors!();

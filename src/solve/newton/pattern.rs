@@ -9,27 +9,34 @@ use super::{LAMBDA_MAX, LAMBDA_MIN};
 use crate::model::energy::Terms;
 use crate::real::Real;
 use faer::dyn_stack::{MemBuffer, MemStack};
-use faer::perm::PermRef;
 use faer::sparse::linalg::amd;
 use faer::sparse::linalg::cholesky::{
     factorize_symbolic_cholesky, CholeskySymbolicParams, LltRef, SymbolicCholesky,
     SymmetricOrdering,
 };
 use faer::sparse::linalg::SupernodalThreshold;
-use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMat, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
 use std::sync::Arc;
 
 const NONE: u32 = u32::MAX;
 
-/// The fixed sparsity pattern of the free-DOF Hessian (upper triangle, CSC) with, for every term,
+/// The fixed sparsity pattern of the free-DOF Hessian (one triangle, CSC) with, for every term,
 /// the value slot of each of its local entries, and the symbolic Cholesky factorisation.
+///
+/// Under the node-block orderings the free degrees of freedom are numbered in the elimination
+/// order itself (the pattern is pre-permuted) and the symbolic analysis uses the identity
+/// ordering, so faer copies nothing before a numeric factorisation; the default (supernodal)
+/// stores the lower triangle, the side faer's supernodal factorisation works on. Measured on W:
+/// a factorisation 1.46 -> 1.24 ms (`shared/reviews/newton-profile.md`).
 pub struct Pattern {
     /// First free DOF of each node, or NONE for clamped nodes.
     dof: Vec<u32>,
     pub(super) n: usize,
-    col_ptr: Vec<usize>,
-    row_idx: Vec<usize>,
+    /// The stored triangle.
+    side: Side,
+    /// Column pointers and row indices of the stored triangle, checked once.
+    csc: SymbolicSparseColMat<usize>,
     diag: Vec<usize>,
     /// Slots of the 4x4 local entries of each bond, row-major over (i.x, i.y, j.x, j.y).
     bond_slots: Vec<[u32; 16]>,
@@ -67,6 +74,14 @@ impl Factorization {
         Factorization::NodeBlockSupernodal,
     ];
 
+    /// The node-block orderings (the pattern is pre-permuted by them).
+    fn node_block(self) -> bool {
+        matches!(
+            self,
+            Factorization::NodeBlock | Factorization::NodeBlockSupernodal
+        )
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             Factorization::Auto => "auto",
@@ -96,13 +111,12 @@ impl Factor {
 }
 
 /// The symbolic factorisation of the upper-triangle pattern (`col_ptr`, `row_idx`) of order `n`.
+/// Node-block kinds arrive pre-permuted and are analysed with the identity ordering.
 fn symbolic_factor(
-    n: usize,
-    col_ptr: &[usize],
-    row_idx: &[usize],
+    sym: SymbolicSparseColMatRef<'_, usize>,
+    side: Side,
     kind: Factorization,
 ) -> Option<SymbolicCholesky<usize>> {
-    let sym = SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx);
     let threshold = match kind {
         Factorization::Simplicial => SupernodalThreshold::FORCE_SIMPLICIAL,
         Factorization::Supernodal | Factorization::NodeBlockSupernodal => {
@@ -114,15 +128,27 @@ fn symbolic_factor(
         supernodal_flop_ratio_threshold: threshold,
         ..Default::default()
     };
-    if !matches!(
-        kind,
-        Factorization::NodeBlock | Factorization::NodeBlockSupernodal
-    ) {
-        return factorize_symbolic_cholesky(sym, Side::Upper, SymmetricOrdering::Amd, params).ok();
-    }
-    let (fwd, inv) = node_block_ordering(n, col_ptr, row_idx)?;
-    let perm = PermRef::new_checked(&fwd, &inv, n);
-    factorize_symbolic_cholesky(sym, Side::Upper, SymmetricOrdering::Custom(perm), params).ok()
+    let ordering = if kind.node_block() {
+        SymmetricOrdering::Identity
+    } else {
+        SymmetricOrdering::Amd
+    };
+    factorize_symbolic_cholesky(sym, side, ordering, params).ok()
+}
+
+/// The free degrees of freedom (x, y per node; NONE for a clamped node) of `nodes`.
+fn local_dofs(dof: &[u32], nodes: &[u32]) -> Vec<u32> {
+    nodes
+        .iter()
+        .flat_map(|&nd| {
+            let d = dof[nd as usize];
+            if d == NONE {
+                [NONE, NONE]
+            } else {
+                [d, d + 1]
+            }
+        })
+        .collect()
 }
 
 /// AMD on the node graph of a pattern whose degrees of freedom come in (x, y) pairs 2i, 2i + 1,
@@ -182,38 +208,48 @@ impl Pattern {
                 n += 2;
             }
         }
-        let local = |nodes: &[u32]| -> Vec<u32> {
-            nodes
-                .iter()
-                .flat_map(|&nd| {
-                    let d = dof[nd as usize];
-                    if d == NONE {
-                        [NONE, NONE]
-                    } else {
-                        [d, d + 1]
-                    }
-                })
-                .collect()
+        let side = if kind == Factorization::NodeBlockSupernodal {
+            Side::Lower
+        } else {
+            Side::Upper
         };
-        // Columns as sorted row lists.
+        if kind.node_block() && n > 0 {
+            // Number the degrees of freedom in the node-block elimination order.
+            let (col_ptr, row_idx) = Self::structure(t, &dof, n, Side::Upper);
+            if let Some((_, inv)) = node_block_ordering(n, &col_ptr, &row_idx) {
+                for d in dof.iter_mut().filter(|d| **d != NONE) {
+                    *d = inv[*d as usize] as u32;
+                }
+            }
+        }
+        Self::build(t, dof, n, side, kind)
+    }
+
+    /// Column pointers and sorted row indices of the stored triangle for the numbering `dof`.
+    fn structure<T: Real>(
+        t: &Terms<T>,
+        dof: &[u32],
+        n: usize,
+        side: Side,
+    ) -> (Vec<usize>, Vec<usize>) {
         let mut cols: Vec<Vec<usize>> = (0..n).map(|c| vec![c]).collect();
-        let mut add_pairs = |l: &[u32]| {
-            for &r in l {
-                for &c in l {
-                    if r != NONE && c != NONE && r <= c {
+        let stored = |r: u32, c: u32| if side == Side::Upper { r <= c } else { r >= c };
+        let mut add = |nodes: &[u32]| {
+            let l = local_dofs(dof, nodes);
+            for &r in &l {
+                for &c in &l {
+                    if r != NONE && c != NONE && stored(r, c) {
                         cols[c as usize].push(r as usize);
                     }
                 }
             }
         };
-        let bond_local: Vec<Vec<u32>> = (0..t.n_bonds())
-            .map(|b| local(&[t.bi[b], t.bj[b]]))
-            .collect();
-        let tri_local: Vec<Vec<u32>> = (0..t.n_triplets())
-            .map(|m| local(&[t.tj[m], t.ti[m], t.tk[m]]))
-            .collect();
-        bond_local.iter().for_each(|l| add_pairs(l));
-        tri_local.iter().for_each(|l| add_pairs(l));
+        for b in 0..t.n_bonds() {
+            add(&[t.bi[b], t.bj[b]]);
+        }
+        for m in 0..t.n_triplets() {
+            add(&[t.tj[m], t.ti[m], t.tk[m]]);
+        }
         let mut col_ptr = Vec::with_capacity(n + 1);
         let mut row_idx = Vec::new();
         col_ptr.push(0);
@@ -223,6 +259,25 @@ impl Pattern {
             row_idx.extend_from_slice(c);
             col_ptr.push(row_idx.len());
         }
+        (col_ptr, row_idx)
+    }
+
+    /// The pattern for the numbering `dof` (`n` free degrees of freedom), storing `side`.
+    fn build<T: Real>(
+        t: &Terms<T>,
+        dof: Vec<u32>,
+        n: usize,
+        side: Side,
+        kind: Factorization,
+    ) -> Pattern {
+        let (col_ptr, row_idx) = Self::structure(t, &dof, n, side);
+        let stored = |r: u32, c: u32| if side == Side::Upper { r <= c } else { r >= c };
+        let bond_local: Vec<Vec<u32>> = (0..t.n_bonds())
+            .map(|b| local_dofs(&dof, &[t.bi[b], t.bj[b]]))
+            .collect();
+        let tri_local: Vec<Vec<u32>> = (0..t.n_triplets())
+            .map(|m| local_dofs(&dof, &[t.tj[m], t.ti[m], t.tk[m]]))
+            .collect();
         let slot = |r: usize, c: usize| -> u32 {
             let rows = &row_idx[col_ptr[c]..col_ptr[c + 1]];
             (col_ptr[c] + rows.binary_search(&r).expect("entry in pattern")) as u32
@@ -232,7 +287,7 @@ impl Pattern {
             for p in 0..m {
                 for q in 0..m {
                     let (r, c) = (l[p], l[q]);
-                    out[p * m + q] = if r != NONE && c != NONE && r <= c {
+                    out[p * m + q] = if r != NONE && c != NONE && stored(r, c) {
                         slot(r as usize, c as usize)
                     } else {
                         NONE
@@ -257,16 +312,26 @@ impl Pattern {
             })
             .collect();
         let diag = (0..n).map(|c| slot(c, c) as usize).collect();
+        let csc = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
+        // faer's symbolic analysis reads the upper triangle (with the identity ordering it uses
+        // the input as is); the numeric supernodal factorisation reads the lower one.
         let symbolic = if n > 0 {
-            symbolic_factor(n, &col_ptr, &row_idx, kind).map(Arc::new)
+            if side == Side::Upper {
+                symbolic_factor(csc.as_ref(), side, kind)
+            } else {
+                let (cp, ri) = Self::structure(t, &dof, n, Side::Upper);
+                let upper = SymbolicSparseColMatRef::new_checked(n, n, &cp, None, &ri);
+                symbolic_factor(upper, Side::Upper, kind)
+            }
+            .map(Arc::new)
         } else {
             None
         };
         Pattern {
             dof,
             n,
-            col_ptr,
-            row_idx,
+            side,
+            csc,
             diag,
             bond_slots,
             tri_slots,
@@ -281,7 +346,7 @@ impl Pattern {
 
     /// Stored entries of the upper triangle.
     pub fn nnz(&self) -> usize {
-        self.row_idx.len()
+        self.csc.row_idx().len()
     }
 
     /// Assembles the free-DOF Hessian at `u` into `vals` (length `nnz`).
@@ -364,18 +429,11 @@ impl Pattern {
         if work.iter().any(|v| !v.is_finite()) {
             return false;
         }
-        let pat = SymbolicSparseColMatRef::new_checked(
-            self.n,
-            self.n,
-            &self.col_ptr,
-            None,
-            &self.row_idx,
-        );
         f.symbolic
             .factorize_numeric_llt(
                 &mut f.values,
-                SparseColMatRef::new(pat, work),
-                Side::Upper,
+                SparseColMatRef::new(self.csc.as_ref(), work),
+                self.side,
                 Default::default(),
                 Par::Seq,
                 MemStack::new(&mut f.factor_scratch),
@@ -478,8 +536,8 @@ mod tests {
         pat.gather(&v, &mut vf);
         let mut y = vec![0.0; pat.n()];
         for c in 0..pat.n() {
-            for k in pat.col_ptr[c]..pat.col_ptr[c + 1] {
-                let r = pat.row_idx[k];
+            for k in pat.csc.col_ptr()[c]..pat.csc.col_ptr()[c + 1] {
+                let r = pat.csc.row_idx()[k];
                 y[r] += vals[k] * vf[c];
                 if r != c {
                     y[c] += vals[k] * vf[r];
