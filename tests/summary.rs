@@ -29,7 +29,10 @@ fn rec(
         "n_nodes": 2347, "n_bonds": 0, "n_triplets": 0, "n_dipoles": nd, "backend": "cpu",
         "adapter": "cpu", "method": "newton", "precision": "f64", "stop": "force:1e-10",
         "status": if converged { "converged" } else { "stalled" }, "iterations": [],
-        "force_evals": 0
+        "force_evals": 0,
+        // An exact D_far (the summary averages only records whose estimated error is within
+        // the accuracy target).
+        "d_far_err_est": 0.0
     }))
     .unwrap()
 }
@@ -300,11 +303,20 @@ fn every_committed_record_reads_back_into_a_record() {
         }
     }
     assert!(files.len() > 10, "the committed folders: {files:?}");
-    let implied = ["rules", "d_far_other", "dropped_dipole_bonds"];
+    // The verdict (`usable`, `unusable`, `accuracy`) of a record made before it existed is
+    // judged on reading.
+    let implied = [
+        "rules",
+        "d_far_other",
+        "dropped_dipole_bonds",
+        "usable",
+        "unusable",
+        "accuracy",
+    ];
     let mut n = 0;
     for f in &files {
         for (i, line) in std::fs::read_to_string(f).unwrap().lines().enumerate() {
-            let rec: Record = serde_json::from_str(line)
+            let rec = Record::from_json(line)
                 .unwrap_or_else(|e| panic!("{}:{}: {e}", f.display(), i + 1));
             let mut back: Value = serde_json::from_str(&rec.to_json()).unwrap();
             let orig: Value = serde_json::from_str(line).unwrap();

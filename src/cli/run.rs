@@ -63,6 +63,10 @@ pub(crate) struct RunArgs {
     /// record the measured D_far error as `d_far_check` (this D_far minus Newton's).
     #[arg(long, value_enum)]
     pub(crate) check_against: Option<CheckArg>,
+    /// Accuracy target of the records' verdict: a record is `usable` when it converged and its
+    /// estimated D_far error (`d_far_err_est`) is at most this fraction of its D_far, in (0, 1].
+    #[arg(long, default_value_t = fibernet::run::record::DEFAULT_ACCURACY)]
+    pub(crate) accuracy: f64,
     /// Where to solve: auto (a hardware GPU adapter if there is one, named on stderr, else the
     /// CPU with a one-line notice; software adapters such as lavapipe count as none), gpu (any
     /// adapter, lavapipe included; exit code 2 with the reason if none can run the solve) or cpu.
@@ -160,6 +164,7 @@ pub(crate) fn cmd_run_state(
     if a.check_against.is_some() {
         check_against_newton(net, &mut r);
     }
+    r.judge(a.accuracy);
     if let Some(path) = &a.save_state {
         let scene = prov
             .scene
@@ -182,6 +187,9 @@ pub(crate) fn cmd_run(a: RunArgs) -> Result<ExitCode> {
         Ok(x) => x,
         Err(code) => return Ok(code),
     };
+    if let Err(e) = fibernet::run::record::check_accuracy("--accuracy", a.accuracy) {
+        return Ok(bad_input(e));
+    }
     let jobs = match jobs(&a, &scene) {
         Ok(j) => j,
         Err(code) => return Ok(code),
@@ -317,7 +325,12 @@ fn records(
                 .zip(jobs.par_iter())
                 .for_each(|(r, (net, _))| check_against_newton(net, r));
         }
-        recs.iter().map(|r| r.to_json()).collect()
+        recs.iter_mut()
+            .map(|r| {
+                r.judge(a.accuracy);
+                r.to_json()
+            })
+            .collect()
     } else {
         jobs.par_iter()
             .map(|(net, prov)| {
@@ -325,6 +338,7 @@ fn records(
                 if a.check_against.is_some() {
                     check_against_newton(net, &mut r);
                 }
+                r.judge(a.accuracy);
                 r.to_json()
             })
             .collect()

@@ -243,7 +243,7 @@ fn parse_lines(path: &Path, text: &str) -> Result<Vec<(String, Record)>, LogErro
         if line.trim().is_empty() {
             continue;
         }
-        let v: Record = serde_json::from_str(line).map_err(|e| LogError::Parse {
+        let v = Record::from_json(line).map_err(|e| LogError::Parse {
             path: path.to_path_buf(),
             line: i + 1,
             reason: e.to_string(),

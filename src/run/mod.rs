@@ -66,14 +66,16 @@ fn run_in<T: Real>(
     rec
 }
 
-/// The untimed parts of a record: the D_far error estimate (one Hessian factorisation) and the
-/// bond tensions of the final state (for basin comparisons).
+/// The untimed parts of a record: the D_far error estimate (one Hessian factorisation), the
+/// verdict at the default accuracy target (callers with another target judge again,
+/// [`Record::judge`]) and the bond tensions of the final state (for basin comparisons).
 pub(crate) fn finish_record(rec: &mut Record, net: &Network, terms: &Terms<f64>, u: &[f64]) {
     rec.d_far_err_est = if rec.d_far.is_finite() {
         d_far_correction(net, terms, u).map(|c| -c)
     } else {
         None
     };
+    rec.judge(crate::run::record::DEFAULT_ACCURACY);
     rec.tensions = Some(crate::solve::basin::tensions(terms, u));
 }
 

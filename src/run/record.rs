@@ -9,9 +9,9 @@ use crate::model::scene::Scene;
 use crate::solve::{Relaxed, SolveOptions, Status};
 use serde::{Deserialize, Serialize};
 
-/// Read back with `serde_json::from_str::<Record>`: records made by earlier versions lack some
-/// keys, which then take the values those versions implied (`rules` paper, no predictor, no
-/// presolve, `d_far_other` NaN).
+/// Read back with [`Record::from_json`]: records made by earlier versions lack some keys, which
+/// then take the values those versions implied (`rules` paper, no predictor, no presolve,
+/// `d_far_other` NaN, the verdict judged from the fields at [`DEFAULT_ACCURACY`]).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Record {
     /// Where the network came from: "lattice" (built from the scene) or the network file's path.
@@ -88,10 +88,102 @@ pub struct Record {
     /// this `d_far` minus Newton's. Absent unless asked for (or if the reference did not converge).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub d_far_check: Option<f64>,
+    /// The verdict: the record met the stop rule (`converged`) and its estimated D_far error is
+    /// within `accuracy` ([`judge`]). Only usable records enter an ensemble's means. Records
+    /// made before the verdict existed hold no such key and are judged on reading
+    /// ([`Record::from_json`]) at [`DEFAULT_ACCURACY`].
+    #[serde(default)]
+    pub usable: bool,
+    /// The first test a record that is not usable failed; absent when usable.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub unusable: Option<Unusable>,
+    /// The relative D_far accuracy target the verdict was judged at.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub accuracy: Option<f64>,
     /// Bond tensions k (L - r) of the final state (not written: for basin comparisons in
     /// memory, `basin.rs`).
     #[serde(skip)]
     pub tensions: Option<Vec<f64>>,
+}
+
+/// The default accuracy target: a record is usable when its estimated D_far error is at most
+/// 1e-6 of its D_far.
+pub const DEFAULT_ACCURACY: f64 = 1e-6;
+
+/// An estimated D_far error at most this (absolute) meets any accuracy target: about the f64
+/// round-off of D_far itself (a sum of ring forces of order 1e-16 times radii of order 25), far
+/// below any ensemble's mean (one dipole at p = 0.55, R2 = 25 averages about 8e-6, at p = 1
+/// about 1.2). It lets a D_far that is zero up to round-off (a dipole whose force does not reach
+/// the ring: D_far 4.3e-14, estimate 4.3e-14 in `results/ablation/data/spread-paper`) count as
+/// usable, which a relative test never would.
+pub const D_FAR_ERROR_FLOOR: f64 = 1e-13;
+
+/// Why a record is not usable: the first test it failed, in the order of [`judge`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Unusable {
+    /// Some protocol step did not meet the stop rule (`converged` is false).
+    NotConverged,
+    /// The record has no D_far error estimate (the Hessian could not be factorised, or D_far
+    /// is not a number).
+    NoErrorEstimate,
+    /// The estimated D_far error exceeds the accuracy target.
+    DFarError,
+}
+
+impl Unusable {
+    /// Every kind, in the order of the tests.
+    pub const ALL: [Unusable; 3] = [
+        Unusable::NotConverged,
+        Unusable::NoErrorEstimate,
+        Unusable::DFarError,
+    ];
+
+    /// The key as records and summaries write it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Unusable::NotConverged => "not_converged",
+            Unusable::NoErrorEstimate => "no_error_estimate",
+            Unusable::DFarError => "d_far_error",
+        }
+    }
+}
+
+/// The D_far error test alone: `None` when the estimated error `err_est` of `d_far` is at most
+/// `accuracy * |d_far|` (or at most [`D_FAR_ERROR_FLOOR`]); otherwise why not. A missing or
+/// non-finite estimate, or a non-finite D_far, is [`Unusable::NoErrorEstimate`]. D_far = 0
+/// passes only with an estimate within the floor.
+pub fn d_far_error_test(d_far: f64, err_est: Option<f64>, accuracy: f64) -> Option<Unusable> {
+    let e = match err_est {
+        Some(e) if e.is_finite() && d_far.is_finite() => e.abs(),
+        _ => return Some(Unusable::NoErrorEstimate),
+    };
+    if e <= accuracy * d_far.abs() || e <= D_FAR_ERROR_FLOOR {
+        None
+    } else {
+        Some(Unusable::DFarError)
+    }
+}
+
+/// The verdict on a record's numbers: `None` (usable) when it converged (met the stop rule in
+/// every protocol step) and its D_far error estimate is within `accuracy` relative
+/// ([`d_far_error_test`]); otherwise the first test it failed.
+pub fn judge(converged: bool, d_far: f64, err_est: Option<f64>, accuracy: f64) -> Option<Unusable> {
+    if !converged {
+        return Some(Unusable::NotConverged);
+    }
+    d_far_error_test(d_far, err_est, accuracy)
+}
+
+/// Checks an accuracy target (flag or scene field `name`): a relative error in (0, 1].
+pub fn check_accuracy(name: &str, a: f64) -> Result<f64, String> {
+    if a > 0.0 && a <= 1.0 {
+        Ok(a)
+    } else {
+        Err(format!(
+            "invalid {name} = {a}: must be a relative D_far error in (0, 1], e.g. 1e-6 (the default)"
+        ))
+    }
 }
 
 fn paper_rules() -> Rules {
@@ -218,8 +310,34 @@ impl Record {
             wall_s,
             d_far_err_est: None,
             d_far_check: None,
+            usable: false,
+            unusable: None,
+            accuracy: None,
             tensions: None,
         }
+    }
+
+    /// The verdict on this record at `accuracy` ([`judge`]), from its fields.
+    pub fn verdict(&self, accuracy: f64) -> Option<Unusable> {
+        judge(self.converged, self.d_far, self.d_far_err_est, accuracy)
+    }
+
+    /// Sets `usable`, `unusable` and `accuracy` to the verdict at `accuracy`.
+    pub fn judge(&mut self, accuracy: f64) {
+        let v = self.verdict(accuracy);
+        self.usable = v.is_none();
+        self.unusable = v;
+        self.accuracy = Some(accuracy);
+    }
+
+    /// Reads one JSON record; a record made before the verdict existed (no `accuracy` key) is
+    /// judged from its fields at [`DEFAULT_ACCURACY`].
+    pub fn from_json(line: &str) -> serde_json::Result<Record> {
+        let mut r: Record = serde_json::from_str(line)?;
+        if r.accuracy.is_none() {
+            r.judge(DEFAULT_ACCURACY);
+        }
+        Ok(r)
     }
 
     /// The record as one JSON line.
