@@ -20,7 +20,7 @@ use crate::analysis::stats::{
 };
 use crate::ensemble::{Point, RealizationId};
 use crate::model::rng::mix64;
-use crate::run::record::Record;
+use crate::run::record::{d_far_error_test, Record, Unusable, DEFAULT_ACCURACY};
 use anyhow::{Context, Result};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -115,8 +115,15 @@ pub struct SummaryOptions {
     pub resamples: usize,
     pub level: f64,
     pub seed: u64,
-    /// Average non-converged realizations too (they are always counted).
+    /// The accuracy target of the verdict: a realization enters the means only when its
+    /// estimated D_far error is at most this fraction of its D_far (`run::record::judge`),
+    /// judged here from the records' fields, whatever target they were written with.
+    pub accuracy: f64,
+    /// Average non-converged realizations too (they are always counted); the D_far error test
+    /// still applies.
     pub include_unconverged: bool,
+    /// Average every realization whatever its verdict (both tests waived; still counted).
+    pub include_unusable: bool,
     /// Also average a realization flagged not converged (an intermediate protocol step stalled)
     /// whose final residual is at most this (relative to the force scale); counted as
     /// `n_accepted_by_residual`.
@@ -127,14 +134,29 @@ pub struct SummaryOptions {
 }
 
 impl SummaryOptions {
-    /// Whether a realization enters the means.
-    pub(crate) fn usable(&self, converged: bool, residual: f64) -> bool {
+    /// Whether a realization passes the stop-rule test: converged, or accepted by
+    /// `include_unconverged` or `accept_residual`.
+    pub(crate) fn residual_ok(&self, converged: bool, residual: f64) -> bool {
         self.include_unconverged || converged || self.accept_residual.is_some_and(|t| residual <= t)
+    }
+
+    /// Whether a realization enters the means: it passes the stop-rule test and its estimated
+    /// D_far error `err_est` is within [`SummaryOptions::accuracy`] (or `include_unusable`).
+    pub(crate) fn usable(
+        &self,
+        converged: bool,
+        residual: f64,
+        d_far: f64,
+        err_est: Option<f64>,
+    ) -> bool {
+        self.include_unusable
+            || (self.residual_ok(converged, residual)
+                && d_far_error_test(d_far, err_est, self.accuracy).is_none())
     }
 
     /// [`SummaryOptions::usable`] of a record.
     pub(crate) fn usable_record(&self, r: &Record) -> bool {
-        self.usable(r.converged, residual_of(r))
+        self.usable(r.converged, residual_of(r), r.d_far, r.d_far_err_est)
     }
 }
 
@@ -144,7 +166,9 @@ impl Default for SummaryOptions {
             resamples: DEFAULT_RESAMPLES,
             level: DEFAULT_LEVEL,
             seed: 0,
+            accuracy: DEFAULT_ACCURACY,
             include_unconverged: false,
+            include_unusable: false,
             accept_residual: None,
             fit_nd: None,
             curve: Curve::Emt(Emt::default()),
@@ -189,11 +213,17 @@ pub struct PointSummary {
     /// Dipole packing fraction (Appendix A).
     pub phi: f64,
     pub n_all: usize,
+    /// Realizations that did not meet the stop rule (`converged` false).
     pub n_not_converged: usize,
-    /// Of those, how many were still averaged because their final residual met
-    /// `accept_residual`.
+    /// Converged realizations without a D_far error estimate.
+    pub n_no_error_estimate: usize,
+    /// Converged realizations whose estimated D_far error exceeds the accuracy target.
+    pub n_d_far_error: usize,
+    /// Not converged ones that were still averaged because their final residual met
+    /// `accept_residual` (and their D_far error the target).
     pub n_accepted_by_residual: usize,
-    /// Realizations averaged (converged ones, or all with `include_unconverged`).
+    /// Realizations averaged: the usable ones (converged, D_far error within the target), plus
+    /// those the options let in.
     pub n_used: usize,
     pub n_bending: usize,
     pub n_stretching: usize,
@@ -249,7 +279,10 @@ pub struct Summary {
     pub resamples: usize,
     pub level: f64,
     pub seed: u64,
+    /// The accuracy target the realizations were judged at.
+    pub accuracy: f64,
     pub include_unconverged: bool,
+    pub include_unusable: bool,
     pub accept_residual: Option<f64>,
     pub curve: String,
     pub points: Vec<PointSummary>,
@@ -264,6 +297,7 @@ struct Obs {
     e_bend: f64,
     converged: bool,
     residual: f64,
+    err_est: Option<f64>,
     bending: bool,
     n_domain: usize,
 }
@@ -292,6 +326,7 @@ fn obs_of(r: &Record) -> Option<(Point, Obs)> {
             e_bend: finite(r.e_bend)?,
             converged: r.converged,
             residual: residual_of(r),
+            err_est: r.d_far_err_est,
             bending: r.regime == "bending",
             n_domain: r.info.n_domain,
         },
@@ -300,11 +335,17 @@ fn obs_of(r: &Record) -> Option<(Point, Obs)> {
 
 impl Obs {
     /// Whether this realization enters the D_far statistics under `o`: usable (converged, or
-    /// accepted by the options) and, with `bending_only`, bending-dominated. The one selection
-    /// rule: the summary, the sweep's adaptive sampling and the figures all go through it
-    /// ([`selected_d_far`]).
+    /// accepted by the options, with its D_far error within the target) and, with
+    /// `bending_only`, bending-dominated. The one selection rule: the summary, the sweep's
+    /// adaptive sampling and the figures all go through it ([`selected_d_far`]).
     fn selected(&self, o: &SummaryOptions, bending_only: bool) -> bool {
-        o.usable(self.converged, self.residual) && (!bending_only || self.bending)
+        o.usable(self.converged, self.residual, self.d_far, self.err_est)
+            && (!bending_only || self.bending)
+    }
+
+    /// The record's own verdict at the target of `o` (the options' waivers aside).
+    fn verdict(&self, o: &SummaryOptions) -> Option<Unusable> {
+        crate::run::record::judge(self.converged, self.d_far, self.err_est, o.accuracy)
     }
 }
 
@@ -383,6 +424,11 @@ fn used(v: &[Obs], o: &SummaryOptions) -> Vec<usize> {
     (0..v.len()).filter(|&i| v[i].selected(o, false)).collect()
 }
 
+/// The realizations of one point whose verdict at the options' target is `kind`.
+fn count_verdict(v: &[Obs], o: &SummaryOptions, kind: Unusable) -> usize {
+    v.iter().filter(|x| x.verdict(o) == Some(kind)).count()
+}
+
 /// Counts and means of one point; the ratios to p = 1, p_eff and the note are filled in later
 /// ([`ratios_to_p1`], [`attach_p_eff`]).
 fn point_stats(pt: &Point, v: &[Obs], o: &SummaryOptions) -> PointSummary {
@@ -400,9 +446,16 @@ fn point_stats(pt: &Point, v: &[Obs], o: &SummaryOptions) -> PointSummary {
         phi: packing_fraction(pt.nd, pt.r1),
         n_all: v.len(),
         n_not_converged: v.iter().filter(|x| !x.converged).count(),
+        n_no_error_estimate: count_verdict(v, o, Unusable::NoErrorEstimate),
+        n_d_far_error: count_verdict(v, o, Unusable::DFarError),
         n_accepted_by_residual: v
             .iter()
-            .filter(|x| !x.converged && !o.include_unconverged && o.usable(false, x.residual))
+            .filter(|x| {
+                !x.converged
+                    && !o.include_unconverged
+                    && !o.include_unusable
+                    && x.selected(o, false)
+            })
             .count(),
         n_used,
         n_bending: sel_bend.len(),
@@ -522,7 +575,9 @@ pub fn summarize(records: &[Record], o: &SummaryOptions) -> Summary {
         resamples: o.resamples,
         level: o.level,
         seed: o.seed,
+        accuracy: o.accuracy,
         include_unconverged: o.include_unconverged,
+        include_unusable: o.include_unusable,
         accept_residual: o.accept_residual,
         curve: o.curve.describe(),
         points,
@@ -639,6 +694,8 @@ impl Summary {
             "phi",
             "n_all",
             "n_not_converged",
+            "n_no_error_estimate",
+            "n_d_far_error",
             "n_accepted_by_residual",
             "n_used",
             "n_bending",
@@ -679,6 +736,8 @@ impl Summary {
                 num(p.phi),
                 p.n_all.to_string(),
                 p.n_not_converged.to_string(),
+                p.n_no_error_estimate.to_string(),
+                p.n_d_far_error.to_string(),
                 p.n_accepted_by_residual.to_string(),
                 p.n_used.to_string(),
                 p.n_bending.to_string(),
@@ -766,9 +825,19 @@ pub struct SummaryArgs {
     /// Seed of the bootstrap streams.
     #[arg(long, default_value_t = 0)]
     pub summary_seed: u64,
-    /// Average non-converged realizations too (they are counted either way).
+    /// Accuracy target of the verdict: a realization is averaged only when its estimated D_far
+    /// error is at most this fraction of its D_far, in (0, 1] (default: the folder's scene field
+    /// `accuracy`, else 1e-6). On `sweep` it is the scene field.
+    #[arg(long)]
+    pub accuracy: Option<f64>,
+    /// Average non-converged realizations too (they are counted either way); their D_far error
+    /// must still meet the accuracy target.
     #[arg(long)]
     pub include_unconverged: bool,
+    /// Average every realization whatever its verdict (not converged, D_far error above the
+    /// target, no estimate); they are counted either way.
+    #[arg(long)]
+    pub include_unusable: bool,
     /// Average a realization flagged not converged (an intermediate step stalled) when its final
     /// residual is at most TOL (e.g. the stop tolerance 1e-10); counted as n_accepted_by_residual.
     #[arg(long)]
@@ -783,6 +852,16 @@ pub struct SummaryArgs {
 }
 
 impl SummaryArgs {
+    /// The options, judging at `--accuracy` or, without it, at `default_accuracy` (the folder's).
+    pub fn options_at(&self, default_accuracy: f64) -> Result<SummaryOptions> {
+        let mut o = self.options()?;
+        if self.accuracy.is_none() {
+            o.accuracy = default_accuracy;
+        }
+        Ok(o)
+    }
+
+    /// The options at `--accuracy` or the default target.
     pub fn options(&self) -> Result<SummaryOptions> {
         if self.resamples == 0 {
             anyhow::bail!("invalid --resamples = 0: must be >= 1");
@@ -804,7 +883,13 @@ impl SummaryArgs {
             resamples: self.resamples,
             level: DEFAULT_LEVEL,
             seed: self.summary_seed,
+            accuracy: match self.accuracy {
+                Some(a) => crate::run::record::check_accuracy("--accuracy", a)
+                    .map_err(anyhow::Error::msg)?,
+                None => DEFAULT_ACCURACY,
+            },
             include_unconverged: self.include_unconverged,
+            include_unusable: self.include_unusable,
             accept_residual: self.accept_residual,
             fit_nd,
             curve: Curve::from_args(&self.g_table)?,
@@ -835,16 +920,42 @@ pub fn cmd_summarize(a: &SummarizeArgs) -> Result<()> {
         }
         records.extend(crate::ensemble::read_records(&path)?);
     }
-    let s = summarize(&records, &a.summary.options()?);
+    // Without --accuracy, the target the first folder's scene pins (else the default).
+    let pinned = crate::ensemble::sweep::SweepSpec::from_file(
+        &a.dirs[0].join(crate::ensemble::sweep::SCENE_FILE),
+    )
+    .ok()
+    .and_then(|s| s.accuracy)
+    .unwrap_or(DEFAULT_ACCURACY);
+    let o = a.summary.options_at(pinned)?;
+    let s = summarize(&records, &o);
     let out = a.out.clone().unwrap_or_else(|| a.dirs[0].clone());
     std::fs::create_dir_all(&out)?;
     s.write(&out)?;
     eprintln!(
-        "{} records, {} points, {} fits -> {}/summary.json",
+        "{} records ({}), {} points, {} fits -> {}/summary.json",
         records.len(),
+        verdict_counts(&records, &o),
         s.points.len(),
         s.fits.len(),
         out.display()
     );
     Ok(())
+}
+
+/// "K not converged, J D_far error above A, I no error estimate; U usable": the verdicts of
+/// `records` at the target of `o` (duplicates counted as often as they appear).
+pub fn verdict_counts(records: &[Record], o: &SummaryOptions) -> String {
+    let mut n = [0usize; 3];
+    let mut usable = 0;
+    for r in records {
+        match r.verdict(o.accuracy) {
+            None => usable += 1,
+            Some(k) => n[Unusable::ALL.iter().position(|&x| x == k).expect("listed")] += 1,
+        }
+    }
+    format!(
+        "{} not converged, {} D_far error above {:e}, {} no error estimate; {usable} usable",
+        n[0], n[2], o.accuracy, n[1]
+    )
 }

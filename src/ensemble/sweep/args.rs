@@ -200,6 +200,9 @@ impl SweepArgs {
         if let Some(r) = self.rules {
             s.rules = r;
         }
+        if self.summary.accuracy.is_some() {
+            s.accuracy = self.summary.accuracy;
+        }
         s.validate()?;
         Ok(s)
     }
@@ -219,15 +222,15 @@ pub fn cmd_sweep(a: &SweepArgs) -> Result<()> {
         quiet: a.quiet,
     };
     let records = run_sweep(&spec, &cfg)?;
-    let n_bad = records.iter().filter(|r| !r.converged).count();
+    let o = a.summary.options_at(spec.accuracy())?;
     eprintln!(
-        "{}: {} records ({} not converged)",
+        "{}: {} records ({})",
         cfg.out.display(),
         records.len(),
-        n_bad
+        crate::ensemble::summary::verdict_counts(&records, &o)
     );
     if !a.no_summary {
-        let s = crate::ensemble::summary::summarize(&records, &a.summary.options()?);
+        let s = crate::ensemble::summary::summarize(&records, &o);
         s.write(&cfg.out)?;
         eprintln!(
             "wrote {}/summary.json, summary.csv, fits.csv",

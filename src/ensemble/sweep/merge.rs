@@ -35,6 +35,15 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Vec<Record>> {
                         first_difference(&s0.identity(), &spec.identity())
                     );
                 }
+                if s0.accuracy() != spec.accuracy() {
+                    bail!(
+                        "{} and {} judged their records at different accuracy targets ({} vs {}): refusing to merge",
+                        d0.display(),
+                        dir.display(),
+                        s0.accuracy(),
+                        spec.accuracy()
+                    );
+                }
             }
         }
         for (line, r) in records {
@@ -94,7 +103,9 @@ pub fn cmd_merge(a: &MergeArgs) -> Result<()> {
         a.out.display()
     );
     if !a.no_summary {
-        crate::ensemble::summary::summarize(&records, &a.summary.options()?).write(&a.out)?;
+        let spec = SweepSpec::from_file(&a.out.join(SCENE_FILE))?;
+        let o = a.summary.options_at(spec.accuracy())?;
+        crate::ensemble::summary::summarize(&records, &o).write(&a.out)?;
     }
     Ok(())
 }

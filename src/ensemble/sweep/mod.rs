@@ -50,7 +50,9 @@ pub fn run_one(spec: &SweepSpec, point: &Point, id: &RealizationId) -> Result<St
     let scene = id.scene(point, &spec.template())?;
     let net = Network::build(&scene).map_err(|e| anyhow::anyhow!("{}: {e}", job_key(point, id)))?;
     let prov = Provenance::cpu("lattice", Some(scene));
-    Ok(run_cpu(&net, &prov, &spec.solve_options()?, spec.precision()?).to_json())
+    let mut rec = run_cpu(&net, &prov, &spec.solve_options()?, spec.precision()?);
+    rec.judge(spec.accuracy());
+    Ok(rec.to_json())
 }
 
 /// Writes `DIR/scene.json`, or checks that the one there describes the same records.
@@ -66,6 +68,7 @@ pub fn claim_dir(dir: &Path, spec: &SweepSpec, shard: Shard) -> Result<()> {
                 first_difference(&old.identity(), &spec.identity())
             );
         }
+        check_same_accuracy(dir, &old, spec)?;
     }
     let text = serde_json::to_string_pretty(spec)? + "\n";
     crate::io::write(&path, text.as_bytes())?;
@@ -81,6 +84,23 @@ pub fn claim_dir(dir: &Path, spec: &SweepSpec, shard: Shard) -> Result<()> {
         }
     }
     crate::io::write(&shard_path, format!("{shard}\n").as_bytes())
+}
+
+/// Refuses a folder whose records were judged at another accuracy target than `spec`'s (a folder
+/// made before the target existed pins none and takes `spec`'s).
+pub(crate) fn check_same_accuracy(dir: &Path, old: &SweepSpec, spec: &SweepSpec) -> Result<()> {
+    if let Some(a) = old.accuracy {
+        if a != spec.accuracy() {
+            bail!(
+                "{} holds records judged at accuracy {a}, not {}: set \"accuracy\": {a} (or --accuracy {a}) to resume it, re-judge it with `fibernet summarize {} --accuracy {}`, or use another --out folder",
+                dir.display(),
+                spec.accuracy(),
+                dir.display(),
+                spec.accuracy()
+            );
+        }
+    }
+    Ok(())
 }
 
 fn progress(total: u64, quiet: bool) -> ProgressBar {
@@ -134,7 +154,13 @@ fn run_gpu_batch(
         spec.precision()?,
         &crate::gpu::GpuOptions::default(),
     );
-    Ok(recs.iter().map(|r| r.to_json()).collect())
+    Ok(recs
+        .into_iter()
+        .map(|mut r| {
+            r.judge(spec.accuracy());
+            r.to_json()
+        })
+        .collect())
 }
 
 /// Runs `jobs` (skipping those in `done`) in parallel, appending each record to `log`.
@@ -175,7 +201,7 @@ fn run_jobs(
     };
     for line in lines {
         let line = line?;
-        let v: Record = serde_json::from_str(&line)?;
+        let v = Record::from_json(&line)?;
         if let Some(k) = ensemble::record_key(&v) {
             done.insert(k);
         }
@@ -184,13 +210,16 @@ fn run_jobs(
     Ok(())
 }
 
-/// D_far values of the converged, bending-dominated records of a point (the summary's default
-/// selection, `summary::selected_d_far`).
-fn bending_d_far(records: &[Record], point: &Point) -> Vec<(RealizationId, f64)> {
+/// D_far values of the usable, bending-dominated records of a point at the sweep's accuracy
+/// target (the summary's default selection, `summary::selected_d_far`).
+fn bending_d_far(spec: &SweepSpec, records: &[Record], point: &Point) -> Vec<(RealizationId, f64)> {
     crate::ensemble::summary::selected_d_far(
         records,
         point,
-        &crate::ensemble::summary::SummaryOptions::default(),
+        &crate::ensemble::summary::SummaryOptions {
+            accuracy: spec.accuracy(),
+            ..Default::default()
+        },
         true,
     )
 }
@@ -298,7 +327,7 @@ pub fn run_sweep(spec: &SweepSpec, cfg: &RunConfig) -> Result<Vec<Record>> {
                 let open: Vec<Point> = points
                     .iter()
                     .filter(|p| {
-                        let vals: Vec<f64> = bending_d_far(&all, p)
+                        let vals: Vec<f64> = bending_d_far(spec, &all, p)
                             .into_iter()
                             .filter(|(id, _)| id.placement < next)
                             .map(|x| x.1)

@@ -67,6 +67,14 @@ pub struct SweepSpec {
     /// the host's cores polish (the hybrid). Null: none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub presolve: Option<String>,
+    /// Accuracy target: a record is usable (counted in the means) when it converged and its
+    /// estimated D_far error is at most this fraction of its D_far (`run::record::judge`). Null
+    /// for the default (1e-6), pinned when the sweep starts. It changes no record's numbers,
+    /// only their verdict, so it is not part of the folder's identity; a folder refuses to be
+    /// resumed at another target (re-judge it with `fibernet summarize DIR --accuracy A`).
+    /// Folders made before the verdict existed hold none and take the resuming sweep's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub accuracy: Option<f64>,
     /// Final rest length of the dipole bonds.
     pub rest: f64,
     /// Steps of the contraction protocol.
@@ -104,6 +112,7 @@ impl Default for SweepSpec {
             predictor: None,
             step_control: None,
             presolve: None,
+            accuracy: None,
             rest: 0.9,
             steps: 10,
             dr: 0.5,
@@ -152,6 +161,12 @@ impl SweepSpec {
 
     pub fn backend(&self) -> Result<Backend> {
         choice(&self.backend).map_err(|e| field_err("backend".into(), e))
+    }
+
+    /// The accuracy target of the verdict (the default when null).
+    pub fn accuracy(&self) -> f64 {
+        self.accuracy
+            .unwrap_or(crate::run::record::DEFAULT_ACCURACY)
     }
 
     /// Solver options from method, precision, stop and max_iter.
@@ -264,6 +279,10 @@ impl SweepSpec {
                 ));
             }
         }
+        if let Some(a) = self.accuracy {
+            crate::run::record::check_accuracy("accuracy", a)
+                .map_err(|e| field_err("accuracy".into(), e))?;
+        }
         if self.max_realizations == 0 {
             return Err(field_err("max_realizations".into(), "must be >= 1"));
         }
@@ -307,8 +326,8 @@ impl SweepSpec {
         Ok(())
     }
 
-    /// Pins the stop rule, the predictor and step control: a null `stop`, `predictor` or
-    /// `step_control` becomes the solver's
+    /// Pins the stop rule, the predictor, step control and the accuracy target: a null `stop`,
+    /// `predictor`, `step_control` or `accuracy` becomes the solver's (the verdict's)
     /// current default for the method and precision, written out, so that a later change of
     /// defaults cannot mix rules in one folder.
     pub fn normalize(&mut self) -> Result<()> {
@@ -321,6 +340,9 @@ impl SweepSpec {
         }
         if self.step_control.is_none() {
             self.step_control = Some(opts.step_control);
+        }
+        if self.accuracy.is_none() {
+            self.accuracy = Some(self.accuracy());
         }
         Ok(())
     }
@@ -356,8 +378,8 @@ impl SweepSpec {
         grid(self.inner, 0, self.placements, self.annuli)
     }
 
-    /// The spec with the fields that do not change any record blanked out (adaptive-sampling
-    /// settings): two folders whose specs agree here hold compatible records.
+    /// The spec with the fields that do not change any record's numbers blanked out
+    /// (adaptive-sampling settings, the accuracy target): two folders whose specs agree here hold compatible records.
     ///
     /// The sample size (`inner`, `placements`, `annuli`) is not part of it either: records are
     /// keyed by realization, so a folder may grow (rerun with more placements) and keeps what
@@ -372,6 +394,8 @@ impl SweepSpec {
             // A folder written before step control existed holds no `step_control`: it was
             // made without.
             step_control: Some(self.step_control.unwrap_or(false)),
+            // The verdict's target changes no record; `claim_dir` checks it on resume.
+            accuracy: None,
             ..self.clone()
         }
     }
