@@ -201,6 +201,8 @@ impl Plan {
             // Made before the tangent predictor and step control existed (CG arms have neither).
             predictor: Some(false),
             step_control: Some(false),
+            // Made at force 1e-10 before the verdict existed (`COMMITTED_ACCURACY`).
+            accuracy: Some(crate::report::figures::COMMITTED_ACCURACY),
             ..SweepSpec::default()
         }
     }
@@ -337,12 +339,22 @@ fn arm_records(data: &Path, arm: &Arm) -> Result<ArmData> {
     })
 }
 
-/// Summary options of the study under one EMT curve.
+/// Summary options of the study under one EMT curve, at the committed studies' accuracy target.
 pub(crate) fn options(plan: &Plan, curve: Curve) -> SummaryOptions {
     SummaryOptions {
         resamples: plan.resamples,
         curve,
+        accuracy: crate::report::figures::COMMITTED_ACCURACY,
         ..SummaryOptions::default()
+    }
+}
+
+/// [`options`] for one arm: an arm with the authors' energy stop is averaged whatever its
+/// verdict (its D_far errors, 1e-5 to 1 relative, are what it measures).
+fn arm_options(plan: &Plan, arm: &Arm, curve: Curve) -> SummaryOptions {
+    SummaryOptions {
+        include_unusable: arm.stop.starts_with("energy-rel"),
+        ..options(plan, curve)
     }
 }
 
@@ -431,8 +443,11 @@ pub fn run(plan: &Plan, o: &Options) -> Result<()> {
             eprintln!("arm {}: no records yet", a.name);
             continue;
         }
-        let ours = summarize(&d.records, &options(plan, Curve::Emt(Default::default())));
-        let theirs = summarize(&d.records, &options(plan, Curve::authors()));
+        let ours = summarize(
+            &d.records,
+            &arm_options(plan, a, Curve::Emt(Default::default())),
+        );
+        let theirs = summarize(&d.records, &arm_options(plan, a, Curve::authors()));
         arms.push(ArmStats {
             data: d,
             ours,

@@ -107,9 +107,20 @@ fn spec(
         // existed; pinned so that they resume and read back as they are.
         predictor: Some(false),
         step_control: Some(false),
+        accuracy: Some(COMMITTED_ACCURACY),
         ..SweepSpec::default()
     }
 }
+
+/// The accuracy target of the committed reproductions (`reproduce` figures and ablation). Their
+/// records were made at force 1e-10 before the verdict existed and averaged every converged
+/// realization; their estimated D_far errors reach 1.3e-4 (1.2e-6 in the quick data), so at the
+/// default 1e-6 target 125 of their converged records would leave the means (1 of the quick
+/// reproduction's 2 R2 = 50 ones, emptying its N_d = 4 point; 49 of the full model-1 run's
+/// 3,980; 75 of the ablation's Newton arms). Pinned here so that every one stays usable and the
+/// committed summaries keep meaning what they meant; a tighter study sets `accuracy` in its own
+/// scene.
+pub const COMMITTED_ACCURACY: f64 = 1e-3;
 
 /// The stop rule of a plan: the quick reproduction keeps force:1e-10 (the rule its committed
 /// records were made with); the full one takes the solver's default (Newton: 1e-12).
@@ -251,13 +262,15 @@ impl Data {
     }
 }
 
-/// The summary settings of a reproduction: the fit range of the plan, and realizations whose
-/// final residual meets the stop tolerance (1e-10) are averaged even when an intermediate
-/// protocol step stalled (they are counted as `n_accepted_by_residual`).
+/// The summary settings of a reproduction: the fit range of the plan, the accuracy target
+/// [`COMMITTED_ACCURACY`], and realizations whose final residual meets the stop tolerance
+/// (1e-10) are averaged even when an intermediate protocol step stalled (they are counted as
+/// `n_accepted_by_residual`).
 pub fn summary_options(plan: &Plan) -> SummaryOptions {
     SummaryOptions {
         fit_nd: Some(plan.fit_nd),
         accept_residual: Some(1e-10),
+        accuracy: COMMITTED_ACCURACY,
         ..SummaryOptions::default()
     }
 }
