@@ -92,7 +92,7 @@ pub(crate) fn check_same_accuracy(dir: &Path, old: &SweepSpec, spec: &SweepSpec)
     if let Some(a) = old.accuracy {
         if a != spec.accuracy() {
             bail!(
-                "{} holds records judged at accuracy {a}, not {}: set \"accuracy\": {a} (or --accuracy {a}) to resume it, re-judge it with `fibernet summarize {} --accuracy {}`, or use another --out folder",
+                "{} holds records judged at accuracy {a:e}, not {:e}: set \"accuracy\": {a:e} (or --accuracy {a:e}) to resume it, re-judge it with `fibernet summarize {} --accuracy {:e}`, or use another --out folder",
                 dir.display(),
                 spec.accuracy(),
                 dir.display(),
