@@ -52,5 +52,5 @@ pub mod analysis;
 pub mod ensemble;
 // Figures, reports, drawings, the rule ablation.
 pub mod report;
-// Solver comparisons: speed against error, hard cases.
+// Solver comparisons: speed against error, hard cases, the quasi-static branch.
 pub mod tools;

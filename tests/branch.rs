@@ -1,0 +1,183 @@
+//! The machinery of the branch suite (`fibernet check-branch`, `fibernet::tools::branch`) on a
+//! few small cases (R2 = 6..8): the comparison flags an off-branch result, unsettled references
+//! are excluded from the counts, the report names every setting and its lines reproduce a run.
+
+use fibernet::model::network::Network;
+use fibernet::model::scene::{Model, Scene};
+use fibernet::solve::Status;
+use fibernet::tools::branch::{
+    cases, example_scene, failures, judge, report, run_case, run_line, settings, solve, Case,
+    CaseResult, BRANCH_TOL,
+};
+
+fn case(id: usize, scene: Scene) -> Case {
+    Case {
+        id,
+        net: Network::build(&scene).expect("the scene builds"),
+        scene,
+    }
+}
+
+fn small() -> Case {
+    case(
+        1,
+        Scene {
+            r2: 6.0,
+            r1: 3.0,
+            nd: 2,
+            p: 0.65,
+            kappa: 1e-5,
+            model: Model::M3,
+            rest: 0.85,
+            seed: 4,
+            ..Scene::default()
+        },
+    )
+}
+
+fn results() -> Vec<CaseResult> {
+    let st = settings();
+    vec![
+        run_case(&case(0, example_scene()), &st),
+        run_case(&small(), &st),
+    ]
+}
+
+#[test]
+fn the_cases_are_deterministic_varied_and_start_with_the_example() {
+    let (a, skipped) = cases(40, 7);
+    let (b, _) = cases(40, 7);
+    assert_eq!(a.len(), 40, "skipped: {skipped:?}");
+    assert_eq!(a[0].scene, example_scene());
+    for (x, y) in a.iter().zip(&b) {
+        assert_eq!(x.scene, y.scene);
+    }
+    let (c, _) = cases(40, 8);
+    assert!(a.iter().zip(&c).skip(1).any(|(x, y)| x.scene != y.scene));
+    for c in &a[1..] {
+        let s = &c.scene;
+        assert!((6.0..=12.0).contains(&s.r2) && s.r1 == s.r2 / 2.0);
+        assert!((1..=6).contains(&s.nd) && !c.net.dipoles.is_empty());
+        assert!((0.8..=0.95).contains(&s.rest) && (s.p == 1.0 || (0.5..=0.7).contains(&s.p)));
+    }
+    let kappas: std::collections::BTreeSet<String> =
+        a.iter().map(|c| format!("{:e}", c.scene.kappa)).collect();
+    assert_eq!(kappas.len(), 6, "{kappas:?}");
+    assert!(a.iter().any(|c| c.scene.dr == 0.1) && a.iter().any(|c| c.scene.model == Model::M3));
+}
+
+#[test]
+fn the_comparison_flags_an_off_branch_result() {
+    let rs = results();
+    for r in &rs {
+        assert!(r.ref8.converged() && r.ref16.converged());
+        assert!(
+            r.unsettled().is_none(),
+            "case {}: {:?}",
+            r.case.id,
+            r.unsettled()
+        );
+        // The reference against itself, and the finer one against it, are on the branch.
+        let same = judge(&r.case.net, &r.ref8, &r.ref8);
+        assert!(!same.off_branch && !same.other_basin && same.rel_d_far == 0.0);
+        // A D_far perturbed by 10x the tolerance is off-branch; the tensions still agree.
+        let mut moved = r.ref8.clone();
+        moved.d_far *= 1.0 + 10.0 * BRANCH_TOL;
+        let j = judge(&r.case.net, &moved, &r.ref8);
+        assert!(j.off_branch && !j.other_basin, "{j:?}");
+        // One bond's tension moved by 1e-3 of the force scale is another basin.
+        let mut snapped = r.ref8.clone();
+        snapped.tensions[0] += 1e-3 * r.case.net.force_scale();
+        assert!(judge(&r.case.net, &snapped, &r.ref8).other_basin);
+    }
+    // A real off-branch run: on the example, the tangent predictor on ten steps without
+    // step control ends in another minimum (D_far 2.711497e-2 against 2.713384e-2).
+    let ex = &rs[0];
+    let k = settings()
+        .iter()
+        .position(|s| s.name == "no step control")
+        .unwrap();
+    let j = ex.judgement(k).expect("converged");
+    assert!(j.off_branch && j.other_basin, "{j:?}");
+    assert!(
+        (ex.ref8.d_far - 2.713384e-2).abs() < 1e-8,
+        "{}",
+        ex.ref8.d_far
+    );
+    assert!((ex.runs[k].d_far - 2.711497e-2).abs() < 1e-8);
+}
+
+#[test]
+fn unsettled_and_non_converged_cases_are_reported_not_counted() {
+    let st = settings();
+    let mut rs = results();
+    // Case 0 made unsettled: its 16x reference moved off the 8x one; its default made off-branch.
+    rs[0].ref16.d_far *= 1.0 + 1e-4;
+    rs[0].runs[0].d_far *= 1.0 + 1e-3;
+    assert!(rs[0].unsettled().is_some());
+    // Case 1: the default did not converge; a failure of the default, not an off-branch count.
+    rs[1].runs[0].status = Status::MaxIter;
+    assert!(rs[1].judgement(0).is_none());
+    assert_eq!(failures(&rs, 0), vec![1]);
+    let md = report("fibernet check-branch --cases 2", 1.0, &st, &rs, &[]);
+    assert!(
+        md.contains("2 cases: 1 counted, 1 with an unsettled reference"),
+        "{md}"
+    );
+    assert!(
+        md.contains("## Unsettled references (not counted)\n\n- case 0:"),
+        "{md}"
+    );
+    assert!(
+        md.contains("- case 1, `default`: MaxIter: `fibernet run --r2 6"),
+        "{md}"
+    );
+    // A reference that did not converge makes the case unsettled too.
+    rs[1].ref8.status = Status::Stalled;
+    assert!(rs[1].unsettled().is_some());
+    assert!(failures(&rs, 0).is_empty());
+}
+
+#[test]
+fn the_report_names_every_setting_and_its_lines_reproduce_a_run() {
+    let st = settings();
+    let rs = results();
+    let md = report(
+        "fibernet check-branch --cases 2 --seed 0",
+        1.0,
+        &st,
+        &rs,
+        &[],
+    );
+    assert!(md.starts_with("# "));
+    assert!(md.contains("Made by `fibernet check-branch --cases 2 --seed 0`"));
+    for s in &st {
+        assert!(
+            md.contains(&format!("\n| `{}` | ", s.name)),
+            "{}: {md}",
+            s.name
+        );
+    }
+    let k = st.iter().position(|s| s.name == "no step control").unwrap();
+    let line = run_line(&rs[0].case.scene, st[k].factor, st[k].flags);
+    assert!(md.contains(&format!("`{line}`")), "{md}");
+    // The line, run by the binary, gives the suite's D_far bit for bit.
+    let args: Vec<&str> = line.split(' ').skip(2).collect();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_fibernet"))
+        .arg("run")
+        .args(&args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rec: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(rec["d_far"].as_f64().unwrap(), rs[0].runs[k].d_far);
+    // The 20-step setting's line asks for 20 steps, and solving that protocol agrees.
+    let k20 = st.iter().position(|s| s.name == "20 steps").unwrap();
+    assert!(run_line(&rs[1].case.scene, st[k20].factor, st[k20].flags).ends_with("--steps 20"));
+    let again = solve(&rs[1].case.net, &st[k20].opts, 2);
+    assert_eq!(again.d_far, rs[1].runs[k20].d_far);
+}
