@@ -5,7 +5,6 @@ mod cli;
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 use cli::bench::{cmd_bench, BenchArgs};
-use cli::check::{cmd_check_hard, CheckArgs};
 use cli::export::ExportArgs;
 use cli::run::{cmd_run, RunArgs};
 use std::process::ExitCode;
@@ -36,7 +35,10 @@ enum Cmd {
     /// floppy, ill-conditioned, buckling and degenerate networks, each judged against the f64
     /// Newton reference. Exits 1 if any run is a silent wrong number (NaN, a panic, or a
     /// converged D_far that disagrees with Newton without its error estimate saying so).
-    CheckHard(CheckArgs),
+    CheckHard(cli::check::CheckArgs),
+    /// Run the quasi-static branch suite: does each solver setting end in the minimum that finer
+    /// protocols end in? Writes results/accuracy/branch.md; exits 1 if the default does not.
+    CheckBranch(cli::check::BranchArgs),
     /// Relax one realization (or --count of them in parallel) and print one JSON record each.
     ///
     /// Example: fibernet run --p 0.55 --kappa 1e-6 --model 1 --nd 10
@@ -85,7 +87,8 @@ fn main() -> ExitCode {
 fn real_main(cli: Cli) -> Result<ExitCode> {
     match cli.cmd {
         Cmd::Run(a) => cmd_run(a),
-        Cmd::CheckHard(a) => Ok(cmd_check_hard(&a)),
+        Cmd::CheckHard(a) => Ok(cli::check::cmd_check_hard(&a)),
+        Cmd::CheckBranch(a) => cli::check::cmd_check_branch(&a),
         Cmd::Export(a) => cli::export::cmd_export(&a),
         Cmd::Sweep(a) => cli::ensemble_cmd(fibernet::ensemble::sweep::cmd_sweep(&a)),
         Cmd::Merge(a) => cli::ensemble_cmd(fibernet::ensemble::sweep::cmd_merge(&a)),
