@@ -37,7 +37,7 @@ fn with<'a>(extra: &[&'a str]) -> Vec<&'a str> {
 fn result_keys(text: &str) -> Value {
     let mut v: Value = serde_json::from_str(text).unwrap();
     let m = v.as_object_mut().unwrap();
-    for k in ["iterations", "force_evals", "wall_s"] {
+    for k in ["iterations", "substeps", "force_evals", "wall_s"] {
         m.remove(k);
     }
     v
@@ -89,6 +89,12 @@ fn a_state_from_the_middle_of_the_protocol_resumes_it_exactly() {
     assert_eq!(ri.len(), 5);
     assert_eq!(ri[0], 0);
     assert_eq!(&ri[1..], &wi[6..]);
+    // Step control subdivides the resumed steps exactly as it did the uninterrupted ones.
+    let (ws, rs) = (
+        w["substeps"].as_array().unwrap(),
+        r["substeps"].as_array().unwrap(),
+    );
+    assert_eq!(&rs[1..], &ws[6..]);
     let _ = std::fs::remove_file(&f);
 }
 

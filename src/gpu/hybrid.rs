@@ -41,11 +41,13 @@ use std::sync::mpsc;
 
 /// The Newton options of the polish: `opts` without the loose stage, and without the predictor
 /// inside the step (the device's end state is no minimum to predict from; the predictor runs
-/// between steps instead, on the host: [`polish_round`]).
+/// between steps instead, on the host: [`polish_round`]). No protocol step control: the device
+/// runs whole protocol steps.
 fn polish_options(opts: &SolveOptions) -> SolveOptions {
     SolveOptions {
         presolve: None,
         predictor: false,
+        step_control: false,
         ..*opts
     }
 }

@@ -545,7 +545,12 @@ pub fn run_records(
                 p.adapter = gpu.desc.name.clone();
                 let terms = Terms::<f64>::new(net);
                 let obs = observe(net, &terms, &rel.u);
-                let mut rec = Record::new(&p, net, opts, precision.name(), rel, &obs, wall);
+                // Neither the device nor the hybrid's host polish subdivides protocol steps.
+                let done = SolveOptions {
+                    step_control: false,
+                    ..*opts
+                };
+                let mut rec = Record::new(&p, net, &done, precision.name(), rel, &obs, wall);
                 crate::run::finish_record(&mut rec, net, &terms, &rel.u);
                 rec
             }

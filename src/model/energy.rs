@@ -236,11 +236,17 @@ impl<T: Real> Terms<T> {
     /// Rest lengths after protocol step `step` of `steps` (step 0 = initial lengths): linear
     /// ramp from the initial length to the final rest length.
     pub fn rest_at(&self, step: u32, steps: u32) -> Vec<T> {
-        let f = T::from_f64(step as f64 / steps as f64);
+        self.rest_at_fraction(step as f64 / steps as f64)
+    }
+
+    /// Rest lengths at fraction `f` of the ramp (0: initial lengths, 1: exactly the final rest
+    /// lengths); protocol step s of n is f = s / n, a sub-step of step control lies between.
+    pub fn rest_at_fraction(&self, f: f64) -> Vec<T> {
+        let ft = T::from_f64(f);
         self.len0
             .iter()
             .zip(&self.rest_final)
-            .map(|(&l, &r)| if step == steps { r } else { l + (r - l) * f })
+            .map(|(&l, &r)| if f >= 1.0 { r } else { l + (r - l) * ft })
             .collect()
     }
 }

@@ -280,6 +280,7 @@ fn status_name(s: Status) -> &'static str {
         Status::MaxIter => "max_iter",
         Status::Diverged => "diverged",
         Status::Stalled => "stalled",
+        Status::Floor => "floor",
     }
 }
 
@@ -348,7 +349,8 @@ pub fn run_case(case: &Case, full: bool) -> Vec<Row> {
         (row.verdict, row.reason) = judge(&o, setting, d_ref, net, r2);
         let finite = o.d_far.is_finite() && o.residual.is_finite();
         let floor_ref = o.status == Status::Stalled && o.residual <= FLOOR_REF;
-        if method == Method::Newton && (o.status == Status::Converged || floor_ref) && finite {
+        let conv = matches!(o.status, Status::Converged | Status::Floor);
+        if method == Method::Newton && (conv || floor_ref) && finite {
             d_ref = Some(o.d_far);
         }
         rows.push(row);
@@ -387,8 +389,10 @@ fn judge(
     let (method, prec, tol, cap) = setting;
     let finite = o.d_far.is_finite() && o.residual.is_finite();
     match o.status {
-        Status::Converged if !finite => (Verdict::Broken, "converged but D_far is NaN".into()),
-        Status::Converged => match d_ref {
+        Status::Converged | Status::Floor if !finite => {
+            (Verdict::Broken, "converged but D_far is NaN".into())
+        }
+        Status::Converged | Status::Floor => match d_ref {
             None if method == Method::Newton => (
                 Verdict::Agrees,
                 format!("reference, residual {:.1e}", o.residual),
