@@ -11,6 +11,8 @@
 #   LMP=path             LAMMPS binary (default lmp, from `apt-get install lammps`)
 #   NETWORKS_DIR=dir     holds hard-dr01-nd10.json and hard-dr01-nd1.json (default /work/shared/networks)
 #   LAMMPS_FTOL=1e-10 LAMMPS_MAXITER=200000 LAMMPS_MAXEVAL=400000   minimize's ftol and caps, per step
+#   LAMMPS_TIGHT_FTOL=1e-13   also an untimed LAMMPS run per network at this ftol (off by default),
+#                        to see where LAMMPS's D_far goes when it is converged further
 #   BENCH_NETS="W hard-dr01-nd10 hard-dr01-nd1"   which networks
 #   OUT=results/bench/lammps.md  WORK=target/lammps-bench
 #
@@ -26,6 +28,7 @@ NETWORKS_DIR=${NETWORKS_DIR:-/work/shared/networks}
 LAMMPS_FTOL=${LAMMPS_FTOL:-1e-10}
 LAMMPS_MAXITER=${LAMMPS_MAXITER:-200000}
 LAMMPS_MAXEVAL=${LAMMPS_MAXEVAL:-400000}
+LAMMPS_TIGHT_FTOL=${LAMMPS_TIGHT_FTOL:-}
 BENCH_NETS=${BENCH_NETS:-W hard-dr01-nd10 hard-dr01-nd1}
 OUT=${OUT:-results/bench/lammps.md}
 WORK=${WORK:-target/lammps-bench}
@@ -87,6 +90,15 @@ for name in $BENCH_NETS; do
             "$(elapsed "$t0" "$t1")" > "$d/lammps.json"
     echo "== $name: fibernet again" >&2
     fib "$net" "$d/fibernet-2.json"
+    if [ -n "$LAMMPS_TIGHT_FTOL" ]; then
+        echo "== $name: LAMMPS at ftol $LAMMPS_TIGHT_FTOL (untimed)" >&2
+        mkdir -p "$d/lammps-tight"
+        python3 $here/fibernet2lammps.py convert "$net" "$d/lammps-tight" --ftol "$LAMMPS_TIGHT_FTOL" \
+            --maxiter $((2 * LAMMPS_MAXITER)) --maxeval $((2 * LAMMPS_MAXEVAL)) > /dev/null
+        (cd "$d/lammps-tight" && "$LMP" -in in.lmp -screen none -log log.lammps) ||
+            die "LAMMPS failed on $name at ftol $LAMMPS_TIGHT_FTOL (log: $d/lammps-tight/log.lammps)"
+        python3 $here/fibernet2lammps.py result "$net" "$d/lammps-tight" > "$d/lammps-tight.json"
+    fi
     if [ "$name" = W ]; then
         echo "== W: fibernet on the 80-step protocol (reference)" >&2
         fib "$d/W-80steps.json" "$d/reference.json"
@@ -106,7 +118,8 @@ done
     echo "host_load=$(cut -d' ' -f1-3 /proc/loadavg)"
     echo "command=${BENCH_COMMAND:-FIBERNET=$FIBERNET benches/lammps.sh}"
     echo "ftol=$LAMMPS_FTOL"
-    echo "settings=LAMMPS_FTOL=$LAMMPS_FTOL LAMMPS_MAXITER=$LAMMPS_MAXITER LAMMPS_MAXEVAL=$LAMMPS_MAXEVAL"
+    echo "tight_ftol=$LAMMPS_TIGHT_FTOL"
+    echo "settings=LAMMPS_FTOL=$LAMMPS_FTOL LAMMPS_MAXITER=$LAMMPS_MAXITER LAMMPS_MAXEVAL=$LAMMPS_MAXEVAL${LAMMPS_TIGHT_FTOL:+ LAMMPS_TIGHT_FTOL=$LAMMPS_TIGHT_FTOL}"
 } > "$WORK/env.txt"
 mkdir -p "$(dirname "$OUT")"
 python3 $here/report.py "$WORK" $BENCH_NETS > "$OUT"

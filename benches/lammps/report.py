@@ -4,6 +4,7 @@
     report.py WORK NAME...      # markdown on stdout
 """
 import json
+import os
 import sys
 
 # Independent references (/work/shared/networks/README.md: a damped Newton and LAMMPS CG at
@@ -149,18 +150,32 @@ def main():
         w(f"| force evaluations | {f1['force_evals']} | {sum(lm['force_evals'])} | |")
         w(f"| LAMMPS final force 2-norm per step (max) | | {g(max(lm['fnorm']), 3)} | |")
         w(f"| clamped nodes moved (largest distance) | | {g(lm['clamped_moved'], 3)} | |")
+        if os.path.exists(f"{d}/lammps-tight.json"):
+            lt = load(f"{d}/lammps-tight.json")
+            caps_t = sum(c != "force tolerance" for c in lt["criteria"])
+            w(f"| LAMMPS at ftol {env['tight_ftol']} (untimed): D_far | | {lt['d_far']:.10e} | "
+              f"minus fibernet's {g((lt['d_far'] - f1['d_far']) / abs(f1['d_far']), 3)} rel.; "
+              f"minus the reference {g((lt['d_far'] - rv) / abs(rv), 3)} rel. |")
+            w(f"| LAMMPS at ftol {env['tight_ftol']}: residual, iterations per step | | "
+              f"{g(lt['residual'], 3)}; {' '.join(map(str, lt['iterations']))} | "
+              f"stopping criteria: {', '.join(sorted(set(lt['criteria'])))}; caps hit {caps_t} |")
         w("")
         w(f"Reference: {refdesc}.")
         if set(lm["criteria"]) != {"force tolerance"}:
             w(f"LAMMPS stopping criteria: {', '.join(lm['criteria'])}.")
         w("")
         if spread is not None and max(ef, el) < spread:
-            acc = (f"both within the references' own spread ({g(spread, 1)}): this run cannot rank "
-                   "their D_far errors")
+            acc = (f"both within the references' own spread ({g(spread, 1)}): {g(ef, 2)} and "
+                   f"{g(el, 2)}; this run cannot rank their D_far errors")
         elif ef <= el:
-            acc = f"fibernet's D_far error is {'equal or ' if ef == el else ''}smaller ({g(ef, 2)} against {g(el, 2)})"
+            acc = (f"fibernet's is {'equal or ' if ef == el else ''}smaller: {g(ef, 2)} against "
+                   f"LAMMPS's {g(el, 2)}")
+            if spread is not None and ef < spread:
+                acc += f" (fibernet's within the references' spread {g(spread, 1)}, LAMMPS's {el / spread:.1f}x it)"
+            elif el > 0:
+                acc += f" ({el / max(ef, 1e-300):.3g}x)"
         else:
-            acc = f"LAMMPS's D_far error is smaller ({g(el, 2)} against fibernet's {g(ef, 2)})"
+            acc = f"**LAMMPS's is smaller**: {g(el, 2)} against fibernet's {g(ef, 2)}"
         verdicts.append((name, ratio_p, ratio_w, acc, ef, el))
     w("## Verdict (target: fibernet at least 50x LAMMPS at equal or better D_far error)")
     w("")
@@ -169,6 +184,11 @@ def main():
     for name, rp, rw, acc, ef, el in verdicts:
         w(f"| {name} | {rp:.1f}x | {rw:.1f}x | {'yes' if rp >= 50 else 'no'} | {acc} |")
     w("")
+    target = [v for v in verdicts if v[0] in ("W", "hard-dr01-nd10")]
+    if len(target) == 2:
+        met = all(rp >= 50 and ef <= el for _, rp, _, _, ef, el in target)
+        w(f"Target (W and hard-dr01-nd10, whole-process times, this run): **{'met' if met else 'not met'}**.")
+        w("")
     print("\n".join(out))
 
 
