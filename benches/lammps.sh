@@ -42,7 +42,11 @@ ncpu=$(getconf _NPROCESSORS_ONLN)
 export OMP_NUM_THREADS=1 RAYON_NUM_THREADS=1
 FIBERNET=$(realpath "$FIBERNET")
 LMP=$(command -v "$LMP")
-rm -rf "$WORK"
+if [ -e "$WORK" ]; then
+    [ -z "$(ls -A "$WORK")" ] || [ -e "$WORK/check.json" ] ||
+        die "WORK=$WORK exists and is not an earlier bench folder; give an empty or new one"
+    rm -rf "$WORK"
+fi
 mkdir -p "$WORK"
 WORK=$(realpath "$WORK")
 
