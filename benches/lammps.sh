@@ -9,7 +9,7 @@
 #   FIBERNET=path        fibernet binary (default target/release/fibernet)
 #   FIBERNET_COMMIT=rev  the commit the binary was built from, for the report (default: HEAD here)
 #   LMP=path             LAMMPS binary (default lmp, from `apt-get install lammps`)
-#   NETWORKS_DIR=dir     holds hard-dr01-nd10.json and hard-dr01-nd1.json (default /work/shared/networks)
+#   NETWORKS_DIR=dir     holds hard-dr01-nd10.json and hard-dr01-nd1.json (default tests/data/networks, copies of the independent generator's files)
 #   LAMMPS_FTOL=1e-10 LAMMPS_MAXITER=200000 LAMMPS_MAXEVAL=400000   minimize's ftol and caps, per step
 #   LAMMPS_TIGHT_FTOL=1e-13   also an untimed LAMMPS run per network at this ftol (off by default),
 #                        to see where LAMMPS's D_far goes when it is converged further
@@ -24,7 +24,7 @@ cd "$(dirname "$0")/.."
 here=benches/lammps
 FIBERNET=${FIBERNET:-target/release/fibernet}
 LMP=${LMP:-lmp}
-NETWORKS_DIR=${NETWORKS_DIR:-/work/shared/networks}
+NETWORKS_DIR=${NETWORKS_DIR:-tests/data/networks}
 LAMMPS_FTOL=${LAMMPS_FTOL:-1e-10}
 LAMMPS_MAXITER=${LAMMPS_MAXITER:-200000}
 LAMMPS_MAXEVAL=${LAMMPS_MAXEVAL:-400000}

@@ -7,7 +7,7 @@ import json
 import os
 import sys
 
-# Independent references (/work/shared/networks/README.md: a damped Newton and LAMMPS CG at
+# Independent references (tests/data/networks/README.md: a damped Newton and LAMMPS CG at
 # ftol 1e-10 on the same files) and their own relative spread. Inputs, not results of this run.
 REFERENCES = {
     "hard-dr01-nd10": (1.36662e-5, 3e-5),
@@ -114,7 +114,7 @@ def main():
                        f"{ref['converged']}, residual {g(ref['residual'], 2)}, {g(ref['wall_s'], 3)} s)")
         else:
             rv, spread = REFERENCES[name]
-            refdesc = ("the independent references of `/work/shared/networks/README.md` "
+            refdesc = ("the independent references of `tests/data/networks/README.md` "
                        f"(their own spread about {g(spread, 1)} relative)")
         ef = abs(f1["d_far"] - rv) / abs(rv)
         el = abs(lm["d_far"] - rv) / abs(rv)
@@ -125,7 +125,7 @@ def main():
             w("`fibernet export --nd 20` with every other option at its default (R2 = 25, p = 0.55, "
               "kappa 1e-6, model 1, seed 0, inner 0, placement 0, annulus 0).")
         else:
-            w(f"`{name}.json` from `/work/shared/networks/` (an independent generator; dr = 0.1).")
+            w(f"`{name}.json` from `tests/data/networks/` (an independent generator; dr = 0.1).")
         w(f"{f1['n_nodes']} nodes, {f1['n_bonds']} bonds, {f1['n_triplets']} hinges, "
           f"{f1['n_dipoles']} dipoles; {conv['bond_types']} LAMMPS bond types, "
           f"{conv['ramped_types']} of them ramped.")
