@@ -22,7 +22,8 @@ pub struct Setting {
     pub precision: Precision,
     pub stop: Stop,
     pub max_iter: usize,
-    /// Newton with the tangent predictor between protocol steps.
+    /// Newton with the tangent predictor between protocol steps and protocol step control (the
+    /// default path; labelled `+predictor+control`).
     pub predictor: bool,
     /// Newton after a loose FIRE/CG stage in every protocol step (the hybrid path's numerics).
     pub presolve: Option<Presolve>,
@@ -37,7 +38,11 @@ impl Setting {
                 .map(|p| format!("{}>", p.describe()))
                 .unwrap_or_default(),
             self.method.name(),
-            if self.predictor { "+predictor" } else { "" },
+            if self.predictor {
+                "+predictor+control"
+            } else {
+                ""
+            },
             self.precision.name(),
             self.stop.describe()
         )

@@ -216,8 +216,10 @@ pub struct Run {
 }
 
 impl Run {
+    /// Every step met the stop rule or stopped at the round-off floor just above it
+    /// ([`Status::Floor`]), and D_far is a number.
     pub fn converged(&self) -> bool {
-        self.status == Status::Converged && self.d_far.is_finite()
+        matches!(self.status, Status::Converged | Status::Floor) && self.d_far.is_finite()
     }
 }
 
