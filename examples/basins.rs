@@ -35,6 +35,8 @@ struct Setting {
     stop: Stop,
     steps: u32,
     predictor: bool,
+    /// Newton only: protocol step control (`SolveOptions::step_control`).
+    control: bool,
     /// Perturb the start by this much (uniform in [-a, a] per free coordinate).
     perturb: f64,
     /// Newton only: a loose FIRE/CG stage before Newton in every protocol step (the hybrid
@@ -42,7 +44,18 @@ struct Setting {
     presolve: Option<Presolve>,
 }
 
-const SETTINGS: [Setting; 18] = [
+const SETTINGS: [Setting; 19] = [
+    Setting {
+        name: "default",
+        what: "Newton with the tangent predictor and protocol step control, 10 steps, force 1e-12 (the defaults)",
+        method: Method::Newton,
+        stop: Stop::Force(1e-12),
+        steps: 10,
+        predictor: true,
+        control: true,
+        perturb: 0.0,
+        presolve: None,
+    },
     Setting {
         name: "newton",
         what: "Newton, 10 steps, force 1e-12 (the reference of every error fibernet reported so far)",
@@ -50,6 +63,7 @@ const SETTINGS: [Setting; 18] = [
         stop: Stop::Force(1e-12),
         steps: 10,
         predictor: false,
+        control: false,
         perturb: 0.0,
         presolve: None,
     },
@@ -60,6 +74,7 @@ const SETTINGS: [Setting; 18] = [
         stop: Stop::Force(1e-12),
         steps: 10,
         predictor: false,
+        control: false,
         perturb: 1e-13,
         presolve: None,
     },
@@ -70,6 +85,7 @@ const SETTINGS: [Setting; 18] = [
         stop: Stop::Force(1e-9),
         steps: 10,
         predictor: false,
+        control: false,
         perturb: 0.0,
         presolve: None,
     },
@@ -80,6 +96,7 @@ const SETTINGS: [Setting; 18] = [
         stop: Stop::Force(1e-12),
         steps: 10,
         predictor: true,
+        control: false,
         perturb: 0.0,
         presolve: None,
     },
@@ -90,6 +107,7 @@ const SETTINGS: [Setting; 18] = [
         stop: Stop::Force(1e-9),
         steps: 10,
         predictor: true,
+        control: false,
         perturb: 0.0,
         presolve: None,
     },
@@ -100,6 +118,7 @@ const SETTINGS: [Setting; 18] = [
         stop: Stop::Force(1e-12),
         steps: 40,
         predictor: false,
+        control: false,
         perturb: 0.0,
         presolve: None,
     },
@@ -110,6 +129,7 @@ const SETTINGS: [Setting; 18] = [
         stop: Stop::Force(1e-12),
         steps: 40,
         predictor: true,
+        control: false,
         perturb: 0.0,
         presolve: None,
     },
@@ -120,6 +140,7 @@ const SETTINGS: [Setting; 18] = [
         stop: Stop::Force(1e-8),
         steps: 10,
         predictor: false,
+        control: false,
         perturb: 0.0,
         presolve: None,
     },
@@ -130,6 +151,7 @@ const SETTINGS: [Setting; 18] = [
         stop: Stop::Force(1e-8),
         steps: 10,
         predictor: false,
+        control: false,
         perturb: 0.0,
         presolve: None,
     },
@@ -140,6 +162,7 @@ const SETTINGS: [Setting; 18] = [
         stop: Stop::EnergyRel(1e-7),
         steps: 10,
         predictor: false,
+        control: false,
         perturb: 0.0,
         presolve: None,
     },
@@ -150,6 +173,7 @@ const SETTINGS: [Setting; 18] = [
         stop: Stop::Force(1e-6),
         steps: 10,
         predictor: false,
+        control: false,
         perturb: 0.0,
         presolve: None,
     },
@@ -160,6 +184,7 @@ const SETTINGS: [Setting; 18] = [
         stop: Stop::Force(1e-6),
         steps: 10,
         predictor: false,
+        control: false,
         perturb: 0.0,
         presolve: None,
     },
@@ -185,6 +210,7 @@ const fn hybrid(name: &'static str, what: &'static str, method: Method, tol: f64
         stop: Stop::Force(1e-12),
         steps: 10,
         predictor: false,
+        control: false,
         perturb: 0.0,
         presolve: Some(Presolve {
             method,
@@ -221,6 +247,7 @@ fn solve(scene: &Scene, s: &Setting, seed: u64) -> Out {
     let mut opts = SolveOptions::default_for::<f64>(s.method);
     opts.stop = s.stop;
     opts.predictor = s.predictor;
+    opts.step_control = s.control;
     opts.presolve = s.presolve;
     let terms = Terms::<f64>::new(&net);
     let start = if s.perturb > 0.0 {
