@@ -57,17 +57,27 @@ fn every_factorisation_solves_the_same_system_and_finds_the_same_minimum() {
     let terms = Terms::<f64>::new(&net);
     let plain = solve(&s, false, None);
     let rest = terms.rest_at(net.steps, net.steps);
-    // A well-conditioned system (H + 1e-3 h I) at the minimum, solved by every variant.
-    let auto = Pattern::with_factorization(&terms, Factorization::Auto);
-    let mut vals = Vec::new();
-    auto.assemble(&terms, &rest, &plain.u, &mut vals);
-    let mu = 1e-3 * auto.diag_scale(&vals);
-    let b: Vec<f64> = (0..auto.n())
+    // A well-conditioned system (H + 1e-3 h I) at the minimum, solved by every variant. The
+    // node-block variants number the degrees of freedom in their elimination order and store
+    // the other triangle, so each assembles its own values and the solutions are compared as
+    // all-node vectors.
+    let b_full: Vec<f64> = (0..2 * net.nodes.len())
         .map(|i| ((i * 37) % 11) as f64 - 5.0)
         .collect();
-    let mut work = Vec::new();
-    let mut x_auto = b.clone();
-    solve_in_place(&mut auto.factor(&vals, mu, &mut work).unwrap(), &mut x_auto);
+    let solve_by = |pat: &Pattern| {
+        let mut vals = Vec::new();
+        pat.assemble(&terms, &rest, &plain.u, &mut vals);
+        let mu = 1e-3 * pat.diag_scale(&vals);
+        let mut work = Vec::new();
+        let mut x = Vec::new();
+        pat.gather(&b_full, &mut x);
+        solve_in_place(&mut pat.factor(&vals, mu, &mut work).unwrap(), &mut x);
+        let mut full = vec![0.0; b_full.len()];
+        pat.scatter(&x, &mut full);
+        full
+    };
+    let auto = Pattern::with_factorization(&terms, Factorization::Auto);
+    let x_auto = solve_by(&auto);
     let norm = x_auto.iter().map(|v| v * v).sum::<f64>().sqrt();
     for kind in Factorization::ALL {
         let pat = Pattern::with_factorization(&terms, kind);
@@ -76,8 +86,7 @@ fn every_factorisation_solves_the_same_system_and_finds_the_same_minimum() {
             auto.nnz(),
             "{kind:?}: the pattern does not depend on it"
         );
-        let mut x = b.clone();
-        solve_in_place(&mut pat.factor(&vals, mu, &mut work).unwrap(), &mut x);
+        let x = solve_by(&pat);
         let diff = x
             .iter()
             .zip(&x_auto)

@@ -4,7 +4,6 @@
 
 use fibernet::model::netjson;
 use fibernet::model::network::Network;
-use fibernet::model::scene::Scene;
 use fibernet::run::record::{Provenance, Record};
 use fibernet::run::{run_cpu, Precision};
 use fibernet::solve::{Method, SolveOptions, Status};
@@ -24,17 +23,7 @@ fn rel(a: f64, b: f64) -> f64 {
 /// The branch suite's case 0: ten whole steps with the predictor end in another minimum
 /// (D_far 2.711497e-2) than 20, 40, 80 or 160 steps do (2.713384e-2).
 fn example() -> Network {
-    let s = Scene {
-        r2: 8.0,
-        r1: 4.0,
-        nd: 3,
-        p: 0.6,
-        kappa: 1e-4,
-        placement: 2,
-        annulus: 2,
-        ..Scene::default()
-    };
-    Network::build(&s).unwrap()
+    Network::build(&fibernet::tools::branch::example_scene()).unwrap()
 }
 
 #[test]
