@@ -400,3 +400,53 @@ fn a_folder_keeps_its_predictor_setting() {
         "{text}"
     );
 }
+
+#[test]
+fn two_writers_of_one_log_never_overwrite_each_other() {
+    use fibernet::ensemble::RecordLog;
+    use fibernet::model::network::Network;
+    use fibernet::model::scene::Scene;
+    use fibernet::run::record::Provenance;
+    use fibernet::run::{run_cpu, Precision};
+    use fibernet::solve::{Method, SolveOptions};
+    let line = |placement: u64| {
+        let s = Scene {
+            r2: 6.0,
+            r1: 3.0,
+            nd: 1,
+            placement,
+            ..Scene::default()
+        };
+        let net = Network::build(&s).unwrap();
+        let opts = SolveOptions::default_for::<f64>(Method::Newton);
+        run_cpu(
+            &net,
+            &Provenance::cpu("lattice", Some(s)),
+            &opts,
+            Precision::F64,
+        )
+        .to_json()
+    };
+    let dir = tmp("two-writers");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("records.jsonl");
+    // Both open the empty log, as two sweeps started at once do, then write in turn.
+    let (a, _) = RecordLog::open(&path).unwrap();
+    let (b, _) = RecordLog::open(&path).unwrap();
+    let lines: Vec<String> = (0..4).map(line).collect();
+    for (k, l) in lines.iter().enumerate() {
+        if k % 2 == 0 { a.append(l) } else { b.append(l) }.unwrap();
+    }
+    let text = std::fs::read_to_string(&path).unwrap();
+    let got: Vec<&str> = text.lines().collect();
+    assert_eq!(got.len(), 4, "{text}");
+    for l in &lines {
+        assert!(
+            got.contains(&l.as_str()),
+            "a line was overwritten or spliced"
+        );
+    }
+    // And the log reads back whole.
+    let (_, records) = RecordLog::open(&path).unwrap();
+    assert_eq!(records.len(), 4);
+}

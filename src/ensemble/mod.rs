@@ -261,13 +261,14 @@ pub struct RecordLog {
 
 impl RecordLog {
     /// Opens (creating) `path` for appending; cuts a torn last line off first. Returns the log and
-    /// the records already in it.
+    /// the records already in it. The file is opened in append mode (O_APPEND), so every line
+    /// goes to the end of the file as it is when written: a second writer on the same file adds
+    /// its lines after the first's instead of overwriting them.
     pub fn open(path: &Path) -> Result<(RecordLog, Vec<Record>), LogError> {
         let mut file = OpenOptions::new()
             .read(true)
-            .write(true)
+            .append(true)
             .create(true)
-            .truncate(false)
             .open(path)
             .map_err(io_err(path))?;
         let mut bytes = Vec::new();
