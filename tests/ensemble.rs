@@ -450,3 +450,43 @@ fn two_writers_of_one_log_never_overwrite_each_other() {
     let (_, records) = RecordLog::open(&path).unwrap();
     assert_eq!(records.len(), 4);
 }
+
+#[test]
+fn one_writer_per_folder_and_a_dead_writers_lock_is_taken_over() {
+    use fibernet::ensemble::sweep::{lock_folder, LOCK_FILE};
+    let dir = tmp("lock");
+    std::fs::create_dir_all(&dir).unwrap();
+    let held = lock_folder(&dir).unwrap();
+    // A second writer, in this process or another, is refused with the holder named.
+    let again = lock_folder(&dir)
+        .err()
+        .expect("second lock refused")
+        .to_string();
+    let pid = format!("pid {}", std::process::id());
+    assert!(
+        again.contains(&pid) && again.contains("another --out"),
+        "{again}"
+    );
+    let (code, err) = run(&small_args(&dir));
+    assert_ne!(code, 0);
+    assert!(
+        err.contains("being written by another fibernet") && err.contains(&pid),
+        "{err}"
+    );
+    assert!(
+        !dir.join("records.jsonl").exists(),
+        "the refused sweep wrote records"
+    );
+    drop(held);
+    // A clean exit leaves no holder; a holder line without a living holder is taken over.
+    assert_eq!(std::fs::read_to_string(dir.join(LOCK_FILE)).unwrap(), "");
+    std::fs::write(
+        dir.join(LOCK_FILE),
+        "pid 1 on elsewhere, started at unix time 0\n",
+    )
+    .unwrap();
+    let (code, err) = run(&small_args(&dir));
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("is gone (pid 1 on elsewhere"), "{err}");
+    assert_eq!(lines(&dir.join("records.jsonl")), 24);
+}

@@ -66,6 +66,8 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Vec<Record>> {
             out.display()
         );
     }
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let _lock = super::lock_folder(out)?;
     claim_dir(out, &spec, Shard::ALL)?;
     lines.sort();
     let mut text = String::new();

@@ -6,15 +6,17 @@
 //! This file holds the running: a sweep folder (`scene.json`, `shard.txt`, `records.jsonl`)
 //! claimed or read back, the realizations still to do, relaxed in parallel on the CPU or in
 //! batches on the GPU and appended to the record log, the adaptive rounds, and the refusal to
-//! resume a folder made with other solver settings. The scene file format with its validation
+//! resume a folder made with other solver settings; one writer per folder (`lock.rs`). The scene file format with its validation
 //! and normalisation is in `spec.rs`, the `fibernet sweep` flags in `args.rs`, and the merging of
 //! shard folders (`fibernet merge`) in `merge.rs`.
 
 mod spec;
 mod args;
+mod lock;
 mod merge;
 
 pub use args::{cmd_sweep, SweepArgs};
+pub use lock::{lock_folder, FolderLock, LOCK_FILE};
 pub use merge::{cmd_merge, merge, MergeArgs};
 pub use spec::{first_difference, SweepSpec};
 
@@ -287,6 +289,9 @@ pub fn run_sweep(spec: &SweepSpec, cfg: &RunConfig) -> Result<Vec<Record>> {
     if spec.target_ci.is_some() && cfg.shard.count > 1 {
         bail!("--target-ci needs every record of a point and cannot run on a --shard: run it unsharded");
     }
+    std::fs::create_dir_all(&cfg.out).with_context(|| format!("creating {}", cfg.out.display()))?;
+    // One writer per folder, for the whole sweep.
+    let _lock = lock_folder(&cfg.out)?;
     claim_dir(&cfg.out, spec, cfg.shard)?;
     let (log, mut all) = RecordLog::open(&cfg.out.join(ensemble::RECORDS_FILE))?;
     // Records already there must come from the same solver settings.
