@@ -18,6 +18,7 @@
 //! close D_far.
 
 use crate::model::energy::{bond_stretch, Terms};
+use crate::real::Real;
 
 /// Largest tension difference, relative to the dipole force scale, of two states in the same
 /// minimum.
@@ -25,11 +26,17 @@ pub const BASIN_DT: f64 = 1e-6;
 
 /// Tension k (L - r) of every bond at displacements `u` and final rest lengths.
 pub fn tensions(t: &Terms<f64>, u: &[f64]) -> Vec<f64> {
+    tensions_at(t, &t.rest_final, u)
+}
+
+/// Tension k (L - r) of every bond at displacements `u` and rest lengths `rest`, in f64 (any
+/// precision of the state; step control compares sub-step minima with it).
+pub fn tensions_at<T: Real>(t: &Terms<T>, rest: &[T], u: &[T]) -> Vec<f64> {
     (0..t.n_bonds())
         .map(|b| {
             let (i, j) = (2 * t.bi[b] as usize, 2 * t.bj[b] as usize);
             let du = [u[j] - u[i], u[j + 1] - u[i + 1]];
-            t.k[b] * bond_stretch(t.e0[b], t.len0[b], t.rest_final[b], du).0
+            (t.k[b] * bond_stretch(t.e0[b], t.len0[b], rest[b], du).0).to_f64()
         })
         .collect()
 }

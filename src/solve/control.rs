@@ -1,9 +1,10 @@
 //! Protocol step control ([`super::SolveOptions::step_control`]): a protocol step whose
 //! minimum lies far from the first-order prediction ([`branch_nonlinearity`]) is checked by two
 //! half steps, and subdivided where the check shows that it jumped branches
-//! ([`controlled_step`]); also the tangent predictor itself ([`tangent`]). Measured in `docs/accuracy.md` and `results/accuracy/branch.md`.
+//! ([`controlled_step`]); also the tangent predictor itself ([`tangent`]). Measured in
+//! `docs/accuracy.md` and `results/accuracy/branch.md`.
 
-use super::{basin, newton, solve_at, Prepared, Relaxed, SolveOptions, Status, StepStats, Stop};
+use super::{basin, newton, solve_at, Prepared, SolveOptions, Status, StepStats, Stop};
 use crate::model::energy::{bond_stretch, Terms};
 use crate::model::network::Network;
 use crate::real::Real;
@@ -39,9 +40,12 @@ pub(super) fn lower_of<T: Real>(
 pub const STEP_CONTROL_DEPTH: u32 = 4;
 
 /// Branch nonlinearity ([`branch_nonlinearity`]) above which a (sub-)step is checked by two
-/// half steps. On W its median is 0.09 (60 steps of 6 realizations); on the branch suite
-/// (`results/accuracy/branch.md`, 388 cases) 17 runs end off the branch without the check, 13
-/// with it at 0.25, 11 at 0.2 and 10 at 0.15, where it costs W about a third more iterations.
+/// half steps. On W its median is 0.09 (60 steps of 6 realizations); on the branch suite's 388
+/// counted cases 17 runs end off the branch without the check, 13 with it at 0.25, 11 at 0.2
+/// and 10 at 0.15, where it costs W about a third more iterations. These are one-off
+/// measurements with scratch builds that changed this constant, against references made before
+/// step control existed; no committed command reproduces them (`results/accuracy/branch.md`
+/// has the committed run at 0.15).
 pub const STEP_CONTROL_RHO: f64 = 0.15;
 
 /// How far a step's minimum `u1` (rest lengths `rest_to`) lies from the first-order prediction
@@ -95,18 +99,6 @@ pub fn branch_nonlinearity<T: Real>(
     }
 }
 
-/// Tension k (L - r) of every bond at displacements `u` and rest lengths `rest`, in f64.
-fn tensions_at<T: Real>(terms: &Terms<T>, rest: &[T], u: &[T]) -> Vec<f64> {
-    (0..terms.n_bonds())
-        .map(|b| {
-            let (i, j) = (2 * terms.bi[b] as usize, 2 * terms.bj[b] as usize);
-            let du = [u[j] - u[i], u[j + 1] - u[i + 1]];
-            let s = bond_stretch(terms.e0[b], terms.len0[b], rest[b], du).0;
-            (terms.k[b] * s).to_f64()
-        })
-        .collect()
-}
-
 /// The statistics of a step solved as the sub-steps `parts` after a rejected whole solve
 /// `rejected`: its iterations and evaluations are counted (they were spent), its status and
 /// residual are the last sub-step's, its sub-steps the sum.
@@ -119,11 +111,7 @@ fn subdivided(rejected: StepStats, parts: &[StepStats]) -> StepStats {
     }
     let last = parts.last().copied().unwrap_or(rejected);
     st.residual = last.residual;
-    st.status = Relaxed {
-        u: Vec::<f64>::new(),
-        steps: parts.to_vec(),
-    }
-    .worst_status();
+    st.status = Status::worst(parts.iter().map(|p| p.status));
     st.substeps = parts.iter().map(|p| p.substeps).sum();
     st
 }
@@ -231,7 +219,7 @@ pub(super) fn controlled_step<T: Real>(
             + b.stats.presolve_iterations,
         ..st
     };
-    let tf = |v: &[T]| tensions_at(terms, &rest_to, v);
+    let tf = |v: &[T]| basin::tensions_at(terms, &rest_to, v);
     let same = b.stats.status != Status::Diverged
         && a.stats.status != Status::Diverged
         && basin::same_basin(basin::max_tension_difference(

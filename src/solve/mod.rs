@@ -94,7 +94,7 @@ pub struct SolveOptions {
     /// Newton: on 100 W realizations it stays on the quasi-static branch on all of them (plain
     /// Newton leaves it on 2) at a quarter of the iterations (`results/accuracy/basins.md`).
     pub predictor: bool,
-    /// Newton only: protocol step control ([`step_control`]): a protocol step whose solve shows
+    /// Newton only: protocol step control (`solve/control.rs`): a protocol step whose solve shows
     /// that it was too big for the quasi-static branch to be followed is redone as two half
     /// steps, recursively. On by default for Newton.
     pub step_control: bool,
@@ -202,6 +202,23 @@ pub enum Status {
     /// ([`Relaxed::converged`]); whether the record's D_far is accurate enough is the error
     /// estimate's verdict.
     Floor,
+}
+
+impl Status {
+    /// The worst of `statuses` (converged < floor < stalled < max_iter < diverged); converged
+    /// for none.
+    pub fn worst(statuses: impl Iterator<Item = Status>) -> Status {
+        let rank = |s: Status| match s {
+            Status::Converged => 0,
+            Status::Floor => 1,
+            Status::Stalled => 2,
+            Status::MaxIter => 3,
+            Status::Diverged => 4,
+        };
+        statuses
+            .max_by_key(|&s| rank(s))
+            .unwrap_or(Status::Converged)
+    }
 }
 
 /// A step that stalls with a residual within this factor of its force tolerance has reached the
@@ -398,18 +415,7 @@ impl<T> Relaxed<T> {
     /// The worst status over the protocol steps (converged < floor < stalled < max_iter <
     /// diverged).
     pub fn worst_status(&self) -> Status {
-        let rank = |s: Status| match s {
-            Status::Converged => 0,
-            Status::Floor => 1,
-            Status::Stalled => 2,
-            Status::MaxIter => 3,
-            Status::Diverged => 4,
-        };
-        self.steps
-            .iter()
-            .map(|s| s.status)
-            .max_by_key(|&s| rank(s))
-            .unwrap_or(Status::Converged)
+        Status::worst(self.steps.iter().map(|s| s.status))
     }
 }
 

@@ -37,7 +37,7 @@
 //!   descends at its end (phi'(1) < 0: the full step undershoots a long, nearly flat valley) and
 //!   keeps it when it ends lower, and lambda shrinks by [`CREEP_LAMBDA_DECAY`] instead of
 //!   tenfold. Without this, Newton settles into a limit cycle on networks that creep along a
-//!   floppy mechanism (`shared/networks/hard-dr01-nd10.json`: 3,797 iterations in the first
+//!   floppy mechanism (`tests/data/networks/hard-dr01-nd10.json`: 3,797 iterations in the first
 //!   protocol step, 33 with it; `shared/reviews/newton-profile.md` §5).
 //! * Stopping: whatever rule [`super::Stop`] says; the round-off floor is detected as "no new best
 //!   residual and no resolvable energy decrease for [`FLOOR_PATIENCE`] iterations" (status
@@ -85,8 +85,9 @@ pub(crate) const LAMBDA_MIN: f64 = 1e-12;
 pub(crate) const CREEP_PATIENCE: usize = 16;
 
 /// Factor by which lambda shrinks after an accepted full step while creeping (10 otherwise). On
-/// `shared/networks/hard-dr01-nd10.json`: 1017 iterations with 10, 697 with 3, 641-735 with 2 to
-/// 5; 1 (never shrinking) takes 61,649.
+/// `tests/data/networks/hard-dr01-nd10.json` (scratch builds with this constant changed, before
+/// step control; not reproduced by a committed command): 1017 iterations with 10, 697 with 3,
+/// 641-735 with 2 to 5; 1 (never shrinking) takes 61,649.
 pub(crate) const CREEP_LAMBDA_DECAY: f64 = 3.0;
 /// Largest lambda: beyond it the step is a vanishing gradient step and Newton gives up.
 pub(crate) const LAMBDA_MAX: f64 = 1e6;

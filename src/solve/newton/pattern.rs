@@ -110,8 +110,8 @@ impl Factor {
     }
 }
 
-/// The symbolic factorisation of the upper-triangle pattern (`col_ptr`, `row_idx`) of order `n`.
-/// Node-block kinds arrive pre-permuted and are analysed with the identity ordering.
+/// The symbolic factorisation of the upper-triangle pattern `sym`. Node-block kinds arrive
+/// pre-permuted and are analysed with the identity ordering.
 fn symbolic_factor(
     sym: SymbolicSparseColMatRef<'_, usize>,
     side: Side,
@@ -134,6 +134,15 @@ fn symbolic_factor(
         SymmetricOrdering::Amd
     };
     factorize_symbolic_cholesky(sym, side, ordering, params).ok()
+}
+
+/// Whether entry (r, c) lies in the stored triangle `side`.
+fn stored(side: Side, r: u32, c: u32) -> bool {
+    if side == Side::Upper {
+        r <= c
+    } else {
+        r >= c
+    }
 }
 
 /// The free degrees of freedom (x, y per node; NONE for a clamped node) of `nodes`.
@@ -233,12 +242,11 @@ impl Pattern {
         side: Side,
     ) -> (Vec<usize>, Vec<usize>) {
         let mut cols: Vec<Vec<usize>> = (0..n).map(|c| vec![c]).collect();
-        let stored = |r: u32, c: u32| if side == Side::Upper { r <= c } else { r >= c };
         let mut add = |nodes: &[u32]| {
             let l = local_dofs(dof, nodes);
             for &r in &l {
                 for &c in &l {
-                    if r != NONE && c != NONE && stored(r, c) {
+                    if r != NONE && c != NONE && stored(side, r, c) {
                         cols[c as usize].push(r as usize);
                     }
                 }
@@ -271,7 +279,6 @@ impl Pattern {
         kind: Factorization,
     ) -> Pattern {
         let (col_ptr, row_idx) = Self::structure(t, &dof, n, side);
-        let stored = |r: u32, c: u32| if side == Side::Upper { r <= c } else { r >= c };
         let bond_local: Vec<Vec<u32>> = (0..t.n_bonds())
             .map(|b| local_dofs(&dof, &[t.bi[b], t.bj[b]]))
             .collect();
@@ -287,7 +294,7 @@ impl Pattern {
             for p in 0..m {
                 for q in 0..m {
                     let (r, c) = (l[p], l[q]);
-                    out[p * m + q] = if r != NONE && c != NONE && stored(r, c) {
+                    out[p * m + q] = if r != NONE && c != NONE && stored(side, r, c) {
                         slot(r as usize, c as usize)
                     } else {
                         NONE
