@@ -8,6 +8,7 @@ pub mod basin;
 pub mod cg;
 mod control;
 pub mod fire;
+pub mod band;
 pub mod newton;
 
 use crate::model::energy::{forces, Energy, Terms};

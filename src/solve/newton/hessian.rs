@@ -83,7 +83,7 @@ fn addm(a: M2, b: M2) -> M2 {
 }
 
 /// The 4x4 block of bond `b` over nodes (i, j), as 2x2 blocks [[ii, ij], [ji, jj]].
-pub(super) fn bond_block<T: Real>(t: &Terms<T>, rest: &[T], u: &[T], b: usize) -> [[M2; 2]; 2] {
+pub(crate) fn bond_block<T: Real>(t: &Terms<T>, rest: &[T], u: &[T], b: usize) -> [[M2; 2]; 2] {
     let (i, j) = (t.bi[b] as usize, t.bj[b] as usize);
     let du = [
         u[2 * j].to_f64() - u[2 * i].to_f64(),
@@ -100,7 +100,7 @@ pub(super) fn bond_block<T: Real>(t: &Terms<T>, rest: &[T], u: &[T], b: usize) -
 }
 
 /// The 6x6 block of hinge `m` over nodes (j, i, k), as 2x2 blocks.
-pub(super) fn triplet_block<T: Real>(t: &Terms<T>, u: &[T], m: usize) -> [[M2; 3]; 3] {
+pub(crate) fn triplet_block<T: Real>(t: &Terms<T>, u: &[T], m: usize) -> [[M2; 3]; 3] {
     let (j, i, k) = (t.tj[m] as usize, t.ti[m] as usize, t.tk[m] as usize);
     let rel = |p: usize| {
         [

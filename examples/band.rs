@@ -1,0 +1,103 @@
+//! The band structure of the device Newton (`fibernet::solve::band`) on the paper's domains:
+//! half-bandwidth under each node ordering, storage and multiply-adds of one factorisation, and
+//! one factorisation's time on this CPU against faer's supernodal factor of the same matrix.
+//!
+//!   cargo run --release --example band > results/gpu/band.md
+//!
+//! Networks: R2 = 10, 25, 35, 50 (r1 = 0.4 R2 rounded down), p = 0.55 and the
+//! undiluted lattice (p = 1, every bond and hinge: the batch-wide structure), kappa 1e-6,
+//! N_d = 1, seed 0. Times: the median of 5 on one thread, at the reference state with step 1's
+//! rest lengths and the shift 1e-6 of the largest diagonal entry.
+
+use fibernet::model::energy::Terms;
+use fibernet::model::network::Network;
+use fibernet::model::scene::Scene;
+use fibernet::solve::band::{
+    assemble, factor, factor_multiply_adds, shift_into, Band, BandLayout, BandOrdering,
+};
+use fibernet::solve::newton::Pattern;
+use std::time::Instant;
+
+fn median_ms(mut f: impl FnMut()) -> f64 {
+    let mut t: Vec<f64> = (0..5)
+        .map(|_| {
+            let s = Instant::now();
+            f();
+            s.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    t.sort_by(f64::total_cmp);
+    t[2]
+}
+
+fn main() {
+    println!("# The band structure of the device Newton\n");
+    println!("Made by `cargo run --release --example band > results/gpu/band.md` (one thread, this machine's CPU).\n");
+    println!("The free-DOF Hessian in band storage: lower triangle by columns, (bw + 1) values per column. A hinge couples its two outer nodes, two lattice steps apart, so under the row ordering the half-bandwidth is about four rows of DOFs (two rows of nodes, x and y), not two. One factorisation is sum over columns of m + m(m+1)/2 multiply-adds (m = min(bw, n - 1 - j)); a flop is two. `band ms` is `solve::band::factor` (the kernel's CPU twin, one column at a time, written for the device, not for a CPU); `faer ms` is the CPU Newton's supernodal factor of the same matrix.\n");
+    println!("| R2 | p | free DOFs n | ordering | half-bandwidth bw | band storage MB | flop per factorisation | band ms | faer ms |");
+    println!("|---:|---:|---:|---|---:|---:|---:|---:|---:|");
+    for r2 in [10.0f64, 25.0, 35.0, 50.0] {
+        for p in [0.55, 1.0] {
+            let s = Scene {
+                r2,
+                r1: (0.4 * r2).floor(),
+                p,
+                kappa: 1e-6,
+                nd: 1,
+                ..Scene::default()
+            };
+            let net = Network::build(&s).expect("network");
+            let t = Terms::<f64>::new(&net);
+            let rest = t.rest_at(1, 10);
+            let u = vec![0.0; 2 * t.n_nodes];
+            let faer_ms = if r2 <= 35.0 {
+                let pat = Pattern::new(&t);
+                let mut vals = Vec::new();
+                pat.assemble(&t, &rest, &u, &mut vals);
+                let mu = 1e-6 * pat.diag_scale(&vals);
+                let mut work = Vec::new();
+                let mut f = pat.new_factor().expect("symbolic");
+                format!(
+                    "{:.2}",
+                    median_ms(|| {
+                        pat.factor_into(&vals, mu, &mut work, &mut f);
+                    })
+                )
+            } else {
+                "-".into()
+            };
+            for ordering in BandOrdering::ALL {
+                let l = BandLayout::new(&net.nodes, &t, ordering);
+                let mas = factor_multiply_adds(l.n, l.bw);
+                let mb = (l.n * (l.bw + 1) * 8) as f64 / 1e6;
+                let band_ms = if r2 <= 25.0 && ordering == BandOrdering::Rows {
+                    let mut h = Band::zeros(l.n, l.bw);
+                    assemble(&l, &t, &rest, &u, &mut h);
+                    let mu = 1e-6 * h.diag_scale();
+                    let mut f = h.clone();
+                    format!(
+                        "{:.1}",
+                        median_ms(|| {
+                            shift_into(&h, mu, &mut f);
+                            factor(&mut f);
+                        })
+                    )
+                } else {
+                    "-".into()
+                };
+                println!(
+                    "| {r2} | {p} | {} | {} | {} | {mb:.1} | {:.2e} | {band_ms} | {} |",
+                    l.n,
+                    ordering.name(),
+                    l.bw,
+                    2.0 * mas as f64,
+                    if ordering == BandOrdering::Rows {
+                        faer_ms.as_str()
+                    } else {
+                        ""
+                    },
+                );
+            }
+        }
+    }
+}
