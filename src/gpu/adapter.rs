@@ -70,7 +70,7 @@ impl Gpu {
             software: info.device_type == wgpu::DeviceType::Cpu,
         };
         let limits = adapter.limits();
-        if limits.max_storage_buffers_per_shader_stage < 10 {
+        if limits.max_storage_buffers_per_shader_stage < super::band::STORAGE_BUFFERS {
             return Err(GpuError::TooFewBuffers(
                 limits.max_storage_buffers_per_shader_stage,
             ));

@@ -39,6 +39,17 @@ pub enum Domain {
     Realization,
     /// One workgroup per realization (reductions, the persistent layout).
     RealizationGroup,
+    /// One node of the batch per invocation, with the band buffers (group 1, `gpu::band`).
+    BandNode,
+    /// One workgroup per realization, with the band buffers.
+    BandGroup,
+}
+
+impl Domain {
+    /// Whether the kernel binds the band buffers as group 1.
+    pub fn uses_band(self) -> bool {
+        matches!(self, Domain::BandNode | Domain::BandGroup)
+    }
 }
 
 /// Writes the kernel table from the kernels' names: each name is the file, the entry point
@@ -66,6 +77,10 @@ kernel_table!(
     cg_control: Realization,
     cg_update: Node,
     persistent: RealizationGroup,
+    band_assemble: BandNode,
+    band_shift: BandNode,
+    band_factor: BandGroup,
+    band_solve: BandGroup,
 );
 
 /// The table entry of kernel `name` (panics on a name outside the table: a programming error).
@@ -124,6 +139,8 @@ pub struct Kernels {
     /// Workgroup size the kernels were compiled with.
     pub wg: u32,
     pub layout: wgpu::BindGroupLayout,
+    /// Group 1 of the band kernels (`gpu::band`).
+    pub band_layout: wgpu::BindGroupLayout,
     pipelines: Vec<(&'static str, wgpu::ComputePipeline)>,
 }
 
@@ -164,13 +181,19 @@ impl Kernels {
             bind_group_layouts: &[Some(&layout)],
             immediate_size: 0,
         });
+        let band_layout = super::band::bind_group_layout(device);
+        let pl_band = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("fibernet band"),
+            bind_group_layouts: &[Some(&layout), Some(&band_layout)],
+            immediate_size: 0,
+        });
         let pipelines = KERNELS
             .iter()
             .map(|k| {
                 let e = k.name;
                 let p = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                     label: Some(e),
-                    layout: Some(&pl),
+                    layout: Some(if k.domain.uses_band() { &pl_band } else { &pl }),
                     module: &module,
                     entry_point: Some(e),
                     compilation_options: Default::default(),
@@ -182,11 +205,12 @@ impl Kernels {
         Kernels {
             wg,
             layout,
+            band_layout,
             pipelines,
         }
     }
 
-    fn get(&self, name: &str) -> &wgpu::ComputePipeline {
+    pub(crate) fn get(&self, name: &str) -> &wgpu::ComputePipeline {
         &self
             .pipelines
             .iter()
@@ -425,7 +449,10 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
 
     /// The bytes of several buffer spans `(buffer, offset, length)` (multiples of 4), copied into
     /// one staging buffer and read with one wait.
-    fn read_spans(&self, spans: &[(&wgpu::Buffer, u64, u64)]) -> Result<Vec<Vec<u8>>, GpuError> {
+    pub(crate) fn read_spans(
+        &self,
+        spans: &[(&wgpu::Buffer, u64, u64)],
+    ) -> Result<Vec<Vec<u8>>, GpuError> {
         let total: u64 = spans.iter().map(|s| s.2).sum();
         let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("readback"),
@@ -454,18 +481,28 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
         Ok(out)
     }
 
-    fn dispatch(&self, pass: &mut wgpu::ComputePass, name: &str) {
+    pub(crate) fn dispatch(&self, pass: &mut wgpu::ComputePass, name: &str) {
         let p = &self.batch.params;
         let wg = self.kernels.wg;
         let n = match kernel(name).domain {
             Domain::Bond => groups(p.nb, wg),
             Domain::Triplet => groups(p.nt, wg),
-            Domain::Node => groups(p.nn, wg),
+            Domain::Node | Domain::BandNode => groups(p.nn, wg),
             Domain::Realization => groups(p.n_real, wg),
-            Domain::RealizationGroup => p.n_real,
+            Domain::RealizationGroup | Domain::BandGroup => p.n_real,
         };
         pass.set_pipeline(self.kernels.get(name));
         pass.dispatch_workgroups(n, 1, 1);
+    }
+
+    /// The device, queue and bind group (group 0) the batch's kernels run with.
+    pub(crate) fn parts(&self) -> (&'a wgpu::Device, &'a wgpu::Queue, &wgpu::BindGroup) {
+        (self.device, self.queue, &self.group)
+    }
+
+    /// The kernels the batch runs with.
+    pub(crate) fn kernels(&self) -> &'a Kernels {
+        self.kernels
     }
 
     /// Records the kernels `names` in order, `times` times, into one compute pass and submits.

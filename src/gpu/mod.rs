@@ -45,6 +45,7 @@
 //! whole relaxations against `solve::relax` (tests/gpu_solve.rs): see [`types::Tolerance`].
 
 pub mod adapter;
+pub mod band;
 pub mod batch;
 pub mod device;
 pub mod engine;
@@ -119,7 +120,7 @@ pub enum GpuError {
     NoF64(String),
     #[error("requesting a device failed: {0}")]
     RequestDevice(String),
-    #[error("the adapter offers {0} storage buffers per shader stage; the kernels need 10")]
+    #[error("the adapter offers {0} storage buffers per shader stage; the kernels need 17 (10 for the batch, 7 for the band kernels of Newton)")]
     TooFewBuffers(u32),
     #[error("device lost or failed: {0}")]
     Lost(String),

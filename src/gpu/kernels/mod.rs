@@ -24,7 +24,15 @@ mod fire_position;
 mod cg_control;
 mod cg_update;
 mod persistent;
+mod band_assemble;
+mod band_shift;
+mod band_factor;
+mod band_solve;
 
+pub use band_assemble::*;
+pub use band_factor::*;
+pub use band_shift::*;
+pub use band_solve::*;
 pub use bond_force::*;
 pub use cg_control::*;
 pub use cg_update::*;

@@ -129,17 +129,21 @@ fn add_blocks(
         .position(|&x| x as usize == node)
         .expect("incident");
     for (q, &nq) in nodes.iter().enumerate() {
-        let Some(row) = l.dof(nq as usize) else {
-            continue;
-        };
-        let h = blk(q, p);
-        for c in 0..2 {
-            for r in 0..2 {
-                let (i, j) = (row + r, col + c);
-                if i >= j {
-                    let s = band.slot(i, j);
-                    band.a[s] += h[r][c];
-                }
+        if let Some(row) = l.dof(nq as usize) {
+            add_block(&mut band.a, band.bw, row, col, blk(q, p));
+        }
+    }
+}
+
+/// Adds the 2x2 block `h` (rows `row`, `row + 1`; columns `col`, `col + 1`) to the entries of a
+/// band (half-bandwidth `bw`, values `a`) on and below the diagonal, column by column.
+pub fn add_block(a: &mut [f64], bw: usize, row: usize, col: usize, h: [[f64; 2]; 2]) {
+    for c in 0..2 {
+        for r in 0..2 {
+            let (i, j) = (row + r, col + c);
+            if i >= j {
+                debug_assert!(i - j <= bw, "entry ({i}, {j}) outside the band");
+                a[j * (bw + 1) + (i - j)] += h[r][c];
             }
         }
     }
@@ -160,26 +164,30 @@ pub fn shift_into(h: &Band, mu: f64, f: &mut Band) {
 /// window, column by column. False at the first pivot that is not positive and finite (the
 /// matrix is then not positive definite, and `f` holds no usable factor).
 pub fn factor(f: &mut Band) -> bool {
-    let (n, bw) = (f.n, f.bw);
+    factor_values(f.n, f.bw, &mut f.a)
+}
+
+/// [`factor`] on the values `a` of a band of order `n` and half-bandwidth `bw`.
+pub fn factor_values(n: usize, bw: usize, a: &mut [f64]) -> bool {
     let w = bw + 1;
     for j in 0..n {
-        let d = f.a[j * w];
+        let d = a[j * w];
         if !(d > 0.0 && d.is_finite()) {
             return false;
         }
         let ljj = d.sqrt();
-        f.a[j * w] = ljj;
+        a[j * w] = ljj;
         let m = bw.min(n - 1 - j);
         let inv = 1.0 / ljj;
         for i in 1..=m {
-            f.a[j * w + i] *= inv;
+            a[j * w + i] *= inv;
         }
         // Column j + k of the window loses l(j + i, j) l(j + k, j) for i >= k.
         for k in 1..=m {
-            let lk = f.a[j * w + k];
+            let lk = a[j * w + k];
             let c = (j + k) * w;
             for i in k..=m {
-                f.a[c + (i - k)] -= f.a[j * w + i] * lk;
+                a[c + (i - k)] -= a[j * w + i] * lk;
             }
         }
     }
@@ -215,21 +223,25 @@ pub fn factor_shifted(h: &Band, lambda0: f64, f: &mut Band) -> (Option<f64>, u32
 /// by columns (x_j /= l_jj, then x_i -= l_ij x_j below), backward by rows of L
 /// (x_j /= l_jj, then x_{j-i} -= l_{j, j-i} x_j).
 pub fn solve(f: &Band, x: &mut [f64]) {
-    let (n, bw) = (f.n, f.bw);
+    solve_values(f.n, f.bw, &f.a, x)
+}
+
+/// [`solve`] with the factor values `l` of order `n` and half-bandwidth `bw`.
+pub fn solve_values(n: usize, bw: usize, l: &[f64], x: &mut [f64]) {
     let w = bw + 1;
     assert_eq!(x.len(), n);
     for j in 0..n {
-        let xj = x[j] / f.a[j * w];
+        let xj = x[j] / l[j * w];
         x[j] = xj;
         for i in 1..=bw.min(n - 1 - j) {
-            x[j + i] -= f.a[j * w + i] * xj;
+            x[j + i] -= l[j * w + i] * xj;
         }
     }
     for j in (0..n).rev() {
-        let xj = x[j] / f.a[j * w];
+        let xj = x[j] / l[j * w];
         x[j] = xj;
         for i in 1..=bw.min(j) {
-            x[j - i] -= f.a[(j - i) * w + i] * xj;
+            x[j - i] -= l[(j - i) * w + i] * xj;
         }
     }
 }

@@ -108,8 +108,18 @@ pub(crate) fn triplet_block<T: Real>(t: &Terms<T>, u: &[T], m: usize) -> [[M2; 3
             u[2 * p + 1].to_f64() - u[2 * i + 1].to_f64(),
         ]
     };
-    let [haa, hab, hbb] =
-        triplet_hessian(f2(t.e0a[m]), f2(t.e0b[m]), t.c[m].to_f64(), rel(j), rel(k));
+    hinge_blocks(triplet_hessian(
+        f2(t.e0a[m]),
+        f2(t.e0b[m]),
+        t.c[m].to_f64(),
+        rel(j),
+        rel(k),
+    ))
+}
+
+/// The 3x3 node blocks over (j, i, k) of a hinge whose second derivatives with respect to its
+/// arms are `[haa, hab, hbb]` ([`triplet_hessian`]).
+pub(crate) fn hinge_blocks([haa, hab, hbb]: [M2; 3]) -> [[M2; 3]; 3] {
     let hba = tr(hab);
     let ji = neg(addm(haa, hab));
     let ki = neg(addm(hba, hbb));

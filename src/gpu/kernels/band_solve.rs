@@ -1,0 +1,24 @@
+//! Twin of `shaders/band_solve.wgsl`.
+
+use super::*;
+use crate::gpu::band::BandPlan;
+use crate::solve::band::solve_values;
+
+/// Twin of `band_solve.wgsl`: `x` = (L L^T)^-1 `x` for every realization, with its factor in
+/// `fac`.
+pub fn band_solve<T: GpuReal>(plan: &BandPlan, fac: &[T], x: &mut [T]) {
+    for info in &plan.info {
+        let (n, bw) = (info.n as usize, info.bw as usize);
+        let o = info.band_off as usize;
+        let l: Vec<f64> = fac[o..o + n * (bw + 1)]
+            .iter()
+            .map(|v| v.to_f64())
+            .collect();
+        let v = info.vec_off as usize;
+        let mut y: Vec<f64> = x[v..v + n].iter().map(|v| v.to_f64()).collect();
+        solve_values(n, bw, &l, &mut y);
+        for (d, s) in x[v..v + n].iter_mut().zip(y) {
+            *d = T::from_f64(s);
+        }
+    }
+}

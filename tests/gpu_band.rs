@@ -1,0 +1,208 @@
+//! The band kernels of the device Newton (`gpu::band`) against their CPU twins
+//! (`gpu::kernels::band_*`) and the twins against `solve::band` on the realizations' own arrays,
+//! in f64 on the same packed batch: small varied networks (R2 = 6..8, models 1-3, kappa 0 to
+//! 1e-2, one with a row ordering and one with RCM in one batch of common half-bandwidth) at
+//! random displacements and different protocol steps, and one W network (R2 = 25).
+//!
+//! Tolerance: norm-wise `Tolerance::KERNEL_F64` (1e-12 of the array's largest value; drivers
+//! fuse multiply-adds). A GPU test: with `FIBERNET_REQUIRE_GPU=1` a missing f64 adapter fails.
+
+use fibernet::gpu::band::{BandPlan, DeviceBand};
+use fibernet::gpu::batch::{pack_one, BatchItem};
+use fibernet::gpu::device::DeviceBatch;
+use fibernet::gpu::kernels::{self, State};
+use fibernet::gpu::types::{Tolerance, METHOD_FIRE};
+use fibernet::gpu::{open_for_test, params_for};
+use fibernet::model::energy::Terms;
+use fibernet::model::network::Network;
+use fibernet::model::scene::{Model, Scene};
+use fibernet::solve::band::{self, Band, BandLayout, BandOrdering};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn net(r2: f64, p: f64, kappa: f64, model: Model, nd: usize, seed: u64) -> Network {
+    Network::build(&Scene {
+        r2,
+        r1: (0.4 * r2).floor(),
+        p,
+        kappa,
+        model,
+        nd,
+        seed,
+        ..Scene::default()
+    })
+    .expect("test scene builds")
+}
+
+fn random(n: usize, amp: f64, seed: u64) -> Vec<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..n).map(|_| amp * (rng.random::<f64>() - 0.5)).collect()
+}
+
+/// max |a - b| / max |b|.
+fn normwise(a: &[f64], b: &[f64]) -> f64 {
+    let scale = b.iter().map(|x| x.abs()).fold(0.0, f64::max);
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
+        / scale.max(f64::MIN_POSITIVE)
+}
+
+/// Runs assembly, factorisation (shift: the first rung of the ladder from `lambdas` that factors,
+/// times each diagonal scale) and
+/// solve on the device and with the twins, and checks each stage; returns the device's statuses.
+fn check(
+    nets: &[Network],
+    orderings: &[BandOrdering],
+    steps: &[u32],
+    lambdas: &[f64],
+) -> Vec<bool> {
+    let gpu = open_for_test(true).expect("an f64 adapter");
+    let terms: Vec<Terms<f64>> = nets.iter().map(Terms::new).collect();
+    let layouts: Vec<BandLayout> = nets
+        .iter()
+        .zip(&terms)
+        .zip(orderings)
+        .map(|((n, t), &o)| BandLayout::new(&n.nodes, t, o))
+        .collect();
+    let bw = layouts.iter().map(|l| l.bw).max().unwrap();
+    let layouts: Vec<BandLayout> = layouts.into_iter().map(|l| l.widened(bw)).collect();
+    let items = BatchItem::all(nets, &terms);
+    let mut b = pack_one(&items, (0..nets.len()).collect());
+    b.params = params_for(&b, METHOD_FIRE, 100, 1, gpu.wg);
+    let plan = BandPlan::new(
+        &b,
+        &layouts.iter().map(Some).collect::<Vec<_>>(),
+        gpu.wg,
+        gpu.desc.software,
+    );
+    let mut s: State<f64> = kernels::init_state(&b, 1e-10);
+    s.u = random(s.u.len(), 0.05, 7);
+    for (c, &st) in s.ctl.iter_mut().zip(steps) {
+        c.step = st;
+    }
+    let kern = gpu.kernels::<f64>().expect("kernels");
+    let db = DeviceBatch::new(&gpu.device, &gpu.queue, kern, &b, b.params, &s);
+    let dev = DeviceBand::new(&db, plan.clone());
+    let tol = Tolerance::KERNEL_F64.rel;
+
+    // Assembly.
+    dev.run(&["band_assemble"]);
+    let hess = dev.read_hess().expect("readback");
+    assert!(gpu.failure().is_none(), "device error: {:?}", gpu.failure());
+    let mut twin = vec![0.0; plan.band_len];
+    kernels::band_assemble(&b, &s, &plan, &mut twin);
+    let d = normwise(&hess, &twin);
+    eprintln!("band_assemble: {d:.2e}");
+    assert!(d <= tol, "band_assemble differs from its twin by {d:e}");
+    // The twin is solve::band::assemble on each realization's own arrays.
+    for (r, ((t, l), info)) in terms.iter().zip(&layouts).zip(&plan.info).enumerate() {
+        let rg = b.ranges[r];
+        let u: Vec<f64> =
+            s.u[2 * rg.node_off as usize..2 * (rg.node_off + rg.n_nodes) as usize].to_vec();
+        let mut h = Band::zeros(l.n, l.bw);
+        band::assemble(l, t, &t.rest_at(steps[r], rg.steps), &u, &mut h);
+        let o = info.band_off as usize;
+        let d = normwise(&twin[o..o + h.a.len()], &h.a);
+        assert!(
+            d <= 1e-15,
+            "realization {r}: twin and solve::band differ by {d:e}"
+        );
+    }
+
+    // Factorisation.
+    let shifts: Vec<f64> = plan
+        .info
+        .iter()
+        .zip(lambdas)
+        .map(|(i, &lam)| {
+            let o = i.band_off as usize;
+            let h = Band {
+                n: i.n as usize,
+                bw: i.bw as usize,
+                a: twin[o..o + i.n as usize * (i.bw as usize + 1)].to_vec(),
+            };
+            // A random displacement leaves the Hessian indefinite: climb the shift ladder from
+            // `lam` (a negative `lam` is used as it is).
+            let lam = if lam >= 0.0 {
+                let mut f = h.clone();
+                band::factor_shifted(&h, lam, &mut f)
+                    .0
+                    .expect("a shift that factors")
+            } else {
+                lam
+            };
+            lam * h.diag_scale()
+        })
+        .collect();
+    dev.write_shifts(&shifts);
+    dev.run(&["band_shift", "band_factor"]);
+    let fac = dev.read_factors().expect("readback");
+    let status = dev.read_status().expect("readback");
+    let mut twin_fac = vec![0.0; plan.band_len];
+    kernels::band_shift(&plan, &twin, &shifts, &mut twin_fac);
+    let twin_status = kernels::band_factor(&plan, &mut twin_fac);
+    assert_eq!(status, twin_status, "factorisation outcomes differ");
+    for (r, i) in plan.info.iter().enumerate() {
+        if status[r] {
+            let o = i.band_off as usize;
+            let len = i.n as usize * (i.bw as usize + 1);
+            let d = normwise(&fac[o..o + len], &twin_fac[o..o + len]);
+            eprintln!("band_factor realization {r}: {d:.2e}");
+            assert!(d <= tol, "band_factor realization {r} differs by {d:e}");
+        }
+    }
+
+    // Solve (realizations whose factorisation failed hold no factor: zero right-hand side).
+    let mut rhs = random(plan.vec_len, 2.0, 11);
+    for (r, i) in plan.info.iter().enumerate() {
+        if !status[r] {
+            rhs[i.vec_off as usize..(i.vec_off + i.n) as usize].fill(0.0);
+        }
+    }
+    dev.write_vectors(&rhs);
+    dev.run(&["band_solve"]);
+    let x = dev.read_vectors().expect("readback");
+    let mut twin_x = rhs.clone();
+    kernels::band_solve(&plan, &fac, &mut twin_x);
+    for (r, i) in plan.info.iter().enumerate().filter(|(r, _)| status[*r]) {
+        let v = i.vec_off as usize..(i.vec_off + i.n) as usize;
+        let d = normwise(&x[v.clone()], &twin_x[v.clone()]);
+        eprintln!("band_solve realization {r}: {d:.2e}");
+        assert!(d <= tol, "band_solve realization {r} differs by {d:e}");
+    }
+    assert!(gpu.failure().is_none(), "device error: {:?}", gpu.failure());
+    status
+}
+
+#[test]
+fn band_kernels_match_their_twins_on_small_varied_networks() {
+    let nets = vec![
+        net(6.0, 1.0, 1e-2, Model::M3, 1, 0),
+        net(7.0, 0.6, 0.0, Model::M1, 2, 1),
+        net(8.0, 0.55, 1e-6, Model::M2, 2, 2),
+        net(6.5, 0.8, 1e-3, Model::M1, 1, 3),
+    ];
+    let orderings = [
+        BandOrdering::Rows,
+        BandOrdering::Rcm,
+        BandOrdering::Rows,
+        BandOrdering::Rows,
+    ];
+    // The fourth shift is negative and large: its factorisation must fail, on both sides.
+    let status = check(
+        &nets,
+        &orderings,
+        &[1, 4, 7, 10],
+        &[1e-6, 1e-4, 1e-6, -10.0],
+    );
+    assert_eq!(status, vec![true, true, true, false]);
+}
+
+#[test]
+fn band_kernels_match_their_twins_on_a_w_network() {
+    let nets = vec![net(25.0, 0.55, 1e-6, Model::M1, 20, 0)];
+    let status = check(&nets, &[BandOrdering::Rows], &[3], &[1e-6]);
+    assert_eq!(status, vec![true]);
+}
