@@ -1,5 +1,5 @@
-// The free-DOF Hessian into band storage (solve::band::assemble): one invocation per node of
-// the batch; a free node owns its two columns, zeroes them and adds, for each incident term in
+// The free-DOF Hessian into band storage (solve::band::assemble) of the realizations whose op
+// has BAND_OP_ASSEMBLE, at their ramp fraction bscal.frac: one invocation per node of the batch; a free node owns its two columns, zeroes them and adds, for each incident term in
 // incidence order, the term's 2x2 blocks d2E/(du_q du_p) against every free node q of the term
 // (p the node itself), on and below the diagonal. No atomics: each value has one writer.
 // A 2x2 block is a vec4 (h00, h01, h10, h11), h[r][c] at 2r + c.
@@ -28,7 +28,7 @@ fn bond_hess(b: u32, rg: u32) -> vec4<real> {
     let e0 = stat2(P.o_e0 + 2u * b);
     let len0 = stat[P.o_len0 + b];
     let k = stat[P.o_k + b];
-    let rest = rest_of(b, rg);
+    let rest = band_rest(b, rg);
     let du = ld2(j) - ld2(i);
     let d = e0 + du;
     let len = sqrt(dot2(d, d));
@@ -122,6 +122,9 @@ fn band_assemble(@builtin(global_invocation_id) gid: vec3<u32>) {
         return;
     }
     let rg = idx[P.o_nown + nd];
+    if (bctl[rg].op & BAND_OP_ASSEMBLE) == 0u {
+        return;
+    }
     let info = binfo[rg];
     let w = info.bw + 1u;
     let o = info.band_off;

@@ -1,9 +1,9 @@
-// Band Cholesky of fac (= hess + shift I from band_shift; solve::band::factor): one workgroup
-// per realization, in global memory, `binfo[r].cols` columns per dispatch from column
-// bprog[r] on (the host clears the progress and dispatches it until every column is done: software drivers cap the loop
+// Band Cholesky of fac (= hess + shift I from band_shift; solve::band::factor) for the
+// realizations whose op has BAND_OP_FACTOR: one workgroup per realization, in global memory, `binfo[r].cols` columns per dispatch from column
+// bctl[r].prog on (band_arm clears the progress, the host and dispatches it until every column is done: software drivers cap the loop
 // iterations of one invocation, and a display GPU's watchdog caps a dispatch's time). Column by
 // column: every thread reads the pivot and takes its square root (thread 0 flags a pivot that is
-// not positive and finite, clearing bstat[r], and stores the root), the threads scale the column
+// not positive and finite, clearing bctl[r].stat, and stores the root), the threads scale the column
 // below it, and each thread updates whole trailing columns of the window (column j + k loses
 // l(j + i, j) l(j + k, j) for i >= k), in the twin's order.
 
@@ -16,7 +16,7 @@ fn band_factor(
     if r >= P.n_real {
         return;
     }
-    let span = band_span(r, lid, 1u);
+    let span = band_span(r, lid, 1u, BAND_OP_FACTOR);
     if span.x >= span.y {
         return;
     }
@@ -58,8 +58,8 @@ fn band_factor(
     }
     if lid == 0u {
         if band_bad == 1u {
-            bstat[r] = 0u;
+            bctl[r].stat = 0u;
         }
-        bprog[r] = span.y;
+        bctl[r].prog = span.y;
     }
 }

@@ -1,6 +1,6 @@
-// L L^T x = bvec in place with a factor of band_factor (solve::band::solve): one workgroup per
-// realization, `binfo[r].cols` of its 2n column steps per dispatch from bprog[r] on (the host
-// clears the progress and dispatches it until every step is done; see band_factor). Steps
+// L L^T x = bvec in place with a factor of band_factor (solve::band::solve) for the
+// realizations whose op has BAND_OP_SOLVE: one workgroup per realization, `binfo[r].cols` of its 2n column steps per dispatch from bctl[r].prog on (band_arm
+// clears the progress, the host dispatches it until every step is done; see band_factor). Steps
 // 0..n: forward by columns (x_j /= l_jj by thread 0, then x_i -= l_ij x_j below it in
 // parallel); steps n..2n: backward by rows of L, j = 2n - 1 - step (x_j /= l_jj, then
 // x_{j-i} -= l_{j, j-i} x_j).
@@ -14,7 +14,7 @@ fn band_solve(
     if r >= P.n_real {
         return;
     }
-    let span = band_span(r, lid, 2u);
+    let span = band_span(r, lid, 2u, BAND_OP_SOLVE);
     let n = workgroupUniformLoad(&band_n);
     let bw = workgroupUniformLoad(&band_bw);
     let w = bw + 1u;
@@ -47,6 +47,6 @@ fn band_solve(
         sync();
     }
     if lid == 0u {
-        bprog[r] = span.y;
+        bctl[r].prog = span.y;
     }
 }

@@ -172,23 +172,33 @@ fn drive_check(c: ptr<function, Ctl>, s: ptr<function, Scal>) -> u32 {
 }
 
 // ---- Band kernels of the device Newton (group 1)
-// The band kernels (gpu::band; their twins apply solve::band per realization) run in this module
-// with a second bind group:
+// The band kernels (gpu::band; their twins in gpu::kernels apply solve::band per realization)
+// run in this module with a second bind group:
 //
-// * binfo[r]: realization r's free DOFs n, half-bandwidth bw, and its offsets into the band
-//   buffers (band_off, in values) and into bvec (vec_off).
+// * binfo[r]: realization r's free DOFs n, half-bandwidth bw, its offsets into the band buffers
+//   (band_off, in values) and into bvec (vec_off), and the columns per dispatch of the kernels
+//   that run over several dispatches (cols).
 // * dofs[node]: the batch node's first free DOF within its realization (NO_DOF when clamped).
 // * hess: the assembled Hessians; fac: their shifted factors (the same shape: lower band by
 //   columns, value (i, j), j <= i <= j + bw, at band_off + j (bw + 1) + i - j).
 // * bvec: one free-DOF vector per realization (right-hand side in, solution out).
-// * bshift[r]: the absolute diagonal shift of realization r's next factorisation.
-// * bstat[r]: 1 when its last factorisation succeeded, 0 when a pivot was not positive.
-// * bprog[r]: the next column (band_factor) or column step (band_solve) of a kernel that runs
-//   over several dispatches, `binfo[r].cols` per dispatch.
+// * bscal[r]: the diagonal shift of its next factorisation (absolute), the fraction of the rest
+//   length ramp its Hessian is assembled at, and its largest |diagonal entry| (band_diag).
+// * bctl[r]: stat (1 when its last factorisation succeeded, 0 when a pivot was not positive),
+//   prog (the next column or solve step of a kernel that runs over several dispatches; band_arm
+//   clears it), and op (the BAND_OP_* flags of the work it takes part in; the others skip it).
 
 struct BandInfo {
     n: u32, bw: u32, band_off: u32, vec_off: u32,
     cols: u32, pad0: u32, pad1: u32, pad2: u32,
+}
+
+struct BandScal {
+    shift: real, frac: real, diag: real, pad: real,
+}
+
+struct BandCtl {
+    stat: u32, prog: u32, op: u32, pad: u32,
 }
 
 const NO_DOF: u32 = 0xffffffffu;
@@ -198,9 +208,8 @@ const NO_DOF: u32 = 0xffffffffu;
 @group(1) @binding(2) var<storage, read_write> hess: array<real>;
 @group(1) @binding(3) var<storage, read_write> fac: array<real>;
 @group(1) @binding(4) var<storage, read_write> bvec: array<real>;
-@group(1) @binding(5) var<storage, read_write> bshift: array<real>;
-@group(1) @binding(6) var<storage, read_write> bstat: array<u32>;
-@group(1) @binding(7) var<storage, read_write> bprog: array<u32>;
+@group(1) @binding(5) var<storage, read_write> bscal: array<BandScal>;
+@group(1) @binding(6) var<storage, read_write> bctl: array<BandCtl>;
 
 var<workgroup> band_n: u32;
 var<workgroup> band_bw: u32;
@@ -209,16 +218,16 @@ var<workgroup> band_lo: u32;
 var<workgroup> band_hi: u32;
 
 // Realization r's n and bw into band_n and band_bw, and this dispatch's span of its `steps` n
-// column steps (from bprog[r], at most binfo[r].cols; empty once done, or after a failed
-// factorisation), as workgroup-uniform values: barriers sit in loops over them.
-fn band_span(r: u32, lid: u32, steps: u32) -> vec2<u32> {
+// column steps (from bctl[r].prog, at most binfo[r].cols; empty once done, when op lacks `flag`,
+// or after a failed factorisation), as workgroup-uniform values: barriers sit in loops over them.
+fn band_span(r: u32, lid: u32, steps: u32, flag: u32) -> vec2<u32> {
     if lid == 0u {
         let info = binfo[r];
         band_n = info.n;
         band_bw = info.bw;
-        let at = bprog[r];
+        let at = bctl[r].prog;
         var end = min(steps * info.n, at + info.cols);
-        if bstat[r] == 0u {
+        if bctl[r].stat == 0u || (bctl[r].op & flag) == 0u {
             end = at;
         }
         band_lo = at;
@@ -227,4 +236,15 @@ fn band_span(r: u32, lid: u32, steps: u32) -> vec2<u32> {
     let lo = workgroupUniformLoad(&band_lo);
     let hi = workgroupUniformLoad(&band_hi);
     return vec2<u32>(lo, hi);
+}
+
+// The rest length of bond b of realization r at its ramp fraction (Terms::rest_at_fraction).
+fn band_rest(b: u32, r: u32) -> real {
+    let rf = stat[P.o_rest + b];
+    let f = bscal[r].frac;
+    if f >= 1.0 {
+        return rf;
+    }
+    let l = stat[P.o_len0 + b];
+    return l + (rf - l) * f;
 }

@@ -7,11 +7,13 @@
 //! Tolerance: norm-wise `Tolerance::KERNEL_F64` (1e-12 of the array's largest value; drivers
 //! fuse multiply-adds). A GPU test: with `FIBERNET_REQUIRE_GPU=1` a missing f64 adapter fails.
 
-use fibernet::gpu::band::{BandPlan, DeviceBand};
+use fibernet::gpu::band::{BandCtl, BandPlan, BandScal, DeviceBand};
 use fibernet::gpu::batch::{pack_one, BatchItem};
 use fibernet::gpu::device::DeviceBatch;
 use fibernet::gpu::kernels::{self, State};
-use fibernet::gpu::types::{Tolerance, METHOD_FIRE};
+use fibernet::gpu::types::{
+    Tolerance, BAND_OP_ASSEMBLE, BAND_OP_FACTOR, BAND_OP_SOLVE, METHOD_FIRE,
+};
 use fibernet::gpu::{open_for_test, params_for};
 use fibernet::model::energy::Terms;
 use fibernet::model::network::Network;
@@ -50,12 +52,12 @@ fn normwise(a: &[f64], b: &[f64]) -> f64 {
 }
 
 /// Runs assembly, factorisation (shift: the first rung of the ladder from `lambdas` that factors,
-/// times each diagonal scale) and
-/// solve on the device and with the twins, and checks each stage; returns the device's statuses.
+/// times each diagonal scale) and solve on the device and with the twins, and checks each stage;
+/// realization r is assembled at ramp fraction `fracs[r]`. Returns the device's statuses.
 fn check(
     nets: &[Network],
     orderings: &[BandOrdering],
-    steps: &[u32],
+    fracs: &[f64],
     lambdas: &[f64],
 ) -> Vec<bool> {
     let gpu = open_for_test(true).expect("an f64 adapter");
@@ -79,71 +81,94 @@ fn check(
     );
     let mut s: State<f64> = kernels::init_state(&b, 1e-10);
     s.u = random(s.u.len(), 0.05, 7);
-    for (c, &st) in s.ctl.iter_mut().zip(steps) {
-        c.step = st;
-    }
     let kern = gpu.kernels::<f64>().expect("kernels");
     let db = DeviceBatch::new(&gpu.device, &gpu.queue, kern, &b, b.params, &s);
     let dev = DeviceBand::new(&db, plan.clone());
     let tol = Tolerance::KERNEL_F64.rel;
+    let nr = nets.len();
+    let mut scal: Vec<BandScal<f64>> = fracs
+        .iter()
+        .map(|&frac| BandScal {
+            frac,
+            ..BandScal::default()
+        })
+        .collect();
+    let all = BAND_OP_ASSEMBLE | BAND_OP_FACTOR | BAND_OP_SOLVE;
+    let mut ctl = vec![
+        BandCtl {
+            op: all,
+            ..BandCtl::default()
+        };
+        nr
+    ];
 
-    // Assembly.
-    dev.run(&["band_assemble"]);
+    // Assembly and the diagonal scale.
+    dev.write_scal(&scal);
+    dev.write_ctl(&ctl);
+    dev.run(&["band_assemble", "band_diag"]);
     let hess = dev.read_hess().expect("readback");
+    let dscal = dev.read_scal().expect("readback");
     assert!(gpu.failure().is_none(), "device error: {:?}", gpu.failure());
     let mut twin = vec![0.0; plan.band_len];
-    kernels::band_assemble(&b, &s, &plan, &mut twin);
+    kernels::band_assemble(&b, &s, &plan, &scal, &ctl, &mut twin);
+    kernels::band_diag(&plan, &twin, &ctl, &mut scal);
     let d = normwise(&hess, &twin);
     eprintln!("band_assemble: {d:.2e}");
     assert!(d <= tol, "band_assemble differs from its twin by {d:e}");
+    assert_eq!(dscal, scal, "band_diag differs from its twin");
     // The twin is solve::band::assemble on each realization's own arrays.
     for (r, ((t, l), info)) in terms.iter().zip(&layouts).zip(&plan.info).enumerate() {
         let rg = b.ranges[r];
-        let u: Vec<f64> =
-            s.u[2 * rg.node_off as usize..2 * (rg.node_off + rg.n_nodes) as usize].to_vec();
+        let u = s.u[2 * rg.node_off as usize..2 * (rg.node_off + rg.n_nodes) as usize].to_vec();
         let mut h = Band::zeros(l.n, l.bw);
-        band::assemble(l, t, &t.rest_at(steps[r], rg.steps), &u, &mut h);
+        band::assemble(l, t, &t.rest_at_fraction(fracs[r]), &u, &mut h);
         let o = info.band_off as usize;
         let d = normwise(&twin[o..o + h.a.len()], &h.a);
         assert!(
             d <= 1e-15,
             "realization {r}: twin and solve::band differ by {d:e}"
         );
+        assert_eq!(
+            scal[r].diag,
+            h.diag_scale(),
+            "realization {r}: diagonal scale"
+        );
     }
 
     // Factorisation.
-    let shifts: Vec<f64> = plan
-        .info
-        .iter()
-        .zip(lambdas)
-        .map(|(i, &lam)| {
-            let o = i.band_off as usize;
-            let h = Band {
-                n: i.n as usize,
-                bw: i.bw as usize,
-                a: twin[o..o + i.n as usize * (i.bw as usize + 1)].to_vec(),
-            };
-            // A random displacement leaves the Hessian indefinite: climb the shift ladder from
-            // `lam` (a negative `lam` is used as it is).
-            let lam = if lam >= 0.0 {
-                let mut f = h.clone();
-                band::factor_shifted(&h, lam, &mut f)
-                    .0
-                    .expect("a shift that factors")
-            } else {
-                lam
-            };
-            lam * h.diag_scale()
-        })
-        .collect();
-    dev.write_shifts(&shifts);
+    for (r, i) in plan.info.iter().enumerate() {
+        let o = i.band_off as usize;
+        let h = Band {
+            n: i.n as usize,
+            bw: i.bw as usize,
+            a: twin[o..o + i.n as usize * (i.bw as usize + 1)].to_vec(),
+        };
+        // A random displacement leaves the Hessian indefinite: climb the shift ladder from
+        // `lambdas[r]` (a negative one is used as it is).
+        let lam = if lambdas[r] >= 0.0 {
+            let mut f = h.clone();
+            band::factor_shifted(&h, lambdas[r], &mut f)
+                .0
+                .expect("a shift that factors")
+        } else {
+            lambdas[r]
+        };
+        scal[r].shift = lam * scal[r].diag;
+    }
+    dev.write_scal(&scal);
     dev.run(&["band_shift", "band_factor"]);
     let fac = dev.read_factors().expect("readback");
-    let status = dev.read_status().expect("readback");
+    let dctl = dev.read_ctl().expect("readback");
     let mut twin_fac = vec![0.0; plan.band_len];
-    kernels::band_shift(&plan, &twin, &shifts, &mut twin_fac);
-    let twin_status = kernels::band_factor(&plan, &mut twin_fac);
-    assert_eq!(status, twin_status, "factorisation outcomes differ");
+    kernels::band_shift(&plan, &twin, &scal, &mut ctl, &mut twin_fac);
+    kernels::band_factor(&plan, &mut ctl, &mut twin_fac);
+    kernels::band_arm::<f64>(&mut ctl);
+    let status: Vec<bool> = dctl.iter().map(|c| c.stat == 1).collect();
+    assert_eq!(
+        status,
+        ctl.iter().map(|c| c.stat == 1).collect::<Vec<_>>(),
+        "factorisation outcomes differ"
+    );
     for (r, i) in plan.info.iter().enumerate() {
         if status[r] {
             let o = i.band_off as usize;
@@ -154,24 +179,51 @@ fn check(
         }
     }
 
-    // Solve (realizations whose factorisation failed hold no factor: zero right-hand side).
-    let mut rhs = random(plan.vec_len, 2.0, 11);
-    for (r, i) in plan.info.iter().enumerate() {
-        if !status[r] {
-            rhs[i.vec_off as usize..(i.vec_off + i.n) as usize].fill(0.0);
-        }
-    }
+    // Solve (a realization whose factorisation failed is skipped: its vector stays).
+    let rhs = random(plan.vec_len, 2.0, 11);
     dev.write_vectors(&rhs);
     dev.run(&["band_solve"]);
     let x = dev.read_vectors().expect("readback");
     let mut twin_x = rhs.clone();
-    kernels::band_solve(&plan, &fac, &mut twin_x);
-    for (r, i) in plan.info.iter().enumerate().filter(|(r, _)| status[*r]) {
+    kernels::band_solve(&plan, &ctl, &fac, &mut twin_x);
+    for (r, i) in plan.info.iter().enumerate() {
         let v = i.vec_off as usize..(i.vec_off + i.n) as usize;
         let d = normwise(&x[v.clone()], &twin_x[v.clone()]);
         eprintln!("band_solve realization {r}: {d:.2e}");
         assert!(d <= tol, "band_solve realization {r} differs by {d:e}");
+        if !status[r] {
+            assert_eq!(
+                x[v.clone()],
+                rhs[v],
+                "a failed realization's vector was touched"
+            );
+        }
     }
+
+    // Ops select the realizations: the first one alone is assembled again, at another fraction.
+    for (r, c) in ctl.iter_mut().enumerate() {
+        c.op = if r == 0 { BAND_OP_ASSEMBLE } else { 0 };
+    }
+    scal[0].frac = 1.0;
+    dev.write_scal(&scal);
+    dev.write_ctl(&ctl);
+    dev.run(&["band_assemble", "band_diag"]);
+    let again = dev.read_hess().expect("readback");
+    let mut twin_again = twin.clone();
+    kernels::band_assemble(&b, &s, &plan, &scal, &ctl, &mut twin_again);
+    assert!(
+        normwise(&again, &twin_again) <= tol,
+        "masked assembly differs"
+    );
+    let o1 = plan
+        .info
+        .get(1)
+        .map_or(plan.band_len, |i| i.band_off as usize);
+    assert_eq!(
+        again[o1..],
+        hess[o1..],
+        "a realization without the op was assembled"
+    );
     assert!(gpu.failure().is_none(), "device error: {:?}", gpu.failure());
     status
 }
@@ -194,7 +246,7 @@ fn band_kernels_match_their_twins_on_small_varied_networks() {
     let status = check(
         &nets,
         &orderings,
-        &[1, 4, 7, 10],
+        &[0.1, 0.4, 0.75, 1.0],
         &[1e-6, 1e-4, 1e-6, -10.0],
     );
     assert_eq!(status, vec![true, true, true, false]);
@@ -203,6 +255,6 @@ fn band_kernels_match_their_twins_on_small_varied_networks() {
 #[test]
 fn band_kernels_match_their_twins_on_a_w_network() {
     let nets = vec![net(25.0, 0.55, 1e-6, Model::M1, 20, 0)];
-    let status = check(&nets, &[BandOrdering::Rows], &[3], &[1e-6]);
+    let status = check(&nets, &[BandOrdering::Rows], &[0.3], &[1e-6]);
     assert_eq!(status, vec![true]);
 }

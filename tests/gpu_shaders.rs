@@ -2,7 +2,7 @@
 //! file) in f32 and f64, every kernel file has its entry point, the WGSL struct layouts equal
 //! the Rust `#[repr(C)]` structs, and the WGSL solver constants equal the CPU defaults.
 
-use fibernet::gpu::band::BandInfo;
+use fibernet::gpu::band::{BandCtl, BandInfo, BandScal};
 use fibernet::gpu::device::{shader_source, COMMON, KERNELS};
 use fibernet::gpu::types::{Ctl, GpuReal, Params, Range, Scal};
 use fibernet::solve::cg::CgParams;
@@ -133,8 +133,12 @@ fn check_layouts<T: GpuReal>() {
     let scal = rust_layout!(Scal<T>; dt, alpha, scale, tol, f_dot_v, f_dot_f, f_max2, pr_num, fo_dot_fo, vv, mix, keep, a,
         lo, s_lo, hi, s_hi, best_a, best_s, a_last, s0, a_prev, slope_prev, beta, res_base, pad0);
     let band = rust_layout!(BandInfo; n, bw, band_off, vec_off, cols, pad0, pad1, pad2);
+    let band_scal = rust_layout!(BandScal<T>; shift, frac, diag, pad);
+    let band_ctl = rust_layout!(BandCtl; stat, prog, op, pad);
     for (name, rust) in [
         ("BandInfo", band),
+        ("BandScal", band_scal),
+        ("BandCtl", band_ctl),
         ("Params", params),
         ("Range", range),
         ("Ctl", ctl),

@@ -4,11 +4,17 @@
 //! ([`DeviceBand`]), and the three kernels run on a [`DeviceBatch`]:
 //!
 //! * `band_assemble` (one invocation per node): the Hessian at the batch's `u`, at each
-//!   realization's protocol step (`ctl.step`), into `hess`;
+//!   realization's rest-length fraction (`BandScal::frac`), into `hess`;
+//! * `band_diag` (one workgroup per realization): its largest |diagonal entry|;
 //! * `band_shift` (one invocation per node): `fac` = hess + shift I;
 //! * `band_factor` (one workgroup per realization, a few columns per dispatch on software
 //!   adapters, [`columns_per_dispatch`]): `fac` = L with L L^T = hess + shift I;
-//! * `band_solve` (one workgroup per realization): `bvec` = (L L^T)^-1 `bvec`.
+//! * `band_solve` (one workgroup per realization): `bvec` = (L L^T)^-1 `bvec`;
+//! * `band_arm` (one invocation per realization): clears the progress of the kernels that run
+//!   over several dispatches.
+//!
+//! Each kernel works on the realizations whose `BandCtl::op` has its `BAND_OP_*` flag, so the
+//! host can ask different realizations for different work in one submission.
 //!
 //! Their CPU twins (`gpu::kernels::band_*`) apply `solve::band` to each realization's packed
 //! arrays, in the kernels' order.
@@ -21,8 +27,8 @@ use crate::solve::band::BandLayout;
 use bytemuck::{Pod, Zeroable};
 use wgpu::util::DeviceExt;
 
-/// Storage buffers per shader stage the band kernels bind: the batch's 10 and the band's 8.
-pub const STORAGE_BUFFERS: u32 = 18;
+/// Storage buffers per shader stage the band kernels bind: the batch's 10 and the band's 7.
+pub const STORAGE_BUFFERS: u32 = 17;
 
 /// Loop iterations one invocation may run on a software adapter: llvmpipe (lavapipe) ends any
 /// invocation after about 65,535 loop iterations in all (measured: a W factorisation in one
@@ -58,6 +64,38 @@ pub struct BandInfo {
     pub pad0: u32,
     pub pad1: u32,
     pub pad2: u32,
+}
+
+/// Realization r's real band state (`BandScal` in WGSL).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct BandScal<T> {
+    /// Diagonal shift of its next factorisation (absolute).
+    pub shift: T,
+    /// Fraction of the rest-length ramp its Hessian is assembled at (`Terms::rest_at_fraction`).
+    pub frac: T,
+    /// Largest |diagonal entry| of its last assembled Hessian (`band_diag`).
+    pub diag: T,
+    pub pad: T,
+}
+
+// SAFETY: `BandScal<T>` is `repr(C)` with four fields of the same `Pod` type `T` (f32 or f64):
+// no padding, every bit pattern valid.
+unsafe impl<T: GpuReal> Zeroable for BandScal<T> {}
+// SAFETY: as above.
+unsafe impl<T: GpuReal> Pod for BandScal<T> {}
+
+/// Realization r's integer band state (`BandCtl` in WGSL).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct BandCtl {
+    /// 1 when its last factorisation succeeded.
+    pub stat: u32,
+    /// Progress of a kernel that runs over several dispatches.
+    pub prog: u32,
+    /// The `BAND_OP_*` flags of the work it takes part in.
+    pub op: u32,
+    pub pad: u32,
 }
 
 /// The band layout of every realization of a batch, in the buffers' terms.
@@ -152,10 +190,9 @@ impl BandPlan {
     }
 }
 
-/// Group 1 of the band kernels: `binfo`, `dofs` (read), `hess`, `fac`, `bvec`, `bshift`,
-/// `bstat`, `bprog`.
+/// Group 1 of the band kernels: `binfo`, `dofs` (read), `hess`, `fac`, `bvec`, `bscal`, `bctl`.
 pub(crate) fn bind_group_layout(device: &wgpu::Device) -> wgpu::BindGroupLayout {
-    let entries: Vec<wgpu::BindGroupLayoutEntry> = (0..8u32)
+    let entries: Vec<wgpu::BindGroupLayoutEntry> = (0..7u32)
         .map(|b| wgpu::BindGroupLayoutEntry {
             binding: b,
             visibility: wgpu::ShaderStages::COMPUTE,
@@ -180,9 +217,8 @@ pub struct DeviceBand<'b, 'a, T> {
     hess: wgpu::Buffer,
     fac: wgpu::Buffer,
     bvec: wgpu::Buffer,
-    bshift: wgpu::Buffer,
-    bstat: wgpu::Buffer,
-    bprog: wgpu::Buffer,
+    bscal: wgpu::Buffer,
+    bctl: wgpu::Buffer,
     group: wgpu::BindGroup,
 }
 
@@ -215,10 +251,9 @@ impl<'b, 'a, T: GpuReal> DeviceBand<'b, 'a, T> {
         let hess = zeros("hess", plan.band_len, sz);
         let fac = zeros("fac", plan.band_len, sz);
         let bvec = zeros("bvec", plan.vec_len, sz);
-        let bshift = zeros("bshift", n_real, sz);
-        let bstat = zeros("bstat", n_real, 4);
-        let bprog = zeros("bprog", n_real, 4);
-        let bufs = [&binfo, &dofs, &hess, &fac, &bvec, &bshift, &bstat, &bprog];
+        let bscal = zeros("bscal", n_real, 4 * sz);
+        let bctl = zeros("bctl", n_real, 16);
+        let bufs = [&binfo, &dofs, &hess, &fac, &bvec, &bscal, &bctl];
         let entries: Vec<wgpu::BindGroupEntry> = bufs
             .iter()
             .enumerate()
@@ -238,54 +273,62 @@ impl<'b, 'a, T: GpuReal> DeviceBand<'b, 'a, T> {
             hess,
             fac,
             bvec,
-            bshift,
-            bstat,
-            bprog,
+            bscal,
+            bctl,
             group,
         }
     }
 
-    /// Records the band kernels `names` in order and submits: each in its own compute pass,
-    /// dispatched as often as [`BandPlan::dispatches`] says, the progress cleared before it.
+    /// Records the band kernels `names` in order into one compute pass and submits; a kernel
+    /// that runs over several dispatches (`band_factor`, `band_solve`) is preceded by `band_arm`
+    /// and dispatched as often as [`BandPlan::dispatches`] says.
     pub fn run(&self, names: &[&str]) {
         let (device, queue, group0) = self.db.parts();
         let mut enc =
             device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-        for n in names {
-            assert!(
-                super::device::kernel(n).domain.uses_band(),
-                "{n} is not a band kernel"
-            );
-            enc.clear_buffer(&self.bprog, 0, None);
+        {
             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                 label: None,
                 timestamp_writes: None,
             });
             pass.set_bind_group(0, group0, &[]);
             pass.set_bind_group(1, &self.group, &[]);
-            for _ in 0..self.plan.dispatches(n) {
-                self.db.dispatch(&mut pass, n);
+            for n in names {
+                assert!(
+                    super::device::kernel(n).domain.uses_band(),
+                    "{n} is not a band kernel"
+                );
+                let times = self.plan.dispatches(n);
+                if matches!(*n, "band_factor" | "band_solve") {
+                    self.db.dispatch(&mut pass, "band_arm");
+                }
+                for _ in 0..times {
+                    self.db.dispatch(&mut pass, n);
+                }
             }
         }
         queue.submit([enc.finish()]);
     }
 
-    /// Writes every realization's shift (absolute, added to the diagonal by `band_factor`).
-    pub fn write_shifts(&self, shifts: &[T]) {
-        assert_eq!(shifts.len(), self.plan.info.len());
-        self.db
-            .parts()
-            .1
-            .write_buffer(&self.bshift, 0, bytemuck::cast_slice(shifts));
+    /// Writes every realization's real band state.
+    pub fn write_scal(&self, scal: &[BandScal<T>]) {
+        assert_eq!(scal.len(), self.plan.info.len());
+        let q = self.db.parts().1;
+        q.write_buffer(&self.bscal, 0, bytemuck::cast_slice(scal));
+    }
+
+    /// Writes every realization's integer band state.
+    pub fn write_ctl(&self, ctl: &[BandCtl]) {
+        assert_eq!(ctl.len(), self.plan.info.len());
+        let q = self.db.parts().1;
+        q.write_buffer(&self.bctl, 0, bytemuck::cast_slice(ctl));
     }
 
     /// Writes the free-DOF vectors (all realizations, concatenated by `vec_off`).
     pub fn write_vectors(&self, v: &[T]) {
         assert_eq!(v.len(), self.plan.vec_len);
-        self.db
-            .parts()
-            .1
-            .write_buffer(&self.bvec, 0, bytemuck::cast_slice(v));
+        let q = self.db.parts().1;
+        q.write_buffer(&self.bvec, 0, bytemuck::cast_slice(v));
     }
 
     fn read<U: Pod>(&self, b: &wgpu::Buffer, len: usize) -> Result<Vec<U>, GpuError> {
@@ -310,12 +353,13 @@ impl<'b, 'a, T: GpuReal> DeviceBand<'b, 'a, T> {
         self.read(&self.bvec, self.plan.vec_len)
     }
 
-    /// Per realization, whether its last factorisation succeeded.
-    pub fn read_status(&self) -> Result<Vec<bool>, GpuError> {
-        Ok(self
-            .read::<u32>(&self.bstat, self.plan.info.len())?
-            .into_iter()
-            .map(|s| s == 1)
-            .collect())
+    /// The real band state of every realization.
+    pub fn read_scal(&self) -> Result<Vec<BandScal<T>>, GpuError> {
+        self.read(&self.bscal, self.plan.info.len())
+    }
+
+    /// The integer band state of every realization.
+    pub fn read_ctl(&self) -> Result<Vec<BandCtl>, GpuError> {
+        self.read(&self.bctl, self.plan.info.len())
     }
 }

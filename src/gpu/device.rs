@@ -43,12 +43,17 @@ pub enum Domain {
     BandNode,
     /// One workgroup per realization, with the band buffers.
     BandGroup,
+    /// One realization per invocation, with the band buffers.
+    BandRealization,
 }
 
 impl Domain {
     /// Whether the kernel binds the band buffers as group 1.
     pub fn uses_band(self) -> bool {
-        matches!(self, Domain::BandNode | Domain::BandGroup)
+        matches!(
+            self,
+            Domain::BandNode | Domain::BandGroup | Domain::BandRealization
+        )
     }
 }
 
@@ -78,6 +83,8 @@ kernel_table!(
     cg_update: Node,
     persistent: RealizationGroup,
     band_assemble: BandNode,
+    band_diag: BandGroup,
+    band_arm: BandRealization,
     band_shift: BandNode,
     band_factor: BandGroup,
     band_solve: BandGroup,
@@ -488,7 +495,7 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
             Domain::Bond => groups(p.nb, wg),
             Domain::Triplet => groups(p.nt, wg),
             Domain::Node | Domain::BandNode => groups(p.nn, wg),
-            Domain::Realization => groups(p.n_real, wg),
+            Domain::Realization | Domain::BandRealization => groups(p.n_real, wg),
             Domain::RealizationGroup | Domain::BandGroup => p.n_real,
         };
         pass.set_pipeline(self.kernels.get(name));

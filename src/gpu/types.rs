@@ -64,6 +64,12 @@ state_constants! {
     PH_CHECK = 0;
     PH_EVAL = 1;
     PH_REEVAL = 2;
+    /// BandCtl.op flags: the realization's Hessian is assembled (band_assemble, band_diag).
+    BAND_OP_ASSEMBLE = 1;
+    /// It is shifted and factorised (band_shift, band_factor).
+    BAND_OP_FACTOR = 2;
+    /// Its vector is solved with its factor (band_solve).
+    BAND_OP_SOLVE = 4;
 }
 
 /// Batch-wide parameters (uniform): sizes, method, and the section offsets of the packed
@@ -200,6 +206,8 @@ pub trait GpuReal: Real + Pod {
     const PRELUDE: &'static str;
     /// Whether the device needs `Features::SHADER_F64`.
     const NEEDS_F64: bool;
+    /// The smallest positive normal number of the precision (`REAL_MIN_POSITIVE`), as f64.
+    const MIN_POSITIVE_F64: f64;
     fn to_f32(self) -> f32 {
         self.to_f64() as f32
     }
@@ -208,9 +216,10 @@ pub trait GpuReal: Real + Pod {
 impl GpuReal for f32 {
     /// `finite` tests the exponent bits: WGSL lets an implementation assume that no float is
     /// NaN or infinite, so a float comparison could be folded away.
-    const PRELUDE: &'static str = "alias real = f32;\nconst REAL_MAX: real = 3.40282347e38;\n\
+    const PRELUDE: &'static str = "alias real = f32;\nconst REAL_MAX: real = 3.40282347e38;\nconst REAL_MIN_POSITIVE: real = 1.17549435e-38;\n\
         fn finite(x: real) -> bool { return (bitcast<u32>(x) & 0x7f800000u) != 0x7f800000u; }\n";
     const NEEDS_F64: bool = false;
+    const MIN_POSITIVE_F64: f64 = f32::MIN_POSITIVE as f64;
 }
 
 impl GpuReal for f64 {
@@ -218,9 +227,10 @@ impl GpuReal for f64 {
     /// as u64, which needs SHADER_INT64): NaN and infinities stay what they are, and a finite
     /// value beyond the f32 range (3.4e38, where every quantity of this solver is O(1)) counts
     /// as non-finite, a divergence either way.
-    const PRELUDE: &'static str = "alias real = f64;\nconst REAL_MAX: real = 1.7976931348623157e308;\n\
+    const PRELUDE: &'static str = "alias real = f64;\nconst REAL_MAX: real = 1.7976931348623157e308;\nconst REAL_MIN_POSITIVE: real = 2.2250738585072014e-308;\n\
         fn finite(x: real) -> bool { return (bitcast<u32>(f32(x)) & 0x7f800000u) != 0x7f800000u; }\n";
     const NEEDS_F64: bool = true;
+    const MIN_POSITIVE_F64: f64 = f64::MIN_POSITIVE;
 }
 
 /// A comparison tolerance: `|a - b| <= abs + rel * max(|a|, |b|)`.

@@ -1,7 +1,7 @@
 //! Twin of `shaders/band_assemble.wgsl`.
 
 use super::*;
-use crate::gpu::band::BandPlan;
+use crate::gpu::band::{BandCtl, BandPlan, BandScal};
 use crate::solve::band::add_block;
 use crate::solve::newton::{bond_hessian, hinge_blocks, triplet_hessian};
 
@@ -13,9 +13,28 @@ fn neg(h: [[f64; 2]; 2]) -> [[f64; 2]; 2] {
     [[-h[0][0], -h[0][1]], [-h[1][0], -h[1][1]]]
 }
 
-/// Twin of `band_assemble.wgsl`: the Hessians of the batch at `s.u` into `hess` (laid out by
-/// `plan`), each free node adding its incident terms' blocks to its own two columns in CSR order.
-pub fn band_assemble<T: GpuReal>(b: &Batch<T>, s: &State<T>, plan: &BandPlan, hess: &mut [f64]) {
+/// The rest length of bond `bond` at ramp fraction `f` (`band_rest` in WGSL).
+fn band_rest<T: GpuReal>(b: &Batch<T>, bond: usize, f: T) -> T {
+    let p = &b.params;
+    let rf = b.stat[p.o_rest as usize + bond];
+    if f >= T::one() {
+        return rf;
+    }
+    let l = b.stat[p.o_len0 as usize + bond];
+    l + (rf - l) * f
+}
+
+/// Twin of `band_assemble.wgsl`: the Hessians at `s.u` of the realizations whose op has
+/// `BAND_OP_ASSEMBLE`, at their ramp fraction, into `hess` (laid out by `plan`), each free node
+/// adding its incident terms' blocks to its own two columns in CSR order.
+pub fn band_assemble<T: GpuReal>(
+    b: &Batch<T>,
+    s: &State<T>,
+    plan: &BandPlan,
+    scal: &[BandScal<T>],
+    ctl: &[BandCtl],
+    hess: &mut [f64],
+) {
     let p = &b.params;
     let at = |o: u32, i: u32| o as usize + i as usize;
     let stat2 = |o: usize| [b.stat[o], b.stat[o + 1]];
@@ -25,6 +44,9 @@ pub fn band_assemble<T: GpuReal>(b: &Batch<T>, s: &State<T>, plan: &BandPlan, he
             continue;
         }
         let r = b.idx[at(p.o_nown, nd)] as usize;
+        if ctl[r].op & BAND_OP_ASSEMBLE == 0 {
+            continue;
+        }
         let info = plan.info[r];
         let (bw, o) = (info.bw as usize, info.band_off as usize);
         let a = &mut hess[o..o + info.n as usize * (bw + 1)];
@@ -45,7 +67,7 @@ pub fn band_assemble<T: GpuReal>(b: &Batch<T>, s: &State<T>, plan: &BandPlan, he
                 let h = bond_hessian(
                     f64x2(stat2(at(p.o_e0, 2 * id))),
                     b.stat[at(p.o_len0, id)].to_f64(),
-                    rest_of(b, s, id as usize, r).to_f64(),
+                    band_rest(b, id as usize, scal[r].frac).to_f64(),
                     b.stat[at(p.o_k, id)].to_f64(),
                     f64x2(du),
                 );

@@ -1,13 +1,16 @@
 //! Twin of `shaders/band_solve.wgsl`.
 
 use super::*;
-use crate::gpu::band::BandPlan;
+use crate::gpu::band::{BandCtl, BandPlan};
 use crate::solve::band::solve_values;
 
-/// Twin of `band_solve.wgsl`: `x` = (L L^T)^-1 `x` for every realization, with its factor in
-/// `fac`.
-pub fn band_solve<T: GpuReal>(plan: &BandPlan, fac: &[T], x: &mut [T]) {
-    for info in &plan.info {
+/// Twin of `band_solve.wgsl`: `x` = (L L^T)^-1 `x` for every realization whose op has
+/// `BAND_OP_SOLVE` and whose factorisation succeeded, with its factor in `fac`.
+pub fn band_solve<T: GpuReal>(plan: &BandPlan, ctl: &[BandCtl], fac: &[T], x: &mut [T]) {
+    for (info, c) in plan.info.iter().zip(ctl) {
+        if c.op & BAND_OP_SOLVE == 0 || c.stat == 0 {
+            continue;
+        }
         let (n, bw) = (info.n as usize, info.bw as usize);
         let o = info.band_off as usize;
         let l: Vec<f64> = fac[o..o + n * (bw + 1)]

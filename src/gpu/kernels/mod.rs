@@ -24,12 +24,16 @@ mod fire_position;
 mod cg_control;
 mod cg_update;
 mod persistent;
+mod band_arm;
 mod band_assemble;
+mod band_diag;
 mod band_shift;
 mod band_factor;
 mod band_solve;
 
+pub use band_arm::*;
 pub use band_assemble::*;
+pub use band_diag::*;
 pub use band_factor::*;
 pub use band_shift::*;
 pub use band_solve::*;
