@@ -429,6 +429,16 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
         );
     }
 
+    /// Writes realization `r`'s displacements (all its nodes, flat), before the next submitted
+    /// work.
+    pub(crate) fn write_u(&self, r: usize, u: &[T]) {
+        let sz = std::mem::size_of::<T>() as u64;
+        assert_eq!(u.len(), 2 * self.batch.ranges[r].n_nodes as usize);
+        let n0 = 2 * self.batch.ranges[r].node_off as u64;
+        self.queue
+            .write_buffer(&self.u, sz * n0, bytemuck::cast_slice(u));
+    }
+
     /// Reads the displacements and the step log of realization slots `ranges` back (one copy,
     /// one wait): per range, its `2 n_nodes` displacements and `4 steps` log entries.
     pub(crate) fn read_slots(&self, ranges: &[Range]) -> Result<Vec<SlotResult<T>>, GpuError> {

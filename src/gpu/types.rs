@@ -70,6 +70,8 @@ state_constants! {
     BAND_OP_FACTOR = 2;
     /// Its vector is solved with its factor (band_solve).
     BAND_OP_SOLVE = 4;
+    /// Its shift is relative: band_shift adds shift x diag (band_diag's scale of the same pass).
+    BAND_OP_RELATIVE = 8;
 }
 
 /// Batch-wide parameters (uniform): sizes, method, and the section offsets of the packed

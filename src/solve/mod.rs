@@ -463,6 +463,23 @@ impl<T: Real> Prepared<T> {
         });
         Prepared { newton, exact }
     }
+
+    /// [`Prepared::new`] with Newton's linear algebra done by `lin` (the device, or its band
+    /// twin on the CPU; `opts.method` must be Newton).
+    pub fn with_linear(
+        terms: &Terms<T>,
+        opts: &SolveOptions,
+        lin: std::sync::Arc<dyn newton::Linear>,
+    ) -> Prepared<T> {
+        assert_eq!(
+            opts.method,
+            Method::Newton,
+            "external linear algebra is Newton's"
+        );
+        let mut p = Prepared::new(terms, opts);
+        p.newton = Some(newton::Pattern::external(terms, lin));
+        p
+    }
 }
 
 /// The tangent predictor from `u`, the minimum of protocol step s - 1, to step `s`, when it lowers
@@ -565,21 +582,33 @@ pub fn relax_from<T: Real>(
     start: Start<T>,
     each: &mut dyn FnMut(u32, &[T]),
 ) -> Relaxed<T> {
+    relax_prepared(net, terms, &Prepared::new(terms, opts), opts, start, each)
+}
+
+/// [`relax_from`] with what the protocol prepares once given (`prep`: Newton's pattern, or its
+/// linear algebra elsewhere, [`Prepared::with_linear`]).
+pub fn relax_prepared<T: Real>(
+    net: &Network,
+    terms: &Terms<T>,
+    prep: &Prepared<T>,
+    opts: &SolveOptions,
+    start: Start<T>,
+    each: &mut dyn FnMut(u32, &[T]),
+) -> Relaxed<T> {
     // The reference state is the minimum of "step 0" (every bond at its rest length).
     let (first, mut u, minimum_of_previous) = match start {
         Start::Reference => (1, vec![T::zero(); 2 * net.nodes.len()], true),
         Start::At { step, u } => (step.max(1), u, false),
     };
     let mut steps = Vec::with_capacity(net.steps as usize);
-    let prep = Prepared::new(terms, opts);
     for s in first..=net.steps {
         let from_minimum = s > first || minimum_of_previous;
         let (u1, st) = if from_minimum {
             let fr = step_fractions(net, s);
-            controlled_step(net, terms, &prep, opts, fr, u, 0)
+            controlled_step(net, terms, prep, opts, fr, u, 0)
         } else {
             // A restart from a saved state: re-minimise its own step, no predictor or control.
-            solve_at(net, terms, &prep, opts, &terms.rest_at(s, net.steps), u)
+            solve_at(net, terms, prep, opts, &terms.rest_at(s, net.steps), u)
         };
         u = u1;
         steps.push(st);

@@ -21,8 +21,11 @@ mod layout;
 pub use layout::*;
 
 use crate::model::energy::Terms;
+use crate::model::network::Network;
 use crate::real::Real;
+use crate::solve::newton::Linear;
 use crate::solve::newton::{bond_block, triplet_block, LAMBDA_MAX, LAMBDA_MIN};
+use std::sync::Mutex;
 
 /// A symmetric band matrix (lower triangle stored by columns) of order `n` and half-bandwidth
 /// `bw`.
@@ -256,6 +259,59 @@ pub fn factor_multiply_adds(n: usize, bw: usize) -> u64 {
             m + m * (m + 1) / 2
         })
         .sum()
+}
+
+/// The band linear algebra on the CPU as Newton's [`Linear`]: the device Newton's arithmetic
+/// (assembly at a ramp fraction, the column-at-a-time factorisation, the solves) without a
+/// device, for tests and comparisons (one core: 92 ms per W factorisation against faer's 2.5 ms,
+/// `results/gpu/band.md`).
+pub struct CpuBand {
+    layout: BandLayout,
+    terms: Terms<f64>,
+    /// The assembled Hessian and the last factor.
+    mats: Mutex<(Band, Band)>,
+}
+
+impl CpuBand {
+    /// The band linear algebra of `net` under `ordering`.
+    pub fn new(net: &Network, ordering: BandOrdering) -> CpuBand {
+        let terms = Terms::<f64>::new(net);
+        let layout = BandLayout::new(&net.nodes, &terms, ordering);
+        let mats = Mutex::new((
+            Band::zeros(layout.n, layout.bw),
+            Band::zeros(layout.n, layout.bw),
+        ));
+        CpuBand {
+            layout,
+            terms,
+            mats,
+        }
+    }
+}
+
+impl Linear for CpuBand {
+    fn layout(&self) -> &BandLayout {
+        &self.layout
+    }
+
+    fn assemble(&self, u: &[f64], frac: f64) -> f64 {
+        let rest = self.terms.rest_at_fraction(frac);
+        let mut m = self.mats.lock().expect("band lock");
+        assemble(&self.layout, &self.terms, &rest, u, &mut m.0);
+        m.0.diag_scale()
+    }
+
+    fn factor(&self, mu: f64) -> bool {
+        let mut m = self.mats.lock().expect("band lock");
+        let (h, f) = &mut *m;
+        shift_into(h, mu, f);
+        factor(f)
+    }
+
+    fn solve(&self, rhs: &mut [f64]) {
+        let m = self.mats.lock().expect("band lock");
+        solve(&m.1, rhs);
+    }
 }
 
 #[cfg(test)]

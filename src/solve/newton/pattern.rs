@@ -8,6 +8,7 @@ use super::hessian::{bond_block, triplet_block};
 use super::{LAMBDA_MAX, LAMBDA_MIN};
 use crate::model::energy::Terms;
 use crate::real::Real;
+use crate::solve::band::BandLayout;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::sparse::linalg::amd;
 use faer::sparse::linalg::cholesky::{
@@ -43,6 +44,34 @@ pub struct Pattern {
     /// Slots of the 6x6 local entries of each hinge over (j, i, k).
     tri_slots: Vec<[u32; 36]>,
     symbolic: Option<Arc<SymbolicCholesky<usize>>>,
+    /// Linear algebra done elsewhere ([`Pattern::external`]), with the ramp that turns a
+    /// rest-length vector into its fraction.
+    ext: Option<External>,
+}
+
+/// Newton's linear algebra done outside this pattern (on the device, `gpu::newton`; or the
+/// device's band twin on the CPU, [`crate::solve::band::CpuBand`]), on the DOF numbering of its
+/// band layout. It holds one Hessian and one factor: Newton factorises before every solve, and
+/// no solve uses an older factor than the last one.
+pub trait Linear: Send + Sync {
+    /// The DOF numbering and band of the matrices.
+    fn layout(&self) -> &BandLayout;
+    /// Assembles the Hessian at displacements `u` (all nodes, flat) with the rest lengths at
+    /// fraction `frac` of the ramp; returns its largest |diagonal entry| (at least the smallest
+    /// positive normal number).
+    fn assemble(&self, u: &[f64], frac: f64) -> f64;
+    /// Factorises the Hessian + `mu` I; false when it is not positive definite.
+    fn factor(&self, mu: f64) -> bool;
+    /// Solves with the last factor, in place (free DOFs in the layout's numbering).
+    fn solve(&self, rhs: &mut [f64]);
+}
+
+/// A [`Linear`] and the bond whose ramp gives a rest-length vector's fraction.
+struct External {
+    lin: Arc<dyn Linear>,
+    /// The bond with the largest |final rest - initial length|, with both lengths (None: no
+    /// bond is ramped, every fraction gives the same rest lengths).
+    ramp: Option<(usize, f64, f64)>,
 }
 
 /// How the symbolic Cholesky factorisation is organised (`examples/factor.rs` measures them on
@@ -96,17 +125,26 @@ impl Factorization {
 /// A numeric Cholesky factor L L^T = H + mu I of a [`Pattern`], with the scratch space of its
 /// factorisation and solves: allocated once ([`Pattern::new_factor`]) and refilled by every
 /// factorisation of a Newton solve ([`Pattern::factor_into`]).
-pub struct Factor {
-    symbolic: Arc<SymbolicCholesky<usize>>,
-    values: Vec<f64>,
-    factor_scratch: MemBuffer,
-    solve_scratch: MemBuffer,
+pub struct Factor(FactorKind);
+
+enum FactorKind {
+    Sparse {
+        symbolic: Arc<SymbolicCholesky<usize>>,
+        values: Vec<f64>,
+        factor_scratch: MemBuffer,
+        solve_scratch: MemBuffer,
+    },
+    /// The factor held by a [`Linear`].
+    External(Arc<dyn Linear>),
 }
 
 impl Factor {
-    /// Stored entries of L.
+    /// Stored entries of L (0 for a factor held elsewhere).
     pub fn nnz(&self) -> usize {
-        self.values.len()
+        match &self.0 {
+            FactorKind::Sparse { values, .. } => values.len(),
+            FactorKind::External(_) => 0,
+        }
     }
 }
 
@@ -343,6 +381,32 @@ impl Pattern {
             bond_slots,
             tri_slots,
             symbolic,
+            ext: None,
+        }
+    }
+
+    /// The pattern of `t` whose linear algebra is `lin`'s (its layout numbers the DOFs): the
+    /// assembled "values" are then only the largest |diagonal entry|, and the factor lives in
+    /// `lin`. The rest lengths Newton assembles at reach `lin` as their fraction of the ramp,
+    /// read off the bond with the largest ramp (equal to the rest lengths to round-off).
+    pub fn external<T: Real>(t: &Terms<T>, lin: Arc<dyn Linear>) -> Pattern {
+        let dof = lin.layout().dofs().to_vec();
+        assert_eq!(dof.len(), t.n_nodes, "layout of another network");
+        let n = lin.layout().n;
+        let ramp = (0..t.n_bonds())
+            .map(|b| (b, t.len0[b].to_f64(), t.rest_final[b].to_f64()))
+            .filter(|&(_, l, r)| l != r)
+            .max_by(|a, b| (a.2 - a.1).abs().total_cmp(&(b.2 - b.1).abs()));
+        Pattern {
+            dof,
+            n,
+            side: Side::Lower,
+            csc: SymbolicSparseColMat::new_checked(0, 0, vec![0], None, vec![]),
+            diag: Vec::new(),
+            bond_slots: Vec::new(),
+            tri_slots: Vec::new(),
+            symbolic: None,
+            ext: Some(External { lin, ramp }),
         }
     }
 
@@ -358,6 +422,16 @@ impl Pattern {
 
     /// Assembles the free-DOF Hessian at `u` into `vals` (length `nnz`).
     pub fn assemble<T: Real>(&self, t: &Terms<T>, rest: &[T], u: &[T], vals: &mut Vec<f64>) {
+        if let Some(ext) = &self.ext {
+            let frac = match ext.ramp {
+                Some((b, l, r)) => (rest[b].to_f64() - l) / (r - l),
+                None => 1.0,
+            };
+            let u: Vec<f64> = u.iter().map(|x| x.to_f64()).collect();
+            vals.clear();
+            vals.push(ext.lin.assemble(&u, frac));
+            return;
+        }
         vals.clear();
         vals.resize(self.nnz(), 0.0);
         for b in 0..t.n_bonds() {
@@ -413,21 +487,35 @@ impl Pattern {
 
     /// Storage for this pattern's factors (None without a symbolic factorisation).
     pub fn new_factor(&self) -> Option<Factor> {
+        if let Some(ext) = &self.ext {
+            return Some(Factor(FactorKind::External(ext.lin.clone())));
+        }
         let sym = self.symbolic.as_ref()?;
-        Some(Factor {
+        Some(Factor(FactorKind::Sparse {
             symbolic: sym.clone(),
             values: vec![0.0; sym.len_val()],
             factor_scratch: MemBuffer::new(
                 sym.factorize_numeric_llt_scratch::<f64>(Par::Seq, Default::default()),
             ),
             solve_scratch: MemBuffer::new(sym.solve_in_place_scratch::<f64>(1, Par::Seq)),
-        })
+        }))
     }
 
     /// Cholesky factorisation of H + mu I (H given by `vals`) into `f` (from
     /// [`Pattern::new_factor`]); false if it is not positive definite, and `f` then holds no
     /// usable factor.
     pub fn factor_into(&self, vals: &[f64], mu: f64, work: &mut Vec<f64>, f: &mut Factor) -> bool {
+        let (symbolic, values, factor_scratch) = match &mut f.0 {
+            FactorKind::External(lin) => {
+                return mu.is_finite() && vals[0].is_finite() && lin.factor(mu)
+            }
+            FactorKind::Sparse {
+                symbolic,
+                values,
+                factor_scratch,
+                ..
+            } => (symbolic, values, factor_scratch),
+        };
         work.clear();
         work.extend_from_slice(vals);
         for &d in &self.diag {
@@ -436,14 +524,14 @@ impl Pattern {
         if work.iter().any(|v| !v.is_finite()) {
             return false;
         }
-        f.symbolic
+        symbolic
             .factorize_numeric_llt(
-                &mut f.values,
+                values,
                 SparseColMatRef::new(self.csc.as_ref(), work),
                 self.side,
                 Default::default(),
                 Par::Seq,
-                MemStack::new(&mut f.factor_scratch),
+                MemStack::new(factor_scratch),
                 Default::default(),
             )
             .is_ok()
@@ -457,6 +545,9 @@ impl Pattern {
 
     /// Largest diagonal entry of `vals` (the shift scale).
     pub fn diag_scale(&self, vals: &[f64]) -> f64 {
+        if self.ext.is_some() {
+            return vals[0];
+        }
         self.diag
             .iter()
             .map(|&d| vals[d].abs())
@@ -506,12 +597,20 @@ impl Pattern {
 /// Solves L L^T x = rhs in place.
 pub fn solve_in_place(l: &mut Factor, rhs: &mut [f64]) {
     let n = rhs.len();
-    LltRef::new(&l.symbolic, &l.values).solve_in_place_with_conj(
-        Conj::No,
-        MatMut::from_column_major_slice_mut(rhs, n, 1),
-        Par::Seq,
-        MemStack::new(&mut l.solve_scratch),
-    );
+    match &mut l.0 {
+        FactorKind::Sparse {
+            symbolic,
+            values,
+            solve_scratch,
+            ..
+        } => LltRef::new(symbolic, values).solve_in_place_with_conj(
+            Conj::No,
+            MatMut::from_column_major_slice_mut(rhs, n, 1),
+            Par::Seq,
+            MemStack::new(solve_scratch),
+        ),
+        FactorKind::External(lin) => lin.solve(rhs),
+    }
 }
 
 #[cfg(test)]
