@@ -324,6 +324,33 @@ impl<'b, 'a, T: GpuReal> DeviceBand<'b, 'a, T> {
         q.write_buffer(&self.bctl, 0, bytemuck::cast_slice(ctl));
     }
 
+    /// Writes realization `r`'s free-DOF vector.
+    pub fn write_vector(&self, r: usize, v: &[T]) {
+        let i = self.plan.info[r];
+        assert_eq!(v.len(), i.n as usize);
+        let sz = std::mem::size_of::<T>() as u64;
+        let q = self.db.parts().1;
+        q.write_buffer(&self.bvec, sz * i.vec_off as u64, bytemuck::cast_slice(v));
+    }
+
+    /// The free-DOF vectors of realizations `rs` (one copy, one wait).
+    pub fn read_vectors_of(&self, rs: &[usize]) -> Result<Vec<Vec<T>>, GpuError> {
+        let sz = std::mem::size_of::<T>() as u64;
+        let spans: Vec<(&wgpu::Buffer, u64, u64)> = rs
+            .iter()
+            .map(|&r| {
+                let i = self.plan.info[r];
+                (&self.bvec, sz * i.vec_off as u64, sz * i.n as u64)
+            })
+            .collect();
+        Ok(self
+            .db
+            .read_spans(&spans)?
+            .iter()
+            .map(|b| bytemuck::pod_collect_to_vec(b))
+            .collect())
+    }
+
     /// Writes the free-DOF vectors (all realizations, concatenated by `vec_off`).
     pub fn write_vectors(&self, v: &[T]) {
         assert_eq!(v.len(), self.plan.vec_len);

@@ -51,6 +51,7 @@ pub mod device;
 pub mod engine;
 pub mod hybrid;
 pub mod kernels;
+pub mod newton;
 pub mod types;
 
 use crate::model::energy::Terms;

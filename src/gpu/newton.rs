@@ -1,0 +1,293 @@
+//! Newton on the device: the CPU Newton's own iteration (line search, curved step, creep gate,
+//! tangent predictor, step control: `solve::newton`, unchanged) for every realization of a
+//! batch, with its linear algebra — Hessian assembly, the shifted factorisations of the
+//! Levenberg–Marquardt ladder and the solves, nearly all of Newton's arithmetic — done by the
+//! band kernels for the whole batch at once (`gpu::band`).
+//!
+//! Each realization's Newton runs on a host thread and reaches the device through a
+//! [`DeviceLinear`] (`newton::Linear`): a request (assemble at u, factor with a shift, solve a
+//! vector) goes to the server on the calling thread and the worker waits for the answer. The
+//! server runs rounds: once every live realization has a request, it writes their inputs, runs
+//! every band kernel once in one submission (each kernel takes the realizations whose op asks
+//! for it), reads back the diagonal scales, factorisation flags and solved vectors, and answers.
+//! The energy and force evaluations of the line search stay on the host (on W about 5 % of CPU
+//! Newton's time; `shared/reviews/newton-profile.md`): what crosses the bus per request is one
+//! displacement field or one vector.
+//!
+//! The arithmetic is the band twin's (`solve::band::CpuBand`, tested against the sparse Newton in
+//! `tests/band_newton.rs`), so device and CPU Newton end in the same minimum to round-off
+//! (`tests/gpu_newton.rs`); the rest lengths reach the device as their ramp fraction.
+
+use super::band::{BandCtl, BandPlan, BandScal, DeviceBand};
+use super::batch::{pack_one, BatchItem};
+use super::device::DeviceBatch;
+use super::kernels::init_state;
+use super::types::{BAND_OP_ASSEMBLE, BAND_OP_FACTOR, BAND_OP_SOLVE, METHOD_FIRE};
+use super::{params_for, Gpu, GpuError};
+use crate::model::energy::Terms;
+use crate::model::network::Network;
+use crate::solve::band::{BandLayout, BandOrdering};
+use crate::solve::newton::Linear;
+use crate::solve::{relax_prepared, Prepared, Relaxed, SolveOptions, Start};
+use std::sync::mpsc::{channel, Receiver, Sender};
+use std::sync::{Arc, Mutex};
+
+/// What a realization asks the device for.
+enum Request {
+    /// Assemble the Hessian at these displacements (all nodes) and ramp fraction.
+    Assemble(Vec<f64>, f64),
+    /// Factorise the Hessian plus this shift times I.
+    Factor(f64),
+    /// Solve this vector with the last factor.
+    Solve(Vec<f64>),
+    /// The realization is finished.
+    Done,
+}
+
+/// The device's answer.
+enum Reply {
+    Diag(f64),
+    Factored(bool),
+    Solved(Vec<f64>),
+}
+
+/// One realization's handle on the device's band kernels (`newton::Linear`).
+pub struct DeviceLinear {
+    slot: usize,
+    layout: BandLayout,
+    tx: Sender<(usize, Request)>,
+    rx: Mutex<Receiver<Reply>>,
+}
+
+impl DeviceLinear {
+    fn ask(&self, r: Request) -> Reply {
+        self.tx.send((self.slot, r)).expect("device server alive");
+        self.rx
+            .lock()
+            .expect("reply lock")
+            .recv()
+            .expect("device server answers")
+    }
+}
+
+impl Drop for DeviceLinear {
+    fn drop(&mut self) {
+        let _ = self.tx.send((self.slot, Request::Done));
+    }
+}
+
+impl Linear for DeviceLinear {
+    fn layout(&self) -> &BandLayout {
+        &self.layout
+    }
+
+    fn assemble(&self, u: &[f64], frac: f64) -> f64 {
+        match self.ask(Request::Assemble(u.to_vec(), frac)) {
+            Reply::Diag(d) => d,
+            _ => unreachable!("assemble answers with the diagonal scale"),
+        }
+    }
+
+    fn factor(&self, mu: f64) -> bool {
+        match self.ask(Request::Factor(mu)) {
+            Reply::Factored(ok) => ok,
+            _ => unreachable!("factor answers with its outcome"),
+        }
+    }
+
+    fn solve(&self, rhs: &mut [f64]) {
+        match self.ask(Request::Solve(rhs.to_vec())) {
+            Reply::Solved(x) => rhs.copy_from_slice(&x),
+            _ => unreachable!("solve answers with the solution"),
+        }
+    }
+}
+
+/// What one device Newton batch measured.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct DeviceNewtonStats {
+    /// Server rounds (submissions).
+    pub rounds: u64,
+    /// Factorisation requests, and those that failed (not positive definite).
+    pub factorizations: u64,
+    pub failed_factorizations: u64,
+    /// Assembly requests (one per Newton iteration and per predictor or correction).
+    pub assemblies: u64,
+    pub solves: u64,
+}
+
+/// Relaxes `nets` with Newton (`opts`, f64) on the device, all in one batch whose realizations
+/// share one half-bandwidth (the largest of their row-ordered layouts). Returns each
+/// realization's result and the batch's counts.
+pub fn relax_newton_on(
+    gpu: &Gpu,
+    nets: &[&Network],
+    opts: &SolveOptions,
+) -> Result<(Vec<Relaxed<f64>>, DeviceNewtonStats), GpuError> {
+    gpu.check()?;
+    if !gpu.desc.f64 {
+        return Err(GpuError::NoF64(gpu.desc.to_string()));
+    }
+    let terms: Vec<Terms<f64>> = nets.iter().map(|n| Terms::new(n)).collect();
+    let layouts: Vec<BandLayout> = nets
+        .iter()
+        .zip(&terms)
+        .map(|(n, t)| BandLayout::new(&n.nodes, t, BandOrdering::Rows))
+        .collect();
+    let bw = layouts.iter().map(|l| l.bw).max().unwrap_or(1);
+    let layouts: Vec<BandLayout> = layouts.into_iter().map(|l| l.widened(bw)).collect();
+    let items: Vec<BatchItem<f64>> = nets
+        .iter()
+        .zip(&terms)
+        .map(|(n, t)| BatchItem::of(n, t))
+        .collect();
+    let mut b = pack_one(&items, (0..nets.len()).collect());
+    b.params = params_for(&b, METHOD_FIRE, 1, 1, gpu.wg);
+    let state = init_state(&b, 1e-12);
+    let kern = gpu.kernels::<f64>()?;
+    let db = DeviceBatch::new(&gpu.device, &gpu.queue, kern, &b, b.params, &state);
+    let plan = BandPlan::new(
+        &b,
+        &layouts.iter().map(Some).collect::<Vec<_>>(),
+        gpu.wg,
+        gpu.desc.software,
+    );
+    let dev = DeviceBand::new(&db, plan);
+    let (req_tx, req_rx) = channel::<(usize, Request)>();
+    let mut rep_tx = Vec::new();
+    let mut linears = Vec::new();
+    for (slot, l) in layouts.into_iter().enumerate() {
+        let (tx, rx) = channel();
+        rep_tx.push(tx);
+        linears.push(DeviceLinear {
+            slot,
+            layout: l,
+            tx: req_tx.clone(),
+            rx: Mutex::new(rx),
+        });
+    }
+    drop(req_tx);
+    std::thread::scope(|sc| {
+        let workers: Vec<_> = linears
+            .into_iter()
+            .zip(nets.iter().zip(&terms))
+            .map(|(lin, (net, t))| {
+                sc.spawn(move || {
+                    let prep = Prepared::with_linear(t, opts, Arc::new(lin));
+                    relax_prepared(net, t, &prep, opts, Start::Reference, &mut |_, _| {})
+                })
+            })
+            .collect();
+        let stats = serve(gpu, &db, &dev, &req_rx, &rep_tx);
+        // Dropping the replies unblocks any worker still waiting after a device failure.
+        drop(rep_tx);
+        let results: Vec<Relaxed<f64>> = workers
+            .into_iter()
+            .map(|w| w.join().expect("a Newton worker panicked"))
+            .collect();
+        stats.map(|s| (results, s))
+    })
+}
+
+/// The server loop: rounds until every realization is done.
+fn serve(
+    gpu: &Gpu,
+    db: &DeviceBatch<f64>,
+    dev: &DeviceBand<f64>,
+    req_rx: &Receiver<(usize, Request)>,
+    rep_tx: &[Sender<Reply>],
+) -> Result<DeviceNewtonStats, GpuError> {
+    let n = rep_tx.len();
+    let mut live = n;
+    let mut pending: Vec<Option<Request>> = (0..n).map(|_| None).collect();
+    let mut waiting = 0;
+    let mut ctl = vec![BandCtl::default(); dev.plan.info.len()];
+    let mut scal = vec![BandScal::<f64>::default(); dev.plan.info.len()];
+    let mut st = DeviceNewtonStats::default();
+    while live > 0 {
+        if waiting < live {
+            let Ok((s, r)) = req_rx.recv() else { break };
+            match r {
+                Request::Done => live -= 1,
+                r => {
+                    pending[s] = Some(r);
+                    waiting += 1;
+                }
+            }
+            continue;
+        }
+        // Every live realization waits: one round.
+        let (mut any_a, mut any_f) = (false, false);
+        let mut solve_slots = Vec::new();
+        for (s, p) in pending.iter().enumerate() {
+            ctl[s].op = 0;
+            match p {
+                Some(Request::Assemble(u, frac)) => {
+                    db.write_u(s, u);
+                    scal[s].frac = *frac;
+                    ctl[s].op = BAND_OP_ASSEMBLE;
+                    any_a = true;
+                    st.assemblies += 1;
+                }
+                Some(Request::Factor(mu)) => {
+                    scal[s].shift = *mu;
+                    ctl[s].op = BAND_OP_FACTOR;
+                    any_f = true;
+                    st.factorizations += 1;
+                }
+                Some(Request::Solve(v)) => {
+                    dev.write_vector(s, v);
+                    ctl[s].op = BAND_OP_SOLVE;
+                    solve_slots.push(s);
+                    st.solves += 1;
+                }
+                _ => {}
+            }
+        }
+        dev.write_scal(&scal);
+        dev.write_ctl(&ctl);
+        let mut names = Vec::new();
+        if any_a {
+            names.extend(["band_assemble", "band_diag"]);
+        }
+        if any_f {
+            names.extend(["band_shift", "band_factor"]);
+        }
+        if !solve_slots.is_empty() {
+            names.push("band_solve");
+        }
+        dev.run(&names);
+        let dscal = dev.read_scal()?;
+        let dctl = dev.read_ctl()?;
+        let solved = if solve_slots.is_empty() {
+            Vec::new()
+        } else {
+            dev.read_vectors_of(&solve_slots)?
+        };
+        if let Some(f) = gpu.failure() {
+            return Err(GpuError::Lost(f));
+        }
+        st.rounds += 1;
+        let mut solved = solve_slots.iter().zip(solved);
+        for (s, p) in pending.iter_mut().enumerate() {
+            let reply = match p.take() {
+                Some(Request::Assemble(..)) => Reply::Diag(dscal[s].diag),
+                Some(Request::Factor(_)) => {
+                    ctl[s].stat = dctl[s].stat;
+                    if dctl[s].stat == 0 {
+                        st.failed_factorizations += 1;
+                    }
+                    Reply::Factored(dctl[s].stat == 1)
+                }
+                Some(Request::Solve(_)) => {
+                    let (_, x) = solved.next().expect("one solution per solve");
+                    Reply::Solved(x)
+                }
+                _ => continue,
+            };
+            waiting -= 1;
+            let _ = rep_tx[s].send(reply);
+        }
+    }
+    Ok(st)
+}

@@ -1,0 +1,81 @@
+//! Newton on the device (`gpu::newton`: the CPU Newton's iteration with the band kernels doing
+//! its linear algebra for the whole batch) against CPU Newton (faer's sparse Cholesky) on 16
+//! small varied realizations in one batch: R2 = 6..9, p = 0.5 to 1 (floppy parts and nodes
+//! without bonds at low p), kappa 0 to 1e-3, models 1-3, N_d 1-2, the default protocol (tangent
+//! predictor, step control, force 1e-12). Every realization must end in the CPU's minimum: bond
+//! tensions within 1e-9 of the force scale, D_far within 1e-9 relative (to |D_far|, or to 1e-3 of
+//! the force scale where D_far is smaller: round-off on networks without tension), converged.
+//!
+//! A GPU test: with `FIBERNET_REQUIRE_GPU=1` a missing f64 adapter fails.
+
+use fibernet::gpu::newton::relax_newton_on;
+use fibernet::gpu::open_for_test;
+use fibernet::model::energy::Terms;
+use fibernet::model::network::Network;
+use fibernet::model::observe::observe;
+use fibernet::model::scene::{Model, Scene};
+use fibernet::solve::basin::{max_tension_difference, tensions};
+use fibernet::solve::{relax_terms, Method, SolveOptions};
+
+fn cases() -> Vec<Network> {
+    let ps = [0.5, 0.55, 0.6, 0.7, 0.8, 1.0, 0.58, 0.65];
+    let kappas = [0.0, 1e-6, 1e-4, 1e-3];
+    let models = [Model::M1, Model::M2, Model::M3];
+    (0..16)
+        .map(|i| {
+            let r2 = 6.0 + (i % 4) as f64;
+            Network::build(&Scene {
+                r2,
+                r1: 3.0,
+                p: ps[i % ps.len()],
+                kappa: kappas[(i / 2) % kappas.len()],
+                model: models[i % 3],
+                nd: 1 + i % 2,
+                seed: i as u64,
+                placement: (i / 4) as u64,
+                ..Scene::default()
+            })
+            .expect("scene builds")
+        })
+        .collect()
+}
+
+#[test]
+fn device_newton_lands_in_cpu_newtons_minimum() {
+    let gpu = open_for_test(true).expect("an f64 adapter");
+    let nets = cases();
+    let opts = SolveOptions::default_for::<f64>(Method::Newton);
+    let refs: Vec<&Network> = nets.iter().collect();
+    let (dev, stats) = relax_newton_on(&gpu, &refs, &opts).expect("device Newton");
+    eprintln!("{stats:?}");
+    assert!(stats.rounds > 0 && stats.factorizations > 0);
+    let mut worst = (0.0f64, 0.0f64);
+    for (i, (net, d)) in nets.iter().zip(&dev).enumerate() {
+        let t = Terms::<f64>::new(net);
+        let cpu = relax_terms::<f64>(net, &t, &opts);
+        let dt = max_tension_difference(
+            &tensions(&t, &cpu.u),
+            &tensions(&t, &d.u),
+            net.force_scale(),
+        );
+        let (a, b) = (observe(net, &t, &cpu.u), observe(net, &t, &d.u));
+        // Relative to |D_far|, floored at 1e-3 of the force scale: a floppy network without
+        // tension (p = 0.5, kappa = 0) has D_far about 1e-11, round-off of its own.
+        let dd = (a.d_far - b.d_far).abs() / a.d_far.abs().max(1e-3 * net.force_scale());
+        worst = (worst.0.max(dt), worst.1.max(dd));
+        eprintln!(
+            "realization {i}: D_far cpu {:.6e} device {:.6e}, tensions {dt:.1e}, D_far {dd:.1e}, residual {:.1e}",
+            a.d_far, b.d_far, b.residual
+        );
+        assert!(
+            d.converged(),
+            "realization {i}: device Newton did not converge"
+        );
+        assert!(dt < 1e-9, "realization {i}: tensions differ by {dt:e}");
+        assert!(dd < 1e-9, "realization {i}: D_far differs by {dd:e}");
+    }
+    eprintln!(
+        "worst tension difference {:.1e}, worst D_far difference {:.1e}",
+        worst.0, worst.1
+    );
+}
