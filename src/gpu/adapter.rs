@@ -230,11 +230,21 @@ pub fn select(
         Backend::Auto => false,
     };
     let (method, stop) = device_stage(opts);
-    let unsupported = if method_code(method).is_none() {
-        Some(format!(
-            "method {} has no GPU version (Newton runs on the GPU only as the hybrid, with --presolve fire:force:TOL or cg:force:TOL)",
-            method.name()
-        ))
+    let unsupported = if super::is_device_newton(opts) {
+        if !forced {
+            // Newton on the device has not been measured on hardware yet: `auto` keeps it on
+            // the CPU until a measurement shows it pays (results/gpu/README.md).
+            return Ok(None);
+        }
+        if precision != Precision::F64 {
+            Some("Newton runs on the GPU in f64 only".to_string())
+        } else if !matches!(stop, Stop::Force(_)) {
+            Some("the GPU Newton supports only the force:TOL stop rule".to_string())
+        } else {
+            None
+        }
+    } else if method_code(method).is_none() {
+        Some(format!("method {} has no GPU version", method.name()))
     } else if !matches!(stop, Stop::Force(_)) {
         Some("the GPU solver supports only the force:TOL stop rule".to_string())
     } else {

@@ -125,7 +125,7 @@ pub enum GpuError {
     TooFewBuffers(u32),
     #[error("device lost or failed: {0}")]
     Lost(String),
-    #[error("the GPU solver supports only --method fire|cg with the force:TOL stop rule")]
+    #[error("the GPU solver supports --method fire|cg with the force:TOL stop rule, and --method newton in f64")]
     Unsupported,
     /// The kernels are compiled with the default FIRE and CG parameters.
     #[error("{0}")]
@@ -163,6 +163,11 @@ fn status_of(code: u32) -> Status {
 /// which the device runs.
 pub fn is_hybrid(opts: &SolveOptions) -> bool {
     opts.method == Method::Newton && opts.presolve.is_some()
+}
+
+/// Whether `opts` asks for Newton on the device ([`newton`]): Newton without a loose stage.
+pub fn is_device_newton(opts: &SolveOptions) -> bool {
+    opts.method == Method::Newton && opts.presolve.is_none()
 }
 
 /// The method and stop rule the device runs for `opts`: the loose stage of the hybrid, else
@@ -470,6 +475,13 @@ fn relax_in<T: GpuReal>(
     opts: &SolveOptions,
     gopts: &GpuOptions,
 ) -> BatchOutcome {
+    if is_device_newton(opts) {
+        return if T::NEEDS_F64 {
+            newton::relax_newton_batches(gpu, nets, opts, gopts)
+        } else {
+            BatchOutcome::failed(nets.len(), GpuError::Unsupported)
+        };
+    }
     let failure = || gpu.failure();
     let on = match gpu.ctx::<T>(&failure) {
         Ok(on) => on,
@@ -547,9 +559,10 @@ pub fn run_records(
                 p.adapter = gpu.desc.name.clone();
                 let terms = Terms::<f64>::new(net);
                 let obs = observe(net, &terms, &rel.u);
-                // Neither the device nor the hybrid's host polish subdivides protocol steps.
+                // The device Newton runs the CPU Newton's protocol, step control included;
+                // FIRE, CG and the hybrid's host polish do not subdivide protocol steps.
                 let done = SolveOptions {
-                    step_control: false,
+                    step_control: opts.step_control && is_device_newton(opts),
                     ..*opts
                 };
                 let mut rec = Record::new(&p, net, &done, precision.name(), rel, &obs, wall);

@@ -116,6 +116,57 @@ pub struct DeviceNewtonStats {
     pub solves: u64,
 }
 
+/// Realizations per device Newton batch at most (each has a host thread).
+const MAX_BATCH: usize = 256;
+
+/// [`relax_newton_on`] over `nets` in consecutive batches that fit the adapter's largest
+/// binding (two band buffers of n (bw + 1) values per realization) and `gopts.slots`; a batch
+/// that fails leaves its realizations `None` with the error, and the later ones are not run.
+pub fn relax_newton_batches(
+    gpu: &Gpu,
+    nets: &[&Network],
+    opts: &SolveOptions,
+    gopts: &super::GpuOptions,
+) -> super::BatchOutcome {
+    let mut out = super::BatchOutcome::empty(nets.len());
+    let limit = gpu.batch_limits().max_binding_bytes as usize;
+    let cap = gopts.slots.unwrap_or(MAX_BATCH).clamp(1, MAX_BATCH);
+    let mut at = 0;
+    while at < nets.len() {
+        // Grow the batch while its band buffers fit one binding.
+        let (mut end, mut bw_max, mut n_sum) = (at, 1usize, 0usize);
+        while end < nets.len() && end - at < cap {
+            let (n, bw) = band_size(nets[end]);
+            let (bw2, n2) = (bw_max.max(bw), n_sum + n);
+            if end > at && n2 * (bw2 + 1) * 8 > limit {
+                break;
+            }
+            (bw_max, n_sum, end) = (bw2, n2, end + 1);
+        }
+        match relax_newton_on(gpu, &nets[at..end], opts) {
+            Ok((rel, st)) => {
+                out.iterations += st.rounds;
+                for (k, r) in rel.into_iter().enumerate() {
+                    out.results[at + k] = Some(r);
+                }
+            }
+            Err(e) => {
+                out.error = Some(e);
+                return out;
+            }
+        }
+        at = end;
+    }
+    out
+}
+
+/// Free DOFs and half-bandwidth of `net` under the row ordering.
+fn band_size(net: &Network) -> (usize, usize) {
+    let t = Terms::<f64>::new(net);
+    let l = BandLayout::new(&net.nodes, &t, BandOrdering::Rows);
+    (l.n, l.bw)
+}
+
 /// Relaxes `nets` with Newton (`opts`, f64) on the device, all in one batch whose realizations
 /// share one half-bandwidth (the largest of their row-ordered layouts). Returns each
 /// realization's result and the batch's counts.
