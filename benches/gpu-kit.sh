@@ -11,7 +11,7 @@ mkdir -p "$kit/tests"
 cp target/release/fibernet "$kit/"
 # The test executables of the GPU suites, as cargo names them.
 cargo test --release --no-run --message-format=json \
-    --test gpu_kernels --test gpu_shaders --test gpu_solve --test gpu_hybrid --test gpu_refill 2>/dev/null |
+    --test gpu_kernels --test gpu_shaders --test gpu_solve --test gpu_hybrid --test gpu_refill --test gpu_band --test gpu_newton 2>/dev/null |
     python3 -c '
 import json, sys
 for line in sys.stdin:

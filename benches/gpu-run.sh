@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # One short loan of a GPU machine, turned into numbers in at most 8 minutes: the device and its
-# limits, the GPU tests, then `fibernet bench --gpu-session` (W with the hybrid and with f64
+# limits, the GPU tests, Newton on the device against the machine's all-core CPU Newton on W
+# (batches of 64, 256, 1,024), then `fibernet bench --gpu-session` (W with the hybrid and with f64
 # FIRE/CG at two tolerances, the machine's own all-core CPU Newton as the baseline and the
 # conventional approach, errors against the quasi-static Newton reference computed on that
 # machine's CPU, batch sizes 256, 1024, 4096).
@@ -45,7 +46,7 @@ else
     timeout 300 cargo build --release --offline >"$out/build.txt" 2>&1 || { stamp "build failed (see build.txt)"; exit 1; }
     bin=target/release/fibernet
     mapfile -t tests < <(cargo test --release --offline --no-run --message-format=json \
-        --test gpu_kernels --test gpu_shaders --test gpu_solve --test gpu_hybrid --test gpu_refill 2>/dev/null |
+        --test gpu_kernels --test gpu_shaders --test gpu_solve --test gpu_hybrid --test gpu_refill --test gpu_band --test gpu_newton 2>/dev/null |
         python3 -c 'import json,sys
 for l in sys.stdin:
     m=json.loads(l)
@@ -73,10 +74,28 @@ for t in "${tests[@]}"; do
     fi
 done
 
+# Newton on the device against this machine's all-core CPU Newton on W, at batch sizes 64 to
+# 1,024 (small plan: 4 and 8 realizations of R2 = 10); each pair on the same networks, with the
+# records' D_far compared (benches/device-newton.py writes device-newton.md).
+if [ "$small" = 1 ]; then dn_sizes=(4 8); dn_scene=(--r2 10 --r1 4 --nd 2); else dn_sizes=(64 256 1024); dn_scene=(--nd 20); fi
+mkdir -p "$out/device-newton"
+for n in "${dn_sizes[@]}"; do
+    for be in cpu gpu; do
+        s0=$(date +%s%N)
+        timeout 150 "$bin" run --backend $be --method newton "${dn_scene[@]}" --count "$n" --gpu-slots "$n" \
+            >"$out/device-newton/$be-$n.jsonl" 2>"$out/device-newton/$be-$n.err"
+        rc=$?
+        ms=$((($(date +%s%N) - s0) / 1000000))
+        echo "$be $n $rc $((ms / 1000)).$(printf %03d $((ms % 1000)))" >>"$out/device-newton/times.txt"
+        stamp "device Newton: $be, $n realizations, exit $rc"
+    done
+done
+python3 benches/device-newton.py "$out/device-newton" "$device" >"$out/device-newton.md" 2>&1 &&
+    cat "$out/device-newton.md" >>"$out/SUMMARY.md"
 # All of the machine's cores: the CPU baseline is this machine's own Newton throughput.
 plan=(--gpu-session --backends gpu)
 [ "$small" = 1 ] && plan+=(--small)
-timeout 420 "$bin" bench "${plan[@]}" --out "$out/bench" >"$out/bench.txt" 2>&1
+timeout 240 "$bin" bench "${plan[@]}" --out "$out/bench" >"$out/bench.txt" 2>&1
 rc=$?
 if [ "$rc" = 0 ]; then
     stamp "bench: ok"

@@ -1,0 +1,40 @@
+#!/usr/bin/env python3
+"""Summarises benches/gpu-run.sh's device-Newton stage: DIR holds cpu-N.jsonl, gpu-N.jsonl (the
+records of `fibernet run --backend cpu|gpu --method newton ... --count N`) and times.txt
+(backend, N, exit code, wall seconds). Prints a Markdown table: realizations per second on each
+backend, their ratio, usable records, and the largest D_far difference between the two runs of
+the same networks (relative to |D_far|, floored at 1e-3 of the force scale 0.1)."""
+import json
+import sys
+
+d, device = sys.argv[1], sys.argv[2] if len(sys.argv) > 2 else "?"
+times = {}
+for line in open(f"{d}/times.txt"):
+    be, n, rc, s = line.split()
+    times[(be, int(n))] = (int(rc), float(s))
+
+
+def records(be, n):
+    try:
+        return [json.loads(l) for l in open(f"{d}/{be}-{n}.jsonl") if l.strip()]
+    except OSError:
+        return []
+
+
+print(f"## Newton on the device against all-core CPU Newton ({device})\n")
+print("Made by the device-Newton stage of `benches/gpu-run.sh` (whole-process wall time per run; the")
+print("same networks on both backends).\n")
+print("| realizations | CPU s | GPU s | CPU /s | GPU /s | GPU / CPU | usable CPU, GPU | largest D_far difference |")
+print("|---:|---:|---:|---:|---:|---:|---|---:|")
+for n in sorted({k[1] for k in times}):
+    c, g = records("cpu", n), records("gpu", n)
+    tc, tg = times.get(("cpu", n), (1, float("nan"))), times.get(("gpu", n), (1, float("nan")))
+    worst = 0.0
+    for a, b in zip(c, g):
+        worst = max(worst, abs(a["d_far"] - b["d_far"]) / max(abs(a["d_far"]), 1e-4))
+    rc, rg = len(c) / tc[1] if c else 0, len(g) / tg[1] if g else 0
+    ratio = rg / rc if rc else float("nan")
+    uc = sum(r.get("usable", False) for r in c)
+    ug = sum(r.get("usable", False) for r in g)
+    gb = {r.get("backend") for r in g}
+    print(f"| {n} | {tc[1]:.1f} (exit {tc[0]}) | {tg[1]:.1f} (exit {tg[0]}) | {rc:.2f} | {rg:.2f} | {ratio:.2f} | {uc}, {ug} (backends {','.join(sorted(gb))}) | {worst:.1e} |")
