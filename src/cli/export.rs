@@ -30,7 +30,7 @@ pub(crate) fn cmd_export(a: &ExportArgs) -> Result<ExitCode> {
     };
     let text = netjson::to_json(&net);
     if out == "-" {
-        println!("{text}");
+        super::emit(&text);
     } else {
         fibernet::io::write(std::path::Path::new(out), (text + "\n").as_bytes())
             .with_context(|| format!("writing {out}"))?;

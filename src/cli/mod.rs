@@ -11,6 +11,20 @@ pub(crate) mod scene;
 use std::process::ExitCode;
 
 /// A bad input: the message on stderr, exit code 2.
+/// Writes one line to stdout (locked, flushed): a reader that closed the pipe (`| head`) ends
+/// the program quietly with exit 0; any other write error ends it with exit 1.
+pub(crate) fn emit(line: &str) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    if let Err(e) = writeln!(out, "{line}").and_then(|_| out.flush()) {
+        if e.kind() == std::io::ErrorKind::BrokenPipe {
+            std::process::exit(0);
+        }
+        eprintln!("error: writing to stdout: {e}");
+        std::process::exit(1);
+    }
+}
+
 pub(crate) fn bad_input(e: impl std::fmt::Display) -> ExitCode {
     eprintln!("error: {e}");
     ExitCode::from(2)

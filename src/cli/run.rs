@@ -174,7 +174,7 @@ pub(crate) fn cmd_run_state(
         let text = fibernet::run::state::to_json(net, scene.as_ref(), &kept);
         fibernet::io::write(std::path::Path::new(path), (text + "\n").as_bytes())?;
     }
-    println!("{}", r.to_json());
+    super::emit(&r.to_json());
     Ok(ExitCode::SUCCESS)
 }
 
@@ -212,7 +212,7 @@ pub(crate) fn cmd_run(a: RunArgs) -> Result<ExitCode> {
         },
     };
     for r in records(&a, &jobs, &opts, precision, gpu.as_ref()) {
-        println!("{r}");
+        super::emit(&r.to_string());
     }
     Ok(ExitCode::SUCCESS)
 }
