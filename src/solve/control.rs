@@ -159,12 +159,8 @@ fn solve_interval<T: Real>(
 
 /// Force tolerance of the half steps of the check: they only have to say which minimum the
 /// interval ends in (tensions to 1e-6 of the force scale, [`basin::BASIN_DT`]; a converged
-/// state's tensions are off by about its residual, here 100x below that). A looser tolerance
-/// mainly risks a check that sees a jump that is not there (a subdivision, not a wrong answer).
-/// 1e-9 -> 1e-8 saves 64 of the 872 iterations of `tests/data/networks/hard-dr01-nd10.json`
-/// (same D_far, same sub-steps) and 42 of 1,695 on 6 W realizations (`fibernet run --nd 20 --count
-/// 6`).
-pub const STEP_CHECK_TOL: f64 = 1e-8;
+/// state's tensions are off by about its residual).
+pub const STEP_CHECK_TOL: f64 = 1e-9;
 
 /// Protocol step control, the half-step check: minimises the ramp interval [from, to] from
 /// `u`, the minimum at `from`. When the result's [`branch_nonlinearity`] exceeds
