@@ -141,3 +141,27 @@ fn bad_bench_options_exit_2_before_anything_runs() {
     assert_bad(&["bench", "--quick", "--warmup-budget", "0"], "positive");
     assert_bad(&["bench", "--quick", "--backends", "tpu"], "cpu, gpu, both");
 }
+
+#[test]
+fn a_reader_that_closes_the_pipe_ends_the_run_quietly() {
+    use std::io::{BufRead, BufReader};
+    use std::process::Stdio;
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fibernet"))
+        .args(["run", "--count", "100", "--r2", "6", "--r1", "3"])
+        .env("RAYON_NUM_THREADS", "1")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn fibernet");
+    let mut first = String::new();
+    BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut first)
+        .expect("one record");
+    // The reader goes away (as `| head -1` does): 100 records are more than a pipe holds,
+    // so a later write meets the closed pipe.
+    let out = child.wait_with_output().expect("fibernet ends");
+    assert!(first.starts_with('{'), "first line: {first}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "exit {:?}: {err}", out.status.code());
+    assert!(!err.contains("panicked"), "{err}");
+}
