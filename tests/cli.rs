@@ -165,3 +165,25 @@ fn a_reader_that_closes_the_pipe_ends_the_run_quietly() {
     assert!(out.status.success(), "exit {:?}: {err}", out.status.code());
     assert!(!err.contains("panicked"), "{err}");
 }
+
+#[test]
+fn plot_only_on_a_folder_without_the_papers_records_says_so() {
+    let dir = std::env::temp_dir().join(format!("fibernet-plot-only-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (code, _, err) = fibernet(&[
+        "reproduce",
+        "fig2",
+        "--plot-only",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    std::fs::remove_dir_all(&dir).ok();
+    assert!(!err.contains("panicked"), "{err}");
+    assert_ne!(code, 0);
+    assert_ne!(code, 101, "a panic's exit code");
+    assert!(
+        err.contains("holds no records of the paper's plan"),
+        "{err}"
+    );
+    assert!(err.contains("fibernet summarize"), "{err}");
+}

@@ -319,6 +319,17 @@ pub fn cmd_reproduce(a: &ReproduceArgs) -> Result<()> {
         // Draw what the folders hold: a partial or reduced run (e.g. N_d in steps of 5) should
         // not fill the tables with empty rows for the plan's other values.
         retain_recorded(&mut plan, &records);
+        if plan.nd.is_empty() || plan.kappas.is_empty() {
+            let dirs: Vec<String> = runs.iter().map(|r| r.1.display().to_string()).collect();
+            anyhow::bail!(
+                "--plot-only: {} holds no records of the paper's plan for {} (looked in {}). \
+                 --plot-only draws the paper's figures from the folders `fibernet reproduce` \
+                 writes; for a sweep of your own, `fibernet summarize DIR` gives its statistics",
+                a.out.display(),
+                a.which,
+                dirs.join(", ")
+            );
+        }
     }
     let opts = summary_options(&plan);
     let summary = summarize(&records, &opts);
