@@ -187,3 +187,48 @@ fn plot_only_on_a_folder_without_the_papers_records_says_so() {
     );
     assert!(err.contains("fibernet summarize"), "{err}");
 }
+
+#[test]
+fn a_study_without_its_normaliser_is_told_how_to_add_it() {
+    let root = std::env::temp_dir().join(format!("fibernet-study-{}", std::process::id()));
+    std::fs::remove_dir_all(&root).ok();
+    let (study, p1) = (root.join("study"), root.join("p1"));
+    let small = [
+        "--size",
+        "3:6",
+        "--placements",
+        "2",
+        "--annuli",
+        "2",
+        "--nd",
+        "1,2",
+    ];
+    let sweep = |out: &std::path::Path, extra: &[&str]| {
+        let mut args = vec!["sweep", "--quiet", "--out", out.to_str().unwrap()];
+        args.extend_from_slice(&small);
+        args.extend_from_slice(extra);
+        fibernet(&args)
+    };
+    let (code, _, err) = sweep(&study, &[]);
+    assert_eq!(code, 0, "{err}");
+    assert!(err.contains("need the p = 1 network"), "{err}");
+    assert!(
+        err.contains("fibernet sweep --p 1 --kappa 1e-6 --model 1 --size 3:6 --nd 1,2"),
+        "{err}"
+    );
+    // The command the note gives, then both folders summarized together.
+    let (code, _, err) = sweep(&p1, &["--p", "1"]);
+    assert_eq!(code, 0, "{err}");
+    let pooled = root.join("pooled");
+    let (code, _, err) = fibernet(&[
+        "summarize",
+        study.to_str().unwrap(),
+        p1.to_str().unwrap(),
+        "--out",
+        pooled.to_str().unwrap(),
+    ]);
+    std::fs::remove_dir_all(&root).ok();
+    assert_eq!(code, 0, "{err}");
+    assert!(!err.contains("need the p = 1 network"), "{err}");
+    assert!(err.contains("needs p_eff at 3 or more N_d"), "{err}");
+}

@@ -940,7 +940,79 @@ pub fn cmd_summarize(a: &SummarizeArgs) -> Result<()> {
         s.fits.len(),
         out.display()
     );
+    for line in explain_missing(&s) {
+        eprintln!("note: {line}");
+    }
     Ok(())
+}
+
+/// What the summary could not compute and what would add it, one line each: mu_m/mu and p_eff
+/// need a p = 1 normaliser at the same kappa, model, size and N_d; an n_c^d fit needs p_eff at
+/// three or more N_d of a series. Empty when nothing is missing.
+pub fn explain_missing(s: &Summary) -> Vec<String> {
+    let mut out = Vec::new();
+    let diluted: Vec<&PointSummary> = s.points.iter().filter(|q| q.point.p < 1.0).collect();
+    let lacking: Vec<&Point> = diluted
+        .iter()
+        .filter(|q| q.mu_ratio_all.is_none() && q.n_used > 0)
+        .map(|q| &q.point)
+        .collect();
+    if !lacking.is_empty() {
+        let mut groups: Vec<(f64, u32, f64, f64, Vec<usize>)> = Vec::new();
+        for q in &lacking {
+            match groups
+                .iter_mut()
+                .find(|g| g.0 == q.kappa && g.1 == q.model && g.2 == q.r1 && g.3 == q.r2)
+            {
+                Some(g) => g.4.push(q.nd),
+                None => groups.push((q.kappa, q.model, q.r1, q.r2, vec![q.nd])),
+            }
+        }
+        for (kappa, model, r1, r2, mut nds) in groups {
+            nds.sort_unstable();
+            nds.dedup();
+            let nd: Vec<String> = nds.iter().map(|n| n.to_string()).collect();
+            out.push(format!(
+                "mu_m/mu and p_eff (and so n_c^d) are empty for kappa {kappa:e}, model {model}, \
+                 size {r1}:{r2}, N_d {}: they need the p = 1 network at the same kappa, model, \
+                 size and N_d as normaliser. Add it with `fibernet sweep --p 1 --kappa {kappa:e} \
+                 --model {model} --size {r1}:{r2} --nd {} --out P1DIR` and summarize both: \
+                 `fibernet summarize DIR P1DIR`",
+                nd.join(","),
+                nd.join(",")
+            ));
+        }
+    }
+    let series_without_fit = diluted
+        .iter()
+        .filter(|q| q.p_eff_all.is_some())
+        .map(|q| {
+            (
+                q.point.p,
+                q.point.kappa,
+                q.point.model,
+                q.point.r1,
+                q.point.r2,
+            )
+        })
+        .filter(|k| {
+            !s.fits
+                .iter()
+                .any(|f| (f.p, f.kappa, f.model, f.r1, f.r2) == *k)
+        })
+        .fold(Vec::new(), |mut v, k| {
+            if !v.contains(&k) {
+                v.push(k);
+            }
+            v
+        });
+    for (p, kappa, model, r1, r2) in series_without_fit {
+        out.push(format!(
+            "no n_c^d fit for p {p}, kappa {kappa:e}, model {model}, size {r1}:{r2}: the line \
+             fit of p_eff against N_d needs p_eff at 3 or more N_d (add N_d values with --nd)"
+        ));
+    }
+    out
 }
 
 /// "K not converged, J D_far error above A, I no error estimate; U usable": the verdicts of

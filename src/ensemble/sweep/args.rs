@@ -43,43 +43,46 @@ pub struct SweepArgs {
     /// command resumes.
     #[arg(long)]
     pub out: PathBuf,
-    /// Bond probabilities, comma-separated.
+    /// Bond probabilities, comma-separated (default 0.55).
     #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
     pub p: Option<Vec<f64>>,
-    /// Reduced bending stiffnesses, comma-separated.
+    /// Reduced bending stiffnesses, comma-separated (default 1e-6).
     #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
     pub kappa: Option<Vec<f64>>,
-    /// Dipole models (1, 2, 3), comma-separated.
+    /// Dipole models (1, 2, 3), comma-separated (default 1).
     #[arg(long, value_delimiter = ',')]
     pub model: Option<Vec<u32>>,
-    /// Dipole numbers, comma-separated; A..B is an inclusive range (e.g. 1..40).
+    /// Dipole numbers, comma-separated; A..B is an inclusive range (e.g. 1..40) (default 1).
     #[arg(long, value_delimiter = ',')]
     pub nd: Option<Vec<String>>,
-    /// System size R1:R2 (repeatable), e.g. --size 12:25 --size 24:50.
+    /// System size R1:R2 (repeatable), e.g. --size 12:25 --size 24:50 (default 12:25).
     #[arg(long)]
     pub size: Vec<String>,
-    /// Inner networks per point.
+    /// Inner networks per point (default 1). Realizations per point: inner x placements x
+    /// annuli (default 1 x 10 x 10 = 100); the sweep prints the total before it starts.
     #[arg(long)]
     pub inner: Option<u64>,
-    /// Dipole placements per inner network.
+    /// Dipole placements per inner network (default 10).
     #[arg(long)]
     pub placements: Option<u64>,
-    /// Outer-annulus networks per placement.
+    /// Outer-annulus networks per placement (default 10).
     #[arg(long)]
     pub annuli: Option<u64>,
-    /// Master seed.
+    /// Master seed (default 0).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// newton, cg or fire.
+    /// newton, cg or fire (default newton).
     #[arg(long)]
     pub method: Option<String>,
-    /// f64 or f32.
+    /// f64 or f32 (default f64).
     #[arg(long)]
     pub precision: Option<String>,
-    /// cpu.
+    /// cpu (default), gpu or auto: where the realizations are relaxed (as `fibernet run
+    /// --backend`).
     #[arg(long)]
     pub backend: Option<String>,
-    /// Stop rule force:TOL or energy-rel:TOL.
+    /// Stop rule force:TOL or energy-rel:TOL (default force:1e-12 for f64 Newton; see
+    /// `fibernet run --help` for the others).
     #[arg(long)]
     pub stop: Option<String>,
     /// Newton: true (the default) or false, whether each protocol step starts from the tangent
@@ -94,23 +97,23 @@ pub struct SweepArgs {
     /// field `presolve`; on the GPU backend this is the hybrid).
     #[arg(long, value_name = "METHOD:STOP")]
     pub presolve: Option<String>,
-    /// Iteration cap per protocol step.
+    /// Iteration cap per protocol step (default 2000000).
     #[arg(long)]
     pub max_iter: Option<usize>,
-    /// Final dipole rest length.
+    /// Final dipole rest length (default 0.9).
     #[arg(long, allow_hyphen_values = true)]
     pub rest: Option<f64>,
-    /// Protocol steps.
+    /// Protocol steps (default 10).
     #[arg(long)]
     pub steps: Option<u32>,
-    /// Half-width of the clamped ring.
+    /// Half-width of the clamped ring (default 0.5).
     #[arg(long, allow_hyphen_values = true)]
     pub dr: Option<f64>,
     /// Adaptive sampling: add placements until the 95% CI half-width of <D_far> is below this
     /// fraction of the mean (e.g. 0.05).
     #[arg(long, allow_hyphen_values = true)]
     pub target_ci: Option<f64>,
-    /// Cap on realizations per point under --target-ci.
+    /// Cap on realizations per point under --target-ci (default 1000).
     #[arg(long)]
     pub max_realizations: Option<u64>,
     /// Rule set: paper (the text, default), authors-code (every rule of the authors' code), or
@@ -236,6 +239,9 @@ pub fn cmd_sweep(a: &SweepArgs) -> Result<()> {
             "wrote {}/summary.json, summary.csv, fits.csv",
             cfg.out.display()
         );
+        for line in crate::ensemble::summary::explain_missing(&s) {
+            eprintln!("note: {line}");
+        }
     }
     Ok(())
 }

@@ -307,6 +307,21 @@ pub fn run_sweep(spec: &SweepSpec, cfg: &RunConfig) -> Result<Vec<Record>> {
         .iter()
         .filter(|(p, id)| !done.contains(&job_key(p, id)))
         .count() as u64;
+    if !cfg.quiet {
+        eprintln!(
+            "sweep: {} point(s) x {} realization(s) = {}{}; {} already in {}, {pending} to run",
+            points.len(),
+            spec.base_ids().len(),
+            base.len(),
+            if cfg.shard == crate::ensemble::Shard::ALL {
+                ""
+            } else {
+                " in this shard"
+            },
+            base.len() as u64 - pending,
+            cfg.out.display()
+        );
+    }
     // The authors' bending gradient has no GPU version (validate refuses backend "gpu").
     let backend = if spec.rules.sign_error {
         Backend::Cpu
