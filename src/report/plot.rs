@@ -720,7 +720,7 @@ impl Figure {
                 s,
                 r#"<text x="{:.2}" y="17" text-anchor="middle" font-size="14" font-weight="bold">{}</text>"#,
                 w / 2.0,
-                escape(&self.title)
+                rich(&self.title)
             );
         }
         for (i, panel) in self.panels.iter().enumerate() {
@@ -801,7 +801,7 @@ impl Figure {
                 r#"<text class="xlabel" x="{:.2}" y="{:.2}" text-anchor="middle">{}</text>"#,
                 0.5 * (left + right),
                 bottom + 36.0,
-                escape(&panel.x.label)
+                rich(&panel.x.label)
             );
         }
         if !panel.y.label.is_empty() {
@@ -812,7 +812,7 @@ impl Figure {
             let _ = writeln!(
                 s,
                 r#"<text class="ylabel" x="{cx:.2}" y="{cy:.2}" text-anchor="middle" transform="rotate(-90 {cx:.2} {cy:.2})">{}</text>"#,
-                escape(&panel.y.label)
+                rich(&panel.y.label)
             );
         }
         if !panel.title.is_empty() {
@@ -821,7 +821,7 @@ impl Figure {
                 r#"<text class="title" x="{:.2}" y="{:.2}" text-anchor="middle" font-size="13">{}</text>"#,
                 0.5 * (left + right),
                 top - 9.0,
-                escape(&panel.title)
+                rich(&panel.title)
             );
         }
         if let Some(c) = letter {
@@ -937,7 +937,7 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), PlotError> {
 
 /// System fonts, loaded once. If none of [`FONT_FAMILY`] is installed but some font is, the
 /// generic `sans-serif` family is pointed at it, so text is drawn with whatever exists.
-fn font_database() -> Arc<fontdb::Database> {
+pub(crate) fn font_database() -> Arc<fontdb::Database> {
     static DB: OnceLock<Arc<fontdb::Database>> = OnceLock::new();
     DB.get_or_init(|| {
         let mut db = fontdb::Database::new();
@@ -1162,10 +1162,50 @@ fn legend_svg(s: &mut String, panel: &Panel, (left, right): (f64, f64), (bottom,
             r#"<text x="{:.2}" y="{:.2}">{}</text>"#,
             xs + sample + 6.0,
             yc + 4.0,
-            escape(&se.label)
+            rich(&se.label)
         );
     }
     s.push_str("</g>\n");
+}
+
+/// XML-escaped label text with `_x` or `_{x y}` as a subscript and `^x` or `^{x y}` as a
+/// superscript, x a run of letters and digits, after a letter or a closing bracket: `N_d`,
+/// `<D_far>`, `mu_m/mu`, `n_c^d`, `kappa^{-1}`. Anything else is plain text.
+fn rich(t: &str) -> String {
+    let c: Vec<char> = t.chars().collect();
+    let mut out = String::with_capacity(t.len());
+    let mut i = 0;
+    while i < c.len() {
+        let mark = c[i];
+        let after_word = i > 0 && (c[i - 1].is_alphabetic() || matches!(c[i - 1], ')' | ']' | '>'));
+        if (mark == '_' || mark == '^') && after_word && i + 1 < c.len() {
+            let (body, next) = if c[i + 1] == '{' {
+                match c[i + 2..].iter().position(|&x| x == '}') {
+                    Some(k) => (c[i + 2..i + 2 + k].iter().collect::<String>(), i + 3 + k),
+                    None => (String::new(), i),
+                }
+            } else {
+                let k = c[i + 1..]
+                    .iter()
+                    .take_while(|x| x.is_alphanumeric())
+                    .count();
+                (c[i + 1..i + 1 + k].iter().collect::<String>(), i + 1 + k)
+            };
+            if !body.is_empty() {
+                let shift = if mark == '_' { "sub" } else { "super" };
+                let _ = write!(
+                    out,
+                    r#"<tspan baseline-shift="{shift}" font-size="75%">{}</tspan>"#,
+                    escape(&body)
+                );
+                i = next;
+                continue;
+            }
+        }
+        out.push_str(&escape(&mark.to_string()));
+        i += 1;
+    }
+    out
 }
 
 /// XML-escapes text.
@@ -1239,6 +1279,19 @@ mod tests {
             .map(|t| t.label.as_str())
             .collect();
         assert_eq!(labels, ["0.2", "0.5"]);
+    }
+
+    #[test]
+    fn labels_get_sub_and_superscripts() {
+        let sub = |x: &str| format!(r#"<tspan baseline-shift="sub" font-size="75%">{x}</tspan>"#);
+        let sup = |x: &str| format!(r#"<tspan baseline-shift="super" font-size="75%">{x}</tspan>"#);
+        assert_eq!(rich("N_d"), format!("N{}", sub("d")));
+        assert_eq!(rich("<D_far>"), format!("&lt;D{}&gt;", sub("far")));
+        assert_eq!(rich("n_c^d"), format!("n{}{}", sub("c"), sup("d")));
+        assert_eq!(rich("kappa^{-1} = 2"), format!("kappa{} = 2", sup("-1")));
+        // Not after a letter, or with nothing to lift: plain text.
+        assert_eq!(rich("2_5 x_ _y"), "2_5 x_ _y");
+        assert_eq!(rich("a<b_1"), format!("a&lt;b{}", sub("1")));
     }
 
     #[test]

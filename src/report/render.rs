@@ -1,8 +1,12 @@
 //! Pictures of one relaxed realization (`fibernet render`), as in the paper's Fig. 1d and 5a–c:
-//! bonds drawn at their deformed positions, blue when stretched and red when compressed beyond a
-//! strain threshold (|eps| > 1e-6 by default; eps = (length - rest length) / rest length),
-//! light grey otherwise; dipole bonds green with the centre node marked; clamped nodes black.
-//! Written as SVG and rasterised to PNG with resvg (no text, so no fonts are needed).
+//! bonds drawn at their deformed positions and coloured by their strain eps = (length - rest
+//! length) / rest length on a continuous, signed, logarithmic scale (blue stretched, red
+//! compressed, from light grey at the scale's floor to full colour at its top, the largest
+//! |strain| of the picture); bonds below the floor light grey. The floor is `--threshold`, or
+//! chosen from the state: [`DECADES`] decades below the largest |strain|, so that a network at
+//! kappa = 1e-6 whose strains are all below 1e-6 still shows its strain structure. Dipole bonds
+//! are green with the centre node marked, clamped nodes black; a colour bar and a legend sit
+//! under the picture. Written as SVG and rasterised to PNG with resvg.
 
 use crate::model::network::Network;
 use crate::model::scene::{Model, Scene};
@@ -13,12 +17,16 @@ use resvg::{tiny_skia, usvg};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
+/// Decades of strain the colour scale spans when the floor is chosen from the state.
+pub const DECADES: f64 = 4.0;
+
 /// Drawing options.
 #[derive(Clone, Debug)]
 pub struct RenderOptions {
-    /// Strain magnitude above which a bond is coloured.
-    pub threshold: f64,
-    /// Width and height of the picture in pixels.
+    /// Strain magnitude below which a bond is light grey (the colour scale's floor); None: the
+    /// largest |strain| of the non-dipole bonds divided by 10^[`DECADES`].
+    pub threshold: Option<f64>,
+    /// Width of the picture in pixels (the legend adds a band below).
     pub size_px: f64,
     /// Displacements are drawn multiplied by this (1 = true deformation).
     pub magnify: f64,
@@ -27,11 +35,62 @@ pub struct RenderOptions {
 impl Default for RenderOptions {
     fn default() -> RenderOptions {
         RenderOptions {
-            threshold: 1e-6,
+            threshold: None,
             size_px: 800.0,
             magnify: 1.0,
         }
     }
+}
+
+/// The colour scale of a picture: strains from `floor` to `top` in magnitude.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StrainScale {
+    pub floor: f64,
+    pub top: f64,
+}
+
+impl StrainScale {
+    /// The scale of `strains` (dipole bonds excluded by `skip`) with floor `threshold`, or
+    /// [`DECADES`] below the largest magnitude.
+    pub fn of(strains: &[f64], skip: &[bool], threshold: Option<f64>) -> StrainScale {
+        let top = strains
+            .iter()
+            .zip(skip)
+            .filter(|(e, &s)| !s && e.is_finite())
+            .map(|(e, _)| e.abs())
+            .fold(0.0, f64::max)
+            .max(f64::MIN_POSITIVE);
+        let floor = threshold.unwrap_or(top / 10f64.powf(DECADES));
+        StrainScale {
+            floor,
+            top: top.max(floor),
+        }
+    }
+
+    /// Position of strain `e` on the scale: 0 at or below the floor, 1 at the top, signed.
+    pub fn position(&self, e: f64) -> f64 {
+        if !(e.abs() > self.floor) {
+            return 0.0;
+        }
+        let span = (self.top / self.floor).log10().max(1e-12);
+        let t = ((e.abs() / self.floor).log10() / span).clamp(0.0, 1.0);
+        t.copysign(e)
+    }
+}
+
+/// Light grey to blue (t > 0, stretched) or red (t < 0, compressed), |t| in [0, 1].
+fn strain_colour(t: f64) -> String {
+    let grey = [0.86, 0.86, 0.86];
+    let end = if t >= 0.0 {
+        [0.12, 0.31, 0.84]
+    } else {
+        [0.84, 0.13, 0.13]
+    };
+    let a = t.abs();
+    let c: Vec<u8> = (0..3)
+        .map(|k| (255.0 * (grey[k] + a * (end[k] - grey[k]))).round() as u8)
+        .collect();
+    format!("#{:02x}{:02x}{:02x}", c[0], c[1], c[2])
 }
 
 /// Strain of every bond at displacements `u` (2 per node), relative to the bond's final rest
@@ -53,8 +112,11 @@ pub(crate) fn bond_strains(net: &Network, u: &[f64]) -> Vec<f64> {
         .collect()
 }
 
-/// The SVG picture of `net` deformed by `u`.
-pub(crate) fn network_svg(net: &Network, u: &[f64], o: &RenderOptions) -> String {
+/// Height of the legend band under the picture, in pixels.
+const LEGEND_PX: f64 = 70.0;
+
+/// The SVG picture of `net` deformed by `u`, and its colour scale.
+pub(crate) fn network_svg(net: &Network, u: &[f64], o: &RenderOptions) -> (String, StrainScale) {
     let extent = net
         .nodes
         .iter()
@@ -75,41 +137,42 @@ pub(crate) fn network_svg(net: &Network, u: &[f64], o: &RenderOptions) -> String
             dipole_bond[b as usize] = true;
         }
     }
+    let scale = StrainScale::of(&strains, &dipole_bond, o.threshold);
     let mut svg = String::new();
+    let (w, h) = (o.size_px, o.size_px + LEGEND_PX);
     let _ = write!(
         svg,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{w}" viewBox="0 0 {w} {w}">"#,
-        w = o.size_px
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="DejaVu Sans, sans-serif">"#,
     );
     let _ = write!(
         svg,
         r##"<rect width="100%" height="100%" fill="#ffffff"/>"##
     );
-    // Grey bonds first, then coloured ones on top.
+    // Bonds in order of |strain| position, so that the strongest are drawn on top; dipole
+    // bonds last.
     let lw = (0.08 * s).max(0.5);
-    for pass in 0..3 {
-        for (k, b) in net.bonds.iter().enumerate() {
-            let e = strains[k];
-            let (colour, layer) = if dipole_bond[k] {
-                ("#1a9e3a", 2)
-            } else if e > o.threshold {
-                ("#1f4fd6", 1)
-            } else if e < -o.threshold {
-                ("#d62020", 1)
-            } else {
-                ("#c8c8c8", 0)
-            };
-            if layer != pass {
-                continue;
-            }
-            let (x1, y1) = pos(b.i as usize);
-            let (x2, y2) = pos(b.j as usize);
-            let w = if layer == 0 { lw } else { 1.8 * lw };
-            let _ = write!(
-                svg,
-                r#"<line x1="{x1:.2}" y1="{y1:.2}" x2="{x2:.2}" y2="{y2:.2}" stroke="{colour}" stroke-width="{w:.2}" stroke-linecap="round"/>"#
-            );
-        }
+    let mut order: Vec<(f64, usize)> = (0..net.bonds.len())
+        .map(|k| {
+            let t = scale.position(strains[k]).abs();
+            (if dipole_bond[k] { 2.0 } else { t }, k)
+        })
+        .collect();
+    order.sort_by(|a, b| a.0.total_cmp(&b.0));
+    for (t, k) in order {
+        let b = &net.bonds[k];
+        let (colour, width) = if dipole_bond[k] {
+            ("#1a9e3a".to_string(), 1.8 * lw)
+        } else {
+            let t = scale.position(strains[k]);
+            (strain_colour(t), lw * (1.0 + 0.8 * t.abs()))
+        };
+        let _ = t;
+        let (x1, y1) = pos(b.i as usize);
+        let (x2, y2) = pos(b.j as usize);
+        let _ = write!(
+            svg,
+            r#"<line x1="{x1:.2}" y1="{y1:.2}" x2="{x2:.2}" y2="{y2:.2}" stroke="{colour}" stroke-width="{width:.2}" stroke-linecap="round"/>"#
+        );
     }
     for &f in &net.fixed {
         let (x, y) = pos(f as usize);
@@ -135,13 +198,78 @@ pub(crate) fn network_svg(net: &Network, u: &[f64], o: &RenderOptions) -> String
             );
         }
     }
+    legend(&mut svg, &scale, w, o.size_px);
     svg.push_str("</svg>\n");
-    svg
+    (svg, scale)
+}
+
+/// The colour bar (compressed on the left, stretched on the right, log scale from the floor
+/// outwards) and the markers' legend, in the band from `y0` down.
+fn legend(svg: &mut String, scale: &StrainScale, w: f64, y0: f64) {
+    let (bar_w, bar_h) = (0.5 * w, 12.0);
+    let (x0, yb) = (0.06 * w, y0 + 14.0);
+    let n = 64;
+    for k in 0..n {
+        // From -1 (left) through 0 (middle) to +1 (right).
+        let t = -1.0 + 2.0 * (k as f64 + 0.5) / n as f64;
+        let _ = write!(
+            svg,
+            r#"<rect x="{:.2}" y="{yb:.2}" width="{:.2}" height="{bar_h}" fill="{}"/>"#,
+            x0 + bar_w * k as f64 / n as f64,
+            bar_w / n as f64 + 0.5,
+            strain_colour(t)
+        );
+    }
+    let label = |svg: &mut String, x: f64, anchor: &str, text: String| {
+        let _ = write!(
+            svg,
+            r#"<text x="{x:.2}" y="{:.2}" font-size="11" text-anchor="{anchor}">{text}</text>"#,
+            yb + bar_h + 13.0
+        );
+    };
+    label(svg, x0, "start", format!("−{:.1e}", scale.top));
+    label(
+        svg,
+        x0 + 0.5 * bar_w,
+        "middle",
+        format!("|ε| ≤ {:.1e}", scale.floor),
+    );
+    label(svg, x0 + bar_w, "end", format!("+{:.1e}", scale.top));
+    let _ = write!(
+        svg,
+        r#"<text x="{:.2}" y="{:.2}" font-size="11" text-anchor="middle">bond strain ε: compressed (red), stretched (blue), log scale</text>"#,
+        x0 + 0.5 * bar_w,
+        yb + bar_h + 28.0
+    );
+    let xl = x0 + bar_w + 0.06 * w;
+    let _ = write!(
+        svg,
+        r##"<line x1="{xl:.2}" y1="{:.2}" x2="{:.2}" y2="{:.2}" stroke="#1a9e3a" stroke-width="3"/><circle cx="{:.2}" cy="{:.2}" r="5" fill="#1a9e3a" stroke="#0b4d1b"/><text x="{:.2}" y="{:.2}" font-size="11">dipole (bonds, centre)</text>"##,
+        yb + 6.0,
+        xl + 18.0,
+        yb + 6.0,
+        xl + 9.0,
+        yb + 6.0,
+        xl + 26.0,
+        yb + 10.0
+    );
+    let _ = write!(
+        svg,
+        r##"<circle cx="{:.2}" cy="{:.2}" r="4" fill="#000000"/><text x="{:.2}" y="{:.2}" font-size="11">clamped node</text>"##,
+        xl + 9.0,
+        yb + 28.0,
+        xl + 26.0,
+        yb + 32.0
+    );
 }
 
 /// Rasterises an SVG string (shapes only) to PNG bytes.
 pub(crate) fn svg_to_png(svg: &str) -> Result<Vec<u8>> {
-    let tree = usvg::Tree::from_str(svg, &usvg::Options::default()).context("parsing the SVG")?;
+    let opt = usvg::Options {
+        fontdb: crate::report::plot::font_database(),
+        ..usvg::Options::default()
+    };
+    let tree = usvg::Tree::from_str(svg, &opt).context("parsing the SVG")?;
     let size = tree.size();
     let mut pixmap =
         tiny_skia::Pixmap::new(size.width().ceil() as u32, size.height().ceil() as u32)
@@ -166,22 +294,51 @@ pub fn save(svg: &str, base: &Path) -> Result<(PathBuf, PathBuf)> {
     Ok((svg_path, png_path))
 }
 
-/// Builds, relaxes (f64) and draws the realization of `scene`; returns the strain counts
-/// (stretched, compressed above threshold) with the paths written.
+/// What [`render_scene`] drew: bonds stretched and compressed beyond the scale's floor, the
+/// scale, and the paths written.
+pub(crate) struct Rendered {
+    pub stretched: usize,
+    pub compressed: usize,
+    pub scale: StrainScale,
+    pub svg: PathBuf,
+    pub png: PathBuf,
+}
+
+/// Builds, relaxes (f64) and draws the realization of `scene`.
 pub(crate) fn render_scene(
     scene: &Scene,
     opts: &SolveOptions,
     o: &RenderOptions,
     base: &Path,
-) -> Result<(usize, usize, PathBuf, PathBuf)> {
+) -> Result<Rendered> {
     let net = Network::build(scene)?;
     let relaxed = relax::<f64>(&net, opts);
     let u = displacements_f64(&relaxed);
+    let (svg, scale) = network_svg(&net, &u, o);
+    let mut dipole_bond = vec![false; net.bonds.len()];
+    for d in &net.dipoles {
+        for &b in &d.bonds {
+            dipole_bond[b as usize] = true;
+        }
+    }
     let strains = bond_strains(&net, &u);
-    let up = strains.iter().filter(|&&e| e > o.threshold).count();
-    let down = strains.iter().filter(|&&e| e < -o.threshold).count();
-    let (a, b) = save(&network_svg(&net, &u, o), base)?;
-    Ok((up, down, a, b))
+    let count = |f: &dyn Fn(f64) -> bool| {
+        strains
+            .iter()
+            .zip(&dipole_bond)
+            .filter(|(&e, &d)| !d && f(e))
+            .count()
+    };
+    let stretched = count(&|e| e > scale.floor);
+    let compressed = count(&|e| e < -scale.floor);
+    let (svg, png) = save(&svg, base)?;
+    Ok(Rendered {
+        stretched,
+        compressed,
+        scale,
+        svg,
+        png,
+    })
 }
 
 /// `fibernet render`.
@@ -220,9 +377,10 @@ pub struct RenderArgs {
     /// Stop rule force:TOL or energy-rel:TOL (default force:1e-10).
     #[arg(long)]
     pub stop: Option<String>,
-    /// Strain magnitude above which bonds are coloured.
-    #[arg(long, default_value_t = 1e-6)]
-    pub threshold: f64,
+    /// Strain magnitude below which bonds are light grey, the floor of the colour scale
+    /// (default: 10^-4 of the largest |strain| of the picture, so four decades are coloured).
+    #[arg(long)]
+    pub threshold: Option<f64>,
     /// Picture size in pixels.
     #[arg(long, default_value_t = 800.0)]
     pub size_px: f64,
@@ -261,7 +419,11 @@ pub fn cmd_render(a: &RenderArgs) -> Result<()> {
     if let Some(s) = &a.stop {
         opts.stop = Stop::parse(s).map_err(|e| anyhow::anyhow!(e))?;
     }
-    if !(a.threshold > 0.0 && a.size_px >= 50.0 && a.size_px <= 10_000.0 && a.magnify > 0.0) {
+    if !(a.threshold.is_none_or(|t| t > 0.0)
+        && a.size_px >= 50.0
+        && a.size_px <= 10_000.0
+        && a.magnify > 0.0)
+    {
         anyhow::bail!("invalid --threshold, --size-px or --magnify: threshold > 0, 50 <= size-px <= 10000, magnify > 0");
     }
     let o = RenderOptions {
@@ -269,14 +431,15 @@ pub fn cmd_render(a: &RenderArgs) -> Result<()> {
         size_px: a.size_px,
         magnify: a.magnify,
     };
-    let (up, down, svg, png) = render_scene(&scene, &opts, &o, &a.out)?;
+    let r = render_scene(&scene, &opts, &o, &a.out)?;
     eprintln!(
-        "{} bonds stretched and {} compressed beyond |eps| = {:e}: wrote {} and {}",
-        up,
-        down,
-        a.threshold,
-        svg.display(),
-        png.display()
+        "{} bonds stretched and {} compressed beyond |eps| = {:.1e} (colour scale up to {:.1e}): wrote {} and {}",
+        r.stretched,
+        r.compressed,
+        r.scale.floor,
+        r.scale.top,
+        r.svg.display(),
+        r.png.display()
     );
     Ok(())
 }

@@ -15,14 +15,14 @@ use crate::report::render::{render_scene, RenderOptions};
 use anyhow::Result;
 use std::path::Path;
 
-/// Draws the figures into `dir`; returns Fig. 5's strained-bond counts of the snapshots (empty
+/// A Fig. 5 snapshot: model, bonds stretched and compressed beyond the colour scale's floor,
+/// the floor and the top of the scale.
+pub(crate) type Snapshot = (u32, usize, usize, f64, f64);
+
+/// Draws the figures into `dir`; returns Fig. 5's strained-bond counts of the snapshots, with
+/// their colour scales' floor and top (empty
 /// without Fig. 5).
-pub(super) fn draw(
-    d: &Data,
-    plan: &Plan,
-    figs: &[&str],
-    dir: &Path,
-) -> Result<Vec<(u32, usize, usize)>> {
+pub(super) fn draw(d: &Data, plan: &Plan, figs: &[&str], dir: &Path) -> Result<Vec<Snapshot>> {
     let mut strained = Vec::new();
     for f in figs {
         eprintln!("drawing {f}");
@@ -285,7 +285,7 @@ fn fig4(d: &Data, plan: &Plan, dir: &Path) -> Result<()> {
     Ok(())
 }
 
-fn fig5(d: &Data, plan: &Plan, dir: &Path) -> Result<Vec<(u32, usize, usize)>> {
+fn fig5(d: &Data, plan: &Plan, dir: &Path) -> Result<Vec<Snapshot>> {
     let mut panels = Vec::new();
     for m in 1..=3u32 {
         let key = pt(BASE_P, BASE_KAPPA, m, 5, [BASE_R1, BASE_R2]).key();
@@ -356,13 +356,13 @@ fn fig5(d: &Data, plan: &Plan, dir: &Path) -> Result<Vec<(u32, usize, usize)>> {
             ..Scene::default()
         };
         let opts = crate::solve::SolveOptions::default_for::<f64>(crate::solve::Method::Newton);
-        let (up, down, _, _) = render_scene(
+        let r = render_scene(
             &scene,
             &opts,
             &RenderOptions::default(),
             &dir.join(format!("fig5_model{m}_network")),
         )?;
-        strained.push((m, up, down));
+        strained.push((m, r.stretched, r.compressed, r.scale.floor, r.scale.top));
     }
     Ok(strained)
 }

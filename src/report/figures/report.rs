@@ -5,6 +5,7 @@
 //! p_eff and n_c^d fits with the paper's slope read through our EMT, Fig. 5's fractions, Fig. 6's
 //! three models, Fig. A1's two sizes), and closes with where and why we differ from the paper.
 
+use super::figs::Snapshot;
 use super::{loglog_slope, sci, stop_rule, Data, Plan, ReproduceArgs};
 use crate::model::scene::{BASE_KAPPA, BASE_P, BASE_R2};
 use std::fmt::Write as _;
@@ -29,7 +30,7 @@ pub(super) fn report(
     d: &Data,
     plan: &Plan,
     figs: &[&str],
-    strained: &[(u32, usize, usize)],
+    strained: &[Snapshot],
     total_s: f64,
     a: &ReproduceArgs,
 ) -> String {
@@ -327,7 +328,7 @@ fn fig4_tables(r: &mut String, d: &Data, plan: &Plan) {
 }
 
 /// Fig. 5's stretching-dominated fractions and the snapshots' strained bonds.
-fn fig5_fractions(r: &mut String, d: &Data, strained: &[(u32, usize, usize)]) {
+fn fig5_fractions(r: &mut String, d: &Data, strained: &[Snapshot]) {
     let _ = writeln!(r, "## Fig. 5: stretching-dominated fractions at N_d = 5 (p = 0.55, κ̃ = 1e-6)\n\nPaper (1000 realizations each): model 1 all bending-dominated; model 2 a fraction stretching-dominated; model 3 a majority.\n\n| model | stretching-dominated / used | fraction |\n|---|---|---|");
     for m in 1..=3 {
         if let Some(q) = d.point(BASE_P, BASE_KAPPA, m, 5, BASE_R2) {
@@ -340,8 +341,8 @@ fn fig5_fractions(r: &mut String, d: &Data, strained: &[(u32, usize, usize)]) {
             );
         }
     }
-    for (m, up, down) in strained {
-        let _ = writeln!(r, "\nSnapshot `fig5_model{m}_network.svg` (placement 0, annulus 0): {up} bonds stretched and {down} compressed beyond |ε| = 1e-6.");
+    for (m, up, down, floor, top) in strained {
+        let _ = writeln!(r, "\nSnapshot `fig5_model{m}_network.svg` (placement 0, annulus 0): {up} bonds stretched and {down} compressed beyond |ε| = {floor:.1e}, the floor of its colour scale (four decades below its largest |ε|, {top:.1e}).");
     }
     let _ = writeln!(r);
 }
