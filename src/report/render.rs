@@ -443,3 +443,52 @@ pub fn cmd_render(a: &RenderArgs) -> Result<()> {
     );
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn strain_scale_is_signed_logarithmic_from_its_floor() {
+        let sc = StrainScale::of(
+            &[1e-6, -1e-8, 3e-12, 0.5],
+            &[false, false, false, true],
+            None,
+        );
+        // The dipole bond (0.5) is not part of the scale.
+        assert_eq!(sc.top, 1e-6);
+        assert!((sc.floor - 1e-10).abs() < 1e-24);
+        assert_eq!(sc.position(1e-6), 1.0);
+        assert!((sc.position(-1e-8) + 0.5).abs() < 1e-12);
+        assert_eq!(sc.position(3e-12), 0.0);
+        let fixed = StrainScale::of(&[1e-6], &[false], Some(1e-7));
+        assert_eq!((fixed.floor, fixed.position(-1e-6)), (1e-7, -1.0));
+    }
+
+    #[test]
+    fn a_network_at_the_papers_base_point_shows_its_strains() {
+        // kappa = 1e-6: every strain is below 1e-6, which a fixed threshold of 1e-6 left grey.
+        let scene = Scene {
+            r2: 10.0,
+            r1: 4.0,
+            nd: 2,
+            ..Scene::default()
+        };
+        let net = Network::build(&scene).unwrap();
+        let u = displacements_f64(&relax::<f64>(
+            &net,
+            &SolveOptions::default_for::<f64>(Method::Newton),
+        ));
+        let (svg, scale) = network_svg(&net, &u, &RenderOptions::default());
+        let strains = bond_strains(&net, &u);
+        let coloured = strains.iter().filter(|e| e.abs() > scale.floor).count();
+        assert!(scale.top < 1e-4, "top {}", scale.top);
+        assert!(
+            2 * coloured > strains.len(),
+            "{coloured} of {} coloured",
+            strains.len()
+        );
+        assert!(svg.contains("bond strain"), "legend");
+        assert!(svg_to_png(&svg).is_ok());
+    }
+}
