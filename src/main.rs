@@ -58,17 +58,12 @@ enum Cmd {
     Merge(Box<fibernet::ensemble::sweep::MergeArgs>),
     /// Statistics of sweep folders: summary.json, summary.csv, fits.csv.
     Summarize(fibernet::ensemble::summary::SummarizeArgs),
+    /// Figures of your own sweep folders (D_far against N_d, p_eff, energy ratios) and plot.md.
+    Plot(fibernet::report::study::PlotArgs),
     /// Reproduce the paper's figures (fig2..fig6, figA1, all) and results/REPORT.md (REPORT-figN.md for one figure).
     Reproduce(fibernet::report::figures::ReproduceArgs),
     /// Draw one relaxed realization as SVG and PNG (bonds coloured by strain).
     Render(fibernet::report::render::RenderArgs),
-    /// Speed against error: throughput and D_far error of every solver setting.
-    ///
-    /// For each backend x method (FIRE, CG, Newton) x precision x force tolerance, and the
-    /// conventional approach (CG stopped on a relative energy change of 1e-7), measures
-    /// realizations per second and the D_far error against an f64 Newton reference of the same
-    /// networks; also the cost against system size. Writes speed-vs-error.json/.csv,
-    /// pareto-*.svg/png and README.md into --out.
     Bench(BenchArgs),
 }
 
@@ -93,6 +88,7 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
         Cmd::Sweep(a) => cli::ensemble_cmd(fibernet::ensemble::sweep::cmd_sweep(&a)),
         Cmd::Merge(a) => cli::ensemble_cmd(fibernet::ensemble::sweep::cmd_merge(&a)),
         Cmd::Summarize(a) => cli::ensemble_cmd(fibernet::ensemble::summary::cmd_summarize(&a)),
+        Cmd::Plot(a) => cli::ensemble_cmd(fibernet::report::study::cmd_plot(&a)),
         Cmd::Reproduce(a) => cli::ensemble_cmd(fibernet::report::figures::cmd_reproduce(&a)),
         Cmd::Render(a) => cli::ensemble_cmd(fibernet::report::render::cmd_render(&a)),
         Cmd::Bench(a) => cmd_bench(a),

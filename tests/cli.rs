@@ -189,7 +189,7 @@ fn plot_only_on_a_folder_without_the_papers_records_says_so() {
 }
 
 #[test]
-fn a_study_without_its_normaliser_is_told_how_to_add_it() {
+fn a_study_from_sweep_to_figures_is_told_what_is_missing() {
     let root = std::env::temp_dir().join(format!("fibernet-study-{}", std::process::id()));
     std::fs::remove_dir_all(&root).ok();
     let (study, p1) = (root.join("study"), root.join("p1"));
@@ -227,8 +227,45 @@ fn a_study_without_its_normaliser_is_told_how_to_add_it() {
         "--out",
         pooled.to_str().unwrap(),
     ]);
-    std::fs::remove_dir_all(&root).ok();
     assert_eq!(code, 0, "{err}");
     assert!(!err.contains("need the p = 1 network"), "{err}");
     assert!(err.contains("needs p_eff at 3 or more N_d"), "{err}");
+    // The figures: without the normaliser p_eff is not drawn and plot.md says why; with it,
+    // every figure is there.
+    let alone = root.join("plots-alone");
+    let (code, _, err) = fibernet(&[
+        "plot",
+        study.to_str().unwrap(),
+        "--out",
+        alone.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let md = std::fs::read_to_string(alone.join("plot.md")).unwrap();
+    assert!(
+        md.contains("## Not drawn") && md.contains("need the p = 1 network"),
+        "{md}"
+    );
+    assert!(!alone.join("p_eff.png").exists());
+    let both = root.join("plots");
+    let (code, _, err) = fibernet(&[
+        "plot",
+        study.to_str().unwrap(),
+        p1.to_str().unwrap(),
+        "--out",
+        both.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    for f in ["dfar_vs_nd", "dfar_relative", "p_eff", "energy_ratio"] {
+        for ext in ["svg", "png"] {
+            let path = both.join(format!("{f}.{ext}"));
+            let len = std::fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+            assert!(len > 1000, "{} missing or empty", path.display());
+        }
+    }
+    let md = std::fs::read_to_string(both.join("plot.md")).unwrap();
+    assert!(
+        md.contains("p = 0.55, κ̃ = 1e-6, model 1, R_2 = 6 | 1, 2 | 8 (8)"),
+        "{md}"
+    );
+    std::fs::remove_dir_all(&root).ok();
 }

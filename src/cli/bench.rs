@@ -6,6 +6,13 @@ use clap::Args;
 use fibernet::solve::{Method, Stop};
 use std::process::ExitCode;
 
+/// Speed against error: throughput and D_far error of every solver setting.
+///
+/// For each backend x method (FIRE, CG, Newton) x precision x force tolerance, and the
+/// conventional approach (CG stopped on a relative energy change of 1e-7), measures
+/// realizations per second and the D_far error against an f64 Newton reference of the same
+/// networks; also the cost against system size. Writes speed-vs-error.json/.csv,
+/// pareto-*.svg/png and README.md into --out.
 #[derive(Args, Debug)]
 pub(crate) struct BenchArgs {
     /// Small workload (R2 = 10, 4 realizations, 2 repeats) that finishes in a few minutes on 2

@@ -912,21 +912,7 @@ pub struct SummarizeArgs {
 
 /// Runs `fibernet summarize`.
 pub fn cmd_summarize(a: &SummarizeArgs) -> Result<()> {
-    let mut records = Vec::new();
-    for d in &a.dirs {
-        let path = d.join(crate::ensemble::RECORDS_FILE);
-        if !path.exists() {
-            anyhow::bail!("{}: no {} here", d.display(), crate::ensemble::RECORDS_FILE);
-        }
-        records.extend(crate::ensemble::read_records(&path)?);
-    }
-    // Without --accuracy, the target the first folder's scene pins (else the default).
-    let pinned = crate::ensemble::sweep::SweepSpec::from_file(
-        &a.dirs[0].join(crate::ensemble::sweep::SCENE_FILE),
-    )
-    .ok()
-    .and_then(|s| s.accuracy)
-    .unwrap_or(DEFAULT_ACCURACY);
+    let (records, pinned) = read_folders(&a.dirs)?;
     let o = a.summary.options_at(pinned)?;
     let s = summarize(&records, &o);
     let out = a.out.clone().unwrap_or_else(|| a.dirs[0].clone());
@@ -944,6 +930,29 @@ pub fn cmd_summarize(a: &SummarizeArgs) -> Result<()> {
         eprintln!("note: {line}");
     }
     Ok(())
+}
+
+/// The records of sweep folders `dirs`, pooled, and the accuracy target the first folder's scene
+/// pins (else the default).
+pub fn read_folders(dirs: &[std::path::PathBuf]) -> Result<(Vec<Record>, f64)> {
+    let mut records = Vec::new();
+    for d in dirs {
+        let path = d.join(crate::ensemble::RECORDS_FILE);
+        if !path.exists() {
+            anyhow::bail!("{}: no {} here", d.display(), crate::ensemble::RECORDS_FILE);
+        }
+        records.extend(crate::ensemble::read_records(&path)?);
+    }
+    let first = dirs
+        .first()
+        .ok_or_else(|| anyhow::anyhow!("no folder given"))?;
+    let pinned = crate::ensemble::sweep::SweepSpec::from_file(
+        &first.join(crate::ensemble::sweep::SCENE_FILE),
+    )
+    .ok()
+    .and_then(|s| s.accuracy)
+    .unwrap_or(DEFAULT_ACCURACY);
+    Ok((records, pinned))
 }
 
 /// What the summary could not compute and what would add it, one line each: mu_m/mu and p_eff

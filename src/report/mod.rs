@@ -4,5 +4,6 @@
 
 pub mod plot;
 pub mod render;
+pub mod study;
 pub mod figures;
 pub mod ablation;
