@@ -3,6 +3,10 @@
 //! Each minimiser is an `init`/`step` pair over an explicit state struct ([`fire::FireState`],
 //! [`cg::CgState`]); [`minimize`] drives one to convergence and [`relax`] runs the protocol:
 //! the ramped rest lengths are lowered in `steps` equal steps with a full minimisation after each.
+//!
+//! Length: the solver options (one struct for flags, scenes and records), what a protocol
+//! prepares once per network (`Prepared`, with Newton's linear algebra on the CPU or elsewhere)
+//! and the protocol drivers that use both are one interface, which every backend calls.
 
 pub mod basin;
 pub mod cg;

@@ -3,6 +3,10 @@
 //! symbolic Cholesky analysis and its orderings ([`Factorization`]), the reusable numeric factor
 //! ([`Factor`]) with the Levenberg–Marquardt shift schedule, and the triangular solves
 //! ([`solve_in_place`]).
+//!
+//! Length: Newton calls one pattern and one factor type whichever does the arithmetic — faer's
+//! sparse Cholesky here, or a [`Linear`] elsewhere (the device's band kernels, their CPU twin) —
+//! so the seam and both sides of it sit in the methods Newton already calls.
 
 use super::hessian::{bond_block, triplet_block};
 use super::{LAMBDA_MAX, LAMBDA_MIN};
