@@ -33,7 +33,8 @@ pub(crate) struct RunArgs {
     #[arg(long, value_enum, default_value = "f64")]
     pub(crate) precision: Precision,
     /// Stop rule: force:TOL stops when the largest force on a free node is below TOL times the
-    /// dipole force scale (default 1e-10 in f64, 2e-5 in f32); energy-rel:TOL stops on a relative
+    /// dipole force scale (default 1e-12 for f64 Newton, 1e-10 for f64 CG and FIRE, 2e-5 in f32);
+    /// energy-rel:TOL stops on a relative
     /// energy change below TOL (the authors' rule, kept to measure its error).
     #[arg(long)]
     pub(crate) stop: Option<String>,

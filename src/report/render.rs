@@ -374,7 +374,7 @@ pub struct RenderArgs {
     /// Minimiser (f64).
     #[arg(long, value_enum, default_value = "newton")]
     pub method: Method,
-    /// Stop rule force:TOL or energy-rel:TOL (default force:1e-10).
+    /// Stop rule force:TOL or energy-rel:TOL (default force:1e-12 for Newton, 1e-10 for CG and FIRE).
     #[arg(long)]
     pub stop: Option<String>,
     /// Strain magnitude below which bonds are light grey, the floor of the colour scale
