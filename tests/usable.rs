@@ -1,7 +1,7 @@
 //! The verdict "usable": a record counts in an ensemble only when it converged and its estimated
 //! D_far error is within the accuracy target. The judge's edge cases, the reading of records
 //! made before the verdict existed, the summary's counts of each kind of failure, the scene
-//! field's validation and resume check, and, on the GPU (lavapipe), the README's f32 FIRE
+//! field's validation and resume check, and, on the GPU (lavapipe), the f32 FIRE speed demonstration of docs/solvers.md
 //! example on R2 = 10 networks against CPU Newton on the same networks.
 
 use fibernet::ensemble::summary::{summarize, verdict_counts, SummaryOptions};
@@ -242,7 +242,7 @@ fn scene_field_accuracy_is_validated_pinned_and_checked_on_resume() {
     let _ = std::fs::remove_dir_all(&dir2);
 }
 
-/// The README's GPU example (f32 FIRE at its default stop, R2 = 10, R1 = 4) on four networks:
+/// The GPU speed demonstration of docs/solvers.md (f32 FIRE at its default stop, R2 = 10, R1 = 4) on four networks:
 /// every record whose estimated D_far error exceeds the target is unusable and says
 /// `d_far_error`, and CPU Newton on the same networks is usable.
 #[test]

@@ -1,5 +1,5 @@
 //! One realization's record: the scene, what was built, how it was solved, and the observables.
-//! Serialised as one JSON object with stable key names (documented in the README). Everything
+//! Serialised as one JSON object with stable key names (documented in docs/records.md). Everything
 //! but `wall_s` is a deterministic function of the inputs.
 
 use crate::model::network::{BuildInfo, Network};
