@@ -918,6 +918,13 @@ pub fn cmd_summarize(a: &SummarizeArgs) -> Result<()> {
         if !path.exists() {
             anyhow::bail!("{}: no {} here", d.display(), crate::ensemble::RECORDS_FILE);
         }
+        // One read up to the last complete line: a snapshot, even while a sweep appends.
+        if let Some(holder) = crate::ensemble::sweep::writer_of(d)? {
+            eprintln!(
+                "note: {} is being written by a sweep ({holder}): summarising the records written so far",
+                d.display()
+            );
+        }
         records.extend(crate::ensemble::read_records(&path)?);
     }
     // Without --accuracy, the target the first folder's scene pins (else the default).

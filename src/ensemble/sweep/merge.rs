@@ -23,6 +23,14 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Vec<Record>> {
     for dir in inputs {
         let spec = SweepSpec::from_file(&dir.join(SCENE_FILE))
             .with_context(|| format!("{} is not a sweep folder", dir.display()))?;
+        // An input still being written would be merged half done.
+        if let Some(holder) = super::writer_of(dir)? {
+            bail!(
+                "{} is still being written by a sweep ({holder}): merge it when that sweep has ended",
+                dir.display()
+            );
+        }
+        // One read up to the last complete line: a consistent snapshot (`lock.rs`).
         let records = ensemble::read_record_lines(&dir.join(ensemble::RECORDS_FILE))?;
         match &spec0 {
             None => spec0 = Some((dir.clone(), spec)),

@@ -6,9 +6,10 @@
 //! This file holds the running: a sweep folder (`scene.json`, `shard.txt`, `records.jsonl`)
 //! claimed or read back, the realizations still to do, relaxed in parallel on the CPU or in
 //! batches on the GPU and appended to the record log, the adaptive rounds, and the refusal to
-//! resume a folder made with other solver settings; one writer per folder (`lock.rs`). The scene file format with its validation
-//! and normalisation is in `spec.rs`, the `fibernet sweep` flags in `args.rs`, and the merging of
-//! shard folders (`fibernet merge`) in `merge.rs`.
+//! resume a folder made with other solver settings; one writer per folder (`lock.rs`). The scene
+//! file format with its validation and normalisation is in `spec.rs`, the `fibernet sweep` flags
+//! in `args.rs`, the merging of shard folders (`fibernet merge`) in `merge.rs`, and the check and
+//! repair of a folder's record log (`fibernet check-folder`) in `check.rs`.
 
 mod spec;
 mod args;
@@ -16,7 +17,7 @@ mod lock;
 mod merge;
 
 pub use args::{cmd_sweep, SweepArgs};
-pub use lock::{lock_folder, FolderLock, LOCK_FILE};
+pub use lock::{lock_folder, writer_of, FolderLock, LOCK_FILE};
 pub use merge::{cmd_merge, merge, MergeArgs};
 pub use spec::{first_difference, SweepSpec};
 
