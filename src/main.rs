@@ -17,13 +17,8 @@ use std::process::ExitCode;
 /// is diluted with bond probability p; N_d contractile hexagons are placed inside R1; their six
 /// radial bonds are shortened to `rest` in `steps` steps with an energy minimisation after each.
 #[derive(Parser, Debug)]
-#[command(
-    name = "fibernet",
-    version,
-    about,
-    long_about,
-    allow_negative_numbers = true
-)]
+#[command(name = "fibernet", version, about, long_about)]
+#[command(allow_negative_numbers = true)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -56,6 +51,9 @@ enum Cmd {
     Sweep(Box<fibernet::ensemble::sweep::SweepArgs>),
     /// Combine shard folders (sweep --shard I/N) into one, refusing different scenes or duplicates.
     Merge(Box<fibernet::ensemble::sweep::MergeArgs>),
+    /// Check sweep folders for corrupt, duplicate, foreign and torn record lines (exit 1 if any);
+    /// --repair moves them into DIR/rejected.jsonl and keeps every good line as it was.
+    CheckFolder(fibernet::ensemble::sweep::CheckFolderArgs),
     /// Statistics of sweep folders: summary.json, summary.csv, fits.csv.
     Summarize(fibernet::ensemble::summary::SummarizeArgs),
     /// Reproduce the paper's figures (fig2..fig6, figA1, all) and results/REPORT.md (REPORT-figN.md for one figure).
@@ -92,6 +90,7 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
         Cmd::Export(a) => cli::export::cmd_export(&a),
         Cmd::Sweep(a) => cli::ensemble_cmd(fibernet::ensemble::sweep::cmd_sweep(&a)),
         Cmd::Merge(a) => cli::ensemble_cmd(fibernet::ensemble::sweep::cmd_merge(&a)),
+        Cmd::CheckFolder(a) => cli::check_cmd(fibernet::ensemble::sweep::cmd_check_folder(&a)),
         Cmd::Summarize(a) => cli::ensemble_cmd(fibernet::ensemble::summary::cmd_summarize(&a)),
         Cmd::Reproduce(a) => cli::ensemble_cmd(fibernet::report::figures::cmd_reproduce(&a)),
         Cmd::Render(a) => cli::ensemble_cmd(fibernet::report::render::cmd_render(&a)),

@@ -24,6 +24,15 @@ pub(crate) fn ensemble_cmd(r: anyhow::Result<()>) -> anyhow::Result<ExitCode> {
     }
 }
 
+/// A check: exit 1 when it found problems, 2 when it could not run.
+pub(crate) fn check_cmd(r: anyhow::Result<bool>) -> anyhow::Result<ExitCode> {
+    match r {
+        Ok(false) => Ok(ExitCode::SUCCESS),
+        Ok(true) => Ok(ExitCode::from(1)),
+        Err(e) => Ok(bad_input(format!("{e:#}"))),
+    }
+}
+
 /// Sets XDG_RUNTIME_DIR if unset: the Vulkan loader complains on stderr without it, and nothing
 /// here needs a real one.
 pub(crate) fn quiet_vulkan_loader() {

@@ -15,8 +15,12 @@ mod spec;
 mod args;
 mod lock;
 mod merge;
+mod check;
 
 pub use args::{cmd_sweep, SweepArgs};
+pub use check::{
+    check_folder, cmd_check_folder, CheckFolderArgs, FolderCheck, Problem, REJECTED_FILE,
+};
 pub use lock::{lock_folder, writer_of, FolderLock, LOCK_FILE};
 pub use merge::{cmd_merge, merge, MergeArgs};
 pub use spec::{first_difference, SweepSpec};
