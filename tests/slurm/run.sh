@@ -5,7 +5,7 @@
 #   A  `sbatch docs/slurm-array.sh` submits the array and the merge, and the merged summary.json,
 #      summary.csv and fits.csv are byte-identical to the unsharded sweep's; --cpus reaches the
 #      tasks, and a --cpus above the node's CPUs is refused instead of pending for ever;
-#   B  `bash docs/slurm-array.sh` with SBATCH_ARRAY_INX, SBATCH_HOLD and FIBERNET_CPUS set and
+#   B  `bash docs/slurm-array.sh` with SBATCH_ARRAY_INX, SBATCH_CONSTRAINT and FIBERNET_CPUS set and
 #      OUT/merged already there: the CPUs come from the environment, the merge is one job (not an
 #      array), and it replaces OUT/merged with an identical merge;
 #   C  the caller's own array (`sbatch --array=0-3 docs/slurm-array.sh --shards 4`): one merge;
@@ -148,9 +148,14 @@ fi
 [[ $err == *"--cpus 999"*"has $(nproc) CPUs"* ]] || fail "A: unclear refusal: $err"
 ok "A: --cpus above the node's CPUs refused: $err"
 
-# --- B: bash, with SBATCH_* and FIBERNET_CPUS in the environment, OUT/merged there.
+# --- B: bash, with SBATCH_* and FIBERNET_CPUS in the environment, OUT/merged there. Both
+# variables change a plain submission here, so the checks below can fail.
+SBATCH_CONSTRAINT=no-such-feature sbatch --wrap true >/dev/null 2>&1 && fail "B: SBATCH_CONSTRAINT ignored"
+probe=$(SBATCH_ARRAY_INX=0-1 sbatch --parsable --hold --wrap true)
+job "$probe" | grep -q "ArrayJobId" || fail "B: SBATCH_ARRAY_INX ignored"
+scancel "$probe"
 before=$(readlink "$O/merged")
-out=$(SBATCH_ARRAY_INX=0-3 SBATCH_HOLD=1 FIBERNET_CPUS=2 bash "$SCRIPT" --shards 4 "$SCENE" "$O")
+out=$(SBATCH_ARRAY_INX=0-3 SBATCH_CONSTRAINT=no-such-feature FIBERNET_CPUS=2 bash "$SCRIPT" --shards 4 "$SCENE" "$O")
 read -r jid mid <<<"$(ids "$out")"
 drain 90
 job "$mid" | grep -q "ArrayJobId" && fail "B: the merge became an array: $(job "$mid" | head -2)"
@@ -158,7 +163,7 @@ job "$mid" | grep -q "JobState=COMPLETED" || fail "B: merge $mid: $(job "$mid" |
 job "${jid}_3" | grep -q "CPUs/Task=2 " || fail "B: FIBERNET_CPUS=2 did not reach the tasks"
 [[ $(readlink "$O/merged") != "$before" && ! -e $O/$before ]] || fail "B: OUT/merged not replaced"
 same_as_reference "$O"
-ok "B: bash with SBATCH_ARRAY_INX set and OUT/merged there: one merge job, merged replaced, identical"
+ok "B: bash with SBATCH_ARRAY_INX and SBATCH_CONSTRAINT set, OUT/merged there: one merge job, merged replaced, identical"
 
 # --- C: the caller's own array.
 O=$W/c
