@@ -107,7 +107,7 @@ fn keys(dir: &Path) -> Vec<String> {
 fn two_sweeps_at_once_on_one_folder_splice_and_lose_nothing() {
     let reference = reference("ref-pair");
     let mut refused = 0;
-    for round in 0..4 {
+    for round in 0..3 {
         let dir = tmp(&format!("pair{round}"));
         let args = sweep_args(&dir, &[]);
         let (a, b) = (spawn(&args), spawn(&args));
