@@ -176,7 +176,7 @@ ok "C: sbatch --array=0-3 docs/slurm-array.sh --shards 4: one merge, identical"
 
 # --- D: a task requeued while it runs. A larger scene, so that a task runs for a while.
 S2=$W/scene2.json
-echo '{"p": [0.6, 1.0], "nd": [1, 2], "sizes": [[4.0, 8.0]], "placements": 3, "annuli": 3}' >"$S2"
+echo '{"p": [0.6, 1.0], "nd": [1, 2], "sizes": [[4.0, 8.0]], "placements": 5, "annuli": 4}' >"$S2"
 "$FIBERNET" sweep "$S2" --out "$W/ref2" --quiet 2>/dev/null
 O=$W/d
 out=$(bash "$SCRIPT" --shards 2 --cpus 1 "$S2" "$O")
