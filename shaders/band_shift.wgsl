@@ -1,7 +1,7 @@
 // The first stage of a factorisation (solve::band::shift_into) for the realizations whose op has
-// BAND_OP_FACTOR: fac = hess + bscal.shift I, one invocation per node of the batch (a free node
-// copies its two columns), and each such realization's flag set to 1 (band_factor clears it at a
-// pivot that is not positive).
+// BAND_OP_FACTOR: fac = hess + mu I (mu = bscal.shift, or shift x diag with BAND_OP_RELATIVE),
+// one invocation per node of the batch (a free node copies its two columns), and each such
+// realization's flag set to 1 (band_factor clears it at a pivot that is not positive).
 
 @compute @workgroup_size(WG)
 fn band_shift(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -23,7 +23,10 @@ fn band_shift(@builtin(global_invocation_id) gid: vec3<u32>) {
     let info = binfo[r];
     let w = info.bw + 1u;
     let at = info.band_off + col * w;
-    let mu = bscal[r].shift;
+    var mu = bscal[r].shift;
+    if (bctl[r].op & BAND_OP_RELATIVE) != 0u {
+        mu = mu * bscal[r].diag;
+    }
     for (var t = 0u; t < 2u * w; t++) {
         var v = hess[at + t];
         if t == 0u || t == w {

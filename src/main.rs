@@ -17,13 +17,8 @@ use std::process::ExitCode;
 /// is diluted with bond probability p; N_d contractile hexagons are placed inside R1; their six
 /// radial bonds are shortened to `rest` in `steps` steps with an energy minimisation after each.
 #[derive(Parser, Debug)]
-#[command(
-    name = "fibernet",
-    version,
-    about,
-    long_about,
-    allow_negative_numbers = true
-)]
+#[command(name = "fibernet", version, about, long_about)]
+#[command(allow_negative_numbers = true)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -56,6 +51,9 @@ enum Cmd {
     Sweep(Box<fibernet::ensemble::sweep::SweepArgs>),
     /// Combine shard folders (sweep --shard I/N) into one, refusing different scenes or duplicates.
     Merge(Box<fibernet::ensemble::sweep::MergeArgs>),
+    /// Check sweep folders for corrupt, duplicate, foreign and torn record lines (exit 1 if any);
+    /// --repair moves them into DIR/rejected.jsonl and keeps every good line as it was.
+    CheckFolder(fibernet::ensemble::sweep::CheckFolderArgs),
     /// Statistics of sweep folders: summary.json, summary.csv, fits.csv.
     Summarize(fibernet::ensemble::summary::SummarizeArgs),
     /// Figures of your own sweep folders (D_far against N_d, p_eff, energy ratios) and plot.md.
@@ -87,6 +85,7 @@ fn real_main(cli: Cli) -> Result<ExitCode> {
         Cmd::Export(a) => cli::export::cmd_export(&a),
         Cmd::Sweep(a) => cli::ensemble_cmd(fibernet::ensemble::sweep::cmd_sweep(&a)),
         Cmd::Merge(a) => cli::ensemble_cmd(fibernet::ensemble::sweep::cmd_merge(&a)),
+        Cmd::CheckFolder(a) => cli::check_cmd(fibernet::ensemble::sweep::cmd_check_folder(&a)),
         Cmd::Summarize(a) => cli::ensemble_cmd(fibernet::ensemble::summary::cmd_summarize(&a)),
         Cmd::Plot(a) => cli::ensemble_cmd(fibernet::report::study::cmd_plot(&a)),
         Cmd::Reproduce(a) => cli::ensemble_cmd(fibernet::report::figures::cmd_reproduce(&a)),
