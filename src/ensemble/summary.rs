@@ -941,6 +941,13 @@ pub fn read_folders(dirs: &[std::path::PathBuf]) -> Result<(Vec<Record>, f64)> {
         if !path.exists() {
             anyhow::bail!("{}: no {} here", d.display(), crate::ensemble::RECORDS_FILE);
         }
+        // One read up to the last complete line: a snapshot, even while a sweep appends.
+        if let Some(holder) = crate::ensemble::sweep::writer_of(d)? {
+            eprintln!(
+                "note: {} is being written by a sweep ({holder}): reading the records written so far",
+                d.display()
+            );
+        }
         records.extend(crate::ensemble::read_records(&path)?);
     }
     let first = dirs
