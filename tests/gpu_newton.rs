@@ -79,3 +79,45 @@ fn device_newton_lands_in_cpu_newtons_minimum() {
         worst.0, worst.1
     );
 }
+
+/// A device that fails mid-protocol: the batch ends with the failure, at once and without a
+/// panic, and no half-done result comes back; `run_records` then reruns every realization on
+/// the CPU (records say backend "cpu").
+#[test]
+fn a_device_lost_mid_protocol_ends_the_batch_and_the_cpu_reruns_it() {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let gpu = open_for_test(true).expect("an f64 adapter");
+    let nets: Vec<Network> = cases().into_iter().take(3).collect();
+    let refs: Vec<&Network> = nets.iter().collect();
+    let opts = SolveOptions::default_for::<f64>(Method::Newton);
+    let calls = AtomicUsize::new(0);
+    // Asked once before the batch and once per round: fail from the 20th round on.
+    let failure =
+        || (calls.fetch_add(1, Ordering::SeqCst) > 20).then(|| "device lost (test)".to_string());
+    let t0 = std::time::Instant::now();
+    let out = fibernet::gpu::newton::relax_newton_with(&gpu, &refs, &opts, &failure);
+    assert!(
+        matches!(out, Err(fibernet::gpu::GpuError::Lost(_))),
+        "{:?}",
+        out.as_ref().map(|r| r.1)
+    );
+    assert!(t0.elapsed().as_secs() < 60, "the workers did not stop");
+
+    let jobs: Vec<(Network, fibernet::run::record::Provenance)> = nets
+        .into_iter()
+        .map(|n| (n, fibernet::run::record::Provenance::cpu("lattice", None)))
+        .collect();
+    gpu.device.destroy();
+    let recs = fibernet::gpu::run_records(
+        &gpu,
+        &jobs,
+        &opts,
+        fibernet::run::Precision::F64,
+        &fibernet::gpu::GpuOptions::default(),
+    );
+    assert_eq!(recs.len(), 3);
+    for r in &recs {
+        assert_eq!(r.backend, "cpu");
+        assert!(r.converged);
+    }
+}

@@ -60,13 +60,11 @@ pub struct DeviceLinear {
 }
 
 impl DeviceLinear {
-    fn ask(&self, r: Request) -> Reply {
-        self.tx.send((self.slot, r)).expect("device server alive");
-        self.rx
-            .lock()
-            .expect("reply lock")
-            .recv()
-            .expect("device server answers")
+    /// The server's answer, or None once it has stopped (the device failed): Newton then sees
+    /// a Hessian it cannot factorise and ends its step, and the batch's results are discarded.
+    fn ask(&self, r: Request) -> Option<Reply> {
+        self.tx.send((self.slot, r)).ok()?;
+        self.rx.lock().ok()?.recv().ok()
     }
 }
 
@@ -83,22 +81,19 @@ impl Linear for DeviceLinear {
 
     fn assemble(&self, u: &[f64], frac: f64) -> f64 {
         match self.ask(Request::Assemble(u.to_vec(), frac)) {
-            Reply::Diag(d) => d,
-            _ => unreachable!("assemble answers with the diagonal scale"),
+            Some(Reply::Diag(d)) => d,
+            _ => f64::NAN,
         }
     }
 
     fn factor(&self, mu: f64) -> bool {
-        match self.ask(Request::Factor(mu)) {
-            Reply::Factored(ok) => ok,
-            _ => unreachable!("factor answers with its outcome"),
-        }
+        matches!(self.ask(Request::Factor(mu)), Some(Reply::Factored(true)))
     }
 
     fn solve(&self, rhs: &mut [f64]) {
         match self.ask(Request::Solve(rhs.to_vec())) {
-            Reply::Solved(x) => rhs.copy_from_slice(&x),
-            _ => unreachable!("solve answers with the solution"),
+            Some(Reply::Solved(x)) => rhs.copy_from_slice(&x),
+            _ => rhs.iter_mut().for_each(|x| *x = f64::NAN),
         }
     }
 }
@@ -175,7 +170,28 @@ pub fn relax_newton_on(
     nets: &[&Network],
     opts: &SolveOptions,
 ) -> Result<(Vec<Relaxed<f64>>, DeviceNewtonStats), GpuError> {
-    gpu.check()?;
+    relax_newton_with(gpu, nets, opts, &|| gpu.failure())
+}
+
+/// [`relax_newton_on`] with the device's failure report asked through `failure` (before every
+/// round; tests inject a failure mid-protocol). A failure ends the batch with `Err`: its
+/// workers finish at once (their requests get no answer) and no half-done result comes back.
+pub fn relax_newton_with(
+    gpu: &Gpu,
+    nets: &[&Network],
+    opts: &SolveOptions,
+    failure: &(dyn Fn() -> Option<String> + Sync),
+) -> Result<(Vec<Relaxed<f64>>, DeviceNewtonStats), GpuError> {
+    // A device that fails while buffers are made panics inside wgpu: reported as lost.
+    super::guarded(failure, || batch(gpu, nets, opts, failure))
+}
+
+fn batch(
+    gpu: &Gpu,
+    nets: &[&Network],
+    opts: &SolveOptions,
+    failure: &(dyn Fn() -> Option<String> + Sync),
+) -> Result<(Vec<Relaxed<f64>>, DeviceNewtonStats), GpuError> {
     if !gpu.desc.f64 {
         return Err(GpuError::NoF64(gpu.desc.to_string()));
     }
@@ -229,9 +245,10 @@ pub fn relax_newton_on(
                 })
             })
             .collect();
-        let stats = serve(gpu, &db, &dev, &req_rx, &rep_tx);
+        let stats = serve(failure, &db, &dev, &req_rx, &rep_tx);
         // Dropping the replies unblocks any worker still waiting after a device failure.
         drop(rep_tx);
+        drop(req_rx);
         let results: Vec<Relaxed<f64>> = workers
             .into_iter()
             .map(|w| w.join().expect("a Newton worker panicked"))
@@ -242,7 +259,7 @@ pub fn relax_newton_on(
 
 /// The server loop: rounds until every realization is done.
 fn serve(
-    gpu: &Gpu,
+    failure: &dyn Fn() -> Option<String>,
     db: &DeviceBatch<f64>,
     dev: &DeviceBand<f64>,
     req_rx: &Receiver<(usize, Request)>,
@@ -315,7 +332,7 @@ fn serve(
         } else {
             dev.read_vectors_of(&solve_slots)?
         };
-        if let Some(f) = gpu.failure() {
+        if let Some(f) = failure() {
             return Err(GpuError::Lost(f));
         }
         st.rounds += 1;
