@@ -7,9 +7,10 @@ use clap::{Args, ValueEnum};
 use fibernet::gpu::Backend;
 use fibernet::model::netjson;
 use fibernet::model::network::Network;
+use fibernet::run::options::RunSettings;
 use fibernet::run::record::Provenance;
-use fibernet::run::{check_against_newton, run_cpu, Precision};
-use fibernet::solve::{Method, Presolve, SolveOptions, Stop};
+use fibernet::run::{check_against_newton, record_cpu, Precision};
+use fibernet::solve::{Method, SolveOptions};
 use rayon::prelude::*;
 use std::process::ExitCode;
 
@@ -187,9 +188,6 @@ pub(crate) fn cmd_run(a: RunArgs) -> Result<ExitCode> {
         Ok(x) => x,
         Err(code) => return Ok(code),
     };
-    if let Err(e) = fibernet::run::record::check_accuracy("--accuracy", a.accuracy) {
-        return Ok(bad_input(e));
-    }
     let jobs = match jobs(&a, &scene) {
         Ok(j) => j,
         Err(code) => return Ok(code),
@@ -217,44 +215,43 @@ pub(crate) fn cmd_run(a: RunArgs) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// The settings of the flags ([`RunSettings`], shared with other front ends).
+pub(crate) fn settings(a: &RunArgs) -> RunSettings {
+    RunSettings {
+        method: a.method,
+        precision: a.precision,
+        stop: a.stop.clone(),
+        max_iter: a.max_iter,
+        predictor: !a.no_predictor,
+        step_control: !a.no_step_control,
+        presolve: a.presolve.clone(),
+        accuracy: a.accuracy,
+    }
+}
+
+/// A refused setting as the command line names it: `--max-iter`, not `max_iter`.
+fn flag_error(e: fibernet::error::Error) -> ExitCode {
+    match e {
+        fibernet::error::Error::Param {
+            field,
+            value,
+            allowed,
+        } => bad_input(format!(
+            "invalid --{} {value}: {allowed}",
+            field.replace('_', "-")
+        )),
+        e => bad_input(e),
+    }
+}
+
 /// The solver settings and precision of the flags; Err: the exit code of a bad combination.
 fn solve_options(a: &RunArgs) -> std::result::Result<(SolveOptions, Precision), ExitCode> {
-    let (method, precision) = (a.method, a.precision);
-    if method == Method::Newton && precision == Precision::F32 {
-        return Err(bad_input(
-            "--method newton runs in f64 only (it is the reference solver): use --precision f64",
-        ));
-    }
-    let mut opts = match precision {
-        Precision::F32 => SolveOptions::default_for::<f32>(method),
-        Precision::F64 => SolveOptions::default_for::<f64>(method),
-    };
-    if let Some(s) = &a.stop {
-        opts.stop = Stop::parse(s).map_err(bad_input)?;
-    }
-    if a.max_iter == 0 {
-        return Err(bad_input("invalid --max-iter = 0: must be >= 1"));
-    }
-    opts.max_iter = a.max_iter;
-    opts.predictor = method == Method::Newton && !a.no_predictor;
-    opts.step_control = method == Method::Newton && !a.no_step_control;
     if a.predictor && a.no_predictor {
         return Err(bad_input(
             "--predictor and --no-predictor contradict each other",
         ));
     }
-    if let Some(p) = &a.presolve {
-        if method != Method::Newton {
-            return Err(bad_input(format!(
-                "--presolve {p} needs --method newton (it is the loose stage before Newton)"
-            )));
-        }
-        opts.presolve = match Presolve::parse(p) {
-            Ok(p) => Some(p),
-            Err(e) => return Err(bad_input(format!("--presolve: {e}"))),
-        };
-    }
-    Ok((opts, precision))
+    settings(a).solve_options().map_err(flag_error)
 }
 
 /// The `--count` networks to relax with their provenance: the network file each time, or the
@@ -334,12 +331,15 @@ fn records(
     } else {
         jobs.par_iter()
             .map(|(net, prov)| {
-                let mut r = run_cpu(net, prov, opts, precision);
-                if a.check_against.is_some() {
-                    check_against_newton(net, &mut r);
-                }
-                r.judge(a.accuracy);
-                r.to_json()
+                record_cpu(
+                    net,
+                    prov,
+                    opts,
+                    precision,
+                    a.check_against.is_some(),
+                    a.accuracy,
+                )
+                .to_json()
             })
             .collect()
     }

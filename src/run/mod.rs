@@ -1,5 +1,6 @@
 //! One realization from network to record, on the CPU, in a chosen precision.
 
+pub mod options;
 pub mod record;
 pub mod state;
 
@@ -133,6 +134,24 @@ pub fn run_cpu(
     precision: Precision,
 ) -> Record {
     run_cpu_from(net, prov, opts, precision, None, &mut |_, _| {})
+}
+
+/// One record as `fibernet run` makes it on the CPU: relaxed ([`run_cpu`]), checked against the
+/// Newton reference when `check` ([`check_against_newton`]), judged at `accuracy`.
+pub fn record_cpu(
+    net: &Network,
+    prov: &Provenance,
+    opts: &SolveOptions,
+    precision: Precision,
+    check: bool,
+    accuracy: f64,
+) -> Record {
+    let mut r = run_cpu(net, prov, opts, precision);
+    if check {
+        check_against_newton(net, &mut r);
+    }
+    r.judge(accuracy);
+    r
 }
 
 /// [`run_cpu`] from a saved state (its protocol step and displacements; `None`: the reference
