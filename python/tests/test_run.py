@@ -124,3 +124,18 @@ def test_ctrl_c_interrupts_a_solve():
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, old)
     assert waited < full, f"interrupted after {waited:.2f} s, the solve takes {full:.2f} s"
+
+
+def test_the_gpu_backend_gives_the_command_lines_record(cli):
+    """On any adapter, lavapipe included (CI sets FIBERNET_REQUIRE_GPU=1: no adapter fails)."""
+    import os
+
+    scene = dict(nd=2, r2=8, r1=4, method="cg", stop="force:1e-6", precision="f32", backend="gpu")
+    try:
+        rec = fibernet.run(**scene)
+    except ValueError as e:
+        if os.environ.get("FIBERNET_REQUIRE_GPU") == "1" or "backend = gpu" not in str(e):
+            raise
+        pytest.skip(f"no GPU adapter: {e}")
+    ref = cli_record(cli, "run", *flags(**scene))
+    assert rec["backend"] == "gpu" and without_wall(rec) == without_wall(ref)
