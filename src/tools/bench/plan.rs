@@ -182,9 +182,26 @@ pub fn settings(cpu: bool, gpu: bool, gpu_f64: bool, f64_tols: &[f64]) -> Vec<Se
         iterative("cpu", &mut v, true);
     }
     if gpu {
+        if gpu_f64 {
+            v.push(device_newton());
+        }
         iterative("gpu", &mut v, gpu_f64);
     }
     v
+}
+
+/// Newton on the device (`gpu::newton`): the default Newton protocol, its linear algebra in the
+/// band kernels.
+pub fn device_newton() -> Setting {
+    Setting {
+        predictor: true,
+        ..setting(
+            "gpu",
+            Method::Newton,
+            Precision::F64,
+            SolveOptions::default_for::<f64>(Method::Newton).stop,
+        )
+    }
 }
 
 /// Iteration cap per protocol step of the GPU settings of the GPU-session plan.
@@ -218,9 +235,9 @@ pub fn hybrid(backend: &str, method: Method, tol: f64) -> Setting {
 /// measure, in at most [`GPU_SESSION_DEADLINE_S`]. Workload W (16 realizations, errors against
 /// the quasi-static Newton reference computed on that machine's CPU); on the CPU, with all its
 /// cores, Newton with the predictor (the baseline) and the conventional approach; on the GPU
-/// the hybrid (FIRE or CG to force 1e-4, then Newton) and f64 FIRE/CG at force 1e-6 and 1e-8
+/// Newton on the device, the hybrid (FIRE or CG to force 1e-4, then Newton) and f64 FIRE/CG at force 1e-6 and 1e-8
 /// (capped at [`GPU_SESSION_MAX_ITER`] per step; f32 at 1e-4 and 2e-5 without f64); then the
-/// batch sizes 256, 1024 and 4096 for the hybrid and f64 FIRE at 1e-6. `small` (for a software
+/// batch sizes 256, 1024 and 4096 for the device Newton, the hybrid and f64 FIRE at 1e-6. `small` (for a software
 /// adapter): R2 = 10 networks, 4 realizations, FIRE/CG at 1e-4 and 1e-6, batches 4, 16 and 32.
 pub fn gpu_session_plan(gpu_f64: bool, small: bool) -> BenchPlan {
     let w = if small {
@@ -250,8 +267,10 @@ pub fn gpu_session_plan(gpu_f64: bool, small: bool) -> BenchPlan {
     ];
     let mut batch_settings = Vec::new();
     if gpu_f64 {
+        settings.push(device_newton());
         settings.push(hybrid("gpu", Method::Fire, 1e-4));
         settings.push(hybrid("gpu", Method::Cg, 1e-4));
+        batch_settings.push(device_newton());
         batch_settings.push(hybrid("gpu", Method::Fire, 1e-4));
     }
     // The small plan's tolerances are looser: a software adapter takes minutes per setting at
