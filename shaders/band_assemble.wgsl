@@ -23,17 +23,11 @@ fn band_add(o: u32, w: u32, q: u32, col: u32, h: vec4<real>) {
 
 // d2E/dd2 of bond b (solve::newton::bond_hessian).
 fn bond_hess(b: u32, rg: u32) -> vec4<real> {
-    let i = idx[P.o_bi + b];
-    let j = idx[P.o_bj + b];
-    let e0 = stat2(P.o_e0 + 2u * b);
-    let len0 = stat[P.o_len0 + b];
     let k = stat[P.o_k + b];
-    let rest = band_rest(b, rg);
-    let du = ld2(j) - ld2(i);
-    let d = e0 + du;
-    let len = sqrt(dot2(d, d));
-    let ext = (2.0 * dot2(e0, du) + dot2(du, du)) / (len + len0);
-    let s = ext + (len0 - rest);
+    let st = bond_stretch_at(b, band_rest(b, rg));
+    let d = st.d;
+    let len = st.len;
+    let s = st.s;
     if !(len > 0.0) {
         return vec4<real>(k, 0.0, 0.0, k);
     }

@@ -14,17 +14,11 @@ fn rest_of(b: u32, r: u32) -> real {
 }
 
 fn bond_force_at(b: u32, r: u32) {
-    let i = idx[P.o_bi + b];
-    let j = idx[P.o_bj + b];
-    let e0 = stat2(P.o_e0 + 2u * b);
-    let len0 = stat[P.o_len0 + b];
     let k = stat[P.o_k + b];
-    let rest = rest_of(b, r);
-    let du = ld2(j) - ld2(i);
-    let d = e0 + du;
-    let len = sqrt(dot2(d, d));
-    let ext = (2.0 * dot2(e0, du) + dot2(du, du)) / (len + len0);
-    let s = ext + (len0 - rest);
+    let st = bond_stretch_at(b, rest_of(b, r));
+    let d = st.d;
+    let len = st.len;
+    let s = st.s;
     var fb = vec2<real>(0.0, 0.0);
     if len > 0.0 {
         let m = -k * s / len;

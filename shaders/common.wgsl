@@ -90,6 +90,26 @@ fn stat2(i: u32) -> vec2<real> {
     return vec2<real>(stat[i], stat[i + 1u]);
 }
 
+// Bond b's vector d, length |d| and stretch s = |d| - rest at the batch's u
+// (energy::bond_stretch: the extension without cancellation).
+struct Stretch {
+    d: vec2<real>,
+    len: real,
+    s: real,
+}
+
+fn bond_stretch_at(b: u32, rest: real) -> Stretch {
+    let i = idx[P.o_bi + b];
+    let j = idx[P.o_bj + b];
+    let e0 = stat2(P.o_e0 + 2u * b);
+    let len0 = stat[P.o_len0 + b];
+    let du = ld2(j) - ld2(i);
+    let d = e0 + du;
+    let len = sqrt(dot2(d, d));
+    let ext = (2.0 * dot2(e0, du) + dot2(du, du)) / (len + len0);
+    return Stretch(d, len, ext + (len0 - rest));
+}
+
 // Both memory and execution barrier over the workgroup (storage writes become visible).
 fn sync() {
     storageBarrier();

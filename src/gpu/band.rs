@@ -254,19 +254,12 @@ impl<'b, 'a, T: GpuReal> DeviceBand<'b, 'a, T> {
         let bscal = zeros("bscal", n_real, 4 * sz);
         let bctl = zeros("bctl", n_real, 16);
         let bufs = [&binfo, &dofs, &hess, &fac, &bvec, &bscal, &bctl];
-        let entries: Vec<wgpu::BindGroupEntry> = bufs
-            .iter()
-            .enumerate()
-            .map(|(i, b)| wgpu::BindGroupEntry {
-                binding: i as u32,
-                resource: b.as_entire_binding(),
-            })
-            .collect();
-        let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("fibernet band"),
-            layout: &db.kernels().band_layout,
-            entries: &entries,
-        });
+        let group = super::device::bind_group(
+            device,
+            "fibernet band",
+            &db.kernels().band_layout,
+            &bufs,
+        );
         DeviceBand {
             db,
             plan,

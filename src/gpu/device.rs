@@ -227,6 +227,28 @@ impl Kernels {
     }
 }
 
+/// The bind group of `layout` with `bufs` at bindings 0, 1, 2, ... in order.
+pub(crate) fn bind_group(
+    device: &wgpu::Device,
+    label: &str,
+    layout: &wgpu::BindGroupLayout,
+    bufs: &[&wgpu::Buffer],
+) -> wgpu::BindGroup {
+    let entries: Vec<wgpu::BindGroupEntry> = bufs
+        .iter()
+        .enumerate()
+        .map(|(i, b)| wgpu::BindGroupEntry {
+            binding: i as u32,
+            resource: b.as_entire_binding(),
+        })
+        .collect();
+    device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some(label),
+        layout,
+        entries: &entries,
+    })
+}
+
 /// A slot's displacements and step log, as read back by [`DeviceBatch::read_slots`].
 pub type SlotResult<T> = (Vec<T>, Vec<u32>);
 
@@ -310,19 +332,7 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
             &scal,
             &log,
         ];
-        let entries: Vec<wgpu::BindGroupEntry> = bufs
-            .iter()
-            .enumerate()
-            .map(|(i, b)| wgpu::BindGroupEntry {
-                binding: i as u32,
-                resource: b.as_entire_binding(),
-            })
-            .collect();
-        let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("fibernet"),
-            layout: &kernels.layout,
-            entries: &entries,
-        });
+        let group = bind_group(device, "fibernet", &kernels.layout, &bufs);
         let flags = std::array::from_fn(|_| {
             device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("flags"),
