@@ -254,12 +254,8 @@ impl<'b, 'a, T: GpuReal> DeviceBand<'b, 'a, T> {
         let bscal = zeros("bscal", n_real, 4 * sz);
         let bctl = zeros("bctl", n_real, 16);
         let bufs = [&binfo, &dofs, &hess, &fac, &bvec, &bscal, &bctl];
-        let group = super::device::bind_group(
-            device,
-            "fibernet band",
-            &db.kernels().band_layout,
-            &bufs,
-        );
+        let group =
+            super::device::bind_group(device, "fibernet band", &db.kernels().band_layout, &bufs);
         DeviceBand {
             db,
             plan,
