@@ -94,14 +94,13 @@ fn a_device_lost_mid_protocol_ends_the_batch_and_the_cpu_reruns_it() {
     // Asked once before the batch and once per round: fail from the 20th round on.
     let failure =
         || (calls.fetch_add(1, Ordering::SeqCst) > 20).then(|| "device lost (test)".to_string());
-    let t0 = std::time::Instant::now();
+    // Returning at all means every worker was joined: none waits for an answer.
     let out = fibernet::gpu::newton::relax_newton_with(&gpu, &refs, &opts, &failure);
     assert!(
         matches!(out, Err(fibernet::gpu::GpuError::Lost(_))),
         "{:?}",
         out.as_ref().map(|r| r.1)
     );
-    assert!(t0.elapsed().as_secs() < 60, "the workers did not stop");
 
     let jobs: Vec<(Network, fibernet::run::record::Provenance)> = nets
         .into_iter()

@@ -210,6 +210,10 @@ pub(crate) fn bind_group_layout(device: &wgpu::Device) -> wgpu::BindGroupLayout 
     })
 }
 
+/// What [`DeviceBand::read_round`] returns: every realization's real and integer band state,
+/// and the vectors asked for.
+pub type RoundReadback<T> = (Vec<BandScal<T>>, Vec<BandCtl>, Vec<Vec<T>>);
+
 /// The band buffers of a batch on the device.
 pub struct DeviceBand<'b, 'a, T> {
     db: &'b DeviceBatch<'a, T>,
@@ -322,22 +326,33 @@ impl<'b, 'a, T: GpuReal> DeviceBand<'b, 'a, T> {
         q.write_buffer(&self.bvec, sz * i.vec_off as u64, bytemuck::cast_slice(v));
     }
 
-    /// The free-DOF vectors of realizations `rs` (one copy, one wait).
-    pub fn read_vectors_of(&self, rs: &[usize]) -> Result<Vec<Vec<T>>, GpuError> {
+    /// What a round of the device Newton reads back, in one copy and one wait: every
+    /// realization's real and integer band state, and the free-DOF vectors of realizations `rs`.
+    pub fn read_round(&self, rs: &[usize]) -> Result<RoundReadback<T>, GpuError> {
         let sz = std::mem::size_of::<T>() as u64;
-        let spans: Vec<(&wgpu::Buffer, u64, u64)> = rs
-            .iter()
-            .map(|&r| {
-                let i = self.plan.info[r];
-                (&self.bvec, sz * i.vec_off as u64, sz * i.n as u64)
-            })
-            .collect();
-        Ok(self
-            .db
-            .read_spans(&spans)?
+        let n = self.plan.info.len();
+        let mut spans: Vec<(&wgpu::Buffer, u64, u64)> = vec![
+            (
+                &self.bscal,
+                0,
+                (n * std::mem::size_of::<BandScal<T>>()) as u64,
+            ),
+            (&self.bctl, 0, (n * std::mem::size_of::<BandCtl>()) as u64),
+        ];
+        spans.extend(rs.iter().map(|&r| {
+            let i = self.plan.info[r];
+            (&self.bvec, sz * i.vec_off as u64, sz * i.n as u64)
+        }));
+        let bytes = self.db.read_spans(&spans)?;
+        let vectors = bytes[2..]
             .iter()
             .map(|b| bytemuck::pod_collect_to_vec(b))
-            .collect())
+            .collect();
+        Ok((
+            bytemuck::pod_collect_to_vec(&bytes[0]),
+            bytemuck::pod_collect_to_vec(&bytes[1]),
+            vectors,
+        ))
     }
 
     /// Writes the free-DOF vectors (all realizations, concatenated by `vec_off`).

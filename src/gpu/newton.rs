@@ -79,8 +79,8 @@ impl Linear for DeviceLinear {
         &self.layout
     }
 
-    fn assemble(&self, u: &[f64], frac: f64) -> f64 {
-        match self.ask(Request::Assemble(u.to_vec(), frac)) {
+    fn assemble(&self, u: Vec<f64>, frac: f64) -> f64 {
+        match self.ask(Request::Assemble(u, frac)) {
             Some(Reply::Diag(d)) => d,
             _ => f64::NAN,
         }
@@ -127,18 +127,23 @@ pub fn relax_newton_batches(
     let limit = gpu.batch_limits().max_binding_bytes as usize;
     let cap = gopts.slots.unwrap_or(MAX_BATCH).clamp(1, MAX_BATCH);
     let mut at = 0;
+    let jobs = jobs_of(nets);
     while at < nets.len() {
         // Grow the batch while its band buffers fit one binding.
         let (mut end, mut bw_max, mut n_sum) = (at, 1usize, 0usize);
         while end < nets.len() && end - at < cap {
-            let (n, bw) = band_size(nets[end]);
-            let (bw2, n2) = (bw_max.max(bw), n_sum + n);
+            let l = &jobs[end].1;
+            let (bw2, n2) = (bw_max.max(l.bw), n_sum + l.n);
             if end > at && n2 * (bw2 + 1) * 8 > limit {
                 break;
             }
             (bw_max, n_sum, end) = (bw2, n2, end + 1);
         }
-        match relax_newton_on(gpu, &nets[at..end], opts) {
+        let failure = || gpu.failure();
+        let run = super::guarded(&failure, || {
+            batch(gpu, &nets[at..end], &jobs[at..end], opts, &failure)
+        });
+        match run {
             Ok((rel, st)) => {
                 out.iterations += st.rounds;
                 for (k, r) in rel.into_iter().enumerate() {
@@ -155,11 +160,15 @@ pub fn relax_newton_batches(
     out
 }
 
-/// Free DOFs and half-bandwidth of `net` under the row ordering.
-fn band_size(net: &Network) -> (usize, usize) {
-    let t = Terms::<f64>::new(net);
-    let l = BandLayout::new(&net.nodes, &t, BandOrdering::Rows);
-    (l.n, l.bw)
+/// Each network's solver arrays and row-ordered band layout, made once per network.
+fn jobs_of(nets: &[&Network]) -> Vec<(Terms<f64>, BandLayout)> {
+    nets.iter()
+        .map(|n| {
+            let t = Terms::<f64>::new(n);
+            let l = BandLayout::new(&n.nodes, &t, BandOrdering::Rows);
+            (t, l)
+        })
+        .collect()
 }
 
 /// Relaxes `nets` with Newton (`opts`, f64) on the device, all in one batch whose realizations
@@ -183,30 +192,26 @@ pub fn relax_newton_with(
     failure: &(dyn Fn() -> Option<String> + Sync),
 ) -> Result<(Vec<Relaxed<f64>>, DeviceNewtonStats), GpuError> {
     // A device that fails while buffers are made panics inside wgpu: reported as lost.
-    super::guarded(failure, || batch(gpu, nets, opts, failure))
+    super::guarded(failure, || batch(gpu, nets, &jobs_of(nets), opts, failure))
 }
 
+/// One batch: `nets` with their arrays and layouts `jobs` ([`jobs_of`]).
 fn batch(
     gpu: &Gpu,
     nets: &[&Network],
+    jobs: &[(Terms<f64>, BandLayout)],
     opts: &SolveOptions,
     failure: &(dyn Fn() -> Option<String> + Sync),
 ) -> Result<(Vec<Relaxed<f64>>, DeviceNewtonStats), GpuError> {
     if !gpu.desc.f64 {
         return Err(GpuError::NoF64(gpu.desc.to_string()));
     }
-    let terms: Vec<Terms<f64>> = nets.iter().map(|n| Terms::new(n)).collect();
-    let layouts: Vec<BandLayout> = nets
-        .iter()
-        .zip(&terms)
-        .map(|(n, t)| BandLayout::new(&n.nodes, t, BandOrdering::Rows))
-        .collect();
-    let bw = layouts.iter().map(|l| l.bw).max().unwrap_or(1);
-    let layouts: Vec<BandLayout> = layouts.into_iter().map(|l| l.widened(bw)).collect();
+    let bw = jobs.iter().map(|j| j.1.bw).max().unwrap_or(1);
+    let layouts: Vec<BandLayout> = jobs.iter().map(|j| j.1.clone().widened(bw)).collect();
     let items: Vec<BatchItem<f64>> = nets
         .iter()
-        .zip(&terms)
-        .map(|(n, t)| BatchItem::of(n, t))
+        .zip(jobs)
+        .map(|(n, j)| BatchItem::of(n, &j.0))
         .collect();
     let mut b = pack_one(&items, (0..nets.len()).collect());
     b.params = params_for(&b, METHOD_FIRE, 1, 1, gpu.wg);
@@ -237,8 +242,8 @@ fn batch(
     std::thread::scope(|sc| {
         let workers: Vec<_> = linears
             .into_iter()
-            .zip(nets.iter().zip(&terms))
-            .map(|(lin, (net, t))| {
+            .zip(nets.iter().zip(jobs))
+            .map(|(lin, (net, (t, _)))| {
                 sc.spawn(move || {
                     let prep = Prepared::with_linear(t, opts, Arc::new(lin));
                     relax_prepared(net, t, &prep, opts, Start::Reference, &mut |_, _| {})
@@ -325,13 +330,7 @@ fn serve(
             names.push("band_solve");
         }
         dev.run(&names);
-        let dscal = dev.read_scal()?;
-        let dctl = dev.read_ctl()?;
-        let solved = if solve_slots.is_empty() {
-            Vec::new()
-        } else {
-            dev.read_vectors_of(&solve_slots)?
-        };
+        let (dscal, dctl, solved) = dev.read_round(&solve_slots)?;
         if let Some(f) = failure() {
             return Err(GpuError::Lost(f));
         }

@@ -115,8 +115,17 @@ pub(crate) fn bond_strains(net: &Network, u: &[f64]) -> Vec<f64> {
 /// Height of the legend band under the picture, in pixels.
 const LEGEND_PX: f64 = 70.0;
 
-/// The SVG picture of `net` deformed by `u`, and its colour scale.
-pub(crate) fn network_svg(net: &Network, u: &[f64], o: &RenderOptions) -> (String, StrainScale) {
+/// What a picture shows: its colour scale and the non-dipole bonds stretched and compressed
+/// beyond the scale's floor.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct Drawn {
+    pub scale: StrainScale,
+    pub stretched: usize,
+    pub compressed: usize,
+}
+
+/// The SVG picture of `net` deformed by `u`, and what it shows.
+pub(crate) fn network_svg(net: &Network, u: &[f64], o: &RenderOptions) -> (String, Drawn) {
     let extent = net
         .nodes
         .iter()
@@ -138,6 +147,18 @@ pub(crate) fn network_svg(net: &Network, u: &[f64], o: &RenderOptions) -> (Strin
         }
     }
     let scale = StrainScale::of(&strains, &dipole_bond, o.threshold);
+    let count = |f: &dyn Fn(f64) -> bool| {
+        strains
+            .iter()
+            .zip(&dipole_bond)
+            .filter(|(&e, &d)| !d && f(e))
+            .count()
+    };
+    let drawn = Drawn {
+        scale,
+        stretched: count(&|e| e > scale.floor),
+        compressed: count(&|e| e < -scale.floor),
+    };
     let mut svg = String::new();
     let (w, h) = (o.size_px, o.size_px + LEGEND_PX);
     let _ = write!(
@@ -158,7 +179,7 @@ pub(crate) fn network_svg(net: &Network, u: &[f64], o: &RenderOptions) -> (Strin
         })
         .collect();
     order.sort_by(|a, b| a.0.total_cmp(&b.0));
-    for (t, k) in order {
+    for (_, k) in order {
         let b = &net.bonds[k];
         let (colour, width) = if dipole_bond[k] {
             ("#1a9e3a".to_string(), 1.8 * lw)
@@ -166,7 +187,6 @@ pub(crate) fn network_svg(net: &Network, u: &[f64], o: &RenderOptions) -> (Strin
             let t = scale.position(strains[k]);
             (strain_colour(t), lw * (1.0 + 0.8 * t.abs()))
         };
-        let _ = t;
         let (x1, y1) = pos(b.i as usize);
         let (x2, y2) = pos(b.j as usize);
         let _ = write!(
@@ -200,7 +220,7 @@ pub(crate) fn network_svg(net: &Network, u: &[f64], o: &RenderOptions) -> (Strin
     }
     legend(&mut svg, &scale, w, o.size_px);
     svg.push_str("</svg>\n");
-    (svg, scale)
+    (svg, drawn)
 }
 
 /// The colour bar (compressed on the left, stretched on the right, log scale from the floor
@@ -294,12 +314,9 @@ pub fn save(svg: &str, base: &Path) -> Result<(PathBuf, PathBuf)> {
     Ok((svg_path, png_path))
 }
 
-/// What [`render_scene`] drew: bonds stretched and compressed beyond the scale's floor, the
-/// scale, and the paths written.
+/// What [`render_scene`] drew, and the paths written.
 pub(crate) struct Rendered {
-    pub stretched: usize,
-    pub compressed: usize,
-    pub scale: StrainScale,
+    pub drawn: Drawn,
     pub svg: PathBuf,
     pub png: PathBuf,
 }
@@ -314,31 +331,9 @@ pub(crate) fn render_scene(
     let net = Network::build(scene)?;
     let relaxed = relax::<f64>(&net, opts);
     let u = displacements_f64(&relaxed);
-    let (svg, scale) = network_svg(&net, &u, o);
-    let mut dipole_bond = vec![false; net.bonds.len()];
-    for d in &net.dipoles {
-        for &b in &d.bonds {
-            dipole_bond[b as usize] = true;
-        }
-    }
-    let strains = bond_strains(&net, &u);
-    let count = |f: &dyn Fn(f64) -> bool| {
-        strains
-            .iter()
-            .zip(&dipole_bond)
-            .filter(|(&e, &d)| !d && f(e))
-            .count()
-    };
-    let stretched = count(&|e| e > scale.floor);
-    let compressed = count(&|e| e < -scale.floor);
+    let (svg, drawn) = network_svg(&net, &u, o);
     let (svg, png) = save(&svg, base)?;
-    Ok(Rendered {
-        stretched,
-        compressed,
-        scale,
-        svg,
-        png,
-    })
+    Ok(Rendered { drawn, svg, png })
 }
 
 /// `fibernet render`.
@@ -434,10 +429,10 @@ pub fn cmd_render(a: &RenderArgs) -> Result<()> {
     let r = render_scene(&scene, &opts, &o, &a.out)?;
     eprintln!(
         "{} bonds stretched and {} compressed beyond |eps| = {:.1e} (colour scale up to {:.1e}): wrote {} and {}",
-        r.stretched,
-        r.compressed,
-        r.scale.floor,
-        r.scale.top,
+        r.drawn.stretched,
+        r.drawn.compressed,
+        r.drawn.scale.floor,
+        r.drawn.scale.top,
         r.svg.display(),
         r.png.display()
     );
@@ -479,9 +474,11 @@ mod tests {
             &net,
             &SolveOptions::default_for::<f64>(Method::Newton),
         ));
-        let (svg, scale) = network_svg(&net, &u, &RenderOptions::default());
+        let (svg, drawn) = network_svg(&net, &u, &RenderOptions::default());
+        let scale = drawn.scale;
         let strains = bond_strains(&net, &u);
         let coloured = strains.iter().filter(|e| e.abs() > scale.floor).count();
+        assert!(drawn.stretched + drawn.compressed <= coloured);
         assert!(scale.top < 1e-4, "top {}", scale.top);
         assert!(
             2 * coloured > strains.len(),

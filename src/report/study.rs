@@ -155,27 +155,21 @@ fn save(fig: Figure, out: &Path, name: &str) -> Result<()> {
 }
 
 fn dfar_figures(groups: &[Vec<&PointSummary>], out: &Path, md: &mut String) -> Result<()> {
-    let mut bend = Panel::new()
-        .title("⟨D_far⟩, bending-dominated realizations")
-        .x_label("N_d")
-        .y_label("⟨D_far⟩")
-        .x_scale(Scale::Log10)
-        .y_scale(Scale::Log10)
-        .legend(Legend::TopLeft);
-    let mut all = Panel::new()
-        .title("⟨D_far⟩, all usable realizations")
-        .x_label("N_d")
-        .y_label("⟨D_far⟩")
-        .x_scale(Scale::Log10)
-        .y_scale(Scale::Log10)
-        .legend(Legend::TopLeft);
-    let mut rel = Panel::new()
-        .title("⟨D_far⟩ / ⟨D_far(N_d = 1)⟩ (all usable)")
-        .x_label("N_d")
-        .y_label("⟨D_far⟩ / ⟨D_far⟩(N_d = 1)")
-        .x_scale(Scale::Log10)
-        .y_scale(Scale::Log10)
-        .legend(Legend::TopLeft);
+    let against_nd = |title: &str, y: &str| {
+        Panel::new()
+            .title(title)
+            .x_label("N_d")
+            .y_label(y)
+            .x_scale(Scale::Log10)
+            .y_scale(Scale::Log10)
+            .legend(Legend::TopLeft)
+    };
+    let mut bend = against_nd("⟨D_far⟩, bending-dominated realizations", "⟨D_far⟩");
+    let mut all = against_nd("⟨D_far⟩, all usable realizations", "⟨D_far⟩");
+    let mut rel = against_nd(
+        "⟨D_far⟩ / ⟨D_far(N_d = 1)⟩ (all usable)",
+        "⟨D_far⟩ / ⟨D_far⟩(N_d = 1)",
+    );
     let mut nd_max = 1.0f64;
     for (i, g) in groups.iter().enumerate() {
         let name = label(&g[0].point);

@@ -458,6 +458,11 @@ impl<T: Real> Prepared<T> {
     pub fn new(terms: &Terms<T>, opts: &SolveOptions) -> Prepared<T> {
         let newton = (opts.method == Method::Newton)
             .then(|| newton::Pattern::with_factorization(terms, opts.factorization));
+        Prepared::with_pattern(terms, newton)
+    }
+
+    /// What the protocol needs besides Newton's pattern `newton` (None: not Newton).
+    fn with_pattern(terms: &Terms<T>, newton: Option<newton::Pattern>) -> Prepared<T> {
         // Rule `sign-error` under Newton: minimise the exact energy, then drive the authors'
         // force to zero from there (`newton::polish_nonconservative`). CG and FIRE use the
         // authors' force throughout.
@@ -480,9 +485,7 @@ impl<T: Real> Prepared<T> {
             Method::Newton,
             "external linear algebra is Newton's"
         );
-        let mut p = Prepared::new(terms, opts);
-        p.newton = Some(newton::Pattern::external(terms, lin));
-        p
+        Prepared::with_pattern(terms, Some(newton::Pattern::external(terms, lin)))
     }
 }
 

@@ -362,7 +362,8 @@ fn fig5(d: &Data, plan: &Plan, dir: &Path) -> Result<Vec<Snapshot>> {
             &RenderOptions::default(),
             &dir.join(format!("fig5_model{m}_network")),
         )?;
-        strained.push((m, r.stretched, r.compressed, r.scale.floor, r.scale.top));
+        let d = r.drawn;
+        strained.push((m, d.stretched, d.compressed, d.scale.floor, d.scale.top));
     }
     Ok(strained)
 }

@@ -294,10 +294,10 @@ impl Linear for CpuBand {
         &self.layout
     }
 
-    fn assemble(&self, u: &[f64], frac: f64) -> f64 {
+    fn assemble(&self, u: Vec<f64>, frac: f64) -> f64 {
         let rest = self.terms.rest_at_fraction(frac);
         let mut m = self.mats.lock().expect("band lock");
-        assemble(&self.layout, &self.terms, &rest, u, &mut m.0);
+        assemble(&self.layout, &self.terms, &rest, &u, &mut m.0);
         m.0.diag_scale()
     }
 

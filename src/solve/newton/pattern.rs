@@ -60,10 +60,10 @@ pub struct Pattern {
 pub trait Linear: Send + Sync {
     /// The DOF numbering and band of the matrices.
     fn layout(&self) -> &BandLayout;
-    /// Assembles the Hessian at displacements `u` (all nodes, flat) with the rest lengths at
-    /// fraction `frac` of the ramp; returns its largest |diagonal entry| (at least the smallest
-    /// positive normal number).
-    fn assemble(&self, u: &[f64], frac: f64) -> f64;
+    /// Assembles the Hessian at displacements `u` (all nodes, flat; handed over, so that a
+    /// device can send it as it is) with the rest lengths at fraction `frac` of the ramp;
+    /// returns its largest |diagonal entry| (at least the smallest positive normal number).
+    fn assemble(&self, u: Vec<f64>, frac: f64) -> f64;
     /// Factorises the Hessian + `mu` I; false when it is not positive definite.
     fn factor(&self, mu: f64) -> bool;
     /// Solves with the last factor, in place (free DOFs in the layout's numbering).
@@ -433,7 +433,7 @@ impl Pattern {
             };
             let u: Vec<f64> = u.iter().map(|x| x.to_f64()).collect();
             vals.clear();
-            vals.push(ext.lin.assemble(&u, frac));
+            vals.push(ext.lin.assemble(u, frac));
             return;
         }
         vals.clear();
