@@ -26,7 +26,7 @@ print("Made by the device-Newton stage of `benches/gpu-run.sh` (whole-process wa
 print("same networks on both backends).\n")
 print("| realizations | CPU s | GPU s | CPU /s | GPU /s | GPU / CPU | usable CPU, GPU | largest D_far difference |")
 print("|---:|---:|---:|---:|---:|---:|---|---:|")
-for n in sorted({k[1] for k in times}):
+for n in sorted({k[1] for k in times if k[0] in ("cpu", "gpu")}):
     c, g = records("cpu", n), records("gpu", n)
     tc, tg = times.get(("cpu", n), (1, float("nan"))), times.get(("gpu", n), (1, float("nan")))
     worst = 0.0
@@ -38,3 +38,17 @@ for n in sorted({k[1] for k in times}):
     ug = sum(r.get("usable", False) for r in g)
     gb = {r.get("backend") for r in g}
     print(f"| {n} | {tc[1]:.1f} (exit {tc[0]}) | {tg[1]:.1f} (exit {tg[0]}) | {rc:.2f} | {rg:.2f} | {ratio:.2f} | {uc}, {ug} (backends {','.join(sorted(gb))}) | {worst:.1e} |")
+
+variants = sorted(k for k in times if k[0].startswith("gpu-kb"))
+if variants:
+    print("\nThe factorisation's panel (`FIBERNET_GPU_PANEL_KB`; the default is 24 KiB, 0 is the")
+    print("column path), against the default GPU run and CPU Newton of the same networks:\n")
+    print("| panel | realizations | GPU s | GPU /s | against the 24 KiB default | largest D_far difference to CPU |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for be, n in variants:
+        v, c = records(be, n), records("cpu", n)
+        tv, tg = times[(be, n)], times.get(("gpu", n), (1, float("nan")))
+        rv = len(v) / tv[1] if v else 0
+        rg = len(records("gpu", n)) / tg[1] if tg[1] == tg[1] and tg[1] > 0 else float("nan")
+        worst = max((abs(a["d_far"] - b["d_far"]) / max(abs(a["d_far"]), 1e-4) for a, b in zip(c, v)), default=float("nan"))
+        print(f"| {be[6:]} KiB | {n} | {tv[1]:.1f} (exit {tv[0]}) | {rv:.2f} | {rv / rg if rg == rg and rg else float('nan'):.2f} | {worst:.1e} |")

@@ -90,6 +90,18 @@ for n in "${dn_sizes[@]}"; do
         stamp "device Newton: $be, $n realizations, exit $rc"
     done
 done
+# The factorisation's panel, at the middle batch size: the column path (0 KiB) and a 40 KiB
+# panel beside the default 24 KiB (gpu::band::PANEL_BYTES_MAX).
+n=${dn_sizes[1]}
+for kb in 0 40; do
+    s0=$(date +%s%N)
+    FIBERNET_GPU_PANEL_KB=$kb timeout 90 "$bin" run --backend gpu --method newton "${dn_scene[@]}" --count "$n" --gpu-slots "$n" \
+        >"$out/device-newton/gpu-kb$kb-$n.jsonl" 2>"$out/device-newton/gpu-kb$kb-$n.err"
+    rc=$?
+    ms=$((($(date +%s%N) - s0) / 1000000))
+    echo "gpu-kb$kb $n $rc $((ms / 1000)).$(printf %03d $((ms % 1000)))" >>"$out/device-newton/times.txt"
+    stamp "device Newton: panel ${kb} KiB, $n realizations, exit $rc"
+done
 python3 benches/device-newton.py "$out/device-newton" "$device" >"$out/device-newton.md" 2>&1 &&
     cat "$out/device-newton.md" >>"$out/SUMMARY.md"
 # All of the machine's cores: the CPU baseline is this machine's own Newton throughput.

@@ -1,6 +1,8 @@
 //! The band structure of the device Newton (`fibernet::solve::band`) on the paper's domains:
 //! half-bandwidth under each node ordering, storage and multiply-adds of one factorisation, and
-//! one factorisation's time on this CPU against faer's supernodal factor of the same matrix.
+//! one factorisation's time on this CPU against faer's supernodal factor of the same matrix;
+//! then what one factorisation moves on the device, column by column against panels
+//! (`gpu::band::factor_traffic`, counted from the kernel's loops).
 //!
 //!   cargo run --release --example band > results/gpu/band.md
 //!
@@ -9,6 +11,9 @@
 //! N_d = 1, seed 0. Times: the median of 5 on one thread, at the reference state with step 1's
 //! rest lengths and the shift 1e-6 of the largest diagonal entry.
 
+use fibernet::gpu::band::{
+    factor_traffic, panel_capacity, panel_width, BandTuning, PANEL_BYTES_MAX,
+};
 use fibernet::model::energy::Terms;
 use fibernet::model::network::Network;
 use fibernet::model::scene::Scene;
@@ -98,6 +103,43 @@ fn main() {
                     },
                 );
             }
+        }
+    }
+    println!("\n## What one factorisation moves on the device\n");
+    println!("Counted from `band_factor`'s loops (`gpu::band::factor_traffic`), f64, row ordering, p = 0.55. `column`: the global-memory path, one column at a time (the window read and written once per column); `panel`: panels of pw columns factorised in workgroup memory, then the trailing window read and written once per panel, in 4 x 4 register tiles. pw is what `gpu::band::panel_width` picks at workgroup size 64 on an adapter with 48 KiB of workgroup memory (NVIDIA's Vulkan limit; the panel takes at most 24 KiB). Global and workgroup traffic are in bytes per multiply-add; a barrier is a workgroup barrier. The solves move the factor once each, n (bw + 1) values, and take 2 barriers per block of pw columns (per column on the column path).\n");
+    println!("| R2 | n | bw | path | pw | global MB | global B / multiply-add | workgroup B / multiply-add | barriers | solve barriers |");
+    println!("|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|");
+    let tuning = BandTuning {
+        wg: 64,
+        software: false,
+        panel_cap: panel_capacity(48 * 1024, PANEL_BYTES_MAX, 8, 64),
+    };
+    for r2 in [10.0f64, 25.0, 35.0, 50.0] {
+        let s = Scene {
+            r2,
+            r1: (0.4 * r2).floor(),
+            p: 0.55,
+            kappa: 1e-6,
+            nd: 1,
+            ..Scene::default()
+        };
+        let net = Network::build(&s).expect("network");
+        let t = Terms::<f64>::new(&net);
+        let l = BandLayout::new(&net.nodes, &t, BandOrdering::Rows);
+        let pw = panel_width(l.bw, tuning) as usize;
+        for (path, p) in [("column", 0), ("panel", pw)] {
+            let c = factor_traffic(l.n, l.bw, p);
+            let mas = c.multiply_adds as f64;
+            println!(
+                "| {r2} | {} | {} | {path} | {p} | {:.1} | {:.2} | {:.2} | {} | {} |",
+                l.n,
+                l.bw,
+                c.global as f64 * 8.0 / 1e6,
+                c.global as f64 * 8.0 / mas,
+                c.workgroup as f64 * 8.0 / mas,
+                c.barriers,
+                4 * l.n.div_ceil(p.max(1)),
+            );
         }
     }
 }

@@ -196,8 +196,10 @@ fn drive_check(c: ptr<function, Ctl>, s: ptr<function, Scal>) -> u32 {
 // run in this module with a second bind group:
 //
 // * binfo[r]: realization r's free DOFs n, half-bandwidth bw, its offsets into the band buffers
-//   (band_off, in values) and into bvec (vec_off), and the columns per dispatch of the kernels
-//   that run over several dispatches (cols).
+//   (band_off, in values) and into bvec (vec_off), the columns per dispatch of the kernels
+//   that run over several dispatches (cols), and the columns per panel of the blocked
+//   factorisation and per block of the solves (panel; 0: the factorisation goes column by
+//   column in global memory).
 // * dofs[node]: the batch node's first free DOF within its realization (NO_DOF when clamped).
 // * hess: the assembled Hessians; fac: their shifted factors (the same shape: lower band by
 //   columns, value (i, j), j <= i <= j + bw, at band_off + j (bw + 1) + i - j).
@@ -210,7 +212,7 @@ fn drive_check(c: ptr<function, Ctl>, s: ptr<function, Scal>) -> u32 {
 
 struct BandInfo {
     n: u32, bw: u32, band_off: u32, vec_off: u32,
-    cols: u32, pad0: u32, pad1: u32, pad2: u32,
+    cols: u32, panel: u32, pad1: u32, pad2: u32,
 }
 
 struct BandScal {
@@ -236,6 +238,11 @@ var<workgroup> band_bw: u32;
 var<workgroup> band_bad: u32;
 var<workgroup> band_lo: u32;
 var<workgroup> band_hi: u32;
+var<workgroup> band_pw: u32;
+// One panel of band_factor's blocked path: its columns in band storage (value (i, j) at
+// (j - j0) (bw + 1) + i - j for panel columns j0 <= j < j0 + panel); PANEL_CAP is set in the
+// prelude from the adapter's workgroup memory (gpu::band::panel_capacity).
+var<workgroup> band_pan: array<real, PANEL_CAP>;
 
 // Realization r's n and bw into band_n and band_bw, and this dispatch's span of its `steps` n
 // column steps (from bctl[r].prog, at most binfo[r].cols; empty once done, when op lacks `flag`,
@@ -245,6 +252,7 @@ fn band_span(r: u32, lid: u32, steps: u32, flag: u32) -> vec2<u32> {
         let info = binfo[r];
         band_n = info.n;
         band_bw = info.bw;
+        band_pw = info.panel;
         let at = bctl[r].prog;
         var end = min(steps * info.n, at + info.cols);
         if bctl[r].stat == 0u || (bctl[r].op & flag) == 0u {

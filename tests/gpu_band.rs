@@ -7,7 +7,7 @@
 //! Tolerance: norm-wise `Tolerance::KERNEL_F64` (1e-12 of the array's largest value; drivers
 //! fuse multiply-adds). A GPU test: with `FIBERNET_REQUIRE_GPU=1` a missing f64 adapter fails.
 
-use fibernet::gpu::band::{BandCtl, BandPlan, BandScal, DeviceBand};
+use fibernet::gpu::band::{columns_per_dispatch, BandCtl, BandPlan, BandScal, DeviceBand};
 use fibernet::gpu::batch::{pack_one, BatchItem};
 use fibernet::gpu::device::DeviceBatch;
 use fibernet::gpu::kernels::{self, State};
@@ -53,14 +53,18 @@ fn normwise(a: &[f64], b: &[f64]) -> f64 {
 
 /// Runs assembly, factorisation (shift: the first rung of the ladder from `lambdas` that factors,
 /// times each diagonal scale) and solve on the device and with the twins, and checks each stage;
-/// realization r is assembled at ramp fraction `fracs[r]`. Returns the device's statuses.
+/// realization r is assembled at ramp fraction `fracs[r]`; `panel` overrides the plan's panel
+/// width (Some(0): the factorisation's column path). Returns the device's statuses and the
+/// panel width the factorisation ran with.
 fn check(
     nets: &[Network],
+    panel: Option<u32>,
     orderings: &[BandOrdering],
     fracs: &[f64],
     lambdas: &[f64],
-) -> Vec<bool> {
+) -> (Vec<bool>, u32) {
     let gpu = open_for_test(true).expect("an f64 adapter");
+    let kern = gpu.kernels::<f64>().expect("kernels");
     let terms: Vec<Terms<f64>> = nets.iter().map(Terms::new).collect();
     let layouts: Vec<BandLayout> = nets
         .iter()
@@ -73,15 +77,21 @@ fn check(
     let items = BatchItem::all(nets, &terms);
     let mut b = pack_one(&items, (0..nets.len()).collect());
     b.params = params_for(&b, METHOD_FIRE, 100, 1, gpu.wg);
-    let plan = BandPlan::new(
-        &b,
-        &layouts.iter().map(Some).collect::<Vec<_>>(),
-        gpu.wg,
-        gpu.desc.software,
+    let tuning = gpu.band_tuning(kern);
+    let mut plan = BandPlan::new(&b, &layouts.iter().map(Some).collect::<Vec<_>>(), tuning);
+    if let Some(pw) = panel {
+        for i in &mut plan.info {
+            i.panel = pw;
+            i.cols = columns_per_dispatch(i.n as usize, i.bw as usize, pw, tuning);
+        }
+    }
+    let pw = plan.info[0].panel;
+    eprintln!(
+        "bw {bw}, panel {pw} (capacity {} values), {} columns per dispatch",
+        kern.panel_cap, plan.info[0].cols
     );
     let mut s: State<f64> = kernels::init_state(&b, 1e-10);
     s.u = random(s.u.len(), 0.05, 7);
-    let kern = gpu.kernels::<f64>().expect("kernels");
     let db = DeviceBatch::new(&gpu.device, &gpu.queue, kern, &b, b.params, &s);
     let dev = DeviceBand::new(&db, plan.clone());
     let tol = Tolerance::KERNEL_F64.rel;
@@ -225,11 +235,10 @@ fn check(
         "a realization without the op was assembled"
     );
     assert!(gpu.failure().is_none(), "device error: {:?}", gpu.failure());
-    status
+    (status, pw)
 }
 
-#[test]
-fn band_kernels_match_their_twins_on_small_varied_networks() {
+fn small_varied() -> (Vec<Network>, [BandOrdering; 4]) {
     let nets = vec![
         net(6.0, 1.0, 1e-2, Model::M3, 1, 0),
         net(7.0, 0.6, 0.0, Model::M1, 2, 1),
@@ -242,19 +251,42 @@ fn band_kernels_match_their_twins_on_small_varied_networks() {
         BandOrdering::Rows,
         BandOrdering::Rows,
     ];
-    // The fourth shift is negative and large: its factorisation must fail, on both sides.
-    let status = check(
+    (nets, orderings)
+}
+
+/// The fourth shift is negative and large: its factorisation must fail, on both sides.
+fn check_small_varied(panel: Option<u32>) -> u32 {
+    let (nets, orderings) = small_varied();
+    let (status, pw) = check(
         &nets,
+        panel,
         &orderings,
         &[0.1, 0.4, 0.75, 1.0],
         &[1e-6, 1e-4, 1e-6, -10.0],
     );
     assert_eq!(status, vec![true, true, true, false]);
+    pw
+}
+
+#[test]
+fn band_kernels_match_their_twins_on_small_varied_networks() {
+    let pw = check_small_varied(None);
+    assert!(pw > 0, "the adapter's panel fits no column of a small band");
+}
+
+/// The factorisation's column path (a band wider than the panel), and panels of 1 and 3
+/// columns (a width that divides neither n nor the band), give the same factors and solutions.
+#[test]
+fn band_factor_paths_and_panel_widths_match_the_twins() {
+    for pw in [0, 1, 3] {
+        assert_eq!(check_small_varied(Some(pw)), pw);
+    }
 }
 
 #[test]
 fn band_kernels_match_their_twins_on_a_w_network() {
     let nets = vec![net(25.0, 0.55, 1e-6, Model::M1, 20, 0)];
-    let status = check(&nets, &[BandOrdering::Rows], &[0.3], &[1e-6]);
+    let (status, pw) = check(&nets, None, &[BandOrdering::Rows], &[0.3], &[1e-6]);
     assert_eq!(status, vec![true]);
+    assert!(pw > 1, "W's band runs without panels (panel {pw})");
 }

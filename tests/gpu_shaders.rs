@@ -11,7 +11,7 @@ use naga::{Literal, TypeInner};
 use std::mem::{offset_of, size_of};
 
 fn module<T: GpuReal>() -> naga::Module {
-    let src = shader_source::<T>(64);
+    let src = shader_source::<T>(64, 3072);
     naga::front::wgsl::parse_str(&src).unwrap_or_else(|e| {
         panic!(
             "WGSL ({}) does not parse:\n{}",
@@ -132,7 +132,7 @@ fn check_layouts<T: GpuReal>() {
         restart_d, side, n_ls, has_hi, hi_inf, has_best, fresh, held, passes);
     let scal = rust_layout!(Scal<T>; dt, alpha, scale, tol, f_dot_v, f_dot_f, f_max2, pr_num, fo_dot_fo, vv, mix, keep, a,
         lo, s_lo, hi, s_hi, best_a, best_s, a_last, s0, a_prev, slope_prev, beta, res_base, pad0);
-    let band = rust_layout!(BandInfo; n, bw, band_off, vec_off, cols, pad0, pad1, pad2);
+    let band = rust_layout!(BandInfo; n, bw, band_off, vec_off, cols, panel, pad1, pad2);
     let band_scal = rust_layout!(BandScal<T>; shift, frac, diag, pad);
     let band_ctl = rust_layout!(BandCtl; stat, prog, op, pad);
     for (name, rust) in [

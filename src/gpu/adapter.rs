@@ -43,6 +43,9 @@ pub struct Gpu {
     /// Workgroup size of the kernels: `types::WG` on hardware, `types::WG_SOFTWARE` on
     /// software adapters; `FIBERNET_GPU_WG` (a power of two, 8..=256) overrides it.
     pub wg: u32,
+    /// Most workgroup memory the band factorisation's panel takes (`band::PANEL_BYTES_MAX`;
+    /// `FIBERNET_GPU_PANEL_KB`, 0..=64, overrides it, 0 choosing the column path).
+    pub panel_bytes: u32,
     failure: Arc<Mutex<Option<String>>>,
     k32: OnceLock<Kernels>,
     k64: OnceLock<Kernels>,
@@ -118,12 +121,18 @@ impl Gpu {
             } else {
                 types::WG
             });
+        let panel_bytes = std::env::var("FIBERNET_GPU_PANEL_KB")
+            .ok()
+            .and_then(|v| v.parse::<u32>().ok())
+            .filter(|kb| *kb <= 64)
+            .map_or(super::band::PANEL_BYTES_MAX, |kb| kb * 1024);
         Gpu {
             device,
             queue,
             desc,
             limits,
             wg,
+            panel_bytes,
             failure,
             k32: OnceLock::new(),
             k64: OnceLock::new(),
@@ -140,13 +149,37 @@ impl Gpu {
             if !self.desc.f64 {
                 return Err(GpuError::NoF64(self.desc.name.clone()));
             }
-            Ok(self
-                .k64
-                .get_or_init(|| Kernels::new::<f64>(&self.device, self.wg)))
+            Ok(self.k64.get_or_init(|| {
+                Kernels::new::<f64>(
+                    &self.device,
+                    self.wg,
+                    self.workgroup_bytes(),
+                    self.panel_bytes,
+                )
+            }))
         } else {
-            Ok(self
-                .k32
-                .get_or_init(|| Kernels::new::<f32>(&self.device, self.wg)))
+            Ok(self.k32.get_or_init(|| {
+                Kernels::new::<f32>(
+                    &self.device,
+                    self.wg,
+                    self.workgroup_bytes(),
+                    self.panel_bytes,
+                )
+            }))
+        }
+    }
+
+    /// Workgroup memory of one workgroup on this device (bytes).
+    pub fn workgroup_bytes(&self) -> u32 {
+        self.limits.max_compute_workgroup_storage_size
+    }
+
+    /// How the band kernels of `kern` (this device's) size their work.
+    pub fn band_tuning(&self, kern: &Kernels) -> super::band::BandTuning {
+        super::band::BandTuning {
+            wg: kern.wg,
+            software: self.desc.software,
+            panel_cap: kern.panel_cap,
         }
     }
 

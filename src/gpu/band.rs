@@ -8,8 +8,11 @@
 //! * `band_diag` (one workgroup per realization): its largest |diagonal entry|;
 //! * `band_shift` (one invocation per node): `fac` = hess + shift I;
 //! * `band_factor` (one workgroup per realization, a few columns per dispatch on software
-//!   adapters, [`columns_per_dispatch`]): `fac` = L with L L^T = hess + shift I;
-//! * `band_solve` (one workgroup per realization): `bvec` = (L L^T)^-1 `bvec`;
+//!   adapters, [`columns_per_dispatch`]): `fac` = L with L L^T = hess + shift I, by panels of
+//!   [`panel_width`] columns factorised in workgroup memory, each followed by one update of the
+//!   trailing window in global memory (column by column where not one column fits);
+//! * `band_solve` (one workgroup per realization): `bvec` = (L L^T)^-1 `bvec`, by blocks of the
+//!   panel width (one thread solves the block's triangle, all update the rows beyond it);
 //! * `band_arm` (one invocation per realization): clears the progress of the kernels that run
 //!   over several dispatches.
 //!
@@ -36,15 +39,159 @@ pub const STORAGE_BUFFERS: u32 = 17;
 /// so there the factorisation and the solves run a few columns per dispatch.
 const SOFTWARE_LOOP_BUDGET: usize = 30_000;
 
-/// Columns per dispatch of `band_factor` and `band_solve` for half-bandwidth `bw` and
-/// workgroup size `wg`: all of them on hardware, within [`SOFTWARE_LOOP_BUDGET`] on software.
-pub fn columns_per_dispatch(n: usize, bw: usize, wg: usize, software: bool) -> u32 {
-    if !software {
+/// Most columns of one panel of the blocked factorisation (`band_factor`'s panel path): each
+/// panel costs one pass of the trailing window through global memory instead of one per
+/// column, and its columns are factorised in workgroup memory one after another.
+pub const PANEL_MAX: usize = 16;
+
+/// Most workgroup memory the panel takes by default (bytes), below the adapter's limit: a
+/// larger panel cuts the global traffic further (about as 1 / pw) but lowers the number of
+/// workgroups an SM holds at once; `FIBERNET_GPU_PANEL_KB` (0..=64; 0: the column path) sets
+/// it, for measuring the trade on hardware.
+pub const PANEL_BYTES_MAX: u32 = 24 * 1024;
+
+/// Values of `real` (of `real_size` bytes) the panel array `band_pan` holds on an adapter
+/// with `workgroup_bytes` of workgroup memory (`max_compute_workgroup_storage_size`) for
+/// kernels of workgroup size `wg`, the panel taking at most `panel_bytes`: written into the
+/// WGSL prelude as `PANEL_CAP` (at least 1: WGSL arrays are not empty). What the module's other
+/// workgroup variables take (the five reduction arrays `red_*` of `wg` values and the `band_*`
+/// scalars of `common.wgsl`) is kept free, whether or not an entry point counts them.
+pub fn panel_capacity(workgroup_bytes: u32, panel_bytes: u32, real_size: usize, wg: u32) -> u32 {
+    let reserved = 5 * wg * real_size as u32 + 64;
+    let bytes = workgroup_bytes.saturating_sub(reserved).min(panel_bytes);
+    (bytes / real_size as u32).max(1)
+}
+
+/// What sizes the band kernels' work on one adapter: their workgroup size, whether the adapter
+/// is a software one (which caps the loop iterations of an invocation), and the panel capacity
+/// the kernels were compiled with (`Kernels::panel_cap`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct BandTuning {
+    pub wg: u32,
+    pub software: bool,
+    pub panel_cap: u32,
+}
+
+/// Loop iterations one invocation of `band_factor` runs per panel of `pw` columns at
+/// half-bandwidth `bw` and workgroup size `wg` (an upper bound: loading and storing the panel,
+/// its columns' scaling and updates, and the trailing window's 4 x 4 tiles with their `pw`
+/// terms and the loops that load and store them).
+fn panel_iterations(bw: usize, pw: usize, wg: usize) -> usize {
+    let w = bw + 1;
+    let move_panel = 2 * (pw * w).div_ceil(wg);
+    let columns = pw * (w.div_ceil(wg) + pw * w.div_ceil(wg) + 2);
+    let nt = bw.div_ceil(4);
+    let tiles = nt.div_ceil(2) * (nt + 1);
+    let trailing = tiles.div_ceil(wg) * (pw + 1 + 8 * 4);
+    move_panel + columns + trailing + 8
+}
+
+/// Panel width of the blocked factorisation at half-bandwidth `bw` (`BandInfo::panel`): as
+/// many columns as the compiled panel holds, at most [`PANEL_MAX`], and on a software adapter
+/// few enough that one panel fits [`SOFTWARE_LOOP_BUDGET`]; 0 when not one column fits (the
+/// global-memory path, column by column).
+pub fn panel_width(bw: usize, t: BandTuning) -> u32 {
+    let mut pw = (t.panel_cap as usize / (bw + 1)).min(PANEL_MAX);
+    if t.software {
+        while pw > 0 && panel_iterations(bw, pw, t.wg as usize) > SOFTWARE_LOOP_BUDGET {
+            pw -= 1;
+        }
+    }
+    pw as u32
+}
+
+/// Columns per dispatch of `band_factor` and `band_solve` for half-bandwidth `bw` and panel
+/// width `pw` (0: column by column): all of them on hardware, within [`SOFTWARE_LOOP_BUDGET`]
+/// on software (whole panels).
+pub fn columns_per_dispatch(n: usize, bw: usize, pw: u32, t: BandTuning) -> u32 {
+    if !t.software {
         return (2 * n).max(1) as u32;
+    }
+    let wg = t.wg as usize;
+    if pw > 0 {
+        let pw = pw as usize;
+        return ((SOFTWARE_LOOP_BUDGET / panel_iterations(bw, pw, wg)).max(1) * pw) as u32;
     }
     // Per column a thread scales bw / wg values and updates bw / wg columns of up to bw values.
     let per_column = bw.div_ceil(wg) * (bw + 1) + bw.div_ceil(wg) + 4;
     (SOFTWARE_LOOP_BUDGET / per_column).max(1) as u32
+}
+
+/// What one factorisation of order n and half-bandwidth bw moves and waits for in
+/// `band_factor`, counted from its loops ([`factor_traffic`]): the model of
+/// `results/gpu/README.md`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct FactorTraffic {
+    /// Multiply-adds (as `solve::band::factor_multiply_adds`).
+    pub multiply_adds: u64,
+    /// Values read or written in global (storage) memory.
+    pub global: u64,
+    /// Values read or written in workgroup memory.
+    pub workgroup: u64,
+    /// Workgroup barriers (a `workgroupUniformLoad` counts as one).
+    pub barriers: u64,
+}
+
+/// [`FactorTraffic`] of `band_factor` on a band of order `n` and half-bandwidth `bw` with panel
+/// width `pw` (0: the column path), counted loop by loop as the kernel runs them.
+pub fn factor_traffic(n: usize, bw: usize, pw: usize) -> FactorTraffic {
+    let mut t = FactorTraffic::default();
+    let tri = |m: u64| m * (m + 1) / 2;
+    if pw == 0 {
+        for j in 0..n {
+            let m = bw.min(n - 1 - j) as u64;
+            // Pivot read and root stored, the column scaled, then per trailing column its
+            // multiplier and, per multiply-add, two reads and a write.
+            t.multiply_adds += m + tri(m);
+            t.global += 2 + 2 * m + m + 3 * tri(m);
+            t.barriers += 3;
+        }
+        return t;
+    }
+    let w = bw + 1;
+    let mut j0 = 0;
+    while j0 < n {
+        let p = pw.min(n - j0);
+        t.global += 2 * (p * w) as u64;
+        t.workgroup += 2 * (p * w) as u64;
+        t.barriers += 1;
+        for jj in 0..p {
+            let m = bw.min(n - 1 - (j0 + jj)) as u64;
+            let ks = ((p - jj - 1) as u64).min(m);
+            let upd: u64 = (1..=ks).map(|k| m - k + 1).sum();
+            t.multiply_adds += m + upd;
+            t.workgroup += 3 + 2 * m + ks + 3 * upd;
+            t.barriers += 3;
+        }
+        let c0 = j0 + p;
+        if c0 < n {
+            let last = (j0 + p - 1 + bw).min(n - 1);
+            let nt = bw.div_ceil(4);
+            for ti in 0..nt {
+                for tj in 0..=ti {
+                    let (r0, k0) = (4 * ti, 4 * tj);
+                    let inside = |ri: usize, cc: usize| cc <= ri && ri < bw && c0 + ri <= last;
+                    let entries = (0..4)
+                        .flat_map(|b| (0..4).map(move |a| (r0 + a, k0 + b)))
+                        .filter(|&(ri, cc)| inside(ri, cc))
+                        .count() as u64;
+                    let jlo = if c0 + r0 > j0 + bw { c0 + r0 - bw } else { j0 };
+                    let terms = c0.saturating_sub(jlo) as u64;
+                    t.global += 2 * entries;
+                    t.workgroup += 8 * terms;
+                    // Multiply-adds that count: the entries' in-band terms.
+                    t.multiply_adds += (0..4)
+                        .flat_map(|b| (0..4).map(move |a| (r0 + a, k0 + b)))
+                        .filter(|&(ri, cc)| inside(ri, cc))
+                        .map(|(ri, _)| c0 - jlo.max((c0 + ri).saturating_sub(bw)))
+                        .sum::<usize>() as u64;
+                }
+            }
+        }
+        t.barriers += 2;
+        j0 += p;
+    }
+    t
 }
 
 /// Realization r's band dimensions and offsets (`BandInfo` in WGSL).
@@ -61,7 +208,9 @@ pub struct BandInfo {
     pub vec_off: u32,
     /// Columns (or solve steps) of `band_factor` (`band_solve`) per dispatch.
     pub cols: u32,
-    pub pad0: u32,
+    /// Columns per panel of the blocked factorisation and per block of the solves
+    /// ([`panel_width`]; 0: the factorisation runs column by column in global memory).
+    pub panel: u32,
     pub pad1: u32,
     pub pad2: u32,
 }
@@ -130,13 +279,11 @@ impl BandPlan {
 
 impl BandPlan {
     /// The plan of `batch` whose realization r has layout `layouts[r]` (None: a slot's empty
-    /// realization, which gets n = 0), for kernels of workgroup size `wg` on a software
-    /// (`software`) or hardware adapter.
+    /// realization, which gets n = 0), for kernels tuned as `tuning` says.
     pub fn new<T>(
         batch: &Batch<T>,
         layouts: &[Option<&BandLayout>],
-        wg: u32,
-        software: bool,
+        tuning: BandTuning,
     ) -> BandPlan {
         assert_eq!(
             layouts.len(),
@@ -167,12 +314,14 @@ impl BandPlan {
                 );
                 let at = rg.node_off as usize;
                 dofs[at..at + l.dofs().len()].copy_from_slice(l.dofs());
+                let panel = panel_width(l.bw, tuning);
                 let i = BandInfo {
                     n: l.n as u32,
                     bw: l.bw as u32,
                     band_off: band_len as u32,
                     vec_off: vec_len as u32,
-                    cols: columns_per_dispatch(l.n, l.bw, wg as usize, software),
+                    cols: columns_per_dispatch(l.n, l.bw, panel, tuning),
+                    panel,
                     ..BandInfo::default()
                 };
                 band_len += l.n * (l.bw + 1);
@@ -392,5 +541,65 @@ impl<'b, 'a, T: GpuReal> DeviceBand<'b, 'a, T> {
     /// The integer band state of every realization.
     pub fn read_ctl(&self) -> Result<Vec<BandCtl>, GpuError> {
         self.read(&self.bctl, self.plan.info.len())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::solve::band::factor_multiply_adds;
+
+    /// The counted loops cover exactly the twin's multiply-adds, on either path and at panel
+    /// widths that divide neither n nor the band, and the panels cut the global traffic.
+    #[test]
+    fn factor_traffic_counts_the_twins_work_and_panels_cut_global_traffic() {
+        for (n, bw) in [(1, 0), (7, 3), (50, 9), (301, 40), (120, 130)] {
+            let col = factor_traffic(n, bw, 0);
+            assert_eq!(
+                col.multiply_adds,
+                factor_multiply_adds(n, bw),
+                "n {n} bw {bw}"
+            );
+            for pw in [1, 3, 16] {
+                let pan = factor_traffic(n, bw, pw);
+                assert_eq!(
+                    pan.multiply_adds,
+                    factor_multiply_adds(n, bw),
+                    "n {n} bw {bw} pw {pw}"
+                );
+                if n == 301 && pw == 16 {
+                    assert!(8 * pan.global < col.global, "{pan:?} against {col:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn panels_fit_the_workgroup_memory_and_the_software_loop_budget() {
+        let t = |cap, software| BandTuning {
+            wg: 16,
+            software,
+            panel_cap: cap,
+        };
+        // 24 KiB of f64 at workgroup size 16 on a 32 KiB adapter.
+        assert_eq!(panel_capacity(32 * 1024, PANEL_BYTES_MAX, 8, 16), 3072);
+        assert_eq!(
+            panel_width(193, t(panel_capacity(48 * 1024, 0, 8, 64), false)),
+            0
+        );
+        assert_eq!(
+            panel_capacity(16 * 1024, PANEL_BYTES_MAX, 8, 64),
+            (16 * 1024 - 5 * 64 * 8 - 64) / 8
+        );
+        assert_eq!(panel_width(193, t(3072, false)), 15);
+        assert_eq!(panel_width(57, t(3072, false)), PANEL_MAX as u32);
+        assert_eq!(panel_width(4000, t(3072, false)), 0);
+        for bw in [10, 57, 193, 265, 383] {
+            let pw = panel_width(bw, t(3072, true)) as usize;
+            assert!(pw >= 1, "bw {bw}");
+            assert!(panel_iterations(bw, pw, 16) <= SOFTWARE_LOOP_BUDGET);
+            let cols = columns_per_dispatch(5000, bw, pw as u32, t(3072, true)) as usize;
+            assert_eq!(cols % pw, 0, "whole panels per dispatch");
+        }
     }
 }

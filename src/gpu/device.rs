@@ -98,11 +98,12 @@ pub fn kernel(name: &str) -> &'static Kernel {
         .unwrap_or_else(|| panic!("no kernel {name} in the table"))
 }
 
-/// The whole WGSL module for precision `T` and workgroup size `wg`: prelude + common.wgsl +
-/// every kernel file.
-pub fn shader_source<T: GpuReal>(wg: u32) -> String {
+/// The whole WGSL module for precision `T`, workgroup size `wg` and a band panel of
+/// `panel_cap` values (`band::panel_capacity`): prelude + common.wgsl + every kernel file.
+pub fn shader_source<T: GpuReal>(wg: u32, panel_cap: u32) -> String {
     let mut s = String::from(T::PRELUDE);
     s.push_str(&format!("const WG: u32 = {wg}u;\n"));
+    s.push_str(&format!("const PANEL_CAP: u32 = {panel_cap}u;\n"));
     for (name, v) in super::types::STATE_CONSTANTS {
         s.push_str(&format!("const {name}: u32 = {v}u;\n"));
     }
@@ -145,6 +146,8 @@ pub fn shader_source<T: GpuReal>(wg: u32) -> String {
 pub struct Kernels {
     /// Workgroup size the kernels were compiled with.
     pub wg: u32,
+    /// Values of the band factorisation's workgroup panel (`PANEL_CAP` in WGSL).
+    pub panel_cap: u32,
     pub layout: wgpu::BindGroupLayout,
     /// Group 1 of the band kernels (`gpu::band`).
     pub band_layout: wgpu::BindGroupLayout,
@@ -152,10 +155,20 @@ pub struct Kernels {
 }
 
 impl Kernels {
-    pub fn new<T: GpuReal>(device: &wgpu::Device, wg: u32) -> Kernels {
+    /// The pipelines of precision `T` at workgroup size `wg` on a device with
+    /// `workgroup_bytes` of workgroup memory per workgroup, the band panel taking at most
+    /// `panel_bytes` of it (`band::panel_capacity`).
+    pub fn new<T: GpuReal>(
+        device: &wgpu::Device,
+        wg: u32,
+        workgroup_bytes: u32,
+        panel_bytes: u32,
+    ) -> Kernels {
+        let panel_cap =
+            super::band::panel_capacity(workgroup_bytes, panel_bytes, std::mem::size_of::<T>(), wg);
         let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("fibernet"),
-            source: wgpu::ShaderSource::Wgsl(shader_source::<T>(wg).into()),
+            source: wgpu::ShaderSource::Wgsl(shader_source::<T>(wg, panel_cap).into()),
         });
         let mut entries = vec![wgpu::BindGroupLayoutEntry {
             binding: 0,
@@ -211,6 +224,7 @@ impl Kernels {
             .collect();
         Kernels {
             wg,
+            panel_cap,
             layout,
             band_layout,
             pipelines,

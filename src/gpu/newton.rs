@@ -221,8 +221,7 @@ fn batch(
     let plan = BandPlan::new(
         &b,
         &layouts.iter().map(Some).collect::<Vec<_>>(),
-        gpu.wg,
-        gpu.desc.software,
+        gpu.band_tuning(kern),
     );
     let dev = DeviceBand::new(&db, plan);
     let (req_tx, req_rx) = channel::<(usize, Request)>();

@@ -162,9 +162,9 @@ pub fn shift_into(h: &Band, mu: f64, f: &mut Band) {
     }
 }
 
-/// In-place band Cholesky L L^T of `f` (twin of `band_factor`'s second phase), right-looking one
-/// column at a time: the pivot, the scaled column, then the rank-one update of the trailing
-/// window, column by column. False at the first pivot that is not positive and finite (the
+/// In-place band Cholesky L L^T of `f` (twin of `band_factor`, whose panels keep these
+/// operations on every entry in this order), right-looking one column at a time: the pivot,
+/// the scaled column, then the rank-one update of the trailing window, column by column. False at the first pivot that is not positive and finite (the
 /// matrix is then not positive definite, and `f` holds no usable factor).
 pub fn factor(f: &mut Band) -> bool {
     factor_values(f.n, f.bw, &mut f.a)
