@@ -6,6 +6,9 @@
 //! tensions within 1e-9 of the force scale, D_far within 1e-9 relative (to |D_far|, or to 1e-3 of
 //! the force scale where D_far is smaller: round-off on networks without tension), converged.
 //!
+//! Refill: realizations that pass through fewer slots than they are (a slot takes the next one
+//! when its own finishes) end exactly where they end in a batch of their own.
+//!
 //! A GPU test: with `FIBERNET_REQUIRE_GPU=1` a missing f64 adapter fails.
 
 use fibernet::gpu::newton::relax_newton_on;
@@ -95,7 +98,7 @@ fn a_device_lost_mid_protocol_ends_the_batch_and_the_cpu_reruns_it() {
     let failure =
         || (calls.fetch_add(1, Ordering::SeqCst) > 20).then(|| "device lost (test)".to_string());
     // Returning at all means every worker was joined: none waits for an answer.
-    let out = fibernet::gpu::newton::relax_newton_with(&gpu, &refs, &opts, &failure);
+    let out = fibernet::gpu::newton::relax_newton_with(&gpu, &refs, &opts, 3, &failure);
     assert!(
         matches!(out, Err(fibernet::gpu::GpuError::Lost(_))),
         "{:?}",
@@ -118,5 +121,55 @@ fn a_device_lost_mid_protocol_ends_the_batch_and_the_cpu_reruns_it() {
     for r in &recs {
         assert_eq!(r.backend, "cpu");
         assert!(r.converged);
+    }
+}
+
+/// Eight varied realizations (the largest band first, so later ones fit smaller into a slot)
+/// through 3 slots, refilled as they finish, against the same eight each in a batch of one:
+/// the same displacements bit for bit, the same iterations. Then `run_records` with two slots:
+/// records of backend gpu, converged, the D_far of the batch.
+#[test]
+fn refilled_slots_give_each_realization_its_own_result() {
+    let gpu = open_for_test(true).expect("an f64 adapter");
+    let mut nets: Vec<Network> = cases().into_iter().take(8).collect();
+    nets.sort_by_key(|n| std::cmp::Reverse(n.nodes.len()));
+    let refs: Vec<&Network> = nets.iter().collect();
+    let opts = SolveOptions::default_for::<f64>(Method::Newton);
+    let failure = || gpu.failure();
+    let (slotted, st) = fibernet::gpu::newton::relax_newton_with(&gpu, &refs, &opts, 3, &failure)
+        .expect("device Newton through 3 slots");
+    eprintln!("{st:?}");
+    for (i, (net, r)) in refs.iter().zip(&slotted).enumerate() {
+        let (alone, _) = relax_newton_on(&gpu, &[*net], &opts).expect("device Newton alone");
+        assert!(r.converged(), "realization {i} did not converge");
+        let its = |x: &fibernet::solve::Relaxed<f64>| -> Vec<usize> {
+            x.steps.iter().map(|s| s.iterations).collect()
+        };
+        assert_eq!(its(r), its(&alone[0]), "realization {i}: iterations");
+        assert!(
+            r.u == alone[0].u,
+            "realization {i}: a refilled slot changed the result"
+        );
+    }
+    let jobs: Vec<(Network, fibernet::run::record::Provenance)> = nets
+        .iter()
+        .map(|n| {
+            (
+                n.clone(),
+                fibernet::run::record::Provenance::cpu("lattice", None),
+            )
+        })
+        .collect();
+    let gopts = fibernet::gpu::GpuOptions {
+        slots: Some(2),
+        ..fibernet::gpu::GpuOptions::default()
+    };
+    let recs =
+        fibernet::gpu::run_records(&gpu, &jobs, &opts, fibernet::run::Precision::F64, &gopts);
+    for ((r, net), s) in recs.iter().zip(&nets).zip(&slotted) {
+        assert_eq!(r.backend, "gpu");
+        assert!(r.converged);
+        let t = Terms::<f64>::new(net);
+        assert_eq!(r.d_far, observe(net, &t, &s.u).d_far);
     }
 }

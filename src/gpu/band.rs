@@ -285,6 +285,27 @@ impl BandPlan {
         layouts: &[Option<&BandLayout>],
         tuning: BandTuning,
     ) -> BandPlan {
+        BandPlan::build(batch, layouts, None, tuning)
+    }
+
+    /// [`BandPlan::new`] for a slotted batch (`batch::pack_slots`) whose layouts share one
+    /// half-bandwidth: every slot gets the room of `room_n` free DOFs, so that any realization of
+    /// at most that many can later take it ([`DeviceBand::set_slot`]).
+    pub fn slotted<T>(
+        batch: &Batch<T>,
+        layouts: &[Option<&BandLayout>],
+        room_n: usize,
+        tuning: BandTuning,
+    ) -> BandPlan {
+        BandPlan::build(batch, layouts, Some(room_n), tuning)
+    }
+
+    fn build<T>(
+        batch: &Batch<T>,
+        layouts: &[Option<&BandLayout>],
+        room_n: Option<usize>,
+        tuning: BandTuning,
+    ) -> BandPlan {
         assert_eq!(
             layouts.len(),
             batch.ranges.len(),
@@ -314,18 +335,15 @@ impl BandPlan {
                 );
                 let at = rg.node_off as usize;
                 dofs[at..at + l.dofs().len()].copy_from_slice(l.dofs());
-                let panel = panel_width(l.bw, tuning);
                 let i = BandInfo {
-                    n: l.n as u32,
-                    bw: l.bw as u32,
                     band_off: band_len as u32,
                     vec_off: vec_len as u32,
-                    cols: columns_per_dispatch(l.n, l.bw, panel, tuning),
-                    panel,
-                    ..BandInfo::default()
+                    ..BandInfo::of(l, tuning)
                 };
-                band_len += l.n * (l.bw + 1);
-                vec_len += l.n;
+                let n = room_n.unwrap_or(l.n);
+                assert!(l.n <= n, "a layout larger than its slot");
+                band_len += n * (l.bw + 1);
+                vec_len += n;
                 i
             })
             .collect();
@@ -335,6 +353,20 @@ impl BandPlan {
             dofs,
             band_len,
             vec_len,
+        }
+    }
+}
+
+impl BandInfo {
+    /// The dimensions, panel and columns per dispatch of `l` (offsets zero).
+    fn of(l: &BandLayout, tuning: BandTuning) -> BandInfo {
+        let panel = panel_width(l.bw, tuning);
+        BandInfo {
+            n: l.n as u32,
+            bw: l.bw as u32,
+            cols: columns_per_dispatch(l.n, l.bw, panel, tuning),
+            panel,
+            ..BandInfo::default()
         }
     }
 }
@@ -367,6 +399,8 @@ pub type RoundReadback<T> = (Vec<BandScal<T>>, Vec<BandCtl>, Vec<Vec<T>>);
 pub struct DeviceBand<'b, 'a, T> {
     db: &'b DeviceBatch<'a, T>,
     pub plan: BandPlan,
+    binfo: wgpu::Buffer,
+    dofs: wgpu::Buffer,
     hess: wgpu::Buffer,
     fac: wgpu::Buffer,
     bvec: wgpu::Buffer,
@@ -412,6 +446,8 @@ impl<'b, 'a, T: GpuReal> DeviceBand<'b, 'a, T> {
         DeviceBand {
             db,
             plan,
+            binfo,
+            dofs,
             hess,
             fac,
             bvec,
@@ -450,6 +486,43 @@ impl<'b, 'a, T: GpuReal> DeviceBand<'b, 'a, T> {
             }
         }
         queue.submit([enc.finish()]);
+    }
+
+    /// Slot `s` of a slotted plan ([`BandPlan::slotted`]) takes a realization of layout `l`
+    /// (the plan's half-bandwidth) whose nodes are `new` in the batch, after one whose nodes
+    /// were `old`: its dimensions and the free DOFs of its nodes, on the host and the device,
+    /// before the next submitted work.
+    pub fn set_slot(
+        &mut self,
+        s: usize,
+        l: &BandLayout,
+        old: std::ops::Range<usize>,
+        new: std::ops::Range<usize>,
+        tuning: BandTuning,
+    ) {
+        let i = &mut self.plan.info[s];
+        assert_eq!(l.bw, i.bw as usize, "a slot keeps its half-bandwidth");
+        assert_eq!(l.dofs().len(), new.len(), "layout of another network");
+        *i = BandInfo {
+            band_off: i.band_off,
+            vec_off: i.vec_off,
+            ..BandInfo::of(l, tuning)
+        };
+        let d = &mut self.plan.dofs;
+        d[old.clone()].fill(u32::MAX);
+        d[new.clone()].copy_from_slice(l.dofs());
+        let span = old.start.min(new.start)..old.end.max(new.end);
+        let q = self.db.parts().1;
+        q.write_buffer(
+            &self.binfo,
+            (s * std::mem::size_of::<BandInfo>()) as u64,
+            bytemuck::bytes_of(&self.plan.info[s]),
+        );
+        q.write_buffer(
+            &self.dofs,
+            (4 * span.start) as u64,
+            bytemuck::cast_slice(&d[span]),
+        );
     }
 
     /// Writes every realization's real band state.

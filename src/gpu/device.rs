@@ -453,12 +453,12 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
         );
     }
 
-    /// Writes realization `r`'s displacements (all its nodes, flat), before the next submitted
-    /// work.
-    pub(crate) fn write_u(&self, r: usize, u: &[T]) {
+    /// Writes the displacements of the realization whose nodes are `rg` (all of them, flat),
+    /// before the next submitted work.
+    pub(crate) fn write_u(&self, rg: Range, u: &[T]) {
         let sz = std::mem::size_of::<T>() as u64;
-        assert_eq!(u.len(), 2 * self.batch.ranges[r].n_nodes as usize);
-        let n0 = 2 * self.batch.ranges[r].node_off as u64;
+        assert_eq!(u.len(), 2 * rg.n_nodes as usize);
+        let n0 = 2 * rg.node_off as u64;
         self.queue
             .write_buffer(&self.u, sz * n0, bytemuck::cast_slice(u));
     }

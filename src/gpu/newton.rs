@@ -19,10 +19,10 @@
 //! (`tests/gpu_newton.rs`); the rest lengths reach the device as their ramp fraction.
 
 use super::band::{BandCtl, BandPlan, BandScal, DeviceBand};
-use super::batch::{pack_one, BatchItem};
+use super::batch::{pack_slots, slot_at, BatchItem, Image, Sizes};
 use super::device::DeviceBatch;
-use super::kernels::init_state;
-use super::types::{BAND_OP_ASSEMBLE, BAND_OP_FACTOR, BAND_OP_SOLVE, METHOD_FIRE};
+use super::kernels::{init_state, start_ctl, start_scal};
+use super::types::{Range, BAND_OP_ASSEMBLE, BAND_OP_FACTOR, BAND_OP_SOLVE, METHOD_FIRE};
 use super::{params_for, Gpu, GpuError};
 use crate::model::energy::Terms;
 use crate::model::network::Network;
@@ -111,52 +111,36 @@ pub struct DeviceNewtonStats {
     pub solves: u64,
 }
 
-/// Realizations per device Newton batch at most (each has a host thread).
-const MAX_BATCH: usize = 256;
+/// Slots of a device Newton batch at most (each has a host thread).
+const MAX_SLOTS: usize = 256;
 
-/// [`relax_newton_on`] over `nets` in consecutive batches that fit the adapter's largest
-/// binding (two band buffers of n (bw + 1) values per realization) and `gopts.slots`; a batch
-/// that fails leaves its realizations `None` with the error, and the later ones are not run.
+/// [`relax_newton_on`] over `nets` through at most `gopts.slots` device slots (256 if none; as
+/// many as the adapter's largest binding holds: two band buffers of the largest realization's
+/// room per slot), each slot taking the next realization as its own finishes (in-flight
+/// refill). A device failure keeps the results of the realizations that had finished and leaves
+/// the others `None` with the error.
 pub fn relax_newton_batches(
     gpu: &Gpu,
     nets: &[&Network],
     opts: &SolveOptions,
     gopts: &super::GpuOptions,
 ) -> super::BatchOutcome {
-    let mut out = super::BatchOutcome::empty(nets.len());
-    let limit = gpu.batch_limits().max_binding_bytes as usize;
-    let cap = gopts.slots.unwrap_or(MAX_BATCH).clamp(1, MAX_BATCH);
-    let mut at = 0;
     let jobs = jobs_of(nets);
-    while at < nets.len() {
-        // Grow the batch while its band buffers fit one binding.
-        let (mut end, mut bw_max, mut n_sum) = (at, 1usize, 0usize);
-        while end < nets.len() && end - at < cap {
-            let l = &jobs[end].1;
-            let (bw2, n2) = (bw_max.max(l.bw), n_sum + l.n);
-            if end > at && n2 * (bw2 + 1) * 8 > limit {
-                break;
-            }
-            (bw_max, n_sum, end) = (bw2, n2, end + 1);
-        }
-        let failure = || gpu.failure();
-        let run = super::guarded(&failure, || {
-            batch(gpu, &nets[at..end], &jobs[at..end], opts, &failure)
-        });
-        match run {
-            Ok((rel, st)) => {
-                out.iterations += st.rounds;
-                for (k, r) in rel.into_iter().enumerate() {
-                    out.results[at + k] = Some(r);
-                }
-            }
-            Err(e) => {
-                out.error = Some(e);
-                return out;
-            }
-        }
-        at = end;
-    }
+    let bw = jobs.iter().map(|j| j.1.bw).max().unwrap_or(1);
+    let room_n = jobs.iter().map(|j| j.1.n).max().unwrap_or(1).max(1);
+    let per_slot = room_n * (bw + 1) * 8;
+    let fit = (gpu.batch_limits().max_binding_bytes as usize / per_slot).max(1);
+    let slots = gopts
+        .slots
+        .unwrap_or(MAX_SLOTS)
+        .clamp(1, MAX_SLOTS)
+        .min(fit);
+    let failure = || gpu.failure();
+    let r = refill(gpu, nets, &jobs, opts, slots, &failure);
+    let mut out = super::BatchOutcome::empty(nets.len());
+    out.iterations = r.stats.rounds;
+    out.results = r.results;
+    out.error = r.error;
     out
 }
 
@@ -179,95 +163,199 @@ pub fn relax_newton_on(
     nets: &[&Network],
     opts: &SolveOptions,
 ) -> Result<(Vec<Relaxed<f64>>, DeviceNewtonStats), GpuError> {
-    relax_newton_with(gpu, nets, opts, &|| gpu.failure())
+    relax_newton_with(gpu, nets, opts, nets.len(), &|| gpu.failure())
 }
 
-/// [`relax_newton_on`] with the device's failure report asked through `failure` (before every
-/// round; tests inject a failure mid-protocol). A failure ends the batch with `Err`: its
-/// workers finish at once (their requests get no answer) and no half-done result comes back.
+/// [`relax_newton_on`] through `slots` slots (refilled as realizations finish), with the
+/// device's failure report asked through `failure` (before every round; tests inject a failure
+/// mid-protocol). A failure ends the batch with `Err`: its workers finish at once (their
+/// requests get no answer) and no half-done result comes back.
 pub fn relax_newton_with(
     gpu: &Gpu,
     nets: &[&Network],
     opts: &SolveOptions,
+    slots: usize,
     failure: &(dyn Fn() -> Option<String> + Sync),
 ) -> Result<(Vec<Relaxed<f64>>, DeviceNewtonStats), GpuError> {
-    // A device that fails while buffers are made panics inside wgpu: reported as lost.
-    super::guarded(failure, || batch(gpu, nets, &jobs_of(nets), opts, failure))
+    let r = refill(gpu, nets, &jobs_of(nets), opts, slots, failure);
+    match r.error {
+        Some(e) => Err(e),
+        None => Ok((
+            r.results
+                .into_iter()
+                .map(|x| x.expect("every realization ran"))
+                .collect(),
+            r.stats,
+        )),
+    }
 }
 
-/// One batch: `nets` with their arrays and layouts `jobs` ([`jobs_of`]).
-fn batch(
+/// What [`refill`] returns: per realization its result (None when the device failed before it
+/// finished), the counts, and the failure.
+struct Refilled {
+    results: Vec<Option<Relaxed<f64>>>,
+    stats: DeviceNewtonStats,
+    error: Option<GpuError>,
+}
+
+/// `nets` with their arrays and layouts `jobs` ([`jobs_of`]) through `slots` device slots: the
+/// first realizations start in them, and a slot whose realization finishes takes the next one
+/// (its network image, band dimensions and a fresh host thread) before the next round.
+fn refill(
     gpu: &Gpu,
     nets: &[&Network],
     jobs: &[(Terms<f64>, BandLayout)],
     opts: &SolveOptions,
+    slots: usize,
     failure: &(dyn Fn() -> Option<String> + Sync),
-) -> Result<(Vec<Relaxed<f64>>, DeviceNewtonStats), GpuError> {
+) -> Refilled {
+    let n = nets.len();
+    let mut out = Refilled {
+        results: (0..n).map(|_| None).collect(),
+        stats: DeviceNewtonStats::default(),
+        error: None,
+    };
+    if n == 0 {
+        return out;
+    }
+    // A device that fails while buffers are made panics inside wgpu: reported as lost.
+    let run = super::guarded(failure, || {
+        slotted(
+            gpu,
+            nets,
+            jobs,
+            opts,
+            slots.clamp(1, n),
+            failure,
+            &mut out.results,
+        )
+    });
+    match run {
+        Ok(st) => out.stats = st,
+        Err(e) => out.error = Some(e),
+    }
+    out
+}
+
+/// The body of [`refill`], writing each finished realization's result into `results`.
+fn slotted(
+    gpu: &Gpu,
+    nets: &[&Network],
+    jobs: &[(Terms<f64>, BandLayout)],
+    opts: &SolveOptions,
+    n_slots: usize,
+    failure: &(dyn Fn() -> Option<String> + Sync),
+    results: &mut [Option<Relaxed<f64>>],
+) -> Result<DeviceNewtonStats, GpuError> {
     if !gpu.desc.f64 {
         return Err(GpuError::NoF64(gpu.desc.to_string()));
     }
+    let n = nets.len();
     let bw = jobs.iter().map(|j| j.1.bw).max().unwrap_or(1);
+    let room_n = jobs.iter().map(|j| j.1.n).max().unwrap_or(1);
     let layouts: Vec<BandLayout> = jobs.iter().map(|j| j.1.clone().widened(bw)).collect();
     let items: Vec<BatchItem<f64>> = nets
         .iter()
         .zip(jobs)
         .map(|(n, j)| BatchItem::of(n, &j.0))
         .collect();
-    let mut b = pack_one(&items, (0..nets.len()).collect());
+    let room = Sizes::slot(&items);
+    let mut b = pack_slots(&items, &room, (0..n_slots).collect());
     b.params = params_for(&b, METHOD_FIRE, 1, 1, gpu.wg);
     let state = init_state(&b, 1e-12);
     let kern = gpu.kernels::<f64>()?;
+    let tuning = gpu.band_tuning(kern);
     let db = DeviceBatch::new(&gpu.device, &gpu.queue, kern, &b, b.params, &state);
-    let plan = BandPlan::new(
-        &b,
-        &layouts.iter().map(Some).collect::<Vec<_>>(),
-        gpu.band_tuning(kern),
-    );
-    let dev = DeviceBand::new(&db, plan);
+    let mut plan_layouts: Vec<Option<&BandLayout>> = layouts[..n_slots].iter().map(Some).collect();
+    plan_layouts.push(None);
+    let plan = BandPlan::slotted(&b, &plan_layouts, room_n, tuning);
+    let mut dev = DeviceBand::new(&db, plan);
     let (req_tx, req_rx) = channel::<(usize, Request)>();
-    let mut rep_tx = Vec::new();
-    let mut linears = Vec::new();
-    for (slot, l) in layouts.into_iter().enumerate() {
-        let (tx, rx) = channel();
-        rep_tx.push(tx);
-        linears.push(DeviceLinear {
-            slot,
-            layout: l,
-            tx: req_tx.clone(),
-            rx: Mutex::new(rx),
-        });
-    }
-    drop(req_tx);
+    let mut ranges: Vec<Range> = b.ranges[..n_slots].to_vec();
     std::thread::scope(|sc| {
-        let workers: Vec<_> = linears
-            .into_iter()
-            .zip(nets.iter().zip(jobs))
-            .map(|(lin, (net, (t, _)))| {
-                sc.spawn(move || {
-                    let prep = Prepared::with_linear(t, opts, Arc::new(lin));
-                    relax_prepared(net, t, &prep, opts, Start::Reference, &mut |_, _| {})
-                })
-            })
-            .collect();
-        let stats = serve(failure, &db, &dev, &req_rx, &rep_tx);
+        // A host thread running realization m's Newton in slot s.
+        let spawn = |s: usize, m: usize| {
+            let (tx, rx) = channel();
+            let lin = DeviceLinear {
+                slot: s,
+                layout: layouts[m].clone(),
+                tx: req_tx.clone(),
+                rx: Mutex::new(rx),
+            };
+            let (net, t) = (nets[m], &jobs[m].0);
+            let h = sc.spawn(move || {
+                let prep = Prepared::with_linear(t, opts, Arc::new(lin));
+                relax_prepared(net, t, &prep, opts, Start::Reference, &mut |_, _| {})
+            });
+            (tx, h)
+        };
+        let mut handles: Vec<_> = (0..n).map(|_| None).collect();
+        let mut rep_tx = Vec::new();
+        for (s, h) in handles.iter_mut().enumerate().take(n_slots) {
+            let (tx, handle) = spawn(s, s);
+            rep_tx.push(tx);
+            *h = Some(handle);
+        }
+        let mut occupant: Vec<usize> = (0..n_slots).collect();
+        let mut finished = vec![false; n];
+        let mut next = n_slots;
+        // Slot s's realization has finished: it takes the next one, if any.
+        let mut on_done = |s: usize, dev: &mut DeviceBand<f64>, ranges: &mut [Range]| {
+            finished[occupant[s]] = true;
+            if next == n {
+                return None;
+            }
+            let m = next;
+            next += 1;
+            let (at, inc_off) = slot_at(s, &room);
+            let im = Image::new(&items[m], s as u32, at, inc_off, &room, n_slots as u32);
+            db.load(s, &im, None, start_ctl(), start_scal(im.scale, 1e-12));
+            let nodes = |r: Range| r.node_off as usize..(r.node_off + r.n_nodes) as usize;
+            dev.set_slot(s, &layouts[m], nodes(ranges[s]), nodes(im.range), tuning);
+            ranges[s] = im.range;
+            occupant[s] = m;
+            let (tx, h) = spawn(s, m);
+            handles[m] = Some(h);
+            Some(tx)
+        };
+        let stats = serve(
+            failure,
+            &db,
+            &mut dev,
+            &req_rx,
+            &mut rep_tx,
+            &mut ranges,
+            &mut on_done,
+        );
         // Dropping the replies unblocks any worker still waiting after a device failure.
         drop(rep_tx);
-        drop(req_rx);
-        let results: Vec<Relaxed<f64>> = workers
-            .into_iter()
-            .map(|w| w.join().expect("a Newton worker panicked"))
-            .collect();
-        stats.map(|s| (results, s))
+        for (m, h) in handles.into_iter().enumerate() {
+            if let Some(h) = h {
+                let r = h.join().expect("a Newton worker panicked");
+                if finished[m] {
+                    results[m] = Some(r);
+                }
+            }
+        }
+        stats
     })
 }
 
-/// The server loop: rounds until every realization is done.
-fn serve(
+/// What the server calls when slot s's realization has finished: the reply channel of the
+/// realization that takes the slot, or None when none is left.
+type OnDone<'f, 'b, 'a> =
+    dyn FnMut(usize, &mut DeviceBand<'b, 'a, f64>, &mut [Range]) -> Option<Sender<Reply>> + 'f;
+
+/// The server loop: rounds until every slot is done; slot s's realization has its nodes at
+/// `ranges[s]` in the batch.
+fn serve<'b, 'a>(
     failure: &dyn Fn() -> Option<String>,
     db: &DeviceBatch<f64>,
-    dev: &DeviceBand<f64>,
+    dev: &mut DeviceBand<'b, 'a, f64>,
     req_rx: &Receiver<(usize, Request)>,
-    rep_tx: &[Sender<Reply>],
+    rep_tx: &mut [Sender<Reply>],
+    ranges: &mut [Range],
+    on_done: &mut OnDone<'_, 'b, 'a>,
 ) -> Result<DeviceNewtonStats, GpuError> {
     let n = rep_tx.len();
     let mut live = n;
@@ -280,7 +368,10 @@ fn serve(
         if waiting < live {
             let Ok((s, r)) = req_rx.recv() else { break };
             match r {
-                Request::Done => live -= 1,
+                Request::Done => match on_done(s, dev, ranges) {
+                    Some(tx) => rep_tx[s] = tx,
+                    None => live -= 1,
+                },
                 r => {
                     pending[s] = Some(r);
                     waiting += 1;
@@ -295,7 +386,7 @@ fn serve(
             ctl[s].op = 0;
             match p {
                 Some(Request::Assemble(u, frac)) => {
-                    db.write_u(s, u);
+                    db.write_u(ranges[s], u);
                     scal[s].frac = *frac;
                     ctl[s].op = BAND_OP_ASSEMBLE;
                     any_a = true;
