@@ -42,7 +42,7 @@ const SOFTWARE_LOOP_BUDGET: usize = 30_000;
 /// Most columns of one panel of the blocked factorisation (`band_factor`'s panel path): each
 /// panel costs one pass of the trailing window through global memory instead of one per
 /// column, and its columns are factorised in workgroup memory one after another.
-pub const PANEL_MAX: usize = 16;
+pub const PANEL_MAX: usize = 32;
 
 /// Most workgroup memory the panel takes by default (bytes), below the adapter's limit: a
 /// larger panel cuts the global traffic further (about as 1 / pw) but lowers the number of
