@@ -12,6 +12,7 @@
 
 pub mod sweep;
 pub mod summary;
+pub mod paired;
 
 use crate::model::rng::mix64;
 use crate::model::scene::Scene;

@@ -17,12 +17,12 @@
 //! Folders resume and may grow: rerunning with a larger plan (`--full`) adds realizations and
 //! keeps what is there (a sweep folder's identity leaves out its sample size).
 
-mod paired;
 mod report;
 
+use crate::ensemble::paired::per_inner;
 use crate::ensemble::summary::{summarize, Curve, Summary, SummaryOptions};
 use crate::ensemble::sweep::{run_sweep, RunConfig, SweepSpec};
-use crate::ensemble::{RealizationId, RECORDS_FILE};
+use crate::ensemble::RECORDS_FILE;
 use crate::model::rules::Rules;
 use crate::run::record::Record;
 use anyhow::Result;
@@ -376,10 +376,6 @@ pub struct Spread {
     pub core_s: f64,
 }
 
-fn inner_of(r: &Record) -> Option<u64> {
-    RealizationId::of_record(r).map(|id| id.inner)
-}
-
 fn nc_of(s: &Summary, kappa: f64) -> Option<(f64, f64)> {
     s.fits
         .iter()
@@ -396,22 +392,21 @@ fn spread(plan: &Plan, data: &Path, rules: Rules) -> Result<Spread> {
     };
     let p1 = read(&data.join(arm_name).join("p1"))?;
     let core_s = recs.iter().map(|r| r.wall_s).sum();
-    let mut per_inner = Vec::new();
-    for k in 0..plan.spread.0 {
-        let mut sel: Vec<Record> = recs
-            .iter()
-            .filter(|r| inner_of(r) == Some(k))
-            .cloned()
-            .collect();
-        let n = sel.len();
-        if n == 0 {
-            continue;
-        }
-        sel.extend(p1.iter().cloned());
-        let ours = summarize(&sel, &options(plan, Curve::Emt(Default::default())));
-        let theirs = summarize(&sel, &options(plan, Curve::authors()));
-        per_inner.push((k, n, nc_of(&ours, plan.kappa), nc_of(&theirs, plan.kappa)));
-    }
+    let ours = per_inner(&recs, &p1, &options(plan, Curve::Emt(Default::default())));
+    let theirs = per_inner(&recs, &p1, &options(plan, Curve::authors()));
+    let per_inner = ours
+        .iter()
+        .zip(&theirs)
+        .filter(|(a, _)| a.inner < plan.spread.0)
+        .map(|(a, b)| {
+            (
+                a.inner,
+                a.records,
+                nc_of(&a.summary, plan.kappa),
+                nc_of(&b.summary, plan.kappa),
+            )
+        })
+        .collect();
     Ok(Spread {
         rules,
         per_inner,

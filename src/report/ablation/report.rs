@@ -4,11 +4,12 @@
 //! Length: one report with its tables and its two figures; every table reads the same per-arm
 //! summaries, so they stay in one file.
 
-use super::paired::Paired;
 use super::{ArmStats, Plan, Source, Spread};
-use crate::analysis::stats::{normal_quantile, paired_ratio_ci, DEFAULT_LEVEL};
+use crate::analysis::spread::group_spread;
+use crate::analysis::stats::{normal_quantile, DEFAULT_LEVEL};
+use crate::ensemble::paired::{At, Paired};
+use crate::ensemble::summary::Curve;
 use crate::ensemble::summary::Summary;
-use crate::ensemble::RealizationId;
 use crate::report::plot::{Figure, LineStyle, Marker, Panel, Scale, Series, PALETTE};
 use crate::run::record::Record;
 use anyhow::Result;
@@ -34,28 +35,17 @@ fn g3(x: f64) -> String {
     format!("{x:.3}")
 }
 
-/// Converged records at (p, N_d), keyed by realization; bending-dominated only if asked.
-/// Records whose D_far JSON could not hold (read back as NaN) are left out.
-pub(super) fn d_far_at(
-    records: &[Record],
-    p: f64,
-    nd: usize,
-    bending: bool,
-) -> BTreeMap<String, f64> {
-    records
-        .iter()
-        .filter(|r| r.scene.as_ref().is_some_and(|s| s.p == p && s.nd == nd))
-        .filter(|r| r.converged)
-        .filter(|r| !bending || r.regime == "bending")
-        .filter(|r| r.d_far.is_finite())
-        .filter_map(|r| {
-            let id = RealizationId::of_record(r)?;
-            Some((
-                format!("{}/{}/{}", id.inner, id.placement, id.annulus),
-                r.d_far,
-            ))
-        })
-        .collect()
+/// Converged records of any kappa_tilde at (p, N_d) (the study has one), keyed by realization.
+fn d_far_at(records: &[Record], p: f64, nd: usize, bending: bool) -> BTreeMap<String, f64> {
+    crate::ensemble::paired::d_far_at(
+        records,
+        At {
+            p,
+            kappa: None,
+            nd,
+            bending,
+        },
+    )
 }
 
 /// Paired ratio sum D_far(arm) / sum D_far(paper) over the converged realizations both have.
@@ -66,14 +56,26 @@ fn paired_ratio(
     p: f64,
     nd: usize,
 ) -> Option<(f64, f64, f64, usize)> {
-    let x = d_far_at(&a.data.records, p, nd, false);
-    let y = d_far_at(&paper.data.records, p, nd, false);
-    let (num, den): (Vec<f64>, Vec<f64>) = x
-        .iter()
-        .filter_map(|(k, v)| y.get(k).map(|w| (*v, *w)))
-        .unzip();
-    let r = paired_ratio_ci(&num, &den, plan.resamples, DEFAULT_LEVEL, 11 + nd as u64).ok()?;
-    Some((r.ratio, r.lo, r.hi, num.len()))
+    let at = At {
+        p,
+        kappa: None,
+        nd,
+        bending: false,
+    };
+    let (r, n) = crate::ensemble::paired::paired_ratio(
+        &a.data.records,
+        &paper.data.records,
+        at,
+        plan.resamples,
+        11 + nd as u64,
+    )?;
+    Some((r.ratio, r.lo, r.hi, n))
+}
+
+/// n_c^d of an arm's paired estimates through `curve` at the study's kappa_tilde.
+fn paired_nc(plan: &Plan, pe: &Paired, a: &ArmStats, curve: &Curve) -> Option<(f64, f64)> {
+    let c = curve.for_kappa(plan.kappa)?;
+    pe.n_c(&a.ours, plan.kappa, c).map(|l| (l.n_c, l.n_c_se))
 }
 
 fn fit(s: &Summary, kappa: f64) -> Option<&crate::ensemble::summary::NcFit> {
@@ -82,12 +84,8 @@ fn fit(s: &Summary, kappa: f64) -> Option<&crate::ensemble::summary::NcFit> {
         .find(|f| f.over == "bending" && f.kappa == kappa && f.p < 1.0)
 }
 
-pub(super) fn point_of(
-    s: &Summary,
-    p: f64,
-    nd: usize,
-) -> Option<&crate::ensemble::summary::PointSummary> {
-    s.points.iter().find(|q| q.point.p == p && q.point.nd == nd)
+fn point_of(s: &Summary, p: f64, nd: usize) -> Option<&crate::ensemble::summary::PointSummary> {
+    crate::ensemble::paired::point_of(s, p, None, nd)
 }
 
 fn nc_text(f: Option<&crate::ensemble::summary::NcFit>) -> String {
@@ -209,7 +207,7 @@ fn main_table(out: &mut String, plan: &Plan, arms: &[ArmStats], paired: &[Option
             .fold(0.0, f64::max);
         let pnc = |curve: crate::ensemble::summary::Curve| {
             pe.as_ref()
-                .and_then(|p| p.n_c(plan, a, &curve))
+                .and_then(|p| paired_nc(plan, p, a, &curve))
                 .map_or("–".into(), |(v, e)| format!("{v:.1} ± {e:.1}"))
         };
         let _ = writeln!(
@@ -259,25 +257,6 @@ fn paired_table(out: &mut String, plan: &Plan, arms: &[ArmStats], reference: &st
     }
 }
 
-/// Mean, sample standard deviation and a 95% t-interval half-width of `v`.
-fn spread_stats(v: &[f64]) -> Option<(f64, f64, f64)> {
-    if v.len() < 2 {
-        return None;
-    }
-    let n = v.len() as f64;
-    let m = v.iter().sum::<f64>() / n;
-    let sd = (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
-    // Student t quantiles at 97.5% for 1..10 degrees of freedom.
-    const T: [f64; 10] = [
-        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
-    ];
-    let t = T
-        .get(v.len() - 2)
-        .copied()
-        .unwrap_or(normal_quantile(0.975));
-    Some((m, sd, t * sd / n.sqrt()))
-}
-
 fn spread_section(out: &mut String, plan: &Plan, spreads: &[Spread]) -> Vec<(String, f64, f64)> {
     let (ni, np, na) = plan.spread;
     let _ = writeln!(
@@ -301,7 +280,8 @@ fn spread_section(out: &mut String, plan: &Plan, spreads: &[Spread]) -> Vec<(Str
                 .filter_map(|(_, _, a, b)| if pick == 0 { *a } else { *b })
                 .map(|(v, _)| v)
                 .collect();
-            if let Some((m, sd, h)) = spread_stats(&v) {
+            if let Some(g) = group_spread(&v) {
+                let (m, sd, h) = (g.mean, g.sd, g.half_width());
                 let _ = writeln!(
                     out,
                     "| `{}` | across {} ({which}) | | mean {m:.1}, sd {sd:.1}, 95% interval [{:.1}, {:.1}] | |",
@@ -381,7 +361,7 @@ fn figures(plan: &Plan, arms: &[ArmStats], paired: &[Option<Paired>], dir: &Path
             } else {
                 crate::ensemble::summary::Curve::Emt(Default::default())
             };
-            if let Some((v, e)) = pe.as_ref().and_then(|p| p.n_c(plan, a, &curve)) {
+            if let Some((v, e)) = pe.as_ref().and_then(|p| paired_nc(plan, p, a, &curve)) {
                 x.push(i as f64 + 1.0 + if pick { 0.15 } else { -0.15 });
                 y.push(v);
                 lo.push(v - z * e);
@@ -557,7 +537,7 @@ fn headline(
         } else {
             crate::ensemble::summary::Curve::Emt(Default::default())
         };
-        let (v, e) = paired[i].as_ref()?.n_c(plan, a, &curve)?;
+        let (v, e) = paired_nc(plan, paired[i].as_ref()?, a, &curve)?;
         Some(format!("{v:.1} [{:.1}, {:.1}]", v - z * e, v + z * e))
     };
     let nc = |a: &ArmStats, theirs: bool| nc(a, theirs).unwrap_or_else(|| "–".into());
@@ -623,7 +603,16 @@ pub fn write(plan: &Plan, arms: &[ArmStats], spreads: &[Spread], dir: &Path) -> 
             } else {
                 "paper"
             };
-            arm(arms, reference).map(|r| Paired::of(plan, a, r))
+            arm(arms, reference).map(|r| {
+                Paired::estimate(
+                    &a.data.records,
+                    &r.data.records,
+                    &r.ours,
+                    (plan.p, None),
+                    &nds(plan),
+                    plan.resamples,
+                )
+            })
         })
         .collect();
     figures(plan, arms, &paired, &dir.join("figures"))?;
@@ -665,7 +654,7 @@ pub fn write(plan: &Plan, arms: &[ArmStats], spreads: &[Spread], dir: &Path) -> 
         total / 3600.0
     );
     out.push_str("## ⟨D_far⟩, master curve, μ_m/μ and n_c^d per arm\n\n");
-    out.push_str("The master curve, μ_m/μ and n_c^d come from **paired estimates** (`src/report/ablation/paired.rs`): an arm's mean at each N_d is the paper arm's mean over its whole sample times the arm's paired ratio to it on the realizations both have (the two variants of `authors-code` through their ratio to `authors-code`). An arm with fewer realizations would otherwise mostly measure which subsample it drew: D_far at N_d = 1 is heavy-tailed. For an arm with every realization of its reference the estimate is its own mean. The own-sample n_c^d is in the last column but one.\n\n");
+    out.push_str("The master curve, μ_m/μ and n_c^d come from **paired estimates** (`src/ensemble/paired.rs`): an arm's mean at each N_d is the paper arm's mean over its whole sample times the arm's paired ratio to it on the realizations both have (the two variants of `authors-code` through their ratio to `authors-code`). An arm with fewer realizations would otherwise mostly measure which subsample it drew: D_far at N_d = 1 is heavy-tailed. For an arm with every realization of its reference the estimate is its own mean. The own-sample n_c^d is in the last column but one.\n\n");
     main_table(&mut out, plan, arms, &paired);
     out.push_str("\n![master curves](figures/master-curves.svg)\n\n![n_c^d per arm](figures/nc-per-arm.svg)\n\n");
     out.push_str("## Paired ratios against the paper arm\n\nsum D_far(arm) / sum D_far(paper) over the converged realizations both arms have (all regimes), with a paired bootstrap interval (realizations resampled together) and the number of pairs.\n\n");
@@ -693,7 +682,7 @@ pub fn write(plan: &Plan, arms: &[ArmStats], spreads: &[Spread], dir: &Path) -> 
             ),
             ("authors' EMT", crate::ensemble::summary::Curve::authors()),
         ] {
-            if let Some((v, e)) = pe.as_ref().and_then(|p| p.n_c(plan, a, &curve)) {
+            if let Some((v, e)) = pe.as_ref().and_then(|p| paired_nc(plan, p, a, &curve)) {
                 let z = normal_quantile(0.975);
                 let (lo, hi) = (v - z * e, v + z * e);
                 let _ = writeln!(
