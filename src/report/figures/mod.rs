@@ -280,7 +280,9 @@ pub fn summary_options(plan: &Plan) -> SummaryOptions {
 pub struct ReproduceArgs {
     /// fig2, fig3, fig4, fig5, fig6, figA1 or all; or ablation: the rules of the authors' code
     /// one at a time on identical realizations, and the inner-network spread of n_c^d
-    /// (DIR/ablation/REPORT.md; several core-hours, resumable; --quick: a small version).
+    /// (DIR/ablation/REPORT.md; several core-hours, resumable; --quick: a small version); or
+    /// ncd-map: n_c^d against p, kappa_tilde and rules with three inversions and inner-network
+    /// intervals (DIR/ncd-map/REPORT.md; about 20 core-hours, resumable; --quick: seconds).
     pub which: String,
     /// Fewer realizations and N_d values (about 10 minutes on 2 cores); the report says how many.
     #[arg(long)]
@@ -308,6 +310,9 @@ pub struct ReproduceArgs {
 pub fn cmd_reproduce(a: &ReproduceArgs) -> Result<()> {
     if a.which == "ablation" {
         return reproduce_ablation(a);
+    }
+    if a.which == "ncd-map" {
+        return reproduce_ncd_map(a);
     }
     let figs = figures_of(&a.which)?;
     let mut plan = Plan::new(a.quick);
@@ -381,6 +386,26 @@ fn reproduce_ablation(a: &ReproduceArgs) -> Result<()> {
     )
 }
 
+/// `fibernet reproduce ncd-map`: n_c^d against p, kappa_tilde and rules (DIR/ncd-map/).
+fn reproduce_ncd_map(a: &ReproduceArgs) -> Result<()> {
+    let plan = if a.quick {
+        crate::report::ncdmap::Plan::quick()
+    } else {
+        crate::report::ncdmap::Plan::full()
+    };
+    crate::report::ncdmap::run(
+        &plan,
+        &crate::report::ncdmap::Options {
+            out: a
+                .out
+                .join(if a.quick { "ncd-map-quick" } else { "ncd-map" }),
+            plot_only: a.plot_only,
+            threads: a.threads,
+            quiet: a.quiet,
+        },
+    )
+}
+
 /// The figures `which` names: one of [`FIGURES`] (any case) or all of them.
 fn figures_of(which: &str) -> Result<Vec<&'static str>> {
     if which == "all" {
@@ -389,7 +414,7 @@ fn figures_of(which: &str) -> Result<Vec<&'static str>> {
         Ok(vec![*f])
     } else {
         bail!(
-            "unknown figure {:?}: allowed are {}, all and ablation",
+            "unknown figure {:?}: allowed are {}, all, ablation and ncd-map",
             which,
             FIGURES.join(", ")
         );

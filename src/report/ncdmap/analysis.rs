@@ -1,0 +1,555 @@
+//! The numbers of the n_c^d map: per rule set the pooled and per-inner-network summaries, the
+//! three inversions of mu_m/mu into p_eff and the line fits through each, the self-calibrated
+//! curve with its leave-one-out error, and the comparison of the base point with the ablation.
+//!
+//! Every summary is made once, through fibernet's EMT; the other two inversions map the same
+//! mu_m/mu intervals through their own curve ([`RuleStudy::fit`]), so the three differ only in
+//! the curve.
+
+use super::{Folder, Plan};
+use crate::analysis::emt::{p_eff_interval, Emt, GTable, StiffnessCurve};
+use crate::analysis::spread::{group_spread, nc_line, GroupSpread, NcLine, PEffPoint};
+use crate::analysis::stats::{normal_quantile, RatioCi, DEFAULT_LEVEL};
+use crate::ensemble::paired::{paired_ratio, per_inner, At, InnerSummary};
+use crate::ensemble::summary::{authors_table, summarize, Curve, Summary, SummaryOptions};
+use crate::ensemble::RealizationId;
+use crate::model::rules::Rules;
+use crate::run::record::Record;
+use anyhow::Result;
+use std::cell::RefCell;
+use std::collections::HashMap;
+use std::path::Path;
+
+/// How mu_m/mu becomes p_eff.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Inversion {
+    /// fibernet's EMT (`analysis::emt`) at the simulated kappa_tilde.
+    Emt,
+    /// The authors' curve read off their figure (`data/emt/`), where it exists.
+    Authors,
+    /// fibernet's own <D_far(p, 1)> / <D_far(1, 1)> at the same kappa_tilde, rules and size.
+    SelfCalibrated,
+}
+
+impl Inversion {
+    pub const ALL: [Inversion; 3] = [
+        Inversion::Emt,
+        Inversion::Authors,
+        Inversion::SelfCalibrated,
+    ];
+
+    pub fn label(self) -> &'static str {
+        match self {
+            Inversion::Emt => "fibernet EMT",
+            Inversion::Authors => "authors' curve",
+            Inversion::SelfCalibrated => "self-calibrated",
+        }
+    }
+}
+
+/// The self-calibrated curve at one kappa_tilde.
+pub struct SelfCurve {
+    pub kappa: f64,
+    /// Measured (p, mu_m/mu, lo, hi, bending-dominated realizations) at N_d = 1, p ascending.
+    pub rows: Vec<(f64, f64, f64, f64, usize)>,
+    /// The monotone interpolant (None with fewer than two usable p).
+    pub table: Option<GTable>,
+    /// Leave-one-out: (p, p_eff of its own mu_m/mu through the curve made without it).
+    pub loo: Vec<(f64, f64)>,
+}
+
+/// Weighted isotonic (non-decreasing) regression of `y` by pool-adjacent-violators, each
+/// pooled block becoming one point at its weighted mean x: a strictly increasing sequence.
+fn isotonic(rows: &[(f64, f64, f64)]) -> Vec<(f64, f64)> {
+    // (sum w x, sum w y, sum w)
+    let mut blocks: Vec<(f64, f64, f64)> = Vec::new();
+    for &(x, y, w) in rows {
+        blocks.push((w * x, w * y, w));
+        while blocks.len() > 1 {
+            let b = blocks[blocks.len() - 1];
+            let a = blocks[blocks.len() - 2];
+            if a.1 / a.2 >= b.1 / b.2 {
+                blocks.pop();
+                let last = blocks.len() - 1;
+                blocks[last] = (a.0 + b.0, a.1 + b.1, a.2 + b.2);
+            } else {
+                break;
+            }
+        }
+    }
+    blocks.iter().map(|b| (b.0 / b.2, b.1 / b.2)).collect()
+}
+
+/// The monotone curve through `rows` (p, mu, lo, hi, n): isotonic in ln mu with weights from the
+/// intervals, then the monotone cubic of [`GTable`] in ln mu against p.
+fn curve_of(rows: &[(f64, f64, f64, f64, usize)], kappa: f64) -> Option<GTable> {
+    let z = normal_quantile(0.5 * (1.0 + DEFAULT_LEVEL));
+    let pts: Vec<(f64, f64, f64)> = rows
+        .iter()
+        .map(|&(p, m, lo, hi, _)| {
+            let s = ((hi.ln() - lo.ln()) / (2.0 * z)).max(1e-3);
+            (p, m.ln(), 1.0 / (s * s))
+        })
+        .collect();
+    let iso = isotonic(&pts);
+    if iso.len() < 2 {
+        return None;
+    }
+    let mut csv = String::from("p,mu_ratio\n");
+    for (p, y) in iso {
+        csv.push_str(&format!("{p:.17e},{:.17e}\n", y.exp()));
+    }
+    GTable::from_csv(&csv)
+        .ok()
+        .map(|g| g.with_kappa_tilde(kappa))
+}
+
+impl SelfCurve {
+    fn new(s: &Summary, kappa: f64, min_bending: usize) -> SelfCurve {
+        let mut rows: Vec<(f64, f64, f64, f64, usize)> = s
+            .points
+            .iter()
+            .filter(|q| q.point.kappa == kappa && q.point.nd == 1 && q.point.p < 1.0)
+            .filter(|q| q.n_bending >= min_bending)
+            .filter_map(|q| {
+                let r = q.mu_ratio_bending?;
+                (r.value > 0.0 && r.lo > 0.0).then_some((
+                    q.point.p,
+                    r.value,
+                    r.lo,
+                    r.hi,
+                    q.n_bending,
+                ))
+            })
+            .collect();
+        rows.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let table = curve_of(&rows, kappa);
+        let mut loo = Vec::new();
+        for i in 1..rows.len().saturating_sub(1) {
+            let mut rest = rows.clone();
+            let (p, m, ..) = rest.remove(i);
+            if let Some(pe) = curve_of(&rest, kappa).and_then(|g| g.p_eff(m, kappa).ok()) {
+                loo.push((p, pe));
+            }
+        }
+        SelfCurve {
+            kappa,
+            rows,
+            table,
+            loo,
+        }
+    }
+
+    /// RMS and largest |p_eff - p| of the leave-one-out inversions.
+    pub fn loo_error(&self) -> Option<(f64, f64)> {
+        if self.loo.is_empty() {
+            return None;
+        }
+        let d: Vec<f64> = self.loo.iter().map(|(p, q)| (q - p).abs()).collect();
+        let rms = (d.iter().map(|x| x * x).sum::<f64>() / d.len() as f64).sqrt();
+        Some((rms, d.iter().cloned().fold(0.0, f64::max)))
+    }
+}
+
+/// One rule set's records, summaries and curves.
+pub struct RuleStudy {
+    pub rules: Rules,
+    /// Grid records (below p = 1).
+    pub grid: Vec<Record>,
+    /// Grid and normaliser records pooled over the inner networks.
+    pub pooled: Summary,
+    /// Each inner network with the normaliser.
+    pub inner: Vec<InnerSummary>,
+    pub curves: Vec<SelfCurve>,
+    /// Core-seconds of every record of the rule set's folders.
+    pub core_s: f64,
+    emt: Emt,
+    authors: Vec<(f64, GTable)>,
+    /// Fits already made on the study's own summaries (the tables and figures ask for the same
+    /// fits many times, and each EMT inversion is a nested root solve).
+    cache: RefCell<HashMap<FitKey, Option<NcLine>>>,
+}
+
+/// (summary: 0 pooled, 1 + i inner network i; inversion; p; kappa_tilde; fit range).
+type FitKey = (usize, usize, u64, u64, Option<(usize, usize)>);
+
+/// The summary settings of the study: the scenes' accuracy target 1e-6, our EMT.
+pub fn options(plan: &Plan) -> SummaryOptions {
+    SummaryOptions {
+        resamples: plan.resamples,
+        accuracy: 1e-6,
+        curve: Curve::Emt(Emt::default()),
+        ..SummaryOptions::default()
+    }
+}
+
+fn records_of(folders: &[Folder], name: &str) -> Vec<Record> {
+    folders
+        .iter()
+        .find(|f| f.name == name)
+        .map_or_else(Vec::new, |f| f.records.clone())
+}
+
+impl RuleStudy {
+    pub fn new(plan: &Plan, rules: Rules, folders: &[Folder]) -> RuleStudy {
+        let grid = records_of(folders, &format!("grid-{rules}"));
+        let mut norm = records_of(folders, &format!("p1-{rules}"));
+        norm.extend(records_of(folders, &format!("p1-{rules}-nd")));
+        let mut fine = records_of(folders, &format!("pfine-{rules}"));
+        fine.extend(records_of(folders, &format!("pfine-hi-{rules}")));
+        let core_s = [&grid, &norm, &fine]
+            .iter()
+            .flat_map(|v| v.iter())
+            .map(|r| r.wall_s)
+            .sum();
+        let o = options(plan);
+        let mut all = grid.clone();
+        all.extend(norm.iter().cloned());
+        let pooled = summarize(&all, &o);
+        let inner = per_inner(&grid, &norm, &o);
+        let nd1 = |r: &&Record| r.scene.as_ref().is_some_and(|s| s.nd == 1);
+        let mut c: Vec<Record> = grid.iter().filter(nd1).cloned().collect();
+        c.extend(fine.iter().filter(nd1).cloned());
+        c.extend(norm.iter().filter(nd1).cloned());
+        let cs = summarize(&c, &o);
+        let curves = plan
+            .kappas
+            .iter()
+            .map(|&k| SelfCurve::new(&cs, k, plan.min_bending))
+            .collect();
+        let authors = plan
+            .kappas
+            .iter()
+            .filter_map(|&k| authors_table(k).map(|g| (k, g)))
+            .collect();
+        RuleStudy {
+            rules,
+            grid,
+            pooled,
+            inner,
+            curves,
+            core_s,
+            emt: Emt::default(),
+            authors,
+            cache: RefCell::new(HashMap::new()),
+        }
+    }
+
+    /// The curve of `inv` at `kappa` (None where it does not exist).
+    pub fn curve(&self, inv: Inversion, kappa: f64) -> Option<&dyn StiffnessCurve> {
+        match inv {
+            Inversion::Emt => Some(&self.emt),
+            Inversion::Authors => self
+                .authors
+                .iter()
+                .find(|(k, _)| *k == kappa)
+                .map(|(_, g)| g as &dyn StiffnessCurve),
+            Inversion::SelfCalibrated => self
+                .curves
+                .iter()
+                .find(|c| c.kappa == kappa)
+                .and_then(|c| c.table.as_ref())
+                .map(|g| g as &dyn StiffnessCurve),
+        }
+    }
+
+    /// p_eff at each N_d of the series (p, kappa) of `s` through `inv` (bending-dominated
+    /// mu_m/mu with its interval; points outside the curve are left out), and the node count.
+    pub fn p_effs(
+        &self,
+        s: &Summary,
+        inv: Inversion,
+        (p, kappa): (f64, f64),
+        fit_nd: Option<(usize, usize)>,
+    ) -> (Vec<PEffPoint>, usize) {
+        let Some(curve) = self.curve(inv, kappa) else {
+            return (Vec::new(), 0);
+        };
+        let mut pts = Vec::new();
+        let mut n_domain = 0;
+        for q in s.points.iter().filter(|q| {
+            q.point.p == p
+                && q.point.kappa == kappa
+                && fit_nd.is_none_or(|(a, b)| q.point.nd >= a && q.point.nd <= b)
+        }) {
+            let Some(r) = q.mu_ratio_bending else {
+                continue;
+            };
+            if let Ok(pe) = p_eff_interval(curve, r.value, r.lo, r.hi, kappa) {
+                n_domain = n_domain.max(q.n_domain);
+                pts.push(PEffPoint {
+                    nd: q.point.nd,
+                    p_eff: pe.p_eff,
+                    lo: pe.lo,
+                    hi: pe.hi,
+                });
+            }
+        }
+        (pts, n_domain)
+    }
+
+    /// n_c^d of the series (p, kappa) of `s` through `inv`.
+    pub fn fit(
+        &self,
+        s: &Summary,
+        inv: Inversion,
+        at: (f64, f64),
+        fit_nd: Option<(usize, usize)>,
+    ) -> Option<NcLine> {
+        let own = if std::ptr::eq(s, &self.pooled) {
+            Some(0)
+        } else {
+            self.inner
+                .iter()
+                .position(|i| std::ptr::eq(s, &i.summary))
+                .map(|i| i + 1)
+        };
+        let key = own.map(|w| {
+            let inv = Inversion::ALL.iter().position(|&x| x == inv).unwrap_or(0);
+            (w, inv, at.0.to_bits(), at.1.to_bits(), fit_nd)
+        });
+        if let Some(hit) = key.and_then(|k| self.cache.borrow().get(&k).copied()) {
+            return hit;
+        }
+        let (pts, n) = self.p_effs(s, inv, at, fit_nd);
+        let f = nc_line(&pts, n, DEFAULT_LEVEL);
+        if let Some(k) = key {
+            self.cache.borrow_mut().insert(k, f);
+        }
+        f
+    }
+
+    /// n_c^d of each inner network alone.
+    pub fn inner_fits(
+        &self,
+        inv: Inversion,
+        at: (f64, f64),
+        fit_nd: Option<(usize, usize)>,
+    ) -> Vec<(u64, Option<NcLine>)> {
+        self.inner
+            .iter()
+            .map(|i| (i.inner, self.fit(&i.summary, inv, at, fit_nd)))
+            .collect()
+    }
+
+    /// The t-interval of n_c^d across inner networks.
+    pub fn spread(
+        &self,
+        inv: Inversion,
+        at: (f64, f64),
+        fit_nd: Option<(usize, usize)>,
+    ) -> Option<GroupSpread> {
+        let v: Vec<f64> = self
+            .inner_fits(inv, at, fit_nd)
+            .iter()
+            .filter_map(|(_, f)| f.map(|f| f.n_c))
+            .collect();
+        group_spread(&v)
+    }
+
+    /// n_c^d(p, kappa) - n_c^d(p, reference), paired by inner network (the same realizations at
+    /// every kappa_tilde), as a t-interval across inner networks.
+    pub fn kappa_difference(
+        &self,
+        inv: Inversion,
+        (p, kappa): (f64, f64),
+        reference: f64,
+    ) -> Option<GroupSpread> {
+        let a = self.inner_fits(inv, (p, kappa), None);
+        let b = self.inner_fits(inv, (p, reference), None);
+        let d: Vec<f64> = a
+            .iter()
+            .zip(&b)
+            .filter_map(|((_, x), (_, y))| Some(x.as_ref()?.n_c - y.as_ref()?.n_c))
+            .collect();
+        group_spread(&d)
+    }
+
+    /// Per N_d of the grid point: (N_d, records, usable, bending-dominated).
+    pub fn counts(&self, plan: &Plan, p: f64, kappa: f64) -> Vec<(usize, usize, usize, usize)> {
+        plan.nds
+            .iter()
+            .map(|&nd| {
+                let q = self
+                    .pooled
+                    .points
+                    .iter()
+                    .find(|q| q.point.p == p && q.point.kappa == kappa && q.point.nd == nd);
+                q.map_or((nd, 0, 0, 0), |q| (nd, q.n_all, q.n_used, q.n_bending))
+            })
+            .collect()
+    }
+}
+
+/// The base point of the map against the ablation's committed records (`results/ablation/data`):
+/// the same inner network 0 and seed, so realizations with equal ids are identical networks.
+pub struct AblationCheck {
+    /// (what, n_c^d line through fibernet's EMT).
+    pub fits: Vec<(String, Option<NcLine>)>,
+    /// Map / ablation D_far on identical realizations per N_d (paired ratio, pairs).
+    pub identical: Vec<(usize, RatioCi, usize)>,
+    /// <D_far> at N_d = 1 (bending-dominated): the ablation's 1,000, its realizations with the
+    /// map's ids, the map's inner network 0 and the map's three pooled.
+    pub nd1_means: Vec<(String, f64, f64, f64, usize)>,
+}
+
+fn folder(dir: &Path) -> Result<Vec<Record>> {
+    Ok(crate::ensemble::read_records(
+        &dir.join(crate::ensemble::RECORDS_FILE),
+    )?)
+}
+
+impl AblationCheck {
+    /// None when the ablation's paper-arm folders are not there.
+    pub fn read(plan: &Plan, dir: &Path, studies: &[RuleStudy]) -> Result<Option<AblationCheck>> {
+        let Some(map) = studies.iter().find(|s| s.rules.is_paper()) else {
+            return Ok(None);
+        };
+        let arm = dir.join("paper");
+        if !arm.join("nd1").join(crate::ensemble::RECORDS_FILE).exists() {
+            return Ok(None);
+        }
+        let (p, kappa) = plan.base;
+        let mut abl = folder(&arm.join("nd1"))?;
+        abl.extend(folder(&arm.join("grid"))?);
+        let p1 = folder(&arm.join("p1"))?;
+        // The ablation's records were judged at the committed accuracy target.
+        let o = SummaryOptions {
+            accuracy: crate::report::figures::COMMITTED_ACCURACY,
+            ..options(plan)
+        };
+        let (_, np, na) = plan.grid;
+        let in_map = |r: &Record| {
+            RealizationId::of_record(r)
+                .is_some_and(|id| id.inner == 0 && id.placement < np && id.annulus < na)
+        };
+        let nd_of = |r: &Record| r.scene.as_ref().map_or(0, |s| s.nd);
+        let nc = |recs: Vec<Record>, p1: &[Record]| {
+            let mut v = recs;
+            v.extend(p1.iter().cloned());
+            let s = summarize(&v, &o);
+            map.fit(&s, Inversion::Emt, (p, kappa), None)
+        };
+        let mut fits = Vec::new();
+        fits.push((
+            "ablation, paper arm: inner network 0, 1,000 realizations at N_d = 1 and 100 at N_d = 5, 10, 20, 30, 40 (its REPORT.md's own-sample fit)".to_string(),
+            nc(abl.clone(), &p1),
+        ));
+        let on_grid: Vec<Record> = abl
+            .iter()
+            .filter(|r| plan.nds.contains(&nd_of(r)))
+            .cloned()
+            .collect();
+        fits.push((
+            format!("ablation, paper arm, only the map's N_d = {:?}", plan.nds),
+            nc(on_grid.clone(), &p1),
+        ));
+        fits.push((
+            "ablation, paper arm, the map's N_d, with N_d = 1 from only the map's 10 realization ids".to_string(),
+            nc(
+                on_grid
+                    .iter()
+                    .filter(|r| nd_of(r) != 1 || in_map(r))
+                    .cloned()
+                    .collect(),
+                &p1,
+            ),
+        ));
+        fits.push((
+            "ablation, paper arm, only the map's 10 realization ids at every N_d of the map"
+                .to_string(),
+            nc(on_grid.iter().filter(|r| in_map(r)).cloned().collect(), &p1),
+        ));
+        for i in map.inner.iter().filter(|i| i.inner == 0) {
+            fits.push((
+                "map, inner network 0 alone (10 realizations per N_d)".to_string(),
+                map.fit(&i.summary, Inversion::Emt, (p, kappa), None),
+            ));
+        }
+        fits.push((
+            "map, three inner networks pooled (30 realizations per N_d)".to_string(),
+            map.fit(&map.pooled, Inversion::Emt, (p, kappa), None),
+        ));
+        let mut identical = Vec::new();
+        for &nd in &plan.nds {
+            let at = At {
+                p,
+                kappa: Some(kappa),
+                nd,
+                bending: false,
+            };
+            if let Some((r, n)) = paired_ratio(&map.grid, &abl, at, plan.resamples, 51 + nd as u64)
+            {
+                identical.push((nd, r, n));
+            }
+        }
+        let mean_of = |label: &str, v: Vec<f64>| {
+            let c = crate::analysis::stats::bootstrap_mean_ci(&v, plan.resamples, DEFAULT_LEVEL, 7)
+                .ok()?;
+            Some((label.to_string(), c.mean, c.lo, c.hi, c.n))
+        };
+        let d1 = |recs: &[Record], f: &dyn Fn(&Record) -> bool| -> Vec<f64> {
+            recs.iter()
+                .filter(|r| {
+                    r.scene
+                        .as_ref()
+                        .is_some_and(|s| s.nd == 1 && s.p == p && s.kappa == kappa)
+                })
+                .filter(|r| r.converged && r.regime == "bending" && r.d_far.is_finite())
+                .filter(|r| f(r))
+                .map(|r| r.d_far)
+                .collect()
+        };
+        let nd1_means = [
+            mean_of("ablation, inner network 0, all", d1(&abl, &|_| true)),
+            mean_of("ablation, the map's 10 ids", d1(&abl, &in_map)),
+            mean_of(
+                "map, inner network 0",
+                d1(&map.grid, &|r| {
+                    RealizationId::of_record(r).is_some_and(|i| i.inner == 0)
+                }),
+            ),
+            mean_of("map, three inner networks", d1(&map.grid, &|_| true)),
+        ]
+        .into_iter()
+        .flatten()
+        .collect();
+        Ok(Some(AblationCheck {
+            fits,
+            identical,
+            nd1_means,
+        }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn isotonic_pools_violators_into_one_point() {
+        let v = isotonic(&[
+            (0.5, 1.0, 1.0),
+            (0.6, 3.0, 1.0),
+            (0.7, 2.0, 1.0),
+            (0.8, 4.0, 1.0),
+        ]);
+        assert_eq!(v.len(), 3);
+        assert!((v[1].0 - 0.65).abs() < 1e-12 && (v[1].1 - 2.5).abs() < 1e-12);
+        assert!(v.windows(2).all(|w| w[1].1 > w[0].1 && w[1].0 > w[0].0));
+    }
+
+    #[test]
+    fn self_curve_inverts_its_own_points() {
+        let rows: Vec<(f64, f64, f64, f64, usize)> = [0.5, 0.55, 0.6, 0.65]
+            .iter()
+            .map(|&p: &f64| {
+                let m = (30.0 * p).exp() * 1e-12;
+                (p, m, 0.8 * m, 1.25 * m, 30)
+            })
+            .collect();
+        let g = curve_of(&rows, 1e-6).unwrap();
+        assert!((g.p_eff(rows[1].1, 1e-6).unwrap() - 0.55).abs() < 1e-9);
+        assert!(g.p_eff(rows[3].1 * 2.0, 1e-6).is_err(), "no extrapolation");
+    }
+}
