@@ -68,6 +68,14 @@ impl Rules {
         sign_error: false,
     };
 
+    /// Every rule of the authors' code but the sign error (`authors-code-exact` in the
+    /// studies): the authors' networks and measurement with the exact gradient, whose equilibria
+    /// always exist.
+    pub const AUTHORS_CODE_EXACT: Rules = Rules {
+        sign_error: false,
+        ..Rules::AUTHORS_CODE
+    };
+
     /// Every rule of the authors' code.
     pub const AUTHORS_CODE: Rules = Rules {
         second_shell: true,

@@ -146,7 +146,7 @@ impl Plan {
                 // reachable zero on part of the N_d >= 30 networks).
                 arm(
                     "authors-code-exact",
-                    rule("second-shell+prune-all+p1-transverse+outer-patch+ring-dfar"),
+                    Rules::AUTHORS_CODE_EXACT,
                     half,
                     Source::Own,
                 ),

@@ -190,13 +190,38 @@ fn records_of(folders: &[Folder], name: &str) -> Vec<Record> {
         .map_or_else(Vec::new, |f| f.records.clone())
 }
 
+/// Adds the `nd1-*` folder's records to the grid's, but those the grid has already (the same
+/// p, kappa_tilde, N_d, inner network, placement and annulus: the same realization).
+fn pool_nd1(grid: &mut Vec<Record>, extra: Vec<Record>) {
+    let key = |r: &Record| {
+        r.scene.as_ref().map(|s| {
+            (
+                s.p.to_bits(),
+                s.kappa.to_bits(),
+                s.nd,
+                s.inner,
+                s.placement,
+                s.annulus,
+            )
+        })
+    };
+    let have: std::collections::HashSet<_> = grid.iter().filter_map(key).collect();
+    grid.extend(
+        extra
+            .into_iter()
+            .filter(|r| key(r).is_some_and(|k| !have.contains(&k))),
+    );
+}
+
 impl RuleStudy {
     pub fn new(plan: &Plan, rules: Rules, folders: &[Folder]) -> RuleStudy {
-        let grid = records_of(folders, &format!("grid-{rules}"));
-        let mut norm = records_of(folders, &format!("p1-{rules}"));
-        norm.extend(records_of(folders, &format!("p1-{rules}-nd")));
-        let mut fine = records_of(folders, &format!("pfine-{rules}"));
-        fine.extend(records_of(folders, &format!("pfine-hi-{rules}")));
+        let name = super::label(rules);
+        let mut grid = records_of(folders, &format!("grid-{name}"));
+        pool_nd1(&mut grid, records_of(folders, &format!("nd1-{name}")));
+        let mut norm = records_of(folders, &format!("p1-{name}"));
+        norm.extend(records_of(folders, &format!("p1-{name}-nd")));
+        let mut fine = records_of(folders, &format!("pfine-{name}"));
+        fine.extend(records_of(folders, &format!("pfine-hi-{name}")));
         let core_s = [&grid, &norm, &fine]
             .iter()
             .flat_map(|v| v.iter())

@@ -3,11 +3,14 @@
 //! leaves open), for both rule sets, with three inversions of mu_m/mu into p_eff and intervals
 //! from the inner-network spread.
 //!
-//! Per rule set (`paper`, `authors-code`) the study reads five folders under `DIR/data/`:
+//! Per rule set (`paper`, `authors-code`, and `authors-code-exact`: every authors' rule but the
+//! sign error, whose solves stall on much of the grid, [`label`]) the study reads five folders
+//! under `DIR/data/`:
 //! `grid-<rules>` (p x kappa_tilde x N_d, 3 inner networks x 5 placements x 2 annuli per point,
 //! the same realizations at every kappa_tilde), `p1-<rules>` and `p1-<rules>-nd` (the p = 1
-//! normaliser at N_d = 1 and at the grid's other N_d), and `pfine-<rules>`, `pfine-hi-<rules>`
-//! (N_d = 1 on a finer p grid, for the self-calibrated curve). The full plan's folders are the
+//! normaliser at N_d = 1 and at the grid's other N_d), `pfine-<rules>`, `pfine-hi-<rules>`
+//! (N_d = 1 on a finer p grid, for the self-calibrated curve), and `nd1-<rules>` (N_d = 1 at the
+//! grid's p and kappa_tilde with 100 realizations per inner network, pooled with the grid's). The full plan's folders are the
 //! scene files of `DIR/scenes/` (a test keeps them equal), so rerunning resumes them; a folder
 //! may be partial or still growing (its records are read up to the last complete line, and the
 //! report counts them).
@@ -29,6 +32,16 @@ use crate::run::record::Record;
 use anyhow::Result;
 use std::path::{Path, PathBuf};
 
+/// The name of rule set `r` in the study's folders, figures and report: `authors-code-exact`
+/// for [`Rules::AUTHORS_CODE_EXACT`], else the canonical name.
+pub fn label(r: Rules) -> String {
+    if r == Rules::AUTHORS_CODE_EXACT {
+        "authors-code-exact".into()
+    } else {
+        r.to_string()
+    }
+}
+
 /// The study.
 #[derive(Clone, Debug)]
 pub struct Plan {
@@ -42,6 +55,10 @@ pub struct Plan {
     pub grid: (u64, u64, u64),
     /// Placements of the p = 1 folders (one inner network, one annulus).
     pub p1_placements: u64,
+    /// Placements x annuli per inner network of the `nd1-*` folders: more N_d = 1 realizations
+    /// at every grid (p, kappa_tilde), pooled with the grid's own (which they include). D_far at
+    /// N_d = 1 is heavy-tailed, and the grid's 10 per inner network bias the fits' intercept.
+    pub nd1: (u64, u64),
     /// p of the fine N_d = 1 grid, and of its high-p part with its kappa_tilde.
     pub pfine: Vec<f64>,
     pub pfine_hi: (Vec<f64>, Vec<f64>),
@@ -64,9 +81,10 @@ impl Plan {
             size: [12.0, 25.0],
             grid: (3, 5, 2),
             p1_placements: 10,
+            nd1: (10, 10),
             pfine: vec![0.48, 0.52, 0.54, 0.56, 0.57, 0.59, 0.61, 0.63],
             pfine_hi: (vec![0.65, 0.66], vec![1e-4, 1e-3]),
-            rules: vec![Rules::PAPER, Rules::AUTHORS_CODE],
+            rules: vec![Rules::PAPER, Rules::AUTHORS_CODE, Rules::AUTHORS_CODE_EXACT],
             base: (0.55, 1e-6),
             resamples: crate::analysis::stats::DEFAULT_RESAMPLES,
             min_bending: 5,
@@ -83,9 +101,10 @@ impl Plan {
             size: [4.0, 8.0],
             grid: (2, 2, 1),
             p1_placements: 2,
+            nd1: (3, 2),
             pfine: vec![0.5, 0.58, 0.66],
             pfine_hi: (vec![0.7], vec![1e-4]),
-            rules: vec![Rules::PAPER, Rules::AUTHORS_CODE],
+            rules: vec![Rules::PAPER, Rules::AUTHORS_CODE, Rules::AUTHORS_CODE_EXACT],
             base: (0.55, 1e-6),
             resamples: 200,
             min_bending: 2,
@@ -124,20 +143,25 @@ impl Plan {
             (p1.inner, p1.placements, p1.annuli) = (1, self.p1_placements, 1);
             let mut p1nd = p1.clone();
             p1nd.nd = self.nds.iter().copied().filter(|&n| n != 1).collect();
-            v.push((format!("p1-{r}"), p1));
-            v.push((format!("p1-{r}-nd"), p1nd));
+            v.push((format!("p1-{}", label(r)), p1));
+            v.push((format!("p1-{}-nd", label(r)), p1nd));
             v.push((
-                format!("pfine-{r}"),
+                format!("pfine-{}", label(r)),
                 self.spec(r, &self.pfine, &self.kappas, &[1]),
             ));
             v.push((
-                format!("pfine-hi-{r}"),
+                format!("pfine-hi-{}", label(r)),
                 self.spec(r, &self.pfine_hi.0, &self.pfine_hi.1, &[1]),
             ));
         }
         for &r in &self.rules {
+            let mut nd1 = self.spec(r, &self.ps, &self.kappas, &[1]);
+            (nd1.placements, nd1.annuli) = self.nd1;
+            v.push((format!("nd1-{}", label(r)), nd1));
+        }
+        for &r in &self.rules {
             v.push((
-                format!("grid-{r}"),
+                format!("grid-{}", label(r)),
                 self.spec(r, &self.ps, &self.kappas, &self.nds),
             ));
         }

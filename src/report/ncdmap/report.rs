@@ -253,7 +253,7 @@ fn folders_table(out: &mut String, folders: &[Folder]) {
 }
 
 fn figures(plan: &Plan, st: &RuleStudy, dir: &Path) -> Result<()> {
-    let r = st.rules.to_string();
+    let r = super::label(st.rules);
     let pts = |inv: Inversion, p: f64, kappa: f64| st.spread(inv, (p, kappa), None);
     // n_c^d against p, one series per kappa_tilde.
     let mut a = Panel::new()
@@ -401,7 +401,11 @@ fn headline(plan: &Plan, studies: &[RuleStudy], dir: &Path) -> String {
             }
         }
         if means.is_empty() {
-            let _ = write!(h, " `{}` rules: no grid point has a fit yet.", st.rules);
+            let _ = write!(
+                h,
+                " `{}` rules: no grid point has a fit yet.",
+                super::label(st.rules)
+            );
             continue;
         }
         let lo =
@@ -419,7 +423,7 @@ fn headline(plan: &Plan, studies: &[RuleStudy], dir: &Path) -> String {
         let _ = write!(
             h,
             " `{}` rules ({} of {} grid points fitted): through fibernet's EMT the inner-network means run from {:.1} (p = {}, κ̃ = {}) to {:.1} (p = {}, κ̃ = {}); at the base point (p = {bp}, κ̃ = {}) {} through fibernet's EMT, {} through the authors' curve, {} self-calibrated.",
-            st.rules,
+            super::label(st.rules),
             means.len(),
             plan.ps.len() * plan.kappas.len(),
             lo.0,
@@ -498,12 +502,12 @@ pub fn write(
         At N_d = 1 on the grid's p this curve returns p_eff = p for the pooled data by construction (the same records), so n_c^d here needs no effective-medium approximation; its cost is the small-sample noise of the curve itself.\n\n\
         Where they disagree and why: for the same rise of μ_m/μ with N_d, n_c^d ∝ 1 / (d ln G/dp), the log-slope of the curve at p_eff. The curve slopes at κ̃ = 1e-6 with n_c^d through each:\n\n");
     for st in studies {
-        let _ = writeln!(out, "`{}` rules:\n", st.rules);
+        let _ = writeln!(out, "`{}` rules:\n", super::label(st.rules));
         slopes_table(&mut out, plan, st, plan.base.1);
         out.push('\n');
     }
     for st in studies {
-        let r = st.rules;
+        let r = super::label(st.rules);
         let _ = writeln!(out, "## `{r}` rules\n");
         for inv in Inversion::ALL {
             let _ = writeln!(out, "### n_c^d through {}\n", inv.label());
