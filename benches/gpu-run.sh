@@ -79,29 +79,24 @@ done
 # records' D_far compared (benches/device-newton.py writes device-newton.md).
 if [ "$small" = 1 ]; then dn_sizes=(4 8); dn_scene=(--r2 10 --r1 4 --nd 2); else dn_sizes=(64 256 1024); dn_scene=(--nd 20); fi
 mkdir -p "$out/device-newton"
+# dn_run NAME N LIMIT_S BACKEND [VAR=VALUE]: one timed device-Newton run of N realizations into
+# device-newton/NAME-N.jsonl, its wall time appended to times.txt.
+dn_run() {
+    local name=$1 n=$2 limit=$3 be=$4 s0 rc ms
+    s0=$(date +%s%N)
+    env ${5:+"$5"} timeout "$limit" "$bin" run --backend "$be" --method newton "${dn_scene[@]}" --count "$n" --gpu-slots "$n" \
+        >"$out/device-newton/$name-$n.jsonl" 2>"$out/device-newton/$name-$n.err"
+    rc=$?
+    ms=$((($(date +%s%N) - s0) / 1000000))
+    echo "$name $n $rc $((ms / 1000)).$(printf %03d $((ms % 1000)))" >>"$out/device-newton/times.txt"
+    stamp "device Newton: $name, $n realizations, exit $rc"
+}
 for n in "${dn_sizes[@]}"; do
-    for be in cpu gpu; do
-        s0=$(date +%s%N)
-        timeout 150 "$bin" run --backend $be --method newton "${dn_scene[@]}" --count "$n" --gpu-slots "$n" \
-            >"$out/device-newton/$be-$n.jsonl" 2>"$out/device-newton/$be-$n.err"
-        rc=$?
-        ms=$((($(date +%s%N) - s0) / 1000000))
-        echo "$be $n $rc $((ms / 1000)).$(printf %03d $((ms % 1000)))" >>"$out/device-newton/times.txt"
-        stamp "device Newton: $be, $n realizations, exit $rc"
-    done
+    for be in cpu gpu; do dn_run $be "$n" 150 $be; done
 done
 # The factorisation's panel, at the middle batch size: the column path (0 KiB) and a 40 KiB
 # panel beside the default 24 KiB (gpu::band::PANEL_BYTES_MAX).
-n=${dn_sizes[1]}
-for kb in 0 40; do
-    s0=$(date +%s%N)
-    FIBERNET_GPU_PANEL_KB=$kb timeout 90 "$bin" run --backend gpu --method newton "${dn_scene[@]}" --count "$n" --gpu-slots "$n" \
-        >"$out/device-newton/gpu-kb$kb-$n.jsonl" 2>"$out/device-newton/gpu-kb$kb-$n.err"
-    rc=$?
-    ms=$((($(date +%s%N) - s0) / 1000000))
-    echo "gpu-kb$kb $n $rc $((ms / 1000)).$(printf %03d $((ms % 1000)))" >>"$out/device-newton/times.txt"
-    stamp "device Newton: panel ${kb} KiB, $n realizations, exit $rc"
-done
+for kb in 0 40; do dn_run gpu-kb$kb "${dn_sizes[1]}" 90 gpu FIBERNET_GPU_PANEL_KB=$kb; done
 python3 benches/device-newton.py "$out/device-newton" "$device" >"$out/device-newton.md" 2>&1 &&
     cat "$out/device-newton.md" >>"$out/SUMMARY.md"
 # All of the machine's cores: the CPU baseline is this machine's own Newton throughput.

@@ -20,6 +20,13 @@ use fibernet::model::scene::{Model, Scene};
 use fibernet::solve::basin::{max_tension_difference, tensions};
 use fibernet::solve::{relax_terms, Method, SolveOptions};
 
+/// `run_records`'s jobs: each network with the provenance of a lattice built on the CPU.
+fn lattice_jobs(nets: Vec<Network>) -> Vec<(Network, fibernet::run::record::Provenance)> {
+    nets.into_iter()
+        .map(|n| (n, fibernet::run::record::Provenance::cpu("lattice", None)))
+        .collect()
+}
+
 fn cases() -> Vec<Network> {
     let ps = [0.5, 0.55, 0.6, 0.7, 0.8, 1.0, 0.58, 0.65];
     let kappas = [0.0, 1e-6, 1e-4, 1e-3];
@@ -105,10 +112,7 @@ fn a_device_lost_mid_protocol_ends_the_batch_and_the_cpu_reruns_it() {
         out.as_ref().map(|r| r.1)
     );
 
-    let jobs: Vec<(Network, fibernet::run::record::Provenance)> = nets
-        .into_iter()
-        .map(|n| (n, fibernet::run::record::Provenance::cpu("lattice", None)))
-        .collect();
+    let jobs = lattice_jobs(nets);
     gpu.device.destroy();
     let recs = fibernet::gpu::run_records(
         &gpu,
@@ -151,15 +155,7 @@ fn refilled_slots_give_each_realization_its_own_result() {
             "realization {i}: a refilled slot changed the result"
         );
     }
-    let jobs: Vec<(Network, fibernet::run::record::Provenance)> = nets
-        .iter()
-        .map(|n| {
-            (
-                n.clone(),
-                fibernet::run::record::Provenance::cpu("lattice", None),
-            )
-        })
-        .collect();
+    let jobs = lattice_jobs(nets.clone());
     let gopts = fibernet::gpu::GpuOptions {
         slots: Some(2),
         ..fibernet::gpu::GpuOptions::default()
