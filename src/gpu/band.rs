@@ -21,6 +21,10 @@
 //!
 //! Their CPU twins (`gpu::kernels::band_*`) apply `solve::band` to each realization's packed
 //! arrays, in the kernels' order.
+//!
+//! Length: the band plan, the sizing model of the kernels (panel width, columns per dispatch,
+//! the factorisation's memory traffic) and the device buffers share the band layout's offsets
+//! and are kept in one file; the last sixty lines are the sizing model's unit tests.
 
 use super::batch::Batch;
 use super::device::DeviceBatch;
