@@ -2,12 +2,14 @@
 //! choosing whether a run uses it ([`select`], `--backend`), and the tests' way to require one
 //! ([`open_for_test`]).
 
-use super::batch::BatchLimits;
-use super::device::Kernels;
-use super::types::{self, GpuReal};
-use super::{device_params, device_stage, method_code, GpuError};
+use super::batch::{Batch, BatchLimits};
+use super::device::{DeviceBatch, Kernels};
+use super::kernels::State;
+use super::plan::{DevicePlan, Program};
+use super::types::{self, GpuReal, Params};
+use super::GpuError;
 use crate::run::Precision;
-use crate::solve::{SolveOptions, Stop};
+use crate::solve::SolveOptions;
 use std::sync::{Arc, Mutex, OnceLock};
 
 /// The adapter, for records and the stderr banner.
@@ -188,8 +190,8 @@ impl Gpu {
     pub fn ctx<'a, T: GpuReal>(
         &'a self,
         failure: &'a dyn Fn() -> Option<String>,
-    ) -> Result<super::DeviceCtx<'a>, GpuError> {
-        Ok(super::DeviceCtx {
+    ) -> Result<DeviceCtx<'a>, GpuError> {
+        Ok(DeviceCtx {
             device: &self.device,
             queue: &self.queue,
             kernels: self.kernels::<T>()?,
@@ -209,6 +211,59 @@ impl Gpu {
             Some(m) => Err(GpuError::Lost(m)),
             None => Ok(()),
         }
+    }
+}
+
+/// Where device work runs: the device and queue, the pipelines of one precision, the limits that
+/// size sub-batches and slots, and how to ask whether the device has failed ([`Gpu::failure`]
+/// for an open adapter; tests hand in their own).
+#[derive(Clone, Copy)]
+pub struct DeviceCtx<'a> {
+    pub device: &'a wgpu::Device,
+    pub queue: &'a wgpu::Queue,
+    pub kernels: &'a Kernels,
+    pub limits: BatchLimits,
+    pub failure: &'a dyn Fn() -> Option<String>,
+}
+
+impl<'a> DeviceCtx<'a> {
+    /// Uploads `batch` with `params` and `state` to this device.
+    pub fn batch<T: GpuReal>(
+        &self,
+        batch: &'a Batch<T>,
+        params: Params,
+        state: &State<T>,
+    ) -> DeviceBatch<'a, T> {
+        DeviceBatch::new(self.device, self.queue, self.kernels, batch, params, state)
+    }
+
+    /// The same device with other limits (tests: forcing splits and fewer slots).
+    pub fn with_limits(self, limits: BatchLimits) -> DeviceCtx<'a> {
+        DeviceCtx { limits, ..self }
+    }
+}
+
+/// Runs `f` on the device unless it has failed, turning a device failure noticed afterwards and a
+/// panic inside wgpu (some calls on a lost device panic, e.g. creating a buffer) into
+/// [`GpuError::Lost`]: the realizations then go back to the CPU.
+pub(crate) fn guarded<R>(
+    failure: &dyn Fn() -> Option<String>,
+    f: impl FnOnce() -> Result<R, GpuError>,
+) -> Result<R, GpuError> {
+    if let Some(m) = failure() {
+        return Err(GpuError::Lost(m));
+    }
+    let out = std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|p| {
+        let msg = p
+            .downcast_ref::<String>()
+            .cloned()
+            .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+            .unwrap_or_else(|| "panic in the GPU driver layer".into());
+        Err(GpuError::Lost(msg))
+    });
+    match (out, failure()) {
+        (Ok(_), Some(m)) => Err(GpuError::Lost(m)),
+        (out, _) => out,
     }
 }
 
@@ -262,29 +317,14 @@ pub fn select(
         Backend::Gpu => true,
         Backend::Auto => false,
     };
-    let (method, stop) = device_stage(opts);
-    let unsupported = if super::is_device_newton(opts) {
-        if !forced {
-            // Newton on the device has not been measured on hardware yet: `auto` keeps it on
-            // the CPU until a measurement shows it pays (results/gpu/README.md).
-            return Ok(None);
-        }
-        if precision != Precision::F64 {
-            Some("Newton runs on the GPU in f64 only".to_string())
-        } else if !matches!(stop, Stop::Force(_)) {
-            Some("the GPU Newton supports only the force:TOL stop rule".to_string())
-        } else {
-            None
-        }
-    } else if method_code(method).is_none() {
-        Some(format!("method {} has no GPU version", method.name()))
-    } else if !matches!(stop, Stop::Force(_)) {
-        Some("the GPU solver supports only the force:TOL stop rule".to_string())
-    } else {
-        device_params(opts).err()
-    };
-    if let Some(why) = unsupported {
-        return if forced { Err(why) } else { Ok(None) };
+    match DevicePlan::new(opts, precision) {
+        // Newton on the device has not been measured on hardware yet: `auto` keeps it on the CPU
+        // until a measurement shows it pays (results/gpu/README.md).
+        Ok(plan) if plan.program == Program::Newton && !forced => return Ok(None),
+        Ok(_) => {}
+        Err(_) if !forced => return Ok(None),
+        Err(GpuError::Unsupported(why)) => return Err(why),
+        Err(e) => return Err(e.to_string()),
     }
     let gpu = match Gpu::open() {
         Ok(g) => g,

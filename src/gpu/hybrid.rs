@@ -24,14 +24,14 @@
 //! has not been measured). On a GPU machine the polish is the bound on W
 //! (`results/hybrid/README.md`).
 
+use super::adapter::{guarded, DeviceCtx};
 use super::batch::BatchItem;
 use super::engine::Slots;
 use super::kernels;
+use super::outcome::BatchOutcome;
+use super::plan::{precision_of, DevicePlan, Program, Stage};
 use super::types::{Ctl, GpuReal, Params, MODE_INIT, ST_DIVERGED};
-use super::{
-    device_iterations_per_step, device_stage_code, guarded, is_hybrid, params_for, BatchOutcome,
-    DeviceCtx, GpuError, GpuOptions,
-};
+use super::{GpuError, GpuOptions};
 use crate::model::energy::Terms;
 use crate::model::network::Network;
 use crate::solve::{
@@ -177,19 +177,34 @@ pub fn relax_hybrid_on<T: GpuReal>(
     opts: &SolveOptions,
     gopts: &GpuOptions,
 ) -> BatchOutcome {
+    let plan = match DevicePlan::new(opts, precision_of::<T>()) {
+        Ok(p) => p,
+        Err(e) => return BatchOutcome::failed(items.len(), e),
+    };
+    match plan.program {
+        Program::Hybrid(stage) => relax_planned_on(on, nets, items, &plan, stage, opts, gopts),
+        Program::Minimizer(_) | Program::Newton => BatchOutcome::failed(
+            items.len(),
+            GpuError::Unsupported("the hybrid needs Newton with a loose stage".into()),
+        ),
+    }
+}
+
+/// [`relax_hybrid_on`] of `plan` (made from `opts`), whose loose stage is `stage`.
+pub(crate) fn relax_planned_on<T: GpuReal>(
+    on: &DeviceCtx,
+    nets: &[&Network],
+    items: &[BatchItem<T>],
+    plan: &DevicePlan,
+    stage: Stage,
+    opts: &SolveOptions,
+    gopts: &GpuOptions,
+) -> BatchOutcome {
     let n = items.len();
-    let staged = if is_hybrid(opts) {
-        device_stage_code(opts)
-    } else {
-        Err(GpuError::Unsupported)
-    };
-    let (tol, code) = match staged {
-        Ok(x) => x,
-        Err(e) => return BatchOutcome::failed(n, e),
-    };
     if n == 0 {
         return BatchOutcome::empty(0);
     }
+    let tol = stage.tol;
     let (mut slots, b) = match Slots::new(items, &on.limits, gopts, tol) {
         Ok(x) => x,
         Err(e) => return BatchOutcome::failed(n, e),
@@ -198,13 +213,8 @@ pub fn relax_hybrid_on<T: GpuReal>(
     let newton = polish_options(opts);
     let predictor = opts.predictor;
     let k = gopts.check_every.max(1);
-    let per_step = device_iterations_per_step(code, opts.max_iter);
     // A safety net only: every realization one after another, with two chunks per hand-over.
-    let max_chunks: u64 = items
-        .iter()
-        .map(|it| it.steps as u64 * (per_step.div_ceil(k as u64) + 3) + 2)
-        .sum::<u64>()
-        + 2;
+    let max_chunks = plan.queue_chunks(items.iter().map(|it| it.steps as u64), k);
     let mut state = kernels::init_state(&b, tol);
     let mut hosts: Vec<Option<Host>> = (0..n).map(|_| None).collect();
     {
@@ -222,7 +232,7 @@ pub fn relax_hybrid_on<T: GpuReal>(
     }
     let params = Params {
         pause: 1,
-        ..params_for(&b, code, opts.max_iter, k, on.kernels.wg)
+        ..plan.params(&b, stage, k, on.kernels.wg)
     };
     let mut out = BatchOutcome::empty(n);
     // Per slot: whether its realization is at the host (being polished or prepared).

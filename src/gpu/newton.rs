@@ -18,12 +18,15 @@
 //! `tests/band_newton.rs`), so device and CPU Newton end in the same minimum to round-off
 //! (`tests/gpu_newton.rs`); the rest lengths reach the device as their ramp fraction.
 
+use super::adapter::{guarded, Gpu};
 use super::band::{BandCtl, BandPlan, BandScal, DeviceBand};
 use super::batch::{pack_slots, slot_at, BatchItem, Image, Sizes};
 use super::device::DeviceBatch;
 use super::kernels::{init_state, start_ctl, start_scal};
+use super::outcome::BatchOutcome;
+use super::plan::params_for;
 use super::types::{Range, BAND_OP_ASSEMBLE, BAND_OP_FACTOR, BAND_OP_SOLVE, METHOD_FIRE};
-use super::{params_for, Gpu, GpuError};
+use super::{GpuError, GpuOptions};
 use crate::model::energy::Terms;
 use crate::model::network::Network;
 use crate::solve::band::{BandLayout, BandOrdering};
@@ -123,8 +126,8 @@ pub fn relax_newton_batches(
     gpu: &Gpu,
     nets: &[&Network],
     opts: &SolveOptions,
-    gopts: &super::GpuOptions,
-) -> super::BatchOutcome {
+    gopts: &GpuOptions,
+) -> BatchOutcome {
     let jobs = jobs_of(nets);
     let bw = jobs.iter().map(|j| j.1.bw).max().unwrap_or(1);
     let room_n = jobs.iter().map(|j| j.1.n).max().unwrap_or(1).max(1);
@@ -137,7 +140,7 @@ pub fn relax_newton_batches(
         .min(fit);
     let failure = || gpu.failure();
     let r = refill(gpu, nets, &jobs, opts, slots, &failure);
-    let mut out = super::BatchOutcome::empty(nets.len());
+    let mut out = BatchOutcome::empty(nets.len());
     out.iterations = r.stats.rounds;
     out.results = r.results;
     out.error = r.error;
@@ -219,7 +222,7 @@ fn refill(
         return out;
     }
     // A device that fails while buffers are made panics inside wgpu: reported as lost.
-    let run = super::guarded(failure, || {
+    let run = guarded(failure, || {
         slotted(
             gpu,
             nets,
