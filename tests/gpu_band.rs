@@ -9,7 +9,7 @@
 
 use fibernet::gpu::band::{columns_per_dispatch, BandCtl, BandPlan, BandScal, DeviceBand};
 use fibernet::gpu::batch::{pack_one, BatchItem};
-use fibernet::gpu::device::DeviceBatch;
+use fibernet::gpu::device::{DeviceBatch, KernelId};
 use fibernet::gpu::kernels::{self, State};
 use fibernet::gpu::types::{
     Tolerance, BAND_OP_ASSEMBLE, BAND_OP_FACTOR, BAND_OP_SOLVE, METHOD_FIRE,
@@ -115,7 +115,7 @@ fn check(
     // Assembly and the diagonal scale.
     dev.write_scal(&scal);
     dev.write_ctl(&ctl);
-    dev.run(&["band_assemble", "band_diag"]);
+    dev.run(&[KernelId::BandAssemble, KernelId::BandDiag]);
     let hess = dev.read_hess().expect("readback");
     let dscal = dev.read_scal().expect("readback");
     assert!(gpu.failure().is_none(), "device error: {:?}", gpu.failure());
@@ -166,7 +166,7 @@ fn check(
         scal[r].shift = lam * scal[r].diag;
     }
     dev.write_scal(&scal);
-    dev.run(&["band_shift", "band_factor"]);
+    dev.run(&[KernelId::BandShift, KernelId::BandFactor]);
     let fac = dev.read_factors().expect("readback");
     let dctl = dev.read_ctl().expect("readback");
     let mut twin_fac = vec![0.0; plan.band_len];
@@ -192,7 +192,7 @@ fn check(
     // Solve (a realization whose factorisation failed is skipped: its vector stays).
     let rhs = random(plan.vec_len, 2.0, 11);
     dev.write_vectors(&rhs);
-    dev.run(&["band_solve"]);
+    dev.run(&[KernelId::BandSolve]);
     let x = dev.read_vectors().expect("readback");
     let mut twin_x = rhs.clone();
     kernels::band_solve(&plan, &ctl, &fac, &mut twin_x);
@@ -217,7 +217,7 @@ fn check(
     scal[0].frac = 1.0;
     dev.write_scal(&scal);
     dev.write_ctl(&ctl);
-    dev.run(&["band_assemble", "band_diag"]);
+    dev.run(&[KernelId::BandAssemble, KernelId::BandDiag]);
     let again = dev.read_hess().expect("readback");
     let mut twin_again = twin.clone();
     kernels::band_assemble(&b, &s, &plan, &scal, &ctl, &mut twin_again);

@@ -10,7 +10,7 @@
 //! Integer state (modes, counters, step logs) must be equal.
 
 use fibernet::gpu::batch::{pack_one, Batch, BatchItem};
-use fibernet::gpu::device::DeviceBatch;
+use fibernet::gpu::device::{DeviceBatch, KernelId};
 use fibernet::gpu::kernels::{self, State};
 use fibernet::gpu::types::{GpuReal, Tolerance, METHOD_CG, METHOD_FIRE};
 use fibernet::gpu::{open_for_test, params_for, Gpu, Layout};
@@ -86,7 +86,7 @@ fn compare<T: GpuReal>(gpu: &Gpu, b: &Batch<T>, method: u32, s0: &State<T>, name
     let kern = gpu.kernels::<T>().expect("kernels");
     let params = params_for(b, method, 1000, 7, gpu.wg);
     let db = DeviceBatch::new(&gpu.device, &gpu.queue, kern, b, params, s0);
-    db.run_kernels(&[name], 1);
+    db.run_kernels(&[KernelId::of_name(name).expect("a kernel")], 1);
     let g = db.read_state().expect("readback");
     assert!(gpu.failure().is_none(), "device error: {:?}", gpu.failure());
     let mut c = s0.clone();
@@ -211,7 +211,14 @@ fn forces_vs_energy<T: GpuReal>() {
         c.eval = 1;
     }
     let db = DeviceBatch::new(&gpu.device, &gpu.queue, kern, &b, params, &s1);
-    db.run_kernels(&["bond_force", "triplet_force", "node_gather"], 1);
+    db.run_kernels(
+        &[
+            KernelId::BondForce,
+            KernelId::TripletForce,
+            KernelId::NodeGather,
+        ],
+        1,
+    );
     let g = db.read_state().unwrap();
     let tol = if T::NEEDS_F64 {
         Tolerance::KERNEL_F64

@@ -27,7 +27,7 @@
 //! and are kept in one file; the last sixty lines are the sizing model's unit tests.
 
 use super::batch::Batch;
-use super::device::DeviceBatch;
+use super::device::{DeviceBatch, KernelId};
 use super::types::GpuReal;
 use super::GpuError;
 use crate::solve::band::BandLayout;
@@ -264,12 +264,12 @@ pub struct BandPlan {
 }
 
 impl BandPlan {
-    /// Dispatches of kernel `name` that finish every realization (`band_factor`: n columns,
+    /// Dispatches of kernel `id` that finish every realization (`band_factor`: n columns,
     /// `band_solve`: 2n steps, `binfo.cols` per dispatch; the others: one).
-    pub fn dispatches(&self, name: &str) -> u32 {
-        let steps = match name {
-            "band_factor" => 1,
-            "band_solve" => 2,
+    pub fn dispatches(&self, id: KernelId) -> u32 {
+        let steps = match id {
+            KernelId::BandFactor => 1,
+            KernelId::BandSolve => 2,
             _ => return 1,
         };
         self.info
@@ -461,10 +461,10 @@ impl<'b, 'a, T: GpuReal> DeviceBand<'b, 'a, T> {
         }
     }
 
-    /// Records the band kernels `names` in order into one compute pass and submits; a kernel
+    /// Records the band kernels `ids` in order into one compute pass and submits; a kernel
     /// that runs over several dispatches (`band_factor`, `band_solve`) is preceded by `band_arm`
     /// and dispatched as often as [`BandPlan::dispatches`] says.
-    pub fn run(&self, names: &[&str]) {
+    pub fn run(&self, ids: &[KernelId]) {
         let (device, queue, group0) = self.db.parts();
         let mut enc =
             device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
@@ -475,17 +475,18 @@ impl<'b, 'a, T: GpuReal> DeviceBand<'b, 'a, T> {
             });
             pass.set_bind_group(0, group0, &[]);
             pass.set_bind_group(1, &self.group, &[]);
-            for n in names {
+            for &id in ids {
                 assert!(
-                    super::device::kernel(n).domain.uses_band(),
-                    "{n} is not a band kernel"
+                    id.kernel().domain.uses_band(),
+                    "{} is not a band kernel",
+                    id.name()
                 );
-                let times = self.plan.dispatches(n);
-                if matches!(*n, "band_factor" | "band_solve") {
-                    self.db.dispatch(&mut pass, "band_arm");
+                let times = self.plan.dispatches(id);
+                if matches!(id, KernelId::BandFactor | KernelId::BandSolve) {
+                    self.db.dispatch(&mut pass, KernelId::BandArm);
                 }
                 for _ in 0..times {
-                    self.db.dispatch(&mut pass, n);
+                    self.db.dispatch(&mut pass, id);
                 }
             }
         }

@@ -20,6 +20,8 @@ pub const COMMON: &str = include_str!("../../shaders/common.wgsl");
 /// `gpu::kernels::NAME` is its CPU twin (same arithmetic, same order).
 #[derive(Clone, Copy, Debug)]
 pub struct Kernel {
+    pub id: KernelId,
+    /// The entry point (and file) name.
     pub name: &'static str,
     pub source: &'static str,
     /// What one invocation works on, which sizes its dispatch.
@@ -57,12 +59,21 @@ impl Domain {
     }
 }
 
-/// Writes the kernel table from the kernels' names: each name is the file, the entry point
-/// and the twin, written once.
+/// Writes the kernel table from the kernels' ids and names: each name is the file, the entry
+/// point and the twin, written once; the id is how the host names the kernel.
 macro_rules! kernel_table {
-    ($($name:ident: $domain:ident),* $(,)?) => {
-        /// Every kernel, in the order the module concatenates them.
+    ($($id:ident = $name:ident: $domain:ident),* $(,)?) => {
+        /// A kernel of the table ([`KERNELS`]), as the host names it; its entry point is
+        /// [`KernelId::name`].
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+        pub enum KernelId {
+            $($id),*
+        }
+
+        /// Every kernel, in the order the module concatenates them (`KERNELS[id as usize]` is
+        /// kernel `id`).
         pub const KERNELS: &[Kernel] = &[$(Kernel {
+            id: KernelId::$id,
             name: stringify!($name),
             source: include_str!(concat!("../../shaders/", stringify!($name), ".wgsl")),
             domain: Domain::$domain,
@@ -71,32 +82,64 @@ macro_rules! kernel_table {
 }
 
 kernel_table!(
-    bond_force: Bond,
-    triplet_force: Triplet,
-    node_gather: Node,
-    reduce_forces: RealizationGroup,
-    fire_control: Realization,
-    fire_velocity: Node,
-    reduce_velocity: RealizationGroup,
-    fire_position: Node,
-    cg_control: Realization,
-    cg_update: Node,
-    persistent: RealizationGroup,
-    band_assemble: BandNode,
-    band_diag: BandGroup,
-    band_arm: BandRealization,
-    band_shift: BandNode,
-    band_factor: BandGroup,
-    band_solve: BandGroup,
+    BondForce = bond_force: Bond,
+    TripletForce = triplet_force: Triplet,
+    NodeGather = node_gather: Node,
+    ReduceForces = reduce_forces: RealizationGroup,
+    FireControl = fire_control: Realization,
+    FireVelocity = fire_velocity: Node,
+    ReduceVelocity = reduce_velocity: RealizationGroup,
+    FirePosition = fire_position: Node,
+    CgControl = cg_control: Realization,
+    CgUpdate = cg_update: Node,
+    Persistent = persistent: RealizationGroup,
+    BandAssemble = band_assemble: BandNode,
+    BandDiag = band_diag: BandGroup,
+    BandArm = band_arm: BandRealization,
+    BandShift = band_shift: BandNode,
+    BandFactor = band_factor: BandGroup,
+    BandSolve = band_solve: BandGroup,
 );
 
-/// The table entry of kernel `name` (panics on a name outside the table: a programming error).
-pub fn kernel(name: &str) -> &'static Kernel {
-    KERNELS
-        .iter()
-        .find(|k| k.name == name)
-        .unwrap_or_else(|| panic!("no kernel {name} in the table"))
+impl KernelId {
+    /// The kernel's table entry.
+    pub fn kernel(self) -> &'static Kernel {
+        &KERNELS[self as usize]
+    }
+
+    /// The kernel's entry point (and file) name.
+    pub fn name(self) -> &'static str {
+        self.kernel().name
+    }
+
+    /// The kernel whose entry point is `name`, if any (tests and tools naming kernels as text).
+    pub fn of_name(name: &str) -> Option<KernelId> {
+        KERNELS.iter().find(|k| k.name == name).map(|k| k.id)
+    }
 }
+
+/// The kernel sequence of one FIRE iteration in the multi-dispatch layout (the twins' order,
+/// `kernels::iterate`).
+pub const FIRE_ITERATION: &[KernelId] = &[
+    KernelId::ReduceForces,
+    KernelId::FireControl,
+    KernelId::FireVelocity,
+    KernelId::ReduceVelocity,
+    KernelId::FirePosition,
+    KernelId::BondForce,
+    KernelId::TripletForce,
+    KernelId::NodeGather,
+];
+
+/// The kernel sequence of one CG iteration in the multi-dispatch layout.
+pub const CG_ITERATION: &[KernelId] = &[
+    KernelId::ReduceForces,
+    KernelId::CgControl,
+    KernelId::CgUpdate,
+    KernelId::BondForce,
+    KernelId::TripletForce,
+    KernelId::NodeGather,
+];
 
 /// The whole WGSL module for precision `T`, workgroup size `wg` and a band panel of
 /// `panel_cap` values (`band::panel_capacity`): prelude + common.wgsl + every kernel file.
@@ -151,7 +194,8 @@ pub struct Kernels {
     pub layout: wgpu::BindGroupLayout,
     /// Group 1 of the band kernels (`gpu::band`).
     pub band_layout: wgpu::BindGroupLayout,
-    pipelines: Vec<(&'static str, wgpu::ComputePipeline)>,
+    /// Indexed by [`KernelId`].
+    pipelines: Vec<wgpu::ComputePipeline>,
 }
 
 impl Kernels {
@@ -210,16 +254,14 @@ impl Kernels {
         let pipelines = KERNELS
             .iter()
             .map(|k| {
-                let e = k.name;
-                let p = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                    label: Some(e),
+                device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                    label: Some(k.name),
                     layout: Some(if k.domain.uses_band() { &pl_band } else { &pl }),
                     module: &module,
-                    entry_point: Some(e),
+                    entry_point: Some(k.name),
                     compilation_options: Default::default(),
                     cache: None,
-                });
-                (e, p)
+                })
             })
             .collect();
         Kernels {
@@ -231,13 +273,8 @@ impl Kernels {
         }
     }
 
-    pub(crate) fn get(&self, name: &str) -> &wgpu::ComputePipeline {
-        &self
-            .pipelines
-            .iter()
-            .find(|(n, _)| *n == name)
-            .expect("known entry point")
-            .1
+    pub(crate) fn get(&self, id: KernelId) -> &wgpu::ComputePipeline {
+        &self.pipelines[id as usize]
     }
 }
 
@@ -522,17 +559,17 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
         Ok(out)
     }
 
-    pub(crate) fn dispatch(&self, pass: &mut wgpu::ComputePass, name: &str) {
+    pub(crate) fn dispatch(&self, pass: &mut wgpu::ComputePass, id: KernelId) {
         let p = &self.batch.params;
         let wg = self.kernels.wg;
-        let n = match kernel(name).domain {
+        let n = match id.kernel().domain {
             Domain::Bond => groups(p.nb, wg),
             Domain::Triplet => groups(p.nt, wg),
             Domain::Node | Domain::BandNode => groups(p.nn, wg),
             Domain::Realization | Domain::BandRealization => groups(p.n_real, wg),
             Domain::RealizationGroup | Domain::BandGroup => p.n_real,
         };
-        pass.set_pipeline(self.kernels.get(name));
+        pass.set_pipeline(self.kernels.get(id));
         pass.dispatch_workgroups(n, 1, 1);
     }
 
@@ -546,8 +583,8 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
         self.kernels
     }
 
-    /// Records the kernels `names` in order, `times` times, into one compute pass and submits.
-    pub fn run_kernels(&self, names: &[&str], times: u32) {
+    /// Records the kernels `ids` in order, `times` times, into one compute pass and submits.
+    pub fn run_kernels(&self, ids: &[KernelId], times: u32) {
         let mut enc = self
             .device
             .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
@@ -558,8 +595,8 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
             });
             pass.set_bind_group(0, &self.group, &[]);
             for _ in 0..times {
-                for n in names {
-                    self.dispatch(&mut pass, n);
+                for &id in ids {
+                    self.dispatch(&mut pass, id);
                 }
             }
         }
@@ -567,27 +604,11 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
     }
 
     /// The kernel sequence of one iteration in the multi-dispatch layout.
-    pub(crate) fn iteration_kernels(&self) -> &'static [&'static str] {
+    pub(crate) fn iteration_kernels(&self) -> &'static [KernelId] {
         if self.params.method == METHOD_FIRE {
-            &[
-                "reduce_forces",
-                "fire_control",
-                "fire_velocity",
-                "reduce_velocity",
-                "fire_position",
-                "bond_force",
-                "triplet_force",
-                "node_gather",
-            ]
+            FIRE_ITERATION
         } else {
-            &[
-                "reduce_forces",
-                "cg_control",
-                "cg_update",
-                "bond_force",
-                "triplet_force",
-                "node_gather",
-            ]
+            CG_ITERATION
         }
     }
 
@@ -598,7 +619,7 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
             Layout::MultiDispatch => self.run_kernels(self.iteration_kernels(), iters),
             Layout::Persistent => {
                 let per = self.params.iters.max(1);
-                self.run_kernels(&["persistent"], iters.div_ceil(per));
+                self.run_kernels(&[KernelId::Persistent], iters.div_ceil(per));
             }
         }
     }

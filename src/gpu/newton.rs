@@ -21,7 +21,7 @@
 use super::adapter::{guarded, Gpu};
 use super::band::{BandCtl, BandPlan, BandScal, DeviceBand};
 use super::batch::{pack_slots, slot_at, BatchItem, Image, Sizes};
-use super::device::DeviceBatch;
+use super::device::{DeviceBatch, KernelId};
 use super::kernels::{init_state, start_ctl, start_scal};
 use super::outcome::BatchOutcome;
 use super::plan::params_for;
@@ -412,17 +412,17 @@ fn serve<'b, 'a>(
         }
         dev.write_scal(&scal);
         dev.write_ctl(&ctl);
-        let mut names = Vec::new();
+        let mut ids = Vec::new();
         if any_a {
-            names.extend(["band_assemble", "band_diag"]);
+            ids.extend([KernelId::BandAssemble, KernelId::BandDiag]);
         }
         if any_f {
-            names.extend(["band_shift", "band_factor"]);
+            ids.extend([KernelId::BandShift, KernelId::BandFactor]);
         }
         if !solve_slots.is_empty() {
-            names.push("band_solve");
+            ids.push(KernelId::BandSolve);
         }
-        dev.run(&names);
+        dev.run(&ids);
         let (dscal, dctl, solved) = dev.read_round(&solve_slots)?;
         if let Some(f) = failure() {
             return Err(GpuError::Lost(f));
