@@ -11,11 +11,11 @@
 //! diverged is polished from the previous step's minimum and the rest of that protocol runs on
 //! the CPU.
 //!
-//! Pipelined per realization, on the slots of [`super::engine`]: every `check_every` iterations
-//! the host reads back the realizations whose device step ended and hands each to a polishing
-//! job on its thread pool; the device goes on with the others meanwhile. A polished realization
-//! goes back into its slot for its next step, and a slot whose realization finished its protocol
-//! takes the next one. So the device never waits for a whole batch's polish, nor the host for a
+//! Pipelined per realization, as a policy (`Polish`) of the one slot loop ([`super::slots`]):
+//! every `check_every` iterations the host reads back the realizations whose device step ended
+//! and hands each to a polishing job on its thread pool; the device goes on with the others
+//! meanwhile. A polished realization goes back into its slot for its next step, and a slot whose
+//! realization finished its protocol takes the next one. So the device never waits for a whole batch's polish, nor the host for a
 //! whole batch's loose stage; the host waits only when every slot is being polished. A
 //! realization's arithmetic is the same wherever and whenever it runs, so its record is too.
 //!
@@ -24,12 +24,13 @@
 //! has not been measured). On a GPU machine the polish is the bound on W
 //! (`results/hybrid/README.md`).
 
-use super::adapter::{guarded, DeviceCtx};
+use super::adapter::DeviceCtx;
 use super::batch::BatchItem;
-use super::engine::Slots;
+use super::device::{DeviceBatch, SlotResult};
 use super::kernels;
 use super::outcome::BatchOutcome;
 use super::plan::{precision_of, DevicePlan, Program, Stage};
+use super::slots::{run_slots, Run, SlotPolicy, Slots};
 use super::types::{Ctl, GpuReal, Params, MODE_INIT, ST_DIVERGED};
 use super::{GpuError, GpuOptions};
 use crate::model::energy::Terms;
@@ -234,94 +235,136 @@ pub(crate) fn relax_planned_on<T: GpuReal>(
         pause: 1,
         ..plan.params(&b, stage, k, on.kernels.wg)
     };
-    let mut out = BatchOutcome::empty(n);
-    // Per slot: whether its realization is at the host (being polished or prepared).
-    let mut at_host = vec![false; n_slots];
+    let run = Run {
+        layout: gopts.layout,
+        k,
+        max_chunks,
+    };
     let (tx, rx) = mpsc::channel::<Back>();
-    let newton = &newton;
-    let run = rayon::in_place_scope(|scope| {
-        guarded(on.failure, || {
-            let db = on.batch(&b, params, &state);
-            db.relax_with(gopts.layout, k, max_chunks, |chunk, ctl| {
-                // Hand every realization whose device step ended to a polishing job.
-                let ended = slots.done(chunk, ctl, |s| at_host[s]);
-                if !ended.is_empty() {
-                    if let Some(m) = (on.failure)() {
-                        return Err(GpuError::Lost(m));
-                    }
-                    for (&s, (u, log)) in ended.iter().zip(slots.read(&db, &ended)?) {
-                        let r = slots.occupant(s);
-                        let mut h = hosts[r].take().expect("the realization's host side");
-                        let c = ctl[s];
-                        out.passes[r] = c.passes as u64;
-                        at_host[s] = true;
-                        spawn(scope, &tx, s, r, move || {
-                            let goes_on = h.polish(nets[r], newton, predictor, &c, &u, &log);
-                            // As at the start of a protocol: the forces at the new positions
-                            // are evaluated in the first pass.
-                            let then = if goes_on {
-                                Then::Restart(Ctl {
-                                    held: 0,
-                                    mode: MODE_INIT,
-                                    eval: 0,
-                                    ..c
-                                })
-                            } else {
-                                Then::Finished
-                            };
-                            (h, then)
-                        });
-                    }
-                }
-                // Take the host's work back; wait for some if the device has nothing to run.
-                let mut back: Vec<Back> = rx.try_iter().collect();
-                let running = (0..n_slots).any(|s| slots.is_occupied(s) && !at_host[s]);
-                if back.is_empty() && !running && at_host.iter().any(|&a| a) {
-                    back.push(rx.recv().expect("a host job"));
-                    back.extend(rx.try_iter());
-                }
-                for (s, r, done) in back {
-                    let (h, then) = done.unwrap_or_else(|p| std::panic::resume_unwind(p));
-                    at_host[s] = false;
-                    match then {
-                        Then::Restart(c) => {
-                            db.restart(s, &h.start::<T>(), c);
-                            slots.going(s, r, chunk);
-                        }
-                        Then::Load => slots.load(&db, s, r, Some(&h.start::<T>()), chunk),
-                        Then::Finished => {
-                            slots.free(s);
-                            out.results[r] = Some(Relaxed {
-                                u: h.u,
-                                steps: h.steps,
-                            });
-                            if let Some(m) = slots.take_next(s) {
-                                // The next realization's host side is prepared on the pool.
-                                at_host[s] = true;
-                                spawn(scope, &tx, s, m, move || {
-                                    (Host::new(nets[m], newton, predictor), Then::Load)
-                                });
-                            }
-                            continue;
-                        }
-                    }
-                    hosts[r] = Some(h);
-                }
-                Ok(slots.any())
-            })
-        })
+    let mut out = rayon::in_place_scope(|scope| {
+        let mut polish = Polish {
+            scope,
+            tx,
+            rx,
+            nets,
+            newton: &newton,
+            predictor,
+            failure: on.failure,
+            hosts,
+            out: BatchOutcome::empty(n),
+        };
+        run_slots(on, &mut slots, &b, params, &state, run, &mut polish);
+        polish.out
     });
-    match run {
-        Ok(iterations) => {
-            out.iterations = iterations;
-            out.slot_iterations = iterations * slots.len() as u64;
-        }
-        Err(e) => out.error = Some(e),
-    }
     for (p, r) in out.passes.iter_mut().zip(&out.results) {
         if r.is_none() {
             *p = 0;
         }
     }
     out
+}
+
+/// The hybrid's policy: a slot whose device step ended goes to a polishing job on the host's
+/// pool; what the host sends back goes into its slot for the next step, or ends the
+/// realization, whose slot then takes the next one (its host side prepared on the pool first).
+struct Polish<'a, 's> {
+    scope: &'a rayon::Scope<'s>,
+    tx: mpsc::Sender<Back>,
+    rx: mpsc::Receiver<Back>,
+    nets: &'s [&'s Network],
+    newton: &'s SolveOptions,
+    predictor: bool,
+    failure: &'a dyn Fn() -> Option<String>,
+    /// Per realization: its host side while it is on the device.
+    hosts: Vec<Option<Host>>,
+    out: BatchOutcome,
+}
+
+impl<T: GpuReal> SlotPolicy<T> for Polish<'_, '_> {
+    fn before_read(&mut self) -> Result<(), GpuError> {
+        match (self.failure)() {
+            Some(m) => Err(GpuError::Lost(m)),
+            None => Ok(()),
+        }
+    }
+
+    /// Hands the realization whose device step ended to a polishing job.
+    fn ended(
+        &mut self,
+        slots: &mut Slots<T>,
+        _db: &DeviceBatch<T>,
+        s: usize,
+        c: Ctl,
+        (u, log): SlotResult<T>,
+        _chunk: u64,
+    ) -> Result<(), GpuError> {
+        let r = slots.occupant(s);
+        let mut h = self.hosts[r].take().expect("the realization's host side");
+        self.out.passes[r] = c.passes as u64;
+        slots.send_to_host(s);
+        let (net, newton, predictor) = (self.nets[r], self.newton, self.predictor);
+        spawn(self.scope, &self.tx, s, r, move || {
+            let goes_on = h.polish(net, newton, predictor, &c, &u, &log);
+            // As at the start of a protocol: the forces at the new positions are evaluated in
+            // the first pass.
+            let then = if goes_on {
+                Then::Restart(Ctl {
+                    held: 0,
+                    mode: MODE_INIT,
+                    eval: 0,
+                    ..c
+                })
+            } else {
+                Then::Finished
+            };
+            (h, then)
+        });
+        Ok(())
+    }
+
+    /// Takes the host's work back; waits for some if the device has nothing to run.
+    fn settle(
+        &mut self,
+        slots: &mut Slots<T>,
+        db: &DeviceBatch<T>,
+        chunk: u64,
+    ) -> Result<(), GpuError> {
+        let mut back: Vec<Back> = self.rx.try_iter().collect();
+        if back.is_empty() && !slots.running() && slots.any_at_host() {
+            back.push(self.rx.recv().expect("a host job"));
+            back.extend(self.rx.try_iter());
+        }
+        for (s, r, done) in back {
+            let (h, then) = done.unwrap_or_else(|p| std::panic::resume_unwind(p));
+            match then {
+                Then::Restart(c) => {
+                    db.restart(s, &h.start::<T>(), c);
+                    slots.going(s, r, chunk);
+                }
+                Then::Load => slots.load(db, s, r, Some(&h.start::<T>()), chunk),
+                Then::Finished => {
+                    slots.free(s);
+                    self.out.results[r] = Some(Relaxed {
+                        u: h.u,
+                        steps: h.steps,
+                    });
+                    if let Some(m) = slots.take_next(s) {
+                        // The next realization's host side is prepared on the pool.
+                        slots.send_to_host(s);
+                        let (net, newton, predictor) = (self.nets[m], self.newton, self.predictor);
+                        spawn(self.scope, &self.tx, s, m, move || {
+                            (Host::new(net, newton, predictor), Then::Load)
+                        });
+                    }
+                    continue;
+                }
+            }
+            self.hosts[r] = Some(h);
+        }
+        Ok(())
+    }
+
+    fn outcome(&mut self) -> &mut BatchOutcome {
+        &mut self.out
+    }
 }

@@ -18,6 +18,7 @@
 //! * [`engine`] runs FIRE or CG: a queue of realizations through a fixed set of device slots,
 //!   refilling each slot as its realization finishes (the default; [`GpuOptions::refill`]), or
 //!   sub-batches one after another;
+//! * [`slots`] is the one slot loop the engine's refill and the hybrid run, each as a policy;
 //! * [`hybrid`] is the accurate path: the device's loose FIRE/CG stage, polished by host Newton;
 //! * [`newton`] is Newton on the device: host threads running the CPU Newton, a server running
 //!   their linear algebra on the band kernels ([`band`]) in rounds;
@@ -68,6 +69,7 @@ pub mod newton;
 pub mod outcome;
 pub mod plan;
 pub mod records;
+pub mod slots;
 pub mod types;
 
 pub use adapter::{open_for_test, select, AdapterDesc, Backend, DeviceCtx, Gpu};
