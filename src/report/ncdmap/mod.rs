@@ -10,7 +10,7 @@
 //! the same realizations at every kappa_tilde), `p1-<rules>` and `p1-<rules>-nd` (the p = 1
 //! normaliser at N_d = 1 and at the grid's other N_d), `pfine-<rules>`, `pfine-hi-<rules>`
 //! (N_d = 1 on a finer p grid, for the self-calibrated curve), and `nd1-<rules>` (N_d = 1 at the
-//! grid's p and kappa_tilde with 100 realizations per inner network, pooled with the grid's). The full plan's folders are the
+//! grid's p and kappa_tilde, 40 placements x 3 annuli per inner network, pooled with the grid's). The full plan's folders are the
 //! scene files of `DIR/scenes/` (a test keeps them equal), so rerunning resumes them; a folder
 //! may be partial or still growing (its records are read up to the last complete line, and the
 //! report counts them).
@@ -57,7 +57,10 @@ pub struct Plan {
     pub p1_placements: u64,
     /// Placements x annuli per inner network of the `nd1-*` folders: more N_d = 1 realizations
     /// at every grid (p, kappa_tilde), pooled with the grid's own (which they include). D_far at
-    /// N_d = 1 is heavy-tailed, and the grid's 10 per inner network bias the fits' intercept.
+    /// N_d = 1 is heavy-tailed and most of its variance is between dipole placements (on the
+    /// ablation's 1,000 realizations of inner network 0, 56 % between its 40 placements; its
+    /// first 10 placements average 5.8e-6 against 8.3e-6 over all 40), so the grid's 5
+    /// placements per inner network, and even 10, bias the fits' intercept: 40 are drawn.
     pub nd1: (u64, u64),
     /// p of the fine N_d = 1 grid, and of its high-p part with its kappa_tilde.
     pub pfine: Vec<f64>,
@@ -81,7 +84,7 @@ impl Plan {
             size: [12.0, 25.0],
             grid: (3, 5, 2),
             p1_placements: 10,
-            nd1: (10, 10),
+            nd1: (40, 3),
             pfine: vec![0.48, 0.52, 0.54, 0.56, 0.57, 0.59, 0.61, 0.63],
             pfine_hi: (vec![0.65, 0.66], vec![1e-4, 1e-3]),
             rules: vec![Rules::PAPER, Rules::AUTHORS_CODE, Rules::AUTHORS_CODE_EXACT],
