@@ -65,8 +65,8 @@ pub(super) fn report(
     r
 }
 
-/// The title, the command that made the report and, when the ablation study has been run, its
-/// headline.
+/// The title, the command that made the report and, when the ablation study and the n_c^d map
+/// have been made, their headlines.
 fn report_intro(r: &mut String, plan: &Plan, a: &ReproduceArgs, total_s: f64) {
     let cmd = format!(
         "fibernet reproduce {}{}{}",
@@ -89,6 +89,13 @@ fn report_intro(r: &mut String, plan: &Plan, a: &ReproduceArgs, total_s: f64) {
         let _ = writeln!(
             r,
             "## The paper's n_c^d = 17.2 and the two rule sets\n\n{h}"
+        );
+    }
+    // The open question's map, when it has been made (`fibernet reproduce ncd-map`).
+    if let Ok(h) = std::fs::read_to_string(a.out.join("ncd-map").join("headline.md")) {
+        let _ = writeln!(
+            r,
+            "## The paper's open question: n_c^d against p and κ̃\n\n{h}"
         );
     }
 }
