@@ -485,14 +485,31 @@ impl AblationCheck {
                 .to_string(),
             nc(on_grid.iter().filter(|r| in_map(r)).cloned().collect(), &p1),
         ));
+        // Realizations of the base point at N_d = 1 and at the largest N_d (inner network 0, or
+        // all of them).
+        let count = |nd: usize, inner0: bool| {
+            map.grid
+                .iter()
+                .filter_map(|r| r.scene.as_ref())
+                .filter(|s| s.p == p && s.kappa == kappa && s.nd == nd && (!inner0 || s.inner == 0))
+                .count()
+        };
+        let nd_max = plan.nds.iter().copied().max().unwrap_or(1);
+        let sizes = |inner0: bool| {
+            format!(
+                "{} realizations at N_d = 1, {} at N_d = {nd_max}",
+                count(1, inner0),
+                count(nd_max, inner0)
+            )
+        };
         for i in map.inner.iter().filter(|i| i.inner == 0) {
             fits.push((
-                "map, inner network 0 alone (10 realizations per N_d)".to_string(),
+                format!("map, inner network 0 alone ({})", sizes(true)),
                 map.fit(&i.summary, Inversion::Emt, (p, kappa), None),
             ));
         }
         fits.push((
-            "map, three inner networks pooled (30 realizations per N_d)".to_string(),
+            format!("map, three inner networks pooled ({})", sizes(false)),
             map.fit(&map.pooled, Inversion::Emt, (p, kappa), None),
         ));
         let mut identical = Vec::new();
