@@ -25,6 +25,7 @@ Bad input raises :class:`ValueError` naming the field and what is allowed.
 (True, True)
 """
 
+import inspect
 import json
 import operator
 import os
@@ -41,35 +42,10 @@ from . import _native
 __version__ = _native.__version__
 __all__ = ["run", "build", "export", "relax", "sweep", "read", "network_file", "Sweep"]
 
-# The scene and solver keywords, with the command line's defaults (tests/test_api.py checks them
-# against the library's).
-_SCENE = dict(
-    r2=25.0,
-    r1=12.0,
-    dr=0.5,
-    p=0.55,
-    kappa=1e-6,
-    model=1,
-    nd=1,
-    rest=0.9,
-    steps=10,
-    seed=0,
-    inner=0,
-    placement=0,
-    annulus=0,
-    rules="paper",
-)
-_SOLVER = dict(
-    method="newton",
-    precision="f64",
-    stop=None,
-    max_iter=2_000_000,
-    predictor=True,
-    step_control=True,
-    presolve=None,
-    accuracy=1e-6,
-    check_against=None,
-)
+# The scene keywords (their defaults are run's own, which tests/test_run.py checks against the
+# library's).
+_SCENE_FIELDS = ("r2", "r1", "dr", "p", "kappa", "model", "nd", "rest", "steps", "seed",
+                 "inner", "placement", "annulus", "rules")
 _FLOATS = ("r2", "r1", "dr", "p", "kappa", "rest", "accuracy")
 _U32 = ("model", "steps")
 _INTS = ("model", "nd", "steps", "seed", "inner", "placement", "annulus", "max_iter", "threads")
@@ -211,6 +187,11 @@ def run(
     """
     kw = _checked({k: v for k, v in locals().items()})
     return json.loads(_native.run(**kw))
+
+
+_SCENE = {
+    k: v.default for k, v in inspect.signature(run).parameters.items() if k in _SCENE_FIELDS
+}
 
 
 def _scene_kw(kw):

@@ -174,21 +174,16 @@ pub fn factor_traffic(n: usize, bw: usize, pw: usize) -> FactorTraffic {
             for ti in 0..nt {
                 for tj in 0..=ti {
                     let (r0, k0) = (4 * ti, 4 * tj);
-                    let inside = |ri: usize, cc: usize| cc <= ri && ri < bw && c0 + ri <= last;
-                    let entries = (0..4)
-                        .flat_map(|b| (0..4).map(move |a| (r0 + a, k0 + b)))
-                        .filter(|&(ri, cc)| inside(ri, cc))
-                        .count() as u64;
                     let jlo = if c0 + r0 > j0 + bw { c0 + r0 - bw } else { j0 };
-                    let terms = c0.saturating_sub(jlo) as u64;
-                    t.global += 2 * entries;
-                    t.workgroup += 8 * terms;
-                    // Multiply-adds that count: the entries' in-band terms.
-                    t.multiply_adds += (0..4)
-                        .flat_map(|b| (0..4).map(move |a| (r0 + a, k0 + b)))
-                        .filter(|&(ri, cc)| inside(ri, cc))
-                        .map(|(ri, _)| c0 - jlo.max((c0 + ri).saturating_sub(bw)))
-                        .sum::<usize>() as u64;
+                    t.workgroup += 8 * c0.saturating_sub(jlo) as u64;
+                    for (ri, cc) in (0..4).flat_map(|b| (0..4).map(move |a| (r0 + a, k0 + b))) {
+                        if cc <= ri && ri < bw && c0 + ri <= last {
+                            // Read and written once; its in-band terms are the panel columns
+                            // j >= max(jlo, row - bw).
+                            t.global += 2;
+                            t.multiply_adds += (c0 - jlo.max((c0 + ri).saturating_sub(bw))) as u64;
+                        }
+                    }
                 }
             }
         }

@@ -129,22 +129,23 @@ pub fn relax_newton_batches(
     gopts: &GpuOptions,
 ) -> BatchOutcome {
     let jobs = jobs_of(nets);
-    let bw = jobs.iter().map(|j| j.1.bw).max().unwrap_or(1);
-    let room_n = jobs.iter().map(|j| j.1.n).max().unwrap_or(1).max(1);
-    let per_slot = room_n * (bw + 1) * 8;
+    let (bw, room_n) = band_room(&jobs);
+    let per_slot = room_n.max(1) * (bw + 1) * 8;
     let fit = (gpu.batch_limits().max_binding_bytes as usize / per_slot).max(1);
     let slots = gopts
         .slots
         .unwrap_or(MAX_SLOTS)
         .clamp(1, MAX_SLOTS)
         .min(fit);
-    let failure = || gpu.failure();
-    let r = refill(gpu, nets, &jobs, opts, slots, &failure);
-    let mut out = BatchOutcome::empty(nets.len());
-    out.iterations = r.stats.rounds;
-    out.results = r.results;
-    out.error = r.error;
-    out
+    refill(gpu, nets, &jobs, opts, slots, &|| gpu.failure()).0
+}
+
+/// The band room every slot of a batch of `jobs` gets: the largest half-bandwidth and the most
+/// free DOFs among them.
+fn band_room(jobs: &[(Terms<f64>, BandLayout)]) -> (usize, usize) {
+    let bw = jobs.iter().map(|j| j.1.bw).max().unwrap_or(1);
+    let room_n = jobs.iter().map(|j| j.1.n).max().unwrap_or(1);
+    (bw, room_n)
 }
 
 /// Each network's solver arrays and row-ordered band layout, made once per network.
@@ -180,30 +181,24 @@ pub fn relax_newton_with(
     slots: usize,
     failure: &(dyn Fn() -> Option<String> + Sync),
 ) -> Result<(Vec<Relaxed<f64>>, DeviceNewtonStats), GpuError> {
-    let r = refill(gpu, nets, &jobs_of(nets), opts, slots, failure);
-    match r.error {
+    let (out, stats) = refill(gpu, nets, &jobs_of(nets), opts, slots, failure);
+    match out.error {
         Some(e) => Err(e),
         None => Ok((
-            r.results
+            out.results
                 .into_iter()
                 .map(|x| x.expect("every realization ran"))
                 .collect(),
-            r.stats,
+            stats,
         )),
     }
 }
 
-/// What [`refill`] returns: per realization its result (None when the device failed before it
-/// finished), the counts, and the failure.
-struct Refilled {
-    results: Vec<Option<Relaxed<f64>>>,
-    stats: DeviceNewtonStats,
-    error: Option<GpuError>,
-}
-
 /// `nets` with their arrays and layouts `jobs` ([`jobs_of`]) through `slots` device slots: the
 /// first realizations start in them, and a slot whose realization finishes takes the next one
-/// (its network image, band dimensions and a fresh host thread) before the next round.
+/// (its network image, band dimensions and a fresh host thread) before the next round. The
+/// outcome's results are None for realizations the device failed before they finished; its
+/// iterations are the server's rounds.
 fn refill(
     gpu: &Gpu,
     nets: &[&Network],
@@ -211,15 +206,11 @@ fn refill(
     opts: &SolveOptions,
     slots: usize,
     failure: &(dyn Fn() -> Option<String> + Sync),
-) -> Refilled {
+) -> (BatchOutcome, DeviceNewtonStats) {
     let n = nets.len();
-    let mut out = Refilled {
-        results: (0..n).map(|_| None).collect(),
-        stats: DeviceNewtonStats::default(),
-        error: None,
-    };
+    let mut out = BatchOutcome::empty(n);
     if n == 0 {
-        return out;
+        return (out, DeviceNewtonStats::default());
     }
     // A device that fails while buffers are made panics inside wgpu: reported as lost.
     let run = guarded(failure, || {
@@ -233,11 +224,15 @@ fn refill(
             &mut out.results,
         )
     });
-    match run {
-        Ok(st) => out.stats = st,
-        Err(e) => out.error = Some(e),
-    }
-    out
+    let stats = match run {
+        Ok(st) => st,
+        Err(e) => {
+            out.error = Some(e);
+            DeviceNewtonStats::default()
+        }
+    };
+    out.iterations = stats.rounds;
+    (out, stats)
 }
 
 /// The body of [`refill`], writing each finished realization's result into `results`.
@@ -254,8 +249,7 @@ fn slotted(
         return Err(GpuError::NoF64(gpu.desc.to_string()));
     }
     let n = nets.len();
-    let bw = jobs.iter().map(|j| j.1.bw).max().unwrap_or(1);
-    let room_n = jobs.iter().map(|j| j.1.n).max().unwrap_or(1);
+    let (bw, room_n) = band_room(jobs);
     let layouts: Vec<BandLayout> = jobs.iter().map(|j| j.1.clone().widened(bw)).collect();
     let items: Vec<BatchItem<f64>> = nets
         .iter()

@@ -105,6 +105,23 @@ pub enum Marker {
     Plus,
 }
 
+impl Marker {
+    /// The visible shapes, in the order figures give them to their series.
+    pub const SHAPES: [Marker; 6] = [
+        Marker::Circle,
+        Marker::Square,
+        Marker::Triangle,
+        Marker::Diamond,
+        Marker::Cross,
+        Marker::Plus,
+    ];
+
+    /// The shape of series `i` (repeating after six).
+    pub fn nth(i: usize) -> Marker {
+        Marker::SHAPES[i % Marker::SHAPES.len()]
+    }
+}
+
 /// Line style joining consecutive points of a series.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum LineStyle {

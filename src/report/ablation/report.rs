@@ -311,14 +311,6 @@ fn figures(plan: &Plan, arms: &[ArmStats], paired: &[Option<Paired>], dir: &Path
         .y_label("⟨D_far⟩ / (N_d ⟨D_far⟩₁)")
         .x_scale(Scale::Log10)
         .legend(crate::report::plot::Legend::TopLeft);
-    let markers = [
-        Marker::Circle,
-        Marker::Square,
-        Marker::Triangle,
-        Marker::Diamond,
-        Marker::Cross,
-        Marker::Plus,
-    ];
     for (i, (a, pe)) in arms.iter().zip(paired).enumerate() {
         let (mut x, mut y, mut lo, mut hi) = (vec![], vec![], vec![], vec![]);
         for n in nds(plan) {
@@ -333,7 +325,7 @@ fn figures(plan: &Plan, arms: &[ArmStats], paired: &[Option<Paired>], dir: &Path
             Series::new(format!("{} {}", i + 1, a.data.arm.name), x, y)
                 .error_bars(lo, hi)
                 .color(PALETTE[i % PALETTE.len()])
-                .marker(markers[i % markers.len()])
+                .marker(Marker::nth(i))
                 .line(if i < PALETTE.len() {
                     LineStyle::Solid
                 } else {
@@ -372,7 +364,7 @@ fn figures(plan: &Plan, arms: &[ArmStats], paired: &[Option<Paired>], dir: &Path
             Series::new(label, x, y)
                 .error_bars(lo, hi)
                 .color(PALETTE[j])
-                .marker(markers[j]),
+                .marker(Marker::nth(j)),
         );
     }
     let xs = vec![0.5, arms.len() as f64 + 0.5];

@@ -57,10 +57,10 @@ pub struct Plan {
     pub p1_placements: u64,
     /// Placements x annuli per inner network of the `nd1-*` folders: more N_d = 1 realizations
     /// at every grid (p, kappa_tilde), pooled with the grid's own (which they include). D_far at
-    /// N_d = 1 is heavy-tailed and most of its variance is between dipole placements (on the
-    /// ablation's 1,000 realizations of inner network 0, 56 % between its 40 placements; its
-    /// first 10 placements average 5.8e-6 against 8.3e-6 over all 40), so the grid's 5
-    /// placements per inner network, and even 10, bias the fits' intercept: 40 are drawn.
+    /// N_d = 1 is heavy-tailed and depends strongly on the dipole's placement (on inner network
+    /// 0 the ablation's realizations with the grid's 10 ids average 6.06e-6 against 8.28e-6 over
+    /// its 1,000, REPORT.md), so the grid's 5 placements per inner network bias the fits'
+    /// intercept: 40 are drawn.
     pub nd1: (u64, u64),
     /// p of the fine N_d = 1 grid, and of its high-p part with its kappa_tilde.
     pub pfine: Vec<f64>,

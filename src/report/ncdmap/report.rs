@@ -13,15 +13,6 @@ use anyhow::Result;
 use std::fmt::Write as _;
 use std::path::Path;
 
-const MARKERS: [Marker; 6] = [
-    Marker::Circle,
-    Marker::Square,
-    Marker::Triangle,
-    Marker::Diamond,
-    Marker::Cross,
-    Marker::Plus,
-];
-
 fn k(x: f64) -> String {
     let s = format!("{x:e}");
     match s.split_once('e') {
@@ -252,6 +243,29 @@ fn folders_table(out: &mut String, folders: &[Folder]) {
     }
 }
 
+/// Series `i` of a figure: the inner-network means with their t-intervals at the abscissae of
+/// `at` that have one, joined by a line.
+fn spread_series(
+    name: impl Into<String>,
+    i: usize,
+    at: impl Iterator<Item = (f64, Option<GroupSpread>)>,
+) -> Series {
+    let (mut x, mut y, mut lo, mut hi) = (vec![], vec![], vec![], vec![]);
+    for (xi, s) in at {
+        if let Some(s) = s {
+            x.push(xi);
+            y.push(s.mean);
+            lo.push(s.lo);
+            hi.push(s.hi);
+        }
+    }
+    Series::new(name, x, y)
+        .error_bars(lo, hi)
+        .color(PALETTE[i % PALETTE.len()])
+        .marker(Marker::nth(i))
+        .line(LineStyle::Solid)
+}
+
 fn figures(plan: &Plan, st: &RuleStudy, dir: &Path) -> Result<()> {
     let r = super::label(st.rules);
     let pts = |inv: Inversion, p: f64, kappa: f64| st.spread(inv, (p, kappa), None);
@@ -264,22 +278,11 @@ fn figures(plan: &Plan, st: &RuleStudy, dir: &Path) -> Result<()> {
         .y_label("n_c^d")
         .legend(Legend::TopRight);
     for (i, &kappa) in plan.kappas.iter().enumerate() {
-        let (mut x, mut y, mut lo, mut hi) = (vec![], vec![], vec![], vec![]);
-        for &p in &plan.ps {
-            if let Some(s) = pts(Inversion::Emt, p, kappa) {
-                x.push(p + 0.002 * (i as f64 - 2.0));
-                y.push(s.mean);
-                lo.push(s.lo);
-                hi.push(s.hi);
-            }
-        }
-        a = a.series(
-            Series::new(format!("κ̃ = {}", k(kappa)), x, y)
-                .error_bars(lo, hi)
-                .color(PALETTE[i % PALETTE.len()])
-                .marker(MARKERS[i % MARKERS.len()])
-                .line(LineStyle::Solid),
-        );
+        let at = plan.ps.iter().map(|&p| {
+            let x = p + 0.002 * (i as f64 - 2.0);
+            (x, pts(Inversion::Emt, p, kappa))
+        });
+        a = a.series(spread_series(format!("κ̃ = {}", k(kappa)), i, at));
     }
     Figure::new(a).save(dir.join(format!("nc-vs-p-{r}")))?;
     // n_c^d against kappa_tilde, one series per p.
@@ -292,22 +295,11 @@ fn figures(plan: &Plan, st: &RuleStudy, dir: &Path) -> Result<()> {
         .x_scale(Scale::Log10)
         .legend(Legend::TopLeft);
     for (i, &p) in plan.ps.iter().enumerate() {
-        let (mut x, mut y, mut lo, mut hi) = (vec![], vec![], vec![], vec![]);
-        for &kappa in &plan.kappas {
-            if let Some(s) = pts(Inversion::Emt, p, kappa) {
-                x.push(kappa * 1.08f64.powf(i as f64 - 2.5));
-                y.push(s.mean);
-                lo.push(s.lo);
-                hi.push(s.hi);
-            }
-        }
-        b = b.series(
-            Series::new(format!("p = {p}"), x, y)
-                .error_bars(lo, hi)
-                .color(PALETTE[i % PALETTE.len()])
-                .marker(MARKERS[i % MARKERS.len()])
-                .line(LineStyle::Solid),
-        );
+        let at = plan.kappas.iter().map(|&kappa| {
+            let x = kappa * 1.08f64.powf(i as f64 - 2.5);
+            (x, pts(Inversion::Emt, p, kappa))
+        });
+        b = b.series(spread_series(format!("p = {p}"), i, at));
     }
     Figure::new(b).save(dir.join(format!("nc-vs-kappa-{r}")))?;
     // The three inversions at the base kappa_tilde.
@@ -318,22 +310,11 @@ fn figures(plan: &Plan, st: &RuleStudy, dir: &Path) -> Result<()> {
         .y_label("n_c^d")
         .legend(Legend::TopRight);
     for (i, inv) in Inversion::ALL.into_iter().enumerate() {
-        let (mut x, mut y, mut lo, mut hi) = (vec![], vec![], vec![], vec![]);
-        for &p in &plan.ps {
-            if let Some(s) = pts(inv, p, kappa) {
-                x.push(p + 0.002 * (i as f64 - 1.0));
-                y.push(s.mean);
-                lo.push(s.lo);
-                hi.push(s.hi);
-            }
-        }
-        c = c.series(
-            Series::new(inv.label(), x, y)
-                .error_bars(lo, hi)
-                .color(PALETTE[i])
-                .marker(MARKERS[i])
-                .line(LineStyle::Solid),
-        );
+        let at = plan
+            .ps
+            .iter()
+            .map(|&p| (p + 0.002 * (i as f64 - 1.0), pts(inv, p, kappa)));
+        c = c.series(spread_series(inv.label(), i, at));
     }
     Figure::new(c).save(dir.join(format!("inversions-{r}")))?;
     // The self-calibrated curves (markers) against fibernet's EMT (lines).
@@ -356,7 +337,7 @@ fn figures(plan: &Plan, st: &RuleStudy, dir: &Path) -> Result<()> {
             Series::new(format!("κ̃ = {}", k(cv.kappa)), x, y)
                 .error_bars(lo, hi)
                 .color(col)
-                .marker(MARKERS[i % MARKERS.len()]),
+                .marker(Marker::nth(i)),
         );
         let ex: Vec<f64> = (0..=40).map(|j| 0.47 + 0.005 * j as f64).collect();
         let ey: Vec<f64> = ex
