@@ -1,6 +1,7 @@
 //! `fibernet reproduce ncd-map`: the committed scene files are the plan's folders (so the command
 //! resumes them), and the whole study — sweeps of both rule sets, the normalisers, the fine p
-//! grid, per-inner-network fits through three inversions, the report and its figures — runs
+//! grid, per-inner-network fits through three inversions, the size and rest-length arms, the
+//! report and its figures — runs
 //! small end to end, reads a torn last line and a partial folder, and refuses an empty one.
 
 use fibernet::ensemble::sweep::SweepSpec;
@@ -54,7 +55,7 @@ fn quick_ncd_map_runs_end_to_end() {
         "### n_c^d through authors' curve",
         "### n_c^d through self-calibrated",
         "### Records per point",
-        "## Not run yet",
+        "## System size and dipole strength",
     ] {
         assert!(report.contains(s), "{s}");
     }
@@ -72,6 +73,18 @@ fn quick_ncd_map_runs_end_to_end() {
         report.contains("| `data/grid-paper` | 48 | 48 | complete |"),
         "{report}"
     );
+    // Each arm has a fit through fibernet's EMT and a difference from the base point: unpaired
+    // at another size, paired by inner network at another rest length.
+    for (arm, kind) in [("`size-r12`", "(unpaired)"), ("`rest095`", "(paired)")] {
+        let row = report
+            .lines()
+            .find(|l| l.starts_with(&format!("| {arm}, `paper`")))
+            .unwrap_or_else(|| panic!("no row for {arm}"));
+        let cells: Vec<&str> = row.split(" | ").collect();
+        assert!(cells[3].contains(" ["), "{row}");
+        assert!(cells[5].contains(kind), "{row}");
+    }
+    assert!(out.join("figures/arms.svg").exists());
     let headline = std::fs::read_to_string(out.join("headline.md")).unwrap();
     assert!(report.contains(headline.trim()));
     for r in ["paper", "authors-code"] {

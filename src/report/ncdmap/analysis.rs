@@ -6,9 +6,9 @@
 //! mu_m/mu intervals through their own curve ([`RuleStudy::fit`]), so the three differ only in
 //! the curve.
 
-use super::{Folder, Plan};
+use super::{Arm, Folder, Plan};
 use crate::analysis::emt::{p_eff_interval, Emt, GTable, StiffnessCurve};
-use crate::analysis::spread::{group_spread, nc_line, GroupSpread, NcLine, PEffPoint};
+use crate::analysis::spread::{group_spread, nc_line, t975, GroupSpread, NcLine, PEffPoint};
 use crate::analysis::stats::{normal_quantile, RatioCi, DEFAULT_LEVEL};
 use crate::ensemble::paired::{paired_ratio, per_inner, At, InnerSummary};
 use crate::ensemble::summary::{authors_table, summarize, Curve, Summary, SummaryOptions};
@@ -222,6 +222,18 @@ impl RuleStudy {
         norm.extend(records_of(folders, &format!("p1-{name}-nd")));
         let mut fine = records_of(folders, &format!("pfine-{name}"));
         fine.extend(records_of(folders, &format!("pfine-hi-{name}")));
+        Self::of_records(plan, rules, grid, norm, fine)
+    }
+
+    /// The study of the records: `grid` below p = 1, `norm` its p = 1 normaliser, `fine` the
+    /// extra N_d = 1 records of the self-calibrated curve.
+    fn of_records(
+        plan: &Plan,
+        rules: Rules,
+        grid: Vec<Record>,
+        norm: Vec<Record>,
+        fine: Vec<Record>,
+    ) -> RuleStudy {
         let core_s = [&grid, &norm, &fine]
             .iter()
             .flat_map(|v| v.iter())
@@ -390,10 +402,9 @@ impl RuleStudy {
         group_spread(&d)
     }
 
-    /// Per N_d of the grid point: (N_d, records, usable, bending-dominated).
-    pub fn counts(&self, plan: &Plan, p: f64, kappa: f64) -> Vec<(usize, usize, usize, usize)> {
-        plan.nds
-            .iter()
+    /// Per N_d of the point (p, kappa): (N_d, records, usable, bending-dominated).
+    pub fn counts(&self, nds: &[usize], p: f64, kappa: f64) -> Vec<(usize, usize, usize, usize)> {
+        nds.iter()
             .map(|&nd| {
                 let q = self
                     .pooled
@@ -403,6 +414,88 @@ impl RuleStudy {
                 q.map_or((nd, 0, 0, 0), |q| (nd, q.n_all, q.n_used, q.n_bending))
             })
             .collect()
+    }
+}
+
+/// A difference of n_c^d with its 95% interval.
+#[derive(Clone, Copy, Debug)]
+pub struct Difference {
+    pub mean: f64,
+    pub lo: f64,
+    pub hi: f64,
+    /// Paired by inner network (a t-interval of the per-network differences), else unpaired
+    /// (Welch's t-interval of the difference of the two inner-network means).
+    pub paired: bool,
+}
+
+/// Welch's 95% t-interval of `a.mean - b.mean` (Welch-Satterthwaite degrees of freedom,
+/// rounded down).
+fn welch(a: &GroupSpread, b: &GroupSpread) -> Option<Difference> {
+    let (va, vb) = (a.sd * a.sd / a.n as f64, b.sd * b.sd / b.n as f64);
+    let se = (va + vb).sqrt();
+    let dof = (va + vb).powi(2) / (va * va / (a.n - 1) as f64 + vb * vb / (b.n - 1) as f64);
+    let h = t975(dof.floor().max(1.0) as usize) * se;
+    let mean = a.mean - b.mean;
+    h.is_finite().then_some(Difference {
+        mean,
+        lo: mean - h,
+        hi: mean + h,
+        paired: false,
+    })
+}
+
+/// One control arm under one rule set, against the map's base point.
+pub struct ArmStudy {
+    pub arm: Arm,
+    pub rules: Rules,
+    pub study: RuleStudy,
+    /// Arm minus the map's base point through fibernet's EMT: paired by inner network for a
+    /// rest-length arm (the grid's networks and placements), unpaired for a size arm.
+    pub difference: Option<Difference>,
+}
+
+impl ArmStudy {
+    /// Every arm of the plan under each of its rule sets that has a study of the grid.
+    pub fn all(plan: &Plan, folders: &[Folder], studies: &[RuleStudy]) -> Vec<ArmStudy> {
+        let mut v = Vec::new();
+        for main in studies {
+            let rules = main.rules;
+            for arm in plan.arms.iter().filter(|a| a.rules.contains(&rules)) {
+                let [a, low, p1] = arm.folders(rules);
+                let mut grid = records_of(folders, &a);
+                pool_nd1(&mut grid, records_of(folders, &low));
+                let study =
+                    RuleStudy::of_records(plan, rules, grid, records_of(folders, &p1), Vec::new());
+                let difference = if arm.is_size() {
+                    let own = study.spread(Inversion::Emt, plan.base, None);
+                    let base = main.spread(Inversion::Emt, plan.base, None);
+                    own.zip(base).and_then(|(x, y)| welch(&x, &y))
+                } else {
+                    let a = study.inner_fits(Inversion::Emt, plan.base, None);
+                    let b = main.inner_fits(Inversion::Emt, plan.base, None);
+                    let d: Vec<f64> = a
+                        .iter()
+                        .filter_map(|(i, x)| {
+                            let y = b.iter().find(|(j, _)| j == i)?.1?;
+                            Some(x.as_ref()?.n_c - y.n_c)
+                        })
+                        .collect();
+                    group_spread(&d).map(|g| Difference {
+                        mean: g.mean,
+                        lo: g.lo,
+                        hi: g.hi,
+                        paired: true,
+                    })
+                };
+                v.push(ArmStudy {
+                    arm: arm.clone(),
+                    rules,
+                    study,
+                    difference,
+                });
+            }
+        }
+        v
     }
 }
 
@@ -579,6 +672,25 @@ mod tests {
         assert_eq!(v.len(), 3);
         assert!((v[1].0 - 0.65).abs() < 1e-12 && (v[1].1 - 2.5).abs() < 1e-12);
         assert!(v.windows(2).all(|w| w[1].1 > w[0].1 && w[1].0 > w[0].0));
+    }
+
+    #[test]
+    fn welch_interval_has_the_satterthwaite_degrees_of_freedom() {
+        let g = |mean: f64, sd: f64| GroupSpread {
+            n: 3,
+            mean,
+            sd,
+            lo: f64::NAN,
+            hi: f64::NAN,
+        };
+        // Equal variances and sizes: se = sqrt(2/3), 4 degrees of freedom.
+        let d = welch(&g(5.0, 1.0), &g(3.0, 1.0)).unwrap();
+        let h = t975(4) * (2.0f64 / 3.0).sqrt();
+        assert!((d.mean - 2.0).abs() < 1e-12 && !d.paired);
+        assert!((d.hi - 2.0 - h).abs() < 1e-12 && (2.0 - d.lo - h).abs() < 1e-12);
+        // One group without spread: the other's 2 degrees of freedom.
+        let d = welch(&g(5.0, 1.0), &g(3.0, 0.0)).unwrap();
+        assert!((d.hi - d.mean - t975(2) / 3f64.sqrt()).abs() < 1e-12);
     }
 
     #[test]

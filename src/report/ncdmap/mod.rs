@@ -23,7 +23,7 @@
 mod analysis;
 mod report;
 
-pub use analysis::{Inversion, SelfCurve};
+pub use analysis::{ArmStudy, Inversion, SelfCurve};
 
 use crate::ensemble::sweep::{run_sweep, RunConfig, SweepSpec};
 use crate::ensemble::RECORDS_FILE;
@@ -71,7 +71,68 @@ pub struct Plan {
     pub resamples: usize,
     /// Fewest bending-dominated realizations for a p to enter the self-calibrated curve.
     pub min_bending: usize,
+    /// The control arms at the base point: other system sizes and dipole strengths.
+    pub arms: Vec<Arm>,
 }
+
+/// A control arm: the base point (p, kappa_tilde) of the map at another system size or dipole
+/// rest length, with the grid's inner networks x placements x annuli and its own p = 1
+/// normaliser ([`Arm::folders`]).
+#[derive(Clone, Debug)]
+pub struct Arm {
+    /// The folders' stem (`size-r35`, `rest08`).
+    pub name: String,
+    /// [R1, R2].
+    pub size: [f64; 2],
+    /// N_d, scaled with the area at another size so the dipole density is the grid's.
+    pub nds: Vec<usize>,
+    /// Final rest length of the dipole bonds (the grid's is 0.9).
+    pub rest: f64,
+    pub rules: Vec<Rules>,
+}
+
+impl Arm {
+    fn size(name: &str, size: [f64; 2], nds: &[usize], rules: &[Rules]) -> Arm {
+        Arm {
+            name: name.into(),
+            size,
+            nds: nds.to_vec(),
+            rest: REST,
+            rules: rules.to_vec(),
+        }
+    }
+
+    fn rest(name: &str, plan_size: [f64; 2], nds: &[usize], rest: f64) -> Arm {
+        Arm {
+            name: name.into(),
+            size: plan_size,
+            nds: nds.to_vec(),
+            rest,
+            rules: vec![Rules::PAPER],
+        }
+    }
+
+    /// Whether the arm differs from the grid in size (else in the dipoles' rest length only,
+    /// on the grid's own networks and placements, so its fits pair with the grid's by inner
+    /// network).
+    pub fn is_size(&self) -> bool {
+        self.rest == REST
+    }
+
+    /// Its folders under rule set `r`: the base point at the arm's N_d, the extra realizations
+    /// at its smallest N_d (the `nd1-*` folders' placements and annuli, pooled with the main
+    /// folder's as the grid's are), and the p = 1 normaliser.
+    pub fn folders(&self, r: Rules) -> [String; 3] {
+        [
+            format!("{}-{}", self.name, label(r)),
+            format!("{}-low-{}", self.name, label(r)),
+            format!("{}-p1-{}", self.name, label(r)),
+        ]
+    }
+}
+
+/// The grid's dipole rest length (the paper's 10 % contraction).
+const REST: f64 = 0.9;
 
 impl Plan {
     /// The committed study (`results/ncd-map/scenes/`).
@@ -91,6 +152,15 @@ impl Plan {
             base: (0.55, 1e-6),
             resamples: crate::analysis::stats::DEFAULT_RESAMPLES,
             min_bending: 5,
+            arms: {
+                let (exact, nd) = ([Rules::PAPER, Rules::AUTHORS_CODE_EXACT], [1, 10, 20, 30]);
+                vec![
+                    Arm::size("size-r35", [17.0, 35.0], &[2, 20, 40, 60], &exact),
+                    Arm::size("size-r50", [24.0, 50.0], &[4, 40, 80, 120], &exact),
+                    Arm::rest("rest08", [12.0, 25.0], &nd, 0.8),
+                    Arm::rest("rest095", [12.0, 25.0], &nd, 0.95),
+                ]
+            },
         }
     }
 
@@ -111,6 +181,10 @@ impl Plan {
             base: (0.55, 1e-6),
             resamples: 200,
             min_bending: 2,
+            arms: vec![
+                Arm::size("size-r12", [6.0, 12.0], &[2, 4, 8], &[Rules::PAPER]),
+                Arm::rest("rest095", [4.0, 8.0], &[1, 2, 4], 0.95),
+            ],
         }
     }
 
@@ -121,6 +195,7 @@ impl Plan {
             model: vec![1],
             nd: nds.to_vec(),
             sizes: vec![self.size],
+            rest: REST,
             inner: self.grid.0,
             placements: self.grid.1,
             annuli: self.grid.2,
@@ -168,7 +243,27 @@ impl Plan {
                 self.spec(r, &self.ps, &self.kappas, &self.nds),
             ));
         }
+        for arm in &self.arms {
+            for &r in &arm.rules {
+                v.extend(arm.folders(r).into_iter().zip(self.arm_specs(arm, r)));
+            }
+        }
         v
+    }
+
+    /// The sweeps of `arm` under `r`, as [`Arm::folders`] names them.
+    pub fn arm_specs(&self, arm: &Arm, r: Rules) -> [SweepSpec; 3] {
+        let (p, kappa) = self.base;
+        let mut main = self.spec(r, &[p], &[kappa], &arm.nds);
+        main.sizes = vec![arm.size];
+        main.rest = arm.rest;
+        let mut low = main.clone();
+        low.nd.truncate(1);
+        (low.placements, low.annuli) = self.nd1;
+        let mut p1 = main.clone();
+        p1.p = vec![1.0];
+        (p1.inner, p1.placements, p1.annuli) = (1, self.p1_placements, 1);
+        [main, low, p1]
     }
 
     /// Realizations a complete folder holds.
@@ -253,5 +348,6 @@ pub fn run(plan: &Plan, o: &Options) -> Result<()> {
     } else {
         analysis::AblationCheck::read(plan, &o.out.join("../ablation/data"), &studies)?
     };
-    report::write(plan, &read, &studies, ablation.as_ref(), &o.out)
+    let arms = ArmStudy::all(plan, &read, &studies);
+    report::write(plan, &read, &studies, &arms, ablation.as_ref(), &o.out)
 }

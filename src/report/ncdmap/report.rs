@@ -2,10 +2,10 @@
 //!
 //! Length: one report whose tables (the map under three inversions, counts, paired kappa_tilde
 //! differences, the fit-range control, the self-calibrated curves, the curve slopes, the base
-//! point against the ablation, the arms not run yet) and four figures per rule set all read the
+//! point against the ablation, the size and dipole-strength arms) and four figures per rule set all read the
 //! same per-rule-set study; they stay in one file.
 
-use super::analysis::{AblationCheck, Inversion, RuleStudy};
+use super::analysis::{AblationCheck, ArmStudy, Difference, Inversion, RuleStudy};
 use super::{Folder, Plan};
 use crate::analysis::spread::{t975, GroupSpread};
 use crate::report::plot::{Figure, Legend, LineStyle, Marker, Panel, Scale, Series, PALETTE};
@@ -74,7 +74,7 @@ fn counts_table(out: &mut String, plan: &Plan, st: &RuleStudy) {
     for &p in &plan.ps {
         let _ = write!(out, "| {p} |");
         for &kappa in &plan.kappas {
-            let c = st.counts(plan, p, kappa);
+            let c = st.counts(&plan.nds, p, kappa);
             let all: Vec<String> = c.iter().map(|x| x.1.to_string()).collect();
             let used: Vec<String> = c.iter().map(|x| x.2.to_string()).collect();
             let bend: Vec<String> = c.iter().map(|x| x.3.to_string()).collect();
@@ -188,35 +188,160 @@ fn ablation_section(out: &mut String, plan: &Plan, a: &AblationCheck) {
     out.push('\n');
 }
 
-fn not_run(out: &mut String) {
-    out.push_str("Scene files are in `scenes/`; none of these has records yet. Each command resumes; `--shard i/N` splits it.\n\n");
-    out.push_str("| arm | scene | command |\n|---|---|---|\n");
-    for (arm, scene) in [
-        ("size R2 = 35 (R1 = 17, N_d x 2)", "size-r35-paper"),
-        ("size R2 = 35, p = 1", "size-r35-p1-paper"),
-        ("size R2 = 50 (R1 = 24, N_d x 4)", "size-r50-paper"),
-        ("size R2 = 50, p = 1", "size-r50-p1-paper"),
-        ("size R2 = 35, authors' rules", "size-r35-authors-code"),
-        (
-            "size R2 = 35, authors' rules, p = 1",
-            "size-r35-p1-authors-code",
-        ),
-        ("size R2 = 50, authors' rules", "size-r50-authors-code"),
-        (
-            "size R2 = 50, authors' rules, p = 1",
-            "size-r50-p1-authors-code",
-        ),
-        ("dipole rest 0.95", "rest095-paper"),
-        ("dipole rest 0.8", "rest08-paper"),
-        ("dipole rest 0.95, p = 1", "rest095-p1-paper"),
-        ("dipole rest 0.8, p = 1", "rest08-p1-paper"),
-    ] {
-        let _ = writeln!(
+/// One row of the arms' table: a study's base point through fibernet's EMT and the authors'
+/// curve.
+fn arm_row(
+    out: &mut String,
+    plan: &Plan,
+    what: String,
+    st: &RuleStudy,
+    counts: &[(usize, usize, usize, usize)],
+    difference: Option<Difference>,
+) {
+    let base = plan.base;
+    let per: Vec<String> = st
+        .inner_fits(Inversion::Emt, base, None)
+        .iter()
+        .map(|(_, f)| f.map_or("–".into(), |f| format!("{:.1}", f.n_c)))
+        .collect();
+    let pooled = st
+        .fit(&st.pooled, Inversion::Emt, base, None)
+        .map_or("–".into(), |f| format!("{:.1} ± {:.1}", f.n_c, f.n_c_se));
+    let c = |f: fn(&(usize, usize, usize, usize)) -> usize| {
+        counts
+            .iter()
+            .map(|x| f(x).to_string())
+            .collect::<Vec<_>>()
+            .join("/")
+    };
+    let d = difference.map_or("–".into(), |d| {
+        format!(
+            "{:+.1} [{:+.1}, {:+.1}] ({})",
+            d.mean,
+            d.lo,
+            d.hi,
+            if d.paired { "paired" } else { "unpaired" }
+        )
+    });
+    let _ = writeln!(
+        out,
+        "| {what} | {} | {}; usable {}; bending {} | {} ({}); pooled {pooled} | {} | {d} |",
+        c(|x| x.0),
+        c(|x| x.1),
+        c(|x| x.2),
+        c(|x| x.3),
+        spread_text(st.spread(Inversion::Emt, base, None)),
+        per.join(" / "),
+        spread_text(st.spread(Inversion::Authors, base, None)),
+    );
+}
+
+/// The size and dipole-strength arms against the grid's base point, with their commands.
+fn arms_section(
+    out: &mut String,
+    plan: &Plan,
+    studies: &[RuleStudy],
+    arms: &[ArmStudy],
+    folders: &[Folder],
+) {
+    let (p, kappa) = plan.base;
+    let _ = writeln!(
+        out,
+        "The base point p = {p}, κ̃ = {} again at other system sizes (N_d scaled with the area, so the dipole density is the grid's; other networks, so the difference from R2 = {} is unpaired: Welch's t-interval of the two inner-network means) and at other dipole rest lengths (the grid's own networks and placements with a contraction of 20 % or 5 % instead of 10 %, so the difference is paired by inner network). \
+         Each arm has the grid's {} inner networks x {} placements x {} annuli per N_d, {} placements x {} annuli per inner network at its smallest N_d (its `-low-` folder, pooled as the grid's `nd1-*` are: the smallest N_d's D_far is heavy-tailed, and its mean sets the fit's intercept) and its own p = 1 normaliser ({} placements); n_c^d = 3 N dp_eff/dN_d with N the arm's node count. \
+         The self-calibrated curve needs N_d = 1 on a p grid at the same size and rest, which the arms do not have.\n",
+        k(kappa),
+        plan.size[1],
+        plan.grid.0,
+        plan.grid.1,
+        plan.grid.2,
+        plan.nd1.0,
+        plan.nd1.1,
+        plan.p1_placements
+    );
+    out.push_str("| arm | N_d | records per N_d; usable; bending-dominated | n_c^d, fibernet EMT: inner-network mean [95% t] (per inner network); pooled | n_c^d, authors' curve | arm − base, fibernet EMT [95%] |\n|---|---|---|---|---|---|\n");
+    for base in studies {
+        if !arms.iter().any(|a| a.rules == base.rules) {
+            continue;
+        }
+        let r = super::label(base.rules);
+        let what = format!("base point (grid), `{r}`, R2 = {}, rest 0.9", plan.size[1]);
+        arm_row(
             out,
-            "| {arm} | `scenes/{scene}.json` | `nice -n 19 fibernet sweep results/ncd-map/scenes/{scene}.json --out results/ncd-map/data/{scene}` |"
+            plan,
+            what,
+            base,
+            &base.counts(&plan.nds, p, kappa),
+            None,
         );
+        for a in arms.iter().filter(|a| a.rules == base.rules) {
+            let what = format!(
+                "`{}`, `{r}`, R2 = {}, rest {}",
+                a.arm.name, a.arm.size[1], a.arm.rest
+            );
+            let counts = a.study.counts(&a.arm.nds, p, kappa);
+            arm_row(out, plan, what, &a.study, &counts, a.difference);
+        }
+    }
+    out.push_str("\n![n_c^d against size and rest length](figures/arms.svg)\n\nThe arms' folders (each command resumes; `--shard i/N` splits it):\n\n| folder | records | complete at | command |\n|---|---|---|---|\n");
+    for a in &plan.arms {
+        for &r in &a.rules {
+            for name in a.folders(r) {
+                let (have, want) = folders
+                    .iter()
+                    .find(|f| f.name == name)
+                    .map_or((0, 0), |f| (f.records.len(), f.expected));
+                let _ = writeln!(
+                    out,
+                    "| `data/{name}` | {have} | {want} | `nice -n 19 fibernet sweep results/ncd-map/scenes/{name}.json --out results/ncd-map/data/{name}` |"
+                );
+            }
+        }
     }
     out.push('\n');
+}
+
+/// n_c^d against R2 (the size arms with the grid's base point) and against the dipoles' rest
+/// length, one series per rule set.
+fn arms_figure(plan: &Plan, studies: &[RuleStudy], arms: &[ArmStudy], dir: &Path) -> Result<()> {
+    let mut a = Panel::new()
+        .title("n_c^d at the base point against R2 (fibernet EMT, inner-network 95% t)")
+        .x_label("R2")
+        .y_label("n_c^d")
+        .legend(Legend::TopRight);
+    let mut b = Panel::new()
+        .title("n_c^d at the base point against the dipoles' rest length")
+        .x_label("dipole rest length")
+        .y_label("n_c^d")
+        .legend(Legend::TopRight);
+    for (i, base) in studies.iter().enumerate() {
+        if !arms.iter().any(|a| a.rules == base.rules) {
+            continue;
+        }
+        let at_base = base.spread(Inversion::Emt, plan.base, None);
+        let dx = 0.3 * i as f64;
+        let mut size: Vec<(f64, Option<GroupSpread>)> = vec![(plan.size[1] + dx, at_base)];
+        let mut rest: Vec<(f64, Option<GroupSpread>)> = vec![(0.9, at_base)];
+        for x in arms.iter().filter(|a| a.rules == base.rules) {
+            let s = x.study.spread(Inversion::Emt, plan.base, None);
+            if x.arm.is_size() {
+                size.push((x.arm.size[1] + dx, s));
+            } else {
+                rest.push((x.arm.rest, s));
+            }
+        }
+        size.sort_by(|u, v| u.0.total_cmp(&v.0));
+        rest.sort_by(|u, v| u.0.total_cmp(&v.0));
+        let name = format!("`{}`", super::label(base.rules));
+        if size.len() > 1 {
+            a = a.series(spread_series(name.clone(), i, size.into_iter()));
+        }
+        if rest.len() > 1 {
+            b = b.series(spread_series(name, i, rest.into_iter()));
+        }
+    }
+    Figure::with_panels(vec![a, b]).save(dir.join("arms"))?;
+    Ok(())
 }
 
 fn folders_table(out: &mut String, folders: &[Folder]) {
@@ -428,6 +553,7 @@ pub fn write(
     plan: &Plan,
     folders: &[Folder],
     studies: &[RuleStudy],
+    arms: &[ArmStudy],
     ablation: Option<&AblationCheck>,
     dir: &Path,
 ) -> Result<()> {
@@ -435,6 +561,7 @@ pub fn write(
     for st in studies {
         figures(plan, st, &fig)?;
     }
+    arms_figure(plan, studies, arms, &fig)?;
     let mut out = String::new();
     let _ = writeln!(
         out,
@@ -527,8 +654,8 @@ pub fn write(
         None => out
             .push_str("(the ablation's records are not beside this study: `../ablation/data`)\n\n"),
     }
-    out.push_str("## Not run yet: system size and dipole strength\n\n");
-    not_run(&mut out);
+    out.push_str("## System size and dipole strength\n\n");
+    arms_section(&mut out, plan, studies, arms, folders);
     let path = dir.join("REPORT.md");
     crate::io::write(&path, out.as_bytes())?;
     eprintln!("wrote {} and {}", path.display(), fig.display());
