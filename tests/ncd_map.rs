@@ -56,6 +56,10 @@ fn quick_ncd_map_runs_end_to_end() {
         "### n_c^d through self-calibrated",
         "### Records per point",
         "## System size and dipole strength",
+        "## What this says",
+        "- **Against κ̃** (paired by inner network",
+        "- **All networks** (stretching-dominated realizations counted",
+        "- **size-r12:** At R2 = 12",
     ] {
         assert!(report.contains(s), "{s}");
     }

@@ -181,6 +181,7 @@ pub fn inner_of(r: &Record) -> Option<u64> {
 }
 
 /// One inner network's summary: its records below p = 1 with the shared p = 1 normaliser.
+#[derive(Clone)]
 pub struct InnerSummary {
     pub inner: u64,
     /// Its records below p = 1.

@@ -48,6 +48,7 @@ impl Inversion {
 }
 
 /// The self-calibrated curve at one kappa_tilde.
+#[derive(Clone)]
 pub struct SelfCurve {
     pub kappa: f64,
     /// Measured (p, mu_m/mu, lo, hi, bending-dominated realizations) at N_d = 1, p ascending.
@@ -151,9 +152,21 @@ impl SelfCurve {
     }
 }
 
+/// Which realizations' mean D_far makes mu_m/mu.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Sample {
+    /// The bending-dominated ones (the paper's Fig. 4, and every table but one).
+    Bending,
+    /// Every usable one, stretching-dominated included (the paper's SI Fig. S15).
+    All,
+}
+
 /// One rule set's records, summaries and curves.
 pub struct RuleStudy {
     pub rules: Rules,
+    /// Which realizations make mu_m/mu in the fits (the self-calibrated curve is always made
+    /// of bending-dominated ones).
+    pub sample: Sample,
     /// Grid records (below p = 1).
     pub grid: Vec<Record>,
     /// Grid and normaliser records pooled over the inner networks.
@@ -261,6 +274,7 @@ impl RuleStudy {
             .collect();
         RuleStudy {
             rules,
+            sample: Sample::Bending,
             grid,
             pooled,
             inner,
@@ -268,6 +282,23 @@ impl RuleStudy {
             core_s,
             emt: Emt::default(),
             authors,
+            cache: RefCell::new(HashMap::new()),
+        }
+    }
+
+    /// The same study with mu_m/mu over every usable realization, stretching-dominated ones
+    /// included.
+    pub fn all_networks(&self) -> RuleStudy {
+        RuleStudy {
+            rules: self.rules,
+            sample: Sample::All,
+            grid: self.grid.clone(),
+            pooled: self.pooled.clone(),
+            inner: self.inner.clone(),
+            curves: self.curves.clone(),
+            core_s: self.core_s,
+            emt: self.emt.clone(),
+            authors: self.authors.clone(),
             cache: RefCell::new(HashMap::new()),
         }
     }
@@ -290,8 +321,8 @@ impl RuleStudy {
         }
     }
 
-    /// p_eff at each N_d of the series (p, kappa) of `s` through `inv` (bending-dominated
-    /// mu_m/mu with its interval; points outside the curve are left out), and the node count.
+    /// p_eff at each N_d of the series (p, kappa) of `s` through `inv` (mu_m/mu of the study's
+    /// [`Sample`] with its interval; points outside the curve are left out), and the node count.
     pub fn p_effs(
         &self,
         s: &Summary,
@@ -309,7 +340,11 @@ impl RuleStudy {
                 && q.point.kappa == kappa
                 && fit_nd.is_none_or(|(a, b)| q.point.nd >= a && q.point.nd <= b)
         }) {
-            let Some(r) = q.mu_ratio_bending else {
+            let ratio = match self.sample {
+                Sample::Bending => q.mu_ratio_bending,
+                Sample::All => q.mu_ratio_all,
+            };
+            let Some(r) = ratio else {
                 continue;
             };
             if let Ok(pe) = p_eff_interval(curve, r.value, r.lo, r.hi, kappa) {

@@ -21,6 +21,7 @@
 //! on the grid's and the fine grid's p, made monotone and interpolated.
 
 mod analysis;
+mod findings;
 mod report;
 
 pub use analysis::{ArmStudy, Inversion, SelfCurve};

@@ -1,9 +1,10 @@
 //! `DIR/REPORT.md`, `DIR/headline.md` and `DIR/figures/` of the n_c^d map.
 //!
-//! Length: one report whose tables (the map under three inversions, counts, paired kappa_tilde
-//! differences, the fit-range control, the self-calibrated curves, the curve slopes, the base
-//! point against the ablation, the size and dipole-strength arms) and four figures per rule set all read the
-//! same per-rule-set study; they stay in one file.
+//! Length: one report whose findings in words, tables (the map under three inversions, counts,
+//! paired kappa_tilde differences, the fit-range control, all networks against the
+//! bending-dominated ones, the self-calibrated curves, the curve slopes, the base point against
+//! the ablation, the size and dipole-strength arms) and figures all read the same per-rule-set
+//! study; they stay in one file.
 
 use super::analysis::{AblationCheck, ArmStudy, Difference, Inversion, RuleStudy};
 use super::{Folder, Plan};
@@ -13,7 +14,7 @@ use anyhow::Result;
 use std::fmt::Write as _;
 use std::path::Path;
 
-fn k(x: f64) -> String {
+pub(super) fn k(x: f64) -> String {
     let s = format!("{x:e}");
     match s.split_once('e') {
         Some(("1", e)) => format!("1e{e}"),
@@ -21,7 +22,7 @@ fn k(x: f64) -> String {
     }
 }
 
-fn spread_text(s: Option<GroupSpread>) -> String {
+pub(super) fn spread_text(s: Option<GroupSpread>) -> String {
     s.map_or("–".into(), |s| {
         format!("{:.1} [{:.1}, {:.1}]", s.mean, s.lo, s.hi)
     })
@@ -113,6 +114,20 @@ fn range_table(out: &mut String, plan: &Plan, st: &RuleStudy, range: (usize, usi
         for &kappa in &plan.kappas {
             let a = st.spread(Inversion::Emt, (p, kappa), None);
             let b = st.spread(Inversion::Emt, (p, kappa), Some(range));
+            let _ = write!(out, " {} vs {} |", spread_text(a), spread_text(b));
+        }
+        out.push('\n');
+    }
+}
+
+/// Bending-dominated realizations only against every usable one, through fibernet's EMT.
+fn all_table(out: &mut String, plan: &Plan, st: &RuleStudy, all: &RuleStudy) {
+    header(out, plan, "p");
+    for &p in &plan.ps {
+        let _ = write!(out, "| {p} |");
+        for &kappa in &plan.kappas {
+            let a = st.spread(Inversion::Emt, (p, kappa), None);
+            let b = all.spread(Inversion::Emt, (p, kappa), None);
             let _ = write!(out, " {} vs {} |", spread_text(a), spread_text(b));
         }
         out.push('\n');
@@ -594,7 +609,9 @@ pub fn write(
     let head = headline(plan, studies, dir);
     crate::io::write(&dir.join("headline.md"), head.as_bytes())?;
     out.push_str(&head);
-    out.push_str("\n## Folders\n\n");
+    out.push('\n');
+    super::findings::write(&mut out, plan, studies, arms);
+    out.push_str("## Folders\n\n");
     folders_table(&mut out, folders);
     let total: f64 = studies.iter().map(|s| s.core_s).sum();
     let _ = writeln!(out, "\nIn all {:.2} core-hours.\n", total / 3600.0);
@@ -644,6 +661,8 @@ pub fn write(
             "\n### Fit range: all N_d against N_d ≤ {mid}\n\nfibernet EMT, inner-network means [95% t-interval], all N_d vs N_d 1..{mid}:\n"
         );
         range_table(&mut out, plan, st, (1, mid));
+        out.push_str("\n### All networks (the paper's SI Fig. S15)\n\nμ_m/μ over the bending-dominated realizations (every table above, the paper's Fig. 4) against every usable realization, stretching-dominated ones included; fibernet EMT, inner-network means [95% t-interval], bending-dominated vs all:\n\n");
+        all_table(&mut out, plan, st, &st.all_networks());
         out.push_str("\n### Self-calibrated curve\n\n");
         self_curve_section(&mut out, st);
         out.push('\n');

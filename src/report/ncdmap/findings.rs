@@ -1,0 +1,291 @@
+//! The report's findings in words. Every sentence is made from the study's own numbers (the
+//! inner-network means and their 95% t-intervals), so it changes when the folders grow: how
+//! n_c^d depends on p and on kappa_tilde, where that holds through all three inversions and
+//! where it depends on the EMT, what counting stretching-dominated networks changes, and what the
+//! size and dipole-strength arms say.
+
+use super::analysis::{ArmStudy, Inversion, RuleStudy};
+use super::report::{k, spread_text};
+use super::Plan;
+use crate::analysis::spread::GroupSpread;
+use std::fmt::Write as _;
+
+fn overlap(a: &GroupSpread, b: &GroupSpread) -> bool {
+    a.lo <= b.hi && b.lo <= a.hi
+}
+
+fn list(v: &[String]) -> String {
+    if v.is_empty() {
+        "none".into()
+    } else {
+        v.join("; ")
+    }
+}
+
+/// n_c^d against p at one kappa_tilde through `inv`: the fitted (p, spread) in p order.
+fn series(plan: &Plan, st: &RuleStudy, inv: Inversion, kappa: f64) -> Vec<(f64, GroupSpread)> {
+    plan.ps
+        .iter()
+        .filter_map(|&p| st.spread(inv, (p, kappa), None).map(|s| (p, s)))
+        .collect()
+}
+
+/// "falls from a at p0 to b at p1 (the end intervals apart)" and whether it is resolved.
+fn trend(v: &[(f64, GroupSpread)]) -> Option<(String, bool, f64)> {
+    let ((p0, a), (p1, b)) = (v.first()?, v.last()?);
+    if v.len() < 2 {
+        return None;
+    }
+    let apart = !overlap(a, b);
+    let verb = if b.mean < a.mean { "falls" } else { "rises" };
+    Some((
+        format!(
+            "{verb} from {} at p = {p0} to {} at p = {p1} ({})",
+            spread_text(Some(*a)),
+            spread_text(Some(*b)),
+            if apart {
+                "the end intervals apart"
+            } else {
+                "the end intervals overlap: not resolved"
+            }
+        ),
+        apart,
+        b.mean - a.mean,
+    ))
+}
+
+fn against_p(out: &mut String, plan: &Plan, st: &RuleStudy) {
+    let base = plan.base.1;
+    let v = series(plan, st, Inversion::Emt, base);
+    let cells: Vec<String> = v
+        .iter()
+        .map(|(p, s)| format!("{} at p = {p}", spread_text(Some(*s))))
+        .collect();
+    let missing: Vec<String> = plan
+        .ps
+        .iter()
+        .filter(|p| !v.iter().any(|(q, _)| q == *p))
+        .map(|p| p.to_string())
+        .collect();
+    if cells.is_empty() {
+        let _ = write!(
+            out,
+            "- **Against p** (fibernet's EMT): no p has a fit at κ̃ = {}.",
+            k(base)
+        );
+    } else {
+        let _ = write!(
+            out,
+            "- **Against p** (fibernet's EMT, κ̃ = {}): n_c^d is {}",
+            k(base),
+            list(&cells)
+        );
+    }
+    if !missing.is_empty() && !cells.is_empty() {
+        let _ = write!(
+            out,
+            "; no fit at p = {} (fewer than three N_d with bending-dominated realizations on an inner network)",
+            missing.join(", ")
+        );
+    }
+    if !cells.is_empty() {
+        out.push('.');
+    }
+    let (mut apart, mut open, mut falls, mut trends) = (Vec::new(), Vec::new(), 0, 0);
+    for &kappa in &plan.kappas {
+        if let Some((text, resolved, change)) = trend(&series(plan, st, Inversion::Emt, kappa)) {
+            trends += 1;
+            falls += usize::from(change < 0.0);
+            let line = format!("κ̃ = {}: {text}", k(kappa));
+            if resolved {
+                apart.push(line);
+            } else {
+                open.push(line);
+            }
+        }
+    }
+    let _ = writeln!(
+        out,
+        " From the lowest to the highest fitted p it falls at {falls} of {trends} κ̃; resolved at: {}. Not resolved at: {}.",
+        list(&apart),
+        list(&open)
+    );
+}
+
+fn against_kappa(out: &mut String, plan: &Plan, st: &RuleStudy) {
+    let reference = plan.base.1;
+    let (mut nonzero, mut total) = (Vec::new(), 0);
+    for &p in &plan.ps {
+        for &kappa in plan.kappas.iter().filter(|&&x| x != reference) {
+            if let Some(d) = st.kappa_difference(Inversion::Emt, (p, kappa), reference) {
+                total += 1;
+                if d.lo > 0.0 || d.hi < 0.0 {
+                    nonzero.push(format!(
+                        "p = {p}, κ̃ = {}: {}",
+                        k(kappa),
+                        spread_text(Some(d))
+                    ));
+                }
+            }
+        }
+    }
+    let _ = writeln!(
+        out,
+        "- **Against κ̃** (paired by inner network, n_c^d(κ̃) − n_c^d(κ̃ = {}), fibernet's EMT): {} of {} differences exclude zero: {}.",
+        k(reference),
+        nonzero.len(),
+        total,
+        list(&nonzero)
+    );
+}
+
+fn inversions(out: &mut String, plan: &Plan, st: &RuleStudy) {
+    let mut per = Vec::new();
+    for inv in [Inversion::Authors, Inversion::SelfCalibrated] {
+        let (mut agree, mut cells, mut differ) = (0, 0, Vec::new());
+        for &p in &plan.ps {
+            for &kappa in &plan.kappas {
+                let a = st.spread(Inversion::Emt, (p, kappa), None);
+                let b = st.spread(inv, (p, kappa), None);
+                if let (Some(a), Some(b)) = (a, b) {
+                    cells += 1;
+                    if overlap(&a, &b) {
+                        agree += 1;
+                    } else {
+                        differ.push(format!(
+                            "p = {p}, κ̃ = {}: {} against {}",
+                            k(kappa),
+                            spread_text(Some(b)),
+                            spread_text(Some(a))
+                        ));
+                    }
+                }
+            }
+        }
+        let direction = trend(&series(plan, st, inv, plan.base.1))
+            .map_or("no trend (fewer than two fitted p)".into(), |(t, ..)| t);
+        let name = match inv {
+            Inversion::SelfCalibrated => "self-calibrated curve",
+            _ => inv.label(),
+        };
+        per.push(format!(
+            "through the {name} the intervals overlap fibernet's EMT's at {agree} of {cells} grid points (apart at: {}), and at κ̃ = {} n_c^d {direction}",
+            list(&differ),
+            k(plan.base.1)
+        ));
+    }
+    let _ = writeln!(
+        out,
+        "- **Where it depends on the EMT:** {}. A trend that all three curves show does not depend on the effective-medium approximation; a value does, by the curve's log-slope at p_eff (n_c^d ∝ 1 / (d ln G/dp), the slopes table).",
+        per.join("; ")
+    );
+}
+
+fn all_networks(out: &mut String, plan: &Plan, st: &RuleStudy) {
+    let all = st.all_networks();
+    let (mut differ, mut only_all, mut cells) = (Vec::new(), Vec::new(), 0);
+    for &p in &plan.ps {
+        for &kappa in &plan.kappas {
+            let a = st.spread(Inversion::Emt, (p, kappa), None);
+            let b = all.spread(Inversion::Emt, (p, kappa), None);
+            match (a, b) {
+                (Some(a), Some(b)) => {
+                    cells += 1;
+                    if !overlap(&a, &b) {
+                        differ.push(format!(
+                            "p = {p}, κ̃ = {}: {} against {}",
+                            k(kappa),
+                            spread_text(Some(b)),
+                            spread_text(Some(a))
+                        ));
+                    }
+                }
+                (None, Some(b)) => only_all.push(format!(
+                    "p = {p}, κ̃ = {}: {}",
+                    k(kappa),
+                    spread_text(Some(b))
+                )),
+                _ => {}
+            }
+        }
+    }
+    let _ = writeln!(
+        out,
+        "- **All networks** (stretching-dominated realizations counted, the paper's SI Fig. S15): the intervals overlap the bending-dominated ones' at {} of {cells} grid points (apart at: {}); fitted only with all networks: {}.",
+        cells - differ.len(),
+        list(&differ),
+        list(&only_all)
+    );
+}
+
+fn arms_text(out: &mut String, plan: &Plan, st: &RuleStudy, arms: &[ArmStudy]) {
+    let base = st.spread(Inversion::Emt, plan.base, None);
+    for a in arms.iter().filter(|a| a.rules == st.rules) {
+        let own = a.study.spread(Inversion::Emt, plan.base, None);
+        let what = if a.arm.is_size() {
+            format!(
+                "At R2 = {} (N_d {:?}, the grid's dipole density)",
+                a.arm.size[1], a.arm.nds
+            )
+        } else {
+            format!(
+                "With dipoles contracted to rest length {} instead of 0.9 (the grid's networks and placements)",
+                a.arm.rest
+            )
+        };
+        let verdict = match a.difference {
+            Some(d) if d.lo > 0.0 || d.hi < 0.0 => format!(
+                "the difference {:+.2} [{:+.2}, {:+.2}] ({}) excludes zero",
+                d.mean,
+                d.lo,
+                d.hi,
+                if d.paired { "paired" } else { "unpaired" }
+            ),
+            Some(d) => format!(
+                "the difference {:+.2} [{:+.2}, {:+.2}] ({}) includes zero: none resolved",
+                d.mean,
+                d.lo,
+                d.hi,
+                if d.paired { "paired" } else { "unpaired" }
+            ),
+            None => "no difference yet (the arm or the base point has no fit)".into(),
+        };
+        let _ = writeln!(
+            out,
+            "- **{}:** {what} n_c^d is {} against {} at the base point (R2 = {}, rest 0.9); {verdict}.",
+            a.arm.name,
+            spread_text(own),
+            spread_text(base),
+            plan.size[1]
+        );
+    }
+}
+
+/// The `## What this says` section.
+pub fn write(out: &mut String, plan: &Plan, studies: &[RuleStudy], arms: &[ArmStudy]) {
+    out.push_str("## What this says\n\nMade from the tables below (inner-network means with 95% t-intervals over the inner networks; \"resolved\" means the two intervals are apart, \"excludes zero\" that a difference's interval does). With three inner networks an interval is wide, so \"not resolved\" is not \"no effect\".\n\n");
+    for st in studies {
+        let r = super::label(st.rules);
+        let fitted = plan
+            .ps
+            .iter()
+            .flat_map(|&p| plan.kappas.iter().map(move |&x| (p, x)))
+            .filter(|&at| st.spread(Inversion::Emt, at, None).is_some())
+            .count();
+        let _ = writeln!(
+            out,
+            "`{r}` rules ({fitted} of {} grid points fitted):\n",
+            plan.ps.len() * plan.kappas.len()
+        );
+        if fitted == 0 {
+            out.push_str("- nothing to say yet: no grid point has a fit.\n\n");
+            continue;
+        }
+        against_p(out, plan, st);
+        against_kappa(out, plan, st);
+        inversions(out, plan, st);
+        all_networks(out, plan, st);
+        arms_text(out, plan, st, arms);
+        out.push('\n');
+    }
+}
