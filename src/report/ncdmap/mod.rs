@@ -20,6 +20,7 @@
 //! and the self-calibrated curve, fibernet's own <D_far(p, N_d = 1)> / <D_far(p = 1, N_d = 1)>
 //! on the grid's and the fine grid's p, made monotone and interpolated.
 
+mod ablation_check;
 mod analysis;
 mod findings;
 mod report;
@@ -347,7 +348,7 @@ pub fn run(plan: &Plan, o: &Options) -> Result<()> {
     let ablation = if plan.quick {
         None
     } else {
-        analysis::AblationCheck::read(plan, &o.out.join("../ablation/data"), &studies)?
+        ablation_check::AblationCheck::read(plan, &o.out.join("../ablation/data"), &studies)?
     };
     let arms = ArmStudy::all(plan, &read, &studies);
     report::write(plan, &read, &studies, &arms, ablation.as_ref(), &o.out)

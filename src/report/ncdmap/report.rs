@@ -6,7 +6,8 @@
 //! the ablation, the size and dipole-strength arms) and figures all read the same per-rule-set
 //! study; they stay in one file.
 
-use super::analysis::{AblationCheck, ArmStudy, Difference, Inversion, RuleStudy};
+use super::ablation_check::AblationCheck;
+use super::analysis::{ArmStudy, Difference, Inversion, RuleStudy};
 use super::{Folder, Plan};
 use crate::analysis::spread::{t975, GroupSpread};
 use crate::report::plot::{Figure, Legend, LineStyle, Marker, Panel, Scale, Series, PALETTE};
@@ -501,7 +502,7 @@ fn figures(plan: &Plan, st: &RuleStudy, dir: &Path) -> Result<()> {
 }
 
 /// The few sentences quoted by the project's report.
-fn headline(plan: &Plan, studies: &[RuleStudy], dir: &Path) -> String {
+fn headline(plan: &Plan, studies: &[RuleStudy], arms: &[ArmStudy], dir: &Path) -> String {
     let (bp, bk) = plan.base;
     let mut h = format!(
         "From `fibernet reproduce ncd-map{}` (`{}/REPORT.md`): n_c^d on the grid p ∈ {:?} x κ̃ ∈ {{{}}}, R2 = {}, model 1, with 95% t-intervals across {} inner networks.",
@@ -559,6 +560,37 @@ fn headline(plan: &Plan, studies: &[RuleStudy], dir: &Path) -> String {
             spread_text(st.spread(Inversion::SelfCalibrated, (bp, bk), None)),
         );
     }
+    for st in studies {
+        let mine: Vec<String> = arms
+            .iter()
+            .filter(|a| a.rules == st.rules)
+            .filter_map(|a| {
+                let d = a.difference?;
+                let what = if a.arm.is_size() {
+                    format!("R2 = {}", a.arm.size[1])
+                } else {
+                    format!("rest length {}", a.arm.rest)
+                };
+                Some(format!(
+                    "{what} {} ({:+.1} [{:+.1}, {:+.1}], {})",
+                    spread_text(a.study.spread(Inversion::Emt, plan.base, None)),
+                    d.mean,
+                    d.lo,
+                    d.hi,
+                    if d.paired { "paired" } else { "unpaired" }
+                ))
+            })
+            .collect();
+        if !mine.is_empty() {
+            let _ = write!(
+                h,
+                " At the base point under `{}` rules, against R2 = {} and rest length 0.9: {}.",
+                super::label(st.rules),
+                plan.size[1],
+                mine.join("; ")
+            );
+        }
+    }
     h.push('\n');
     h
 }
@@ -606,7 +638,7 @@ pub fn write(
         plan.grid.0.saturating_sub(1),
         t975(plan.grid.0.saturating_sub(1) as usize)
     );
-    let head = headline(plan, studies, dir);
+    let head = headline(plan, studies, arms, dir);
     crate::io::write(&dir.join("headline.md"), head.as_bytes())?;
     out.push_str(&head);
     out.push('\n');
