@@ -118,8 +118,8 @@ impl KernelId {
     }
 }
 
-/// The kernel sequence of one FIRE iteration in the multi-dispatch layout (the twins' order,
-/// `kernels::iterate`).
+/// The kernel sequence of one FIRE iteration in the multi-dispatch layout (the twins run the same
+/// list, `kernels::iterate`).
 pub const FIRE_ITERATION: &[KernelId] = &[
     KernelId::ReduceForces,
     KernelId::FireControl,

@@ -8,6 +8,7 @@
 //! holds the state, the shared helpers and the twins of `common.wgsl`'s functions.
 
 use super::batch::Batch;
+use super::device::{KernelId, CG_ITERATION, FIRE_ITERATION};
 use super::types::*;
 use crate::real::Real;
 use crate::solve::cg::CgParams;
@@ -268,25 +269,45 @@ fn owner<T>(b: &Batch<T>, n: usize) -> usize {
     b.idx[b.params.o_nown as usize + n] as usize
 }
 
-/// One force evaluation of every realization whose `eval` flag is set.
-pub(crate) fn evaluate<T: GpuReal>(b: &Batch<T>, s: &mut State<T>) {
-    bond_force(b, s);
-    triplet_force(b, s);
-    node_gather(b, s);
+/// A twin over the iteration buffers.
+pub type Twin<T> = fn(&Batch<T>, &mut State<T>);
+
+/// The twin of kernel `id` over the iteration buffers; None for the band kernels (their twins
+/// take the band state too) and the persistent kernel (it runs [`iterate`] itself).
+pub fn twin<T: GpuReal>(id: KernelId) -> Option<Twin<T>> {
+    Some(match id {
+        KernelId::BondForce => bond_force::<T>,
+        KernelId::TripletForce => triplet_force::<T>,
+        KernelId::NodeGather => node_gather::<T>,
+        KernelId::ReduceForces => reduce_forces::<T>,
+        KernelId::FireControl => fire_control::<T>,
+        KernelId::FireVelocity => fire_velocity::<T>,
+        KernelId::ReduceVelocity => reduce_velocity::<T>,
+        KernelId::FirePosition => fire_position::<T>,
+        KernelId::CgControl => cg_control::<T>,
+        KernelId::CgUpdate => cg_update::<T>,
+        KernelId::Persistent
+        | KernelId::BandAssemble
+        | KernelId::BandDiag
+        | KernelId::BandArm
+        | KernelId::BandShift
+        | KernelId::BandFactor
+        | KernelId::BandSolve => return None,
+    })
 }
 
-/// One iteration of the kernel sequence (multi-dispatch order; the persistent kernel does the
-/// same per realization).
+/// One iteration through the twins: the same kernel sequence the device dispatches in the
+/// multi-dispatch layout ([`FIRE_ITERATION`], [`CG_ITERATION`], written once); the persistent
+/// kernel does the same per realization.
 pub fn iterate<T: GpuReal>(b: &Batch<T>, s: &mut State<T>) {
-    reduce_forces(b, s);
-    if b.params.method == METHOD_FIRE {
-        fire_control(b, s);
-        fire_velocity(b, s);
-        reduce_velocity(b, s);
-        fire_position(b, s);
+    let sequence = if b.params.method == METHOD_FIRE {
+        FIRE_ITERATION
     } else {
-        cg_control(b, s);
-        cg_update(b, s);
+        CG_ITERATION
+    };
+    for &id in sequence {
+        let run =
+            twin::<T>(id).unwrap_or_else(|| panic!("{} is not an iteration kernel", id.name()));
+        run(b, s);
     }
-    evaluate(b, s);
 }
