@@ -224,8 +224,10 @@ fn arms_text(out: &mut String, plan: &Plan, st: &RuleStudy, arms: &[ArmStudy]) {
         let own = a.study.spread(Inversion::Emt, plan.base, None);
         let what = if a.arm.is_size() {
             format!(
-                "At R2 = {} (N_d {:?}, the grid's dipole density)",
-                a.arm.size[1], a.arm.nds
+                "At R2 = {} ({:.1} times the grid's area, N_d {:?} at the grid's dipole density; the paper's SI Fig. S14 reports n_c^d practically unchanged at twice the area)",
+                a.arm.size[1],
+                (a.arm.size[1] / plan.size[1]).powi(2),
+                a.arm.nds
             )
         } else {
             format!(

@@ -321,12 +321,12 @@ fn arms_section(
 /// length, one series per rule set.
 fn arms_figure(plan: &Plan, studies: &[RuleStudy], arms: &[ArmStudy], dir: &Path) -> Result<()> {
     let mut a = Panel::new()
-        .title("n_c^d at the base point against R2 (fibernet EMT, inner-network 95% t)")
+        .title("n_c^d against R2 (base point, fibernet EMT)")
         .x_label("R2")
         .y_label("n_c^d")
         .legend(Legend::TopRight);
     let mut b = Panel::new()
-        .title("n_c^d at the base point against the dipoles' rest length")
+        .title("n_c^d against the dipoles' rest length")
         .x_label("dipole rest length")
         .y_label("n_c^d")
         .legend(Legend::TopRight);
@@ -348,7 +348,7 @@ fn arms_figure(plan: &Plan, studies: &[RuleStudy], arms: &[ArmStudy], dir: &Path
         }
         size.sort_by(|u, v| u.0.total_cmp(&v.0));
         rest.sort_by(|u, v| u.0.total_cmp(&v.0));
-        let name = format!("`{}`", super::label(base.rules));
+        let name = format!("{} rules", super::label(base.rules));
         if size.len() > 1 {
             a = a.series(spread_series(name.clone(), i, size.into_iter()));
         }
