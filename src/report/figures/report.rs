@@ -95,7 +95,7 @@ fn report_intro(r: &mut String, plan: &Plan, a: &ReproduceArgs, total_s: f64) {
     if let Ok(h) = std::fs::read_to_string(a.out.join("ncd-map").join("headline.md")) {
         let _ = writeln!(
             r,
-            "## The paper's open question: n_c^d against p and κ̃\n\n{h}"
+            "## The paper's open question: n_c^d against p, κ̃, size and dipole strength\n\n{h}"
         );
     }
 }

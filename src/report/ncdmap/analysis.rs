@@ -425,12 +425,28 @@ impl RuleStudy {
         (p, kappa): (f64, f64),
         reference: f64,
     ) -> Option<GroupSpread> {
-        let a = self.inner_fits(inv, (p, kappa), None);
-        let b = self.inner_fits(inv, (p, reference), None);
-        let d: Vec<f64> = a
+        self.paired_difference(inv, (p, kappa), (p, reference))
+    }
+
+    /// n_c^d(a) - n_c^d(b) at two grid points, paired by inner network, as a t-interval across
+    /// inner networks. Realizations with the same ids are the same draws at every (p,
+    /// kappa_tilde): the dilution compares one uniform draw per bond with p, so the networks of
+    /// one inner index at two p are nested (before dangling bonds are pruned), and the dipoles
+    /// sit at the same places.
+    pub fn paired_difference(
+        &self,
+        inv: Inversion,
+        a: (f64, f64),
+        b: (f64, f64),
+    ) -> Option<GroupSpread> {
+        let x = self.inner_fits(inv, a, None);
+        let y = self.inner_fits(inv, b, None);
+        let d: Vec<f64> = x
             .iter()
-            .zip(&b)
-            .filter_map(|((_, x), (_, y))| Some(x.as_ref()?.n_c - y.as_ref()?.n_c))
+            .filter_map(|(i, fa)| {
+                let fb = y.iter().find(|(j, _)| j == i)?.1?;
+                Some(fa.as_ref()?.n_c - fb.n_c)
+            })
             .collect();
         group_spread(&d)
     }

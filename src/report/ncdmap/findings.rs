@@ -30,28 +30,19 @@ fn series(plan: &Plan, st: &RuleStudy, inv: Inversion, kappa: f64) -> Vec<(f64, 
         .collect()
 }
 
-/// "falls from a at p0 to b at p1 (the end intervals apart)" and whether it is resolved.
-fn trend(v: &[(f64, GroupSpread)]) -> Option<(String, bool, f64)> {
-    let ((p0, a), (p1, b)) = (v.first()?, v.last()?);
+/// n_c^d(highest fitted p) - n_c^d(lowest) at `kappa` through `inv`, paired by inner network.
+fn p_change(
+    plan: &Plan,
+    st: &RuleStudy,
+    inv: Inversion,
+    kappa: f64,
+) -> Option<(f64, f64, GroupSpread)> {
+    let v = series(plan, st, inv, kappa);
+    let (lo, hi) = (v.first()?.0, v.last()?.0);
     if v.len() < 2 {
         return None;
     }
-    let apart = !overlap(a, b);
-    let verb = if b.mean < a.mean { "falls" } else { "rises" };
-    Some((
-        format!(
-            "{verb} from {} at p = {p0} to {} at p = {p1} ({})",
-            spread_text(Some(*a)),
-            spread_text(Some(*b)),
-            if apart {
-                "the end intervals apart"
-            } else {
-                "the end intervals overlap: not resolved"
-            }
-        ),
-        apart,
-        b.mean - a.mean,
-    ))
+    Some((lo, hi, st.paired_difference(inv, (hi, kappa), (lo, kappa))?))
 }
 
 fn against_p(out: &mut String, plan: &Plan, st: &RuleStudy) {
@@ -93,20 +84,25 @@ fn against_p(out: &mut String, plan: &Plan, st: &RuleStudy) {
     }
     let (mut apart, mut open, mut falls, mut trends) = (Vec::new(), Vec::new(), 0, 0);
     for &kappa in &plan.kappas {
-        if let Some((text, resolved, change)) = trend(&series(plan, st, Inversion::Emt, kappa)) {
-            trends += 1;
-            falls += usize::from(change < 0.0);
-            let line = format!("κ̃ = {}: {text}", k(kappa));
-            if resolved {
-                apart.push(line);
-            } else {
-                open.push(line);
-            }
+        let Some((lo, hi, d)) = p_change(plan, st, Inversion::Emt, kappa) else {
+            continue;
+        };
+        trends += 1;
+        falls += usize::from(d.mean < 0.0);
+        let line = format!(
+            "κ̃ = {}: n_c^d(p = {hi}) − n_c^d(p = {lo}) = {}",
+            k(kappa),
+            spread_text(Some(d))
+        );
+        if d.lo > 0.0 || d.hi < 0.0 {
+            apart.push(line);
+        } else {
+            open.push(line);
         }
     }
     let _ = writeln!(
         out,
-        " From the lowest to the highest fitted p it falls at {falls} of {trends} κ̃; resolved at: {}. Not resolved at: {}.",
+        " From the lowest to the highest fitted p, paired by inner network (one inner index is the same uniform draws at every p, so its networks at two p are nested before pruning), n_c^d falls at {falls} of {trends} κ̃; the difference excludes zero at: {}; includes zero at: {}.",
         list(&apart),
         list(&open)
     );
@@ -162,8 +158,15 @@ fn inversions(out: &mut String, plan: &Plan, st: &RuleStudy) {
                 }
             }
         }
-        let direction = trend(&series(plan, st, inv, plan.base.1))
-            .map_or("no trend (fewer than two fitted p)".into(), |(t, ..)| t);
+        let direction = p_change(plan, st, inv, plan.base.1).map_or(
+            "has fewer than two fitted p".into(),
+            |(lo, hi, d)| {
+                format!(
+                    "changes by {} from p = {lo} to p = {hi} (paired by inner network)",
+                    spread_text(Some(d))
+                )
+            },
+        );
         let name = match inv {
             Inversion::SelfCalibrated => "self-calibrated curve",
             _ => inv.label(),
