@@ -572,7 +572,7 @@ fn headline(plan: &Plan, studies: &[RuleStudy], arms: &[ArmStudy], dir: &Path) -
                     format!("rest length {}", a.arm.rest)
                 };
                 Some(format!(
-                    "{what} {} ({:+.1} [{:+.1}, {:+.1}], {})",
+                    "{what} {} ({:+.2} [{:+.2}, {:+.2}], {})",
                     spread_text(a.study.spread(Inversion::Emt, plan.base, None)),
                     d.mean,
                     d.lo,
