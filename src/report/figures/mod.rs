@@ -282,7 +282,8 @@ pub struct ReproduceArgs {
     /// one at a time on identical realizations, and the inner-network spread of n_c^d
     /// (DIR/ablation/REPORT.md; several core-hours, resumable; --quick: a small version); or
     /// ncd-map: n_c^d against p, kappa_tilde and rules with three inversions and inner-network
-    /// intervals (DIR/ncd-map/REPORT.md; about 20 core-hours, resumable; --quick: seconds).
+    /// intervals, and the base point at other sizes and dipole strengths (DIR/ncd-map/REPORT.md;
+    /// some 30 core-hours in all, resumable; --quick: seconds).
     pub which: String,
     /// Fewer realizations and N_d values (about 10 minutes on 2 cores); the report says how many.
     #[arg(long)]

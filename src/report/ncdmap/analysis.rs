@@ -172,8 +172,6 @@ pub struct RuleStudy {
     /// Each inner network with the normaliser.
     pub inner: Vec<InnerSummary>,
     pub curves: Vec<SelfCurve>,
-    /// Core-seconds of every record of the rule set's folders.
-    pub core_s: f64,
     emt: Emt,
     authors: Vec<(f64, GTable)>,
     /// Fits already made on the study's own summaries (the tables and figures ask for the same
@@ -245,11 +243,6 @@ impl RuleStudy {
         norm: Vec<Record>,
         fine: Vec<Record>,
     ) -> RuleStudy {
-        let core_s = [&grid, &norm, &fine]
-            .iter()
-            .flat_map(|v| v.iter())
-            .map(|r| r.wall_s)
-            .sum();
         let o = options(plan);
         let mut all = grid.clone();
         all.extend(norm.iter().cloned());
@@ -277,7 +270,6 @@ impl RuleStudy {
             pooled,
             inner,
             curves,
-            core_s,
             emt: Emt::default(),
             authors,
             cache: RefCell::new(HashMap::new()),
@@ -294,7 +286,6 @@ impl RuleStudy {
             pooled: self.pooled.clone(),
             inner: self.inner.clone(),
             curves: self.curves.clone(),
-            core_s: self.core_s,
             emt: self.emt.clone(),
             authors: self.authors.clone(),
             cache: RefCell::new(HashMap::new()),

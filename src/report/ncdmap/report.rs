@@ -645,7 +645,11 @@ pub fn write(
     super::findings::write(&mut out, plan, studies, arms);
     out.push_str("## Folders\n\n");
     folders_table(&mut out, folders);
-    let total: f64 = studies.iter().map(|s| s.core_s).sum();
+    let total: f64 = folders
+        .iter()
+        .flat_map(|f| f.records.iter())
+        .map(|r| r.wall_s)
+        .sum();
     let _ = writeln!(out, "\nIn all {:.2} core-hours.\n", total / 3600.0);
     out.push_str(&"## The three inversions\n\n\
         - **fibernet EMT**: the self-consistent EMT of `src/analysis/emt.rs` (a reconstruction in the Das–MacKintosh–Levine spirit, written out in that file's documentation) at the simulated κ̃.\n\
