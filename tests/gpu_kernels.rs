@@ -7,10 +7,12 @@
 //! agreement is not attainable: drivers contract a*b + c into fused multiply-adds (lavapipe does),
 //! which moves the last bits of components that cancel far below the array's scale (measured:
 //! 3e-2 element-wise relative on such components in f32, 2e-5 norm-wise... see the report).
-//! Integer state (modes, counters, step logs) must be equal.
+//! Integer state (modes, counters, step logs) must be equal. One whole FIRE and CG iteration is
+//! also run in the device's own kernel sequence and checked kernel by kernel
+//! (`DeviceBatch::lockstep`).
 
 use fibernet::gpu::batch::{pack_one, Batch, BatchItem};
-use fibernet::gpu::device::{DeviceBatch, KernelId};
+use fibernet::gpu::device::{DeviceBatch, KernelId, CG_ITERATION, FIRE_ITERATION};
 use fibernet::gpu::kernels::{self, State};
 use fibernet::gpu::types::{GpuReal, Tolerance, METHOD_CG, METHOD_FIRE};
 use fibernet::gpu::{open_for_test, params_for, Gpu, Layout};
@@ -92,20 +94,18 @@ fn compare<T: GpuReal>(gpu: &Gpu, b: &Batch<T>, method: u32, s0: &State<T>, name
     let mut c = s0.clone();
     let mut bb = b.clone();
     bb.params = params;
-    match name {
-        "bond_force" => kernels::bond_force(&bb, &mut c),
-        "triplet_force" => kernels::triplet_force(&bb, &mut c),
-        "node_gather" => kernels::node_gather(&bb, &mut c),
-        "reduce_forces" => kernels::reduce_forces(&bb, &mut c),
-        "fire_control" => kernels::fire_control(&bb, &mut c),
-        "fire_velocity" => kernels::fire_velocity(&bb, &mut c),
-        "reduce_velocity" => kernels::reduce_velocity(&bb, &mut c),
-        "fire_position" => kernels::fire_position(&bb, &mut c),
-        "cg_control" => kernels::cg_control(&bb, &mut c),
-        "cg_update" => kernels::cg_update(&bb, &mut c),
-        "persistent" => kernels::persistent(&bb, &mut c),
-        _ => unreachable!(),
+    let id = KernelId::of_name(name).expect("a kernel");
+    match kernels::twin::<T>(id) {
+        Some(run) => run(&bb, &mut c),
+        // The persistent kernel's twin runs whole iterations through the others.
+        None => kernels::persistent(&bb, &mut c),
     }
+    assert_states(&g, &c, name, tol.rel)
+}
+
+/// Asserts that device state `g` equals twin state `c` (integers exactly, reals norm-wise within
+/// `rel`); the largest normalised difference.
+fn assert_states<T: GpuReal>(g: &State<T>, c: &State<T>, name: &str, rel: f64) -> f64 {
     assert_eq!(g.ctl, c.ctl, "{name} ({}): integer state differs", T::NAME);
     assert_eq!(g.log, c.log, "{name} ({}): step log differs", T::NAME);
     let mut w: f64 = 0.0;
@@ -114,16 +114,16 @@ fn compare<T: GpuReal>(gpu: &Gpu, b: &Batch<T>, method: u32, s0: &State<T>, name
         ("v", &g.v, &c.v),
         ("f", &g.f, &c.f),
         ("work", &g.work, &c.work),
-        ("scal", &scal_flat(&g), &scal_flat(&c)),
+        ("scal", &scal_flat(g), &scal_flat(c)),
     ] {
-        let d = worst(x, y, tol.rel);
+        let d = worst(x, y, rel);
         assert!(
             d <= 1.0,
             "{name} ({}): {what} differs by {d} x tolerance {}",
             T::NAME,
-            tol.rel
+            rel
         );
-        w = w.max(d * tol.rel);
+        w = w.max(d * rel);
     }
     eprintln!(
         "{name} ({}): largest normalised difference {w:.2e}",
@@ -177,6 +177,54 @@ kernel_tests! {
     fire_position_f32_matches_cpu_reference, fire_position_f64_matches_cpu_reference, METHOD_FIRE, 45, "fire_position";
     cg_control_f32_matches_cpu_reference, cg_control_f64_matches_cpu_reference, METHOD_CG, 25, "cg_control";
     cg_update_f32_matches_cpu_reference, cg_update_f64_matches_cpu_reference, METHOD_CG, 26, "cg_update";
+}
+
+/// One whole iteration of a batch mid-relaxation, dispatched in the device's own sequence and
+/// checked kernel by kernel against the twins from the device's state before each
+/// (`DeviceBatch::lockstep`: what bisects a GPU/CPU mismatch in a full batch).
+fn lockstep_iteration<T: GpuReal>(method: u32, iters: u32) {
+    let Some(gpu) = open_for_test(T::NEEDS_F64) else {
+        return;
+    };
+    let nets = nets();
+    let b = batch::<T>(&nets);
+    let s = mid_state(&b, method, iters, gpu.wg);
+    let kern = gpu.kernels::<T>().expect("kernels");
+    let params = params_for(&b, method, 1000, 7, gpu.wg);
+    let db = DeviceBatch::new(&gpu.device, &gpu.queue, kern, &b, params, &s);
+    let rel = if T::NEEDS_F64 {
+        Tolerance::KERNEL_F64.rel
+    } else {
+        Tolerance::KERNEL_F32.rel
+    };
+    let sequence = if method == METHOD_FIRE {
+        FIRE_ITERATION
+    } else {
+        CG_ITERATION
+    };
+    let mut seen = Vec::new();
+    db.lockstep(&b, sequence, |id, g, c| {
+        assert_states(g, c, id.name(), rel);
+        seen.push(id);
+    })
+    .expect("readback");
+    assert!(gpu.failure().is_none(), "device error: {:?}", gpu.failure());
+    assert_eq!(seen, sequence);
+}
+
+#[test]
+fn fire_iteration_f64_matches_the_twins_kernel_by_kernel() {
+    lockstep_iteration::<f64>(METHOD_FIRE, 40);
+}
+
+#[test]
+fn cg_iteration_f64_matches_the_twins_kernel_by_kernel() {
+    lockstep_iteration::<f64>(METHOD_CG, 23);
+}
+
+#[test]
+fn fire_iteration_f32_matches_the_twins_kernel_by_kernel() {
+    lockstep_iteration::<f32>(METHOD_FIRE, 40);
 }
 
 /// The persistent kernel (7 iterations in one dispatch) against 7 twin iterations.

@@ -603,6 +603,32 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
         self.queue.submit([enc.finish()]);
     }
 
+    /// Runs `ids` in order, one dispatch at a time, and after each one also runs its twin
+    /// (`kernels::twin`) on the state the device had just before it; `check(id, device, twin)`
+    /// then sees both. A GPU/CPU mismatch inside a full batch's iteration thus names its kernel.
+    /// `batch` is the batch this was made from. Panics on a kernel without an iteration twin
+    /// (band, persistent).
+    pub fn lockstep(
+        &self,
+        batch: &Batch<T>,
+        ids: &[KernelId],
+        mut check: impl FnMut(KernelId, &State<T>, &State<T>),
+    ) -> Result<(), GpuError> {
+        let mut b = batch.clone();
+        b.params = self.params;
+        let mut before = self.read_state()?;
+        for &id in ids {
+            let twin = super::kernels::twin::<T>(id)
+                .unwrap_or_else(|| panic!("{} has no iteration twin", id.name()));
+            self.run_kernels(&[id], 1);
+            let device = self.read_state()?;
+            twin(&b, &mut before);
+            check(id, &device, &before);
+            before = device;
+        }
+        Ok(())
+    }
+
     /// The kernel sequence of one iteration in the multi-dispatch layout.
     pub(crate) fn iteration_kernels(&self) -> &'static [KernelId] {
         if self.params.method == METHOD_FIRE {
