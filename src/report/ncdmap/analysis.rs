@@ -430,16 +430,10 @@ impl RuleStudy {
         a: (f64, f64),
         b: (f64, f64),
     ) -> Option<GroupSpread> {
-        let x = self.inner_fits(inv, a, None);
-        let y = self.inner_fits(inv, b, None);
-        let d: Vec<f64> = x
-            .iter()
-            .filter_map(|(i, fa)| {
-                let fb = y.iter().find(|(j, _)| j == i)?.1?;
-                Some(fa.as_ref()?.n_c - fb.n_c)
-            })
-            .collect();
-        group_spread(&d)
+        paired_by_inner(
+            &self.inner_fits(inv, a, None),
+            &self.inner_fits(inv, b, None),
+        )
     }
 
     /// Per N_d of the point (p, kappa): (N_d, records, usable, bending-dominated).
@@ -455,6 +449,21 @@ impl RuleStudy {
             })
             .collect()
     }
+}
+
+/// The t-interval of n_c^d(x) - n_c^d(y) over the inner networks that both fitted.
+fn paired_by_inner(
+    x: &[(u64, Option<NcLine>)],
+    y: &[(u64, Option<NcLine>)],
+) -> Option<GroupSpread> {
+    let d: Vec<f64> = x
+        .iter()
+        .filter_map(|(i, fx)| {
+            let fy = y.iter().find(|(j, _)| j == i)?.1?;
+            Some(fx.as_ref()?.n_c - fy.n_c)
+        })
+        .collect();
+    group_spread(&d)
 }
 
 /// A difference of n_c^d with its 95% interval.
@@ -511,16 +520,11 @@ impl ArmStudy {
                     let base = main.spread(Inversion::Emt, plan.base, None);
                     own.zip(base).and_then(|(x, y)| welch(&x, &y))
                 } else {
-                    let a = study.inner_fits(Inversion::Emt, plan.base, None);
-                    let b = main.inner_fits(Inversion::Emt, plan.base, None);
-                    let d: Vec<f64> = a
-                        .iter()
-                        .filter_map(|(i, x)| {
-                            let y = b.iter().find(|(j, _)| j == i)?.1?;
-                            Some(x.as_ref()?.n_c - y.n_c)
-                        })
-                        .collect();
-                    group_spread(&d).map(|g| Difference {
+                    paired_by_inner(
+                        &study.inner_fits(Inversion::Emt, plan.base, None),
+                        &main.inner_fits(Inversion::Emt, plan.base, None),
+                    )
+                    .map(|g| Difference {
                         mean: g.mean,
                         lo: g.lo,
                         hi: g.hi,
