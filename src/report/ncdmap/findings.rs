@@ -277,9 +277,19 @@ pub fn write(out: &mut String, plan: &Plan, studies: &[RuleStudy], arms: &[ArmSt
             .flat_map(|&p| plan.kappas.iter().map(move |&x| (p, x)))
             .filter(|&at| st.spread(Inversion::Emt, at, None).is_some())
             .count();
+        let (bp, bk) = plan.base;
+        let nd1 = st.counts(&[1], bp, bk).first().map_or(0, |c| c.1);
+        let full = (plan.grid.0 * plan.nd1.0 * plan.nd1.1) as usize;
+        let caveat = if nd1 < full {
+            format!(
+                "; N_d = 1 at the base point from {nd1} realizations, not the {full} of a complete `nd1-{r}` folder, so its fits' intercepts carry the small-sample bias that the ablation section shows"
+            )
+        } else {
+            String::new()
+        };
         let _ = writeln!(
             out,
-            "`{r}` rules ({fitted} of {} grid points fitted):\n",
+            "`{r}` rules ({fitted} of {} grid points fitted{caveat}):\n",
             plan.ps.len() * plan.kappas.len()
         );
         if fitted == 0 {
