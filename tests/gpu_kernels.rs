@@ -12,7 +12,7 @@
 //! (`DeviceBatch::lockstep`).
 
 use fibernet::gpu::batch::{pack_one, Batch, BatchItem};
-use fibernet::gpu::device::{DeviceBatch, KernelId, CG_ITERATION, FIRE_ITERATION};
+use fibernet::gpu::device::{iteration_sequence, DeviceBatch, KernelId};
 use fibernet::gpu::kernels::{self, State};
 use fibernet::gpu::types::{GpuReal, Tolerance, METHOD_CG, METHOD_FIRE};
 use fibernet::gpu::{open_for_test, params_for, Gpu, Layout};
@@ -197,11 +197,7 @@ fn lockstep_iteration<T: GpuReal>(method: u32, iters: u32) {
     } else {
         Tolerance::KERNEL_F32.rel
     };
-    let sequence = if method == METHOD_FIRE {
-        FIRE_ITERATION
-    } else {
-        CG_ITERATION
-    };
+    let sequence = iteration_sequence(method);
     let mut seen = Vec::new();
     db.lockstep(&b, sequence, |id, g, c| {
         assert_states(g, c, id.name(), rel);

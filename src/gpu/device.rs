@@ -131,6 +131,16 @@ pub const FIRE_ITERATION: &[KernelId] = &[
     KernelId::NodeGather,
 ];
 
+/// The kernel sequence of one iteration of `method` (`METHOD_FIRE` or `METHOD_CG`) in the
+/// multi-dispatch layout.
+pub fn iteration_sequence(method: u32) -> &'static [KernelId] {
+    if method == METHOD_FIRE {
+        FIRE_ITERATION
+    } else {
+        CG_ITERATION
+    }
+}
+
 /// The kernel sequence of one CG iteration in the multi-dispatch layout.
 pub const CG_ITERATION: &[KernelId] = &[
     KernelId::ReduceForces,
@@ -631,11 +641,7 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
 
     /// The kernel sequence of one iteration in the multi-dispatch layout.
     pub(crate) fn iteration_kernels(&self) -> &'static [KernelId] {
-        if self.params.method == METHOD_FIRE {
-            FIRE_ITERATION
-        } else {
-            CG_ITERATION
-        }
+        iteration_sequence(self.params.method)
     }
 
     /// Runs `iters` iterations in `layout` (the persistent layout uses `params.iters` per

@@ -8,7 +8,7 @@
 //! holds the state, the shared helpers and the twins of `common.wgsl`'s functions.
 
 use super::batch::Batch;
-use super::device::{KernelId, CG_ITERATION, FIRE_ITERATION};
+use super::device::{iteration_sequence, KernelId};
 use super::types::*;
 use crate::real::Real;
 use crate::solve::cg::CgParams;
@@ -297,15 +297,10 @@ pub fn twin<T: GpuReal>(id: KernelId) -> Option<Twin<T>> {
 }
 
 /// One iteration through the twins: the same kernel sequence the device dispatches in the
-/// multi-dispatch layout ([`FIRE_ITERATION`], [`CG_ITERATION`], written once); the persistent
+/// multi-dispatch layout ([`iteration_sequence`], written once); the persistent
 /// kernel does the same per realization.
 pub fn iterate<T: GpuReal>(b: &Batch<T>, s: &mut State<T>) {
-    let sequence = if b.params.method == METHOD_FIRE {
-        FIRE_ITERATION
-    } else {
-        CG_ITERATION
-    };
-    for &id in sequence {
+    for &id in iteration_sequence(b.params.method) {
         let run =
             twin::<T>(id).unwrap_or_else(|| panic!("{} is not an iteration kernel", id.name()));
         run(b, s);

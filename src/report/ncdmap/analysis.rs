@@ -1,15 +1,15 @@
 //! The numbers of the n_c^d map: per rule set the pooled and per-inner-network summaries, the
 //! three inversions of mu_m/mu into p_eff and the line fits through each, the self-calibrated
-//! curve with its leave-one-out error, and the size and rest-length arms against the base point
-//! (the base point against the ablation is `ablation_check`).
+//! curve with its leave-one-out error (the size and rest-length arms are `arms`, the base point
+//! against the ablation is `ablation_check`).
 //!
 //! Every summary is made once, through fibernet's EMT; the other two inversions map the same
 //! mu_m/mu intervals through their own curve ([`RuleStudy::fit`]), so the three differ only in
 //! the curve.
 
-use super::{Arm, Folder, Plan};
+use super::{Folder, Plan};
 use crate::analysis::emt::{p_eff_interval, Emt, GTable, StiffnessCurve};
-use crate::analysis::spread::{group_spread, nc_line, t975, GroupSpread, NcLine, PEffPoint};
+use crate::analysis::spread::{group_spread, nc_line, GroupSpread, NcLine, PEffPoint};
 use crate::analysis::stats::{normal_quantile, DEFAULT_LEVEL};
 use crate::ensemble::paired::{per_inner, InnerSummary};
 use crate::ensemble::summary::{authors_table, summarize, Curve, Summary, SummaryOptions};
@@ -192,7 +192,7 @@ pub fn options(plan: &Plan) -> SummaryOptions {
     }
 }
 
-fn records_of(folders: &[Folder], name: &str) -> Vec<Record> {
+pub(super) fn records_of(folders: &[Folder], name: &str) -> Vec<Record> {
     folders
         .iter()
         .find(|f| f.name == name)
@@ -201,7 +201,7 @@ fn records_of(folders: &[Folder], name: &str) -> Vec<Record> {
 
 /// Adds the `nd1-*` folder's records to the grid's, but those the grid has already (the same
 /// p, kappa_tilde, N_d, inner network, placement and annulus: the same realization).
-fn pool_nd1(grid: &mut Vec<Record>, extra: Vec<Record>) {
+pub(super) fn pool_nd1(grid: &mut Vec<Record>, extra: Vec<Record>) {
     let key = |r: &Record| {
         r.scene.as_ref().map(|s| {
             (
@@ -236,7 +236,7 @@ impl RuleStudy {
 
     /// The study of the records: `grid` below p = 1, `norm` its p = 1 normaliser, `fine` the
     /// extra N_d = 1 records of the self-calibrated curve.
-    fn of_records(
+    pub(super) fn of_records(
         plan: &Plan,
         rules: Rules,
         grid: Vec<Record>,
@@ -452,7 +452,7 @@ impl RuleStudy {
 }
 
 /// The t-interval of n_c^d(x) - n_c^d(y) over the inner networks that both fitted.
-fn paired_by_inner(
+pub(super) fn paired_by_inner(
     x: &[(u64, Option<NcLine>)],
     y: &[(u64, Option<NcLine>)],
 ) -> Option<GroupSpread> {
@@ -464,83 +464,6 @@ fn paired_by_inner(
         })
         .collect();
     group_spread(&d)
-}
-
-/// A difference of n_c^d with its 95% interval.
-#[derive(Clone, Copy, Debug)]
-pub struct Difference {
-    pub mean: f64,
-    pub lo: f64,
-    pub hi: f64,
-    /// Paired by inner network (a t-interval of the per-network differences), else unpaired
-    /// (Welch's t-interval of the difference of the two inner-network means).
-    pub paired: bool,
-}
-
-/// Welch's 95% t-interval of `a.mean - b.mean` (Welch-Satterthwaite degrees of freedom,
-/// rounded down).
-fn welch(a: &GroupSpread, b: &GroupSpread) -> Option<Difference> {
-    let (va, vb) = (a.sd * a.sd / a.n as f64, b.sd * b.sd / b.n as f64);
-    let se = (va + vb).sqrt();
-    let dof = (va + vb).powi(2) / (va * va / (a.n - 1) as f64 + vb * vb / (b.n - 1) as f64);
-    let h = t975(dof.floor().max(1.0) as usize) * se;
-    let mean = a.mean - b.mean;
-    h.is_finite().then_some(Difference {
-        mean,
-        lo: mean - h,
-        hi: mean + h,
-        paired: false,
-    })
-}
-
-/// One control arm under one rule set, against the map's base point.
-pub struct ArmStudy {
-    pub arm: Arm,
-    pub rules: Rules,
-    pub study: RuleStudy,
-    /// Arm minus the map's base point through fibernet's EMT: paired by inner network for a
-    /// rest-length arm (the grid's networks and placements), unpaired for a size arm.
-    pub difference: Option<Difference>,
-}
-
-impl ArmStudy {
-    /// Every arm of the plan under each of its rule sets that has a study of the grid.
-    pub fn all(plan: &Plan, folders: &[Folder], studies: &[RuleStudy]) -> Vec<ArmStudy> {
-        let mut v = Vec::new();
-        for main in studies {
-            let rules = main.rules;
-            for arm in plan.arms.iter().filter(|a| a.rules.contains(&rules)) {
-                let [a, low, p1] = arm.folders(rules);
-                let mut grid = records_of(folders, &a);
-                pool_nd1(&mut grid, records_of(folders, &low));
-                let study =
-                    RuleStudy::of_records(plan, rules, grid, records_of(folders, &p1), Vec::new());
-                let difference = if arm.is_size() {
-                    let own = study.spread(Inversion::Emt, plan.base, None);
-                    let base = main.spread(Inversion::Emt, plan.base, None);
-                    own.zip(base).and_then(|(x, y)| welch(&x, &y))
-                } else {
-                    paired_by_inner(
-                        &study.inner_fits(Inversion::Emt, plan.base, None),
-                        &main.inner_fits(Inversion::Emt, plan.base, None),
-                    )
-                    .map(|g| Difference {
-                        mean: g.mean,
-                        lo: g.lo,
-                        hi: g.hi,
-                        paired: true,
-                    })
-                };
-                v.push(ArmStudy {
-                    arm: arm.clone(),
-                    rules,
-                    study,
-                    difference,
-                });
-            }
-        }
-        v
-    }
 }
 
 #[cfg(test)]
@@ -558,25 +481,6 @@ mod tests {
         assert_eq!(v.len(), 3);
         assert!((v[1].0 - 0.65).abs() < 1e-12 && (v[1].1 - 2.5).abs() < 1e-12);
         assert!(v.windows(2).all(|w| w[1].1 > w[0].1 && w[1].0 > w[0].0));
-    }
-
-    #[test]
-    fn welch_interval_has_the_satterthwaite_degrees_of_freedom() {
-        let g = |mean: f64, sd: f64| GroupSpread {
-            n: 3,
-            mean,
-            sd,
-            lo: f64::NAN,
-            hi: f64::NAN,
-        };
-        // Equal variances and sizes: se = sqrt(2/3), 4 degrees of freedom.
-        let d = welch(&g(5.0, 1.0), &g(3.0, 1.0)).unwrap();
-        let h = t975(4) * (2.0f64 / 3.0).sqrt();
-        assert!((d.mean - 2.0).abs() < 1e-12 && !d.paired);
-        assert!((d.hi - 2.0 - h).abs() < 1e-12 && (2.0 - d.lo - h).abs() < 1e-12);
-        // One group without spread: the other's 2 degrees of freedom.
-        let d = welch(&g(5.0, 1.0), &g(3.0, 0.0)).unwrap();
-        assert!((d.hi - d.mean - t975(2) / 3f64.sqrt()).abs() < 1e-12);
     }
 
     #[test]

@@ -4,9 +4,10 @@
 //! where it depends on the EMT, what counting stretching-dominated networks changes, and what the
 //! size and dipole-strength arms say.
 
-use super::analysis::{ArmStudy, Inversion, RuleStudy};
+use super::analysis::{Inversion, RuleStudy};
+use super::arms::ArmStudy;
 use super::report::{k, spread_text};
-use super::Plan;
+use super::{Plan, REST};
 use crate::analysis::spread::GroupSpread;
 use std::fmt::Write as _;
 
@@ -184,8 +185,7 @@ fn inversions(out: &mut String, plan: &Plan, st: &RuleStudy) {
     );
 }
 
-fn all_networks(out: &mut String, plan: &Plan, st: &RuleStudy) {
-    let all = st.all_networks();
+fn all_networks(out: &mut String, plan: &Plan, st: &RuleStudy, all: &RuleStudy) {
     let (mut differ, mut only_all, mut cells) = (Vec::new(), Vec::new(), 0);
     for &p in &plan.ps {
         for &kappa in &plan.kappas {
@@ -225,7 +225,7 @@ fn arms_text(out: &mut String, plan: &Plan, st: &RuleStudy, arms: &[ArmStudy]) {
     let base = st.spread(Inversion::Emt, plan.base, None);
     for a in arms.iter().filter(|a| a.rules == st.rules) {
         let own = a.study.spread(Inversion::Emt, plan.base, None);
-        let what = if a.arm.is_size() {
+        let what = if !a.arm.on_grid_networks(plan.size) {
             format!(
                 "At R2 = {} ({:.1} times the grid's area, N_d {:?} at the grid's dipole density; the paper's SI Fig. S14 reports n_c^d practically unchanged at twice the area)",
                 a.arm.size[1],
@@ -234,30 +234,18 @@ fn arms_text(out: &mut String, plan: &Plan, st: &RuleStudy, arms: &[ArmStudy]) {
             )
         } else {
             format!(
-                "With dipoles contracted to rest length {} instead of 0.9 (the grid's networks and placements)",
+                "With dipoles contracted to rest length {} instead of {REST} (the grid's networks and placements)",
                 a.arm.rest
             )
         };
         let verdict = match a.difference {
-            Some(d) if d.lo > 0.0 || d.hi < 0.0 => format!(
-                "the difference {:+.2} [{:+.2}, {:+.2}] ({}) excludes zero",
-                d.mean,
-                d.lo,
-                d.hi,
-                if d.paired { "paired" } else { "unpaired" }
-            ),
-            Some(d) => format!(
-                "the difference {:+.2} [{:+.2}, {:+.2}] ({}) includes zero: none resolved",
-                d.mean,
-                d.lo,
-                d.hi,
-                if d.paired { "paired" } else { "unpaired" }
-            ),
+            Some(d) if d.excludes_zero() => format!("the difference {d} excludes zero"),
+            Some(d) => format!("the difference {d} includes zero: none resolved"),
             None => "no difference yet (the arm or the base point has no fit)".into(),
         };
         let _ = writeln!(
             out,
-            "- **{}:** {what} n_c^d is {} against {} at the base point (R2 = {}, rest 0.9); {verdict}.",
+            "- **{}:** {what} n_c^d is {} against {} at the base point (R2 = {}, rest {REST}); {verdict}.",
             a.arm.name,
             spread_text(own),
             spread_text(base),
@@ -266,10 +254,16 @@ fn arms_text(out: &mut String, plan: &Plan, st: &RuleStudy, arms: &[ArmStudy]) {
     }
 }
 
-/// The `## What this says` section.
-pub fn write(out: &mut String, plan: &Plan, studies: &[RuleStudy], arms: &[ArmStudy]) {
+/// The `## What this says` section; `alls[i]` is `studies[i]`'s [`RuleStudy::all_networks`].
+pub fn write(
+    out: &mut String,
+    plan: &Plan,
+    studies: &[RuleStudy],
+    alls: &[RuleStudy],
+    arms: &[ArmStudy],
+) {
     out.push_str("## What this says\n\nMade from the tables below (inner-network means with 95% t-intervals over the inner networks; \"resolved\" means the two intervals are apart, \"excludes zero\" that a difference's interval does). With three inner networks an interval is wide, so \"not resolved\" is not \"no effect\".\n\n");
-    for st in studies {
+    for (st, all) in studies.iter().zip(alls) {
         let r = super::label(st.rules);
         let fitted = plan
             .ps
@@ -299,7 +293,7 @@ pub fn write(out: &mut String, plan: &Plan, studies: &[RuleStudy], arms: &[ArmSt
         against_p(out, plan, st);
         against_kappa(out, plan, st);
         inversions(out, plan, st);
-        all_networks(out, plan, st);
+        all_networks(out, plan, st, all);
         arms_text(out, plan, st, arms);
         out.push('\n');
     }

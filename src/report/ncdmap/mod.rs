@@ -22,10 +22,12 @@
 
 mod ablation_check;
 mod analysis;
+mod arms;
 mod findings;
 mod report;
 
-pub use analysis::{ArmStudy, Inversion, SelfCurve};
+pub use analysis::{Inversion, SelfCurve};
+pub use arms::ArmStudy;
 
 use crate::ensemble::sweep::{run_sweep, RunConfig, SweepSpec};
 use crate::ensemble::RECORDS_FILE;
@@ -114,11 +116,11 @@ impl Arm {
         }
     }
 
-    /// Whether the arm differs from the grid in size (else in the dipoles' rest length only,
-    /// on the grid's own networks and placements, so its fits pair with the grid's by inner
-    /// network).
-    pub fn is_size(&self) -> bool {
-        self.rest == REST
+    /// Whether the arm relaxes the grid's own networks and placements (its size is the grid's,
+    /// `grid_size`), so that its fits pair with the grid's by inner network; else it is a size
+    /// arm, on other networks.
+    pub fn on_grid_networks(&self, grid_size: [f64; 2]) -> bool {
+        self.size == grid_size
     }
 
     /// Its folders under rule set `r`: the base point at the arm's N_d, the extra realizations
@@ -134,7 +136,7 @@ impl Arm {
 }
 
 /// The grid's dipole rest length (the paper's 10 % contraction).
-const REST: f64 = 0.9;
+pub const REST: f64 = 0.9;
 
 impl Plan {
     /// The committed study (`results/ncd-map/scenes/`).

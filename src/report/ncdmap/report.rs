@@ -7,8 +7,9 @@
 //! study; they stay in one file.
 
 use super::ablation_check::AblationCheck;
-use super::analysis::{ArmStudy, Difference, Inversion, RuleStudy};
-use super::{Folder, Plan};
+use super::analysis::{Inversion, RuleStudy};
+use super::arms::{ArmStudy, Difference};
+use super::{Folder, Plan, REST};
 use crate::analysis::spread::{t975, GroupSpread};
 use crate::report::plot::{Figure, Legend, LineStyle, Marker, Panel, Scale, Series, PALETTE};
 use anyhow::Result;
@@ -230,15 +231,7 @@ fn arm_row(
             .collect::<Vec<_>>()
             .join("/")
     };
-    let d = difference.map_or("–".into(), |d| {
-        format!(
-            "{:+.1} [{:+.1}, {:+.1}] ({})",
-            d.mean,
-            d.lo,
-            d.hi,
-            if d.paired { "paired" } else { "unpaired" }
-        )
-    });
+    let d = difference.map_or("–".into(), |d| d.to_string());
     let _ = writeln!(
         out,
         "| {what} | {} | {}; usable {}; bending {} | {} ({}); pooled {pooled} | {} | {d} |",
@@ -281,7 +274,10 @@ fn arms_section(
             continue;
         }
         let r = super::label(base.rules);
-        let what = format!("base point (grid), `{r}`, R2 = {}, rest 0.9", plan.size[1]);
+        let what = format!(
+            "base point (grid), `{r}`, R2 = {}, rest {REST}",
+            plan.size[1]
+        );
         arm_row(
             out,
             plan,
@@ -337,10 +333,10 @@ fn arms_figure(plan: &Plan, studies: &[RuleStudy], arms: &[ArmStudy], dir: &Path
         let at_base = base.spread(Inversion::Emt, plan.base, None);
         let dx = 0.3 * i as f64;
         let mut size: Vec<(f64, Option<GroupSpread>)> = vec![(plan.size[1] + dx, at_base)];
-        let mut rest: Vec<(f64, Option<GroupSpread>)> = vec![(0.9, at_base)];
+        let mut rest: Vec<(f64, Option<GroupSpread>)> = vec![(REST, at_base)];
         for x in arms.iter().filter(|a| a.rules == base.rules) {
             let s = x.study.spread(Inversion::Emt, plan.base, None);
-            if x.arm.is_size() {
+            if !x.arm.on_grid_networks(plan.size) {
                 size.push((x.arm.size[1] + dx, s));
             } else {
                 rest.push((x.arm.rest, s));
@@ -566,25 +562,21 @@ fn headline(plan: &Plan, studies: &[RuleStudy], arms: &[ArmStudy], dir: &Path) -
             .filter(|a| a.rules == st.rules)
             .filter_map(|a| {
                 let d = a.difference?;
-                let what = if a.arm.is_size() {
+                let what = if !a.arm.on_grid_networks(plan.size) {
                     format!("R2 = {}", a.arm.size[1])
                 } else {
                     format!("rest length {}", a.arm.rest)
                 };
                 Some(format!(
-                    "{what} {} ({:+.2} [{:+.2}, {:+.2}], {})",
+                    "{what} {} ({d})",
                     spread_text(a.study.spread(Inversion::Emt, plan.base, None)),
-                    d.mean,
-                    d.lo,
-                    d.hi,
-                    if d.paired { "paired" } else { "unpaired" }
                 ))
             })
             .collect();
         if !mine.is_empty() {
             let _ = write!(
                 h,
-                " At the base point under `{}` rules, against R2 = {} and rest length 0.9: {}.",
+                " At the base point under `{}` rules, against R2 = {} and rest length {REST}: {}.",
                 super::label(st.rules),
                 plan.size[1],
                 mine.join("; ")
@@ -642,7 +634,9 @@ pub fn write(
     crate::io::write(&dir.join("headline.md"), head.as_bytes())?;
     out.push_str(&head);
     out.push('\n');
-    super::findings::write(&mut out, plan, studies, arms);
+    // Each rule set's all-networks view, made once (its fits are cached per study).
+    let alls: Vec<RuleStudy> = studies.iter().map(RuleStudy::all_networks).collect();
+    super::findings::write(&mut out, plan, studies, &alls, arms);
     out.push_str("## Folders\n\n");
     folders_table(&mut out, folders);
     let total: f64 = folders
@@ -667,7 +661,7 @@ pub fn write(
         slopes_table(&mut out, plan, st, plan.base.1);
         out.push('\n');
     }
-    for st in studies {
+    for (st, all) in studies.iter().zip(&alls) {
         let r = super::label(st.rules);
         let _ = writeln!(out, "## `{r}` rules\n");
         for inv in Inversion::ALL {
@@ -698,7 +692,7 @@ pub fn write(
         );
         range_table(&mut out, plan, st, (1, mid));
         out.push_str("\n### All networks (the paper's SI Fig. S15)\n\nμ_m/μ over the bending-dominated realizations (every table above, the paper's Fig. 4) against every usable realization, stretching-dominated ones included; fibernet EMT, inner-network means [95% t-interval], bending-dominated vs all:\n\n");
-        all_table(&mut out, plan, st, &st.all_networks());
+        all_table(&mut out, plan, st, all);
         out.push_str("\n### Self-calibrated curve\n\n");
         self_curve_section(&mut out, st);
         out.push('\n');
