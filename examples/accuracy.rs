@@ -80,6 +80,7 @@ fn opts(method: Method, stop: Stop, max_iter: usize) -> SolveOptions {
         max_iter,
         predictor: false,
         step_control: false,
+        step_rule: fibernet::solve::STEP_RULE,
         presolve: None,
         factorization: Default::default(),
         params: Default::default(),

@@ -178,6 +178,7 @@ fn opts(method: Method, tol: f64) -> SolveOptions {
         max_iter: 1_000_000,
         predictor: false,
         step_control: false,
+        step_rule: fibernet::solve::STEP_RULE,
         presolve: None,
         factorization: Default::default(),
         params: Default::default(),

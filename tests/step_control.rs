@@ -71,6 +71,82 @@ fn step_control_follows_the_branch_that_finer_protocols_follow() {
     assert!(its(&controlled) > its(&whole));
 }
 
+/// Branch-suite cases where ten whole steps end in another minimum than the plain 80-step
+/// protocol, each for another reason (`results/accuracy/branch.md`): case 9 jumps in its first
+/// step, from the stress-free state; case 64 in a step whose halves agree with it but do not
+/// follow the branch themselves; case 273 slides along a soft mechanism (κ̃ = 1e-6) while the
+/// tensions hardly change.
+fn suite_case(id: usize) -> Network {
+    use fibernet::model::scene::{Model, Scene};
+    let s = |r2: f64, dr: f64, p: f64, kappa: f64, model: Model, nd: usize, rest: f64| Scene {
+        r2,
+        r1: r2 / 2.0,
+        dr,
+        p,
+        kappa,
+        model,
+        nd,
+        rest,
+        ..Scene::default()
+    };
+    let scene = match id {
+        9 => Scene {
+            seed: 114,
+            inner: 3,
+            placement: 3,
+            annulus: 25,
+            ..s(10.0, 0.5, 0.62, 1e-6, Model::M2, 3, 0.93)
+        },
+        64 => Scene {
+            seed: 563,
+            inner: 2,
+            placement: 1,
+            annulus: 45,
+            ..s(8.0, 0.1, 0.57, 1e-5, Model::M2, 2, 0.89)
+        },
+        273 => Scene {
+            seed: 886,
+            inner: 3,
+            placement: 13,
+            annulus: 17,
+            ..s(6.0, 0.1, 0.65, 1e-6, Model::M1, 3, 0.93)
+        },
+        _ => unreachable!(),
+    };
+    Network::build(&scene).unwrap()
+}
+
+#[test]
+fn step_control_follows_the_branch_where_whole_steps_jump_first_slide_or_snap() {
+    let plain = SolveOptions {
+        step_control: false,
+        ..newton()
+    };
+    for id in [9, 64, 273] {
+        let net = suite_case(id);
+        let fine = Network {
+            steps: 8 * net.steps,
+            ..net.clone()
+        };
+        let reference = record(&fine, &plain);
+        let controlled = record(&net, &newton());
+        let whole = record(&net, &plain);
+        assert!(reference.converged && controlled.converged && whole.converged);
+        assert!(
+            rel(controlled.d_far, reference.d_far) < 1e-9,
+            "case {id}: step control {:e}, 80 steps {:e}",
+            controlled.d_far,
+            reference.d_far
+        );
+        assert!(
+            rel(whole.d_far, reference.d_far) > 1e-6,
+            "case {id}: ten whole steps {:e}, 80 steps {:e}",
+            whole.d_far,
+            reference.d_far
+        );
+    }
+}
+
 fn shared(name: &str) -> Network {
     let path = format!("{}/tests/data/networks/{name}", env!("CARGO_MANIFEST_DIR"));
     netjson::from_json(&std::fs::read_to_string(&path).unwrap()).unwrap()

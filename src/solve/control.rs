@@ -1,8 +1,9 @@
 //! Protocol step control ([`super::SolveOptions::step_control`]): a protocol step whose
-//! minimum lies far from the first-order prediction ([`branch_nonlinearity`]) is checked by two
-//! half steps, and subdivided where the check shows that it jumped branches
-//! ([`controlled_step`]); also the tangent predictor itself ([`tangent`]). Measured in
-//! `docs/accuracy.md` and `results/accuracy/branch.md`.
+//! minimum lies far from the first-order prediction ([`branch_nonlinearity`],
+//! [`position_miss`]) is checked by two half steps, and subdivided where the check shows that it
+//! jumped branches or that the halves did not follow the branch either ([`controlled_step`]);
+//! also the tangent predictor itself ([`tangent`]). Measured in `docs/accuracy.md` and
+//! `results/accuracy/branch.md`.
 
 use super::{basin, newton, solve_at, Prepared, SolveOptions, Status, StepStats, Stop};
 use crate::model::energy::{bond_stretch, Terms};
@@ -35,6 +36,17 @@ pub(super) fn lower_of<T: Real>(
     }
 }
 
+/// The current step-control rule ([`super::SolveOptions::step_rule`]): 2, the half-step check
+/// of [`controlled_step`] with the position miss, the first step always checked, halves that
+/// vouch only when smooth themselves, and deeper levels started from the halves' loose solves.
+/// Rule 1 (folders made before rule 2) checks a step only when its [`branch_nonlinearity`]
+/// exceeds [`STEP_CONTROL_RHO`], and lets the halves' agreement alone decide, solving each
+/// deeper level from scratch.
+pub const STEP_RULE: u32 = 2;
+
+/// The rules [`super::SolveOptions::step_rule`] accepts.
+pub const STEP_RULES: [u32; 2] = [1, 2];
+
 /// Deepest subdivision of a protocol step under step control: 2^4 = 16 sub-steps, twice as fine
 /// as the 8x reference protocol of the branch suite (`results/accuracy/branch.md`).
 pub const STEP_CONTROL_DEPTH: u32 = 4;
@@ -47,6 +59,20 @@ pub const STEP_CONTROL_DEPTH: u32 = 4;
 /// step control existed; no committed command reproduces them (`results/accuracy/branch.md`
 /// has the committed run at 0.15).
 pub const STEP_CONTROL_RHO: f64 = 0.15;
+
+/// Position miss ([`position_miss`]) above which a (sub-)step is checked by two half steps:
+/// the state moved further off the prediction than the prediction moved it. On 60 steps of 6 W
+/// realizations it exceeds 1 on 2 (median 0.08); on the branch suite it marks the steps where
+/// the state slides along a soft mechanism (κ̃ ≤ 1e-6) to another minimum while the tensions
+/// hardly change (`docs/accuracy.md`, "Step control").
+pub const STEP_CONTROL_MISS: f64 = 1.0;
+
+/// Branch nonlinearity of a whole step above which its tangent predictor says nothing of the
+/// branch: a near-singular H sends the predictor far along a soft mode, and the linearised
+/// tensions miss by orders more than the tensions change (2e5, 590 and 2e4 in three sub-steps of
+/// `hard-dr01-nd10.json`; at most 2.2 where a step truly snaps, branch-suite case 64). There the
+/// halves' own nonlinearity says nothing either, and their agreement alone decides.
+pub const STEP_CONTROL_WILD: f64 = 10.0;
 
 /// How far a step's minimum `u1` (rest lengths `rest_to`) lies from the first-order prediction
 /// made at the previous minimum `u0` (rest lengths `rest_from`, tangent predictor `tangent`), in
@@ -162,15 +188,54 @@ fn solve_interval<T: Real>(
 /// state's tensions are off by about its residual).
 pub const STEP_CHECK_TOL: f64 = 1e-9;
 
+/// How far a step's minimum `u1` lies from the tangent predictor `tangent` made at `u0`, in the
+/// displacements: the largest miss over nodes divided by the largest predicted move (0 when the
+/// predictor moves nothing). Where the state travels along a soft mechanism, the tensions
+/// ([`branch_nonlinearity`]) hardly change, but the miss exceeds the predicted move.
+pub fn position_miss<T: Real>(u0: &[T], tangent: &[T], u1: &[T]) -> f64 {
+    let (mut miss, mut moved) = (0.0f64, 0.0f64);
+    for ((a, t), b) in u0.iter().zip(tangent).zip(u1) {
+        miss = miss.max((*b - *t).to_f64().abs());
+        moved = moved.max((*t - *a).to_f64().abs());
+    }
+    if !(miss.is_finite() && moved.is_finite()) {
+        f64::INFINITY
+    } else if moved <= 1e-14 {
+        0.0
+    } else {
+        miss / moved
+    }
+}
+
 /// Protocol step control, the half-step check: minimises the ramp interval [from, to] from
-/// `u`, the minimum at `from`. When the result's [`branch_nonlinearity`] exceeds
-/// [`STEP_CONTROL_RHO`] (the branch bent more than a first-order step follows), the interval is
-/// solved again as two halves, to [`STEP_CHECK_TOL`]. When the halves end in the same minimum as
-/// the whole step (bond tensions within [`basin::BASIN_DT`] of the force scale) the whole step
-/// stands; when they do not, it had jumped branches, and each half is solved and controlled the
-/// same way, down to [`STEP_CONTROL_DEPTH`] halvings. The check's iterations are counted in the
-/// step's; its sub-steps are those of the accepted path.
+/// `u`, the minimum at `from`. A step is smooth when its [`branch_nonlinearity`] is at most
+/// [`STEP_CONTROL_RHO`] and its [`position_miss`] at most [`STEP_CONTROL_MISS`]; a step that is
+/// not is solved again as two halves, to [`STEP_CHECK_TOL`]. The whole step stands when the
+/// halves end in the same minimum (bond tensions within [`basin::BASIN_DT`] of the force scale)
+/// and are smooth themselves; otherwise each half is controlled the same way, starting from its
+/// loose solve, down to [`STEP_CONTROL_DEPTH`] halvings. Steps from the stress-free reference
+/// state are always checked, and there the halves' agreement alone decides: floppy modes
+/// stiffen only once stretched, so the response there is not analytic and neither measure falls
+/// as the step shrinks (halving to the depth would only spend it). The agreement alone decides
+/// also above [`STEP_CONTROL_WILD`]. The check's iterations are counted in the step's; its
+/// sub-steps are those of the accepted path.
 pub(super) fn controlled_step<T: Real>(
+    net: &Network,
+    terms: &Terms<T>,
+    prep: &Prepared<T>,
+    opts: &SolveOptions,
+    interval: (f64, f64),
+    u: Vec<T>,
+    depth: u32,
+) -> (Vec<T>, StepStats) {
+    controlled(net, terms, prep, opts, interval, u, depth, None)
+}
+
+/// [`controlled_step`], the whole interval's solve started from `known` when given (a loose
+/// solve of the same interval from the same start, made by the check one level up: its
+/// iterations are counted there).
+#[allow(clippy::too_many_arguments)]
+fn controlled<T: Real>(
     net: &Network,
     terms: &Terms<T>,
     prep: &Prepared<T>,
@@ -178,9 +243,21 @@ pub(super) fn controlled_step<T: Real>(
     (from, to): (f64, f64),
     u: Vec<T>,
     depth: u32,
+    known: Option<Solved<T>>,
 ) -> (Vec<T>, StepStats) {
     let check = opts.step_control && prep.newton.is_some() && depth < STEP_CONTROL_DEPTH;
-    let whole = solve_interval(net, terms, prep, opts, (from, to), &u, check, None);
+    let (rest_from, rest_to) = (terms.rest_at_fraction(from), terms.rest_at_fraction(to));
+    let whole = match known {
+        Some(k) => {
+            let (u1, stats) = solve_at(net, terms, prep, opts, &rest_to, k.u);
+            Solved {
+                tangent: k.tangent,
+                u: u1,
+                stats,
+            }
+        }
+        None => solve_interval(net, terms, prep, opts, (from, to), &u, check, None),
+    };
     let st = whole.stats;
     let Some(tg) = whole
         .tangent
@@ -190,9 +267,19 @@ pub(super) fn controlled_step<T: Real>(
         return (whole.u, st);
     };
     let scale = net.force_scale();
-    let (rest_from, rest_to) = (terms.rest_at_fraction(from), terms.rest_at_fraction(to));
+    let smooth = |r0: &[T], r1: &[T], u0: &[T], t: Option<&Vec<T>>, u1: &[T]| {
+        t.is_some_and(|t| {
+            branch_nonlinearity(terms, scale, r0, r1, u0, t, u1) <= STEP_CONTROL_RHO
+                && position_miss(u0, t, u1) <= STEP_CONTROL_MISS
+        })
+    };
+    let rule2 = opts.step_rule >= 2;
+    let at_reference = rule2 && from == 0.0;
     let rho = branch_nonlinearity(terms, scale, &rest_from, &rest_to, &u, tg, &whole.u);
-    if rho <= STEP_CONTROL_RHO {
+    if !at_reference
+        && rho <= STEP_CONTROL_RHO
+        && (!rule2 || position_miss(&u, tg, &whole.u) <= STEP_CONTROL_MISS)
+    {
         return (whole.u, st);
     }
     let mid = 0.5 * (from + to);
@@ -210,7 +297,7 @@ pub(super) fn controlled_step<T: Real>(
         .map(|(&a, &b)| a + (b - a) * T::from_f64(0.5))
         .collect();
     let a = solve_interval(net, terms, prep, &loose, (from, mid), &u, false, Some(half));
-    let b = solve_interval(net, terms, prep, &loose, (mid, to), &a.u, false, None);
+    let b = solve_interval(net, terms, prep, &loose, (mid, to), &a.u, rule2, None);
     let spent = StepStats {
         iterations: st.iterations + a.stats.iterations + b.stats.iterations,
         force_evals: st.force_evals + a.stats.force_evals + b.stats.force_evals,
@@ -219,22 +306,37 @@ pub(super) fn controlled_step<T: Real>(
             + b.stats.presolve_iterations,
         ..st
     };
+    let diverged = a.stats.status == Status::Diverged || b.stats.status == Status::Diverged;
     let tf = |v: &[T]| basin::tensions_at(terms, &rest_to, v);
-    let same = b.stats.status != Status::Diverged
-        && a.stats.status != Status::Diverged
+    let same = !diverged
         && basin::same_basin(basin::max_tension_difference(
             &tf(&whole.u),
             &tf(&b.u),
             scale,
         ));
-    if same {
+    // The halves vouch for the whole step only where they followed the branch themselves.
+    let rest_mid = terms.rest_at_fraction(mid);
+    let resolved = !rule2
+        || at_reference
+        || rho > STEP_CONTROL_WILD
+        || (smooth(&rest_from, &rest_mid, &u, a.tangent.as_ref(), &a.u)
+            && smooth(&rest_mid, &rest_to, &a.u, b.tangent.as_ref(), &b.u));
+    if same && resolved {
         return (whole.u, spent);
     }
-    // The whole step jumped: each half, solved and controlled the same way.
-    let (ua, sa) = controlled_step(net, terms, prep, opts, (from, mid), u, depth + 1);
+    // Each half, controlled the same way, from its loose solve (none after a divergence).
+    let (ka, kb) = if diverged || !rule2 {
+        (None, None)
+    } else {
+        (Some(a), Some(b))
+    };
+    let (ua, sa) = controlled(net, terms, prep, opts, (from, mid), u, depth + 1, ka);
     if sa.status == Status::Diverged {
         return (ua, subdivided(spent, &[sa]));
     }
-    let (ub, sb) = controlled_step(net, terms, prep, opts, (mid, to), ua, depth + 1);
+    // The second half's loose solve started from the first's: it holds while the first half
+    // was not subdivided (its minimum is then that loose solve's, polished).
+    let kb = kb.filter(|_| sa.substeps == 1);
+    let (ub, sb) = controlled(net, terms, prep, opts, (mid, to), ua, depth + 1, kb);
     (ub, subdivided(spent, &[sa, sb]))
 }

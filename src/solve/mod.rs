@@ -18,7 +18,10 @@ pub mod newton;
 use crate::model::energy::{forces, Energy, Terms};
 use crate::model::network::Network;
 use crate::real::Real;
-pub use control::{branch_nonlinearity, STEP_CHECK_TOL, STEP_CONTROL_DEPTH, STEP_CONTROL_RHO};
+pub use control::{
+    branch_nonlinearity, position_miss, STEP_CHECK_TOL, STEP_CONTROL_DEPTH, STEP_CONTROL_MISS,
+    STEP_CONTROL_RHO, STEP_CONTROL_WILD, STEP_RULE, STEP_RULES,
+};
 use control::{controlled_step, lower_of, tangent};
 use serde::Serialize;
 
@@ -103,6 +106,9 @@ pub struct SolveOptions {
     /// that it was too big for the quasi-static branch to be followed is redone as two half
     /// steps, recursively. On by default for Newton.
     pub step_control: bool,
+    /// Newton only: which rule step control follows ([`STEP_RULE`], the current one, or 1, the
+    /// rule of folders made before it; `solve/control.rs`). Pinned in sweep folders.
+    pub step_rule: u32,
     /// Newton only: in each protocol step, first relax with this minimiser to its (loose) stop
     /// rule, then polish with Newton from there (the CPU form of the hybrid path, where the
     /// loose stage runs on the GPU). `None` by default.
@@ -184,6 +190,7 @@ impl SolveOptions {
             max_iter: 2_000_000,
             predictor: method == Method::Newton,
             step_control: method == Method::Newton,
+            step_rule: STEP_RULE,
             presolve: None,
             factorization: newton::Factorization::default(),
             params: MinimizerParams::default(),

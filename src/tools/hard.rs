@@ -305,6 +305,7 @@ pub fn run_case(case: &Case, full: bool) -> Vec<Row> {
             max_iter: cap,
             predictor: false,
             step_control: false,
+            step_rule: crate::solve::STEP_RULE,
             presolve: None,
             factorization: Default::default(),
             params: Default::default(),

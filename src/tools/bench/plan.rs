@@ -56,6 +56,7 @@ impl Setting {
             predictor: self.predictor,
             // The predictor settings are Newton's default path, which subdivides steps too.
             step_control: self.predictor,
+            step_rule: crate::solve::STEP_RULE,
             presolve: self.presolve,
             factorization: Default::default(),
             params: Default::default(),

@@ -6,9 +6,9 @@
 //! minimum can jump to a neighbouring basin when a step is large. The branch the protocol means is
 //! the one finer protocols converge to (docs/accuracy.md). Each case here is one small realization
 //! (R2 = 6..12) with two references, Newton with the defaults of
-//! `SolveOptions::default_for::<f64>(Method::Newton)` (force 1e-12, tangent predictor and step
-//! control on) on protocols [`REF_FACTOR`] = 8 and [`CHECK_FACTOR`] = 16 times finer with the same
-//! final rest lengths:
+//! `SolveOptions::default_for::<f64>(Method::Newton)` (force 1e-12, tangent predictor) but
+//! without step control, on protocols [`REF_FACTOR`] = 8 and [`CHECK_FACTOR`] = 16 times finer
+//! with the same final rest lengths ([`reference_options`]):
 //!
 //! * the reference is **unsettled** on a case when the two disagree (D_far by more than
 //!   [`BRANCH_TOL`] relative, or another basin by the bond tensions, [`crate::solve::basin`]) or
@@ -243,9 +243,16 @@ pub fn solve(net: &Network, opts: &SolveOptions, factor: u32) -> Run {
     }
 }
 
-/// The options of the references.
+/// The options of the references: the defaults without step control, so that a reference is
+/// the plain fine protocol and does not depend on the step control under test. With step control
+/// the references subdivide their first step, from the stress-free state, down to 1/1280 of the
+/// ramp, and there some κ̃ = 1e-8 cases pick another minimum than every plain protocol from 10
+/// to 640 steps (case 398: D_far 0.4515284 against 0.4515297; `docs/accuracy.md`).
 pub fn reference_options() -> SolveOptions {
-    SolveOptions::default_for::<f64>(Method::Newton)
+    SolveOptions {
+        step_control: false,
+        ..SolveOptions::default_for::<f64>(Method::Newton)
+    }
 }
 
 /// A case with its references and one run per setting (in the order of [`settings`]).
