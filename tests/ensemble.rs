@@ -402,6 +402,61 @@ fn a_folder_keeps_its_predictor_setting() {
 }
 
 #[test]
+fn a_folder_keeps_its_step_control_rule() {
+    let d = tmp("step-rule");
+    let mut a = small_args(&d);
+    a.extend(["--no-summary".to_string()]);
+    run_ok(&with(a.clone(), &["--step-rule", "1"]));
+    let scene: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("scene.json")).unwrap()).unwrap();
+    assert_eq!(scene["step_rule"], 1, "pinned");
+    let text = std::fs::read_to_string(d.join("records.jsonl")).unwrap();
+    assert!(
+        text.lines().all(|l| l.contains("\"step_rule\":1")),
+        "{text}"
+    );
+    // The default rule is another solver: refused, with the field named.
+    let (code, err) = run(&a);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("step_rule"), "{err}");
+    run_ok(&with(a.clone(), &["--step-rule", "1"]));
+    // A rule that does not exist is refused with what is allowed.
+    let (code, err) = run(&with(
+        small_args(&tmp("step-rule-3")),
+        &["--step-rule", "3"],
+    ));
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("step_rule") && err.contains("allowed"),
+        "{err}"
+    );
+    // A folder begun before rule 2 (no `step_rule` in its scene and records) is rule 1's.
+    let scene = std::fs::read_to_string(d.join("scene.json")).unwrap();
+    let old: String = scene
+        .lines()
+        .filter(|l| !l.contains("\"step_rule\""))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(d.join("scene.json"), old).unwrap();
+    let records: String = text
+        .lines()
+        .map(|l| format!("{}\n", l.replace(",\"step_rule\":1", "")))
+        .collect();
+    std::fs::write(d.join("records.jsonl"), records).unwrap();
+    let (code, err) = run(&a);
+    assert_eq!(code, 2, "{err}");
+    run_ok(&with(a, &["--step-rule", "1"]));
+    // A new folder pins the current rule, and its records say so.
+    let e = tmp("step-rule-default");
+    let mut b = small_args(&e);
+    b.extend(["--no-summary".to_string()]);
+    run_ok(&b);
+    let scene: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(e.join("scene.json")).unwrap()).unwrap();
+    assert_eq!(scene["step_rule"], fibernet::solve::STEP_RULE);
+}
+
+#[test]
 fn two_writers_of_one_log_never_overwrite_each_other() {
     use fibernet::ensemble::RecordLog;
     use fibernet::model::network::Network;

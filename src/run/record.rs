@@ -47,6 +47,10 @@ pub struct Record {
     /// (records made before step control existed, CG and FIRE, `--no-step-control`).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub step_control: bool,
+    /// The step-control rule (`SolveOptions::step_rule`); absent without step control and in
+    /// records made before rule 2, which followed rule 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub step_rule: Option<u32>,
     /// Sub-steps each protocol step was solved in under step control (1: not subdivided);
     /// absent without step control.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -286,6 +290,8 @@ impl Record {
             stop: opts.stop.describe(),
             predictor: opts.predictor && opts.method == crate::solve::Method::Newton,
             step_control: opts.step_control && opts.method == crate::solve::Method::Newton,
+            step_rule: (opts.step_control && opts.method == crate::solve::Method::Newton)
+                .then_some(opts.step_rule),
             substeps: (opts.step_control && opts.method == crate::solve::Method::Newton)
                 .then(|| relaxed.steps.iter().map(|s| s.substeps).collect()),
             presolve: opts.presolve.map(|p| p.describe()),

@@ -93,6 +93,10 @@ pub struct SweepArgs {
     /// branch is subdivided (scene field `step_control`).
     #[arg(long)]
     pub step_control: Option<bool>,
+    /// Newton with step control: its rule, 2 (the default, the current one) or 1 (the rule of
+    /// folders begun before 2026-12-17; scene field `step_rule`).
+    #[arg(long)]
+    pub step_rule: Option<u32>,
     /// Newton: a loose FIRE/CG stage before Newton in every step, e.g. fire:force:1e-4 (scene
     /// field `presolve`; on the GPU backend this is the hybrid).
     #[arg(long, value_name = "METHOD:STOP")]
@@ -193,6 +197,9 @@ impl SweepArgs {
         }
         if self.step_control.is_some() {
             s.step_control = self.step_control;
+        }
+        if self.step_rule.is_some() {
+            s.step_rule = self.step_rule;
         }
         if self.presolve.is_some() {
             s.presolve = self.presolve.clone();

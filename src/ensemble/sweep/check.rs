@@ -143,7 +143,15 @@ fn solver_difference(spec: &SweepSpec, r: &Record) -> Result<Option<String>> {
             )
         })
         .or_else(|| differs("predictor", on(r.predictor), on(opts.predictor)))
-        .or_else(|| differs("step control", on(r.step_control), on(opts.step_control))))
+        .or_else(|| differs("step control", on(r.step_control), on(opts.step_control)))
+        .or_else(|| {
+            let rule = |on: bool, r: u32| if on { r.to_string() } else { "none".into() };
+            differs(
+                "step rule",
+                &rule(r.step_control, r.step_rule.unwrap_or(1)),
+                &rule(opts.step_control, opts.step_rule),
+            )
+        }))
 }
 
 /// The folder's bytes split into complete lines and the torn tail after the last newline.

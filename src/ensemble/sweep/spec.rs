@@ -62,6 +62,11 @@ pub struct SweepSpec {
     /// existed hold `false`.
     #[serde(default)]
     pub step_control: Option<bool>,
+    /// Newton with step control: its rule (`SolveOptions::step_rule`: 2, the current one, or 1);
+    /// null for the current rule, pinned when the sweep starts. Folders made before rule 2 hold
+    /// none and count as 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub step_rule: Option<u32>,
     /// Newton: a loose FIRE/CG stage before Newton in every protocol step, `fire:force:TOL` or
     /// `cg:force:TOL`; with backend `gpu` (or `auto` on a hardware GPU) the device runs it and
     /// the host's cores polish (the hybrid). Null: none.
@@ -111,6 +116,7 @@ impl Default for SweepSpec {
             max_iter: 2_000_000,
             predictor: None,
             step_control: None,
+            step_rule: None,
             presolve: None,
             accuracy: None,
             rest: 0.9,
@@ -197,6 +203,15 @@ impl SweepSpec {
                 ));
             }
             opts.step_control = c;
+        }
+        if let Some(r) = self.step_rule {
+            if !crate::solve::STEP_RULES.contains(&r) {
+                return Err(field_err(
+                    "step_rule".into(),
+                    format!("{r} is no step-control rule; allowed: 1 (before 2026-12-17) or 2 (the current)"),
+                ));
+            }
+            opts.step_rule = r;
         }
         if let Some(p) = &self.presolve {
             if method != Method::Newton {
@@ -341,6 +356,9 @@ impl SweepSpec {
         if self.step_control.is_none() {
             self.step_control = Some(opts.step_control);
         }
+        if self.step_rule.is_none() && opts.step_control {
+            self.step_rule = Some(opts.step_rule);
+        }
         if self.accuracy.is_none() {
             self.accuracy = Some(self.accuracy());
         }
@@ -394,6 +412,11 @@ impl SweepSpec {
             // A folder written before step control existed holds no `step_control`: it was
             // made without.
             step_control: Some(self.step_control.unwrap_or(false)),
+            // A folder written before rule 2 holds no `step_rule`: it followed rule 1.
+            step_rule: self
+                .step_control
+                .unwrap_or(false)
+                .then(|| self.step_rule.unwrap_or(1)),
             // The verdict's target changes no record; `claim_dir` checks it on resume.
             accuracy: None,
             ..self.clone()

@@ -210,6 +210,8 @@ impl Plan {
             stop: Some("force:1e-12".into()),
             predictor: Some(true),
             step_control: Some(true),
+            // The study's folders were begun under rule 1 and resume under it.
+            step_rule: Some(1),
             accuracy: Some(1e-6),
             rules,
             ..SweepSpec::default()
