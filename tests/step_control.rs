@@ -26,9 +26,11 @@ fn example() -> Network {
     Network::build(&fibernet::tools::branch::example_scene()).unwrap()
 }
 
-#[test]
-fn step_control_follows_the_branch_that_finer_protocols_follow() {
-    let net = example();
+/// Relaxes `net` with step control, without it, and without it on a protocol 8x finer (the
+/// reference); asserts that step control ends at the reference's D_far (to 1e-9) and ten whole
+/// steps more than `miss` away from it, so that a control that does nothing fails. Returns the
+/// controlled and the whole-step records.
+fn follows_the_finer_protocol(what: &str, net: &Network, miss: f64) -> (Record, Record) {
     let fine = Network {
         steps: 8 * net.steps,
         ..net.clone()
@@ -38,23 +40,28 @@ fn step_control_follows_the_branch_that_finer_protocols_follow() {
         ..newton()
     };
     let reference = record(&fine, &plain);
-    let controlled = record(&net, &newton());
-    let whole = record(&net, &plain);
+    let controlled = record(net, &newton());
+    let whole = record(net, &plain);
     assert!(reference.converged && controlled.converged && whole.converged);
     assert!(
         rel(controlled.d_far, reference.d_far) < 1e-9,
-        "step control {:e}, 80 steps {:e}",
+        "{what}: step control {:e}, 80 steps {:e}",
         controlled.d_far,
         reference.d_far
     );
-    // Without it the same ten steps snap elsewhere: the test would catch a control that does
-    // nothing.
     assert!(
-        rel(whole.d_far, reference.d_far) > 1e-5,
-        "ten whole steps {:e}, 80 steps {:e}",
+        rel(whole.d_far, reference.d_far) > miss,
+        "{what}: ten whole steps {:e}, 80 steps {:e}",
         whole.d_far,
         reference.d_far
     );
+    (controlled, whole)
+}
+
+#[test]
+fn step_control_follows_the_branch_that_finer_protocols_follow() {
+    // Without it the same ten steps snap elsewhere.
+    let (controlled, whole) = follows_the_finer_protocol("the example", &example(), 1e-5);
     let sub = controlled
         .substeps
         .as_ref()
@@ -118,32 +125,8 @@ fn suite_case(id: usize) -> Network {
 
 #[test]
 fn step_control_follows_the_branch_where_whole_steps_jump_first_slide_or_snap() {
-    let plain = SolveOptions {
-        step_control: false,
-        ..newton()
-    };
     for id in [9, 64, 273] {
-        let net = suite_case(id);
-        let fine = Network {
-            steps: 8 * net.steps,
-            ..net.clone()
-        };
-        let reference = record(&fine, &plain);
-        let controlled = record(&net, &newton());
-        let whole = record(&net, &plain);
-        assert!(reference.converged && controlled.converged && whole.converged);
-        assert!(
-            rel(controlled.d_far, reference.d_far) < 1e-9,
-            "case {id}: step control {:e}, 80 steps {:e}",
-            controlled.d_far,
-            reference.d_far
-        );
-        assert!(
-            rel(whole.d_far, reference.d_far) > 1e-6,
-            "case {id}: ten whole steps {:e}, 80 steps {:e}",
-            whole.d_far,
-            reference.d_far
-        );
+        follows_the_finer_protocol(&format!("case {id}"), &suite_case(id), 1e-6);
     }
 }
 
