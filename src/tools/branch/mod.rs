@@ -243,12 +243,16 @@ pub fn solve(net: &Network, opts: &SolveOptions, factor: u32) -> Run {
     }
 }
 
+/// The `fibernet run` flags of [`reference_options`] (besides `--steps`).
+pub const REF_FLAGS: &str = "--no-step-control";
+
 /// The options of the references: the defaults without step control, so that a reference is
 /// the plain fine protocol and does not depend on the step control under test. With step control
 /// the references subdivide their first step, from the stress-free state, down to 1/1280 of the
 /// ramp, and there some κ̃ = 1e-8 cases pick another minimum than every plain protocol from 10
 /// to 640 steps (case 398: D_far 0.4515284 against 0.4515297; `docs/accuracy.md`).
 pub fn reference_options() -> SolveOptions {
+    // `REF_FLAGS` are these options as `fibernet run` flags.
     SolveOptions {
         step_control: false,
         ..SolveOptions::default_for::<f64>(Method::Newton)

@@ -2,7 +2,7 @@
 
 use super::{
     d_far_unit, judge, run_line, scene_flags, CaseResult, Judgement, Run, Setting, Skipped,
-    BRANCH_TOL, CHECK_FACTOR, D_FAR_FLOOR, KAPPAS, REF_FACTOR,
+    BRANCH_TOL, CHECK_FACTOR, D_FAR_FLOOR, KAPPAS, REF_FACTOR, REF_FLAGS,
 };
 use crate::solve::basin::BASIN_DT;
 use std::fmt::Write;
@@ -79,8 +79,9 @@ pub fn report(
     .unwrap();
     writeln!(
         s,
-        "Reference: Newton with the default options (f64, force 1e-12, tangent predictor, step \
-         control) on a protocol {REF_FACTOR}x finer (same final rest lengths); it is unsettled on \
+        "Reference: Newton with the default options but without step control (f64, force 1e-12, \
+         tangent predictor; `{REF_FLAGS}`: the plain fine protocol, which does not depend on the \
+         step control under test) on a protocol {REF_FACTOR}x finer (same final rest lengths); it is unsettled on \
          a case when a {CHECK_FACTOR}x finer protocol differs from it. A setting is **off-branch** \
          when its D_far differs from the reference by more than {BRANCH_TOL:e} relative (relative to \
          max(|D_far|, {D_FAR_FLOOR:e} x force scale x R2): D_far of networks that transmit \
@@ -146,7 +147,7 @@ pub fn report(
             r.case.id,
             r.ref8.d_far,
             r.ref16.d_far,
-            run_line(&r.case.scene, REF_FACTOR, ""),
+            run_line(&r.case.scene, REF_FACTOR, REF_FLAGS),
             CHECK_FACTOR * r.case.scene.steps
         )
         .unwrap();
@@ -190,7 +191,7 @@ fn listed(s: &mut String, settings: &[Setting], counted: &[&CaseResult]) {
     writeln!(
         s,
         "\n## Off-branch runs\n\nEach with the line that reproduces it; the reference is the same \
-         line with `--steps {}` and without the setting's flags.\n\n| case | setting | D_far | \
+         line with `--steps {} {REF_FLAGS}` instead of the setting's flags.\n\n| case | setting | D_far | \
          reference D_far | rel. error | tension difference / force scale | another basin | \
          reproduce |\n|---|---|---|---|---|---|---|---|",
         REF_FACTOR * 10
