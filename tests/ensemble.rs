@@ -443,6 +443,9 @@ fn a_folder_keeps_its_step_control_rule() {
         .map(|l| format!("{}\n", l.replace(",\"step_rule\":1", "")))
         .collect();
     std::fs::write(d.join("records.jsonl"), records).unwrap();
+    // check-folder reads it as rule 1's, and finds nothing wrong.
+    let (code, err) = run(&["check-folder".to_string(), d.to_str().unwrap().to_string()]);
+    assert_eq!(code, 0, "{err}");
     let (code, err) = run(&a);
     assert_eq!(code, 2, "{err}");
     run_ok(&with(a, &["--step-rule", "1"]));

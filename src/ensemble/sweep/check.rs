@@ -17,7 +17,7 @@
 //! Without `--repair` the check reads a snapshot (the log once, without a lock); while a sweep
 //! is writing the folder, bytes after its last newline are its record in flight, not a torn line.
 
-use super::{writer_of, SweepSpec, SCENE_FILE};
+use super::{writer_of, SweepSpec};
 use crate::ensemble::{self, job_key, Point, RealizationId, Shard};
 use crate::run::record::Record;
 use anyhow::{Context, Result};
@@ -264,7 +264,7 @@ fn replace_synced(path: &Path, bytes: &[u8]) -> Result<()> {
 /// Checks folder `dir`; with `repair`, moves the bad lines aside (module doc). With `complete`,
 /// also counts the missing realizations of the base ensemble.
 pub fn check_folder(dir: &Path, repair: bool, complete: bool) -> Result<FolderCheck> {
-    let spec = SweepSpec::from_file(&dir.join(SCENE_FILE))
+    let spec = SweepSpec::from_folder(dir)
         .with_context(|| format!("{} is not a sweep folder", dir.display()))?;
     let shard = match std::fs::read_to_string(dir.join("shard.txt")) {
         Ok(s) => Shard::parse(s.trim()).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?,

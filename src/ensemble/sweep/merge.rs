@@ -21,7 +21,7 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Vec<Record>> {
     let mut lines = Vec::new();
     let mut all = Vec::new();
     for dir in inputs {
-        let spec = SweepSpec::from_file(&dir.join(SCENE_FILE))
+        let spec = SweepSpec::from_folder(dir)
             .with_context(|| format!("{} is not a sweep folder", dir.display()))?;
         // An input still being written would be merged half done.
         if let Some(holder) = super::writer_of(dir)? {

@@ -394,7 +394,7 @@ pub fn run_sweep(spec: &SweepSpec, cfg: &RunConfig) -> Result<Vec<Record>> {
 
 /// Reads a sweep folder: its scene, shard and records.
 pub fn read_dir(dir: &Path) -> Result<(SweepSpec, Shard, Vec<Record>)> {
-    let spec = SweepSpec::from_file(&dir.join(SCENE_FILE))
+    let spec = SweepSpec::from_folder(dir)
         .with_context(|| format!("{} is not a sweep folder", dir.display()))?;
     let shard = match std::fs::read_to_string(dir.join("shard.txt")) {
         Ok(s) => Shard::parse(s.trim()).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))?,

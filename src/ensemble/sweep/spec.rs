@@ -145,6 +145,17 @@ impl SweepSpec {
         Ok(spec)
     }
 
+    /// A sweep folder's own `scene.json` ([`SweepSpec::from_file`]), read as the version that
+    /// wrote it meant it: a folder begun before step-control rule 2 holds step control without a
+    /// `step_rule`, and its records followed rule 1.
+    pub fn from_folder(dir: &Path) -> Result<SweepSpec> {
+        let mut spec = SweepSpec::from_file(&dir.join(super::SCENE_FILE))?;
+        if spec.step_control == Some(true) && spec.step_rule.is_none() {
+            spec.step_rule = Some(1);
+        }
+        Ok(spec)
+    }
+
     /// The scene of every parameter but the sweep lists (first value of each list).
     pub fn template(&self) -> Scene {
         Scene {
