@@ -48,6 +48,11 @@ fn run(args: &[String]) -> (i32, String) {
     )
 }
 
+/// A sweep folder's pinned scene, as JSON.
+fn scene_of(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("scene.json")).unwrap()).unwrap()
+}
+
 fn run_ok(args: &[String]) {
     let (code, err) = run(args);
     assert_eq!(code, 0, "{args:?}: {err}");
@@ -372,8 +377,7 @@ fn a_folder_keeps_its_predictor_setting() {
     let mut a = small_args(&d);
     a.extend(["--no-summary".to_string()]);
     run_ok(&with(a.clone(), &["--predictor", "false"]));
-    let scene: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(d.join("scene.json")).unwrap()).unwrap();
+    let scene = scene_of(&d);
     assert_eq!(scene["predictor"], serde_json::Value::Bool(false), "pinned");
     let text = std::fs::read_to_string(d.join("records.jsonl")).unwrap();
     assert!(
@@ -391,8 +395,7 @@ fn a_folder_keeps_its_predictor_setting() {
     let mut b = small_args(&e);
     b.extend(["--no-summary".to_string()]);
     run_ok(&b);
-    let scene: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(e.join("scene.json")).unwrap()).unwrap();
+    let scene = scene_of(&e);
     assert_eq!(scene["predictor"], serde_json::Value::Bool(true));
     let text = std::fs::read_to_string(e.join("records.jsonl")).unwrap();
     assert!(
@@ -407,8 +410,7 @@ fn a_folder_keeps_its_step_control_rule() {
     let mut a = small_args(&d);
     a.extend(["--no-summary".to_string()]);
     run_ok(&with(a.clone(), &["--step-rule", "1"]));
-    let scene: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(d.join("scene.json")).unwrap()).unwrap();
+    let scene = scene_of(&d);
     assert_eq!(scene["step_rule"], 1, "pinned");
     let text = std::fs::read_to_string(d.join("records.jsonl")).unwrap();
     assert!(
@@ -454,8 +456,7 @@ fn a_folder_keeps_its_step_control_rule() {
     let mut b = small_args(&e);
     b.extend(["--no-summary".to_string()]);
     run_ok(&b);
-    let scene: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(e.join("scene.json")).unwrap()).unwrap();
+    let scene = scene_of(&e);
     assert_eq!(scene["step_rule"], fibernet::solve::STEP_RULE);
 }
 

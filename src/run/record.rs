@@ -264,6 +264,13 @@ impl Provenance {
 }
 
 impl Record {
+    /// The step-control rule the record followed: None without step control; records that
+    /// name none followed [`crate::solve::STEP_RULE_UNNAMED`].
+    pub fn step_rule_followed(&self) -> Option<u32> {
+        self.step_control
+            .then(|| self.step_rule.unwrap_or(crate::solve::STEP_RULE_UNNAMED))
+    }
+
     pub fn new<T>(
         prov: &Provenance,
         net: &Network,
@@ -273,6 +280,7 @@ impl Record {
         obs: &Observables,
         wall_s: f64,
     ) -> Record {
+        let controlled = opts.step_control && opts.method == crate::solve::Method::Newton;
         Record {
             source: prov.source.clone(),
             scene: prov.scene.as_ref().map(SceneEcho::from),
@@ -289,11 +297,9 @@ impl Record {
             precision: precision.to_string(),
             stop: opts.stop.describe(),
             predictor: opts.predictor && opts.method == crate::solve::Method::Newton,
-            step_control: opts.step_control && opts.method == crate::solve::Method::Newton,
-            step_rule: (opts.step_control && opts.method == crate::solve::Method::Newton)
-                .then_some(opts.step_rule),
-            substeps: (opts.step_control && opts.method == crate::solve::Method::Newton)
-                .then(|| relaxed.steps.iter().map(|s| s.substeps).collect()),
+            step_control: controlled,
+            step_rule: controlled.then_some(opts.step_rule),
+            substeps: controlled.then(|| relaxed.steps.iter().map(|s| s.substeps).collect()),
             presolve: opts.presolve.map(|p| p.describe()),
             presolve_iterations: opts.presolve.map(|_| {
                 relaxed

@@ -44,6 +44,9 @@ pub(super) fn lower_of<T: Real>(
 /// deeper level from scratch.
 pub const STEP_RULE: u32 = 2;
 
+/// The rule of records and sweep folders that name none: they were made before rule 2.
+pub const STEP_RULE_UNNAMED: u32 = 1;
+
 /// The rules [`super::SolveOptions::step_rule`] accepts.
 pub const STEP_RULES: [u32; 2] = [1, 2];
 
@@ -62,7 +65,8 @@ pub const STEP_CONTROL_RHO: f64 = 0.15;
 
 /// Position miss ([`position_miss`]) above which a (sub-)step is checked by two half steps:
 /// the state moved further off the prediction than the prediction moved it. On 60 steps of 6 W
-/// realizations it exceeds 1 on 2 (median 0.08); on the branch suite it marks the steps where
+/// realizations it exceeds 1 on 2 (median 0.08; traced with a scratch build, no committed
+/// command prints it); on the branch suite it marks the steps where
 /// the state slides along a soft mechanism (κ̃ ≤ 1e-6) to another minimum while the tensions
 /// hardly change (`docs/accuracy.md`, "Step control").
 pub const STEP_CONTROL_MISS: f64 = 1.0;
@@ -70,7 +74,8 @@ pub const STEP_CONTROL_MISS: f64 = 1.0;
 /// Branch nonlinearity of a whole step above which its tangent predictor says nothing of the
 /// branch: a near-singular H sends the predictor far along a soft mode, and the linearised
 /// tensions miss by orders more than the tensions change (2e5, 590 and 2e4 in three sub-steps of
-/// `hard-dr01-nd10.json`; at most 2.2 where a step truly snaps, branch-suite case 64). There the
+/// `hard-dr01-nd10.json`; at most 2.2 where a step truly snaps, branch-suite case 64; scratch
+/// traces). There the
 /// halves' own nonlinearity says nothing either, and their agreement alone decides.
 pub const STEP_CONTROL_WILD: f64 = 10.0;
 

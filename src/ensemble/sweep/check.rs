@@ -145,11 +145,11 @@ fn solver_difference(spec: &SweepSpec, r: &Record) -> Result<Option<String>> {
         .or_else(|| differs("predictor", on(r.predictor), on(opts.predictor)))
         .or_else(|| differs("step control", on(r.step_control), on(opts.step_control)))
         .or_else(|| {
-            let rule = |on: bool, r: u32| if on { r.to_string() } else { "none".into() };
+            let rule = |r: Option<u32>| r.map_or("none".into(), |r| r.to_string());
             differs(
                 "step rule",
-                &rule(r.step_control, r.step_rule.unwrap_or(1)),
-                &rule(opts.step_control, opts.step_rule),
+                &rule(r.step_rule_followed()),
+                &rule(opts.step_control.then_some(opts.step_rule)),
             )
         }))
 }

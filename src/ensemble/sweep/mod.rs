@@ -281,8 +281,7 @@ fn check_same_solver(spec: &SweepSpec, records: &[Record], out: &Path) -> Result
                 if with { "with" } else { "without" },
             );
         }
-        let rule = r.step_rule.unwrap_or(1);
-        if r.step_control && rule != opts.step_rule {
+        if let Some(rule) = r.step_rule_followed().filter(|&x| x != opts.step_rule) {
             bail!(
                 "{} holds records made with step-control rule {rule}; set \"step_rule\": {rule} in the scene to resume it, or use another --out folder",
                 out.display(),

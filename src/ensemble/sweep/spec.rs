@@ -150,10 +150,15 @@ impl SweepSpec {
     /// `step_rule`, and its records followed rule 1.
     pub fn from_folder(dir: &Path) -> Result<SweepSpec> {
         let mut spec = SweepSpec::from_file(&dir.join(super::SCENE_FILE))?;
-        if spec.step_control == Some(true) && spec.step_rule.is_none() {
-            spec.step_rule = Some(1);
-        }
+        spec.step_rule = spec.step_rule_followed();
         Ok(spec)
+    }
+
+    /// The step-control rule of a folder with this scene: None without step control; a folder
+    /// begun before rule 2 names none and followed [`crate::solve::STEP_RULE_UNNAMED`].
+    fn step_rule_followed(&self) -> Option<u32> {
+        (self.step_control == Some(true))
+            .then(|| self.step_rule.unwrap_or(crate::solve::STEP_RULE_UNNAMED))
     }
 
     /// The scene of every parameter but the sweep lists (first value of each list).
@@ -423,11 +428,7 @@ impl SweepSpec {
             // A folder written before step control existed holds no `step_control`: it was
             // made without.
             step_control: Some(self.step_control.unwrap_or(false)),
-            // A folder written before rule 2 holds no `step_rule`: it followed rule 1.
-            step_rule: self
-                .step_control
-                .unwrap_or(false)
-                .then(|| self.step_rule.unwrap_or(1)),
+            step_rule: self.step_rule_followed(),
             // The verdict's target changes no record; `claim_dir` checks it on resume.
             accuracy: None,
             ..self.clone()
