@@ -7,6 +7,7 @@
 use super::analysis::{Inversion, RuleStudy};
 use super::arms::ArmStudy;
 use super::report::{k, spread_text};
+use super::si::{s14_fit, S14_NODES, S14_R2, S14_STATED};
 use super::{Plan, REST};
 use crate::analysis::spread::GroupSpread;
 use std::fmt::Write as _;
@@ -44,6 +45,67 @@ fn p_change(
         return None;
     }
     Some((lo, hi, st.paired_difference(inv, (hi, kappa), (lo, kappa))?))
+}
+
+/// Where the grid's records are not usable: the series (p, κ̃, N_d) of which fewer than half
+/// are, with their stop statuses; for the sign-error rules, what stops them.
+fn not_usable(out: &mut String, st: &RuleStudy) {
+    use std::collections::BTreeMap;
+    /// Records, usable ones, and the others by status.
+    #[derive(Default)]
+    struct Cell(usize, usize, BTreeMap<String, usize>);
+    let mut cells: BTreeMap<(u64, u64, usize), Cell> = BTreeMap::new();
+    for r in &st.grid {
+        let Some(s) = r.scene.as_ref() else {
+            continue;
+        };
+        let c = cells
+            .entry((s.p.to_bits(), s.kappa.to_bits(), s.nd))
+            .or_default();
+        c.0 += 1;
+        if r.usable {
+            c.1 += 1;
+        } else {
+            let status = serde_json::to_value(r.status)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_string))
+                .unwrap_or_else(|| format!("{:?}", r.status));
+            *c.2.entry(status).or_default() += 1;
+        }
+    }
+    let total: usize = cells.values().map(|c| c.0).sum();
+    let bad: usize = cells.values().map(|c| c.0 - c.1).sum();
+    if bad == 0 {
+        return;
+    }
+    let mut worst: Vec<String> = cells
+        .iter()
+        .filter(|(_, c)| 2 * c.1 < c.0)
+        .map(|(&(p, kappa, nd), c)| {
+            let why: Vec<String> = c.2.iter().map(|(s, n)| format!("{n} {s}")).collect();
+            format!(
+                "p = {}, κ̃ = {}, N_d = {nd}: {} of {} usable ({})",
+                f64::from_bits(p),
+                k(f64::from_bits(kappa)),
+                c.1,
+                c.0,
+                why.join(", ")
+            )
+        })
+        .collect();
+    if worst.is_empty() {
+        worst.push("none".into());
+    }
+    let cause = if st.rules.sign_error {
+        " The sign error makes the bending force non-conservative: Newton minimises the exact energy and then drives the authors' force to zero by a chord iteration (`docs/rules.md`), and the records marked stalled are those where that iteration stopped short of the force tolerance; `authors-code-exact` is the same rules without the sign error and answers at these points."
+    } else {
+        ""
+    };
+    let _ = writeln!(
+        out,
+        "- **Not usable:** {bad} of {total} grid records (not converged, or the estimated D_far error above the target); fewer than half usable at: {}.{cause}",
+        worst.join("; ")
+    );
 }
 
 fn against_p(out: &mut String, plan: &Plan, st: &RuleStudy) {
@@ -227,7 +289,7 @@ fn arms_text(out: &mut String, plan: &Plan, st: &RuleStudy, arms: &[ArmStudy]) {
         let own = a.study.spread(Inversion::Emt, plan.base, None);
         let what = if !a.arm.on_grid_networks(plan.size) {
             format!(
-                "At R2 = {} ({:.1} times the grid's area, N_d {:?} at the grid's dipole density; the paper's SI Fig. S14 reports n_c^d practically unchanged at twice the area)",
+                "At R2 = {} ({:.1} times the grid's area, N_d {:?} at the grid's dipole density; the paper finds n_c^d practically unchanged at twice the radius, R2 = 50: 16.7 ± 0.5 in its appendix, from SI Fig. S14)",
                 a.arm.size[1],
                 (a.arm.size[1] / plan.size[1]).powi(2),
                 a.arm.nds
@@ -245,13 +307,42 @@ fn arms_text(out: &mut String, plan: &Plan, st: &RuleStudy, arms: &[ArmStudy]) {
         };
         let _ = writeln!(
             out,
-            "- **{}:** {what} n_c^d is {} against {} at the base point (R2 = {}, rest {REST}); {verdict}.",
+            "- **{}:** {what} n_c^d is {} against {} at the base point (R2 = {}, rest {REST}); {verdict}.{}",
             a.arm.name,
             spread_text(own),
             spread_text(base),
-            plan.size[1]
+            plan.size[1],
+            if a.arm.size[1] == S14_R2 {
+                against_s14(plan, a)
+            } else {
+                String::new()
+            }
         );
     }
+}
+
+/// The size arm at the SI's R2 against SI Fig. S14 read off the figure ([`super::si`]): the
+/// SI's slope, its n_c^d, and the arm's own through the authors' curve.
+fn against_s14(plan: &Plan, a: &ArmStudy) -> String {
+    let f = s14_fit();
+    let (n_c, n_se) = f.n_c(f.slope_se);
+    let ours = a.study.spread(Inversion::Authors, plan.base, None);
+    let pooled = a
+        .study
+        .fit(&a.study.pooled, Inversion::Authors, plan.base, None);
+    let intercept = pooled.map_or("no fit".to_string(), |l| format!("{:.3}", l.intercept));
+    format!(
+        " Against SI Fig. S14 (R2 = {S14_R2}, the authors' rules with the sign error, their κ̃ = 1e-6 curve; its {} points read off the figure, `data/si/s14-peff-r50.csv`): the unweighted refit gives slope {:.3e} ± {:.2e} (the SI states {:.2e} ± {:.2e}; the reading alone ± {:.1e}; weighted by its error bars {:.3e}), n_c^d = 3 × {S14_NODES} × slope = {n_c:.1} ± {n_se:.1} (the appendix's 16.7 ± 0.5), intercept p_eff = {:.3}; this arm through the same curve: {} (pooled fit's intercept {intercept}).",
+        f.points,
+        f.slope,
+        f.slope_se,
+        S14_STATED.0,
+        S14_STATED.1,
+        f.reading_se,
+        f.weighted_slope,
+        f.intercept,
+        spread_text(ours),
+    )
 }
 
 /// The `## What this says` section; `alls[i]` is `studies[i]`'s [`RuleStudy::all_networks`].
@@ -290,6 +381,7 @@ pub fn write(
             out.push_str("- nothing to say yet: no grid point has a fit.\n\n");
             continue;
         }
+        not_usable(out, st);
         against_p(out, plan, st);
         against_kappa(out, plan, st);
         inversions(out, plan, st);

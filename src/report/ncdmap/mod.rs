@@ -25,6 +25,7 @@ mod analysis;
 mod arms;
 mod findings;
 mod report;
+mod si;
 
 pub use analysis::{Inversion, SelfCurve};
 pub use arms::ArmStudy;
