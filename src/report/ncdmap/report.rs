@@ -693,6 +693,7 @@ pub fn write(
         range_table(&mut out, plan, st, (1, mid));
         out.push_str("\n### All networks (the paper's SI Fig. S15)\n\nμ_m/μ over the bending-dominated realizations (every table above, the paper's Fig. 4) against every usable realization, stretching-dominated ones included; fibernet EMT, inner-network means [95% t-interval], bending-dominated vs all:\n\n");
         all_table(&mut out, plan, st, all);
+        super::si::s15a_table(&mut out, st);
         out.push_str("\n### Self-calibrated curve\n\n");
         self_curve_section(&mut out, st);
         out.push('\n');
