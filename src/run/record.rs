@@ -264,11 +264,9 @@ impl Provenance {
 }
 
 impl Record {
-    /// The step-control rule the record followed: None without step control; records that
-    /// name none followed [`crate::solve::STEP_RULE_UNNAMED`].
+    /// The step-control rule the record followed ([`crate::solve::step_rule_followed`]).
     pub fn step_rule_followed(&self) -> Option<u32> {
-        self.step_control
-            .then(|| self.step_rule.unwrap_or(crate::solve::STEP_RULE_UNNAMED))
+        crate::solve::step_rule_followed(self.step_control, self.step_rule)
     }
 
     pub fn new<T>(

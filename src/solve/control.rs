@@ -50,6 +50,13 @@ pub const STEP_RULE_UNNAMED: u32 = 1;
 /// The rules [`super::SolveOptions::step_rule`] accepts.
 pub const STEP_RULES: [u32; 2] = [1, 2];
 
+/// The step-control rule that a record or sweep folder with `step_control` and `step_rule`
+/// followed: None without step control; one that names no rule was made before rule 2 and
+/// followed [`STEP_RULE_UNNAMED`].
+pub fn step_rule_followed(step_control: bool, step_rule: Option<u32>) -> Option<u32> {
+    step_control.then(|| step_rule.unwrap_or(STEP_RULE_UNNAMED))
+}
+
 /// Deepest subdivision of a protocol step under step control: 2^4 = 16 sub-steps, twice as fine
 /// as the 8x reference protocol of the branch suite (`results/accuracy/branch.md`).
 pub const STEP_CONTROL_DEPTH: u32 = 4;

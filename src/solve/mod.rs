@@ -19,8 +19,9 @@ use crate::model::energy::{forces, Energy, Terms};
 use crate::model::network::Network;
 use crate::real::Real;
 pub use control::{
-    branch_nonlinearity, position_miss, STEP_CHECK_TOL, STEP_CONTROL_DEPTH, STEP_CONTROL_MISS,
-    STEP_CONTROL_RHO, STEP_CONTROL_WILD, STEP_RULE, STEP_RULES, STEP_RULE_UNNAMED,
+    branch_nonlinearity, position_miss, step_rule_followed, STEP_CHECK_TOL, STEP_CONTROL_DEPTH,
+    STEP_CONTROL_MISS, STEP_CONTROL_RHO, STEP_CONTROL_WILD, STEP_RULE, STEP_RULES,
+    STEP_RULE_UNNAMED,
 };
 use control::{controlled_step, lower_of, tangent};
 use serde::Serialize;

@@ -154,11 +154,9 @@ impl SweepSpec {
         Ok(spec)
     }
 
-    /// The step-control rule of a folder with this scene: None without step control; a folder
-    /// begun before rule 2 names none and followed [`crate::solve::STEP_RULE_UNNAMED`].
+    /// The step-control rule of a folder with this scene ([`crate::solve::step_rule_followed`]).
     fn step_rule_followed(&self) -> Option<u32> {
-        (self.step_control == Some(true))
-            .then(|| self.step_rule.unwrap_or(crate::solve::STEP_RULE_UNNAMED))
+        crate::solve::step_rule_followed(self.step_control == Some(true), self.step_rule)
     }
 
     /// The scene of every parameter but the sweep lists (first value of each list).
@@ -224,7 +222,12 @@ impl SweepSpec {
             if !crate::solve::STEP_RULES.contains(&r) {
                 return Err(field_err(
                     "step_rule".into(),
-                    format!("{r} is no step-control rule; allowed: 1 (before 2026-12-17) or 2 (the current)"),
+                    format!(
+                        "{r} is no step-control rule; allowed: {:?} ({} is the current one, {} that of folders begun before it)",
+                        crate::solve::STEP_RULES,
+                        crate::solve::STEP_RULE,
+                        crate::solve::STEP_RULE_UNNAMED
+                    ),
                 ));
             }
             opts.step_rule = r;
