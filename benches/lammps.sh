@@ -13,12 +13,18 @@
 #   LAMMPS_FTOL=1e-10 LAMMPS_MAXITER=200000 LAMMPS_MAXEVAL=400000   minimize's ftol and caps, per step
 #   LAMMPS_TIGHT_FTOL=1e-13   also an untimed LAMMPS run per network at this ftol (off by default),
 #                        to see where LAMMPS's D_far goes when it is converged further
+#   FIBERNET_SAME_JOB="--no-step-control --stop force:1e-9"   the flags of fibernet's second
+#                        timed setting, LAMMPS's job: the plain 10-step protocol (no step
+#                        control) and a stop at LAMMPS's force level (ftol 1e-10 absolute bounds
+#                        the largest free-node force by 1e-10, 1e-9 of the force scale 0.1);
+#                        empty: the defaults only
 #   BENCH_NETS="W hard-dr01-nd10 hard-dr01-nd1"   which networks
 #   OUT=results/bench/lammps.md  WORK=target/lammps-bench
 #
 # W is `fibernet export --nd 20` with every other option at its default (R2 = 25, p = 0.55,
 # kappa 1e-6, model 1, seed 0, inner 0, placement 0, annulus 0). Each network: fibernet, then LAMMPS,
-# then fibernet again, each on one thread (RAYON_NUM_THREADS=1, OMP_NUM_THREADS=1).
+# then fibernet again, each on one thread (RAYON_NUM_THREADS=1, OMP_NUM_THREADS=1); fibernet
+# runs its defaults and the same-job setting each time.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 here=benches/lammps
@@ -29,6 +35,7 @@ LAMMPS_FTOL=${LAMMPS_FTOL:-1e-10}
 LAMMPS_MAXITER=${LAMMPS_MAXITER:-200000}
 LAMMPS_MAXEVAL=${LAMMPS_MAXEVAL:-400000}
 LAMMPS_TIGHT_FTOL=${LAMMPS_TIGHT_FTOL:-}
+FIBERNET_SAME_JOB=${FIBERNET_SAME_JOB-"--no-step-control --stop force:1e-9"}
 BENCH_NETS=${BENCH_NETS:-W hard-dr01-nd10 hard-dr01-nd1}
 OUT=${OUT:-results/bench/lammps.md}
 WORK=${WORK:-target/lammps-bench}
@@ -57,14 +64,22 @@ python3 $here/check.py "$LMP" "$FIBERNET" "$WORK/check" > "$WORK/check.json" ||
 
 now() { date +%s.%N; }
 elapsed() { awk -v a="$1" -v b="$2" 'BEGIN { printf "%.3f", b - a }'; }
-# fib NETWORK OUTFILE: one fibernet run, its record plus the whole-process wall time
+# fib NETWORK OUTFILE [FLAGS...]: one fibernet run, its record plus the whole-process wall time
 fib() {
-    local t0 t1
+    local t0 t1 net=$1 out=$2
+    shift 2
     t0=$(now)
-    "$FIBERNET" run --network "$1" > "$2.rec"
+    "$FIBERNET" run --network "$net" "$@" > "$out.rec"
     t1=$(now)
     python3 -c 'import json,sys; r=json.load(open(sys.argv[1])); r["process_s"]=float(sys.argv[2]); print(json.dumps(r))' \
-        "$2.rec" "$(elapsed "$t0" "$t1")" > "$2"
+        "$out.rec" "$(elapsed "$t0" "$t1")" > "$out"
+}
+# both fibernet settings, as run N (1 before LAMMPS, 2 after)
+fib_both() {
+    fib "$1" "$2/fibernet-$3.json"
+    [ -n "$FIBERNET_SAME_JOB" ] || return 0
+    # shellcheck disable=SC2086 # the same-job flags are words
+    fib "$1" "$2/same-job-$3.json" $FIBERNET_SAME_JOB
 }
 
 for name in $BENCH_NETS; do
@@ -82,8 +97,8 @@ for name in $BENCH_NETS; do
     fi
     python3 $here/fibernet2lammps.py convert "$net" "$d/lammps" --ftol "$LAMMPS_FTOL" \
         --maxiter "$LAMMPS_MAXITER" --maxeval "$LAMMPS_MAXEVAL" > "$d/convert.json"
-    echo "== $name: fibernet" >&2
-    fib "$net" "$d/fibernet-1.json"
+    echo "== $name: fibernet (defaults, then $FIBERNET_SAME_JOB)" >&2
+    fib_both "$net" "$d" 1
     echo "== $name: LAMMPS (ftol $LAMMPS_FTOL, maxiter $LAMMPS_MAXITER per step)" >&2
     t0=$(now)
     (cd "$d/lammps" && "$LMP" -in in.lmp -screen none -log log.lammps) ||
@@ -93,7 +108,7 @@ for name in $BENCH_NETS; do
         python3 -c 'import json,sys; r=json.load(sys.stdin); r["process_s"]=float(sys.argv[1]); print(json.dumps(r))' \
             "$(elapsed "$t0" "$t1")" > "$d/lammps.json"
     echo "== $name: fibernet again" >&2
-    fib "$net" "$d/fibernet-2.json"
+    fib_both "$net" "$d" 2
     if [ -n "$LAMMPS_TIGHT_FTOL" ]; then
         echo "== $name: LAMMPS at ftol $LAMMPS_TIGHT_FTOL (untimed)" >&2
         mkdir -p "$d/lammps-tight"
@@ -122,6 +137,7 @@ done
     echo "host_load=$(cut -d' ' -f1-3 /proc/loadavg)"
     echo "command=${BENCH_COMMAND:-FIBERNET=$FIBERNET benches/lammps.sh}"
     echo "ftol=$LAMMPS_FTOL"
+    echo "same_job=$FIBERNET_SAME_JOB"
     echo "tight_ftol=$LAMMPS_TIGHT_FTOL"
     echo "settings=LAMMPS_FTOL=$LAMMPS_FTOL LAMMPS_MAXITER=$LAMMPS_MAXITER LAMMPS_MAXEVAL=$LAMMPS_MAXEVAL${LAMMPS_TIGHT_FTOL:+ LAMMPS_TIGHT_FTOL=$LAMMPS_TIGHT_FTOL}"
 } > "$WORK/env.txt"

@@ -45,7 +45,9 @@ def main():
     w(f"- fibernet: `{env['fibernet_version']}`, binary `{env['fibernet_bin']}` (sha256 "
       f"{env['fibernet_sha256'][:16]}...), commit {env['fibernet_commit']}; Newton, the defaults "
       "of `fibernet run --network FILE` (force stop 1e-12 of the force scale, tangent predictor, "
-      "step control)")
+      "step control)" + (f", and the same job as LAMMPS, `fibernet run --network FILE {env['same_job']}` "
+                         "(the plain protocol without step control, stopped at LAMMPS's force level)"
+                         if env.get("same_job") else ""))
     w(f"- LAMMPS: {env['lammps_version']} (`{env['lammps_bin']}`, {env['lammps_package']}); "
       f"{env['settings']}")
     w("")
@@ -150,6 +152,17 @@ def main():
         w(f"| force evaluations | {f1['force_evals']} | {sum(lm['force_evals'])} | |")
         w(f"| LAMMPS final force 2-norm per step (max) | | {g(max(lm['fnorm']), 3)} | |")
         w(f"| clamped nodes moved (largest distance) | | {g(lm['clamped_moved'], 3)} | |")
+        sj = None
+        if os.path.exists(f"{d}/same-job-1.json"):
+            s1, s2 = load(f"{d}/same-job-1.json"), load(f"{d}/same-job-2.json")
+            sp = max(s1["process_s"], s2["process_s"])
+            es = abs(s1["d_far"] - rv) / abs(rv)
+            sj = (lm["process_s"] / sp, lm["minimize_s"] / max(s1["wall_s"], s2["wall_s"]), es)
+            w(f"| same job as LAMMPS (`{env['same_job']}`): whole process, s | {g(s1['process_s'], 3)}, "
+              f"{g(s2['process_s'], 3)} | | **{sj[0]:.1f}x** (solver only {sj[1]:.1f}x) |")
+            w(f"| same job: D_far, minus the reference (relative) | {s1['d_far']:.10e}, {g(es, 3)} | | |")
+            w(f"| same job: iterations per step, residual, verdict | {' '.join(map(str, s1['iterations']))}; "
+              f"{g(s1['residual'], 3)}; {s1['status']}, usable {s1.get('usable')} | | |")
         if os.path.exists(f"{d}/lammps-tight.json"):
             lt = load(f"{d}/lammps-tight.json")
             caps_t = sum(c != "force tolerance" for c in lt["criteria"])
@@ -176,18 +189,29 @@ def main():
                 acc += f" ({el / max(ef, 1e-300):.3g}x)"
         else:
             acc = f"**LAMMPS's is smaller**: {g(el, 2)} against fibernet's {g(ef, 2)}"
-        verdicts.append((name, ratio_p, ratio_w, acc, ef, el))
+        verdicts.append((name, ratio_p, ratio_w, acc, ef, el, sj))
     w("## Verdict (target: fibernet at least 50x LAMMPS at equal or better D_far error)")
     w("")
-    w("| network | whole process | solver only | at least 50x | D_far error |")
-    w("|---|---:|---:|---|---|")
-    for name, rp, rw, acc, ef, el in verdicts:
-        w(f"| {name} | {rp:.1f}x | {rw:.1f}x | {'yes' if rp >= 50 else 'no'} | {acc} |")
+    w("Whole-process times of this run. `defaults`: `fibernet run --network FILE`; `same job`: "
+      f"`{env.get('same_job', '')}`, LAMMPS's plain 10-step protocol and its force level. Errors "
+      "against each network's reference, as in the tables above.")
+    w("")
+    w("| network | defaults | D_far error (defaults) | same job | D_far error (same job) | LAMMPS's D_far error |")
+    w("|---|---:|---|---:|---|---|")
+    for name, rp, rw, acc, ef, el, sj in verdicts:
+        sjr = f"{sj[0]:.1f}x" if sj else "not run"
+        sje = (f"{g(sj[2], 2)} ({'equal or better' if sj[2] <= el else '**worse**'})" if sj else "")
+        w(f"| {name} | {rp:.1f}x | {acc} | {sjr} | {sje} | {g(el, 2)} |")
     w("")
     target = [v for v in verdicts if v[0] in ("W", "hard-dr01-nd10")]
     if len(target) == 2:
-        met = all(rp >= 50 and ef <= el for _, rp, _, _, ef, el in target)
-        w(f"Target (W and hard-dr01-nd10, whole-process times, this run): **{'met' if met else 'not met'}**.")
+        def met(i):
+            rows = [(v[1], v[4]) if i == 0 else (v[6][0], v[6][2]) if v[6] else (0.0, 1.0)
+                    for v in target]
+            return all(rp >= 50 and e <= v[5] for (rp, e), v in zip(rows, target))
+        w("Target (W and hard-dr01-nd10, this run): by the defaults "
+          f"**{'met' if met(0) else 'not met'}**; by the same job "
+          f"**{'met' if met(1) else 'not met'}**.")
         w("")
     print("\n".join(out))
 
