@@ -26,6 +26,7 @@ fn setting(method: Method, precision: Precision, stop: Stop) -> Setting {
         stop,
         max_iter: 200_000,
         predictor: false,
+        step_control: false,
         presolve: None,
     }
 }

@@ -22,9 +22,11 @@ pub struct Setting {
     pub precision: Precision,
     pub stop: Stop,
     pub max_iter: usize,
-    /// Newton with the tangent predictor between protocol steps and protocol step control (the
-    /// default path; labelled `+predictor+control`).
+    /// Newton with the tangent predictor between protocol steps (labelled `+predictor`).
     pub predictor: bool,
+    /// Newton with protocol step control (labelled `+control`); with the predictor, Newton's
+    /// default path.
+    pub step_control: bool,
     /// Newton after a loose FIRE/CG stage in every protocol step (the hybrid path's numerics).
     pub presolve: Option<Presolve>,
 }
@@ -38,10 +40,11 @@ impl Setting {
                 .map(|p| format!("{}>", p.describe()))
                 .unwrap_or_default(),
             self.method.name(),
-            if self.predictor {
-                "+predictor+control"
-            } else {
-                ""
+            match (self.predictor, self.step_control) {
+                (true, true) => "+predictor+control",
+                (true, false) => "+predictor",
+                (false, true) => "+control",
+                (false, false) => "",
             },
             self.precision.name(),
             self.stop.describe()
@@ -54,8 +57,7 @@ impl Setting {
             stop: self.stop,
             max_iter: self.max_iter,
             predictor: self.predictor,
-            // The predictor settings are Newton's default path, which subdivides steps too.
-            step_control: self.predictor,
+            step_control: self.step_control,
             step_rule: crate::solve::STEP_RULE,
             presolve: self.presolve,
             factorization: Default::default(),
@@ -136,6 +138,7 @@ pub(super) fn setting(backend: &str, method: Method, precision: Precision, stop:
         stop,
         max_iter: 2_000_000,
         predictor: false,
+        step_control: false,
         presolve: None,
     }
 }
@@ -174,11 +177,16 @@ pub fn settings(cpu: bool, gpu: bool, gpu_f64: bool, f64_tols: &[f64]) -> Vec<Se
                 Stop::Force(tol),
             ));
         }
-        for tol in [1e-9, 1e-12] {
-            v.push(Setting {
-                predictor: true,
-                ..setting("cpu", Method::Newton, Precision::F64, Stop::Force(tol))
-            });
+        // Newton's default path, and the predictor alone (the faster choice where the
+        // predictor keeps to the branch by itself, docs/benchmarks.md).
+        for step_control in [true, false] {
+            for tol in [1e-9, 1e-12] {
+                v.push(Setting {
+                    predictor: true,
+                    step_control,
+                    ..setting("cpu", Method::Newton, Precision::F64, Stop::Force(tol))
+                });
+            }
         }
         iterative("cpu", &mut v, true);
     }
@@ -196,6 +204,7 @@ pub fn settings(cpu: bool, gpu: bool, gpu_f64: bool, f64_tols: &[f64]) -> Vec<Se
 pub fn device_newton() -> Setting {
     Setting {
         predictor: true,
+        step_control: true,
         ..setting(
             "gpu",
             Method::Newton,
@@ -223,6 +232,7 @@ pub fn hybrid(backend: &str, method: Method, tol: f64) -> Setting {
             stop: Stop::Force(tol),
         }),
         predictor: true,
+        step_control: true,
         ..setting(
             backend,
             Method::Newton,
@@ -257,6 +267,7 @@ pub fn gpu_session_plan(gpu_f64: bool, small: bool) -> BenchPlan {
     let mut settings = vec![
         Setting {
             predictor: true,
+            step_control: true,
             ..setting(
                 "cpu",
                 Method::Newton,
