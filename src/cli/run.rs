@@ -50,7 +50,10 @@ pub(crate) struct RunArgs {
     pub(crate) no_predictor: bool,
     /// Newton: do not subdivide a protocol step whose solve shows that it was too big to follow
     /// the quasi-static branch (protocol step control, on by default; records list the
-    /// sub-steps of each protocol step as `substeps`).
+    /// sub-steps of each protocol step as `substeps`). Measured trade-off: on W the predictor
+    /// alone runs 1.7x faster with all realizations on the branch (results/bench), but on the
+    /// small varied networks of the branch suite it leaves the branch on 16 of 383 cases
+    /// against the default's 3 (results/accuracy/branch.md).
     #[arg(long)]
     pub(crate) no_step_control: bool,
     /// The predictor is the default; the flag is accepted so that older commands still run.
