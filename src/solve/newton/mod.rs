@@ -3,8 +3,9 @@
 //! * Hessian: exact second derivatives of the bond and hinge terms of [`crate::model::energy`], assembled
 //!   over the free degrees of freedom only (clamped nodes removed) into the upper triangle of a
 //!   sparse matrix whose pattern is fixed by the network ([`Pattern`]). The symbolic Cholesky
-//!   factorisation (by default AMD on the node graph with each node's x and y adjacent, then
-//!   supernodal; [`Factorization`] lists the measured alternatives) is computed once per network
+//!   factorisation (by default AMD on the node graph with each node's x and y adjacent, then a
+//!   simplicial factorisation on 2x2 node blocks, `block.rs`; [`Factorization`] lists the
+//!   measured alternatives) is computed once per network
 //!   and reused by every numeric factorisation, across iterations and protocol steps. One
 //!   analysis shared by all realizations of a size (the p = 1 lattice's pattern) was measured
 //!   and rejected: its factorisation costs 3.7x a realization's own (`results/accuracy/
@@ -62,6 +63,7 @@ use crate::real::Real;
 
 mod hessian;
 mod pattern;
+mod block;
 mod continuation;
 
 pub use continuation::*;

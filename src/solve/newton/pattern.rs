@@ -8,6 +8,7 @@
 //! sparse Cholesky here, or a [`Linear`] elsewhere (the device's band kernels, their CPU twin) —
 //! so the seam and both sides of it sit in the methods Newton already calls.
 
+use super::block::{BlockFactor, BlockSymbolic};
 use super::hessian::{bond_block, triplet_block};
 use super::{LAMBDA_MAX, LAMBDA_MIN};
 use crate::model::energy::Terms;
@@ -48,6 +49,8 @@ pub struct Pattern {
     /// Slots of the 6x6 local entries of each hinge over (j, i, k).
     tri_slots: Vec<[u32; 36]>,
     symbolic: Option<Arc<SymbolicCholesky<usize>>>,
+    /// The 2x2-block symbolic factorisation ([`Factorization::NodeBlockSimplicial`]).
+    block: Option<Arc<BlockSymbolic>>,
     /// Linear algebra done elsewhere ([`Pattern::external`]), with the ramp that turns a
     /// rest-length vector into its fraction.
     ext: Option<External>,
@@ -92,26 +95,33 @@ pub enum Factorization {
     /// AMD on the node graph (a quarter of the entries), each node's x and y kept adjacent: the
     /// 2x2 node-block ordering; faer's choice of simplicial or supernodal.
     NodeBlock,
-    /// The node-block ordering, supernodal: the default, 1.2x `auto` on whole W solves (the
-    /// numeric factorisation 1.55 ms against 2.10 ms) and the cheapest symbolic analysis.
-    #[default]
+    /// The node-block ordering, supernodal: 1.2x `auto` on whole W solves (the numeric
+    /// factorisation 1.55 ms against 2.10 ms).
     NodeBlockSupernodal,
+    /// The node-block ordering, simplicial on 2x2 node blocks (this crate's own factorisation,
+    /// [`super::block`]): the default, its numeric factorisation half of
+    /// `node-block-supernodal`'s on W (`results/accuracy/factorization.md`).
+    #[default]
+    NodeBlockSimplicial,
 }
 
 impl Factorization {
-    pub const ALL: [Factorization; 5] = [
+    pub const ALL: [Factorization; 6] = [
         Factorization::Auto,
         Factorization::Simplicial,
         Factorization::Supernodal,
         Factorization::NodeBlock,
         Factorization::NodeBlockSupernodal,
+        Factorization::NodeBlockSimplicial,
     ];
 
     /// The node-block orderings (the pattern is pre-permuted by them).
     fn node_block(self) -> bool {
         matches!(
             self,
-            Factorization::NodeBlock | Factorization::NodeBlockSupernodal
+            Factorization::NodeBlock
+                | Factorization::NodeBlockSupernodal
+                | Factorization::NodeBlockSimplicial
         )
     }
 
@@ -122,6 +132,7 @@ impl Factorization {
             Factorization::Supernodal => "supernodal",
             Factorization::NodeBlock => "node-block",
             Factorization::NodeBlockSupernodal => "node-block-supernodal",
+            Factorization::NodeBlockSimplicial => "node-block-simplicial",
         }
     }
 }
@@ -138,6 +149,8 @@ enum FactorKind {
         factor_scratch: MemBuffer,
         solve_scratch: MemBuffer,
     },
+    /// The 2x2-block simplicial factor ([`Factorization::NodeBlockSimplicial`]).
+    Block(Arc<BlockSymbolic>, Box<BlockFactor>),
     /// The factor held by a [`Linear`].
     External(Arc<dyn Linear>),
 }
@@ -147,6 +160,7 @@ impl Factor {
     pub fn nnz(&self) -> usize {
         match &self.0 {
             FactorKind::Sparse { values, .. } => values.len(),
+            FactorKind::Block(sym, _) => 4 * sym.nnz_blocks() + 3 * sym.nnz_diag(),
             FactorKind::External(_) => 0,
         }
     }
@@ -165,6 +179,7 @@ fn symbolic_factor(
             SupernodalThreshold::FORCE_SUPERNODAL
         }
         Factorization::Auto | Factorization::NodeBlock => SupernodalThreshold::AUTO,
+        Factorization::NodeBlockSimplicial => return None,
     };
     let params = CholeskySymbolicParams {
         supernodal_flop_ratio_threshold: threshold,
@@ -259,7 +274,10 @@ impl Pattern {
                 n += 2;
             }
         }
-        let side = if kind == Factorization::NodeBlockSupernodal {
+        let side = if matches!(
+            kind,
+            Factorization::NodeBlockSupernodal | Factorization::NodeBlockSimplicial
+        ) {
             Side::Lower
         } else {
             Side::Upper
@@ -364,7 +382,10 @@ impl Pattern {
         let csc = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
         // faer's symbolic analysis reads the upper triangle (with the identity ordering it uses
         // the input as is); the numeric supernodal factorisation reads the lower one.
-        let symbolic = if n > 0 {
+        let block = (kind == Factorization::NodeBlockSimplicial && n > 0)
+            .then(|| BlockSymbolic::new(csc.as_ref()).map(Arc::new))
+            .flatten();
+        let symbolic = if n > 0 && block.is_none() {
             if side == Side::Upper {
                 symbolic_factor(csc.as_ref(), side, kind)
             } else {
@@ -385,6 +406,7 @@ impl Pattern {
             bond_slots,
             tri_slots,
             symbolic,
+            block,
             ext: None,
         }
     }
@@ -410,6 +432,7 @@ impl Pattern {
             bond_slots: Vec::new(),
             tri_slots: Vec::new(),
             symbolic: None,
+            block: None,
             ext: Some(External { lin, ramp }),
         }
     }
@@ -494,6 +517,12 @@ impl Pattern {
         if let Some(ext) = &self.ext {
             return Some(Factor(FactorKind::External(ext.lin.clone())));
         }
+        if let Some(b) = &self.block {
+            return Some(Factor(FactorKind::Block(
+                b.clone(),
+                Box::new(b.new_factor()),
+            )));
+        }
         let sym = self.symbolic.as_ref()?;
         Some(Factor(FactorKind::Sparse {
             symbolic: sym.clone(),
@@ -512,6 +541,11 @@ impl Pattern {
         let (symbolic, values, factor_scratch) = match &mut f.0 {
             FactorKind::External(lin) => {
                 return mu.is_finite() && vals[0].is_finite() && lin.factor(mu)
+            }
+            FactorKind::Block(sym, num) => {
+                return mu.is_finite()
+                    && vals.iter().all(|v| v.is_finite())
+                    && sym.factor(vals, mu, num)
             }
             FactorKind::Sparse {
                 symbolic,
@@ -613,6 +647,7 @@ pub fn solve_in_place(l: &mut Factor, rhs: &mut [f64]) {
             Par::Seq,
             MemStack::new(solve_scratch),
         ),
+        FactorKind::Block(sym, num) => sym.solve(num, rhs),
         FactorKind::External(lin) => lin.solve(rhs),
     }
 }
@@ -662,5 +697,57 @@ mod tests {
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
         assert!(err < 1e-12, "{err:e}");
+    }
+
+    #[test]
+    fn block_factor_solves_the_shifted_system_and_agrees_with_faer_on_definiteness() {
+        let net = small(1e-3);
+        let t = Terms::<f64>::new(&net);
+        let rest = t.rest_at(10, 10);
+        // Large random displacements compress bonds: H itself is indefinite.
+        let u = random(2 * t.n_nodes, 0.3, 5);
+        let blk = Pattern::with_factorization(&t, Factorization::NodeBlockSimplicial);
+        let sup = Pattern::with_factorization(&t, Factorization::NodeBlockSupernodal);
+        assert!(blk.block.is_some() && blk.symbolic.is_none());
+        let (mut vb, mut vs) = (Vec::new(), Vec::new());
+        blk.assemble(&t, &rest, &u, &mut vb);
+        sup.assemble(&t, &rest, &u, &mut vs);
+        let h = blk.diag_scale(&vb);
+        let mut work = Vec::new();
+        let mut definite = Vec::new();
+        let shifts = [
+            -1.0, -1e-1, -1e-2, -1e-3, -1e-4, 0.0, 1e-4, 1e-3, 1e-2, 1e-1,
+        ];
+        for rel in shifts {
+            let b_ok = blk.factor(&vb, rel * h, &mut work).is_some();
+            let s_ok = sup.factor(&vs, rel * h, &mut work).is_some();
+            assert_eq!(b_ok, s_ok, "shift {rel} h: block {b_ok}, faer {s_ok}");
+            definite.push(b_ok);
+        }
+        assert!(definite.contains(&false) && definite.contains(&true));
+        // (H + mu I) x = b to round-off, at the smallest of the shifts that factorises.
+        let mu = shifts[definite.iter().position(|&d| d).unwrap()] * h;
+        let mut f = blk.factor(&vb, mu, &mut work).unwrap();
+        let b = random(blk.n(), 1.0, 6);
+        let mut x = b.clone();
+        solve_in_place(&mut f, &mut x);
+        let mut y: Vec<f64> = x.iter().map(|v| mu * v).collect();
+        for c in 0..blk.n() {
+            for k in blk.csc.col_ptr()[c]..blk.csc.col_ptr()[c + 1] {
+                let r = blk.csc.row_idx()[k];
+                y[r] += vb[k] * x[c];
+                if r != c {
+                    y[c] += vb[k] * x[r];
+                }
+            }
+        }
+        let norm = b.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let err = y
+            .iter()
+            .zip(&b)
+            .map(|(p, q)| (p - q) * (p - q))
+            .sum::<f64>()
+            .sqrt();
+        assert!(err < 1e-10 * norm, "relative residual {:e}", err / norm);
     }
 }

@@ -1,0 +1,285 @@
+//! A simplicial Cholesky factorisation on 2x2 node blocks
+//! ([`super::Factorization::NodeBlockSimplicial`], the default).
+//!
+//! Every free node carries two degrees of freedom, so the free-DOF Hessian is a sparse matrix of
+//! dense 2x2 blocks. Here the elimination tree, the pattern of L and the numeric factorisation
+//! work on the node graph: each index operation moves a whole block (four values, eight
+//! multiply-adds per update), where a scalar simplicial factorisation spends one index operation
+//! per value. The numeric factorisation is up-looking (row k of L from a sparse triangular solve
+//! with the rows above it, the rows' patterns from the elimination tree), as in Davis, *Direct
+//! Methods for Sparse Linear Systems* (SIAM 2006), ch. 4, with scalars replaced by blocks.
+//! The pattern arrives pre-permuted by the node-block AMD ordering, so no permutation is applied.
+
+use faer::sparse::SymbolicSparseColMatRef;
+
+const NONE: u32 = u32::MAX;
+
+/// A 2x2 block, row-major.
+type B = [f64; 4];
+
+/// The block structure of a pre-permuted scalar pattern and of its Cholesky factor.
+pub(crate) struct BlockSymbolic {
+    /// Node blocks.
+    nb: usize,
+    /// Strictly upper blocks of A by block column k (rows i < k): pointers, rows, and for
+    /// entry (p, q) of A_ik the slot of the scalar value (2k + q, 2i + p) in the lower-triangle
+    /// values (NONE: structurally zero).
+    a_ptr: Vec<usize>,
+    a_row: Vec<u32>,
+    a_slot: Vec<[u32; 4]>,
+    /// Slots of (x, x), (y, x), (y, y) of each diagonal block.
+    d_slot: Vec<[u32; 3]>,
+    /// Elimination tree of the node graph.
+    parent: Vec<u32>,
+    /// Column pointers of the strictly lower blocks of L.
+    l_ptr: Vec<usize>,
+}
+
+/// The numeric factor and its scratch space.
+pub(crate) struct BlockFactor {
+    /// Strictly lower blocks L_ki by column i (rows k, in increasing order).
+    lx: Vec<B>,
+    li: Vec<u32>,
+    /// Lower Cholesky factor of each diagonal block: (l00, l10, l11).
+    d: Vec<[f64; 3]>,
+    x: Vec<B>,
+    stack: Vec<u32>,
+    flag: Vec<u32>,
+    fill: Vec<usize>,
+}
+
+impl BlockSymbolic {
+    /// The block structure of the lower-triangle scalar pattern `lower` (n even, DOFs 2c, 2c + 1
+    /// of node c adjacent); None when the pattern is not made of node pairs.
+    pub(crate) fn new(lower: SymbolicSparseColMatRef<'_, usize>) -> Option<BlockSymbolic> {
+        let n = lower.nrows();
+        if n % 2 != 0 {
+            return None;
+        }
+        let nb = n / 2;
+        let mut cols: Vec<Vec<(u32, [u32; 4])>> = vec![Vec::new(); nb];
+        let mut d_slot = vec![[NONE; 3]; nb];
+        let (cp, ri) = (lower.col_ptr(), lower.row_idx());
+        for c in 0..n {
+            for (k, &r) in ri.iter().enumerate().take(cp[c + 1]).skip(cp[c]) {
+                if r < c {
+                    return None;
+                }
+                let (rb, cb) = (r / 2, c / 2);
+                if rb == cb {
+                    let which = match (r % 2, c % 2) {
+                        (0, 0) => 0,
+                        (1, 0) => 1,
+                        _ => 2,
+                    };
+                    d_slot[cb][which] = k as u32;
+                } else {
+                    // The scalar (r, c) = (2 rb + q, 2 cb + p) is entry (p, q) of A_{cb, rb}.
+                    let (p, q) = (c % 2, r % 2);
+                    let col = &mut cols[rb];
+                    let pos = match col.iter().position(|e| e.0 == cb as u32) {
+                        Some(pos) => pos,
+                        None => {
+                            col.push((cb as u32, [NONE; 4]));
+                            col.len() - 1
+                        }
+                    };
+                    col[pos].1[2 * p + q] = k as u32;
+                }
+            }
+        }
+        let mut a_ptr = Vec::with_capacity(nb + 1);
+        let (mut a_row, mut a_slot) = (Vec::new(), Vec::new());
+        a_ptr.push(0);
+        for col in cols.iter_mut() {
+            col.sort_unstable_by_key(|e| e.0);
+            for &(r, s) in col.iter() {
+                a_row.push(r);
+                a_slot.push(s);
+            }
+            a_ptr.push(a_row.len());
+        }
+        // Elimination tree (Davis, cs_etree, with path compression through `ancestor`).
+        let mut parent = vec![NONE; nb];
+        let mut ancestor = vec![NONE; nb];
+        for k in 0..nb {
+            for &i0 in &a_row[a_ptr[k]..a_ptr[k + 1]] {
+                let mut i = i0;
+                while i != NONE && (i as usize) < k {
+                    let next = ancestor[i as usize];
+                    ancestor[i as usize] = k as u32;
+                    if next == NONE {
+                        parent[i as usize] = k as u32;
+                    }
+                    i = next;
+                }
+            }
+        }
+        let mut sym = BlockSymbolic {
+            nb,
+            a_ptr,
+            a_row,
+            a_slot,
+            d_slot,
+            parent,
+            l_ptr: Vec::new(),
+        };
+        // Column counts of L from the row patterns.
+        let mut count = vec![0usize; nb];
+        let (mut stack, mut flag) = (vec![0u32; nb], vec![NONE; nb]);
+        for k in 0..nb {
+            let top = sym.ereach(k, &mut stack, &mut flag);
+            for &i in &stack[top..] {
+                count[i as usize] += 1;
+            }
+        }
+        let mut l_ptr = Vec::with_capacity(nb + 1);
+        l_ptr.push(0);
+        for c in count {
+            l_ptr.push(l_ptr.last().unwrap() + c);
+        }
+        sym.l_ptr = l_ptr;
+        Some(sym)
+    }
+
+    /// Diagonal blocks.
+    pub(crate) fn nnz_diag(&self) -> usize {
+        self.nb
+    }
+
+    /// Stored blocks of L (strictly lower).
+    pub(crate) fn nnz_blocks(&self) -> usize {
+        *self.l_ptr.last().unwrap_or(&0)
+    }
+
+    /// The pattern of row k of L (block columns i < k), in `stack[top..]` in topological order
+    /// (Davis, cs_ereach); `flag` marks with stamp k.
+    fn ereach(&self, k: usize, stack: &mut [u32], flag: &mut [u32]) -> usize {
+        let mut top = self.nb;
+        flag[k] = k as u32;
+        for &i0 in &self.a_row[self.a_ptr[k]..self.a_ptr[k + 1]] {
+            let mut i = i0;
+            let mut len = 0;
+            while flag[i as usize] != k as u32 {
+                stack[len] = i;
+                len += 1;
+                flag[i as usize] = k as u32;
+                i = self.parent[i as usize];
+            }
+            while len > 0 {
+                top -= 1;
+                len -= 1;
+                stack[top] = stack[len];
+            }
+        }
+        top
+    }
+
+    /// Storage for a numeric factor.
+    pub(crate) fn new_factor(&self) -> BlockFactor {
+        let m = self.nnz_blocks();
+        BlockFactor {
+            lx: vec![[0.0; 4]; m],
+            li: vec![0; m],
+            d: vec![[0.0; 3]; self.nb],
+            x: vec![[0.0; 4]; self.nb],
+            stack: vec![0; self.nb],
+            flag: vec![NONE; self.nb],
+            fill: vec![0; self.nb],
+        }
+    }
+
+    /// Factorises A + mu I (A: the lower-triangle values `vals` of the scalar pattern) into `f`;
+    /// false when it is not positive definite.
+    pub(crate) fn factor(&self, vals: &[f64], mu: f64, f: &mut BlockFactor) -> bool {
+        let at = |s: u32| if s == NONE { 0.0 } else { vals[s as usize] };
+        f.flag.iter_mut().for_each(|v| *v = NONE);
+        f.fill.copy_from_slice(&self.l_ptr[..self.nb]);
+        for k in 0..self.nb {
+            let top = self.ereach(k, &mut f.stack, &mut f.flag);
+            for (p, &i) in self.a_row[self.a_ptr[k]..self.a_ptr[k + 1]]
+                .iter()
+                .enumerate()
+            {
+                let s = &self.a_slot[self.a_ptr[k] + p];
+                f.x[i as usize] = [at(s[0]), at(s[1]), at(s[2]), at(s[3])];
+            }
+            let ds = &self.d_slot[k];
+            let (a01, a11) = (at(ds[1]), at(ds[2]) + mu);
+            let mut dk = [at(ds[0]) + mu, a01, a01, a11];
+            for t in top..self.nb {
+                let i = f.stack[t] as usize;
+                // Y = L_ii^{-1} X_i (L_ii lower triangular), then L_ki = Y^T.
+                let [l00, l10, l11] = f.d[i];
+                let xi = f.x[i];
+                f.x[i] = [0.0; 4];
+                let y0 = [xi[0] / l00, xi[1] / l00];
+                let y1 = [(xi[2] - l10 * y0[0]) / l11, (xi[3] - l10 * y0[1]) / l11];
+                let y = [y0[0], y0[1], y1[0], y1[1]];
+                // X_j -= L_ji Y for the rows j < k already in column i.
+                for p in self.l_ptr[i]..f.fill[i] {
+                    let j = f.li[p] as usize;
+                    let l = f.lx[p];
+                    let xj = &mut f.x[j];
+                    xj[0] -= l[0] * y[0] + l[1] * y[2];
+                    xj[1] -= l[0] * y[1] + l[1] * y[3];
+                    xj[2] -= l[2] * y[0] + l[3] * y[2];
+                    xj[3] -= l[2] * y[1] + l[3] * y[3];
+                }
+                // D_k -= Y^T Y.
+                dk[0] -= y[0] * y[0] + y[2] * y[2];
+                dk[1] -= y[0] * y[1] + y[2] * y[3];
+                dk[3] -= y[1] * y[1] + y[3] * y[3];
+                let p = f.fill[i];
+                f.li[p] = k as u32;
+                f.lx[p] = [y[0], y[2], y[1], y[3]];
+                f.fill[i] += 1;
+            }
+            // Cholesky of the 2x2 diagonal block.
+            if !(dk[0] > 0.0) {
+                return false;
+            }
+            let l00 = dk[0].sqrt();
+            let l10 = dk[1] / l00;
+            let s = dk[3] - l10 * l10;
+            if !(s > 0.0 && s.is_finite()) {
+                return false;
+            }
+            f.d[k] = [l00, l10, s.sqrt()];
+        }
+        true
+    }
+
+    /// Solves L L^T x = rhs in place with the factor `f`.
+    pub(crate) fn solve(&self, f: &BlockFactor, rhs: &mut [f64]) {
+        // Forward: L z = b, by columns.
+        for i in 0..self.nb {
+            let [l00, l10, l11] = f.d[i];
+            let z0 = rhs[2 * i] / l00;
+            let z1 = (rhs[2 * i + 1] - l10 * z0) / l11;
+            rhs[2 * i] = z0;
+            rhs[2 * i + 1] = z1;
+            for p in self.l_ptr[i]..self.l_ptr[i + 1] {
+                let k = f.li[p] as usize;
+                let l = f.lx[p];
+                rhs[2 * k] -= l[0] * z0 + l[1] * z1;
+                rhs[2 * k + 1] -= l[2] * z0 + l[3] * z1;
+            }
+        }
+        // Backward: L^T x = z, by columns of L (rows of L^T).
+        for i in (0..self.nb).rev() {
+            let (mut b0, mut b1) = (rhs[2 * i], rhs[2 * i + 1]);
+            for p in self.l_ptr[i]..self.l_ptr[i + 1] {
+                let k = f.li[p] as usize;
+                let l = f.lx[p];
+                b0 -= l[0] * rhs[2 * k] + l[2] * rhs[2 * k + 1];
+                b1 -= l[1] * rhs[2 * k] + l[3] * rhs[2 * k + 1];
+            }
+            let [l00, l10, l11] = f.d[i];
+            let x1 = b1 / l11;
+            let x0 = (b0 - l10 * x1) / l00;
+            rhs[2 * i] = x0;
+            rhs[2 * i + 1] = x1;
+        }
+    }
+}
