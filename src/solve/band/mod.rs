@@ -5,8 +5,8 @@
 //! Why a band: a batch of realizations of one domain shares one node ordering ([`BandLayout`])
 //! and one half-bandwidth, so every realization's factorisation is the same loop over the same
 //! index ranges, missing bonds and hinges being zeros. That uniformity is what a GPU runs well;
-//! faer's supernodal factor (the CPU Newton's) is faster on one core but has a pattern of its own
-//! per realization.
+//! the CPU Newton's sparse factor (2x2-block simplicial, `solve/newton/block.rs`) is faster on
+//! one core but has a pattern of its own per realization.
 //!
 //! Storage ([`Band`]): the lower triangle by columns, entry (i, j) with j <= i <= j + bw at
 //! `a[j * (bw + 1) + (i - j)]`; rows past the end of the matrix are padding (zero).
