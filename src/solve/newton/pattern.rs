@@ -658,6 +658,21 @@ mod tests {
     use crate::solve::newton::hess_vec;
     use crate::solve::newton::tests::{random, small};
 
+    /// (H + mu I) x with H the symmetric matrix of the stored triangle `vals`.
+    fn sym_product(pat: &Pattern, vals: &[f64], mu: f64, x: &[f64]) -> Vec<f64> {
+        let mut y: Vec<f64> = x.iter().map(|v| mu * v).collect();
+        for c in 0..pat.n() {
+            for k in pat.csc.col_ptr()[c]..pat.csc.col_ptr()[c + 1] {
+                let r = pat.csc.row_idx()[k];
+                y[r] += vals[k] * x[c];
+                if r != c {
+                    y[c] += vals[k] * x[r];
+                }
+            }
+        }
+        y
+    }
+
     #[test]
     fn assembled_matrix_is_the_free_block_of_the_hessian() {
         let net = small(1e-3);
@@ -679,16 +694,7 @@ mod tests {
         hess_vec(&t, &rest, &u, &v, &mut hv);
         let mut vf = Vec::new();
         pat.gather(&v, &mut vf);
-        let mut y = vec![0.0; pat.n()];
-        for c in 0..pat.n() {
-            for k in pat.csc.col_ptr()[c]..pat.csc.col_ptr()[c + 1] {
-                let r = pat.csc.row_idx()[k];
-                y[r] += vals[k] * vf[c];
-                if r != c {
-                    y[c] += vals[k] * vf[r];
-                }
-            }
-        }
+        let y = sym_product(&pat, &vals, 0.0, &vf);
         let mut hvf = Vec::new();
         pat.gather(&hv, &mut hvf);
         let err = y
@@ -731,16 +737,7 @@ mod tests {
         let b = random(blk.n(), 1.0, 6);
         let mut x = b.clone();
         solve_in_place(&mut f, &mut x);
-        let mut y: Vec<f64> = x.iter().map(|v| mu * v).collect();
-        for c in 0..blk.n() {
-            for k in blk.csc.col_ptr()[c]..blk.csc.col_ptr()[c + 1] {
-                let r = blk.csc.row_idx()[k];
-                y[r] += vb[k] * x[c];
-                if r != c {
-                    y[c] += vb[k] * x[r];
-                }
-            }
-        }
+        let y = sym_product(&blk, &vb, mu, &x);
         let norm = b.iter().map(|v| v * v).sum::<f64>().sqrt();
         let err = y
             .iter()
