@@ -119,9 +119,10 @@ impl Study {
     /// Realization `k` of W (placement = annulus = k): relaxed, then solved whole by every
     /// variant, then one iteration's pieces timed at its final state, for every variant and for
     /// the shared pattern.
-    fn add(&mut self, k: u64, reps: usize) {
+    fn add(&mut self, k: u64, reps: usize, p: f64) {
         let scene = Scene {
             nd: 20,
+            p,
             placement: k,
             annulus: k,
             ..Scene::default()
@@ -190,14 +191,16 @@ impl Study {
     }
 
     /// The table of one iteration's pieces per variant and for the shared pattern.
-    fn print_pieces(&self, n: usize, reps: usize, secs: f64) {
+    fn print_pieces(&self, n: usize, p: f64, reps: usize, secs: f64) {
         println!("# Newton's linear algebra on W, per factorisation variant\n");
         println!(
-            "Made by `cargo run --release --example factor -- {n}` ({:.0} s; one thread; {n} W realizations, placement = annulus = k; {:.0} free degrees of freedom on average). \
+            "Made by `cargo run --release --example factor -- {n}{}` ({:.0} s; one thread; {n} W realizations{}, placement = annulus = k; {:.0} free degrees of freedom on average). \
              Each realization is relaxed first (Newton with the tangent predictor, force 1e-12) and the Hessian taken at its final state. \
              Times are medians of {reps} repeats, then averaged over realizations, in milliseconds. \
              The shared pattern is the p = 1 network of the same scene: every lattice bond and hinge, the pattern each W realization's pattern is contained in, so one symbolic analysis could serve every realization of the size; its numeric factorisation is what an iteration would cost with it.\n",
+            if p == 0.55 { String::new() } else { format!(" {p}") },
             secs,
+            if p == 0.55 { String::new() } else { format!(" at p = {p}") },
             mean(&self.dofs)
         );
         println!("| variant | pattern + symbolic analysis (once per realization) | entries of L | numeric factorisation | two triangular solves | Hessian assembly | one force evaluation | solution against `auto` (max relative) |");
@@ -264,13 +267,18 @@ fn main() {
         .nth(1)
         .and_then(|s| s.parse().ok())
         .unwrap_or(10);
+    // Bond occupation (default W's 0.55; 1 measures the undiluted lattice, whose fill is largest).
+    let p: f64 = std::env::args()
+        .nth(2)
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0.55);
     let reps = 15;
     let mut study = Study::new();
     let t0 = Instant::now();
     for k in 0..n as u64 {
-        study.add(k, reps);
+        study.add(k, reps, p);
         eprintln!("realization {k} done ({:.0} s)", t0.elapsed().as_secs_f64());
     }
-    study.print_pieces(n, reps, t0.elapsed().as_secs_f64());
+    study.print_pieces(n, p, reps, t0.elapsed().as_secs_f64());
     study.print_solves(n);
 }
