@@ -1,5 +1,6 @@
 //! A simplicial Cholesky factorisation on 2x2 node blocks
-//! ([`super::Factorization::NodeBlockSimplicial`], the default).
+//! ([`super::Factorization::NodeBlockSimplicial`]; the default
+//! [`super::Factorization::NodeBlockAuto`] uses it unless the factor is dense).
 //!
 //! Every free node carries two degrees of freedom, so the free-DOF Hessian is a sparse matrix of
 //! dense 2x2 blocks. Here the elimination tree, the pattern of L and the numeric factorisation

@@ -49,7 +49,8 @@ pub struct Pattern {
     /// Slots of the 6x6 local entries of each hinge over (j, i, k).
     tri_slots: Vec<[u32; 36]>,
     symbolic: Option<Arc<SymbolicCholesky<usize>>>,
-    /// The 2x2-block symbolic factorisation ([`Factorization::NodeBlockSimplicial`]).
+    /// The 2x2-block symbolic factorisation ([`Factorization::NodeBlockSimplicial`], and
+    /// [`Factorization::NodeBlockAuto`] when the factor is sparse).
     block: Option<Arc<BlockSymbolic>>,
     /// Linear algebra done elsewhere ([`Pattern::external`]), with the ramp that turns a
     /// rest-length vector into its fraction.
@@ -99,20 +100,33 @@ pub enum Factorization {
     /// factorisation 1.55 ms against 2.10 ms).
     NodeBlockSupernodal,
     /// The node-block ordering, simplicial on 2x2 node blocks (this crate's own factorisation,
-    /// [`super::block`]): the default, its numeric factorisation half of
-    /// `node-block-supernodal`'s on W (`results/accuracy/factorization.md`).
-    #[default]
+    /// [`super::block`]): its numeric factorisation half of `node-block-supernodal`'s on W
+    /// (`results/accuracy/factorization.md`), twice it on the undiluted lattice.
     NodeBlockSimplicial,
+    /// The default: the node-block ordering, then `node-block-simplicial` unless its factor has
+    /// more than [`DENSE_BLOCKS_PER_NODE`] blocks per node column, `node-block-supernodal`
+    /// then (dense fill, where supernodes pay: p near 1).
+    #[default]
+    NodeBlockAuto,
 }
 
+/// Mean blocks of L per node column above which [`Factorization::NodeBlockAuto`] factorises
+/// supernodally. One W-like realization per bond occupation p
+/// (`results/accuracy/factorization-by-p/`, `cargo run --release --example factor -- 1 P`): the
+/// block simplicial numeric factorisation took 0.64x the supernodal one's time at p = 0.6 (11.9
+/// blocks per column), 0.95x at 0.7 (19.7), 1.29x at 0.8 (29.3), 1.67x at 0.9 (40.8) and 1.71x at
+/// p = 1 (57.4); whole solves 0.63x, 0.94x, 1.11x, 1.34x and 1.57x.
+pub const DENSE_BLOCKS_PER_NODE: f64 = 24.0;
+
 impl Factorization {
-    pub const ALL: [Factorization; 6] = [
+    pub const ALL: [Factorization; 7] = [
         Factorization::Auto,
         Factorization::Simplicial,
         Factorization::Supernodal,
         Factorization::NodeBlock,
         Factorization::NodeBlockSupernodal,
         Factorization::NodeBlockSimplicial,
+        Factorization::NodeBlockAuto,
     ];
 
     /// The node-block orderings (the pattern is pre-permuted by them).
@@ -122,6 +136,7 @@ impl Factorization {
             Factorization::NodeBlock
                 | Factorization::NodeBlockSupernodal
                 | Factorization::NodeBlockSimplicial
+                | Factorization::NodeBlockAuto
         )
     }
 
@@ -133,6 +148,7 @@ impl Factorization {
             Factorization::NodeBlock => "node-block",
             Factorization::NodeBlockSupernodal => "node-block-supernodal",
             Factorization::NodeBlockSimplicial => "node-block-simplicial",
+            Factorization::NodeBlockAuto => "node-block-auto",
         }
     }
 }
@@ -175,9 +191,10 @@ fn symbolic_factor(
 ) -> Option<SymbolicCholesky<usize>> {
     let threshold = match kind {
         Factorization::Simplicial => SupernodalThreshold::FORCE_SIMPLICIAL,
-        Factorization::Supernodal | Factorization::NodeBlockSupernodal => {
-            SupernodalThreshold::FORCE_SUPERNODAL
-        }
+        // node-block-auto reaches faer only when the block factor is dense.
+        Factorization::Supernodal
+        | Factorization::NodeBlockSupernodal
+        | Factorization::NodeBlockAuto => SupernodalThreshold::FORCE_SUPERNODAL,
         Factorization::Auto | Factorization::NodeBlock => SupernodalThreshold::AUTO,
         Factorization::NodeBlockSimplicial => return None,
     };
@@ -276,7 +293,9 @@ impl Pattern {
         }
         let side = if matches!(
             kind,
-            Factorization::NodeBlockSupernodal | Factorization::NodeBlockSimplicial
+            Factorization::NodeBlockSupernodal
+                | Factorization::NodeBlockSimplicial
+                | Factorization::NodeBlockAuto
         ) {
             Side::Lower
         } else {
@@ -382,9 +401,17 @@ impl Pattern {
         let csc = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
         // faer's symbolic analysis reads the upper triangle (with the identity ordering it uses
         // the input as is); the numeric supernodal factorisation reads the lower one.
-        let block = (kind == Factorization::NodeBlockSimplicial && n > 0)
-            .then(|| BlockSymbolic::new(csc.as_ref()).map(Arc::new))
-            .flatten();
+        let block = match kind {
+            Factorization::NodeBlockSimplicial | Factorization::NodeBlockAuto if n > 0 => {
+                BlockSymbolic::new(csc.as_ref())
+            }
+            _ => None,
+        }
+        .filter(|b| {
+            kind == Factorization::NodeBlockSimplicial
+                || (b.nnz_blocks() as f64) <= DENSE_BLOCKS_PER_NODE * b.nnz_diag() as f64
+        })
+        .map(Arc::new);
         let symbolic = if n > 0 && block.is_none() {
             if side == Side::Upper {
                 symbolic_factor(csc.as_ref(), side, kind)
@@ -510,6 +537,12 @@ impl Pattern {
             full[2 * i] = T::from_f64(x);
             full[2 * i + 1] = T::from_f64(y);
         }
+    }
+
+    /// Whether factors of this pattern are the 2x2-block simplicial ones (what
+    /// [`Factorization::NodeBlockAuto`] chose).
+    pub fn block_simplicial(&self) -> bool {
+        self.block.is_some()
     }
 
     /// Storage for this pattern's factors (None without a symbolic factorisation).
@@ -746,5 +779,32 @@ mod tests {
             .sum::<f64>()
             .sqrt();
         assert!(err < 1e-10 * norm, "relative residual {:e}", err / norm);
+    }
+
+    #[test]
+    fn node_block_auto_keeps_the_block_factor_on_sparse_fill_and_leaves_it_on_dense() {
+        use crate::model::network::Network;
+        use crate::model::scene::Scene;
+        // Mean blocks of L per node column under the block factorisation, and auto's choice.
+        let chosen = |r2: f64, p: f64| {
+            let s = Scene {
+                r2,
+                r1: r2 / 2.0,
+                p,
+                nd: 2,
+                ..Scene::default()
+            };
+            let t = Terms::<f64>::new(&Network::build(&s).unwrap());
+            let blk = Pattern::with_factorization(&t, Factorization::NodeBlockSimplicial);
+            let b = blk.block.as_ref().unwrap();
+            let per_node = b.nnz_blocks() as f64 / b.nnz_diag() as f64;
+            let auto = Pattern::with_factorization(&t, Factorization::NodeBlockAuto);
+            assert_eq!(auto.block.is_some(), auto.symbolic.is_none());
+            (per_node, auto.block_simplicial())
+        };
+        let (sparse, kept) = chosen(8.0, 0.55);
+        assert!(sparse < DENSE_BLOCKS_PER_NODE && kept, "{sparse}");
+        let (dense, kept) = chosen(25.0, 1.0);
+        assert!(dense > DENSE_BLOCKS_PER_NODE && !kept, "{dense}");
     }
 }
