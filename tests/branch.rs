@@ -71,6 +71,9 @@ fn the_comparison_flags_an_off_branch_result() {
     let rs = results();
     for r in &rs {
         assert!(r.ref8.converged() && r.ref16.converged());
+        // Both references' D_far is determined to the default accuracy target by their own
+        // error estimates.
+        assert!(r.ref8.usable && r.ref16.usable, "case {}", r.case.id);
         assert!(
             r.unsettled().is_none(),
             "case {}: {:?}",
@@ -99,12 +102,46 @@ fn the_comparison_flags_an_off_branch_result() {
         .unwrap();
     let j = ex.judgement(k).expect("converged");
     assert!(j.off_branch && j.other_basin, "{j:?}");
+    // Another minimum is invisible to the run's own error estimate (it is converged there): a
+    // silent error, which is what the suite exists to find.
+    assert!(j.usable && ex.runs[k].usable);
     assert!(
         (ex.ref8.d_far - 2.713384e-2).abs() < 1e-8,
         "{}",
         ex.ref8.d_far
     );
     assert!((ex.runs[k].d_far - 2.711497e-2).abs() < 1e-8);
+}
+
+#[test]
+fn a_run_whose_d_far_is_not_determined_is_flagged_not_usable() {
+    // Case 217 of the committed suite: a κ̃ = 0 network that transmits almost nothing (D_far
+    // about 1e-8 against a unit of 4e-4); its converged default run estimates its own D_far error
+    // at about 40 % of D_far, so its record says not usable.
+    let c = case(
+        217,
+        Scene {
+            r2: 6.0,
+            r1: 3.0,
+            p: 0.59,
+            kappa: 0.0,
+            nd: 3,
+            rest: 0.93,
+            seed: 827,
+            inner: 2,
+            placement: 15,
+            annulus: 17,
+            ..Scene::default()
+        },
+    );
+    let run = solve(&c.net, &settings()[0].opts, 1);
+    assert!(run.converged(), "{:?}", run.status);
+    assert!(!run.usable, "D_far {}", run.d_far);
+    // A run that did not converge is never usable.
+    let mut opts = settings()[0].opts;
+    opts.max_iter = 1;
+    let cut = solve(&small().net, &opts, 1);
+    assert!(!cut.converged() && !cut.usable, "{:?}", cut.status);
 }
 
 #[test]
@@ -124,6 +161,7 @@ fn unsettled_and_non_converged_cases_are_reported_not_counted() {
         md.contains("2 cases: 1 counted, 1 with an unsettled reference"),
         "{md}"
     );
+    assert!(md.contains("| another basin | flagged |"), "{md}");
     assert!(
         md.contains("## Unsettled references (not counted)\n\n- case 0:"),
         "{md}"

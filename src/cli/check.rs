@@ -87,8 +87,14 @@ pub(crate) fn cmd_check_branch(a: &BranchArgs) -> anyhow::Result<ExitCode> {
         .with_context(|| format!("writing {}", csv.display()))?;
     print!("{md}");
     let bad = branch::failures(&results, 0);
+    let flagged = results
+        .iter()
+        .filter(|r| bad.contains(&r.case.id))
+        .filter(|r| r.judgement(0).is_none_or(|j| !j.usable))
+        .count();
     eprintln!(
-        "{} cases; the default is off-branch or not converged on {} counted case(s){}; report in {}",
+        "{} cases; the default is off-branch or not converged on {} counted case(s){}, {flagged} \
+         of them flagged not usable by their own records; report in {}",
         results.len(),
         bad.len(),
         if bad.is_empty() {

@@ -26,7 +26,9 @@ use crate::model::energy::Terms;
 use crate::model::network::Network;
 use crate::model::observe::observe;
 use crate::model::scene::{Model, Scene};
+use crate::run::record;
 use crate::solve::basin::{max_tension_difference, tensions, BASIN_DT};
+use crate::solve::newton::d_far_correction;
 use crate::solve::{relax, Method, SolveOptions, Status};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -213,6 +215,10 @@ pub struct Run {
     pub wall_s: f64,
     pub iterations: usize,
     pub substeps: usize,
+    /// The record's verdict at the default accuracy target ([`crate::run::record::judge`]): it
+    /// converged and its D_far error estimate is within the target. An off-branch run that is not
+    /// usable was flagged by fibernet itself; one that is usable is a silent error.
+    pub usable: bool,
 }
 
 impl Run {
@@ -233,14 +239,24 @@ pub fn solve(net: &Network, opts: &SolveOptions, factor: u32) -> Run {
     let r = relax::<f64>(&fine, opts);
     let wall_s = t0.elapsed().as_secs_f64();
     let terms = Terms::<f64>::new(net);
-    Run {
+    let mut run = Run {
         d_far: observe(net, &terms, &r.u).d_far,
         tensions: tensions(&terms, &r.u),
         status: r.worst_status(),
         wall_s,
         iterations: r.steps.iter().map(|s| s.iterations).sum(),
         substeps: r.steps.iter().map(|s| s.substeps).sum(),
-    }
+        usable: false,
+    };
+    let err_est = d_far_correction(net, &terms, &r.u).map(|c| -c);
+    run.usable = record::judge(
+        run.converged(),
+        run.d_far,
+        err_est,
+        record::DEFAULT_ACCURACY,
+    )
+    .is_none();
+    run
 }
 
 /// The `fibernet run` flags of [`reference_options`] (besides `--steps`).
@@ -298,6 +314,8 @@ pub struct Judgement {
     pub off_branch: bool,
     /// The tensions differ by more than [`BASIN_DT`]: another minimum.
     pub other_basin: bool,
+    /// The run's own verdict says its D_far is usable ([`Run::usable`]).
+    pub usable: bool,
 }
 
 /// The D_far a relative error is taken against: |D_far(ref)|, but at least [`D_FAR_FLOOR`] x
@@ -323,6 +341,7 @@ pub fn judge(net: &Network, run: &Run, reference: &Run) -> Judgement {
         max_dt,
         off_branch: !(rel_d_far <= BRANCH_TOL),
         other_basin: !(max_dt <= BASIN_DT),
+        usable: run.usable,
     }
 }
 

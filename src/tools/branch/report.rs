@@ -4,6 +4,7 @@ use super::{
     d_far_unit, judge, run_line, scene_flags, CaseResult, Judgement, Run, Setting, Skipped,
     BRANCH_TOL, CHECK_FACTOR, D_FAR_FLOOR, KAPPAS, REF_FACTOR, REF_FLAGS,
 };
+use crate::run::record::DEFAULT_ACCURACY;
 use crate::solve::basin::BASIN_DT;
 use std::fmt::Write;
 
@@ -87,7 +88,11 @@ pub fn report(
          max(|D_far|, {D_FAR_FLOOR:e} x force scale x R2): D_far of networks that transmit \
          nothing is rounding-sized); \
          \"another basin\" counts those whose bond tensions also differ by more than {BASIN_DT:e} \
-         of the force scale (`solve::basin`). Runs that did not converge are not judged.\n"
+         of the force scale (`solve::basin`); \"flagged\" counts the off-branch runs whose own \
+         record says not usable (its D_far error estimate exceeds the default accuracy target \
+         {accuracy:e}, `run::record::judge`): fibernet warned of those, the rest are silent. Runs \
+         that did not converge are not judged.\n",
+        accuracy = DEFAULT_ACCURACY
     )
     .unwrap();
     for st in settings {
@@ -95,9 +100,9 @@ pub fn report(
     }
     writeln!(
         s,
-        "\n| setting | cases counted | off-branch | another basin | worst rel. D_far error | worst \
+        "\n| setting | cases counted | off-branch | another basin | flagged | worst rel. D_far error | worst \
          tension difference / force scale | not converged | wall s (total, median) | iterations \
-         (total, median) | sub-steps (total, median) |\n|---|---|---|---|---|---|---|---|---|---|"
+         (total, median) | sub-steps (total, median) |\n|---|---|---|---|---|---|---|---|---|---|---|"
     )
     .unwrap();
     for (k, st) in settings.iter().enumerate() {
@@ -106,11 +111,12 @@ pub fn report(
         let [w, it, sub] = cost(counted.iter().map(|r| &r.runs[k]));
         writeln!(
             s,
-            "| `{}` | {} | {} | {} | {} | {} | {} | {w} | {it} | {sub} |",
+            "| `{}` | {} | {} | {} | {} | {} | {} | {} | {w} | {it} | {sub} |",
             st.name,
             counted.len(),
             js.iter().filter(|j| j.off_branch).count(),
             js.iter().filter(|j| j.off_branch && j.other_basin).count(),
+            js.iter().filter(|j| j.off_branch && !j.usable).count(),
             sci(worst(|j| j.rel_d_far)),
             sci(worst(|j| j.max_dt)),
             js.len().abs_diff(counted.len()),
@@ -193,7 +199,7 @@ fn listed(s: &mut String, settings: &[Setting], counted: &[&CaseResult]) {
         "\n## Off-branch runs\n\nEach with the line that reproduces it; the reference is the same \
          line with `--steps {} {REF_FLAGS}` instead of the setting's flags.\n\n| case | setting | D_far | \
          reference D_far | rel. error | tension difference / force scale | another basin | \
-         reproduce |\n|---|---|---|---|---|---|---|---|",
+         flagged | reproduce |\n|---|---|---|---|---|---|---|---|---|",
         REF_FACTOR * 10
     )
     .unwrap();
@@ -208,14 +214,15 @@ fn listed(s: &mut String, settings: &[Setting], counted: &[&CaseResult]) {
                 )),
                 Some(j) if j.off_branch => writeln!(
                     s,
-                    "| {} | `{}` | {:.9e} | {:.9e} | {:.1e} | {:.1e} | {} | `{line}` |",
+                    "| {} | `{}` | {:.9e} | {:.9e} | {:.1e} | {:.1e} | {} | {} | `{line}` |",
                     r.case.id,
                     st.name,
                     r.runs[k].d_far,
                     r.ref8.d_far,
                     j.rel_d_far,
                     j.max_dt,
-                    if j.other_basin { "yes" } else { "no" }
+                    yes_no(j.other_basin),
+                    yes_no(!j.usable)
                 )
                 .unwrap(),
                 Some(_) => {}
@@ -234,7 +241,7 @@ fn listed(s: &mut String, settings: &[Setting], counted: &[&CaseResult]) {
 /// One line per case and run (references first): the raw numbers behind the report.
 pub fn csv(settings: &[Setting], results: &[CaseResult]) -> String {
     let mut s = String::from(
-        "case,run,steps,status,d_far,d_far_unit,rel_d_far_vs_ref8,max_dt_vs_ref8,iterations,substeps,wall_s,scene\n",
+        "case,run,steps,status,usable,d_far,d_far_unit,rel_d_far_vs_ref8,max_dt_vs_ref8,iterations,substeps,wall_s,scene\n",
     );
     for r in results {
         let named = [
@@ -249,10 +256,11 @@ pub fn csv(settings: &[Setting], results: &[CaseResult]) -> String {
             let j = judge(&r.case.net, run, &r.ref8);
             writeln!(
                 s,
-                "{},{name},{},{:?},{:e},{:e},{:e},{:e},{},{},{:.4},{}",
+                "{},{name},{},{:?},{},{:e},{:e},{:e},{:e},{},{},{:.4},{}",
                 r.case.id,
                 f * r.case.scene.steps,
                 run.status,
+                run.usable,
                 run.d_far,
                 d_far_unit(&r.case.net, &r.ref8),
                 j.rel_d_far,
@@ -266,4 +274,12 @@ pub fn csv(settings: &[Setting], results: &[CaseResult]) -> String {
         }
     }
     s
+}
+
+fn yes_no(b: bool) -> &'static str {
+    if b {
+        "yes"
+    } else {
+        "no"
+    }
 }
