@@ -145,6 +145,35 @@ fn a_run_whose_d_far_is_not_determined_is_flagged_not_usable() {
 }
 
 #[test]
+fn a_floppy_mode_that_converges_linearly_is_not_called_the_floor() {
+    // Case 85 of the committed suite (κ̃ = 0, model 3): below the energy's resolution a floppy
+    // mode's residual falls by about 0.55 per Newton iteration; a floor test that asked for
+    // halving stopped it at 2e-9 of the force scale on three protocol steps.
+    let c = case(
+        85,
+        Scene {
+            r2: 11.0,
+            r1: 5.5,
+            p: 0.6,
+            kappa: 0.0,
+            model: Model::M3,
+            nd: 5,
+            rest: 0.93,
+            seed: 309,
+            inner: 9,
+            placement: 28,
+            annulus: 25,
+            ..Scene::default()
+        },
+    );
+    let r = run_case(&c, &settings()[..1]);
+    assert_eq!(r.runs[0].status, Status::Converged);
+    assert!(r.unsettled().is_none(), "{:?}", r.unsettled());
+    let j = r.judgement(0).expect("converged");
+    assert!(!j.off_branch && !j.other_basin, "{j:?}");
+}
+
+#[test]
 fn unsettled_and_non_converged_cases_are_reported_not_counted() {
     let st = settings();
     let mut rs = results();

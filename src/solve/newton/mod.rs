@@ -40,9 +40,10 @@
 //!   tenfold. Without this, Newton settles into a limit cycle on networks that creep along a
 //!   floppy mechanism (`tests/data/networks/hard-dr01-nd10.json`: 3,797 iterations in the first
 //!   protocol step, 33 with it; `shared/reviews/newton-profile.md` §5).
-//! * Stopping: whatever rule [`super::Stop`] says; the round-off floor is detected as "no new best
-//!   residual and no resolvable energy decrease for [`FLOOR_PATIENCE`] iterations" (status
-//!   `stalled`), so the safeguard never stops while the energy still falls.
+//! * Stopping: whatever rule [`super::Stop`] says; the round-off floor is detected as "no best
+//!   residual cut by [`FLOOR_PROGRESS`] and no resolvable energy decrease for [`FLOOR_PATIENCE`]
+//!   full Newton steps" (status `stalled`), so the safeguard never stops while the energy still
+//!   falls or the residual still falls steadily.
 //!
 //! Precision: the linear algebra is always f64; the forces and the iterate are in `T`. The
 //! command line runs Newton in f64 only (it is the reference); `T = f32` works in the library (an
@@ -73,6 +74,12 @@ pub use pattern::*;
 /// Iterations without a new best residual and without a resolvable energy decrease after which
 /// Newton reports the round-off floor (status `stalled`).
 pub(crate) const FLOOR_PATIENCE: usize = 8;
+
+/// A full Newton step that cuts the best residual by this factor is progress, not the floor.
+/// Below the energy's resolution a floppy mode whose force is of higher than linear order in its
+/// displacement converges linearly, by about 0.55 per iteration on the branch suite's case 85
+/// (κ̃ = 0): a factor of 0.5 called that the floor at a residual of 1e-9.
+pub(crate) const FLOOR_PROGRESS: f64 = 0.8;
 
 /// Smallest Levenberg–Marquardt lambda (relative to the largest diagonal entry). Newton never
 /// tries lambda = 0: floppy modes (free nodes without bonds, kinks, rigid clusters on one pivot)
@@ -386,11 +393,11 @@ impl<T: Real> Minimizer<T> for NewtonState<'_, T> {
         // Round-off floor detection.
         let r = p.residual(&self.f).to_f64();
         let de = e_prev - self.energy.to_f64();
-        // Only full, unshifted Newton steps that neither halve the best residual nor lower the
-        // energy resolvably count towards the floor: in a nonconvex stretch the shift or the cut
-        // steps show that the quadratic model does not hold yet.
+        // Only full, unshifted Newton steps that neither cut the best residual by
+        // FLOOR_PROGRESS nor lower the energy resolvably count towards the floor: in a nonconvex
+        // stretch the shift or the cut steps show that the quadratic model does not hold yet.
         let at_floor_step = first && self.lambda <= LAMBDA_MIN;
-        if r < 0.5 * self.best_res || de > noise || !at_floor_step {
+        if r < FLOOR_PROGRESS * self.best_res || de > noise || !at_floor_step {
             self.since_best = 0;
         } else {
             self.since_best += 1;
