@@ -1,7 +1,8 @@
 //! The hard-case suite on small domains (R2 = 10..12): every method and precision either
 //! converges and agrees with the f64 Newton reference within its tolerance, or stops with an
 //! explicit status and reason; never NaN, never a panic (see `fibernet::tools::hard`). The full-size
-//! suite is `fibernet check-hard --full` (results/accuracy/hard-cases.md).
+//! suite is `fibernet check-hard --full` (results/accuracy/hard-cases-full.md; this one is
+//! results/accuracy/hard-cases-small.md).
 
 use fibernet::tools::hard::{cases, run_case, table, Verdict};
 
