@@ -198,9 +198,9 @@ impl Study {
              Each realization is relaxed first (Newton with the tangent predictor, force 1e-12) and the Hessian taken at its final state. \
              Times are medians of {reps} repeats, then averaged over realizations, in milliseconds. \
              The shared pattern is the p = 1 network of the same scene: every lattice bond and hinge, the pattern each W realization's pattern is contained in, so one symbolic analysis could serve every realization of the size; its numeric factorisation is what an iteration would cost with it.\n",
-            if p == 0.55 { String::new() } else { format!(" {p}") },
+            if p == Scene::default().p { String::new() } else { format!(" {p}") },
             secs,
-            if p == 0.55 { String::new() } else { format!(" at p = {p}") },
+            if p == Scene::default().p { String::new() } else { format!(" at p = {p}") },
             mean(&self.dofs)
         );
         println!("| variant | pattern + symbolic analysis (once per realization) | entries of L | numeric factorisation | two triangular solves | Hessian assembly | one force evaluation | solution against `auto` (max relative) |");
@@ -267,11 +267,11 @@ fn main() {
         .nth(1)
         .and_then(|s| s.parse().ok())
         .unwrap_or(10);
-    // Bond occupation (default W's 0.55; 1 measures the undiluted lattice, whose fill is largest).
+    // Bond occupation (default W's, the scene default; 1 measures the undiluted lattice, whose fill is largest).
     let p: f64 = std::env::args()
         .nth(2)
         .and_then(|s| s.parse().ok())
-        .unwrap_or(0.55);
+        .unwrap_or(Scene::default().p);
     let reps = 15;
     let mut study = Study::new();
     let t0 = Instant::now();

@@ -104,7 +104,7 @@ fn the_comparison_flags_an_off_branch_result() {
     assert!(j.off_branch && j.other_basin, "{j:?}");
     // Another minimum is invisible to the run's own error estimate (it is converged there): a
     // silent error, which is what the suite exists to find.
-    assert!(j.usable && ex.runs[k].usable);
+    assert!(ex.runs[k].usable);
     assert!(
         (ex.ref8.d_far - 2.713384e-2).abs() < 1e-8,
         "{}",

@@ -72,12 +72,18 @@ fn run_in<T: Real>(
 /// [`Record::judge`]) and the bond tensions of the final state (for basin comparisons).
 pub(crate) fn finish_record(rec: &mut Record, net: &Network, terms: &Terms<f64>, u: &[f64]) {
     rec.d_far_err_est = if rec.d_far.is_finite() {
-        d_far_correction(net, terms, u).map(|c| -c)
+        d_far_error_estimate(net, terms, u)
     } else {
         None
     };
     rec.judge(crate::run::record::DEFAULT_ACCURACY);
     rec.tensions = Some(crate::solve::basin::tensions(terms, u));
+}
+
+/// The estimated error of D_far at the state `u` (D_far(u) minus the converged D_far to first
+/// order, [`d_far_correction`] with its sign turned): what a record's `d_far_err_est` holds.
+pub fn d_far_error_estimate(net: &Network, terms: &Terms<f64>, u: &[f64]) -> Option<f64> {
+    d_far_correction(net, terms, u).map(|c| -c)
 }
 
 /// Tolerance of the Newton reference (relative force); its round-off floor on the workload is

@@ -16,7 +16,7 @@ use crate::model::network::Network;
 use crate::model::observe::observe;
 use crate::model::scene::{Model, Scene};
 use crate::real::Real;
-use crate::solve::newton::d_far_correction;
+use crate::run::d_far_error_estimate;
 use crate::solve::{relax, Method, SolveOptions, Status, Stop};
 use serde_json::{json, Value};
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -259,7 +259,7 @@ fn solve<T: Real>(net: &Network, opts: &SolveOptions) -> Outcome {
     let o = observe(net, &t, &u);
     let status = r.worst_status();
     let err_est = if o.d_far.is_finite() {
-        d_far_correction(net, &t, &u).map(|c| -c)
+        d_far_error_estimate(net, &t, &u)
     } else {
         None
     };

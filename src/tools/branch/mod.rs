@@ -26,9 +26,8 @@ use crate::model::energy::Terms;
 use crate::model::network::Network;
 use crate::model::observe::observe;
 use crate::model::scene::{Model, Scene};
-use crate::run::record;
+use crate::run::{d_far_error_estimate, record};
 use crate::solve::basin::{max_tension_difference, tensions, BASIN_DT};
-use crate::solve::newton::d_far_correction;
 use crate::solve::{relax, Method, SolveOptions, Status};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -248,7 +247,7 @@ pub fn solve(net: &Network, opts: &SolveOptions, factor: u32) -> Run {
         substeps: r.steps.iter().map(|s| s.substeps).sum(),
         usable: false,
     };
-    let err_est = d_far_correction(net, &terms, &r.u).map(|c| -c);
+    let err_est = d_far_error_estimate(net, &terms, &r.u);
     run.usable = record::judge(
         run.converged(),
         run.d_far,
@@ -314,8 +313,6 @@ pub struct Judgement {
     pub off_branch: bool,
     /// The tensions differ by more than [`BASIN_DT`]: another minimum.
     pub other_basin: bool,
-    /// The run's own verdict says its D_far is usable ([`Run::usable`]).
-    pub usable: bool,
 }
 
 /// The D_far a relative error is taken against: |D_far(ref)|, but at least [`D_FAR_FLOOR`] x
@@ -341,7 +338,6 @@ pub fn judge(net: &Network, run: &Run, reference: &Run) -> Judgement {
         max_dt,
         off_branch: !(rel_d_far <= BRANCH_TOL),
         other_basin: !(max_dt <= BASIN_DT),
-        usable: run.usable,
     }
 }
 

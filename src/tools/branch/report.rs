@@ -107,6 +107,10 @@ pub fn report(
     .unwrap();
     for (k, st) in settings.iter().enumerate() {
         let js: Vec<Judgement> = counted.iter().filter_map(|r| r.judgement(k)).collect();
+        let flagged = counted
+            .iter()
+            .filter(|r| r.judgement(k).is_some_and(|j| j.off_branch) && !r.runs[k].usable)
+            .count();
         let worst = |f: fn(&Judgement) -> f64| js.iter().map(f).fold(f64::NAN, f64::max);
         let [w, it, sub] = cost(counted.iter().map(|r| &r.runs[k]));
         writeln!(
@@ -116,7 +120,7 @@ pub fn report(
             counted.len(),
             js.iter().filter(|j| j.off_branch).count(),
             js.iter().filter(|j| j.off_branch && j.other_basin).count(),
-            js.iter().filter(|j| j.off_branch && !j.usable).count(),
+            flagged,
             sci(worst(|j| j.rel_d_far)),
             sci(worst(|j| j.max_dt)),
             js.len().abs_diff(counted.len()),
@@ -222,7 +226,7 @@ fn listed(s: &mut String, settings: &[Setting], counted: &[&CaseResult]) {
                     j.rel_d_far,
                     j.max_dt,
                     yes_no(j.other_basin),
-                    yes_no(!j.usable)
+                    yes_no(!r.runs[k].usable)
                 )
                 .unwrap(),
                 Some(_) => {}
