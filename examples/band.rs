@@ -1,8 +1,10 @@
 //! The band structure of the device Newton (`fibernet::solve::band`) on the paper's domains:
 //! half-bandwidth under each node ordering, storage and multiply-adds of one factorisation, and
-//! one factorisation's time on this CPU against faer's supernodal factor of the same matrix;
+//! one factorisation's time on this CPU against the CPU Newton's own factor of the same matrix;
 //! then what one factorisation moves on the device, column by column against panels
-//! (`gpu::band::factor_traffic`, counted from the kernel's loops).
+//! (`gpu::band::factor_traffic`, counted from the kernel's loops); last, the fill-reducing
+//! alternative: the CPU Newton's 2x2-block factor on each realization's pattern and on the
+//! undiluted lattice's (`Pattern::factor_profile`).
 //!
 //!   cargo run --release --example band > results/gpu/band.md
 //!
@@ -20,7 +22,7 @@ use fibernet::model::scene::Scene;
 use fibernet::solve::band::{
     assemble, factor, factor_multiply_adds, shift_into, Band, BandLayout, BandOrdering,
 };
-use fibernet::solve::newton::Pattern;
+use fibernet::solve::newton::{Factorization, Pattern, WIDE_SUPERNODE};
 use std::time::Instant;
 
 fn median_ms(mut f: impl FnMut()) -> f64 {
@@ -38,8 +40,8 @@ fn median_ms(mut f: impl FnMut()) -> f64 {
 fn main() {
     println!("# The band structure of the device Newton\n");
     println!("Made by `cargo run --release --example band > results/gpu/band.md` (one thread, this machine's CPU).\n");
-    println!("The free-DOF Hessian in band storage: lower triangle by columns, (bw + 1) values per column. A hinge couples its two outer nodes, two lattice steps apart, so under the row ordering the half-bandwidth is about four rows of DOFs (two rows of nodes, x and y), not two. One factorisation is sum over columns of m + m(m+1)/2 multiply-adds (m = min(bw, n - 1 - j)); a flop is two. `band ms` is `solve::band::factor` (the kernel's CPU twin, one column at a time, written for the device, not for a CPU); `faer ms` is the CPU Newton's supernodal factor of the same matrix.\n");
-    println!("| R2 | p | free DOFs n | ordering | half-bandwidth bw | band storage MB | flop per factorisation | band ms | faer ms |");
+    println!("The free-DOF Hessian in band storage: lower triangle by columns, (bw + 1) values per column. A hinge couples its two outer nodes, two lattice steps apart, so under the row ordering the half-bandwidth is about four rows of DOFs (two rows of nodes, x and y), not two. One factorisation is sum over columns of m + m(m+1)/2 multiply-adds (m = min(bw, n - 1 - j)); a flop is two. `band ms` is `solve::band::factor` (the kernel's CPU twin, one column at a time, written for the device, not for a CPU); `CPU ms` is the CPU Newton's own numeric factorisation of the same matrix (its default, `node-block-auto`: the 2x2-block simplicial factor where it is sparse, faer's supernodal one on the same ordering where it is dense).\n");
+    println!("| R2 | p | free DOFs n | ordering | half-bandwidth bw | band storage MB | flop per factorisation | band ms | CPU ms |");
     println!("|---:|---:|---:|---|---:|---:|---:|---:|---:|");
     for r2 in [10.0f64, 25.0, 35.0, 50.0] {
         for p in [0.55, 1.0] {
@@ -55,8 +57,8 @@ fn main() {
             let t = Terms::<f64>::new(&net);
             let rest = t.rest_at(1, 10);
             let u = vec![0.0; 2 * t.n_nodes];
-            let faer_ms = if r2 <= 35.0 {
-                let pat = Pattern::new(&t);
+            let cpu_ms = if r2 <= 35.0 {
+                let pat = Pattern::with_factorization(&t, Factorization::default());
                 let mut vals = Vec::new();
                 pat.assemble(&t, &rest, &u, &mut vals);
                 let mu = 1e-6 * pat.diag_scale(&vals);
@@ -97,7 +99,7 @@ fn main() {
                     l.bw,
                     2.0 * mas as f64,
                     if ordering == BandOrdering::Rows {
-                        faer_ms.as_str()
+                        cpu_ms.as_str()
                     } else {
                         ""
                     },
@@ -139,6 +141,50 @@ fn main() {
                 c.workgroup as f64 * 8.0 / mas,
                 c.barriers,
                 4 * l.n.div_ceil(p.max(1)),
+            );
+        }
+    }
+    sparse_alternative();
+}
+
+/// The fill-reducing alternative to the band: the CPU Newton's 2x2-block Cholesky under AMD on
+/// the node graph (`Pattern::factor_profile`), on each realization's own pattern (p = 0.55) and
+/// on the undiluted lattice's (p = 1), the structure one batch could share as it shares the
+/// band's.
+fn sparse_alternative() {
+    println!(
+        "\n## The sparse alternative: fill-reducing order instead of a band
+"
+    );
+    println!("The CPU Newton's factor (`node-block-simplicial`: AMD on the node graph, 2x2 blocks), counted from its symbolic factorisation (`Pattern::factor_profile`), against the band of the same network under the row ordering. p = 1 is the undiluted lattice, every bond and hinge: a batch of diluted realizations can share its structure (missing terms are zeros), as the device's band batch shares the largest half-bandwidth. Multiply-adds are counted as for the band (m + m (m + 1) / 2 per column with m values below the diagonal); `etree height` is the longest chain of node columns eliminated one after another (a band's chain is all n / 2 of them); `widest` the largest column of L, the largest dense front; `wide share` the share of the multiply-adds in supernodes of at least {WIDE_SUPERNODE} nodes (dense blocks a device could tile).\n");
+    println!("| R2 | p | free DOFs n | L values MB | flop per factorisation | band flop / this | etree height | widest column | supernodes | wide share |");
+    println!("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    for r2 in [10.0f64, 25.0, 35.0, 50.0] {
+        for p in [0.55, 1.0] {
+            let s = Scene {
+                r2,
+                r1: (0.4 * r2).floor(),
+                p,
+                kappa: 1e-6,
+                nd: 1,
+                ..Scene::default()
+            };
+            let net = Network::build(&s).expect("network");
+            let t = Terms::<f64>::new(&net);
+            let pat = Pattern::with_factorization(&t, Factorization::NodeBlockSimplicial);
+            let f = pat.factor_profile().expect("block factor");
+            let l = BandLayout::new(&net.nodes, &t, BandOrdering::Rows);
+            let band = factor_multiply_adds(l.n, l.bw) as f64;
+            println!(
+                "| {r2} | {p} | {} | {:.1} | {:.2e} | {:.1} | {} | {} | {} | {:.2} |",
+                f.n,
+                (f.l_entries * 8) as f64 / 1e6,
+                2.0 * f.multiply_adds as f64,
+                band / f.multiply_adds as f64,
+                f.etree_height,
+                f.widest,
+                f.supernodes,
+                f.wide_share,
             );
         }
     }

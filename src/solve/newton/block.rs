@@ -36,6 +36,32 @@ pub(crate) struct BlockSymbolic {
     l_ptr: Vec<usize>,
 }
 
+/// Nodes in a supernode that [`FactorProfile::wide_share`] counts as wide: 8 nodes, 16 columns,
+/// dense blocks large enough for a device's register tiles.
+pub const WIDE_SUPERNODE: usize = 8;
+
+/// The shape of a 2x2-block Cholesky factor ([`super::Pattern::factor_profile`]), in scalar
+/// terms comparable with the band's (`solve::band::factor_multiply_adds`).
+#[derive(Clone, Copy, Debug)]
+pub struct FactorProfile {
+    /// Free degrees of freedom.
+    pub n: usize,
+    /// Values of L below the diagonal.
+    pub l_entries: u64,
+    /// Multiply-adds of one numeric factorisation (each column: m + m (m + 1) / 2 for its m
+    /// values below the diagonal).
+    pub multiply_adds: u64,
+    /// Node levels of the elimination tree: the longest chain of columns that must be
+    /// eliminated one after another.
+    pub etree_height: usize,
+    /// The largest column of L, diagonal included (the largest dense front).
+    pub widest: usize,
+    /// Supernodes (runs of nodes whose columns of L are nested).
+    pub supernodes: usize,
+    /// The share of the multiply-adds in supernodes of at least [`WIDE_SUPERNODE`] nodes.
+    pub wide_share: f64,
+}
+
 /// The numeric factor and its scratch space.
 pub(crate) struct BlockFactor {
     /// Strictly lower blocks L_ki by column i (rows k, in increasing order).
@@ -151,6 +177,59 @@ impl BlockSymbolic {
     /// Stored blocks of L (strictly lower).
     pub(crate) fn nnz_blocks(&self) -> usize {
         *self.l_ptr.last().unwrap_or(&0)
+    }
+
+    /// The shape of the factor: fill, work, depth of the elimination tree and supernodes
+    /// ([`FactorProfile`]).
+    pub(crate) fn profile(&self) -> FactorProfile {
+        let nb = self.nb;
+        let count = |i: usize| self.l_ptr[i + 1] - self.l_ptr[i];
+        // Scalar column 2i has its y partner and 2 c_i values below the diagonal, 2i + 1 has
+        // 2 c_i; a column with m of them costs m + m (m + 1) / 2 multiply-adds, the band's rule.
+        let cost = |m: u64| m + m * (m + 1) / 2;
+        let mut multiply_adds = 0u64;
+        let mut l_entries = 0u64;
+        let mut widest = 0usize;
+        for i in 0..nb {
+            let c = count(i) as u64;
+            multiply_adds += cost(2 * c + 1) + cost(2 * c);
+            l_entries += 4 * c + 1;
+            widest = widest.max(2 * count(i) + 1);
+        }
+        // Depth: parents have higher indices, so one pass from the root down.
+        let mut depth = vec![1usize; nb];
+        for i in (0..nb).rev() {
+            if self.parent[i] != NONE {
+                depth[i] = depth[self.parent[i] as usize] + 1;
+            }
+        }
+        // Supernodes: node i + 1 continues node i's supernode when it is i's parent and its
+        // column of L is i's without i + 1 (nested columns, one dense block of columns).
+        let mut supernodes = 0usize;
+        let mut wide_work = 0u64;
+        let mut start = 0usize;
+        for i in 0..nb {
+            let ends =
+                i + 1 == nb || self.parent[i] != (i + 1) as u32 || count(i + 1) + 1 != count(i);
+            if ends {
+                supernodes += 1;
+                if i + 1 - start >= WIDE_SUPERNODE {
+                    wide_work += (start..=i)
+                        .map(|j| cost(2 * count(j) as u64 + 1) + cost(2 * count(j) as u64))
+                        .sum::<u64>();
+                }
+                start = i + 1;
+            }
+        }
+        FactorProfile {
+            n: 2 * nb,
+            l_entries,
+            multiply_adds,
+            etree_height: depth.into_iter().max().unwrap_or(0),
+            widest,
+            supernodes,
+            wide_share: wide_work as f64 / multiply_adds.max(1) as f64,
+        }
     }
 
     /// The pattern of row k of L (block columns i < k), in `stack[top..]` in topological order

@@ -9,6 +9,7 @@
 //! so the seam and both sides of it sit in the methods Newton already calls.
 
 use super::block::{BlockFactor, BlockSymbolic};
+pub use super::block::{FactorProfile, WIDE_SUPERNODE};
 use super::hessian::{bond_block, triplet_block};
 use super::{LAMBDA_MAX, LAMBDA_MIN};
 use crate::model::energy::Terms;
@@ -545,6 +546,12 @@ impl Pattern {
         self.block.is_some()
     }
 
+    /// The shape of the 2x2-block factor ([`FactorProfile`]); None when this pattern's
+    /// factors are not the block ones (see [`Pattern::block_simplicial`]).
+    pub fn factor_profile(&self) -> Option<FactorProfile> {
+        self.block.as_ref().map(|b| b.profile())
+    }
+
     /// Storage for this pattern's factors (None without a symbolic factorisation).
     pub fn new_factor(&self) -> Option<Factor> {
         if let Some(ext) = &self.ext {
@@ -779,6 +786,46 @@ mod tests {
             .sum::<f64>()
             .sqrt();
         assert!(err < 1e-10 * norm, "relative residual {:e}", err / norm);
+    }
+
+    #[test]
+    fn the_block_factor_profile_counts_the_fill_faer_finds_on_the_same_ordering() {
+        use crate::model::network::Network;
+        use crate::model::scene::Scene;
+        for (r2, p) in [(8.0, 0.55), (8.0, 1.0), (10.0, 0.6)] {
+            let s = Scene {
+                r2,
+                r1: r2 / 2.0,
+                p,
+                nd: 2,
+                ..Scene::default()
+            };
+            let t = Terms::<f64>::new(&Network::build(&s).unwrap());
+            let blk = Pattern::with_factorization(&t, Factorization::NodeBlockSimplicial);
+            let f = blk.factor_profile().unwrap();
+            // faer's scalar simplicial analysis of the same pre-permuted pattern (identity
+            // ordering): its L has the profile's values below the diagonal plus n diagonal ones.
+            let (cp, ri) = Pattern::structure(&t, &blk.dof, blk.n, Side::Upper);
+            let upper = SymbolicSparseColMatRef::new_checked(blk.n, blk.n, &cp, None, &ri);
+            let params = CholeskySymbolicParams {
+                supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SIMPLICIAL,
+                ..Default::default()
+            };
+            let faer = factorize_symbolic_cholesky(
+                upper,
+                Side::Upper,
+                SymmetricOrdering::Identity,
+                params,
+            )
+            .unwrap();
+            assert_eq!(f.n, blk.n);
+            assert_eq!(f.l_entries as usize + f.n, faer.len_val(), "R2 {r2}, p {p}");
+            // Every column's cost is at least its length's, the chain at most every node.
+            assert!(f.multiply_adds >= f.l_entries);
+            assert!(f.etree_height >= 1 && f.etree_height <= f.n / 2);
+            assert!(f.widest <= f.n && f.supernodes <= f.n / 2);
+            assert!((0.0..=1.0).contains(&f.wide_share));
+        }
     }
 
     #[test]
