@@ -70,7 +70,7 @@ fn the_cases_are_deterministic_varied_and_start_with_the_example() {
 fn the_comparison_flags_an_off_branch_result() {
     let rs = results();
     for r in &rs {
-        assert!(r.ref8.converged() && r.ref16.converged());
+        assert!(r.ref8.converged() && r.ref16.converged() && r.ref32.converged());
         // Both references' D_far is determined to the default accuracy target by their own
         // error estimates.
         assert!(r.ref8.usable && r.ref16.usable, "case {}", r.case.id);
@@ -181,6 +181,20 @@ fn unsettled_and_non_converged_cases_are_reported_not_counted() {
     rs[0].ref16.d_far *= 1.0 + 1e-4;
     rs[0].runs[0].d_far *= 1.0 + 1e-3;
     assert!(rs[0].unsettled().is_some());
+    // The 32x reference moved alone, or the 8x reference's own error estimate above the
+    // tolerance, also leave a case unsettled (case 1 kept settled for the counts below).
+    let mut fine = rs[1].clone();
+    assert!(fine.unsettled().is_none());
+    fine.ref32.d_far *= 1.0 + 1e-4;
+    assert!(fine.unsettled().unwrap().contains("8x and 32x differ"));
+    let mut vague = rs[1].clone();
+    vague.ref8.d_far_err_est = 1e-5 * vague.ref8.d_far;
+    assert!(vague
+        .unsettled()
+        .unwrap()
+        .contains("own D_far error estimate"));
+    vague.ref8.d_far_err_est = f64::NAN;
+    assert!(vague.unsettled().is_some());
     // Case 1: the default did not converge; a failure of the default, not an off-branch count.
     rs[1].runs[0].status = Status::MaxIter;
     assert!(rs[1].judgement(0).is_none());

@@ -32,11 +32,12 @@ pub(crate) fn cmd_check_hard(a: &CheckArgs) -> ExitCode {
     }
 }
 
-/// Small realizations (R2 = 6..12) relaxed by each solver setting and by two references, Newton
-/// with the default options on protocols 8 and 16 times finer. A setting is off-branch on a case
-/// when its D_far differs from the 8x reference by more than 1e-6 relative (the report also says
-/// whether the bond tensions put it in another basin); a case whose 8x and 16x references differ
-/// is "unsettled": reported, not counted. The settings: default (Newton, 10 steps), no predictor,
+/// Small realizations (R2 = 6..12) relaxed by each solver setting and by three references,
+/// Newton with the default options but no step control on protocols 8, 16 and 32 times finer. A
+/// setting is off-branch on a case when its D_far differs from the 8x reference by more than 1e-6
+/// relative (the report also says whether the bond tensions put it in another basin); a case
+/// whose 8x reference differs from the 16x or the 32x one, or whose 8x reference estimates its
+/// own D_far error above 1e-6, is "unsettled": reported, not counted. The settings: default (Newton, 10 steps), no predictor,
 /// no step control, 20 steps.
 ///
 /// Writes a Markdown report (the command, a per-setting table of off-branch counts, worst D_far

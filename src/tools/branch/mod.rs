@@ -8,11 +8,15 @@
 //! (R2 = 6..12) with two references, Newton with the defaults of
 //! `SolveOptions::default_for::<f64>(Method::Newton)` (force 1e-12, tangent predictor) but
 //! without step control, on protocols [`REF_FACTOR`] = 8 and [`CHECK_FACTOR`] = 16 times finer
-//! with the same final rest lengths ([`reference_options`]):
+//! with the same final rest lengths ([`reference_options`]), and the 8x one checked also against
+//! a protocol [`FINE_FACTOR`] = 32 times finer:
 //!
-//! * the reference is **unsettled** on a case when the two disagree (D_far by more than
-//!   [`BRANCH_TOL`] relative, or another basin by the bond tensions, [`crate::solve::basin`]) or
-//!   one of them did not converge: such a case is reported, not counted;
+//! * the reference is **unsettled** on a case when the 16x or the 32x protocol disagrees with
+//!   it (D_far by more than [`BRANCH_TOL`] relative, or another basin by the bond tensions,
+//!   [`crate::solve::basin`]), when one of the three did not converge, or when the reference's
+//!   own estimated D_far error ([`crate::run::d_far_error_estimate`]) exceeds [`BRANCH_TOL`]
+//!   relative (a reference less precise than the test cannot judge it): such a case is
+//!   reported, not counted;
 //! * a setting is **off-branch** on a counted case when its D_far differs from the 8x reference by
 //!   more than [`BRANCH_TOL`] relative (relative to |D_far| or, for a network that transmits
 //!   almost nothing, to [`D_FAR_FLOOR`] x force scale x R2); whether the tensions also say another
@@ -45,8 +49,11 @@ pub const BRANCH_TOL: f64 = 1e-6;
 pub const D_FAR_FLOOR: f64 = 1e-3;
 /// The reference protocol is this many times finer than the case's.
 pub const REF_FACTOR: u32 = 8;
-/// The reference is checked against a protocol this many times finer.
+/// The reference is checked against a protocol this many times finer...
 pub const CHECK_FACTOR: u32 = 16;
+/// ... and against one this many times finer: on some nearly floppy networks the 8x and 16x
+/// protocols agree with each other and not with finer ones (docs/accuracy.md, case 44).
+pub const FINE_FACTOR: u32 = 32;
 
 /// One solver setting under test: options and a protocol `factor` times the case's steps.
 #[derive(Clone, Debug)]
@@ -218,6 +225,8 @@ pub struct Run {
     /// converged and its D_far error estimate is within the target. An off-branch run that is not
     /// usable was flagged by fibernet itself; one that is usable is a silent error.
     pub usable: bool,
+    /// The estimated D_far error ([`crate::run::d_far_error_estimate`]; NaN without one).
+    pub d_far_err_est: f64,
 }
 
 impl Run {
@@ -246,8 +255,10 @@ pub fn solve(net: &Network, opts: &SolveOptions, factor: u32) -> Run {
         iterations: r.steps.iter().map(|s| s.iterations).sum(),
         substeps: r.steps.iter().map(|s| s.substeps).sum(),
         usable: false,
+        d_far_err_est: f64::NAN,
     };
     let err_est = d_far_error_estimate(net, &terms, &r.u);
+    run.d_far_err_est = err_est.unwrap_or(f64::NAN);
     run.usable = record::judge(
         run.converged(),
         run.d_far,
@@ -280,6 +291,7 @@ pub struct CaseResult {
     pub case: Case,
     pub ref8: Run,
     pub ref16: Run,
+    pub ref32: Run,
     pub runs: Vec<Run>,
 }
 
@@ -289,6 +301,7 @@ pub fn run_case(case: &Case, settings: &[Setting]) -> CaseResult {
     CaseResult {
         ref8: solve(&case.net, &r, REF_FACTOR),
         ref16: solve(&case.net, &r, CHECK_FACTOR),
+        ref32: solve(&case.net, &r, FINE_FACTOR),
         runs: settings
             .iter()
             .map(|s| solve(&case.net, &s.opts, s.factor))
@@ -344,17 +357,25 @@ pub fn judge(net: &Network, run: &Run, reference: &Run) -> Judgement {
 impl CaseResult {
     /// Why the reference is unsettled on this case (not counted), or None when it is settled.
     pub fn unsettled(&self) -> Option<String> {
-        if !self.ref8.converged() || !self.ref16.converged() {
+        if !self.ref8.converged() || !self.ref16.converged() || !self.ref32.converged() {
             return Some(format!(
-                "a reference did not converge ({REF_FACTOR}x: {:?}, {CHECK_FACTOR}x: {:?})",
-                self.ref8.status, self.ref16.status
+                "a reference did not converge ({REF_FACTOR}x: {:?}, {CHECK_FACTOR}x: {:?}, {FINE_FACTOR}x: {:?})",
+                self.ref8.status, self.ref16.status, self.ref32.status
             ));
         }
-        let j = judge(&self.case.net, &self.ref8, &self.ref16);
-        (j.off_branch || j.other_basin).then(|| {
+        for (f, check) in [(CHECK_FACTOR, &self.ref16), (FINE_FACTOR, &self.ref32)] {
+            let j = judge(&self.case.net, &self.ref8, check);
+            if j.off_branch || j.other_basin {
+                return Some(format!(
+                    "{REF_FACTOR}x and {f}x differ: D_far by {:.1e} relative, tensions by {:.1e}",
+                    j.rel_d_far, j.max_dt
+                ));
+            }
+        }
+        let precision = self.ref8.d_far_err_est.abs() / d_far_unit(&self.case.net, &self.ref8);
+        (!(precision <= BRANCH_TOL)).then(|| {
             format!(
-                "{REF_FACTOR}x and {CHECK_FACTOR}x differ: D_far by {:.1e} relative, tensions by {:.1e}",
-                j.rel_d_far, j.max_dt
+                "the {REF_FACTOR}x reference's own D_far error estimate is {precision:.1e} relative, above {BRANCH_TOL:e}"
             )
         })
     }

@@ -2,7 +2,7 @@
 
 use super::{
     d_far_unit, judge, run_line, scene_flags, CaseResult, Judgement, Run, Setting, Skipped,
-    BRANCH_TOL, CHECK_FACTOR, D_FAR_FLOOR, KAPPAS, REF_FACTOR, REF_FLAGS,
+    BRANCH_TOL, CHECK_FACTOR, D_FAR_FLOOR, FINE_FACTOR, KAPPAS, REF_FACTOR, REF_FLAGS,
 };
 use crate::run::record::DEFAULT_ACCURACY;
 use crate::solve::basin::BASIN_DT;
@@ -83,7 +83,9 @@ pub fn report(
         "Reference: Newton with the default options but without step control (f64, force 1e-12, \
          tangent predictor; `{REF_FLAGS}`: the plain fine protocol, which does not depend on the \
          step control under test) on a protocol {REF_FACTOR}x finer (same final rest lengths); it is unsettled on \
-         a case when a {CHECK_FACTOR}x finer protocol differs from it. A setting is **off-branch** \
+         a case when a {CHECK_FACTOR}x or a {FINE_FACTOR}x finer protocol differs from it, or when its own D_far \
+         error estimate exceeds {BRANCH_TOL:e} relative (a reference less precise than the test cannot judge \
+         it). A setting is **off-branch** \
          when its D_far differs from the reference by more than {BRANCH_TOL:e} relative (relative to \
          max(|D_far|, {D_FAR_FLOOR:e} x force scale x R2): D_far of networks that transmit \
          nothing is rounding-sized); \
@@ -139,6 +141,7 @@ pub fn report(
             (|r: &CaseResult| &r.ref8) as fn(&CaseResult) -> &Run,
         ),
         (CHECK_FACTOR, |r: &CaseResult| &r.ref16),
+        (FINE_FACTOR, |r: &CaseResult| &r.ref32),
     ] {
         let [w, it, sub] = cost(results.iter().map(pick));
         let nc = results.iter().filter(|r| !pick(r).converged()).count();
@@ -153,12 +156,14 @@ pub fn report(
     for (r, why) in &unsettled {
         writeln!(
             s,
-            "- case {}: {why}; D_far {:.9e} ({REF_FACTOR}x), {:.9e} ({CHECK_FACTOR}x): `{}` and `--steps {}`",
+            "- case {}: {why}; D_far {:.9e} ({REF_FACTOR}x), {:.9e} ({CHECK_FACTOR}x), {:.9e} ({FINE_FACTOR}x): `{}` and `--steps {}`, `{}`",
             r.case.id,
             r.ref8.d_far,
             r.ref16.d_far,
+            r.ref32.d_far,
             run_line(&r.case.scene, REF_FACTOR, REF_FLAGS),
-            CHECK_FACTOR * r.case.scene.steps
+            CHECK_FACTOR * r.case.scene.steps,
+            FINE_FACTOR * r.case.scene.steps
         )
         .unwrap();
     }
@@ -245,12 +250,13 @@ fn listed(s: &mut String, settings: &[Setting], counted: &[&CaseResult]) {
 /// One line per case and run (references first): the raw numbers behind the report.
 pub fn csv(settings: &[Setting], results: &[CaseResult]) -> String {
     let mut s = String::from(
-        "case,run,steps,status,usable,d_far,d_far_unit,rel_d_far_vs_ref8,max_dt_vs_ref8,iterations,substeps,wall_s,scene\n",
+        "case,run,steps,status,usable,d_far,d_far_err_est,d_far_unit,rel_d_far_vs_ref8,max_dt_vs_ref8,iterations,substeps,wall_s,scene\n",
     );
     for r in results {
         let named = [
             (format!("ref{REF_FACTOR}x"), REF_FACTOR, &r.ref8),
             (format!("ref{CHECK_FACTOR}x"), CHECK_FACTOR, &r.ref16),
+            (format!("ref{FINE_FACTOR}x"), FINE_FACTOR, &r.ref32),
         ];
         let runs = settings
             .iter()
@@ -260,12 +266,13 @@ pub fn csv(settings: &[Setting], results: &[CaseResult]) -> String {
             let j = judge(&r.case.net, run, &r.ref8);
             writeln!(
                 s,
-                "{},{name},{},{:?},{},{:e},{:e},{:e},{:e},{},{},{:.4},{}",
+                "{},{name},{},{:?},{},{:e},{:e},{:e},{:e},{:e},{},{},{:.4},{}",
                 r.case.id,
                 f * r.case.scene.steps,
                 run.status,
                 run.usable,
                 run.d_far,
+                run.d_far_err_est,
                 d_far_unit(&r.case.net, &r.ref8),
                 j.rel_d_far,
                 j.max_dt,
