@@ -5,13 +5,14 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release
+cargo build --release --example sparse_factor
 kit=gpu-kit
 rm -rf "$kit"
 mkdir -p "$kit/tests"
-cp target/release/fibernet "$kit/"
+cp target/release/fibernet target/release/examples/sparse_factor "$kit/"
 # The test executables of the GPU suites, as cargo names them.
 cargo test --release --no-run --message-format=json \
-    --test gpu_kernels --test gpu_shaders --test gpu_solve --test gpu_hybrid --test gpu_refill --test gpu_band --test gpu_newton 2>/dev/null |
+    --test gpu_kernels --test gpu_shaders --test gpu_solve --test gpu_hybrid --test gpu_refill --test gpu_band --test gpu_newton --test gpu_sparse 2>/dev/null |
     python3 -c '
 import json, sys
 for line in sys.stdin:
@@ -19,7 +20,7 @@ for line in sys.stdin:
     if m.get("reason") == "compiler-artifact" and m.get("executable") and m["target"]["kind"] == ["test"]:
         print(m["target"]["name"], m["executable"])
 ' | while read -r name exe; do cp "$exe" "$kit/tests/$name"; done
-strip "$kit/fibernet" "$kit"/tests/* 2>/dev/null || true
+strip "$kit/fibernet" "$kit/sparse_factor" "$kit"/tests/* 2>/dev/null || true
 { git rev-parse HEAD; git diff --quiet HEAD -- src shaders Cargo.toml || echo "(with uncommitted changes to src, shaders or Cargo.toml)"; } > "$kit/commit.txt"
 du -sh "$kit"
 ls "$kit" "$kit/tests"

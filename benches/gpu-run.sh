@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # One short loan of a GPU machine, turned into numbers in at most 8 minutes: the device and its
-# limits, the GPU tests, Newton on the device against the machine's all-core CPU Newton on W
+# limits, the GPU tests, the per-realization sparse factorisation on W (batches of 256 to 4,096)
+# against the machine's CPU factorisation, Newton on the device against the machine's all-core CPU Newton on W
 # (batches of 64, 256, 1,024), then `fibernet bench --gpu-session` (W with the hybrid and with f64
 # FIRE/CG at two tolerances, the machine's own all-core CPU Newton as the baseline and the
 # conventional approach, errors against the quasi-static Newton reference computed on that
@@ -39,14 +40,17 @@ stamp() { echo "[$(($(date +%s) - start)) s] $*" | tee -a "$out/SUMMARY.md"; }
 } > "$out/SUMMARY.md"
 if [ -x "$kit/fibernet" ]; then
     bin="$kit/fibernet"
+    sparse="$kit/sparse_factor"
     tests=("$kit"/tests/*)
     stamp "using the kit of commit $(tr "\n" " " < "$kit/commit.txt" 2>/dev/null || echo unknown)"
 else
     stamp "no kit: building offline"
     timeout 300 cargo build --release --offline >"$out/build.txt" 2>&1 || { stamp "build failed (see build.txt)"; exit 1; }
     bin=target/release/fibernet
+    timeout 120 cargo build --release --offline --example sparse_factor >>"$out/build.txt" 2>&1
+    sparse=target/release/examples/sparse_factor
     mapfile -t tests < <(cargo test --release --offline --no-run --message-format=json \
-        --test gpu_kernels --test gpu_shaders --test gpu_solve --test gpu_hybrid --test gpu_refill --test gpu_band --test gpu_newton 2>/dev/null |
+        --test gpu_kernels --test gpu_shaders --test gpu_solve --test gpu_hybrid --test gpu_refill --test gpu_band --test gpu_newton --test gpu_sparse 2>/dev/null |
         python3 -c 'import json,sys
 for l in sys.stdin:
     m=json.loads(l)
@@ -73,6 +77,15 @@ for t in "${tests[@]}"; do
         stamp "tests $(basename "$t"): FAILED (exit $rc; see gpu-tests.txt)"
     fi
 done
+
+# The device's per-realization sparse factorisation (gpu::sparse, not yet the device Newton's) on
+# W at batch sizes 256 to 4,096 against this machine's CPU factorisation of the same matrices
+# (a batch over the adapter's binding limit is reported and skipped).
+if [ "$small" = 1 ]; then sf_sizes=(4 16); else sf_sizes=(256 1024 2048 4096); fi
+timeout 60 "$sparse" "${sf_sizes[@]}" >"$out/sparse-factor.md" 2>"$out/sparse-factor.err"
+rc=$?
+stamp "sparse factorisation: exit $rc"
+[ "$rc" = 0 ] && cat "$out/sparse-factor.md" >>"$out/SUMMARY.md"
 
 # Newton on the device against this machine's all-core CPU Newton on W, at batch sizes 64 to
 # 1,024 (small plan: 4 and 8 realizations of R2 = 10); each pair on the same networks, with the

@@ -156,9 +156,9 @@ fn sparse_alternative() {
         "\n## The sparse alternative: fill-reducing order instead of a band
 "
     );
-    println!("The CPU Newton's factor (`node-block-simplicial`: AMD on the node graph, 2x2 blocks), counted from its symbolic factorisation (`Pattern::factor_profile`), against the band of the same network under the row ordering. p = 1 is the undiluted lattice, every bond and hinge: a batch of diluted realizations can share its structure (missing terms are zeros), as the device's band batch shares the largest half-bandwidth. Multiply-adds are counted as for the band (m + m (m + 1) / 2 per column with m values below the diagonal); `etree height` is the longest chain of node columns eliminated one after another (a band's chain is all n / 2 of them); `widest` the largest column of L, the largest dense front; `wide share` the share of the multiply-adds in supernodes of at least {WIDE_SUPERNODE} nodes (dense blocks a device could tile).\n");
-    println!("| R2 | p | free DOFs n | L values MB | flop per factorisation | band flop / this | etree height | widest column | supernodes | wide share |");
-    println!("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    println!("The CPU Newton's factor (`node-block-simplicial`: AMD on the node graph, 2x2 blocks), counted from its symbolic factorisation (`Pattern::factor_profile`), against the band of the same network under the row ordering. p = 1 is the undiluted lattice, every bond and hinge: a batch of diluted realizations can share its structure (missing terms are zeros), as the device's band batch shares the largest half-bandwidth. Multiply-adds are counted as for the band (m + m (m + 1) / 2 per column with m values below the diagonal); `etree height` is the longest chain of node columns eliminated one after another (a band's chain is all n / 2 of them); `widest` the largest column of L, the largest dense front; `wide share` the share of the multiply-adds in supernodes of at least {WIDE_SUPERNODE} nodes (dense blocks a device could tile); `kernel steps` the blocks of L plus the node columns, the dependent steps (one workgroup barrier each) of the device's up-looking kernel (`gpu::sparse`).\n");
+    println!("| R2 | p | free DOFs n | L values MB | flop per factorisation | band flop / this | etree height | widest column | supernodes | wide share | kernel steps |");
+    println!("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     for r2 in [10.0f64, 25.0, 35.0, 50.0] {
         for p in [0.55, 1.0] {
             let s = Scene {
@@ -176,7 +176,7 @@ fn sparse_alternative() {
             let l = BandLayout::new(&net.nodes, &t, BandOrdering::Rows);
             let band = factor_multiply_adds(l.n, l.bw) as f64;
             println!(
-                "| {r2} | {p} | {} | {:.1} | {:.2e} | {:.1} | {} | {} | {} | {:.2} |",
+                "| {r2} | {p} | {} | {:.1} | {:.2e} | {:.1} | {} | {} | {} | {:.2} | {} |",
                 f.n,
                 (f.l_entries * 8) as f64 / 1e6,
                 2.0 * f.multiply_adds as f64,
@@ -185,6 +185,7 @@ fn sparse_alternative() {
                 f.widest,
                 f.supernodes,
                 f.wide_share,
+                f.blocks + (f.n / 2) as u64,
             );
         }
     }

@@ -1,5 +1,5 @@
 //! Shader checks that need no device: naga parses and validates the whole module (every kernel
-//! file) in f32 and f64, every kernel file has its entry point, the WGSL struct layouts equal
+//! file) in f32 and f64, and the sparse factorisation's own module (`shaders/sparse/`) in f64, every kernel file has its entry point, the WGSL struct layouts equal
 //! the Rust `#[repr(C)]` structs, and the WGSL solver constants equal the CPU defaults.
 
 use fibernet::gpu::band::{BandCtl, BandInfo, BandScal};
@@ -54,6 +54,23 @@ fn every_shader_validates_with_naga_f32() {
 #[test]
 fn every_shader_validates_with_naga_f64() {
     validate::<f64>();
+}
+
+#[test]
+fn the_sparse_factor_module_validates_with_naga_and_has_its_two_kernels() {
+    let src = fibernet::gpu::sparse::shader_source(64, 30_000);
+    let m = naga::front::wgsl::parse_str(&src)
+        .unwrap_or_else(|e| panic!("sparse WGSL does not parse:\n{}", e.emit_to_string(&src)));
+    let mut v = naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::FLOAT64,
+    );
+    if let Err(e) = v.validate(&m) {
+        panic!("sparse WGSL does not validate: {e:?}");
+    }
+    let mut names: Vec<&str> = m.entry_points.iter().map(|e| e.name.as_str()).collect();
+    names.sort();
+    assert_eq!(names, ["sparse_factor", "sparse_solve"]);
 }
 
 #[test]

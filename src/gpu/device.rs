@@ -739,7 +739,7 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
 }
 
 /// Maps `staging` once submission `idx` (which fills it) is done, and returns a copy of its bytes.
-fn map_and_read(
+pub(crate) fn map_and_read(
     device: &wgpu::Device,
     staging: &wgpu::Buffer,
     idx: wgpu::SubmissionIndex,

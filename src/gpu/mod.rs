@@ -70,6 +70,7 @@ pub mod outcome;
 pub mod plan;
 pub mod records;
 pub mod slots;
+pub mod sparse;
 pub mod types;
 
 pub use adapter::{open_for_test, select, AdapterDesc, Backend, DeviceCtx, Gpu};

@@ -48,6 +48,9 @@ pub struct FactorProfile {
     pub n: usize,
     /// Values of L below the diagonal.
     pub l_entries: u64,
+    /// Strictly lower 2x2 blocks of L: the steps of the up-looking factorisation, each a
+    /// dependent step for the device kernel (`gpu::sparse`, one barrier each).
+    pub blocks: u64,
     /// Multiply-adds of one numeric factorisation (each column: m + m (m + 1) / 2 for its m
     /// values below the diagonal).
     pub multiply_adds: u64,
@@ -60,6 +63,28 @@ pub struct FactorProfile {
     pub supernodes: usize,
     /// The share of the multiply-adds in supernodes of at least [`WIDE_SUPERNODE`] nodes.
     pub wide_share: f64,
+}
+
+/// A [`BlockSymbolic`] as flat arrays ([`super::Pattern::block_image`]): what a device kernel
+/// needs to run the same factorisation (`gpu::sparse`). Slots are of the pattern's values
+/// ([`super::Pattern::assemble`]), `u32::MAX` where structurally zero.
+#[derive(Clone, Debug)]
+pub struct BlockImage {
+    /// Node blocks.
+    pub nb: u32,
+    /// Strictly upper blocks of A by block column: pointers (nb + 1), rows, and four value
+    /// slots per block (entry (p, q) at 2 p + q).
+    pub a_ptr: Vec<u32>,
+    pub a_row: Vec<u32>,
+    pub a_slot: Vec<u32>,
+    /// Slots of (x, x), (y, x), (y, y) of each diagonal block (three per node).
+    pub d_slot: Vec<u32>,
+    /// Column pointers of the strictly lower blocks of L (nb + 1).
+    pub l_ptr: Vec<u32>,
+    /// Each row's pattern of L (block columns i < k, in the order the factorisation visits
+    /// them): pointers (nb + 1) and columns.
+    pub r_ptr: Vec<u32>,
+    pub r_idx: Vec<u32>,
 }
 
 /// The numeric factor and its scratch space.
@@ -224,11 +249,38 @@ impl BlockSymbolic {
         FactorProfile {
             n: 2 * nb,
             l_entries,
+            blocks: self.nnz_blocks() as u64,
             multiply_adds,
             etree_height: depth.into_iter().max().unwrap_or(0),
             widest,
             supernodes,
             wide_share: wide_work as f64 / multiply_adds.max(1) as f64,
+        }
+    }
+
+    /// The structure as flat arrays for a device kernel that runs this factorisation
+    /// (`gpu::sparse`), with every row's pattern written out in the order [`Self::ereach`]
+    /// visits it, so that the kernel needs no elimination tree.
+    pub(crate) fn image(&self) -> BlockImage {
+        let u = |v: &[usize]| v.iter().map(|&x| x as u32).collect::<Vec<u32>>();
+        let (mut stack, mut flag) = (vec![0u32; self.nb], vec![NONE; self.nb]);
+        let mut r_ptr = Vec::with_capacity(self.nb + 1);
+        let mut r_idx = Vec::with_capacity(self.nnz_blocks());
+        r_ptr.push(0);
+        for k in 0..self.nb {
+            let top = self.ereach(k, &mut stack, &mut flag);
+            r_idx.extend_from_slice(&stack[top..]);
+            r_ptr.push(r_idx.len() as u32);
+        }
+        BlockImage {
+            nb: self.nb as u32,
+            a_ptr: u(&self.a_ptr),
+            a_row: self.a_row.clone(),
+            a_slot: self.a_slot.iter().flatten().copied().collect(),
+            d_slot: self.d_slot.iter().flatten().copied().collect(),
+            l_ptr: u(&self.l_ptr),
+            r_ptr,
+            r_idx,
         }
     }
 

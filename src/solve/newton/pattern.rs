@@ -9,7 +9,7 @@
 //! so the seam and both sides of it sit in the methods Newton already calls.
 
 use super::block::{BlockFactor, BlockSymbolic};
-pub use super::block::{FactorProfile, WIDE_SUPERNODE};
+pub use super::block::{BlockImage, FactorProfile, WIDE_SUPERNODE};
 use super::hessian::{bond_block, triplet_block};
 use super::{LAMBDA_MAX, LAMBDA_MIN};
 use crate::model::energy::Terms;
@@ -550,6 +550,12 @@ impl Pattern {
     /// factors are not the block ones (see [`Pattern::block_simplicial`]).
     pub fn factor_profile(&self) -> Option<FactorProfile> {
         self.block.as_ref().map(|b| b.profile())
+    }
+
+    /// The 2x2-block factorisation's structure as flat arrays for a device kernel
+    /// ([`BlockImage`]); None when this pattern's factors are not the block ones.
+    pub fn block_image(&self) -> Option<BlockImage> {
+        self.block.as_ref().map(|b| b.image())
     }
 
     /// Storage for this pattern's factors (None without a symbolic factorisation).

@@ -1,0 +1,157 @@
+//! The device's 2x2-block sparse Cholesky (`gpu::sparse`, `shaders/sparse/factor.wgsl`) against
+//! its twin, the CPU Newton's own factorisation (`solve::newton::block` through `Pattern`), in
+//! one batch of realizations with different patterns: small varied networks (R2 = 6..10, p 0.55
+//! to 1, kappa 0 to 1e-3, models 1-3) at random displacements, and one W network (R2 = 25, p =
+//! 0.55, N_d = 20), which on a software adapter takes several dispatches per factorisation.
+//!
+//! Checked: the factorisation's verdict (positive definite or not) agrees on every realization,
+//! at a shift where both factor and at a negative one where neither does; the solves agree
+//! norm-wise within 1e-12 of the solution's largest value (the twin does the same operations in
+//! the same order; a device may fuse multiply-adds). A GPU test: with `FIBERNET_REQUIRE_GPU=1` a
+//! missing f64 adapter fails.
+
+use fibernet::gpu::open_for_test;
+use fibernet::gpu::sparse::SparseBatch;
+use fibernet::model::energy::Terms;
+use fibernet::model::network::Network;
+use fibernet::model::scene::{Model, Scene};
+use fibernet::solve::newton::{solve_in_place, Factorization, Pattern};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn net(r2: f64, p: f64, kappa: f64, model: Model, nd: usize, seed: u64) -> Network {
+    Network::build(&Scene {
+        r2,
+        r1: (0.4 * r2).floor(),
+        p,
+        kappa,
+        model,
+        nd,
+        seed,
+        ..Scene::default()
+    })
+    .expect("test scene builds")
+}
+
+fn random(n: usize, amp: f64, seed: u64) -> Vec<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..n).map(|_| amp * (rng.random::<f64>() - 0.5)).collect()
+}
+
+/// max |a - b| / max |b|.
+fn normwise(a: &[f64], b: &[f64]) -> f64 {
+    let scale = b.iter().map(|x| x.abs()).fold(0.0, f64::max);
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max)
+        / scale.max(f64::MIN_POSITIVE)
+}
+
+/// Each network's block pattern and Hessian values at small random displacements (amplitude
+/// `amp`, step 1's rest lengths), with its largest diagonal entry.
+fn hessians(nets: &[Network], amp: f64) -> Vec<(Terms<f64>, Pattern, Vec<f64>, f64)> {
+    nets.iter()
+        .enumerate()
+        .map(|(m, n)| {
+            let t = Terms::<f64>::new(n);
+            let pat = Pattern::with_factorization(&t, Factorization::NodeBlockSimplicial);
+            let rest = t.rest_at(1, 10);
+            let u = random(2 * t.n_nodes, amp, 11 + m as u64);
+            let mut vals = Vec::new();
+            pat.assemble(&t, &rest, &u, &mut vals);
+            let scale = pat.diag_scale(&vals);
+            (t, pat, vals, scale)
+        })
+        .collect()
+}
+
+/// Factorises every realization (Hessian at displacements of amplitude `amp`) at shift `rel` x
+/// its diagonal scale on the device and on the CPU; checks the verdicts agree and, where both
+/// factor, the solves of a random right-hand side. Returns how many factored.
+fn check(nets: &[Network], amp: f64, rel: f64) -> usize {
+    check_with(nets, amp, rel, None)
+}
+
+/// [`check`] with the factorisation's loop budget per dispatch (`SparseBatch::with_budget`).
+fn check_with(nets: &[Network], amp: f64, rel: f64, budget: Option<u32>) -> usize {
+    let gpu = open_for_test(true).expect("an f64 adapter");
+    let hs = hessians(nets, amp);
+    let pats: Vec<&Pattern> = hs.iter().map(|h| &h.1).collect();
+    let mut dev = SparseBatch::with_budget(&gpu, &pats, budget).expect("the sparse batch");
+    if budget.is_some() {
+        assert!(dev.factor_dispatches() > 10, "{}", dev.factor_dispatches());
+    }
+    let vals: Vec<&[f64]> = hs.iter().map(|h| h.2.as_slice()).collect();
+    let shifts: Vec<f64> = hs.iter().map(|h| rel * h.3).collect();
+    dev.set_values(&vals);
+    let ok = dev.factor(&shifts).expect("the device factorises");
+    let rhs: Vec<Vec<f64>> = hs
+        .iter()
+        .enumerate()
+        .map(|(m, h)| random(h.1.n(), 1.0, 100 + m as u64))
+        .collect();
+    let rhs_refs: Vec<&[f64]> = rhs.iter().map(|v| v.as_slice()).collect();
+    let solved = dev.solve(&rhs_refs).expect("the device solves");
+    let mut factored = 0;
+    for (m, h) in hs.iter().enumerate() {
+        let mut f = h.1.new_factor().expect("symbolic");
+        let mut work = Vec::new();
+        let cpu_ok = h.1.factor_into(&h.2, shifts[m], &mut work, &mut f);
+        assert_eq!(
+            ok[m], cpu_ok,
+            "realization {m}: device {} CPU {cpu_ok}",
+            ok[m]
+        );
+        if cpu_ok {
+            factored += 1;
+            let mut x = rhs[m].clone();
+            solve_in_place(&mut f, &mut x);
+            let e = normwise(&solved[m], &x);
+            assert!(e <= 1e-12, "realization {m}: solve differs by {e:e}");
+        }
+    }
+    factored
+}
+
+fn small_varied() -> Vec<Network> {
+    vec![
+        net(6.0, 0.55, 1e-6, Model::M1, 1, 1),
+        net(8.0, 0.6, 0.0, Model::M2, 2, 2),
+        net(8.0, 1.0, 1e-3, Model::M3, 3, 3),
+        net(10.0, 0.55, 1e-4, Model::M1, 4, 4),
+        net(10.0, 0.65, 0.0, Model::M3, 2, 5),
+    ]
+}
+
+#[test]
+fn sparse_factor_and_solve_match_the_cpu_factor_on_small_varied_networks() {
+    let nets = small_varied();
+    // At the reference state the Hessian is positive semidefinite: a small shift factors it.
+    assert_eq!(
+        check(&nets, 0.0, 1e-3),
+        nets.len(),
+        "every shifted Hessian factors"
+    );
+    // Displaced, some are indefinite at a tiny shift: the verdicts must still agree.
+    let displaced = check(&nets, 0.05, 1e-9);
+    assert!(displaced < nets.len(), "{displaced}");
+    // Far below zero no Hessian is positive definite: both sides refuse every one.
+    assert_eq!(check(&nets, 0.0, -2.0), 0);
+}
+
+#[test]
+fn sparse_factor_and_solve_match_the_cpu_factor_on_a_w_network() {
+    let w = Network::build(&Scene::default()).expect("W builds");
+    let nets = vec![w, net(6.0, 0.55, 0.0, Model::M2, 1, 7)];
+    assert_eq!(check(&nets, 0.0, 1e-6), 2);
+}
+
+#[test]
+fn a_factorisation_split_over_many_dispatches_resumes_where_it_stopped() {
+    // A budget of 300 loop iterations per dispatch: every factorisation stops at a row
+    // boundary and resumes dozens of times (on any adapter), the refusals included.
+    let nets = small_varied();
+    assert_eq!(check_with(&nets, 0.0, 1e-3, Some(300)), nets.len());
+    assert_eq!(check_with(&nets, 0.0, -2.0, Some(300)), 0);
+}
