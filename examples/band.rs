@@ -37,6 +37,22 @@ fn median_ms(mut f: impl FnMut()) -> f64 {
     t[2]
 }
 
+/// The example's network of outer radius `r2` (r1 = 0.4 R2 rounded down) and dilution `p`
+/// (kappa 1e-6, N_d = 1, seed 0) with its solver arrays.
+fn network(r2: f64, p: f64) -> (Network, Terms<f64>) {
+    let s = Scene {
+        r2,
+        r1: (0.4 * r2).floor(),
+        p,
+        kappa: 1e-6,
+        nd: 1,
+        ..Scene::default()
+    };
+    let net = Network::build(&s).expect("network");
+    let t = Terms::<f64>::new(&net);
+    (net, t)
+}
+
 fn main() {
     println!("# The band structure of the device Newton\n");
     println!("Made by `cargo run --release --example band > results/gpu/band.md` (one thread, this machine's CPU).\n");
@@ -45,16 +61,7 @@ fn main() {
     println!("|---:|---:|---:|---|---:|---:|---:|---:|---:|");
     for r2 in [10.0f64, 25.0, 35.0, 50.0] {
         for p in [0.55, 1.0] {
-            let s = Scene {
-                r2,
-                r1: (0.4 * r2).floor(),
-                p,
-                kappa: 1e-6,
-                nd: 1,
-                ..Scene::default()
-            };
-            let net = Network::build(&s).expect("network");
-            let t = Terms::<f64>::new(&net);
+            let (net, t) = network(r2, p);
             let rest = t.rest_at(1, 10);
             let u = vec![0.0; 2 * t.n_nodes];
             let cpu_ms = if r2 <= 35.0 {
@@ -161,16 +168,7 @@ fn sparse_alternative() {
     println!("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     for r2 in [10.0f64, 25.0, 35.0, 50.0] {
         for p in [0.55, 1.0] {
-            let s = Scene {
-                r2,
-                r1: (0.4 * r2).floor(),
-                p,
-                kappa: 1e-6,
-                nd: 1,
-                ..Scene::default()
-            };
-            let net = Network::build(&s).expect("network");
-            let t = Terms::<f64>::new(&net);
+            let (net, t) = network(r2, p);
             let pat = Pattern::with_factorization(&t, Factorization::NodeBlockSimplicial);
             let f = pat.factor_profile().expect("block factor");
             let l = BandLayout::new(&net.nodes, &t, BandOrdering::Rows);

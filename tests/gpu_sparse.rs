@@ -10,43 +10,14 @@
 //! the same order; a device may fuse multiply-adds). A GPU test: with `FIBERNET_REQUIRE_GPU=1` a
 //! missing f64 adapter fails.
 
+mod support;
 use fibernet::gpu::open_for_test;
 use fibernet::gpu::sparse::SparseBatch;
 use fibernet::model::energy::Terms;
 use fibernet::model::network::Network;
 use fibernet::model::scene::{Model, Scene};
 use fibernet::solve::newton::{solve_in_place, Factorization, Pattern};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
-
-fn net(r2: f64, p: f64, kappa: f64, model: Model, nd: usize, seed: u64) -> Network {
-    Network::build(&Scene {
-        r2,
-        r1: (0.4 * r2).floor(),
-        p,
-        kappa,
-        model,
-        nd,
-        seed,
-        ..Scene::default()
-    })
-    .expect("test scene builds")
-}
-
-fn random(n: usize, amp: f64, seed: u64) -> Vec<f64> {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    (0..n).map(|_| amp * (rng.random::<f64>() - 0.5)).collect()
-}
-
-/// max |a - b| / max |b|.
-fn normwise(a: &[f64], b: &[f64]) -> f64 {
-    let scale = b.iter().map(|x| x.abs()).fold(0.0, f64::max);
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f64::max)
-        / scale.max(f64::MIN_POSITIVE)
-}
+use support::{net, normwise, random};
 
 /// Each network's block pattern and Hessian values at small random displacements (amplitude
 /// `amp`, step 1's rest lengths), with its largest diagonal entry.

@@ -794,19 +794,24 @@ mod tests {
         assert!(err < 1e-10 * norm, "relative residual {:e}", err / norm);
     }
 
-    #[test]
-    fn the_block_factor_profile_counts_the_fill_faer_finds_on_the_same_ordering() {
+    /// The solver arrays of a scene of outer radius `r2` (r1 = r2 / 2), dilution `p`, two dipoles.
+    fn lattice_terms(r2: f64, p: f64) -> Terms<f64> {
         use crate::model::network::Network;
         use crate::model::scene::Scene;
+        let s = Scene {
+            r2,
+            r1: r2 / 2.0,
+            p,
+            nd: 2,
+            ..Scene::default()
+        };
+        Terms::<f64>::new(&Network::build(&s).unwrap())
+    }
+
+    #[test]
+    fn the_block_factor_profile_counts_the_fill_faer_finds_on_the_same_ordering() {
         for (r2, p) in [(8.0, 0.55), (8.0, 1.0), (10.0, 0.6)] {
-            let s = Scene {
-                r2,
-                r1: r2 / 2.0,
-                p,
-                nd: 2,
-                ..Scene::default()
-            };
-            let t = Terms::<f64>::new(&Network::build(&s).unwrap());
+            let t = lattice_terms(r2, p);
             let blk = Pattern::with_factorization(&t, Factorization::NodeBlockSimplicial);
             let f = blk.factor_profile().unwrap();
             // faer's scalar simplicial analysis of the same pre-permuted pattern (identity
@@ -836,18 +841,9 @@ mod tests {
 
     #[test]
     fn node_block_auto_keeps_the_block_factor_on_sparse_fill_and_leaves_it_on_dense() {
-        use crate::model::network::Network;
-        use crate::model::scene::Scene;
         // Mean blocks of L per node column under the block factorisation, and auto's choice.
         let chosen = |r2: f64, p: f64| {
-            let s = Scene {
-                r2,
-                r1: r2 / 2.0,
-                p,
-                nd: 2,
-                ..Scene::default()
-            };
-            let t = Terms::<f64>::new(&Network::build(&s).unwrap());
+            let t = lattice_terms(r2, p);
             let blk = Pattern::with_factorization(&t, Factorization::NodeBlockSimplicial);
             let b = blk.block.as_ref().unwrap();
             let per_node = b.nnz_blocks() as f64 / b.nnz_diag() as f64;
