@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Summarises benches/gpu-run.sh's device-Newton stage: DIR holds cpu-N.jsonl, gpu-N.jsonl (the
-records of `fibernet run --backend cpu|gpu --method newton ... --count N`) and times.txt
+records of `fibernet run --backend cpu|gpu --method newton ... --count N`), gpu-sparse-N.jsonl
+(the same on the device's sparse factor, FIBERNET_GPU_FACTOR=sparse) and times.txt
 (backend, N, exit code, wall seconds). Prints a Markdown table: realizations per second on each
 backend, their ratio, usable records, and the largest D_far difference between the two runs of
 the same networks (relative to |D_far|, floored at 1e-3 of the force scale 0.1)."""
@@ -24,11 +25,11 @@ def records(be, n):
 print(f"## Newton on the device against all-core CPU Newton ({device})\n")
 print("Made by the device-Newton stage of `benches/gpu-run.sh` (whole-process wall time per run; the")
 print("same networks on both backends).\n")
-print("| realizations | CPU s | GPU s | CPU /s | GPU /s | GPU / CPU | usable CPU, GPU | largest D_far difference |")
-print("|---:|---:|---:|---:|---:|---:|---|---:|")
-for n in sorted({k[1] for k in times if k[0] in ("cpu", "gpu")}):
-    c, g = records("cpu", n), records("gpu", n)
-    tc, tg = times.get(("cpu", n), (1, float("nan"))), times.get(("gpu", n), (1, float("nan")))
+print("| realizations | factor | CPU s | GPU s | CPU /s | GPU /s | GPU / CPU | usable CPU, GPU | largest D_far difference |")
+print("|---:|---|---:|---:|---:|---:|---:|---|---:|")
+for n, gname in sorted({(k[1], k[0]) for k in times if k[0] in ("gpu", "gpu-sparse")}):
+    c, g = records("cpu", n), records(gname, n)
+    tc, tg = times.get(("cpu", n), (1, float("nan"))), times.get((gname, n), (1, float("nan")))
     worst = 0.0
     for a, b in zip(c, g):
         worst = max(worst, abs(a["d_far"] - b["d_far"]) / max(abs(a["d_far"]), 1e-4))
@@ -37,7 +38,8 @@ for n in sorted({k[1] for k in times if k[0] in ("cpu", "gpu")}):
     uc = sum(r.get("usable", False) for r in c)
     ug = sum(r.get("usable", False) for r in g)
     gb = {r.get("backend") for r in g}
-    print(f"| {n} | {tc[1]:.1f} (exit {tc[0]}) | {tg[1]:.1f} (exit {tg[0]}) | {rc:.2f} | {rg:.2f} | {ratio:.2f} | {uc}, {ug} (backends {','.join(sorted(gb))}) | {worst:.1e} |")
+    factor = "sparse" if gname == "gpu-sparse" else "band"
+    print(f"| {n} | {factor} | {tc[1]:.1f} (exit {tc[0]}) | {tg[1]:.1f} (exit {tg[0]}) | {rc:.2f} | {rg:.2f} | {ratio:.2f} | {uc}, {ug} (backends {','.join(sorted(gb))}) | {worst:.1e} |")
 
 variants = sorted(k for k in times if k[0].startswith("gpu-kb"))
 if variants:

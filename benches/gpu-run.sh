@@ -106,6 +106,7 @@ dn_run() {
 }
 for n in "${dn_sizes[@]}"; do
     for be in cpu gpu; do dn_run $be "$n" 150 $be; done
+    dn_run gpu-sparse "$n" 150 gpu FIBERNET_GPU_FACTOR=sparse
 done
 # The factorisation's panel, at the middle batch size: the column path (0 KiB) and a 40 KiB
 # panel beside the default 24 KiB (gpu::band::PANEL_BYTES_MAX).

@@ -1,26 +1,33 @@
 //! Newton on the device, counted: one batch of realizations through `gpu::newton`, against CPU
 //! Newton on the same networks, with what the device did per Newton iteration.
 //!
-//!   cargo run --release --example device_newton -- [R2] [COUNT] [ND] > results/gpu/device-newton-R2.md
+//!   cargo run --release --example device_newton -- [R2] [COUNT] [ND] [FACTOR] > results/gpu/device-newton-R2.md
 //!
-//! Defaults: R2 = 10 (r1 = 0.4 R2), 16 realizations (placements and annuli 0..COUNT), N_d = 2,
+//! FACTOR: `band` (the default, `gpu::newton`) or `sparse` (the device's sparse factor,
+//! `gpu::newton_sparse`). Defaults: R2 = 10 (r1 = 0.4 R2), 16 realizations (placements and annuli 0..COUNT), N_d = 2,
 //! p = 0.55, kappa 1e-6, model 1, the default Newton protocol (predictor, step control, force
 //! 1e-12). Needs an f64 adapter (lavapipe counts: its times are the CPU emulating a GPU).
 
 use fibernet::gpu::newton::relax_newton_on;
-use fibernet::gpu::Gpu;
+use fibernet::gpu::newton_sparse::relax_newton_sparse;
+use fibernet::gpu::{Gpu, GpuOptions};
 use fibernet::model::energy::Terms;
 use fibernet::model::network::Network;
 use fibernet::model::observe::observe;
 use fibernet::model::scene::Scene;
 use fibernet::solve::basin::{max_tension_difference, tensions};
-use fibernet::solve::{relax_terms, Method, SolveOptions};
+use fibernet::solve::{relax_terms, Method, Relaxed, SolveOptions};
 use std::time::Instant;
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let arg = |i: usize, d: f64| args.get(i).and_then(|a| a.parse().ok()).unwrap_or(d);
     let (r2, count, nd) = (arg(0, 10.0), arg(1, 16.0) as usize, arg(2, 2.0) as usize);
+    let factor = args.get(3).map_or("band", String::as_str);
+    assert!(
+        matches!(factor, "band" | "sparse"),
+        "FACTOR is band or sparse, not {factor}"
+    );
     let gpu = Gpu::open().expect("a GPU adapter");
     let nets: Vec<Network> = (0..count as u64)
         .map(|i| {
@@ -38,7 +45,16 @@ fn main() {
     let opts = SolveOptions::default_for::<f64>(Method::Newton);
     let refs: Vec<&Network> = nets.iter().collect();
     let t0 = Instant::now();
-    let (dev, st) = relax_newton_on(&gpu, &refs, &opts).expect("device Newton");
+    let (dev, st) = if factor == "sparse" {
+        let (out, st) = relax_newton_sparse(&gpu, &refs, &opts, &GpuOptions::default());
+        if let Some(e) = out.error {
+            panic!("device Newton: {e}");
+        }
+        let dev: Vec<Relaxed<f64>> = out.results.into_iter().map(Option::unwrap).collect();
+        (dev, st)
+    } else {
+        relax_newton_on(&gpu, &refs, &opts).expect("device Newton")
+    };
     let dev_s = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
     let cpu: Vec<_> = nets
@@ -46,8 +62,7 @@ fn main() {
         .map(|n| relax_terms::<f64>(n, &Terms::new(n), &opts))
         .collect();
     let cpu_s = t1.elapsed().as_secs_f64();
-    let its =
-        |r: &fibernet::solve::Relaxed<f64>| r.steps.iter().map(|s| s.iterations).sum::<usize>();
+    let its = |r: &Relaxed<f64>| r.steps.iter().map(|s| s.iterations).sum::<usize>();
     let dev_its: usize = dev.iter().map(its).sum();
     let cpu_its: usize = cpu.iter().map(its).sum();
     let (mut dt, mut dd, mut conv) = (0.0f64, 0.0f64, 0);
@@ -64,10 +79,10 @@ fn main() {
     }
     println!("# Newton on the device: counts\n");
     println!(
-        "Made by `cargo run --release --example device_newton -- {r2} {count} {nd}` on {}.\n",
+        "Made by `cargo run --release --example device_newton -- {r2} {count} {nd} {factor}` on {} (the device's {factor} factor).\n",
         gpu.desc
     );
-    println!("One batch of {count} realizations (R2 = {r2}, r1 = {}, N_d = {nd}, p = 0.55, kappa 1e-6, model 1, placements and annuli 0..{count}), the default Newton protocol; the same networks with CPU Newton (faer) one after another on one thread.\n", (0.4 * r2).floor());
+    println!("One batch of {count} realizations (R2 = {r2}, r1 = {}, N_d = {nd}, p = 0.55, kappa 1e-6, model 1, placements and annuli 0..{count}), the default Newton protocol; the same networks with CPU Newton (its default factorisation) one after another on one thread.\n", (0.4 * r2).floor());
     println!("| quantity | value |\n|---|---:|");
     println!("| Newton iterations, device (all realizations) | {dev_its} |");
     println!("| Newton iterations, CPU | {cpu_its} |");

@@ -9,19 +9,24 @@
 //! 1e-8 of that unit: the floppy kappa = 0 realization's D_far (about 5e-12) moves by 2e-12 with
 //! the rounding of the factorisation (the CPU's 2x2-block Cholesky against the device's band).
 //!
+//! The same with the device's sparse factor (`gpu::newton_sparse`, the CPU Newton's own
+//! 2x2-block Cholesky on the device): the same minimum, the CPU's Newton iterations on at least
+//! 12 of the 16 and within 2 % in all (rounding steers a floppy network's path slightly).
+//!
 //! Refill: realizations that pass through fewer slots than they are (a slot takes the next one
 //! when its own finishes) end exactly where they end in a batch of their own.
 //!
 //! A GPU test: with `FIBERNET_REQUIRE_GPU=1` a missing f64 adapter fails.
 
 use fibernet::gpu::newton::relax_newton_on;
-use fibernet::gpu::open_for_test;
+use fibernet::gpu::newton_sparse::relax_newton_sparse;
+use fibernet::gpu::{open_for_test, GpuOptions};
 use fibernet::model::energy::Terms;
 use fibernet::model::network::Network;
 use fibernet::model::observe::observe;
 use fibernet::model::scene::{Model, Scene};
 use fibernet::solve::basin::{max_tension_difference, tensions};
-use fibernet::solve::{relax_terms, Method, SolveOptions};
+use fibernet::solve::{relax_terms, Method, Relaxed, SolveOptions};
 
 /// `run_records`'s jobs: each network with the provenance of a lattice built on the CPU.
 fn lattice_jobs(nets: Vec<Network>) -> Vec<(Network, fibernet::run::record::Provenance)> {
@@ -53,19 +58,13 @@ fn cases() -> Vec<Network> {
         .collect()
 }
 
-#[test]
-fn device_newton_lands_in_cpu_newtons_minimum() {
-    let gpu = open_for_test(true).expect("an f64 adapter");
-    let nets = cases();
-    let opts = SolveOptions::default_for::<f64>(Method::Newton);
-    let refs: Vec<&Network> = nets.iter().collect();
-    let (dev, stats) = relax_newton_on(&gpu, &refs, &opts).expect("device Newton");
-    eprintln!("{stats:?}");
-    assert!(stats.rounds > 0 && stats.factorizations > 0);
+/// Every device result `dev[i]` ends in CPU Newton's minimum of `nets[i]` (the module's
+/// tolerances).
+fn assert_in_cpu_minimum(nets: &[Network], dev: &[Relaxed<f64>], opts: &SolveOptions) {
     let mut worst = (0.0f64, 0.0f64);
-    for (i, (net, d)) in nets.iter().zip(&dev).enumerate() {
+    for (i, (net, d)) in nets.iter().zip(dev).enumerate() {
         let t = Terms::<f64>::new(net);
-        let cpu = relax_terms::<f64>(net, &t, &opts);
+        let cpu = relax_terms::<f64>(net, &t, opts);
         let dt = max_tension_difference(
             &tensions(&t, &cpu.u),
             &tensions(&t, &d.u),
@@ -98,6 +97,57 @@ fn device_newton_lands_in_cpu_newtons_minimum() {
     eprintln!(
         "worst tension difference {:.1e}, worst D_far difference {:.1e}",
         worst.0, worst.1
+    );
+}
+
+#[test]
+fn device_newton_lands_in_cpu_newtons_minimum() {
+    let gpu = open_for_test(true).expect("an f64 adapter");
+    let nets = cases();
+    let opts = SolveOptions::default_for::<f64>(Method::Newton);
+    let refs: Vec<&Network> = nets.iter().collect();
+    let (dev, stats) = relax_newton_on(&gpu, &refs, &opts).expect("device Newton");
+    eprintln!("{stats:?}");
+    assert!(stats.rounds > 0 && stats.factorizations > 0);
+    assert_in_cpu_minimum(&nets, &dev, &opts);
+}
+
+#[test]
+fn device_newton_on_the_sparse_factor_lands_in_cpu_newtons_minimum() {
+    // The same 16 realizations, through batches of 6 (three batches, the last of 4).
+    let gpu = open_for_test(true).expect("an f64 adapter");
+    let nets = cases();
+    let opts = SolveOptions::default_for::<f64>(Method::Newton);
+    let refs: Vec<&Network> = nets.iter().collect();
+    let gopts = GpuOptions {
+        slots: Some(6),
+        ..GpuOptions::default()
+    };
+    let (out, stats) = relax_newton_sparse(&gpu, &refs, &opts, &gopts);
+    eprintln!("{stats:?}");
+    assert!(out.error.is_none(), "{:?}", out.error);
+    assert!(stats.rounds > 0 && stats.factorizations > 0 && stats.solves > 0);
+    let dev: Vec<Relaxed<f64>> = out
+        .results
+        .into_iter()
+        .map(|r| r.expect("every realization ran"))
+        .collect();
+    assert_in_cpu_minimum(&nets, &dev, &opts);
+    // The CPU's own factorisation on the device: the CPU's Newton iterations, but for rounding
+    // (a device may fuse multiply-adds) that can steer a floppy network's path slightly.
+    let its = |r: &Relaxed<f64>| r.steps.iter().map(|s| s.iterations).sum::<usize>();
+    let (mut same, mut d_its, mut c_its) = (0, 0, 0);
+    for (net, d) in nets.iter().zip(&dev) {
+        let cpu = relax_terms::<f64>(net, &Terms::new(net), &opts);
+        same += usize::from(its(d) == its(&cpu));
+        d_its += its(d);
+        c_its += its(&cpu);
+    }
+    eprintln!("iterations: device {d_its}, CPU {c_its}; equal on {same} of 16");
+    assert!(same >= 12, "equal iterations on {same} of 16");
+    assert!(
+        d_its.abs_diff(c_its) * 50 <= c_its,
+        "{d_its} against {c_its}"
     );
 }
 

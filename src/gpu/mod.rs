@@ -66,6 +66,7 @@ pub mod engine;
 pub mod hybrid;
 pub mod kernels;
 pub mod newton;
+pub mod newton_sparse;
 pub mod outcome;
 pub mod plan;
 pub mod records;

@@ -78,8 +78,12 @@ impl Drop for DeviceLinear {
 }
 
 impl Linear for DeviceLinear {
-    fn layout(&self) -> &BandLayout {
-        &self.layout
+    fn dofs(&self) -> &[u32] {
+        self.layout.dofs()
+    }
+
+    fn n(&self) -> usize {
+        self.layout.n
     }
 
     fn assemble(&self, u: Vec<f64>, frac: f64) -> f64 {
@@ -120,7 +124,8 @@ const MAX_SLOTS: usize = 256;
 /// [`relax_newton_on`] over `nets` through at most `gopts.slots` device slots (256 if none; as
 /// many as the adapter's largest binding holds: two band buffers of the largest realization's
 /// room per slot), each slot taking the next realization as its own finishes (in-flight
-/// refill). A device failure keeps the results of the realizations that had finished and leaves
+/// refill). With `FIBERNET_GPU_FACTOR=sparse` the device's sparse factor does the linear algebra
+/// instead (`gpu::newton_sparse`, batches without refill). A device failure keeps the results of the realizations that had finished and leaves
 /// the others `None` with the error.
 pub fn relax_newton_batches(
     gpu: &Gpu,
@@ -128,6 +133,18 @@ pub fn relax_newton_batches(
     opts: &SolveOptions,
     gopts: &GpuOptions,
 ) -> BatchOutcome {
+    match std::env::var("FIBERNET_GPU_FACTOR").as_deref() {
+        Ok("sparse") => return super::newton_sparse::relax_newton_sparse(gpu, nets, opts, gopts).0,
+        Ok("band") | Err(_) => {}
+        Ok(other) => {
+            return BatchOutcome::failed(
+                nets.len(),
+                GpuError::Unsupported(format!(
+                    "FIBERNET_GPU_FACTOR={other}: the device Newton's factor is band (the default) or sparse"
+                )),
+            )
+        }
+    }
     let jobs = jobs_of(nets);
     let (bw, room_n) = band_room(&jobs);
     let per_slot = room_n.max(1) * (bw + 1) * 8;

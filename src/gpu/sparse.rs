@@ -12,9 +12,9 @@
 //! device contracts them, can round differently (`tests/gpu_sparse.rs`: 1e-12).
 //!
 //! The Hessian's values come from the host ([`SparseBatch::set_values`] takes them as
-//! `Pattern::assemble` writes them). Not yet a `newton::Linear`: the device Newton
-//! (`gpu::newton`) still runs the band kernels; moving it here, with the assembly on the device,
-//! is the next step of the device Newton.
+//! `Pattern::assemble` writes them). The device Newton runs on it with
+//! `FIBERNET_GPU_FACTOR=sparse` (`gpu::newton_sparse`); the band kernels stay its default until
+//! hardware has measured both, and the assembly on the device is not built.
 
 use super::adapter::Gpu;
 use super::device::map_and_read;
@@ -309,9 +309,9 @@ impl<'g> SparseBatch<'g> {
         self.factor_dispatches
     }
 
-    /// Sets every realization's op to `op`.
-    fn set_op(&mut self, op: u32) {
-        for f in &mut self.info {
+    /// Sets realization r's op to `ops[r]`.
+    fn set_ops(&mut self, ops: impl Iterator<Item = u32>) {
+        for (f, op) in self.info.iter_mut().zip(ops) {
             f.op = op;
         }
         self.gpu
@@ -359,21 +359,38 @@ impl<'g> SparseBatch<'g> {
     pub fn set_values(&mut self, vals: &[&[f64]]) {
         assert_eq!(vals.len(), self.len());
         for (r, v) in vals.iter().enumerate() {
-            assert_eq!(v.len(), self.nnz[r], "values of realization {r}");
-            self.gpu.queue.write_buffer(
-                &self.num,
-                8 * self.info[r].o_vals as u64,
-                bytemuck::cast_slice(v),
-            );
+            self.set_values_of(r, v);
         }
+    }
+
+    /// Sets realization r's Hessian (its stored values, as `Pattern::assemble` writes them).
+    pub fn set_values_of(&mut self, r: usize, vals: &[f64]) {
+        assert_eq!(vals.len(), self.nnz[r], "values of realization {r}");
+        self.gpu.queue.write_buffer(
+            &self.num,
+            8 * self.info[r].o_vals as u64,
+            bytemuck::cast_slice(vals),
+        );
     }
 
     /// Factorises every realization's H + shift I (H as last set, [`SparseBatch::set_values`]);
     /// true where positive definite.
     pub fn factor(&mut self, shifts: &[f64]) -> Result<Vec<bool>, GpuError> {
+        let some: Vec<Option<f64>> = shifts.iter().map(|&m| Some(m)).collect();
+        Ok(self
+            .factor_some(&some)?
+            .into_iter()
+            .map(|o| o == Some(true))
+            .collect())
+    }
+
+    /// Factorises H + shift I for the realizations with a shift (`shifts[r]`), in one
+    /// submission; the others keep their factors. Some(true) where positive definite.
+    pub fn factor_some(&mut self, shifts: &[Option<f64>]) -> Result<Vec<Option<bool>>, GpuError> {
         assert_eq!(shifts.len(), self.len());
         let q = &self.gpu.queue;
-        q.write_buffer(&self.shift, 0, bytemuck::cast_slice(shifts));
+        let mu: Vec<f64> = shifts.iter().map(|m| m.unwrap_or(0.0)).collect();
+        q.write_buffer(&self.shift, 0, bytemuck::cast_slice(&mu));
         let start = vec![
             Ctl {
                 stat: 1,
@@ -382,21 +399,24 @@ impl<'g> SparseBatch<'g> {
             self.len()
         ];
         q.write_buffer(&self.ctl, 0, bytemuck::cast_slice(&start));
-        self.set_op(OP_FACTOR);
+        self.set_ops(
+            shifts
+                .iter()
+                .map(|m| if m.is_some() { OP_FACTOR } else { 0 }),
+        );
         self.run(&self.factor, self.factor_dispatches);
         let ctl: Vec<Ctl> = self.read(&self.ctl, 0, (16 * self.len()) as u64)?;
         ctl.iter()
             .zip(&self.info)
+            .zip(shifts)
             .enumerate()
-            .map(|(r, (c, f))| {
-                if c.stat == 1 && c.prog != f.nb {
-                    Err(GpuError::Lost(format!(
-                        "realization {r}: the sparse factorisation stopped at row {} of {} after {} dispatches",
-                        c.prog, f.nb, self.factor_dispatches
-                    )))
-                } else {
-                    Ok(c.stat == 1)
-                }
+            .map(|(r, ((c, f), m))| match m {
+                None => Ok(None),
+                Some(_) if c.stat == 1 && c.prog != f.nb => Err(GpuError::Lost(format!(
+                    "realization {r}: the sparse factorisation stopped at row {} of {} after {} dispatches",
+                    c.prog, f.nb, self.factor_dispatches
+                ))),
+                Some(_) => Ok(Some(c.stat == 1)),
             })
             .collect()
     }
@@ -404,12 +424,24 @@ impl<'g> SparseBatch<'g> {
     /// Solves every realization's system with its last factor: `rhs[r]` (free DOFs in the
     /// pattern's numbering) in, the solution out.
     pub fn solve(&mut self, rhs: &[&[f64]]) -> Result<Vec<Vec<f64>>, GpuError> {
+        let some: Vec<Option<&[f64]>> = rhs.iter().map(|&v| Some(v)).collect();
+        Ok(self
+            .solve_some(&some)?
+            .into_iter()
+            .map(|x| x.expect("every realization solved"))
+            .collect())
+    }
+
+    /// Solves the systems of the realizations with a right-hand side (`rhs[r]`) with their last
+    /// factors, in one submission.
+    pub fn solve_some(
+        &mut self,
+        rhs: &[Option<&[f64]>],
+    ) -> Result<Vec<Option<Vec<f64>>>, GpuError> {
         assert_eq!(rhs.len(), self.len());
         if self.gpu.desc.software {
-            if let Some(r) = self
-                .solve_iters
-                .iter()
-                .position(|&it| it > SOFTWARE_SOLVE_LIMIT)
+            if let Some(r) = (0..self.len())
+                .position(|r| rhs[r].is_some() && self.solve_iters[r] > SOFTWARE_SOLVE_LIMIT)
             {
                 return Err(GpuError::Unsupported(format!(
                     "realization {r}'s sparse solve needs more loop iterations than a software adapter runs in one invocation"
@@ -418,27 +450,32 @@ impl<'g> SparseBatch<'g> {
         }
         let q = &self.gpu.queue;
         for (r, v) in rhs.iter().enumerate() {
-            assert_eq!(
-                v.len(),
-                2 * self.info[r].nb as usize,
-                "rhs of realization {r}"
-            );
-            q.write_buffer(
-                &self.num,
-                8 * self.info[r].o_rhs as u64,
-                bytemuck::cast_slice(v),
-            );
+            if let Some(v) = v {
+                assert_eq!(
+                    v.len(),
+                    2 * self.info[r].nb as usize,
+                    "rhs of realization {r}"
+                );
+                q.write_buffer(
+                    &self.num,
+                    8 * self.info[r].o_rhs as u64,
+                    bytemuck::cast_slice(v),
+                );
+            }
         }
-        self.set_op(OP_SOLVE);
+        self.set_ops(rhs.iter().map(|v| if v.is_some() { OP_SOLVE } else { 0 }));
         self.run(&self.solve, 1);
         let at = self.rhs_at as u64;
         let all: Vec<f64> = self.read(&self.num, 8 * at, self.num.size() - 8 * at)?;
         Ok(self
             .info
             .iter()
-            .map(|f| {
-                let o = f.o_rhs as usize - self.rhs_at as usize;
-                all[o..o + 2 * f.nb as usize].to_vec()
+            .zip(rhs)
+            .map(|(f, v)| {
+                v.map(|_| {
+                    let o = f.o_rhs as usize - self.rhs_at as usize;
+                    all[o..o + 2 * f.nb as usize].to_vec()
+                })
             })
             .collect())
     }

@@ -290,8 +290,12 @@ impl CpuBand {
 }
 
 impl Linear for CpuBand {
-    fn layout(&self) -> &BandLayout {
-        &self.layout
+    fn dofs(&self) -> &[u32] {
+        self.layout.dofs()
+    }
+
+    fn n(&self) -> usize {
+        self.layout.n
     }
 
     fn assemble(&self, u: Vec<f64>, frac: f64) -> f64 {

@@ -14,7 +14,6 @@ use super::hessian::{bond_block, triplet_block};
 use super::{LAMBDA_MAX, LAMBDA_MIN};
 use crate::model::energy::Terms;
 use crate::real::Real;
-use crate::solve::band::BandLayout;
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::sparse::linalg::amd;
 use faer::sparse::linalg::cholesky::{
@@ -59,12 +58,15 @@ pub struct Pattern {
 }
 
 /// Newton's linear algebra done outside this pattern (on the device, `gpu::newton`; or the
-/// device's band twin on the CPU, [`crate::solve::band::CpuBand`]), on the DOF numbering of its
-/// band layout. It holds one Hessian and one factor: Newton factorises before every solve, and
+/// device's band twin on the CPU, [`crate::solve::band::CpuBand`]), in its own DOF numbering
+/// ([`Linear::dofs`]). It holds one Hessian and one factor: Newton factorises before every solve, and
 /// no solve uses an older factor than the last one.
 pub trait Linear: Send + Sync {
-    /// The DOF numbering and band of the matrices.
-    fn layout(&self) -> &BandLayout;
+    /// The matrices' DOF numbering: each node's first DOF (x; y is the next), `u32::MAX` for a
+    /// clamped node.
+    fn dofs(&self) -> &[u32];
+    /// Free DOFs (the matrices' dimension).
+    fn n(&self) -> usize;
     /// Assembles the Hessian at displacements `u` (all nodes, flat; handed over, so that a
     /// device can send it as it is) with the rest lengths at fraction `frac` of the ramp;
     /// returns its largest |diagonal entry| (at least the smallest positive normal number).
@@ -439,14 +441,14 @@ impl Pattern {
         }
     }
 
-    /// The pattern of `t` whose linear algebra is `lin`'s (its layout numbers the DOFs): the
+    /// The pattern of `t` whose linear algebra is `lin`'s (in its DOF numbering): the
     /// assembled "values" are then only the largest |diagonal entry|, and the factor lives in
     /// `lin`. The rest lengths Newton assembles at reach `lin` as their fraction of the ramp,
     /// read off the bond with the largest ramp (equal to the rest lengths to round-off).
     pub fn external<T: Real>(t: &Terms<T>, lin: Arc<dyn Linear>) -> Pattern {
-        let dof = lin.layout().dofs().to_vec();
-        assert_eq!(dof.len(), t.n_nodes, "layout of another network");
-        let n = lin.layout().n;
+        let dof = lin.dofs().to_vec();
+        assert_eq!(dof.len(), t.n_nodes, "numbering of another network");
+        let n = lin.n();
         let ramp = (0..t.n_bonds())
             .map(|b| (b, t.len0[b].to_f64(), t.rest_final[b].to_f64()))
             .filter(|&(_, l, r)| l != r)
@@ -463,6 +465,12 @@ impl Pattern {
             block: None,
             ext: Some(External { lin, ramp }),
         }
+    }
+
+    /// Each node's first DOF (x; y is the next) in this pattern's numbering, `u32::MAX` for a
+    /// clamped node.
+    pub fn dofs(&self) -> &[u32] {
+        &self.dof
     }
 
     /// Number of free degrees of freedom.
