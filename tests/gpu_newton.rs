@@ -151,6 +151,39 @@ fn device_newton_on_the_sparse_factor_lands_in_cpu_newtons_minimum() {
     );
 }
 
+/// The sparse factor's device Newton on a device that fails mid-protocol: the batch ends with
+/// the failure at once (every worker joined: the call returns), the batch that had finished
+/// keeps its results and the failed one gives none.
+#[test]
+fn a_device_lost_under_the_sparse_factor_keeps_the_finished_batch_only() {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let gpu = open_for_test(true).expect("an f64 adapter");
+    let nets: Vec<Network> = cases().into_iter().take(4).collect();
+    let refs: Vec<&Network> = nets.iter().collect();
+    let opts = SolveOptions::default_for::<f64>(Method::Newton);
+    let gopts = GpuOptions {
+        slots: Some(2),
+        ..GpuOptions::default()
+    };
+    // The first batch's rounds, counted on a healthy run: fail a few rounds into the second.
+    let (healthy, st) = relax_newton_sparse(&gpu, &refs[..2], &opts, &gopts);
+    assert!(healthy.error.is_none());
+    let calls = AtomicUsize::new(0);
+    let limit = st.rounds as usize + 1 + 5;
+    let failure =
+        || (calls.fetch_add(1, Ordering::SeqCst) > limit).then(|| "device lost (test)".to_string());
+    let (out, _) = fibernet::gpu::newton_sparse::relax_newton_sparse_with(
+        &gpu, &refs, &opts, &gopts, &failure,
+    );
+    assert!(
+        matches!(out.error, Some(fibernet::gpu::GpuError::Lost(_))),
+        "{:?}",
+        out.error
+    );
+    assert!(out.results[0].is_some() && out.results[1].is_some());
+    assert!(out.results[2].is_none() && out.results[3].is_none());
+}
+
 /// A device that fails mid-protocol: the batch ends with the failure, at once and without a
 /// panic, and no half-done result comes back; `run_records` then reruns every realization on
 /// the CPU (records say backend "cpu").

@@ -14,7 +14,9 @@
 //! round-off (`tests/gpu_sparse.rs`).
 //!
 //! The realizations run in batches of at most `--gpu-slots` (256 if not given) one after
-//! another: a batch waits for its slowest realization (no in-flight refill yet).
+//! another: a batch waits for its slowest realization (no in-flight refill yet). A device that
+//! fails ends its batch at once, keeps the batches that had finished and leaves the rest to
+//! `run_records`'s CPU rerun, as the band path does.
 
 use super::adapter::{guarded, Gpu};
 use super::newton::DeviceNewtonStats;
@@ -119,11 +121,25 @@ pub fn relax_newton_sparse(
     opts: &SolveOptions,
     gopts: &GpuOptions,
 ) -> (BatchOutcome, DeviceNewtonStats) {
+    relax_newton_sparse_with(gpu, nets, opts, gopts, &|| gpu.failure())
+}
+
+/// [`relax_newton_sparse`] with the device's failure report asked through `failure` (before
+/// every batch and after every round; tests inject a failure mid-protocol). A failure ends the
+/// batch at once: its workers' requests go unanswered and they stop, and none of its results
+/// comes back.
+pub fn relax_newton_sparse_with(
+    gpu: &Gpu,
+    nets: &[&Network],
+    opts: &SolveOptions,
+    gopts: &GpuOptions,
+    failure: &(dyn Fn() -> Option<String> + Sync),
+) -> (BatchOutcome, DeviceNewtonStats) {
     let mut out = BatchOutcome::empty(nets.len());
     let mut total = DeviceNewtonStats::default();
     let size = gopts.slots.unwrap_or(MAX_BATCH).clamp(1, MAX_BATCH);
     for (c, chunk) in nets.chunks(size).enumerate() {
-        let run = guarded(&|| gpu.failure(), || batch(gpu, chunk, opts));
+        let run = guarded(failure, || batch(gpu, chunk, opts, failure));
         match run {
             Ok((results, st)) => {
                 for (k, r) in results.into_iter().enumerate() {
@@ -150,6 +166,7 @@ fn batch(
     gpu: &Gpu,
     nets: &[&Network],
     opts: &SolveOptions,
+    failure: &(dyn Fn() -> Option<String> + Sync),
 ) -> Result<(Vec<Relaxed<f64>>, DeviceNewtonStats), GpuError> {
     let jobs: Vec<(Terms<f64>, Arc<Pattern>)> = nets
         .iter()
@@ -181,7 +198,7 @@ fn batch(
                 relax_prepared(net, t, &prep, opts, Start::Reference, &mut |_, _| {})
             }));
         }
-        let stats = serve(gpu, &mut dev, &req_rx, &rep_tx);
+        let stats = serve(failure, &mut dev, &req_rx, &rep_tx);
         // Dropping the replies unblocks any worker still waiting after a device failure.
         drop(rep_tx);
         let results: Vec<Relaxed<f64>> = handles
@@ -194,7 +211,7 @@ fn batch(
 
 /// The server loop: rounds until every realization is done.
 fn serve(
-    gpu: &Gpu,
+    failure: &dyn Fn() -> Option<String>,
     dev: &mut SparseBatch,
     req_rx: &Receiver<(usize, Request)>,
     rep_tx: &[Sender<Reply>],
@@ -246,7 +263,7 @@ fn serve(
         } else {
             vec![None; n]
         };
-        if let Some(f) = gpu.failure() {
+        if let Some(f) = failure() {
             return Err(GpuError::Lost(f));
         }
         st.rounds += 1;
