@@ -118,6 +118,17 @@ pub struct DeviceNewtonStats {
     pub solves: u64,
 }
 
+impl std::ops::AddAssign for DeviceNewtonStats {
+    /// The counts of two batches together.
+    fn add_assign(&mut self, o: DeviceNewtonStats) {
+        self.rounds += o.rounds;
+        self.factorizations += o.factorizations;
+        self.failed_factorizations += o.failed_factorizations;
+        self.assemblies += o.assemblies;
+        self.solves += o.solves;
+    }
+}
+
 /// Slots of a device Newton batch at most (each has a host thread).
 const MAX_SLOTS: usize = 256;
 

@@ -13,8 +13,8 @@
 //! CPU's own (`solve::newton::block` is its twin), so device and CPU Newton take the same path to
 //! round-off (`tests/gpu_sparse.rs`).
 //!
-//! The realizations run in batches of at most `--gpu-slots` (256 if not given) one after
-//! another: a batch waits for its slowest realization (no in-flight refill yet). A device that
+//! The realizations run in batches of at most `--gpu-slots` (1,024 if not given, at most 4,096;
+//! smaller where the factors would not fit the adapter's binding limit) one after another: a batch waits for its slowest realization (no in-flight refill yet). A device that
 //! fails ends its batch at once, keeps the batches that had finished and leaves the rest to
 //! `run_records`'s CPU rerun, as the band path does.
 
@@ -30,8 +30,14 @@ use crate::solve::{relax_prepared, Prepared, Relaxed, SolveOptions, Start};
 use std::sync::mpsc::{channel, Receiver, Sender};
 use std::sync::{Arc, Mutex};
 
-/// Batches of at most this many realizations (each has a host thread).
-const MAX_BATCH: usize = 256;
+/// Batches of at most this many realizations (each has a host thread): the kernel is
+/// latency-bound, so its throughput grows with the realizations in flight
+/// (`results/gpu/README.md`). A batch whose factors do not fit the adapter's binding limit is
+/// split in halves until they do.
+const MAX_BATCH: usize = 4096;
+
+/// The batch's default size without `--gpu-slots`.
+const DEFAULT_BATCH: usize = 1024;
 
 /// What a realization asks the device for.
 enum Request {
@@ -113,7 +119,7 @@ impl Linear for SparseLinear {
 }
 
 /// Relaxes `nets` with Newton (`opts`, f64) on the device's sparse factor, in batches of at most
-/// `gopts.slots` (256 if not given). A device failure keeps the results of the batches that had
+/// `gopts.slots` (1,024 if not given). A device failure keeps the results of the batches that had
 /// finished and leaves the others `None` with the error.
 pub fn relax_newton_sparse(
     gpu: &Gpu,
@@ -137,7 +143,7 @@ pub fn relax_newton_sparse_with(
 ) -> (BatchOutcome, DeviceNewtonStats) {
     let mut out = BatchOutcome::empty(nets.len());
     let mut total = DeviceNewtonStats::default();
-    let size = gopts.slots.unwrap_or(MAX_BATCH).clamp(1, MAX_BATCH);
+    let size = gopts.slots.unwrap_or(DEFAULT_BATCH).clamp(1, MAX_BATCH);
     for (c, chunk) in nets.chunks(size).enumerate() {
         let run = guarded(failure, || batch(gpu, chunk, opts, failure));
         match run {
@@ -145,11 +151,7 @@ pub fn relax_newton_sparse_with(
                 for (k, r) in results.into_iter().enumerate() {
                     out.results[c * size + k] = Some(r);
                 }
-                total.rounds += st.rounds;
-                total.factorizations += st.factorizations;
-                total.failed_factorizations += st.failed_factorizations;
-                total.assemblies += st.assemblies;
-                total.solves += st.solves;
+                total += st;
             }
             Err(e) => {
                 out.error = Some(e);
@@ -177,6 +179,17 @@ fn batch(
         })
         .collect();
     let pats: Vec<&Pattern> = jobs.iter().map(|j| j.1.as_ref()).collect();
+    let bytes: u64 = pats.iter().map(|p| SparseBatch::bytes_of(p)).sum();
+    if bytes > SparseBatch::binding_limit(gpu) && nets.len() > 1 {
+        drop(pats);
+        drop(jobs);
+        let (a, b) = nets.split_at(nets.len() / 2);
+        let (mut ra, mut sa) = batch(gpu, a, opts, failure)?;
+        let (rb, sb) = batch(gpu, b, opts, failure)?;
+        ra.extend(rb);
+        sa += sb;
+        return Ok((ra, sa));
+    }
     let mut dev = SparseBatch::new(gpu, &pats)?;
     let (req_tx, req_rx) = channel::<(usize, Request)>();
     std::thread::scope(|sc| {

@@ -102,6 +102,21 @@ fn push(out: &mut Vec<u32>, v: &[u32]) -> u32 {
 }
 
 impl<'g> SparseBatch<'g> {
+    /// Bytes of the f64 buffer one realization of `pattern` takes (its Hessian's values, L,
+    /// the diagonal factors, the accumulator and the right-hand side).
+    pub fn bytes_of(pattern: &Pattern) -> u64 {
+        let nb = (pattern.n() / 2) as u64;
+        let blocks = pattern.factor_profile().map_or(0, |f| f.blocks);
+        8 * (pattern.nnz() as u64 + 4 * blocks + 9 * nb)
+    }
+
+    /// The largest buffer the adapter binds (bytes).
+    pub fn binding_limit(gpu: &Gpu) -> u64 {
+        gpu.limits
+            .max_storage_buffer_binding_size
+            .min(gpu.limits.max_buffer_size)
+    }
+
     /// The batch of `patterns` (each made with the 2x2-block factorisation,
     /// `Factorization::NodeBlockSimplicial`) on `gpu` (which needs SHADER_F64).
     pub fn new(gpu: &'g Gpu, patterns: &[&Pattern]) -> Result<SparseBatch<'g>, GpuError> {
@@ -193,10 +208,7 @@ impl<'g> SparseBatch<'g> {
             (factor_iters.div_ceil(budget.max(1) as u64) + 1) as u32
         };
         let bytes = 8 * n_num as u64;
-        let limit = gpu
-            .limits
-            .max_storage_buffer_binding_size
-            .min(gpu.limits.max_buffer_size);
+        let limit = SparseBatch::binding_limit(gpu);
         if bytes > limit {
             return Err(GpuError::Unsupported(format!(
                 "{} realizations' sparse factors take {bytes} bytes, more than the adapter binds ({limit})",
