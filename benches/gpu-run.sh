@@ -69,7 +69,8 @@ stamp "device: $device, $(nproc) CPU cores"
 
 : >"$out/gpu-tests.txt"
 for t in "${tests[@]}"; do
-    timeout 90 "$t" >>"$out/gpu-tests.txt" 2>&1
+    # 90 s a suite on a GPU; 180 s on a software adapter (gpu_newton took 84 s on lavapipe).
+    timeout "$([ "$small" = 1 ] && echo 180 || echo 90)" "$t" >>"$out/gpu-tests.txt" 2>&1
     rc=$?
     if [ "$rc" = 0 ]; then
         stamp "tests $(basename "$t"): ok"
@@ -116,7 +117,9 @@ python3 benches/device-newton.py "$out/device-newton" "$device" >"$out/device-ne
 # All of the machine's cores: the CPU baseline is this machine's own Newton throughput.
 plan=(--gpu-session --backends gpu)
 [ "$small" = 1 ] && plan+=(--small)
-timeout 240 "$bin" bench "${plan[@]}" --out "$out/bench" >"$out/bench.txt" 2>&1
+# 240 s on a GPU; the small plan on a software adapter gets 480 s (lavapipe on a 2-core machine
+# needed more than 240 s for it on 2026-12-22).
+timeout "$([ "$small" = 1 ] && echo 480 || echo 240)" "$bin" bench "${plan[@]}" --out "$out/bench" >"$out/bench.txt" 2>&1
 rc=$?
 if [ "$rc" = 0 ]; then
     stamp "bench: ok"
