@@ -405,6 +405,59 @@ fn a_folder_keeps_its_predictor_setting() {
 }
 
 #[test]
+fn a_folder_keeps_its_factorisation() {
+    let d = tmp("factorization");
+    let mut a = small_args(&d);
+    a.extend(["--no-summary".to_string()]);
+    let other = ["--factorization", "node-block-supernodal"];
+    run_ok(&with(a.clone(), &other));
+    let scene = scene_of(&d);
+    assert_eq!(scene["factorization"], "node-block-supernodal", "pinned");
+    let text = std::fs::read_to_string(d.join("records.jsonl")).unwrap();
+    assert!(
+        text.lines()
+            .all(|l| l.contains("\"factorization\":\"node-block-supernodal\"")),
+        "{text}"
+    );
+    // The default is another factorisation: refused, with the field named.
+    let (code, err) = run(&a);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("factorization"), "{err}");
+    run_ok(&with(a.clone(), &other));
+    // A name that does not exist is refused with what is allowed.
+    let (code, err) = run(&with(
+        small_args(&tmp("factorization-bad")),
+        &["--factorization", "lu"],
+    ));
+    assert_eq!(code, 2, "{err}");
+    assert!(
+        err.contains("factorization") && err.contains("allowed"),
+        "{err}"
+    );
+    // A folder begun before the factorisation was pinned (none in its scene, nor in its
+    // records) takes the resuming sweep's, and pins it from then on.
+    let scene = std::fs::read_to_string(d.join("scene.json")).unwrap();
+    let old: String = scene
+        .lines()
+        .filter(|l| !l.contains("\"factorization\""))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(d.join("scene.json"), old).unwrap();
+    let records: String = text
+        .lines()
+        .map(|l| {
+            format!(
+                "{}\n",
+                l.replace(",\"factorization\":\"node-block-supernodal\"", "")
+            )
+        })
+        .collect();
+    std::fs::write(d.join("records.jsonl"), records).unwrap();
+    run_ok(&a);
+    assert_eq!(scene_of(&d)["factorization"], "node-block-auto");
+}
+
+#[test]
 fn a_folder_keeps_its_step_control_rule() {
     let d = tmp("step-rule");
     let mut a = small_args(&d);

@@ -126,6 +126,7 @@ fn settings(
         predictor,
         step_control,
         presolve,
+        factorization: None,
         accuracy,
     };
     let (opts, precision) = s.solve_options().map_err(py_err)?;

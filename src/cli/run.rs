@@ -56,6 +56,13 @@ pub(crate) struct RunArgs {
     /// against the default's 3 (results/accuracy/branch.md).
     #[arg(long)]
     pub(crate) no_step_control: bool,
+    /// Newton's factorisation on the CPU: node-block-auto (the default: the 2x2-block simplicial
+    /// factor where it is sparse, faer's supernodal one where it is dense), node-block-simplicial,
+    /// node-block-supernodal, node-block, auto, simplicial or supernodal. They give the same
+    /// minimum; they round differently, so a record's own (its `factorization` field) reproduces
+    /// it bit for bit.
+    #[arg(long, value_name = "NAME")]
+    pub(crate) factorization: Option<String>,
     /// The predictor is the default; the flag is accepted so that older commands still run.
     #[arg(long, hide = true)]
     pub(crate) predictor: bool,
@@ -229,6 +236,7 @@ pub(crate) fn settings(a: &RunArgs) -> RunSettings {
         predictor: !a.no_predictor,
         step_control: !a.no_step_control,
         presolve: a.presolve.clone(),
+        factorization: a.factorization.clone(),
         accuracy: a.accuracy,
     }
 }

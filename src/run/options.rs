@@ -1,5 +1,5 @@
 //! The solver settings of one `fibernet run` (method, precision, stop rule, iteration cap,
-//! predictor, step control, presolve, accuracy target), their defaults, and the solver options
+//! predictor, step control, presolve, factorisation, accuracy target), their defaults, and the solver options
 //! they make. One code path for every front end: the command line's flags and the Python
 //! package's keyword arguments carry the same names and defaults and meet the same checks, each
 //! refusal a typed [`Error::Param`] naming the field and what is allowed.
@@ -26,6 +26,8 @@ pub struct RunSettings {
     pub step_control: bool,
     /// Newton: the loose FIRE/CG stage before Newton, `METHOD:STOP`; None: none.
     pub presolve: Option<String>,
+    /// Newton: the CPU's factorisation by name (`Factorization::name`); None: the default.
+    pub factorization: Option<String>,
     /// Accuracy target of the records' verdict, in (0, 1].
     pub accuracy: f64,
 }
@@ -40,6 +42,7 @@ impl Default for RunSettings {
             predictor: true,
             step_control: true,
             presolve: None,
+            factorization: None,
             accuracy: DEFAULT_ACCURACY,
         }
     }
@@ -96,6 +99,17 @@ impl RunSettings {
             }
             opts.presolve =
                 Some(Presolve::parse(p).map_err(|e| Error::param("presolve", p, allowed(e)))?);
+        }
+        if let Some(f) = &self.factorization {
+            if method != Method::Newton {
+                return Err(Error::param(
+                    "factorization",
+                    f,
+                    "needs method newton (the factorisation is Newton's)",
+                ));
+            }
+            opts.factorization = crate::solve::newton::Factorization::parse(f)
+                .map_err(|e| Error::param("factorization", f, allowed(e)))?;
         }
         if !(self.accuracy > 0.0 && self.accuracy <= 1.0) {
             return Err(Error::param(
@@ -155,6 +169,31 @@ mod tests {
         assert_eq!(bad(|s| s.accuracy = 0.0), "accuracy");
         let e = named::<Method>("method", "lbfgs").unwrap_err().to_string();
         assert_eq!(e, "invalid method = lbfgs: allowed are fire, cg, newton");
+    }
+
+    #[test]
+    fn the_factorisation_is_named_or_refused_with_the_names() {
+        let s = RunSettings {
+            factorization: Some("node-block-supernodal".into()),
+            ..RunSettings::default()
+        };
+        let (o, _) = s.solve_options().unwrap();
+        assert_eq!(o.factorization.name(), "node-block-supernodal");
+        let bad = RunSettings {
+            factorization: Some("lu".into()),
+            ..RunSettings::default()
+        };
+        let e = bad.solve_options().unwrap_err().to_string();
+        assert!(
+            e.contains("factorization") && e.contains("node-block-auto"),
+            "{e}"
+        );
+        let cg = RunSettings {
+            method: Method::Cg,
+            factorization: Some("auto".into()),
+            ..RunSettings::default()
+        };
+        assert_eq!(field_of(cg.solve_options().unwrap_err()), "factorization");
     }
 
     #[test]

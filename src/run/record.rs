@@ -51,6 +51,11 @@ pub struct Record {
     /// records made before rule 2, which followed rule 1.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub step_rule: Option<u32>,
+    /// The CPU Newton's factorisation (`SolveOptions::factorization`, e.g. `node-block-auto`):
+    /// factorisations round differently, so reproducing a record bit for bit needs its own.
+    /// Absent for CG and FIRE, Newton on the device, and records made before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub factorization: Option<String>,
     /// Sub-steps each protocol step was solved in under step control (1: not subdivided);
     /// absent without step control.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -297,6 +302,8 @@ impl Record {
             predictor: opts.predictor && opts.method == crate::solve::Method::Newton,
             step_control: controlled,
             step_rule: controlled.then_some(opts.step_rule),
+            factorization: (opts.method == crate::solve::Method::Newton && prov.backend != "gpu")
+                .then(|| opts.factorization.name().to_string()),
             substeps: controlled.then(|| relaxed.steps.iter().map(|s| s.substeps).collect()),
             presolve: opts.presolve.map(|p| p.describe()),
             presolve_iterations: opts.presolve.map(|_| {

@@ -97,6 +97,10 @@ pub struct SweepArgs {
     /// folders begun before 2026-12-17; scene field `step_rule`).
     #[arg(long)]
     pub step_rule: Option<u32>,
+    /// Newton: the CPU's factorisation, node-block-auto (the default) or another of `fibernet
+    /// run --factorization` (scene field `factorization`; a folder keeps the one it began with).
+    #[arg(long, value_name = "NAME")]
+    pub factorization: Option<String>,
     /// Newton: a loose FIRE/CG stage before Newton in every step, e.g. fire:force:1e-4 (scene
     /// field `presolve`; on the GPU backend this is the hybrid).
     #[arg(long, value_name = "METHOD:STOP")]
@@ -200,6 +204,9 @@ impl SweepArgs {
         }
         if self.step_rule.is_some() {
             s.step_rule = self.step_rule;
+        }
+        if self.factorization.is_some() {
+            s.factorization = self.factorization.clone();
         }
         if self.presolve.is_some() {
             s.presolve = self.presolve.clone();

@@ -43,6 +43,15 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<Vec<Record>> {
                         first_difference(&s0.identity(), &spec.identity())
                     );
                 }
+                if let (Some(a), Some(b)) = (&s0.factorization, &spec.factorization) {
+                    if a != b {
+                        bail!(
+                            "{} and {} were made with different factorisations ({a} vs {b}): refusing to merge",
+                            d0.display(),
+                            dir.display(),
+                        );
+                    }
+                }
                 if s0.accuracy() != spec.accuracy() {
                     bail!(
                         "{} and {} judged their records at different accuracy targets ({} vs {}): refusing to merge",

@@ -76,6 +76,7 @@ pub fn claim_dir(dir: &Path, spec: &SweepSpec, shard: Shard) -> Result<()> {
             );
         }
         check_same_accuracy(dir, &old, spec)?;
+        check_same_factorization(dir, &old, spec)?;
     }
     let text = serde_json::to_string_pretty(spec)? + "\n";
     crate::io::write(&path, text.as_bytes())?;
@@ -91,6 +92,19 @@ pub fn claim_dir(dir: &Path, spec: &SweepSpec, shard: Shard) -> Result<()> {
         }
     }
     crate::io::write(&shard_path, format!("{shard}\n").as_bytes())
+}
+
+/// Refuses a folder pinned to another factorisation than `spec`'s (a folder begun before the
+/// factorisation was pinned holds none and takes `spec`'s).
+fn check_same_factorization(dir: &Path, old: &SweepSpec, spec: &SweepSpec) -> Result<()> {
+    let want = spec.solve_options()?.factorization.name();
+    match old.factorization.as_deref() {
+        Some(f) if f != want => bail!(
+            "{} holds records made with the factorisation {f}, not {want}; set \"factorization\": \"{f}\" in the scene to resume it, or use another --out folder",
+            dir.display()
+        ),
+        _ => Ok(()),
+    }
 }
 
 /// Refuses a folder whose records were judged at another accuracy target than `spec`'s (a folder
@@ -279,6 +293,16 @@ fn check_same_solver(spec: &SweepSpec, records: &[Record], out: &Path) -> Result
                 "{} holds records made {} protocol step control; set \"step_control\": {with} in the scene to resume it, or use another --out folder",
                 out.display(),
                 if with { "with" } else { "without" },
+            );
+        }
+        if let Some(f) = r
+            .factorization
+            .as_deref()
+            .filter(|&f| f != opts.factorization.name())
+        {
+            bail!(
+                "{} holds records made with the factorisation {f}; set \"factorization\": \"{f}\" in the scene to resume it, or use another --out folder",
+                out.display(),
             );
         }
         if let Some(rule) = r.step_rule_followed().filter(|&x| x != opts.step_rule) {

@@ -67,6 +67,14 @@ pub struct SweepSpec {
     /// none and count as 1.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub step_rule: Option<u32>,
+    /// Newton: the CPU's factorisation (`SolveOptions::factorization`, e.g. `node-block-auto`);
+    /// null for the default, pinned when the sweep starts. Factorisations round differently
+    /// (D_far by up to about 7e-7 relative on creeping networks), so a folder keeps one; it
+    /// changes no record's branch, so it is not part of the folder's identity, and a folder
+    /// refuses to be resumed with another. Folders begun before it was pinned hold none and take
+    /// the resuming sweep's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub factorization: Option<String>,
     /// Newton: a loose FIRE/CG stage before Newton in every protocol step, `fire:force:TOL` or
     /// `cg:force:TOL`; with backend `gpu` (or `auto` on a hardware GPU) the device runs it and
     /// the host's cores polish (the hybrid). Null: none.
@@ -117,6 +125,7 @@ impl Default for SweepSpec {
             predictor: None,
             step_control: None,
             step_rule: None,
+            factorization: None,
             presolve: None,
             accuracy: None,
             rest: 0.9,
@@ -231,6 +240,16 @@ impl SweepSpec {
                 ));
             }
             opts.step_rule = r;
+        }
+        if let Some(f) = &self.factorization {
+            if method != Method::Newton {
+                return Err(field_err(
+                    "factorization".into(),
+                    "needs method newton (the factorisation is Newton's)",
+                ));
+            }
+            opts.factorization = crate::solve::newton::Factorization::parse(f)
+                .map_err(|e| field_err("factorization".into(), e))?;
         }
         if let Some(p) = &self.presolve {
             if method != Method::Newton {
@@ -378,6 +397,9 @@ impl SweepSpec {
         if self.step_rule.is_none() && opts.step_control {
             self.step_rule = Some(opts.step_rule);
         }
+        if self.factorization.is_none() && opts.method == Method::Newton {
+            self.factorization = Some(opts.factorization.name().to_string());
+        }
         if self.accuracy.is_none() {
             self.accuracy = Some(self.accuracy());
         }
@@ -434,6 +456,8 @@ impl SweepSpec {
             step_rule: self.step_rule_followed(),
             // The verdict's target changes no record; `claim_dir` checks it on resume.
             accuracy: None,
+            // Nor does the factorisation change a record's branch; `claim_dir` checks it too.
+            factorization: None,
             ..self.clone()
         }
     }

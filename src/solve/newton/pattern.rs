@@ -143,6 +143,21 @@ impl Factorization {
         )
     }
 
+    /// The factorisation named `name` ([`Factorization::name`]); the error lists the names.
+    pub fn parse(name: &str) -> Result<Factorization, String> {
+        Factorization::ALL
+            .into_iter()
+            .find(|f| f.name() == name)
+            .ok_or_else(|| {
+                let names: Vec<&str> = Factorization::ALL.iter().map(|f| f.name()).collect();
+                format!(
+                    "{name:?} is no factorisation, allowed are {} ({} is the default)",
+                    names.join(", "),
+                    Factorization::default().name()
+                )
+            })
+    }
+
     pub fn name(self) -> &'static str {
         match self {
             Factorization::Auto => "auto",
