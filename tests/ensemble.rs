@@ -404,6 +404,24 @@ fn a_folder_keeps_its_predictor_setting() {
     );
 }
 
+/// Rewrites folder `d` as a version before `key` existed would have written it: `key` gone
+/// from its scene, and `fragment` (the key as its records write it) from every record.
+fn as_if_older(d: &Path, key: &str, fragment: &str) {
+    let scene = std::fs::read_to_string(d.join("scene.json")).unwrap();
+    let old: String = scene
+        .lines()
+        .filter(|l| !l.contains(&format!("\"{key}\"")))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(d.join("scene.json"), old).unwrap();
+    let text = std::fs::read_to_string(d.join("records.jsonl")).unwrap();
+    let records: String = text
+        .lines()
+        .map(|l| format!("{}\n", l.replace(fragment, "")))
+        .collect();
+    std::fs::write(d.join("records.jsonl"), records).unwrap();
+}
+
 #[test]
 fn a_folder_keeps_its_factorisation() {
     let d = tmp("factorization");
@@ -436,23 +454,11 @@ fn a_folder_keeps_its_factorisation() {
     );
     // A folder begun before the factorisation was pinned (none in its scene, nor in its
     // records) takes the resuming sweep's, and pins it from then on.
-    let scene = std::fs::read_to_string(d.join("scene.json")).unwrap();
-    let old: String = scene
-        .lines()
-        .filter(|l| !l.contains("\"factorization\""))
-        .map(|l| format!("{l}\n"))
-        .collect();
-    std::fs::write(d.join("scene.json"), old).unwrap();
-    let records: String = text
-        .lines()
-        .map(|l| {
-            format!(
-                "{}\n",
-                l.replace(",\"factorization\":\"node-block-supernodal\"", "")
-            )
-        })
-        .collect();
-    std::fs::write(d.join("records.jsonl"), records).unwrap();
+    as_if_older(
+        &d,
+        "factorization",
+        ",\"factorization\":\"node-block-supernodal\"",
+    );
     run_ok(&a);
     assert_eq!(scene_of(&d)["factorization"], "node-block-auto");
 }
@@ -486,18 +492,7 @@ fn a_folder_keeps_its_step_control_rule() {
         "{err}"
     );
     // A folder begun before rule 2 (no `step_rule` in its scene and records) is rule 1's.
-    let scene = std::fs::read_to_string(d.join("scene.json")).unwrap();
-    let old: String = scene
-        .lines()
-        .filter(|l| !l.contains("\"step_rule\""))
-        .map(|l| format!("{l}\n"))
-        .collect();
-    std::fs::write(d.join("scene.json"), old).unwrap();
-    let records: String = text
-        .lines()
-        .map(|l| format!("{}\n", l.replace(",\"step_rule\":1", "")))
-        .collect();
-    std::fs::write(d.join("records.jsonl"), records).unwrap();
+    as_if_older(&d, "step_rule", ",\"step_rule\":1");
     // check-folder reads it as rule 1's, and finds nothing wrong.
     let (code, err) = run(&["check-folder".to_string(), d.to_str().unwrap().to_string()]);
     assert_eq!(code, 0, "{err}");
