@@ -51,7 +51,7 @@ _U32 = ("model", "steps")
 _INTS = ("model", "nd", "steps", "seed", "inner", "placement", "annulus", "max_iter", "threads")
 _BOOLS = ("predictor", "step_control")
 _STRS = ("rules", "method", "precision", "backend")
-_OPT_STRS = ("stop", "presolve", "check_against")
+_OPT_STRS = ("stop", "presolve", "factorization", "check_against")
 
 
 def _checked(kw):
@@ -111,6 +111,7 @@ def run(
     predictor=True,
     step_control=True,
     presolve=None,
+    factorization=None,
     accuracy=1e-6,
     check_against=None,
     backend="auto",
@@ -160,6 +161,10 @@ def run(
         Newton's tangent predictor and protocol step control (ignored by cg and fire).
     presolve : str or None
         Newton only: a loose stage before Newton, e.g. ``"fire:force:1e-4"``.
+    factorization : str or None
+        Newton only: the CPU's factorisation, e.g. ``"node-block-supernodal"``; None: the
+        default (``"node-block-auto"``). They give the same minimum and round differently; the
+        record's ``factorization`` names the one used.
     accuracy : float
         Relative D_far accuracy target of the ``usable`` verdict, in (0, 1].
     check_against : str or None
@@ -356,6 +361,7 @@ def relax(
     predictor=True,
     step_control=True,
     presolve=None,
+    factorization=None,
     accuracy=1e-6,
     check_against=None,
     source=None,
@@ -374,7 +380,7 @@ def relax(
         of a network file.
     steps : int or None
         Protocol steps; None: the network's own (a file's ``protocol.steps``, 10 if absent).
-    method, precision, stop, max_iter, predictor, step_control, presolve, accuracy, check_against
+    method, precision, stop, max_iter, predictor, step_control, presolve, factorization, accuracy, check_against
         As in :func:`run`.
     source : str or None
         The record's ``source``; default the file's path, or ``"python"`` for a dict.
@@ -418,6 +424,7 @@ def relax(
             predictor=predictor,
             step_control=step_control,
             presolve=presolve,
+            factorization=factorization,
             accuracy=accuracy,
             check_against=check_against,
         )

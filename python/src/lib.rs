@@ -116,6 +116,7 @@ fn settings(
     predictor: bool,
     step_control: bool,
     presolve: Option<String>,
+    factorization: Option<String>,
     accuracy: f64,
 ) -> PyResult<(SolveOptions, Precision, f64)> {
     let s = RunSettings {
@@ -126,7 +127,7 @@ fn settings(
         predictor,
         step_control,
         presolve,
-        factorization: None,
+        factorization,
         accuracy,
     };
     let (opts, precision) = s.solve_options().map_err(py_err)?;
@@ -232,13 +233,14 @@ fn settings_kw(kw: &Bound<'_, PyDict>) -> PyResult<(SolveOptions, Precision, f64
         arg(kw, "predictor")?,
         arg(kw, "step_control")?,
         arg(kw, "presolve")?,
+        arg(kw, "factorization")?,
         arg(kw, "accuracy")?,
     )
 }
 
 /// `run(*, r2, r1, dr, p, kappa, model, nd, rest, steps, seed, inner, placement, annulus, rules,
-/// method, precision, stop, max_iter, predictor, step_control, presolve, accuracy,
-/// check_against, backend)`: one realization of the scene, relaxed; its record as the JSON line
+/// method, precision, stop, max_iter, predictor, step_control, presolve, factorization,
+/// accuracy, check_against, backend)`: one realization of the scene, relaxed; its record as the JSON line
 /// `fibernet run` prints.
 fn run(py: Python<'_>, kw: &Bound<'_, PyDict>) -> PyResult<Py<PyAny>> {
     let scene = scene_kw(kw)?;
@@ -436,7 +438,7 @@ fn defaults(py: Python<'_>, _: &Bound<'_, PyDict>) -> PyResult<Py<PyAny>> {
         "rules": s.rules.to_string(),
         "method": r.method.name(), "precision": r.precision.name(), "stop": r.stop,
         "max_iter": r.max_iter, "predictor": r.predictor, "step_control": r.step_control,
-        "presolve": r.presolve, "accuracy": r.accuracy,
+        "presolve": r.presolve, "factorization": r.factorization, "accuracy": r.accuracy,
     })
     .to_string();
     Ok(text.into_pyobject(py)?.into_any().unbind())

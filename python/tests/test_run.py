@@ -42,7 +42,8 @@ def test_the_keyword_defaults_are_the_librarys():
     for name, value in lib.items():
         assert sig[name].default == value, name
     rel = inspect.signature(fibernet.relax).parameters
-    for name in ("method", "precision", "stop", "max_iter", "predictor", "step_control", "accuracy"):
+    for name in ("method", "precision", "stop", "max_iter", "predictor", "step_control",
+                 "factorization", "accuracy"):
         assert rel[name].default == lib[name], name
 
 
@@ -61,6 +62,7 @@ BAD = [
     (dict(stop="energy:1"), "stop = energy:1", "force:TOL"),
     (dict(presolve="fire:force:1e-4", method="cg"), "presolve", "newton"),
     (dict(max_iter=0), "max_iter = 0", ">= 1"),
+    (dict(factorization="lu"), "factorization = lu", "node-block-auto"),
     (dict(accuracy=2.0), "accuracy = 2", "(0, 1]"),
     (dict(rules="paper+nope"), "rules", "second-shell"),
     (dict(backend="tpu"), "backend = tpu", "auto, gpu, cpu"),
@@ -139,3 +141,9 @@ def test_the_gpu_backend_gives_the_command_lines_record(cli):
         pytest.skip(f"no GPU adapter: {e}")
     ref = cli_record(cli, "run", *flags(**scene))
     assert rec["backend"] == "gpu" and without_wall(rec) == without_wall(ref)
+
+
+def test_the_factorisation_is_a_setting_its_record_names():
+    rec = fibernet.run(r2=8, r1=4, factorization="node-block-supernodal", backend="cpu")
+    assert rec["factorization"] == "node-block-supernodal"
+    assert fibernet.run(r2=8, r1=4, backend="cpu")["factorization"] == "node-block-auto"
