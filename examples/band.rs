@@ -176,7 +176,7 @@ fn sparse_alternative() {
             println!(
                 "| {r2} | {p} | {} | {:.1} | {:.2e} | {:.1} | {} | {} | {} | {:.2} | {} |",
                 f.n,
-                (f.l_entries * 8) as f64 / 1e6,
+                (f.l_entries() * 8) as f64 / 1e6,
                 2.0 * f.multiply_adds as f64,
                 band / f.multiply_adds as f64,
                 f.etree_height,

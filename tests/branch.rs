@@ -73,7 +73,7 @@ fn the_comparison_flags_an_off_branch_result() {
         assert!(r.ref8.converged() && r.ref16.converged() && r.ref32.converged());
         // Both references' D_far is determined to the default accuracy target by their own
         // error estimates.
-        assert!(r.ref8.usable && r.ref16.usable, "case {}", r.case.id);
+        assert!(r.ref8.usable() && r.ref16.usable(), "case {}", r.case.id);
         assert!(
             r.unsettled().is_none(),
             "case {}: {:?}",
@@ -104,7 +104,7 @@ fn the_comparison_flags_an_off_branch_result() {
     assert!(j.off_branch && j.other_basin, "{j:?}");
     // Another minimum is invisible to the run's own error estimate (it is converged there): a
     // silent error, which is what the suite exists to find.
-    assert!(ex.runs[k].usable);
+    assert!(ex.runs[k].usable());
     assert!(
         (ex.ref8.d_far - 2.713384e-2).abs() < 1e-8,
         "{}",
@@ -136,12 +136,12 @@ fn a_run_whose_d_far_is_not_determined_is_flagged_not_usable() {
     );
     let run = solve(&c.net, &settings()[0].opts, 1);
     assert!(run.converged(), "{:?}", run.status);
-    assert!(!run.usable, "D_far {}", run.d_far);
+    assert!(!run.usable(), "D_far {}", run.d_far);
     // A run that did not converge is never usable.
     let mut opts = settings()[0].opts;
     opts.max_iter = 1;
     let cut = solve(&small().net, &opts, 1);
-    assert!(!cut.converged() && !cut.usable, "{:?}", cut.status);
+    assert!(!cut.converged() && !cut.usable(), "{:?}", cut.status);
 }
 
 #[test]

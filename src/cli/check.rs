@@ -91,7 +91,7 @@ pub(crate) fn cmd_check_branch(a: &BranchArgs) -> anyhow::Result<ExitCode> {
     let flagged = results
         .iter()
         .filter(|r| bad.contains(&r.case.id))
-        .filter(|r| !r.runs[0].usable)
+        .filter(|r| !r.runs[0].usable())
         .count();
     eprintln!(
         "{} cases; the default is off-branch or not converged on {} counted case(s){}, {flagged} \

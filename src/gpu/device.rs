@@ -535,38 +535,12 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
             .collect())
     }
 
-    /// The bytes of several buffer spans `(buffer, offset, length)` (multiples of 4), copied into
-    /// one staging buffer and read with one wait.
+    /// The bytes of several buffer spans ([`read_spans`]).
     pub(crate) fn read_spans(
         &self,
         spans: &[(&wgpu::Buffer, u64, u64)],
     ) -> Result<Vec<Vec<u8>>, GpuError> {
-        let total: u64 = spans.iter().map(|s| s.2).sum();
-        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("readback"),
-            size: total.max(4),
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let mut enc = self
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-        let mut at = 0;
-        for &(src, off, len) in spans {
-            if len > 0 {
-                enc.copy_buffer_to_buffer(src, off, &staging, at, len);
-            }
-            at += len;
-        }
-        let idx = self.queue.submit([enc.finish()]);
-        let view = map_and_read(self.device, &staging, idx)?;
-        let mut out = Vec::with_capacity(spans.len());
-        let mut at = 0usize;
-        for &(_, _, len) in spans {
-            out.push(view[at..at + len as usize].to_vec());
-            at += len as usize;
-        }
-        Ok(out)
+        read_spans(self.device, self.queue, spans)
     }
 
     pub(crate) fn dispatch(&self, pass: &mut wgpu::ComputePass, id: KernelId) {
@@ -738,8 +712,41 @@ impl<'a, T: GpuReal> DeviceBatch<'a, T> {
     }
 }
 
+/// The bytes of several buffer spans `(buffer, offset, length)` (multiples of 4), copied into
+/// one staging buffer after the work submitted so far and read with one wait.
+pub(crate) fn read_spans(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    spans: &[(&wgpu::Buffer, u64, u64)],
+) -> Result<Vec<Vec<u8>>, GpuError> {
+    let total: u64 = spans.iter().map(|s| s.2).sum();
+    let staging = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("readback"),
+        size: total.max(4),
+        usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
+    let mut at = 0;
+    for &(src, off, len) in spans {
+        if len > 0 {
+            enc.copy_buffer_to_buffer(src, off, &staging, at, len);
+        }
+        at += len;
+    }
+    let idx = queue.submit([enc.finish()]);
+    let view = map_and_read(device, &staging, idx)?;
+    let mut out = Vec::with_capacity(spans.len());
+    let mut at = 0usize;
+    for &(_, _, len) in spans {
+        out.push(view[at..at + len as usize].to_vec());
+        at += len as usize;
+    }
+    Ok(out)
+}
+
 /// Maps `staging` once submission `idx` (which fills it) is done, and returns a copy of its bytes.
-pub(crate) fn map_and_read(
+fn map_and_read(
     device: &wgpu::Device,
     staging: &wgpu::Buffer,
     idx: wgpu::SubmissionIndex,

@@ -58,10 +58,11 @@ enum Reply {
 /// One realization's handle on the device's sparse factor (`newton::Linear`).
 pub struct SparseLinear {
     slot: usize,
-    terms: Terms<f64>,
+    terms: Arc<Terms<f64>>,
     pattern: Arc<Pattern>,
-    /// The last assembled values, and whether the device has them.
-    values: Mutex<(Vec<f64>, bool)>,
+    /// The last assembled values until they go to the device with the next factorisation
+    /// request (empty then: later shifts of the same Hessian send none).
+    values: Mutex<Vec<f64>>,
     tx: Sender<(usize, Request)>,
     rx: Mutex<Receiver<Reply>>,
 }
@@ -92,17 +93,14 @@ impl Linear for SparseLinear {
     fn assemble(&self, u: Vec<f64>, frac: f64) -> f64 {
         let rest = self.terms.rest_at_fraction(frac);
         let mut v = self.values.lock().expect("values lock");
-        self.pattern.assemble(&self.terms, &rest, &u, &mut v.0);
-        v.1 = false;
-        self.pattern.diag_scale(&v.0)
+        self.pattern.assemble(&self.terms, &rest, &u, &mut v);
+        self.pattern.diag_scale(&v)
     }
 
     fn factor(&self, mu: f64) -> bool {
         let values = {
             let mut v = self.values.lock().expect("values lock");
-            let fresh = (!v.1).then(|| v.0.clone());
-            v.1 = true;
-            fresh
+            (!v.is_empty()).then(|| std::mem::take(&mut *v))
         };
         matches!(
             self.ask(Request::Factor(values, mu)),
@@ -163,46 +161,70 @@ pub fn relax_newton_sparse_with(
     (out, total)
 }
 
-/// One batch: every realization's Newton on its own host thread, the server on this one.
+/// A realization's solver arrays and block pattern, shared by its worker and its `SparseLinear`.
+type Job = (Arc<Terms<f64>>, Arc<Pattern>);
+
+/// One batch: each network's arrays and pattern, made once, then [`fitted`].
 fn batch(
     gpu: &Gpu,
     nets: &[&Network],
     opts: &SolveOptions,
     failure: &(dyn Fn() -> Option<String> + Sync),
 ) -> Result<(Vec<Relaxed<f64>>, DeviceNewtonStats), GpuError> {
-    let jobs: Vec<(Terms<f64>, Arc<Pattern>)> = nets
+    let jobs: Vec<Job> = nets
         .iter()
         .map(|n| {
             let t = Terms::<f64>::new(n);
             let p = Pattern::with_factorization(&t, Factorization::NodeBlockSimplicial);
-            (t, Arc::new(p))
+            (Arc::new(t), Arc::new(p))
         })
         .collect();
-    let pats: Vec<&Pattern> = jobs.iter().map(|j| j.1.as_ref()).collect();
-    let bytes: u64 = pats.iter().map(|p| SparseBatch::bytes_of(p)).sum();
+    fitted(gpu, nets, &jobs, opts, failure)
+}
+
+/// [`run_batch`] on `nets` (with their `jobs`), split in halves until the factors fit the
+/// adapter's binding limit.
+fn fitted(
+    gpu: &Gpu,
+    nets: &[&Network],
+    jobs: &[Job],
+    opts: &SolveOptions,
+    failure: &(dyn Fn() -> Option<String> + Sync),
+) -> Result<(Vec<Relaxed<f64>>, DeviceNewtonStats), GpuError> {
+    let bytes: u64 = jobs.iter().map(|j| SparseBatch::bytes_of(&j.1)).sum();
     if bytes > SparseBatch::binding_limit(gpu) && nets.len() > 1 {
-        drop(pats);
-        drop(jobs);
-        let (a, b) = nets.split_at(nets.len() / 2);
-        let (mut ra, mut sa) = batch(gpu, a, opts, failure)?;
-        let (rb, sb) = batch(gpu, b, opts, failure)?;
+        let h = nets.len() / 2;
+        let (mut ra, mut sa) = fitted(gpu, &nets[..h], &jobs[..h], opts, failure)?;
+        let (rb, sb) = fitted(gpu, &nets[h..], &jobs[h..], opts, failure)?;
         ra.extend(rb);
         sa += sb;
         return Ok((ra, sa));
     }
+    run_batch(gpu, nets, jobs, opts, failure)
+}
+
+/// Every realization's Newton on its own host thread, the server on this one.
+fn run_batch(
+    gpu: &Gpu,
+    nets: &[&Network],
+    jobs: &[Job],
+    opts: &SolveOptions,
+    failure: &(dyn Fn() -> Option<String> + Sync),
+) -> Result<(Vec<Relaxed<f64>>, DeviceNewtonStats), GpuError> {
+    let pats: Vec<&Pattern> = jobs.iter().map(|j| j.1.as_ref()).collect();
     let mut dev = SparseBatch::new(gpu, &pats)?;
     let (req_tx, req_rx) = channel::<(usize, Request)>();
     std::thread::scope(|sc| {
         let mut rep_tx = Vec::new();
         let mut handles = Vec::new();
-        for (s, (net, (t, p))) in nets.iter().zip(&jobs).enumerate() {
+        for (s, (net, (t, p))) in nets.iter().zip(jobs).enumerate() {
             let (tx, rx) = channel();
             rep_tx.push(tx);
             let lin = SparseLinear {
                 slot: s,
-                terms: t.clone(),
+                terms: Arc::clone(t),
                 pattern: p.clone(),
-                values: Mutex::new((Vec::new(), false)),
+                values: Mutex::new(Vec::new()),
                 tx: req_tx.clone(),
                 rx: Mutex::new(rx),
             };
@@ -252,6 +274,8 @@ fn serve(
         for (s, p) in pending.iter().enumerate() {
             match p {
                 Some(Request::Factor(values, mu)) => {
+                    // Every assembly is followed by a factorisation request, which brings its
+                    // values: these uploads count the assemblies.
                     if let Some(v) = values {
                         dev.set_values_of(s, v);
                         st.assemblies += 1;

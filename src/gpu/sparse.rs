@@ -17,7 +17,7 @@
 //! hardware has measured both, and the assembly on the device is not built.
 
 use super::adapter::Gpu;
-use super::device::map_and_read;
+use super::device::read_spans;
 use super::GpuError;
 use crate::solve::newton::{BlockImage, Pattern};
 use bytemuck::{Pod, Zeroable};
@@ -83,8 +83,6 @@ pub struct SparseBatch<'g> {
     solve_iters: Vec<u64>,
     /// Dispatches of `sparse_factor` per factorisation.
     factor_dispatches: u32,
-    /// Where the right-hand sides start in `num` (values; they run to its end).
-    rhs_at: u32,
     info_buf: wgpu::Buffer,
     num: wgpu::Buffer,
     ctl: wgpu::Buffer,
@@ -173,6 +171,7 @@ impl<'g> SparseBatch<'g> {
             f.o_lx = take(4 * nl, &mut n_num);
             f.o_d = take(3 * nb, &mut n_num);
             f.o_x = take(4 * nb, &mut n_num);
+            f.o_rhs = take(2 * nb, &mut n_num);
             f.o_li = take(nl, &mut n_aux);
             f.o_fill = take(nb, &mut n_aux);
             info.push(f);
@@ -188,12 +187,6 @@ impl<'g> SparseBatch<'g> {
             }
             factor_iters = factor_iters.max(it + nb as u64 / wg + 1);
             solve_iters.push((0..nb as usize).map(|i| 2 + col(i) + col(i) / wg).sum());
-        }
-        // The right-hand sides last and together, so that a solve reads back one range.
-        let rhs_at = n_num;
-        for f in &mut info {
-            f.o_rhs = n_num;
-            n_num += 2 * f.nb;
         }
         let budget = budget.unwrap_or(if gpu.desc.software {
             SOFTWARE_BUDGET
@@ -294,7 +287,6 @@ impl<'g> SparseBatch<'g> {
             nnz: patterns.iter().map(|p| p.nnz()).collect(),
             solve_iters,
             factor_dispatches,
-            rhs_at,
             factor: pipeline("sparse_factor"),
             solve: pipeline("sparse_solve"),
             info,
@@ -349,23 +341,6 @@ impl<'g> SparseBatch<'g> {
         self.gpu.queue.submit([enc.finish()]);
     }
 
-    /// `bytes` of `buf` from byte `at` as values of type `T`, after the work submitted so far.
-    fn read<T: Pod>(&self, buf: &wgpu::Buffer, at: u64, bytes: u64) -> Result<Vec<T>, GpuError> {
-        let d = &self.gpu.device;
-        let staging = d.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("sparse readback"),
-            size: bytes,
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
-        let mut enc = d.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
-        enc.copy_buffer_to_buffer(buf, at, &staging, 0, bytes);
-        let idx = self.gpu.queue.submit([enc.finish()]);
-        Ok(bytemuck::pod_collect_to_vec(&map_and_read(
-            d, &staging, idx,
-        )?))
-    }
-
     /// Sets every realization's Hessian: `vals[r]`, its stored values as `Pattern::assemble`
     /// writes them.
     pub fn set_values(&mut self, vals: &[&[f64]]) {
@@ -417,7 +392,9 @@ impl<'g> SparseBatch<'g> {
                 .map(|m| if m.is_some() { OP_FACTOR } else { 0 }),
         );
         self.run(&self.factor, self.factor_dispatches);
-        let ctl: Vec<Ctl> = self.read(&self.ctl, 0, (16 * self.len()) as u64)?;
+        let g = self.gpu;
+        let bytes = read_spans(&g.device, &g.queue, &[(&self.ctl, 0, self.ctl.size())])?;
+        let ctl: Vec<Ctl> = bytemuck::pod_collect_to_vec(&bytes[0]);
         ctl.iter()
             .zip(&self.info)
             .zip(shifts)
@@ -477,17 +454,20 @@ impl<'g> SparseBatch<'g> {
         }
         self.set_ops(rhs.iter().map(|v| if v.is_some() { OP_SOLVE } else { 0 }));
         self.run(&self.solve, 1);
-        let at = self.rhs_at as u64;
-        let all: Vec<f64> = self.read(&self.num, 8 * at, self.num.size() - 8 * at)?;
-        Ok(self
+        // Only the solved vectors come back.
+        let spans: Vec<(&wgpu::Buffer, u64, u64)> = self
             .info
             .iter()
             .zip(rhs)
-            .map(|(f, v)| {
-                v.map(|_| {
-                    let o = f.o_rhs as usize - self.rhs_at as usize;
-                    all[o..o + 2 * f.nb as usize].to_vec()
-                })
+            .filter(|(_, v)| v.is_some())
+            .map(|(f, _)| (&self.num, 8 * f.o_rhs as u64, 16 * f.nb as u64))
+            .collect();
+        let g = self.gpu;
+        let mut solved = read_spans(&g.device, &g.queue, &spans)?.into_iter();
+        Ok(rhs
+            .iter()
+            .map(|v| {
+                v.map(|_| bytemuck::pod_collect_to_vec(&solved.next().expect("one span each")))
             })
             .collect())
     }

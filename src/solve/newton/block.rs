@@ -46,8 +46,6 @@ pub const WIDE_SUPERNODE: usize = 8;
 pub struct FactorProfile {
     /// Free degrees of freedom.
     pub n: usize,
-    /// Values of L below the diagonal.
-    pub l_entries: u64,
     /// Strictly lower 2x2 blocks of L: the steps of the up-looking factorisation, each a
     /// dependent step for the device kernel (`gpu::sparse`, one barrier each).
     pub blocks: u64,
@@ -63,6 +61,13 @@ pub struct FactorProfile {
     pub supernodes: usize,
     /// The share of the multiply-adds in supernodes of at least [`WIDE_SUPERNODE`] nodes.
     pub wide_share: f64,
+}
+
+impl FactorProfile {
+    /// Values of L below the diagonal: four per block, and each node's (y, x) entry.
+    pub fn l_entries(&self) -> u64 {
+        4 * self.blocks + (self.n / 2) as u64
+    }
 }
 
 /// A [`BlockSymbolic`] as flat arrays ([`super::Pattern::block_image`]): what a device kernel
@@ -212,15 +217,9 @@ impl BlockSymbolic {
         // Scalar column 2i has its y partner and 2 c_i values below the diagonal, 2i + 1 has
         // 2 c_i; a column with m of them costs m + m (m + 1) / 2 multiply-adds, the band's rule.
         let cost = |m: u64| m + m * (m + 1) / 2;
-        let mut multiply_adds = 0u64;
-        let mut l_entries = 0u64;
-        let mut widest = 0usize;
-        for i in 0..nb {
-            let c = count(i) as u64;
-            multiply_adds += cost(2 * c + 1) + cost(2 * c);
-            l_entries += 4 * c + 1;
-            widest = widest.max(2 * count(i) + 1);
-        }
+        let work = |i: usize| cost(2 * count(i) as u64 + 1) + cost(2 * count(i) as u64);
+        let multiply_adds: u64 = (0..nb).map(work).sum();
+        let widest = (0..nb).map(|i| 2 * count(i) + 1).max().unwrap_or(0);
         // Depth: parents have higher indices, so one pass from the root down.
         let mut depth = vec![1usize; nb];
         for i in (0..nb).rev() {
@@ -230,25 +229,22 @@ impl BlockSymbolic {
         }
         // Supernodes: node i + 1 continues node i's supernode when it is i's parent and its
         // column of L is i's without i + 1 (nested columns, one dense block of columns).
-        let mut supernodes = 0usize;
-        let mut wide_work = 0u64;
-        let mut start = 0usize;
+        let (mut supernodes, mut wide_work) = (0usize, 0u64);
+        let (mut start, mut run_work) = (0usize, 0u64);
         for i in 0..nb {
+            run_work += work(i);
             let ends =
                 i + 1 == nb || self.parent[i] != (i + 1) as u32 || count(i + 1) + 1 != count(i);
             if ends {
                 supernodes += 1;
                 if i + 1 - start >= WIDE_SUPERNODE {
-                    wide_work += (start..=i)
-                        .map(|j| cost(2 * count(j) as u64 + 1) + cost(2 * count(j) as u64))
-                        .sum::<u64>();
+                    wide_work += run_work;
                 }
-                start = i + 1;
+                (start, run_work) = (i + 1, 0);
             }
         }
         FactorProfile {
             n: 2 * nb,
-            l_entries,
             blocks: self.nnz_blocks() as u64,
             multiply_adds,
             etree_height: depth.into_iter().max().unwrap_or(0),

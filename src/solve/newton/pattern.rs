@@ -853,9 +853,13 @@ mod tests {
             )
             .unwrap();
             assert_eq!(f.n, blk.n);
-            assert_eq!(f.l_entries as usize + f.n, faer.len_val(), "R2 {r2}, p {p}");
+            assert_eq!(
+                f.l_entries() as usize + f.n,
+                faer.len_val(),
+                "R2 {r2}, p {p}"
+            );
             // Every column's cost is at least its length's, the chain at most every node.
-            assert!(f.multiply_adds >= f.l_entries);
+            assert!(f.multiply_adds >= f.l_entries());
             assert!(f.etree_height >= 1 && f.etree_height <= f.n / 2);
             assert!(f.widest <= f.n && f.supernodes <= f.n / 2);
             assert!((0.0..=1.0).contains(&f.wide_share));

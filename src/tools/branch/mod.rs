@@ -221,10 +221,6 @@ pub struct Run {
     pub wall_s: f64,
     pub iterations: usize,
     pub substeps: usize,
-    /// The record's verdict at the default accuracy target ([`crate::run::record::judge`]): it
-    /// converged and its D_far error estimate is within the target. An off-branch run that is not
-    /// usable was flagged by fibernet itself; one that is usable is a silent error.
-    pub usable: bool,
     /// The estimated D_far error ([`crate::run::d_far_error_estimate`]; NaN without one).
     pub d_far_err_est: f64,
 }
@@ -234,6 +230,19 @@ impl Run {
     /// ([`Status::Floor`]), and D_far is a number.
     pub fn converged(&self) -> bool {
         matches!(self.status, Status::Converged | Status::Floor) && self.d_far.is_finite()
+    }
+
+    /// The record's verdict at the default accuracy target ([`crate::run::record::judge`]): it
+    /// converged and its D_far error estimate is within the target. An off-branch run that is not
+    /// usable was flagged by fibernet itself; one that is usable is a silent error.
+    pub fn usable(&self) -> bool {
+        record::judge(
+            self.converged(),
+            self.d_far,
+            Some(self.d_far_err_est),
+            record::DEFAULT_ACCURACY,
+        )
+        .is_none()
     }
 }
 
@@ -247,26 +256,16 @@ pub fn solve(net: &Network, opts: &SolveOptions, factor: u32) -> Run {
     let r = relax::<f64>(&fine, opts);
     let wall_s = t0.elapsed().as_secs_f64();
     let terms = Terms::<f64>::new(net);
-    let mut run = Run {
+    Run {
         d_far: observe(net, &terms, &r.u).d_far,
         tensions: tensions(&terms, &r.u),
         status: r.worst_status(),
         wall_s,
         iterations: r.steps.iter().map(|s| s.iterations).sum(),
         substeps: r.steps.iter().map(|s| s.substeps).sum(),
-        usable: false,
-        d_far_err_est: f64::NAN,
-    };
-    let err_est = d_far_error_estimate(net, &terms, &r.u);
-    run.d_far_err_est = err_est.unwrap_or(f64::NAN);
-    run.usable = record::judge(
-        run.converged(),
-        run.d_far,
-        err_est,
-        record::DEFAULT_ACCURACY,
-    )
-    .is_none();
-    run
+        // A missing estimate as NaN: `usable` then judges it as missing.
+        d_far_err_est: d_far_error_estimate(net, &terms, &r.u).unwrap_or(f64::NAN),
+    }
 }
 
 /// The `fibernet run` flags of [`reference_options`] (besides `--steps`).

@@ -111,7 +111,7 @@ pub fn report(
         let js: Vec<Judgement> = counted.iter().filter_map(|r| r.judgement(k)).collect();
         let flagged = counted
             .iter()
-            .filter(|r| r.judgement(k).is_some_and(|j| j.off_branch) && !r.runs[k].usable)
+            .filter(|r| r.judgement(k).is_some_and(|j| j.off_branch) && !r.runs[k].usable())
             .count();
         let worst = |f: fn(&Judgement) -> f64| js.iter().map(f).fold(f64::NAN, f64::max);
         let [w, it, sub] = cost(counted.iter().map(|r| &r.runs[k]));
@@ -231,7 +231,7 @@ fn listed(s: &mut String, settings: &[Setting], counted: &[&CaseResult]) {
                     j.rel_d_far,
                     j.max_dt,
                     yes_no(j.other_basin),
-                    yes_no(!r.runs[k].usable)
+                    yes_no(!r.runs[k].usable())
                 )
                 .unwrap(),
                 Some(_) => {}
@@ -270,7 +270,7 @@ pub fn csv(settings: &[Setting], results: &[CaseResult]) -> String {
                 r.case.id,
                 f * r.case.scene.steps,
                 run.status,
-                run.usable,
+                run.usable(),
                 run.d_far,
                 run.d_far_err_est,
                 d_far_unit(&r.case.net, &r.ref8),
