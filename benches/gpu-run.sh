@@ -93,12 +93,14 @@ stamp "sparse factorisation: exit $rc"
 # records' D_far compared (benches/device-newton.py writes device-newton.md).
 if [ "$small" = 1 ]; then dn_sizes=(4 8); dn_scene=(--r2 10 --r1 4 --nd 2); else dn_sizes=(64 256 1024); dn_scene=(--nd 20); fi
 mkdir -p "$out/device-newton"
-# dn_run NAME N LIMIT_S BACKEND [VAR=VALUE]: one timed device-Newton run of N realizations into
-# device-newton/NAME-N.jsonl, its wall time appended to times.txt.
+# dn_run NAME N SLOTS LIMIT_S BACKEND [FLAG...]: one timed device-Newton run of N realizations
+# through SLOTS device slots (more fibernet flags after) into device-newton/NAME-N.jsonl, its
+# wall time appended to times.txt.
 dn_run() {
-    local name=$1 n=$2 limit=$3 be=$4 s0 rc ms
+    local name=$1 n=$2 slots=$3 limit=$4 be=$5 s0 rc ms
+    shift 5
     s0=$(date +%s%N)
-    env ${5:+"$5"} timeout "$limit" "$bin" run --backend "$be" --method newton "${dn_scene[@]}" --count "$n" --gpu-slots "$n" \
+    timeout "$limit" "$bin" run --backend "$be" --method newton "${dn_scene[@]}" --count "$n" --gpu-slots "$slots" "$@" \
         >"$out/device-newton/$name-$n.jsonl" 2>"$out/device-newton/$name-$n.err"
     rc=$?
     ms=$((($(date +%s%N) - s0) / 1000000))
@@ -106,12 +108,19 @@ dn_run() {
     stamp "device Newton: $name, $n realizations, exit $rc"
 }
 for n in "${dn_sizes[@]}"; do
-    for be in cpu gpu; do dn_run $be "$n" 150 $be; done
-    dn_run gpu-sparse "$n" 150 gpu FIBERNET_GPU_FACTOR=sparse
+    for be in cpu gpu; do dn_run $be "$n" "$n" 150 $be; done
+    dn_run gpu-band "$n" "$n" 150 gpu --gpu-factor band
 done
-# The factorisation's panel, at the middle batch size: the column path (0 KiB) and a 40 KiB
-# panel beside the default 24 KiB (gpu::band::PANEL_BYTES_MAX).
-for kb in 0 40; do dn_run gpu-kb$kb "${dn_sizes[1]}" 90 gpu FIBERNET_GPU_PANEL_KB=$kb; done
+# Refill at the middle batch size: a quarter of the realizations in slots at once, refilled as
+# they finish, against batches of that many one after another (the sparse factor).
+m=${dn_sizes[1]}
+dn_run gpu-refill "$m" $((m / 4)) 150 gpu
+dn_run gpu-norefill "$m" $((m / 4)) 150 gpu --gpu-no-refill
+# The band factorisation's panel, at the middle batch size: the column path (0 KiB) and a
+# 40 KiB panel beside the default 24 KiB (gpu::band::PANEL_BYTES_MAX).
+for kb in 0 40; do
+    FIBERNET_GPU_PANEL_KB=$kb dn_run gpu-kb$kb "$m" "$m" 90 gpu --gpu-factor band
+done
 python3 benches/device-newton.py "$out/device-newton" "$device" >"$out/device-newton.md" 2>&1 &&
     cat "$out/device-newton.md" >>"$out/SUMMARY.md"
 # All of the machine's cores: the CPU baseline is this machine's own Newton throughput.

@@ -1,14 +1,16 @@
-//! Newton on the device, counted: one batch of realizations through `gpu::newton`, against CPU
-//! Newton on the same networks, with what the device did per Newton iteration.
+//! Newton on the device, counted: realizations through the device Newton, against CPU Newton on
+//! the same networks, with what the device did per Newton iteration and how full its slots were.
 //!
-//!   cargo run --release --example device_newton -- [R2] [COUNT] [ND] [FACTOR] > results/gpu/device-newton-R2.md
+//!   cargo run --release --example device_newton -- [R2] [COUNT] [ND] [FACTOR] [SLOTS] [norefill] > results/gpu/device-newton-R2.md
 //!
-//! FACTOR: `band` (the default, `gpu::newton`) or `sparse` (the device's sparse factor,
-//! `gpu::newton_sparse`). Defaults: R2 = 10 (r1 = 0.4 R2), 16 realizations (placements and annuli 0..COUNT), N_d = 2,
+//! FACTOR: `sparse` (the default, the device's copy of the CPU's factor, `gpu::newton_sparse`)
+//! or `band` (`gpu::newton`). SLOTS: realizations on the device at once (default COUNT: one
+//! batch), refilled as they finish unless `norefill` is given (the sparse factor then runs
+//! batches of SLOTS one after another; the band always refills). Defaults: R2 = 10 (r1 = 0.4 R2), 16 realizations (placements and annuli 0..COUNT), N_d = 2,
 //! p = 0.55, kappa 1e-6, model 1, the default Newton protocol (predictor, step control, force
 //! 1e-12). Needs an f64 adapter (lavapipe counts: its times are the CPU emulating a GPU).
 
-use fibernet::gpu::newton::relax_newton_on;
+use fibernet::gpu::newton::relax_newton_with;
 use fibernet::gpu::newton_sparse::relax_newton_sparse;
 use fibernet::gpu::{Gpu, GpuOptions};
 use fibernet::model::energy::Terms;
@@ -23,11 +25,18 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let arg = |i: usize, d: f64| args.get(i).and_then(|a| a.parse().ok()).unwrap_or(d);
     let (r2, count, nd) = (arg(0, 10.0), arg(1, 16.0) as usize, arg(2, 2.0) as usize);
-    let factor = args.get(3).map_or("band", String::as_str);
+    let factor = args.get(3).map_or("sparse", String::as_str);
     assert!(
         matches!(factor, "band" | "sparse"),
         "FACTOR is band or sparse, not {factor}"
     );
+    let slots = (arg(4, count as f64) as usize).max(1);
+    let refill = match args.get(5).map(String::as_str) {
+        None => true,
+        Some("norefill") => false,
+        Some(x) => panic!("the sixth argument is norefill or nothing, not {x}"),
+    };
+    assert!(refill || factor == "sparse", "the band always refills");
     let gpu = Gpu::open().expect("a GPU adapter");
     let nets: Vec<Network> = (0..count as u64)
         .map(|i| {
@@ -46,14 +55,19 @@ fn main() {
     let refs: Vec<&Network> = nets.iter().collect();
     let t0 = Instant::now();
     let (dev, st) = if factor == "sparse" {
-        let (out, st) = relax_newton_sparse(&gpu, &refs, &opts, &GpuOptions::default());
+        let gopts = GpuOptions {
+            slots: Some(slots),
+            refill,
+            ..GpuOptions::default()
+        };
+        let (out, st) = relax_newton_sparse(&gpu, &refs, &opts, &gopts);
         if let Some(e) = out.error {
             panic!("device Newton: {e}");
         }
         let dev: Vec<Relaxed<f64>> = out.results.into_iter().map(Option::unwrap).collect();
         (dev, st)
     } else {
-        relax_newton_on(&gpu, &refs, &opts).expect("device Newton")
+        relax_newton_with(&gpu, &refs, &opts, slots, &|| gpu.failure()).expect("device Newton")
     };
     let dev_s = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
@@ -79,10 +93,18 @@ fn main() {
     }
     println!("# Newton on the device: counts\n");
     println!(
-        "Made by `cargo run --release --example device_newton -- {r2} {count} {nd} {factor}` on {} (the device's {factor} factor).\n",
+        "Made by `cargo run --release --example device_newton -- {r2} {count} {nd} {factor} {slots}{}` on {} (the device's {factor} factor).\n",
+        if refill { "" } else { " norefill" },
         gpu.desc
     );
-    println!("One batch of {count} realizations (R2 = {r2}, r1 = {}, N_d = {nd}, p = 0.55, kappa 1e-6, model 1, placements and annuli 0..{count}), the default Newton protocol; the same networks with CPU Newton (its default factorisation) one after another on one thread.\n", (0.4 * r2).floor());
+    let how = if slots >= count {
+        "in one batch".to_string()
+    } else if refill {
+        format!("through {slots} slots, each taking the next realization as its own finishes")
+    } else {
+        format!("in batches of {slots}, one after another")
+    };
+    println!("{count} realizations {how} (R2 = {r2}, r1 = {}, N_d = {nd}, p = 0.55, kappa 1e-6, model 1, placements and annuli 0..{count}), the default Newton protocol; the same networks with CPU Newton (its default factorisation) one after another on one thread.\n", (0.4 * r2).floor());
     println!("| quantity | value |\n|---|---:|");
     println!("| Newton iterations, device (all realizations) | {dev_its} |");
     println!("| Newton iterations, CPU | {cpu_its} |");
@@ -107,6 +129,23 @@ fn main() {
     println!(
         "| server rounds (submissions with a readback) | {} |",
         st.rounds
+    );
+    let requests = st.factorizations + st.solves + if factor == "band" { st.assemblies } else { 0 };
+    println!(
+        "| slot-rounds (rounds times the slots on the device) | {} |",
+        st.slot_rounds
+    );
+    println!(
+        "| **occupancy** (requests over slot-rounds) | **{:.1} %** |",
+        100.0 * requests as f64 / st.slot_rounds.max(1) as f64
+    );
+    println!(
+        "| the longest realization's requests (no schedule takes fewer rounds) | {} |",
+        st.longest
+    );
+    println!(
+        "| rounds at best: the longer of that and requests over slots | {} |",
+        st.longest.max(requests.div_ceil(slots.min(count) as u64))
     );
     println!("| converged on the device | {conv} of {count} |");
     println!("| largest tension difference to CPU Newton (force scale) | {dt:.1e} |");

@@ -20,7 +20,7 @@
 
 use fibernet::gpu::newton::relax_newton_on;
 use fibernet::gpu::newton_sparse::relax_newton_sparse;
-use fibernet::gpu::{open_for_test, GpuOptions};
+use fibernet::gpu::{open_for_test, DeviceFactor, GpuOptions};
 use fibernet::model::energy::Terms;
 use fibernet::model::network::Network;
 use fibernet::model::observe::observe;
@@ -114,7 +114,7 @@ fn device_newton_lands_in_cpu_newtons_minimum() {
 
 #[test]
 fn device_newton_on_the_sparse_factor_lands_in_cpu_newtons_minimum() {
-    // The same 16 realizations, through batches of 6 (three batches, the last of 4).
+    // The same 16 realizations, through 6 refilled slots.
     let gpu = open_for_test(true).expect("an f64 adapter");
     let nets = cases();
     let opts = SolveOptions::default_for::<f64>(Method::Newton);
@@ -127,6 +127,12 @@ fn device_newton_on_the_sparse_factor_lands_in_cpu_newtons_minimum() {
     eprintln!("{stats:?}");
     assert!(out.error.is_none(), "{:?}", out.error);
     assert!(stats.rounds > 0 && stats.factorizations > 0 && stats.solves > 0);
+    // Every live slot has one request a round; the slot-rounds count the room.
+    assert_eq!(stats.slot_rounds, 6 * stats.rounds);
+    assert_eq!(
+        out.passes.iter().sum::<u64>(),
+        stats.factorizations + stats.solves
+    );
     let dev: Vec<Relaxed<f64>> = out
         .results
         .into_iter()
@@ -151,29 +157,32 @@ fn device_newton_on_the_sparse_factor_lands_in_cpu_newtons_minimum() {
     );
 }
 
-/// The sparse factor's device Newton on a device that fails mid-protocol: the batch ends with
-/// the failure at once (every worker joined: the call returns), the batch that had finished
-/// keeps its results and the failed one gives none.
+/// The sparse factor's device Newton on a device that fails mid-protocol. In batches
+/// (`refill: false`) the batch ends with the failure at once (every worker joined: the call
+/// returns), the batch that had finished keeps its results and the failed one gives none.
+/// Through refilled slots the run ends likewise, and what came back is what the healthy run
+/// gave, bit for bit.
 #[test]
-fn a_device_lost_under_the_sparse_factor_keeps_the_finished_batch_only() {
+fn a_device_lost_under_the_sparse_factor_keeps_the_finished_realizations_only() {
     use std::sync::atomic::{AtomicUsize, Ordering};
     let gpu = open_for_test(true).expect("an f64 adapter");
     let nets: Vec<Network> = cases().into_iter().take(4).collect();
     let refs: Vec<&Network> = nets.iter().collect();
     let opts = SolveOptions::default_for::<f64>(Method::Newton);
-    let gopts = GpuOptions {
+    let batches = GpuOptions {
         slots: Some(2),
+        refill: false,
         ..GpuOptions::default()
     };
     // The first batch's rounds, counted on a healthy run: fail a few rounds into the second.
-    let (healthy, st) = relax_newton_sparse(&gpu, &refs[..2], &opts, &gopts);
+    let (healthy, st) = relax_newton_sparse(&gpu, &refs[..2], &opts, &batches);
     assert!(healthy.error.is_none());
     let calls = AtomicUsize::new(0);
     let limit = st.rounds as usize + 1 + 5;
     let failure =
         || (calls.fetch_add(1, Ordering::SeqCst) > limit).then(|| "device lost (test)".to_string());
     let (out, _) = fibernet::gpu::newton_sparse::relax_newton_sparse_with(
-        &gpu, &refs, &opts, &gopts, &failure,
+        &gpu, &refs, &opts, &batches, &failure,
     );
     assert!(
         matches!(out.error, Some(fibernet::gpu::GpuError::Lost(_))),
@@ -182,6 +191,27 @@ fn a_device_lost_under_the_sparse_factor_keeps_the_finished_batch_only() {
     );
     assert!(out.results[0].is_some() && out.results[1].is_some());
     assert!(out.results[2].is_none() && out.results[3].is_none());
+
+    let slots = GpuOptions {
+        slots: Some(2),
+        ..GpuOptions::default()
+    };
+    let (whole, st) = relax_newton_sparse(&gpu, &refs, &opts, &slots);
+    assert!(whole.error.is_none());
+    calls.store(0, Ordering::SeqCst);
+    let (out, _) =
+        fibernet::gpu::newton_sparse::relax_newton_sparse_with(&gpu, &refs, &opts, &slots, &|| {
+            (calls.fetch_add(1, Ordering::SeqCst) > st.rounds as usize * 3 / 4)
+                .then(|| "device lost (test)".to_string())
+        });
+    assert!(matches!(out.error, Some(fibernet::gpu::GpuError::Lost(_))));
+    let kept = out.results.iter().flatten().count();
+    assert!(kept < 4, "every realization came back from a failed run");
+    for (r, w) in out.results.iter().zip(&whole.results) {
+        if let Some(r) = r {
+            assert!(r.u == w.as_ref().expect("healthy").u);
+        }
+    }
 }
 
 /// A device that fails mid-protocol: the batch ends with the failure, at once and without a
@@ -252,12 +282,85 @@ fn refilled_slots_give_each_realization_its_own_result() {
     let jobs = lattice_jobs(nets.clone());
     let gopts = fibernet::gpu::GpuOptions {
         slots: Some(2),
+        factor: DeviceFactor::Band,
         ..fibernet::gpu::GpuOptions::default()
     };
     let recs =
         fibernet::gpu::run_records(&gpu, &jobs, &opts, fibernet::run::Precision::F64, &gopts);
     for ((r, net), s) in recs.iter().zip(&nets).zip(&slotted) {
         assert_eq!(r.backend, "gpu");
+        assert_eq!(r.factorization.as_deref(), Some("device-band"));
+        assert!(r.converged);
+        let t = Terms::<f64>::new(net);
+        assert_eq!(r.d_far, observe(net, &t, &s.u).d_far);
+    }
+}
+
+/// The sparse factor's refill: eight varied realizations (the largest first) through 3
+/// refilled slots against each through one slot: the same displacements bit for bit and the
+/// same iterations, so a slot's earlier occupant leaves nothing behind. Without refill
+/// (batches of 3) the same again, with more slot-rounds for the same requests. Then
+/// `run_records` on the default factor through two slots: records of backend gpu, converged,
+/// factorization device-sparse, the D_far of the refilled run.
+#[test]
+fn the_sparse_factors_refilled_slots_give_each_realization_its_own_result() {
+    let gpu = open_for_test(true).expect("an f64 adapter");
+    let mut nets: Vec<Network> = cases().into_iter().take(8).collect();
+    nets.sort_by_key(|n| std::cmp::Reverse(n.nodes.len()));
+    let refs: Vec<&Network> = nets.iter().collect();
+    let opts = SolveOptions::default_for::<f64>(Method::Newton);
+    let through = |slots: usize, refill: bool| {
+        let gopts = GpuOptions {
+            slots: Some(slots),
+            refill,
+            ..GpuOptions::default()
+        };
+        let (out, st) = relax_newton_sparse(&gpu, &refs, &opts, &gopts);
+        assert!(out.error.is_none(), "{:?}", out.error);
+        let res: Vec<Relaxed<f64>> = out.results.into_iter().map(|r| r.unwrap()).collect();
+        (res, st)
+    };
+    let (slotted, st) = through(3, true);
+    let (batched, sb) = through(3, false);
+    eprintln!("refilled {st:?}\nbatched {sb:?}");
+    let its = |x: &Relaxed<f64>| -> Vec<usize> { x.steps.iter().map(|s| s.iterations).collect() };
+    for (i, ((net, r), b)) in refs.iter().zip(&slotted).zip(&batched).enumerate() {
+        let (alone, _) = relax_newton_sparse(
+            &gpu,
+            &[*net],
+            &opts,
+            &GpuOptions {
+                slots: Some(1),
+                ..GpuOptions::default()
+            },
+        );
+        let alone = alone.results[0].as_ref().expect("alone");
+        assert!(r.converged(), "realization {i} did not converge");
+        assert_eq!(its(r), its(alone), "realization {i}: iterations");
+        assert!(
+            r.u == alone.u,
+            "realization {i}: a refilled slot changed the result"
+        );
+        assert!(
+            b.u == alone.u,
+            "realization {i}: batching changed the result"
+        );
+    }
+    assert_eq!(st.factorizations + st.solves, sb.factorizations + sb.solves);
+    assert!(st.slot_rounds < sb.slot_rounds, "{st:?} against {sb:?}");
+    let recs = fibernet::gpu::run_records(
+        &gpu,
+        &lattice_jobs(nets.clone()),
+        &opts,
+        fibernet::run::Precision::F64,
+        &GpuOptions {
+            slots: Some(2),
+            ..GpuOptions::default()
+        },
+    );
+    for ((r, net), s) in recs.iter().zip(&nets).zip(&slotted) {
+        assert_eq!(r.backend, "gpu");
+        assert_eq!(r.factorization.as_deref(), Some("device-sparse"));
         assert!(r.converged);
         let t = Terms::<f64>::new(net);
         assert_eq!(r.d_far, observe(net, &t, &s.u).d_far);

@@ -103,6 +103,7 @@ fn refill_finishes_every_realization_and_the_counter_follows_the_sum() {
                 check_every: K,
                 slots: Some(slots),
                 refill,
+                ..GpuOptions::default()
             },
         );
         assert!(out.error.is_none(), "GPU error: {:?}", out.error);

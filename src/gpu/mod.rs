@@ -20,8 +20,10 @@
 //!   sub-batches one after another;
 //! * [`slots`] is the one slot loop the engine's refill and the hybrid run, each as a policy;
 //! * [`hybrid`] is the accurate path: the device's loose FIRE/CG stage, polished by host Newton;
-//! * [`newton`] is Newton on the device: host threads running the CPU Newton, a server running
-//!   their linear algebra on the band kernels ([`band`]) in rounds;
+//! * [`newton_sparse`] is Newton on the device: host threads running the CPU Newton, a server
+//!   running their linear algebra on the device's copy of the CPU's sparse factor ([`sparse`])
+//!   in rounds; [`newton`] is the same on the band kernels ([`band`]), and both go through
+//!   refilled slots ([`DeviceFactor`] picks);
 //! * [`outcome`] is what a batch returns and how a device state becomes a result;
 //! * [`records`] is the top: [`run_records`] and the CPU fallback.
 //!
@@ -111,17 +113,54 @@ pub struct GpuOptions {
     /// it, the realizations run in sub-batches one after another, each waiting for its slowest.
     /// The hybrid always runs on refilled slots (pipelined per realization, [`hybrid`]).
     pub refill: bool,
+    /// The device Newton's factor.
+    pub factor: DeviceFactor,
+}
+
+/// The factor the device Newton runs on (`--gpu-factor`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum DeviceFactor {
+    /// The CPU Newton's own 2x2-block sparse Cholesky, each realization with its own pattern
+    /// ([`sparse`], [`newton_sparse`]): the default, because on a W network the band does 50
+    /// times its arithmetic (`results/gpu/README.md`).
+    #[default]
+    Sparse,
+    /// A band Cholesky in a lattice-row ordering with the Hessian assembled on the device
+    /// ([`band`], [`newton`]).
+    Band,
+}
+
+impl DeviceFactor {
+    pub const ALL: [DeviceFactor; 2] = [DeviceFactor::Sparse, DeviceFactor::Band];
+
+    /// The name on the command line (`sparse`, `band`).
+    pub fn name(self) -> &'static str {
+        match self {
+            DeviceFactor::Sparse => "sparse",
+            DeviceFactor::Band => "band",
+        }
+    }
+
+    /// The name records give as their `factorization` (`device-sparse`, `device-band`).
+    pub fn record_name(self) -> &'static str {
+        match self {
+            DeviceFactor::Sparse => "device-sparse",
+            DeviceFactor::Band => "device-band",
+        }
+    }
 }
 
 impl Default for GpuOptions {
     /// Multi-dispatch layout (measured faster than the persistent one on lavapipe, see the
-    /// module doc), flags read every 256 iterations, as many slots as fit, refill on.
+    /// module doc), flags read every 256 iterations, as many slots as fit, refill on, the
+    /// device Newton on the sparse factor.
     fn default() -> Self {
         GpuOptions {
             layout: Layout::MultiDispatch,
             check_every: 256,
             slots: None,
             refill: true,
+            factor: DeviceFactor::default(),
         }
     }
 }

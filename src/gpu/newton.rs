@@ -2,7 +2,8 @@
 //! tangent predictor, step control: `solve::newton`, unchanged) for every realization of a
 //! batch, with its linear algebra — Hessian assembly, the shifted factorisations of the
 //! Levenberg–Marquardt ladder and the solves, nearly all of Newton's arithmetic — done by the
-//! band kernels for the whole batch at once (`gpu::band`).
+//! band kernels for the whole batch at once (`gpu::band`), with `--gpu-factor band` (the sparse
+//! factor, `gpu::newton_sparse`, is the default).
 //!
 //! Each realization's Newton runs on a host thread and reaches the device through a
 //! [`DeviceLinear`] (`newton::Linear`): a request (assemble at u, factor with a shift, solve a
@@ -26,7 +27,7 @@ use super::kernels::{init_state, start_ctl, start_scal};
 use super::outcome::BatchOutcome;
 use super::plan::params_for;
 use super::types::{Range, BAND_OP_ASSEMBLE, BAND_OP_FACTOR, BAND_OP_SOLVE, METHOD_FIRE};
-use super::{GpuError, GpuOptions};
+use super::{DeviceFactor, GpuError, GpuOptions};
 use crate::model::energy::Terms;
 use crate::model::network::Network;
 use crate::solve::band::{BandLayout, BandOrdering};
@@ -110,6 +111,11 @@ impl Linear for DeviceLinear {
 pub struct DeviceNewtonStats {
     /// Server rounds (submissions).
     pub rounds: u64,
+    /// Rounds times the slots the device had: the requests (assemblies on the band,
+    /// factorisations, solves) over these is the device's occupancy.
+    pub slot_rounds: u64,
+    /// The most requests one realization made: no schedule takes fewer rounds.
+    pub longest: u64,
     /// Factorisation requests, and those that failed (not positive definite).
     pub factorizations: u64,
     pub failed_factorizations: u64,
@@ -122,6 +128,8 @@ impl std::ops::AddAssign for DeviceNewtonStats {
     /// The counts of two batches together.
     fn add_assign(&mut self, o: DeviceNewtonStats) {
         self.rounds += o.rounds;
+        self.slot_rounds += o.slot_rounds;
+        self.longest = self.longest.max(o.longest);
         self.factorizations += o.factorizations;
         self.failed_factorizations += o.failed_factorizations;
         self.assemblies += o.assemblies;
@@ -135,26 +143,18 @@ const MAX_SLOTS: usize = 256;
 /// [`relax_newton_on`] over `nets` through at most `gopts.slots` device slots (256 if none; as
 /// many as the adapter's largest binding holds: two band buffers of the largest realization's
 /// room per slot), each slot taking the next realization as its own finishes (in-flight
-/// refill). With `FIBERNET_GPU_FACTOR=sparse` the device's sparse factor does the linear algebra
-/// instead (`gpu::newton_sparse`, batches without refill). A device failure keeps the results of the realizations that had finished and leaves
-/// the others `None` with the error.
+/// refill), when `gopts.factor` is the band; with the sparse factor (the default) the device's
+/// copy of the CPU's factor does the linear algebra instead (`gpu::newton_sparse`). A device
+/// failure keeps the results of the realizations that had finished and leaves the others `None`
+/// with the error.
 pub fn relax_newton_batches(
     gpu: &Gpu,
     nets: &[&Network],
     opts: &SolveOptions,
     gopts: &GpuOptions,
 ) -> BatchOutcome {
-    match std::env::var("FIBERNET_GPU_FACTOR").as_deref() {
-        Ok("sparse") => return super::newton_sparse::relax_newton_sparse(gpu, nets, opts, gopts).0,
-        Ok("band") | Err(_) => {}
-        Ok(other) => {
-            return BatchOutcome::failed(
-                nets.len(),
-                GpuError::Unsupported(format!(
-                    "FIBERNET_GPU_FACTOR={other}: the device Newton's factor is band (the default) or sparse"
-                )),
-            )
-        }
+    if gopts.factor == DeviceFactor::Sparse {
+        return super::newton_sparse::relax_newton_sparse(gpu, nets, opts, gopts).0;
     }
     let jobs = jobs_of(nets);
     let (bw, room_n) = band_room(&jobs);
@@ -249,7 +249,7 @@ fn refill(
             opts,
             slots.clamp(1, n),
             failure,
-            &mut out.results,
+            &mut out,
         )
     });
     let stats = match run {
@@ -260,10 +260,11 @@ fn refill(
         }
     };
     out.iterations = stats.rounds;
+    out.slot_iterations = stats.slot_rounds;
     (out, stats)
 }
 
-/// The body of [`refill`], writing each finished realization's result into `results`.
+/// The body of [`refill`], writing each finished realization's result and requests into `out`.
 fn slotted(
     gpu: &Gpu,
     nets: &[&Network],
@@ -271,8 +272,11 @@ fn slotted(
     opts: &SolveOptions,
     n_slots: usize,
     failure: &(dyn Fn() -> Option<String> + Sync),
-    results: &mut [Option<Relaxed<f64>>],
+    out: &mut BatchOutcome,
 ) -> Result<DeviceNewtonStats, GpuError> {
+    let BatchOutcome {
+        results, passes, ..
+    } = out;
     if !gpu.desc.f64 {
         return Err(GpuError::NoF64(gpu.desc.to_string()));
     }
@@ -325,24 +329,26 @@ fn slotted(
         let mut finished = vec![false; n];
         let mut next = n_slots;
         // Slot s's realization has finished: it takes the next one, if any.
-        let mut on_done = |s: usize, dev: &mut DeviceBand<f64>, ranges: &mut [Range]| {
-            finished[occupant[s]] = true;
-            if next == n {
-                return None;
-            }
-            let m = next;
-            next += 1;
-            let (at, inc_off) = slot_at(s, &room);
-            let im = Image::new(&items[m], s as u32, at, inc_off, &room, n_slots as u32);
-            db.load(s, &im, None, start_ctl(), start_scal(im.scale, 1e-12));
-            let nodes = |r: Range| r.node_off as usize..(r.node_off + r.n_nodes) as usize;
-            dev.set_slot(s, &layouts[m], nodes(ranges[s]), nodes(im.range), tuning);
-            ranges[s] = im.range;
-            occupant[s] = m;
-            let (tx, h) = spawn(s, m);
-            handles[m] = Some(h);
-            Some(tx)
-        };
+        let mut on_done =
+            |s: usize, served: u64, dev: &mut DeviceBand<f64>, ranges: &mut [Range]| {
+                finished[occupant[s]] = true;
+                passes[occupant[s]] = served;
+                if next == n {
+                    return None;
+                }
+                let m = next;
+                next += 1;
+                let (at, inc_off) = slot_at(s, &room);
+                let im = Image::new(&items[m], s as u32, at, inc_off, &room, n_slots as u32);
+                db.load(s, &im, None, start_ctl(), start_scal(im.scale, 1e-12));
+                let nodes = |r: Range| r.node_off as usize..(r.node_off + r.n_nodes) as usize;
+                dev.set_slot(s, &layouts[m], nodes(ranges[s]), nodes(im.range), tuning);
+                ranges[s] = im.range;
+                occupant[s] = m;
+                let (tx, h) = spawn(s, m);
+                handles[m] = Some(h);
+                Some(tx)
+            };
         let stats = serve(
             failure,
             &db,
@@ -366,10 +372,17 @@ fn slotted(
     })
 }
 
+/// The requests a finished realization made (its slot's count, reset for the next), noted in
+/// the stats' longest.
+pub(crate) fn take_served(served: &mut u64, st: &mut DeviceNewtonStats) -> u64 {
+    st.longest = st.longest.max(*served);
+    std::mem::take(served)
+}
+
 /// What the server calls when slot s's realization has finished: the reply channel of the
 /// realization that takes the slot, or None when none is left.
 type OnDone<'f, 'b, 'a> =
-    dyn FnMut(usize, &mut DeviceBand<'b, 'a, f64>, &mut [Range]) -> Option<Sender<Reply>> + 'f;
+    dyn FnMut(usize, u64, &mut DeviceBand<'b, 'a, f64>, &mut [Range]) -> Option<Sender<Reply>> + 'f;
 
 /// The server loop: rounds until every slot is done; slot s's realization has its nodes at
 /// `ranges[s]` in the batch.
@@ -385,6 +398,7 @@ fn serve<'b, 'a>(
     let n = rep_tx.len();
     let mut live = n;
     let mut pending: Vec<Option<Request>> = (0..n).map(|_| None).collect();
+    let mut served = vec![0u64; n];
     let mut waiting = 0;
     let mut ctl = vec![BandCtl::default(); dev.plan.info.len()];
     let mut scal = vec![BandScal::<f64>::default(); dev.plan.info.len()];
@@ -393,10 +407,12 @@ fn serve<'b, 'a>(
         if waiting < live {
             let Ok((s, r)) = req_rx.recv() else { break };
             match r {
-                Request::Done => match on_done(s, dev, ranges) {
-                    Some(tx) => rep_tx[s] = tx,
-                    None => live -= 1,
-                },
+                Request::Done => {
+                    match on_done(s, take_served(&mut served[s], &mut st), dev, ranges) {
+                        Some(tx) => rep_tx[s] = tx,
+                        None => live -= 1,
+                    }
+                }
                 r => {
                     pending[s] = Some(r);
                     waiting += 1;
@@ -450,6 +466,7 @@ fn serve<'b, 'a>(
             return Err(GpuError::Lost(f));
         }
         st.rounds += 1;
+        st.slot_rounds += n as u64;
         let mut solved = solve_slots.iter().zip(solved);
         for (s, p) in pending.iter_mut().enumerate() {
             let reply = match p.take() {
@@ -467,6 +484,7 @@ fn serve<'b, 'a>(
                 }
                 _ => continue,
             };
+            served[s] += 1;
             waiting -= 1;
             let _ = rep_tx[s].send(reply);
         }

@@ -1,46 +1,52 @@
-//! Newton on the device with the sparse factor (`gpu::sparse`) instead of the band: the CPU
-//! Newton's own iteration for every realization on a host thread, as in `gpu::newton`, with its
-//! factorisations and solves done by the device's 2x2-block Cholesky for the whole batch at
-//! once. Chosen with `FIBERNET_GPU_FACTOR=sparse` (the band is the default until hardware has
-//! measured both; `benches/gpu-run.sh` runs both).
+//! Newton on the device with the sparse factor (`gpu::sparse`), the device Newton's default
+//! factor (`--gpu-factor sparse`; `band` runs `gpu::newton`'s band kernels): the CPU Newton's
+//! own iteration for every realization on a host thread, its factorisations and solves done by
+//! the device's 2x2-block Cholesky for the whole batch at once.
 //!
-//! Each realization's [`SparseLinear`] assembles its Hessian on its own host thread
-//! (`Pattern::assemble`, the CPU Newton's assembly in the CPU's numbering) and hands the values
-//! to the server with its next factorisation request; a server on the calling thread runs
-//! rounds, as `gpu::newton`'s does: once every live realization has a request, it uploads the new
-//! values, runs one factorisation submission for those that asked for one and one solve
-//! submission for those that asked for a solve, and answers. The arithmetic of the factor is the
-//! CPU's own (`solve::newton::block` is its twin), so device and CPU Newton take the same path to
-//! round-off (`tests/gpu_sparse.rs`).
+//! Each realization's worker builds its solver arrays and block pattern, hands the pattern's
+//! structure to the server (`Request::Load`) and runs its Newton; its [`SparseLinear`] assembles
+//! the Hessian on the worker (`Pattern::assemble`, the CPU Newton's assembly in the CPU's
+//! numbering) and hands the values to the server with its next factorisation request. The
+//! server on the calling thread runs rounds, as `gpu::newton`'s does: once every live
+//! realization has a request, it uploads the new values, runs one factorisation submission for
+//! those that asked for one and one solve submission for those that asked for a solve, and
+//! answers. The arithmetic of the factor is the CPU's own (`solve::newton::block` is its twin),
+//! so device and CPU Newton take the same path to round-off (`tests/gpu_sparse.rs`).
 //!
-//! The realizations run in batches of at most `--gpu-slots` (1,024 if not given, at most 4,096;
-//! smaller where the factors would not fit the adapter's binding limit) one after another: a batch waits for its slowest realization (no in-flight refill yet). A device that
-//! fails ends its batch at once, keeps the batches that had finished and leaves the rest to
-//! `run_records`'s CPU rerun, as the band path does.
+//! The realizations go through at most `--gpu-slots` slots (1,024 if not given, at most 4,096,
+//! fewer where the adapter's binding limit holds fewer), each slot with the room of the largest
+//! realization's factor ([`SlotRoom`], from one symbolic pass over the queue): a slot whose
+//! realization finishes takes the next one before the next round (in-flight refill), so the
+//! device is not left waiting on a batch's slowest realization. `--gpu-no-refill` runs batches
+//! of that many one after another instead (for comparison: the same results, bit for bit). The
+//! stats count the slot-rounds the device had room for, so the occupancy is measured. A device
+//! that fails ends the run at once, keeps the realizations that had finished and leaves the rest
+//! to `run_records`'s CPU rerun, as the band path does.
 
 use super::adapter::{guarded, Gpu};
-use super::newton::DeviceNewtonStats;
+use super::newton::{take_served, DeviceNewtonStats};
 use super::outcome::BatchOutcome;
-use super::sparse::SparseBatch;
+use super::sparse::{SlotRoom, SparseBatch};
 use super::{GpuError, GpuOptions};
 use crate::model::energy::Terms;
 use crate::model::network::Network;
-use crate::solve::newton::{Factorization, Linear, Pattern};
+use crate::solve::newton::{BlockImage, Factorization, Linear, Pattern};
 use crate::solve::{relax_prepared, Prepared, Relaxed, SolveOptions, Start};
 use std::sync::mpsc::{channel, Receiver, Sender};
 use std::sync::{Arc, Mutex};
 
-/// Batches of at most this many realizations (each has a host thread): the kernel is
-/// latency-bound, so its throughput grows with the realizations in flight
-/// (`results/gpu/README.md`). A batch whose factors do not fit the adapter's binding limit is
-/// split in halves until they do.
-const MAX_BATCH: usize = 4096;
+/// Slots at most (each holds a host thread): the kernel is latency-bound, so its throughput
+/// grows with the realizations in flight (`results/gpu/README.md`).
+const MAX_SLOTS: usize = 4096;
 
-/// The batch's default size without `--gpu-slots`.
-const DEFAULT_BATCH: usize = 1024;
+/// Slots without `--gpu-slots`.
+const DEFAULT_SLOTS: usize = 1024;
 
 /// What a realization asks the device for.
 enum Request {
+    /// Put the realization's factor structure (its pattern's image, with the pattern's stored
+    /// values) into its slot: the first request of every realization.
+    Load(BlockImage, usize),
     /// Factorise H + shift I, with H's values when they changed since the last request.
     Factor(Option<Vec<f64>>, f64),
     /// Solve this vector with the last factor.
@@ -116,9 +122,10 @@ impl Linear for SparseLinear {
     }
 }
 
-/// Relaxes `nets` with Newton (`opts`, f64) on the device's sparse factor, in batches of at most
-/// `gopts.slots` (1,024 if not given). A device failure keeps the results of the batches that had
-/// finished and leaves the others `None` with the error.
+/// Relaxes `nets` with Newton (`opts`, f64) on the device's sparse factor through at most
+/// `gopts.slots` slots (1,024 if not given), refilled unless `gopts.refill` is off. A device
+/// failure keeps the results of the realizations that had finished and leaves the others `None`
+/// with the error.
 pub fn relax_newton_sparse(
     gpu: &Gpu,
     nets: &[&Network],
@@ -129,9 +136,9 @@ pub fn relax_newton_sparse(
 }
 
 /// [`relax_newton_sparse`] with the device's failure report asked through `failure` (before
-/// every batch and after every round; tests inject a failure mid-protocol). A failure ends the
-/// batch at once: its workers' requests go unanswered and they stop, and none of its results
-/// comes back.
+/// the run and after every round; tests inject a failure mid-protocol). A failure ends the run
+/// at once: the workers' requests go unanswered and they stop, and only the realizations that
+/// had finished come back.
 pub fn relax_newton_sparse_with(
     gpu: &Gpu,
     nets: &[&Network],
@@ -141,16 +148,28 @@ pub fn relax_newton_sparse_with(
 ) -> (BatchOutcome, DeviceNewtonStats) {
     let mut out = BatchOutcome::empty(nets.len());
     let mut total = DeviceNewtonStats::default();
-    let size = gopts.slots.unwrap_or(DEFAULT_BATCH).clamp(1, MAX_BATCH);
-    for (c, chunk) in nets.chunks(size).enumerate() {
-        let run = guarded(failure, || batch(gpu, chunk, opts, failure));
+    let size = gopts.slots.unwrap_or(DEFAULT_SLOTS).clamp(1, MAX_SLOTS);
+    // Without refill: batches of `size`, each through as many slots as it has realizations.
+    let chunk = if gopts.refill {
+        nets.len().max(1)
+    } else {
+        size
+    };
+    for (c, part) in nets.chunks(chunk).enumerate() {
+        let at = c * chunk;
+        let run = guarded(failure, || {
+            refilled(
+                gpu,
+                part,
+                opts,
+                size,
+                failure,
+                &mut out.results[at..at + part.len()],
+                &mut out.passes[at..at + part.len()],
+            )
+        });
         match run {
-            Ok((results, st)) => {
-                for (k, r) in results.into_iter().enumerate() {
-                    out.results[c * size + k] = Some(r);
-                }
-                total += st;
-            }
+            Ok(st) => total += st,
             Err(e) => {
                 out.error = Some(e);
                 break;
@@ -158,109 +177,155 @@ pub fn relax_newton_sparse_with(
         }
     }
     out.iterations = total.rounds;
+    out.slot_iterations = total.slot_rounds;
     (out, total)
 }
 
-/// A realization's solver arrays and block pattern, shared by its worker and its `SparseLinear`.
-type Job = (Arc<Terms<f64>>, Arc<Pattern>);
+/// A realization's solver arrays and block pattern (the 2x2-block factorisation's).
+fn job_of(net: &Network) -> (Terms<f64>, Pattern) {
+    let t = Terms::<f64>::new(net);
+    let p = Pattern::with_factorization(&t, Factorization::NodeBlockSimplicial);
+    (t, p)
+}
 
-/// One batch: each network's arrays and pattern, made once, then [`fitted`].
-fn batch(
-    gpu: &Gpu,
-    nets: &[&Network],
-    opts: &SolveOptions,
-    failure: &(dyn Fn() -> Option<String> + Sync),
-) -> Result<(Vec<Relaxed<f64>>, DeviceNewtonStats), GpuError> {
-    let jobs: Vec<Job> = nets
-        .iter()
+/// The room every slot needs for `nets`: the largest of their factors' (one symbolic pass on
+/// all cores; the workers make their patterns again).
+fn room_of(gpu: &Gpu, nets: &[&Network]) -> Result<SlotRoom, GpuError> {
+    use rayon::prelude::*;
+    nets.par_iter()
         .map(|n| {
-            let t = Terms::<f64>::new(n);
-            let p = Pattern::with_factorization(&t, Factorization::NodeBlockSimplicial);
-            (Arc::new(t), Arc::new(p))
+            SlotRoom::of(&job_of(n).1, gpu.wg).ok_or_else(|| {
+                GpuError::Unsupported(
+                    "the device's sparse factor needs the 2x2-block factorisation".into(),
+                )
+            })
         })
-        .collect();
-    fitted(gpu, nets, &jobs, opts, failure)
+        .try_reduce(SlotRoom::default, |a, b| Ok(a.max(b)))
 }
 
-/// [`run_batch`] on `nets` (with their `jobs`), split in halves until the factors fit the
-/// adapter's binding limit.
-fn fitted(
+/// `nets` through at most `max_slots` slots (fewer where the binding limit holds fewer), the
+/// first realizations in them at the start and each slot taking the next as its own finishes.
+/// Writes each finished realization's result into `results` and its device requests into
+/// `passes`.
+fn refilled(
     gpu: &Gpu,
     nets: &[&Network],
-    jobs: &[Job],
     opts: &SolveOptions,
+    max_slots: usize,
     failure: &(dyn Fn() -> Option<String> + Sync),
-) -> Result<(Vec<Relaxed<f64>>, DeviceNewtonStats), GpuError> {
-    let bytes: u64 = jobs.iter().map(|j| SparseBatch::bytes_of(&j.1)).sum();
-    if bytes > SparseBatch::binding_limit(gpu) && nets.len() > 1 {
-        let h = nets.len() / 2;
-        let (mut ra, mut sa) = fitted(gpu, &nets[..h], &jobs[..h], opts, failure)?;
-        let (rb, sb) = fitted(gpu, &nets[h..], &jobs[h..], opts, failure)?;
-        ra.extend(rb);
-        sa += sb;
-        return Ok((ra, sa));
+    results: &mut [Option<Relaxed<f64>>],
+    passes: &mut [u64],
+) -> Result<DeviceNewtonStats, GpuError> {
+    let n = nets.len();
+    if n == 0 {
+        return Ok(DeviceNewtonStats::default());
     }
-    run_batch(gpu, nets, jobs, opts, failure)
-}
-
-/// Every realization's Newton on its own host thread, the server on this one.
-fn run_batch(
-    gpu: &Gpu,
-    nets: &[&Network],
-    jobs: &[Job],
-    opts: &SolveOptions,
-    failure: &(dyn Fn() -> Option<String> + Sync),
-) -> Result<(Vec<Relaxed<f64>>, DeviceNewtonStats), GpuError> {
-    let pats: Vec<&Pattern> = jobs.iter().map(|j| j.1.as_ref()).collect();
-    let mut dev = SparseBatch::new(gpu, &pats)?;
+    let room = room_of(gpu, nets)?;
+    let fit = (SparseBatch::binding_limit(gpu) / room.bytes().max(1)) as usize;
+    if fit == 0 {
+        return Err(GpuError::Unsupported(format!(
+            "one realization's sparse factor takes {} bytes, more than the adapter binds ({})",
+            room.bytes(),
+            SparseBatch::binding_limit(gpu)
+        )));
+    }
+    let n_slots = max_slots.min(n).min(fit);
+    let mut dev = SparseBatch::slots(gpu, room, n_slots, None)?;
     let (req_tx, req_rx) = channel::<(usize, Request)>();
     std::thread::scope(|sc| {
-        let mut rep_tx = Vec::new();
-        let mut handles = Vec::new();
-        for (s, (net, (t, p))) in nets.iter().zip(jobs).enumerate() {
+        // A host thread running realization m's Newton in slot s.
+        let spawn = |s: usize, m: usize| {
             let (tx, rx) = channel();
+            let req_tx = req_tx.clone();
+            let net = nets[m];
+            let h = sc.spawn(move || {
+                let (t, p) = job_of(net);
+                let im = p.block_image().expect("a 2x2-block pattern");
+                req_tx.send((s, Request::Load(im, p.nnz()))).ok()?;
+                let (t, p) = (Arc::new(t), Arc::new(p));
+                let lin = SparseLinear {
+                    slot: s,
+                    terms: Arc::clone(&t),
+                    pattern: p,
+                    values: Mutex::new(Vec::new()),
+                    tx: req_tx,
+                    rx: Mutex::new(rx),
+                };
+                let prep = Prepared::with_linear(&t, opts, Arc::new(lin));
+                Some(relax_prepared(
+                    net,
+                    &t,
+                    &prep,
+                    opts,
+                    Start::Reference,
+                    &mut |_, _| {},
+                ))
+            });
+            (tx, h)
+        };
+        let mut handles: Vec<_> = (0..n).map(|_| None).collect();
+        let mut rep_tx = Vec::new();
+        for (s, h) in handles.iter_mut().enumerate().take(n_slots) {
+            let (tx, handle) = spawn(s, s);
             rep_tx.push(tx);
-            let lin = SparseLinear {
-                slot: s,
-                terms: Arc::clone(t),
-                pattern: p.clone(),
-                values: Mutex::new(Vec::new()),
-                tx: req_tx.clone(),
-                rx: Mutex::new(rx),
-            };
-            handles.push(sc.spawn(move || {
-                let prep = Prepared::with_linear(t, opts, Arc::new(lin));
-                relax_prepared(net, t, &prep, opts, Start::Reference, &mut |_, _| {})
-            }));
+            *h = Some(handle);
         }
-        let stats = serve(failure, &mut dev, &req_rx, &rep_tx);
+        let mut occupant: Vec<usize> = (0..n_slots).collect();
+        let mut finished = vec![false; n];
+        let mut next = n_slots;
+        // Slot s's realization has finished: the slot takes the next one, if any.
+        let mut on_done = |s: usize, served: u64| {
+            finished[occupant[s]] = true;
+            passes[occupant[s]] = served;
+            if next == n {
+                return None;
+            }
+            let (tx, h) = spawn(s, next);
+            handles[next] = Some(h);
+            occupant[s] = next;
+            next += 1;
+            Some(tx)
+        };
+        let stats = serve(failure, &mut dev, &req_rx, &mut rep_tx, &mut on_done);
         // Dropping the replies unblocks any worker still waiting after a device failure.
         drop(rep_tx);
-        let results: Vec<Relaxed<f64>> = handles
-            .into_iter()
-            .map(|h| h.join().expect("a Newton worker panicked"))
-            .collect();
-        stats.map(|st| (results, st))
+        for (m, h) in handles.into_iter().enumerate() {
+            if let Some(h) = h {
+                let r = h.join().expect("a Newton worker panicked");
+                if finished[m] {
+                    results[m] = r;
+                }
+            }
+        }
+        stats
     })
 }
 
-/// The server loop: rounds until every realization is done.
+/// The server loop: rounds until every slot is done. `on_done(s, served)` is called when slot
+/// s's realization has finished, with the requests the device served it: the reply channel of
+/// the realization that takes the slot, or None when none is left.
 fn serve(
     failure: &dyn Fn() -> Option<String>,
     dev: &mut SparseBatch,
     req_rx: &Receiver<(usize, Request)>,
-    rep_tx: &[Sender<Reply>],
+    rep_tx: &mut [Sender<Reply>],
+    on_done: &mut dyn FnMut(usize, u64) -> Option<Sender<Reply>>,
 ) -> Result<DeviceNewtonStats, GpuError> {
     let n = rep_tx.len();
     let mut live = n;
     let mut pending: Vec<Option<Request>> = (0..n).map(|_| None).collect();
+    let mut served = vec![0u64; n];
     let mut waiting = 0;
     let mut st = DeviceNewtonStats::default();
     while live > 0 {
         if waiting < live {
             let Ok((s, r)) = req_rx.recv() else { break };
             match r {
-                Request::Done => live -= 1,
+                Request::Load(im, nnz) => dev.load(s, &im, nnz),
+                Request::Done => match on_done(s, take_served(&mut served[s], &mut st)) {
+                    Some(tx) => rep_tx[s] = tx,
+                    None => live -= 1,
+                },
                 r => {
                     pending[s] = Some(r);
                     waiting += 1;
@@ -304,6 +369,7 @@ fn serve(
             return Err(GpuError::Lost(f));
         }
         st.rounds += 1;
+        st.slot_rounds += n as u64;
         for (s, (f, x)) in factored.into_iter().zip(solved).enumerate() {
             let reply = match (f, x) {
                 (Some(ok), _) => {
@@ -316,6 +382,7 @@ fn serve(
                 (None, None) => continue,
             };
             pending[s] = None;
+            served[s] += 1;
             waiting -= 1;
             let _ = rep_tx[s].send(reply);
         }

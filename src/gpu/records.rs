@@ -39,9 +39,15 @@ pub fn run_records(
     let wall = t0.elapsed().as_secs_f64() / jobs.len().max(1) as f64;
     let missing = out.results.iter().filter(|r| r.is_none()).count();
     if out.slot_iterations > 0 {
+        let newton = matches!(&plan, Ok(p) if p.program == Program::Newton);
         eprintln!(
-            "fibernet: GPU {} device iterations, slots busy {:.1} % of them",
+            "fibernet: GPU {} {}, slots busy {:.1} % of them",
             out.iterations,
+            if newton {
+                "Newton rounds (one factorisation or solve per busy slot)"
+            } else {
+                "device iterations"
+            },
             100.0 * out.busy_iterations() as f64 / out.slot_iterations as f64
         );
     }
@@ -51,7 +57,9 @@ pub fn run_records(
     jobs.par_iter()
         .zip(out.results.par_iter())
         .map(|((net, prov), res)| match (res, &plan) {
-            (Some(rel), Ok(plan)) => gpu_record(gpu, plan, net, prov, opts, precision, rel, wall),
+            (Some(rel), Ok(plan)) => {
+                gpu_record(gpu, plan, gopts, net, prov, opts, precision, rel, wall)
+            }
             _ => cpu_record(net, prov, opts, precision),
         })
         .collect()
@@ -62,6 +70,7 @@ pub fn run_records(
 fn gpu_record(
     gpu: &Gpu,
     plan: &DevicePlan,
+    gopts: &GpuOptions,
     net: &Network,
     prov: &Provenance,
     opts: &SolveOptions,
@@ -79,6 +88,9 @@ fn gpu_record(
         ..*opts
     };
     let mut rec = Record::new(&p, net, &done, precision.name(), rel, &obs, wall);
+    if plan.program == Program::Newton {
+        rec.factorization = Some(gopts.factor.record_name().into());
+    }
     crate::run::finish_record(&mut rec, net, &terms, &rel.u);
     rec
 }

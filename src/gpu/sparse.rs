@@ -11,17 +11,18 @@
 //! in the CPU's order (`solve::newton::block` is the twin); only fused multiply-adds, where a
 //! device contracts them, can round differently (`tests/gpu_sparse.rs`: 1e-12).
 //!
-//! The Hessian's values come from the host ([`SparseBatch::set_values`] takes them as
-//! `Pattern::assemble` writes them). The device Newton runs on it with
-//! `FIBERNET_GPU_FACTOR=sparse` (`gpu::newton_sparse`); the band kernels stay its default until
-//! hardware has measured both, and the assembly on the device is not built.
+//! The batch is a set of slots of one [`SlotRoom`] (the most any realization to be loaded needs
+//! of each array): [`SparseBatch::load`] puts a realization's structure into a slot, empty or
+//! holding a finished one, so a slot is refilled without rebuilding the batch. The Hessian's
+//! values come from the host ([`SparseBatch::set_values`] takes them as `Pattern::assemble`
+//! writes them); assembly on the device is not built. The device Newton runs on it by default
+//! (`gpu::newton_sparse`; `--gpu-factor band` runs the band kernels instead).
 
 use super::adapter::Gpu;
 use super::device::read_spans;
 use super::GpuError;
 use crate::solve::newton::{BlockImage, Pattern};
 use bytemuck::{Pod, Zeroable};
-use wgpu::util::DeviceExt;
 
 /// Loop iterations one invocation of `sparse_factor` runs per dispatch on a software adapter
 /// (llvmpipe ends an invocation after about 65,535 in all; `gpu::band` measured it).
@@ -73,17 +74,96 @@ struct Ctl {
     pad: [u32; 2],
 }
 
-/// A batch of realizations' sparse factors resident on the device.
+/// What one slot of a [`SparseBatch`] has room for: the most any realization to be loaded into
+/// it needs of each array, and of the factorisation's loop iterations (which fix the dispatches
+/// per factorisation on a software adapter).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct SlotRoom {
+    /// u32 entries of the symbolic arrays (A's blocks and slots, L's pointers, row patterns).
+    sym: u32,
+    /// f64 entries (the Hessian's values, L, the diagonal factors, accumulator, right-hand side).
+    num: u32,
+    /// u32 entries of L's block rows and the fill pointers.
+    aux: u32,
+    /// Loop iterations of one factorisation (the shader's `spent` over all rows, plus the reset).
+    factor_iters: u64,
+}
+
+impl SlotRoom {
+    /// The room `pattern` (made with the 2x2-block factorisation) needs in a batch whose
+    /// workgroups have `wg` threads; None for any other factorisation.
+    pub fn of(pattern: &Pattern, wg: u32) -> Option<SlotRoom> {
+        pattern
+            .block_image()
+            .map(|im| SlotRoom::of_image(&im, pattern.nnz(), wg))
+    }
+
+    fn of_image(im: &BlockImage, nnz: usize, wg: u32) -> SlotRoom {
+        let (nb, nl) = (im.nb, *im.l_ptr.last().unwrap_or(&0));
+        let sym = [
+            &im.a_ptr, &im.a_row, &im.a_slot, &im.d_slot, &im.l_ptr, &im.r_ptr, &im.r_idx,
+        ]
+        .iter()
+        .map(|v| v.len() as u32)
+        .sum();
+        // What one invocation loops through per row: its scatter and steps (the shader's
+        // `spent`).
+        let wg = wg as u64;
+        let col = |i: usize| (im.l_ptr[i + 1] - im.l_ptr[i]) as u64;
+        let mut it = 0u64;
+        for k in 0..nb as usize {
+            it += 2 + (im.a_ptr[k + 1] - im.a_ptr[k]) as u64 / wg;
+            for &i in &im.r_idx[im.r_ptr[k] as usize..im.r_ptr[k + 1] as usize] {
+                it += 1 + col(i as usize) / wg;
+            }
+        }
+        SlotRoom {
+            sym,
+            num: nnz as u32 + 4 * nl + 9 * nb,
+            aux: nl + nb,
+            factor_iters: it + nb as u64 / wg + 1,
+        }
+    }
+
+    /// Room for both.
+    pub fn max(self, o: SlotRoom) -> SlotRoom {
+        SlotRoom {
+            sym: self.sym.max(o.sym),
+            num: self.num.max(o.num),
+            aux: self.aux.max(o.aux),
+            factor_iters: self.factor_iters.max(o.factor_iters),
+        }
+    }
+
+    /// Bytes of the f64 buffer one slot takes (what the adapter's binding limit bounds).
+    pub fn bytes(&self) -> u64 {
+        8 * self.num as u64
+    }
+}
+
+/// Loop iterations of thread 0 in one solve of `im` with workgroups of `wg` threads (software
+/// adapters' limit): its forward steps and backward columns.
+fn solve_iters(im: &BlockImage, wg: u32) -> u64 {
+    let col = |i: usize| (im.l_ptr[i + 1] - im.l_ptr[i]) as u64;
+    (0..im.nb as usize)
+        .map(|i| 2 + col(i) + col(i) / wg as u64)
+        .sum()
+}
+
+/// A batch of realizations' sparse factors resident on the device, in slots of one
+/// [`SlotRoom`]: a slot takes a new realization with [`SparseBatch::load`] (in-flight refill).
 pub struct SparseBatch<'g> {
     gpu: &'g Gpu,
+    room: SlotRoom,
     info: Vec<Info>,
-    /// Stored Hessian values per realization (the pattern's `nnz`).
+    /// Stored Hessian values per slot's realization (the pattern's `nnz`; 0 when empty).
     nnz: Vec<usize>,
-    /// Loop iterations of one solve per realization on thread 0 (software adapters' limit).
+    /// Loop iterations of one solve per slot's realization on thread 0.
     solve_iters: Vec<u64>,
     /// Dispatches of `sparse_factor` per factorisation.
     factor_dispatches: u32,
     info_buf: wgpu::Buffer,
+    sym: wgpu::Buffer,
     num: wgpu::Buffer,
     ctl: wgpu::Buffer,
     shift: wgpu::Buffer,
@@ -92,11 +172,18 @@ pub struct SparseBatch<'g> {
     solve: wgpu::ComputePipeline,
 }
 
-/// Appends `v` to `out` and returns its offset.
-fn push(out: &mut Vec<u32>, v: &[u32]) -> u32 {
-    let o = out.len() as u32;
+/// Appends `v` to `out` and returns its offset plus `base`.
+fn push(out: &mut Vec<u32>, base: u32, v: &[u32]) -> u32 {
+    let o = base + out.len() as u32;
     out.extend_from_slice(v);
     o
+}
+
+/// The image of `p`, or the error that says the device needs the 2x2-block factorisation.
+fn image_of(p: &Pattern) -> Result<BlockImage, GpuError> {
+    p.block_image().ok_or_else(|| {
+        GpuError::Unsupported("the device's sparse factor needs the 2x2-block factorisation".into())
+    })
 }
 
 impl<'g> SparseBatch<'g> {
@@ -130,63 +217,32 @@ impl<'g> SparseBatch<'g> {
         patterns: &[&Pattern],
         budget: Option<u32>,
     ) -> Result<SparseBatch<'g>, GpuError> {
-        if !gpu.desc.f64 {
-            return Err(GpuError::NoF64(gpu.desc.to_string()));
-        }
         let images: Vec<BlockImage> = patterns
             .iter()
-            .map(|p| {
-                p.block_image().ok_or_else(|| {
-                    GpuError::Unsupported(
-                        "the device's sparse factor needs the 2x2-block factorisation".into(),
-                    )
-                })
-            })
+            .map(|p| image_of(p))
             .collect::<Result<_, _>>()?;
-        let (mut sym, mut info) = (Vec::new(), Vec::new());
-        let (mut n_num, mut n_aux) = (0u32, 0u32);
-        let mut solve_iters = Vec::new();
-        let mut factor_iters = 0u64;
-        let wg = gpu.wg as u64;
-        for (im, p) in images.iter().zip(patterns) {
-            let nb = im.nb;
-            let nl = *im.l_ptr.last().unwrap_or(&0);
-            let mut f = Info {
-                nb,
-                o_aptr: push(&mut sym, &im.a_ptr),
-                o_arow: push(&mut sym, &im.a_row),
-                o_aslot: push(&mut sym, &im.a_slot),
-                o_dslot: push(&mut sym, &im.d_slot),
-                o_lptr: push(&mut sym, &im.l_ptr),
-                o_rptr: push(&mut sym, &im.r_ptr),
-                o_ridx: push(&mut sym, &im.r_idx),
-                ..Info::default()
-            };
-            let take = |n: u32, at: &mut u32| {
-                let o = *at;
-                *at += n;
-                o
-            };
-            f.o_vals = take(p.nnz() as u32, &mut n_num);
-            f.o_lx = take(4 * nl, &mut n_num);
-            f.o_d = take(3 * nb, &mut n_num);
-            f.o_x = take(4 * nb, &mut n_num);
-            f.o_rhs = take(2 * nb, &mut n_num);
-            f.o_li = take(nl, &mut n_aux);
-            f.o_fill = take(nb, &mut n_aux);
-            info.push(f);
-            // What one invocation loops through: per row its scatter and steps (the shader's
-            // `spent`), per solve thread 0's forward steps and backward columns.
-            let col = |i: usize| (im.l_ptr[i + 1] - im.l_ptr[i]) as u64;
-            let mut it = 0u64;
-            for k in 0..nb as usize {
-                it += 2 + (im.a_ptr[k + 1] - im.a_ptr[k]) as u64 / wg;
-                for &i in &im.r_idx[im.r_ptr[k] as usize..im.r_ptr[k + 1] as usize] {
-                    it += 1 + col(i as usize) / wg;
-                }
-            }
-            factor_iters = factor_iters.max(it + nb as u64 / wg + 1);
-            solve_iters.push((0..nb as usize).map(|i| 2 + col(i) + col(i) / wg).sum());
+        let room = images
+            .iter()
+            .zip(patterns)
+            .map(|(im, p)| SlotRoom::of_image(im, p.nnz(), gpu.wg))
+            .fold(SlotRoom::default(), SlotRoom::max);
+        let mut b = SparseBatch::slots(gpu, room, patterns.len(), budget)?;
+        for (s, (im, p)) in images.iter().zip(patterns).enumerate() {
+            b.load(s, im, p.nnz());
+        }
+        Ok(b)
+    }
+
+    /// `n_slots` empty slots of `room` each, with `sparse_factor`'s loop budget per dispatch
+    /// `budget` (as in [`SparseBatch::with_budget`]).
+    pub fn slots(
+        gpu: &'g Gpu,
+        room: SlotRoom,
+        n_slots: usize,
+        budget: Option<u32>,
+    ) -> Result<SparseBatch<'g>, GpuError> {
+        if !gpu.desc.f64 {
+            return Err(GpuError::NoF64(gpu.desc.to_string()));
         }
         let budget = budget.unwrap_or(if gpu.desc.software {
             SOFTWARE_BUDGET
@@ -198,47 +254,36 @@ impl<'g> SparseBatch<'g> {
         let factor_dispatches = if budget == u32::MAX {
             1
         } else {
-            (factor_iters.div_ceil(budget.max(1) as u64) + 1) as u32
+            (room.factor_iters.div_ceil(budget.max(1) as u64) + 1) as u32
         };
-        let bytes = 8 * n_num as u64;
+        let bytes = room.bytes() * n_slots as u64;
         let limit = SparseBatch::binding_limit(gpu);
         if bytes > limit {
             return Err(GpuError::Unsupported(format!(
-                "{} realizations' sparse factors take {bytes} bytes, more than the adapter binds ({limit})",
-                info.len()
+                "{n_slots} realizations' sparse factors take {bytes} bytes, more than the adapter binds ({limit})"
             )));
         }
         let d = &gpu.device;
         let st = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST;
-        let init = |label: &str, bytes: &[u8], usage| {
-            d.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        let zeroed = |label: &str, words: u64, usage| {
+            d.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(label),
-                contents: if bytes.is_empty() { &[0u8; 16] } else { bytes },
+                size: (4 * words).max(16),
                 usage,
+                mapped_at_creation: false,
             })
         };
-        let info_buf = init("sparse info", bytemuck::cast_slice(&info), st);
-        let sym_buf = init("sparse sym", bytemuck::cast_slice(&sym), st);
-        let num = init(
+        let slots = n_slots as u64;
+        let info_buf = zeroed("sparse info", 16 * slots, st);
+        let sym = zeroed("sparse sym", room.sym as u64 * slots, st);
+        let num = zeroed(
             "sparse num",
-            bytemuck::cast_slice(&vec![0f64; n_num.max(1) as usize]),
+            2 * room.num as u64 * slots,
             st | wgpu::BufferUsages::COPY_SRC,
         );
-        let aux = init(
-            "sparse aux",
-            bytemuck::cast_slice(&vec![0u32; n_aux.max(1) as usize]),
-            st,
-        );
-        let ctl = init(
-            "sparse ctl",
-            bytemuck::cast_slice(&vec![Ctl::default(); info.len().max(1)]),
-            st | wgpu::BufferUsages::COPY_SRC,
-        );
-        let shift = init(
-            "sparse shift",
-            bytemuck::cast_slice(&vec![0f64; info.len().max(1)]),
-            st,
-        );
+        let aux = zeroed("sparse aux", room.aux as u64 * slots, st);
+        let ctl = zeroed("sparse ctl", 4 * slots, st | wgpu::BufferUsages::COPY_SRC);
+        let shift = zeroed("sparse shift", 2 * slots, st);
         let entries: Vec<wgpu::BindGroupLayoutEntry> = (0..6u32)
             .map(|b| wgpu::BindGroupLayoutEntry {
                 binding: b,
@@ -261,7 +306,7 @@ impl<'g> SparseBatch<'g> {
             d,
             "sparse",
             &layout,
-            &[&info_buf, &sym_buf, &num, &aux, &ctl, &shift],
+            &[&info_buf, &sym, &num, &aux, &ctl, &shift],
         );
         let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("sparse"),
@@ -284,13 +329,15 @@ impl<'g> SparseBatch<'g> {
         };
         Ok(SparseBatch {
             gpu,
-            nnz: patterns.iter().map(|p| p.nnz()).collect(),
-            solve_iters,
+            room,
+            info: vec![Info::default(); n_slots],
+            nnz: vec![0; n_slots],
+            solve_iters: vec![0; n_slots],
             factor_dispatches,
             factor: pipeline("sparse_factor"),
             solve: pipeline("sparse_solve"),
-            info,
             info_buf,
+            sym,
             num,
             ctl,
             shift,
@@ -298,7 +345,60 @@ impl<'g> SparseBatch<'g> {
         })
     }
 
-    /// Realizations in the batch.
+    /// The slots' room.
+    pub fn room(&self) -> SlotRoom {
+        self.room
+    }
+
+    /// Puts a realization into slot `s` (empty, or holding one that is finished): the structure
+    /// `im` of its pattern (`Pattern::block_image`) with `nnz` stored values; the values come
+    /// with [`SparseBatch::set_values_of`]. Panics when it needs more than the slots' room.
+    pub fn load(&mut self, s: usize, im: &BlockImage, nnz: usize) {
+        let need = SlotRoom::of_image(im, nnz, self.gpu.wg);
+        assert_eq!(
+            need.max(self.room),
+            self.room,
+            "slot {s}: the realization needs more than the slots' room"
+        );
+        let r = self.room;
+        let base = r.sym * s as u32;
+        let mut sym = Vec::with_capacity(need.sym as usize);
+        let mut f = Info {
+            nb: im.nb,
+            o_aptr: push(&mut sym, base, &im.a_ptr),
+            o_arow: push(&mut sym, base, &im.a_row),
+            o_aslot: push(&mut sym, base, &im.a_slot),
+            o_dslot: push(&mut sym, base, &im.d_slot),
+            o_lptr: push(&mut sym, base, &im.l_ptr),
+            o_rptr: push(&mut sym, base, &im.r_ptr),
+            o_ridx: push(&mut sym, base, &im.r_idx),
+            ..Info::default()
+        };
+        let (nb, nl) = (im.nb, *im.l_ptr.last().unwrap_or(&0));
+        let take = |n: u32, at: &mut u32| {
+            let o = *at;
+            *at += n;
+            o
+        };
+        let (mut at_num, mut at_aux) = (r.num * s as u32, r.aux * s as u32);
+        f.o_vals = take(nnz as u32, &mut at_num);
+        f.o_lx = take(4 * nl, &mut at_num);
+        f.o_d = take(3 * nb, &mut at_num);
+        f.o_x = take(4 * nb, &mut at_num);
+        f.o_rhs = take(2 * nb, &mut at_num);
+        f.o_li = take(nl, &mut at_aux);
+        f.o_fill = take(nb, &mut at_aux);
+        if !sym.is_empty() {
+            self.gpu
+                .queue
+                .write_buffer(&self.sym, 4 * base as u64, bytemuck::cast_slice(&sym));
+        }
+        self.info[s] = f;
+        self.nnz[s] = nnz;
+        self.solve_iters[s] = solve_iters(im, self.gpu.wg);
+    }
+
+    /// Slots in the batch.
     pub fn len(&self) -> usize {
         self.info.len()
     }

@@ -51,9 +51,10 @@ pub struct Record {
     /// records made before rule 2, which followed rule 1.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub step_rule: Option<u32>,
-    /// The CPU Newton's factorisation (`SolveOptions::factorization`, e.g. `node-block-auto`):
-    /// factorisations round differently, so reproducing a record bit for bit needs its own.
-    /// Absent for CG and FIRE, Newton on the device, and records made before it was recorded.
+    /// Newton's factorisation: the CPU's (`SolveOptions::factorization`, e.g. `node-block-auto`)
+    /// or, for Newton on the device, the device's (`device-sparse`, `device-band`;
+    /// `--gpu-factor`): factorisations round differently, so reproducing a record bit for bit
+    /// needs its own. Absent for CG and FIRE, and in records made before it was recorded.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub factorization: Option<String>,
     /// Sub-steps each protocol step was solved in under step control (1: not subdivided);
