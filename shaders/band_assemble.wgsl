@@ -21,88 +21,19 @@ fn band_add(o: u32, w: u32, q: u32, col: u32, h: vec4<real>) {
     }
 }
 
-// d2E/dd2 of bond b (solve::newton::bond_hessian).
+// d2E/dd2 of bond b (solve::newton::bond_hessian; lib/hessian.wgsl).
 fn bond_hess(b: u32, rg: u32) -> vec4<real> {
-    let k = stat[P.o_k + b];
     let st = bond_stretch_at(b, band_rest(b, rg));
-    let d = st.d;
-    let len = st.len;
-    let s = st.s;
-    if !(len > 0.0) {
-        return vec4<real>(k, 0.0, 0.0, k);
-    }
-    let n = vec2<real>(d.x / len, d.y / len);
-    let t = s / len;
-    let n00 = n.x * n.x;
-    let n01 = n.x * n.y;
-    let n10 = n.y * n.x;
-    let n11 = n.y * n.y;
-    return vec4<real>(
-        k * (n00 + t * (1.0 - n00)),
-        k * (n01 + t * (0.0 - n01)),
-        k * (n10 + t * (0.0 - n10)),
-        k * (n11 + t * (1.0 - n11)),
-    );
-}
-
-fn tr4(m: vec4<real>) -> vec4<real> {
-    return vec4<real>(m.x, m.z, m.y, m.w);
-}
-
-// One entry of a hinge's haa or hbb (solve::newton::triplet_hessian).
-fn hinge_self(g: real, x: vec2<real>, y: vec2<real>, c: real, xx: real, p: u32, q: u32) -> real {
-    let id = select(real(0.0), real(1.0), p == q);
-    let mixed = x[p] * y[q] + y[p] * x[q];
-    return c * (3.0 * g * x[p] * x[q] - mixed - g * id) / xx;
+    return bond_block_of(st.d, st.len, st.s, stat[P.o_k + b]);
 }
 
 // The 3x3 blocks of hinge m over (j, i, k), in the order blk[q][p] = out[3q + p]
-// (solve::newton::triplet_block).
+// (solve::newton::triplet_block; lib/hessian.wgsl).
 fn hinge_blocks(m: u32) -> array<vec4<real>, 9> {
-    let j = idx[P.o_tj + m];
-    let i = idx[P.o_ti + m];
-    let k = idx[P.o_tk + m];
-    let ui = ld2(i);
-    let a = stat2(P.o_e0a + 2u * m) + (ld2(j) - ui);
-    let b = stat2(P.o_e0b + 2u * m) + (ld2(k) - ui);
-    let c = stat[P.o_c + m];
-    let aa = dot2(a, a);
-    let bb = dot2(b, b);
-    var out: array<vec4<real>, 9>;
-    if !(aa > 0.0 && bb > 0.0) {
-        return out;
-    }
-    let la = sqrt(aa);
-    let lb = sqrt(bb);
-    let ah = vec2<real>(a.x / la, a.y / la);
-    let bh = vec2<real>(b.x / lb, b.y / lb);
-    let g = ah.x * bh.x + ah.y * bh.y;
-    var haa: vec4<real>;
-    var hbb: vec4<real>;
-    var hab: vec4<real>;
-    for (var p = 0u; p < 2u; p++) {
-        for (var q = 0u; q < 2u; q++) {
-            let id = select(real(0.0), real(1.0), p == q);
-            haa[2u * p + q] = hinge_self(g, ah, bh, c, aa, p, q);
-            hbb[2u * p + q] = hinge_self(g, bh, ah, c, bb, p, q);
-            hab[2u * p + q] =
-                c * (id - ah[p] * ah[q] - bh[p] * bh[q] + g * ah[p] * bh[q]) / (la * lb);
-        }
-    }
-    let hba = tr4(hab);
-    let ji = -(haa + hab);
-    let ki = -(hba + hbb);
-    let ii = (haa + hab) + (hba + hbb);
-    out[0] = haa;
-    out[1] = ji;
-    out[2] = hab;
-    out[3] = tr4(ji);
-    out[4] = ii;
-    out[5] = tr4(ki);
-    out[6] = hba;
-    out[7] = ki;
-    out[8] = hbb;
-    return out;
+    let ui = ld2(idx[P.o_ti + m]);
+    let a = stat2(P.o_e0a + 2u * m) + (ld2(idx[P.o_tj + m]) - ui);
+    let b = stat2(P.o_e0b + 2u * m) + (ld2(idx[P.o_tk + m]) - ui);
+    return hinge_node_blocks(hinge_arms(a, b, stat[P.o_c + m]));
 }
 
 @compute @workgroup_size(WG)

@@ -126,3 +126,94 @@ fn a_factorisation_split_over_many_dispatches_resumes_where_it_stopped() {
     assert_eq!(check_with(&nets, 0.0, 1e-3, Some(300)), nets.len());
     assert_eq!(check_with(&nets, 0.0, -2.0, Some(300)), 0);
 }
+
+/// The Hessian assembled on the device (`sparse_assemble`) against its twin, the CPU's
+/// `Pattern::assemble`, at random displacements and three ramp fractions, in one batch of
+/// different networks (the small varied ones and W): every stored value within 1e-12 of the
+/// largest norm-wise (the same entries summed in the same order; a device may fuse
+/// multiply-adds), the diagonal scale likewise. Then a factorisation whose shift is a multiple of
+/// that scale, in the same submission as the assembly, gives the CPU's verdicts at the CPU's
+/// shift (rel x its own scale) and, where both factor, its solves within 1e-12.
+#[test]
+fn the_hessian_assembled_on_the_device_matches_the_cpus() {
+    use fibernet::gpu::sparse::SlotImage;
+    let gpu = open_for_test(true).expect("an f64 adapter");
+    let mut nets = small_varied();
+    nets.push(Network::build(&Scene::default()).expect("W builds"));
+    let ts: Vec<Terms<f64>> = nets.iter().map(Terms::new).collect();
+    let pats: Vec<Pattern> = ts
+        .iter()
+        .map(|t| Pattern::with_factorization(t, Factorization::NodeBlockSimplicial))
+        .collect();
+    let images: Vec<SlotImage> = pats
+        .iter()
+        .zip(&ts)
+        .map(|(p, t)| SlotImage::with_assembly(p, t).expect("a block pattern"))
+        .collect();
+    let mut dev = SparseBatch::of_images(&gpu, &images, None).expect("the sparse batch");
+    let (mut worst_v, mut worst_x) = (0.0f64, 0.0f64);
+    for (round, (frac, amp)) in [(0.0, 0.0), (0.37, 0.02), (1.0, 0.05)]
+        .into_iter()
+        .enumerate()
+    {
+        let us: Vec<Vec<f64>> = ts
+            .iter()
+            .enumerate()
+            .map(|(m, t)| random(2 * t.n_nodes, amp, 40 + 7 * round as u64 + m as u64))
+            .collect();
+        for (m, u) in us.iter().enumerate() {
+            dev.set_state(m, u, frac);
+        }
+        // The assembly alone: values and scales read back.
+        dev.assemble();
+        let mut cpu = Vec::new();
+        for (m, ((t, p), u)) in ts.iter().zip(&pats).zip(&us).enumerate() {
+            let mut vals = Vec::new();
+            p.assemble(t, &t.rest_at_fraction(frac), u, &mut vals);
+            let (dv, ds) = dev.values_of(m).expect("read back");
+            let e = normwise(&dv, &vals);
+            assert!(
+                e <= 1e-12,
+                "frac {frac}, realization {m}: values differ by {e:e}"
+            );
+            worst_v = worst_v.max(e);
+            let h = p.diag_scale(&vals);
+            assert!(
+                (ds - h).abs() <= 1e-12 * h,
+                "realization {m}: scale {ds} against {h}"
+            );
+            cpu.push((vals, h));
+        }
+        // Assembly and a scaled factorisation in one submission, then solves.
+        for (m, u) in us.iter().enumerate() {
+            dev.set_state(m, u, frac);
+        }
+        let rel = 1e-6;
+        let ok = dev
+            .factor_some_scaled(&vec![Some(rel); nets.len()])
+            .expect("the device factorises");
+        let rhs: Vec<Vec<f64>> = pats
+            .iter()
+            .enumerate()
+            .map(|(m, p)| random(p.n(), 1.0, 90 + m as u64))
+            .collect();
+        let refs: Vec<Option<&[f64]>> = rhs.iter().map(|v| Some(v.as_slice())).collect();
+        let solved = dev.solve_some(&refs).expect("the device solves");
+        for (m, (p, (vals, h))) in pats.iter().zip(&cpu).enumerate() {
+            let mut f = p.new_factor().expect("symbolic");
+            let cpu_ok = p.factor_into(vals, rel * h, &mut Vec::new(), &mut f);
+            assert_eq!(ok[m], Some(cpu_ok), "frac {frac}, realization {m}");
+            if cpu_ok {
+                let mut x = rhs[m].clone();
+                solve_in_place(&mut f, &mut x);
+                let e = normwise(solved[m].as_ref().expect("solved"), &x);
+                assert!(
+                    e <= 1e-12,
+                    "frac {frac}, realization {m}: solve differs by {e:e}"
+                );
+                worst_x = worst_x.max(e);
+            }
+        }
+    }
+    eprintln!("largest differences: values {worst_v:e}, solves {worst_x:e}");
+}

@@ -20,12 +20,18 @@
 const NONE: u32 = 0xffffffffu;
 const OP_FACTOR: u32 = 1u;
 const OP_SOLVE: u32 = 2u;
+const OP_RELATIVE: u32 = 8u;
 
 struct Info {
     nb: u32, o_aptr: u32, o_arow: u32, o_aslot: u32,
     o_dslot: u32, o_lptr: u32, o_rptr: u32, o_ridx: u32,
     o_vals: u32, o_lx: u32, o_d: u32, o_x: u32,
     o_rhs: u32, o_li: u32, o_fill: u32, op: u32,
+    // The assembly's (assemble.wgsl): sizes, then offsets in sym, then in num.
+    nnz: u32, nbond: u32, ntrip: u32, ndg: u32,
+    o_bt: u32, o_tt: u32, o_gptr: u32, o_gidx: u32,
+    o_dg: u32, o_bg: u32, o_tg: u32, o_u: u32,
+    o_scr: u32, o_sc: u32, pad0: u32, pad1: u32,
 }
 
 struct Ctl {
@@ -87,7 +93,11 @@ fn sparse_factor(
         }
         sync();
     }
-    let mu = shift[r];
+    // OP_RELATIVE: the shift is a multiple of the last assembly's diagonal scale.
+    var mu = shift[r];
+    if (f.op & OP_RELATIVE) != 0u {
+        mu = mu * num[f.o_sc + 1u];
+    }
     var spent = 0u;
     var k = lo;
     loop {

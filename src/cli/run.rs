@@ -97,7 +97,7 @@ pub(crate) struct RunArgs {
     #[arg(long)]
     pub(crate) gpu_no_refill: bool,
     /// GPU Newton's factor: sparse (the CPU Newton's own 2x2-block Cholesky, each realization
-    /// with its own fill-reducing pattern; the Hessian assembled on the host) or band (a band
+    /// with its own fill-reducing pattern; the Hessian assembled on the device) or band (a band
     /// Cholesky in lattice-row order, assembled on the device; on a W network 50x the sparse
     /// factor's arithmetic). Both end in CPU Newton's minimum; records name it
     /// (`factorization`: device-sparse or device-band).

@@ -16,6 +16,10 @@ use wgpu::util::DeviceExt;
 /// The declarations every kernel shares (`shaders/common.wgsl`), first in the module.
 pub const COMMON: &str = include_str!("../../shaders/common.wgsl");
 
+/// The bond and hinge Hessian blocks as pure functions (`shaders/lib/hessian.wgsl`), shared by
+/// the band's assembly and the sparse module's.
+pub const HESSIAN: &str = include_str!("../../shaders/lib/hessian.wgsl");
+
 /// One compute kernel: `shaders/NAME.wgsl` holds one entry point `NAME`, and
 /// `gpu::kernels::NAME` is its CPU twin (same arithmetic, same order).
 #[derive(Clone, Copy, Debug)]
@@ -152,7 +156,8 @@ pub const CG_ITERATION: &[KernelId] = &[
 ];
 
 /// The whole WGSL module for precision `T`, workgroup size `wg` and a band panel of
-/// `panel_cap` values (`band::panel_capacity`): prelude + common.wgsl + every kernel file.
+/// `panel_cap` values (`band::panel_capacity`): prelude + common.wgsl + lib/hessian.wgsl +
+/// every kernel file.
 pub fn shader_source<T: GpuReal>(wg: u32, panel_cap: u32) -> String {
     let mut s = String::from(T::PRELUDE);
     s.push_str(&format!("const WG: u32 = {wg}u;\n"));
@@ -186,6 +191,8 @@ pub fn shader_source<T: GpuReal>(wg: u32, panel_cap: u32) -> String {
     }
     s.push_str("// ---- common.wgsl\n");
     s.push_str(COMMON);
+    s.push_str("\n// ---- lib/hessian.wgsl\n");
+    s.push_str(HESSIAN);
     s.push('\n');
     for k in KERNELS {
         s.push_str(&format!("// ---- {}.wgsl\n", k.name));

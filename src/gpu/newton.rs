@@ -242,15 +242,7 @@ fn refill(
     }
     // A device that fails while buffers are made panics inside wgpu: reported as lost.
     let run = guarded(failure, || {
-        slotted(
-            gpu,
-            nets,
-            jobs,
-            opts,
-            slots.clamp(1, n),
-            failure,
-            &mut out,
-        )
+        slotted(gpu, nets, jobs, opts, slots.clamp(1, n), failure, &mut out)
     });
     let stats = match run {
         Ok(st) => st,

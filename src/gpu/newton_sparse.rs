@@ -4,14 +4,18 @@
 //! the device's 2x2-block Cholesky for the whole batch at once.
 //!
 //! Each realization's worker builds its solver arrays and block pattern, hands the pattern's
-//! structure to the server (`Request::Load`) and runs its Newton; its [`SparseLinear`] assembles
-//! the Hessian on the worker (`Pattern::assemble`, the CPU Newton's assembly in the CPU's
-//! numbering) and hands the values to the server with its next factorisation request. The
-//! server on the calling thread runs rounds, as `gpu::newton`'s does: once every live
-//! realization has a request, it uploads the new values, runs one factorisation submission for
-//! those that asked for one and one solve submission for those that asked for a solve, and
-//! answers. The arithmetic of the factor is the CPU's own (`solve::newton::block` is its twin),
-//! so device and CPU Newton take the same path to round-off (`tests/gpu_sparse.rs`).
+//! structure and the network's terms to the server (`Request::Load`) and runs its Newton. Its
+//! [`SparseLinear`] keeps the state Newton assembles at (displacements and ramp fraction) and
+//! hands it to the server with its next factorisation request, with the shift as a multiple of
+//! the Hessian's diagonal scale; the server uploads the state and the device assembles the
+//! Hessian there (`sparse_assemble`, the twin of the CPU's `Pattern::assemble`, computing the
+//! diagonal scale too) before it factorises, in the same submission. What crosses the bus per
+//! assembly is one displacement field (about 35 KB on W, against 0.44 MB of values), and the
+//! host threads do only the line searches. The server on the calling thread runs rounds, as
+//! `gpu::newton`'s does: once every live realization has a request, it runs one submission of
+//! assemblies and factorisations for those that asked for one and one solve submission for
+//! those that asked for a solve, and answers. The arithmetic is the CPU's own, so device and
+//! CPU Newton take the same path to round-off (`tests/gpu_sparse.rs`, `tests/gpu_newton.rs`).
 //!
 //! The realizations go through at most `--gpu-slots` slots (1,024 if not given, at most 4,096,
 //! fewer where the adapter's binding limit holds fewer), each slot with the room of the largest
@@ -26,11 +30,11 @@
 use super::adapter::{guarded, Gpu};
 use super::newton::{take_served, DeviceNewtonStats};
 use super::outcome::BatchOutcome;
-use super::sparse::{SlotRoom, SparseBatch};
+use super::sparse::{SlotImage, SlotRoom, SparseBatch};
 use super::{GpuError, GpuOptions};
 use crate::model::energy::Terms;
 use crate::model::network::Network;
-use crate::solve::newton::{BlockImage, Factorization, Linear, Pattern};
+use crate::solve::newton::{Factorization, Linear, Pattern};
 use crate::solve::{relax_prepared, Prepared, Relaxed, SolveOptions, Start};
 use std::sync::mpsc::{channel, Receiver, Sender};
 use std::sync::{Arc, Mutex};
@@ -44,11 +48,12 @@ const DEFAULT_SLOTS: usize = 1024;
 
 /// What a realization asks the device for.
 enum Request {
-    /// Put the realization's factor structure (its pattern's image, with the pattern's stored
-    /// values) into its slot: the first request of every realization.
-    Load(BlockImage, usize),
-    /// Factorise H + shift I, with H's values when they changed since the last request.
-    Factor(Option<Vec<f64>>, f64),
+    /// Put the realization's factor structure and terms into its slot: the first request of
+    /// every realization.
+    Load(Box<SlotImage>),
+    /// Factorise H + shift h I (h the diagonal scale), first assembling H at the state
+    /// (displacements, ramp fraction) when one was set since the last request.
+    Factor(Option<(Vec<f64>, f64)>, f64),
     /// Solve this vector with the last factor.
     Solve(Vec<f64>),
     /// The realization is finished.
@@ -61,14 +66,15 @@ enum Reply {
     Solved(Vec<f64>),
 }
 
-/// One realization's handle on the device's sparse factor (`newton::Linear`).
+/// One realization's handle on the device's sparse factor (`newton::Linear`). Its shifts are
+/// multiples of the Hessian's diagonal scale, which the device computes as it assembles
+/// (`assemble` returns 1).
 pub struct SparseLinear {
     slot: usize,
-    terms: Arc<Terms<f64>>,
-    pattern: Arc<Pattern>,
-    /// The last assembled values until they go to the device with the next factorisation
-    /// request (empty then: later shifts of the same Hessian send none).
-    values: Mutex<Vec<f64>>,
+    pattern: Pattern,
+    /// The state of the last assembly until it goes to the device with the next factorisation
+    /// request (None then: later shifts of the same Hessian send none).
+    state: Mutex<Option<(Vec<f64>, f64)>>,
     tx: Sender<(usize, Request)>,
     rx: Mutex<Receiver<Reply>>,
 }
@@ -96,20 +102,18 @@ impl Linear for SparseLinear {
         self.pattern.n()
     }
 
+    /// Keeps the state for the device to assemble at with the next factorisation; 1, because
+    /// the shifts asked of [`SparseLinear::factor`] are then multiples of the scale the device
+    /// computes.
     fn assemble(&self, u: Vec<f64>, frac: f64) -> f64 {
-        let rest = self.terms.rest_at_fraction(frac);
-        let mut v = self.values.lock().expect("values lock");
-        self.pattern.assemble(&self.terms, &rest, &u, &mut v);
-        self.pattern.diag_scale(&v)
+        *self.state.lock().expect("state lock") = Some((u, frac));
+        1.0
     }
 
     fn factor(&self, mu: f64) -> bool {
-        let values = {
-            let mut v = self.values.lock().expect("values lock");
-            (!v.is_empty()).then(|| std::mem::take(&mut *v))
-        };
+        let state = self.state.lock().expect("state lock").take();
         matches!(
-            self.ask(Request::Factor(values, mu)),
+            self.ask(Request::Factor(state, mu)),
             Some(Reply::Factored(true))
         )
     }
@@ -181,25 +185,20 @@ pub fn relax_newton_sparse_with(
     (out, total)
 }
 
-/// A realization's solver arrays and block pattern (the 2x2-block factorisation's).
-fn job_of(net: &Network) -> (Terms<f64>, Pattern) {
+/// A realization's solver arrays, block pattern and slot image (factor structure and terms).
+fn image_of(net: &Network) -> Result<(Terms<f64>, Pattern, SlotImage), GpuError> {
     let t = Terms::<f64>::new(net);
     let p = Pattern::with_factorization(&t, Factorization::NodeBlockSimplicial);
-    (t, p)
+    let im = SlotImage::with_assembly(&p, &t)?;
+    Ok((t, p, im))
 }
 
-/// The room every slot needs for `nets`: the largest of their factors' (one symbolic pass on
+/// The room every slot needs for `nets`: the largest of their images' (one symbolic pass on
 /// all cores; the workers make their patterns again).
 fn room_of(gpu: &Gpu, nets: &[&Network]) -> Result<SlotRoom, GpuError> {
     use rayon::prelude::*;
     nets.par_iter()
-        .map(|n| {
-            SlotRoom::of(&job_of(n).1, gpu.wg).ok_or_else(|| {
-                GpuError::Unsupported(
-                    "the device's sparse factor needs the 2x2-block factorisation".into(),
-                )
-            })
-        })
+        .map(|n| Ok(SlotRoom::of(&image_of(n)?.2, gpu.wg)))
         .try_reduce(SlotRoom::default, |a, b| Ok(a.max(b)))
 }
 
@@ -239,15 +238,13 @@ fn refilled(
             let req_tx = req_tx.clone();
             let net = nets[m];
             let h = sc.spawn(move || {
-                let (t, p) = job_of(net);
-                let im = p.block_image().expect("a 2x2-block pattern");
-                req_tx.send((s, Request::Load(im, p.nnz()))).ok()?;
-                let (t, p) = (Arc::new(t), Arc::new(p));
+                // `room_of` made the same image: it cannot fail here.
+                let (t, pattern, im) = image_of(net).expect("the image room_of made");
+                req_tx.send((s, Request::Load(Box::new(im)))).ok()?;
                 let lin = SparseLinear {
                     slot: s,
-                    terms: Arc::clone(&t),
-                    pattern: p,
-                    values: Mutex::new(Vec::new()),
+                    pattern,
+                    state: Mutex::new(None),
                     tx: req_tx,
                     rx: Mutex::new(rx),
                 };
@@ -321,7 +318,7 @@ fn serve(
         if waiting < live {
             let Ok((s, r)) = req_rx.recv() else { break };
             match r {
-                Request::Load(im, nnz) => dev.load(s, &im, nnz),
+                Request::Load(im) => dev.load(s, &im),
                 Request::Done => match on_done(s, take_served(&mut served[s], &mut st)) {
                     Some(tx) => rep_tx[s] = tx,
                     None => live -= 1,
@@ -338,11 +335,11 @@ fn serve(
         let mut rhs: Vec<Option<&[f64]>> = vec![None; n];
         for (s, p) in pending.iter().enumerate() {
             match p {
-                Some(Request::Factor(values, mu)) => {
+                Some(Request::Factor(state, mu)) => {
                     // Every assembly is followed by a factorisation request, which brings its
-                    // values: these uploads count the assemblies.
-                    if let Some(v) = values {
-                        dev.set_values_of(s, v);
+                    // state: these count the assemblies.
+                    if let Some((u, frac)) = state {
+                        dev.set_state(s, u, *frac);
                         st.assemblies += 1;
                     }
                     shifts[s] = Some(*mu);
@@ -356,7 +353,7 @@ fn serve(
             }
         }
         let factored = if shifts.iter().any(Option::is_some) {
-            dev.factor_some(&shifts)?
+            dev.factor_some_scaled(&shifts)?
         } else {
             vec![None; n]
         };

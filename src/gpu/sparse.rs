@@ -15,13 +15,24 @@
 //! of each array): [`SparseBatch::load`] puts a realization's structure into a slot, empty or
 //! holding a finished one, so a slot is refilled without rebuilding the batch. The Hessian's
 //! values come from the host ([`SparseBatch::set_values`] takes them as `Pattern::assemble`
-//! writes them); assembly on the device is not built. The device Newton runs on it by default
-//! (`gpu::newton_sparse`; `--gpu-factor band` runs the band kernels instead).
+//! writes them) or from the device: a slot image with its terms ([`SlotImage::with_assembly`])
+//! is assembled at the state [`SparseBatch::set_state`] sets, by `sparse_assemble`
+//! (`shaders/sparse/assemble.wgsl`): each term's local entries into a scratch, then each stored
+//! value summed from its entries in `Pattern::assemble`'s order (`Pattern::assembly_image`), and
+//! the diagonal scale, before the next factorisation in the same submission
+//! ([`SparseBatch::factor_some_scaled`] takes shifts relative to that scale). The device Newton
+//! runs on it by default (`gpu::newton_sparse`; `--gpu-factor band` runs the band kernels
+//! instead).
+//!
+//! Length: one batch type and its kernels' host side — the slot images and room, the buffers
+//! and pipelines, loading a slot, the assembly, the factorisation and the solve — share the
+//! offsets of one `Info` per slot; split, each part would repeat that layout.
 
 use super::adapter::Gpu;
 use super::device::read_spans;
 use super::GpuError;
-use crate::solve::newton::{BlockImage, Pattern};
+use crate::model::energy::Terms;
+use crate::solve::newton::{AssemblyImage, BlockImage, Pattern};
 use bytemuck::{Pod, Zeroable};
 
 /// Loop iterations one invocation of `sparse_factor` runs per dispatch on a software adapter
@@ -33,13 +44,82 @@ const SOFTWARE_SOLVE_LIMIT: u64 = 60_000;
 
 const OP_FACTOR: u32 = 1;
 const OP_SOLVE: u32 = 2;
+const OP_ASSEMBLE: u32 = 4;
+const OP_RELATIVE: u32 = 8;
 
-/// The sparse kernels' module (`shaders/sparse/factor.wgsl`, its own module beside the kernel
-/// table's) for workgroup size `wg` and a loop budget per dispatch of `budget` iterations.
+/// What a slot holds of one realization: its factor's structure (`Pattern::block_image`) and,
+/// for the Hessian's assembly on the device, its terms and the order in which the CPU sums
+/// each value (`Pattern::assembly_image`).
+#[derive(Clone, Debug)]
+pub struct SlotImage {
+    block: BlockImage,
+    nnz: usize,
+    asm: Option<Assembly>,
+}
+
+/// A realization's terms as the assembly kernel reads them.
+#[derive(Clone, Debug)]
+struct Assembly {
+    n_nodes: u32,
+    /// The bonds' ends (i, j) and the hinges' nodes (j, i, k).
+    ends: Vec<u32>,
+    nodes: Vec<u32>,
+    /// Per bond e0, len0, rest_final, k; per hinge e0a, e0b, c.
+    bonds: Vec<f64>,
+    hinges: Vec<f64>,
+    order: AssemblyImage,
+}
+
+impl SlotImage {
+    /// The factor's structure of `pattern` (made with the 2x2-block factorisation); its values
+    /// come from the host ([`SparseBatch::set_values_of`]).
+    pub fn factor_only(pattern: &Pattern) -> Result<SlotImage, GpuError> {
+        Ok(SlotImage {
+            block: image_of(pattern)?,
+            nnz: pattern.nnz(),
+            asm: None,
+        })
+    }
+
+    /// [`SlotImage::factor_only`] with the terms `t` of the same network, for assembly on the
+    /// device ([`SparseBatch::set_state`]).
+    pub fn with_assembly(pattern: &Pattern, t: &Terms<f64>) -> Result<SlotImage, GpuError> {
+        let mut im = SlotImage::factor_only(pattern)?;
+        let pairs = |a: &[u32], b: &[u32]| a.iter().zip(b).flat_map(|(&x, &y)| [x, y]).collect();
+        let nodes = (0..t.n_triplets())
+            .flat_map(|m| [t.tj[m], t.ti[m], t.tk[m]])
+            .collect();
+        let bonds = (0..t.n_bonds())
+            .flat_map(|b| [t.e0[b][0], t.e0[b][1], t.len0[b], t.rest_final[b], t.k[b]])
+            .collect();
+        let hinges = (0..t.n_triplets())
+            .flat_map(|m| [t.e0a[m][0], t.e0a[m][1], t.e0b[m][0], t.e0b[m][1], t.c[m]])
+            .collect();
+        im.asm = Some(Assembly {
+            n_nodes: t.n_nodes as u32,
+            ends: pairs(&t.bi, &t.bj),
+            nodes,
+            bonds,
+            hinges,
+            order: pattern.assembly_image(),
+        });
+        Ok(im)
+    }
+
+    /// The pattern's stored values.
+    pub fn nnz(&self) -> usize {
+        self.nnz
+    }
+}
+
+/// The sparse kernels' module (`shaders/sparse/factor.wgsl` and `assemble.wgsl` after
+/// `shaders/lib/hessian.wgsl`, its own module beside the kernel table's) for workgroup size `wg` and a loop budget per dispatch of `budget` iterations.
 pub fn shader_source(wg: u32, budget: u32) -> String {
     format!(
-        "const WG: u32 = {wg}u;\nconst BUDGET: u32 = {budget}u;\n{}",
-        include_str!("../../shaders/sparse/factor.wgsl")
+        "alias real = f64;\nconst WG: u32 = {wg}u;\nconst BUDGET: u32 = {budget}u;\n{}\n{}\n{}",
+        super::device::HESSIAN,
+        include_str!("../../shaders/sparse/factor.wgsl"),
+        include_str!("../../shaders/sparse/assemble.wgsl")
     )
 }
 
@@ -63,6 +143,22 @@ struct Info {
     o_li: u32,
     o_fill: u32,
     op: u32,
+    // The assembly's: sizes, offsets in `sym`, offsets in `num`.
+    nnz: u32,
+    nbond: u32,
+    ntrip: u32,
+    ndg: u32,
+    o_bt: u32,
+    o_tt: u32,
+    o_gptr: u32,
+    o_gidx: u32,
+    o_dg: u32,
+    o_bg: u32,
+    o_tg: u32,
+    o_u: u32,
+    o_scr: u32,
+    o_sc: u32,
+    pad: [u32; 2],
 }
 
 /// A realization's factorisation flag and progress (`Ctl` in the shader).
@@ -90,36 +186,34 @@ pub struct SlotRoom {
 }
 
 impl SlotRoom {
-    /// The room `pattern` (made with the 2x2-block factorisation) needs in a batch whose
-    /// workgroups have `wg` threads; None for any other factorisation.
-    pub fn of(pattern: &Pattern, wg: u32) -> Option<SlotRoom> {
-        pattern
-            .block_image()
-            .map(|im| SlotRoom::of_image(&im, pattern.nnz(), wg))
-    }
-
-    fn of_image(im: &BlockImage, nnz: usize, wg: u32) -> SlotRoom {
-        let (nb, nl) = (im.nb, *im.l_ptr.last().unwrap_or(&0));
-        let sym = [
-            &im.a_ptr, &im.a_row, &im.a_slot, &im.d_slot, &im.l_ptr, &im.r_ptr, &im.r_idx,
-        ]
-        .iter()
-        .map(|v| v.len() as u32)
-        .sum();
+    /// The room `im` needs in a batch whose workgroups have `wg` threads.
+    pub fn of(im: &SlotImage, wg: u32) -> SlotRoom {
+        let b = &im.block;
+        let (nb, nl) = (b.nb, *b.l_ptr.last().unwrap_or(&0));
+        let len = |v: &[&Vec<u32>]| v.iter().map(|v| v.len() as u32).sum::<u32>();
+        let mut sym = len(&[
+            &b.a_ptr, &b.a_row, &b.a_slot, &b.d_slot, &b.l_ptr, &b.r_ptr, &b.r_idx,
+        ]);
+        let mut num = im.nnz as u32 + 4 * nl + 9 * nb;
+        if let Some(a) = &im.asm {
+            sym += len(&[&a.ends, &a.nodes, &a.order.ptr, &a.order.idx, &a.order.diag]);
+            let (nbond, ntrip) = (a.ends.len() as u32 / 2, a.nodes.len() as u32 / 3);
+            num += 5 * nbond + 5 * ntrip + 2 * a.n_nodes + 16 * nbond + 36 * ntrip + 2;
+        }
         // What one invocation loops through per row: its scatter and steps (the shader's
         // `spent`).
         let wg = wg as u64;
-        let col = |i: usize| (im.l_ptr[i + 1] - im.l_ptr[i]) as u64;
+        let col = |i: usize| (b.l_ptr[i + 1] - b.l_ptr[i]) as u64;
         let mut it = 0u64;
         for k in 0..nb as usize {
-            it += 2 + (im.a_ptr[k + 1] - im.a_ptr[k]) as u64 / wg;
-            for &i in &im.r_idx[im.r_ptr[k] as usize..im.r_ptr[k + 1] as usize] {
+            it += 2 + (b.a_ptr[k + 1] - b.a_ptr[k]) as u64 / wg;
+            for &i in &b.r_idx[b.r_ptr[k] as usize..b.r_ptr[k + 1] as usize] {
                 it += 1 + col(i as usize) / wg;
             }
         }
         SlotRoom {
             sym,
-            num: nnz as u32 + 4 * nl + 9 * nb,
+            num,
             aux: nl + nb,
             factor_iters: it + nb as u64 / wg + 1,
         }
@@ -170,6 +264,11 @@ pub struct SparseBatch<'g> {
     group: wgpu::BindGroup,
     factor: wgpu::ComputePipeline,
     solve: wgpu::ComputePipeline,
+    assemble: wgpu::ComputePipeline,
+    /// Per slot: its realization's nodes when its image has its terms (device assembly).
+    nodes: Vec<Option<usize>>,
+    /// Per slot: a state set since the last assembly.
+    pending: Vec<bool>,
 }
 
 /// Appends `v` to `out` and returns its offset plus `base`.
@@ -187,14 +286,6 @@ fn image_of(p: &Pattern) -> Result<BlockImage, GpuError> {
 }
 
 impl<'g> SparseBatch<'g> {
-    /// Bytes of the f64 buffer one realization of `pattern` takes (its Hessian's values, L,
-    /// the diagonal factors, the accumulator and the right-hand side).
-    pub fn bytes_of(pattern: &Pattern) -> u64 {
-        let nb = (pattern.n() / 2) as u64;
-        let blocks = pattern.factor_profile().map_or(0, |f| f.blocks);
-        8 * (pattern.nnz() as u64 + 4 * blocks + 9 * nb)
-    }
-
     /// The largest buffer the adapter binds (bytes).
     pub fn binding_limit(gpu: &Gpu) -> u64 {
         gpu.limits
@@ -217,18 +308,27 @@ impl<'g> SparseBatch<'g> {
         patterns: &[&Pattern],
         budget: Option<u32>,
     ) -> Result<SparseBatch<'g>, GpuError> {
-        let images: Vec<BlockImage> = patterns
+        let images: Vec<SlotImage> = patterns
             .iter()
-            .map(|p| image_of(p))
+            .map(|p| SlotImage::factor_only(p))
             .collect::<Result<_, _>>()?;
+        SparseBatch::of_images(gpu, &images, budget)
+    }
+
+    /// The batch of `images`, each in its own slot, with `sparse_factor`'s loop budget
+    /// `budget` (as in [`SparseBatch::with_budget`]).
+    pub fn of_images(
+        gpu: &'g Gpu,
+        images: &[SlotImage],
+        budget: Option<u32>,
+    ) -> Result<SparseBatch<'g>, GpuError> {
         let room = images
             .iter()
-            .zip(patterns)
-            .map(|(im, p)| SlotRoom::of_image(im, p.nnz(), gpu.wg))
+            .map(|im| SlotRoom::of(im, gpu.wg))
             .fold(SlotRoom::default(), SlotRoom::max);
-        let mut b = SparseBatch::slots(gpu, room, patterns.len(), budget)?;
-        for (s, (im, p)) in images.iter().zip(patterns).enumerate() {
-            b.load(s, im, p.nnz());
+        let mut b = SparseBatch::slots(gpu, room, images.len(), budget)?;
+        for (s, im) in images.iter().enumerate() {
+            b.load(s, im);
         }
         Ok(b)
     }
@@ -274,7 +374,8 @@ impl<'g> SparseBatch<'g> {
             })
         };
         let slots = n_slots as u64;
-        let info_buf = zeroed("sparse info", 16 * slots, st);
+        let info_words = (std::mem::size_of::<Info>() / 4) as u64;
+        let info_buf = zeroed("sparse info", info_words * slots, st);
         let sym = zeroed("sparse sym", room.sym as u64 * slots, st);
         let num = zeroed(
             "sparse num",
@@ -336,6 +437,9 @@ impl<'g> SparseBatch<'g> {
             factor_dispatches,
             factor: pipeline("sparse_factor"),
             solve: pipeline("sparse_solve"),
+            assemble: pipeline("sparse_assemble"),
+            nodes: vec![None; n_slots],
+            pending: vec![false; n_slots],
             info_buf,
             sym,
             num,
@@ -345,16 +449,13 @@ impl<'g> SparseBatch<'g> {
         })
     }
 
-    /// The slots' room.
-    pub fn room(&self) -> SlotRoom {
-        self.room
-    }
-
-    /// Puts a realization into slot `s` (empty, or holding one that is finished): the structure
-    /// `im` of its pattern (`Pattern::block_image`) with `nnz` stored values; the values come
-    /// with [`SparseBatch::set_values_of`]. Panics when it needs more than the slots' room.
-    pub fn load(&mut self, s: usize, im: &BlockImage, nnz: usize) {
-        let need = SlotRoom::of_image(im, nnz, self.gpu.wg);
+    /// Puts a realization into slot `s` (empty, or holding one that is finished): its image
+    /// `slot` (the factor's structure and, if it has them, its terms for assembly on the
+    /// device); the values come with [`SparseBatch::set_values_of`] or from the device
+    /// ([`SparseBatch::set_state`]). Panics when it needs more than the slots' room.
+    pub fn load(&mut self, s: usize, slot: &SlotImage) {
+        let (im, nnz) = (&slot.block, slot.nnz);
+        let need = SlotRoom::of(slot, self.gpu.wg);
         assert_eq!(
             need.max(self.room),
             self.room,
@@ -388,6 +489,27 @@ impl<'g> SparseBatch<'g> {
         f.o_rhs = take(2 * nb, &mut at_num);
         f.o_li = take(nl, &mut at_aux);
         f.o_fill = take(nb, &mut at_aux);
+        f.nnz = nnz as u32;
+        let q = &self.gpu.queue;
+        if let Some(a) = &slot.asm {
+            f.nbond = a.ends.len() as u32 / 2;
+            f.ntrip = a.nodes.len() as u32 / 3;
+            f.ndg = a.order.diag.len() as u32;
+            f.o_bt = push(&mut sym, base, &a.ends);
+            f.o_tt = push(&mut sym, base, &a.nodes);
+            f.o_gptr = push(&mut sym, base, &a.order.ptr);
+            f.o_gidx = push(&mut sym, base, &a.order.idx);
+            f.o_dg = push(&mut sym, base, &a.order.diag);
+            f.o_bg = take(5 * f.nbond, &mut at_num);
+            f.o_tg = take(5 * f.ntrip, &mut at_num);
+            f.o_u = take(2 * a.n_nodes, &mut at_num);
+            f.o_scr = take(16 * f.nbond + 36 * f.ntrip, &mut at_num);
+            f.o_sc = take(2, &mut at_num);
+            let terms: Vec<f64> = a.bonds.iter().chain(&a.hinges).copied().collect();
+            if !terms.is_empty() {
+                q.write_buffer(&self.num, 8 * f.o_bg as u64, bytemuck::cast_slice(&terms));
+            }
+        }
         if !sym.is_empty() {
             self.gpu
                 .queue
@@ -395,7 +517,52 @@ impl<'g> SparseBatch<'g> {
         }
         self.info[s] = f;
         self.nnz[s] = nnz;
+        self.nodes[s] = slot.asm.as_ref().map(|a| a.n_nodes as usize);
+        self.pending[s] = false;
         self.solve_iters[s] = solve_iters(im, self.gpu.wg);
+    }
+
+    /// Sets slot r's displacements `u` (all nodes, flat) and ramp fraction `frac`: its next
+    /// factorisation first assembles the Hessian there on the device
+    /// ([`SparseBatch::factor_some`]; [`SparseBatch::assemble`] alone). The slot's image must
+    /// have its terms ([`SlotImage::with_assembly`]).
+    pub fn set_state(&mut self, r: usize, u: &[f64], frac: f64) {
+        let n = self.nodes[r].expect("a slot image with its terms");
+        assert_eq!(u.len(), 2 * n, "displacements of slot {r}");
+        let f = &self.info[r];
+        let q = &self.gpu.queue;
+        q.write_buffer(&self.num, 8 * f.o_u as u64, bytemuck::cast_slice(u));
+        q.write_buffer(&self.num, 8 * f.o_sc as u64, bytemuck::cast_slice(&[frac]));
+        self.pending[r] = true;
+    }
+
+    /// Assembles the Hessians whose state was set since their last assembly.
+    pub fn assemble(&mut self) {
+        let ops: Vec<u32> = self.pending_ops();
+        self.set_ops(ops.into_iter());
+        self.run(&[(&self.assemble, 1)]);
+    }
+
+    /// OP_ASSEMBLE for the slots with a state set, which are then no longer pending.
+    fn pending_ops(&mut self) -> Vec<u32> {
+        self.pending
+            .iter_mut()
+            .map(|p| if std::mem::take(p) { OP_ASSEMBLE } else { 0 })
+            .collect()
+    }
+
+    /// Slot r's stored Hessian values and diagonal scale as the device holds them.
+    pub fn values_of(&self, r: usize) -> Result<(Vec<f64>, f64), GpuError> {
+        let f = &self.info[r];
+        let g = self.gpu;
+        let spans = [
+            (&self.num, 8 * f.o_vals as u64, 8 * f.nnz as u64),
+            (&self.num, 8 * (f.o_sc as u64 + 1), 8),
+        ];
+        let mut out = read_spans(&g.device, &g.queue, &spans)?.into_iter();
+        let vals = bytemuck::pod_collect_to_vec(&out.next().expect("values"));
+        let scale: Vec<f64> = bytemuck::pod_collect_to_vec(&out.next().expect("scale"));
+        Ok((vals, scale[0]))
     }
 
     /// Slots in the batch.
@@ -424,7 +591,9 @@ impl<'g> SparseBatch<'g> {
     }
 
     /// Submits `pipeline` `times` times over every realization.
-    fn run(&self, pipeline: &wgpu::ComputePipeline, times: u32) {
+    /// Submits each pipeline of `passes` its number of times over every slot, in order, in one
+    /// submission.
+    fn run(&self, passes: &[(&wgpu::ComputePipeline, u32)]) {
         let d = &self.gpu.device;
         let mut enc = d.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
         {
@@ -432,10 +601,12 @@ impl<'g> SparseBatch<'g> {
                 label: None,
                 timestamp_writes: None,
             });
-            pass.set_pipeline(pipeline);
             pass.set_bind_group(0, &self.group, &[]);
-            for _ in 0..times {
-                pass.dispatch_workgroups(self.info.len() as u32, 1, 1);
+            for &(pipeline, times) in passes {
+                pass.set_pipeline(pipeline);
+                for _ in 0..times {
+                    pass.dispatch_workgroups(self.info.len() as u32, 1, 1);
+                }
             }
         }
         self.gpu.queue.submit([enc.finish()]);
@@ -472,8 +643,28 @@ impl<'g> SparseBatch<'g> {
     }
 
     /// Factorises H + shift I for the realizations with a shift (`shifts[r]`), in one
-    /// submission; the others keep their factors. Some(true) where positive definite.
+    /// submission; the others keep their factors. Some(true) where positive definite. The
+    /// slots whose state was set ([`SparseBatch::set_state`]) are assembled first, in the same
+    /// submission.
     pub fn factor_some(&mut self, shifts: &[Option<f64>]) -> Result<Vec<Option<bool>>, GpuError> {
+        self.factor_with(shifts, 0)
+    }
+
+    /// [`SparseBatch::factor_some`] with each shift a multiple of its Hessian's diagonal scale
+    /// (`Pattern::diag_scale`, computed on the device by the last assembly): H + shift h I,
+    /// the product formed as the CPU forms it.
+    pub fn factor_some_scaled(
+        &mut self,
+        shifts: &[Option<f64>],
+    ) -> Result<Vec<Option<bool>>, GpuError> {
+        self.factor_with(shifts, OP_RELATIVE)
+    }
+
+    fn factor_with(
+        &mut self,
+        shifts: &[Option<f64>],
+        relative: u32,
+    ) -> Result<Vec<Option<bool>>, GpuError> {
         assert_eq!(shifts.len(), self.len());
         let q = &self.gpu.queue;
         let mu: Vec<f64> = shifts.iter().map(|m| m.unwrap_or(0.0)).collect();
@@ -486,12 +677,19 @@ impl<'g> SparseBatch<'g> {
             self.len()
         ];
         q.write_buffer(&self.ctl, 0, bytemuck::cast_slice(&start));
-        self.set_ops(
-            shifts
-                .iter()
-                .map(|m| if m.is_some() { OP_FACTOR } else { 0 }),
-        );
-        self.run(&self.factor, self.factor_dispatches);
+        let asm = self.pending_ops();
+        let assembles = asm.iter().any(|&a| a != 0);
+        let ops: Vec<u32> = shifts
+            .iter()
+            .zip(asm)
+            .map(|(m, a)| a | if m.is_some() { OP_FACTOR | relative } else { 0 })
+            .collect();
+        self.set_ops(ops.into_iter());
+        let mut passes = vec![(&self.factor, self.factor_dispatches)];
+        if assembles {
+            passes.insert(0, (&self.assemble, 1));
+        }
+        self.run(&passes);
         let g = self.gpu;
         let bytes = read_spans(&g.device, &g.queue, &[(&self.ctl, 0, self.ctl.size())])?;
         let ctl: Vec<Ctl> = bytemuck::pod_collect_to_vec(&bytes[0]);
@@ -553,7 +751,7 @@ impl<'g> SparseBatch<'g> {
             }
         }
         self.set_ops(rhs.iter().map(|v| if v.is_some() { OP_SOLVE } else { 0 }));
-        self.run(&self.solve, 1);
+        self.run(&[(&self.solve, 1)]);
         // Only the solved vectors come back.
         let spans: Vec<(&wgpu::Buffer, u64, u64)> = self
             .info

@@ -57,6 +57,17 @@ pub struct Pattern {
     ext: Option<External>,
 }
 
+/// The order in which [`Pattern::assemble`] sums each stored value ([`Pattern::assembly_image`]).
+#[derive(Clone, Debug)]
+pub struct AssemblyImage {
+    /// Per stored value, where its entries start in `idx` (nnz + 1).
+    pub ptr: Vec<u32>,
+    /// The terms' local entries, value by value, in the order `assemble` adds them.
+    pub idx: Vec<u32>,
+    /// The diagonal values (their largest magnitude is the diagonal scale).
+    pub diag: Vec<u32>,
+}
+
 /// Newton's linear algebra done outside this pattern (on the device, `gpu::newton`; or the
 /// device's band twin on the CPU, [`crate::solve::band::CpuBand`]), in its own DOF numbering
 /// ([`Linear::dofs`]). It holds one Hessian and one factor: Newton factorises before every solve, and
@@ -69,7 +80,9 @@ pub trait Linear: Send + Sync {
     fn n(&self) -> usize;
     /// Assembles the Hessian at displacements `u` (all nodes, flat; handed over, so that a
     /// device can send it as it is) with the rest lengths at fraction `frac` of the ramp;
-    /// returns its largest |diagonal entry| (at least the smallest positive normal number).
+    /// returns its largest |diagonal entry| h (at least the smallest positive normal number),
+    /// which Newton multiplies its shifts by, or 1 when [`Linear::factor`] takes its shifts as
+    /// multiples of h itself (a device that assembles computes h there: `gpu::newton_sparse`).
     fn assemble(&self, u: Vec<f64>, frac: f64) -> f64;
     /// Factorises the Hessian + `mu` I; false when it is not positive definite.
     fn factor(&self, mu: f64) -> bool;
@@ -575,6 +588,44 @@ impl Pattern {
         self.block.as_ref().map(|b| b.profile())
     }
 
+    /// How [`Pattern::assemble`] sums each stored value, for a device kernel that assembles by
+    /// gathering (`gpu::sparse`): the terms' local entries are numbered bond b's entry e
+    /// (row-major over (i.x, i.y, j.x, j.y)) at 16 b + e, then hinge m's entry e (over (j, i, k))
+    /// at 16 n_bonds + 36 m + e; value k is the sum of the entries `idx[ptr[k]..ptr[k + 1]]`, in
+    /// that order, from zero, as `assemble` adds them. `diag` are the values whose largest
+    /// magnitude [`Pattern::diag_scale`] is.
+    pub fn assembly_image(&self) -> AssemblyImage {
+        let nnz = self.nnz();
+        let mut count = vec![0u32; nnz + 1];
+        let entries = || {
+            let bonds = self.bond_slots.iter().flatten();
+            let hinges = self.tri_slots.iter().flatten();
+            let base = 16 * self.bond_slots.len() as u32;
+            bonds
+                .enumerate()
+                .map(|(e, &k)| (k, e as u32))
+                .chain(hinges.enumerate().map(move |(e, &k)| (k, base + e as u32)))
+                .filter(|&(k, _)| k != NONE)
+        };
+        for (k, _) in entries() {
+            count[k as usize + 1] += 1;
+        }
+        for k in 0..nnz {
+            count[k + 1] += count[k];
+        }
+        let mut at = count.clone();
+        let mut idx = vec![0u32; count[nnz] as usize];
+        for (k, e) in entries() {
+            idx[at[k as usize] as usize] = e;
+            at[k as usize] += 1;
+        }
+        AssemblyImage {
+            ptr: count,
+            idx,
+            diag: self.diag.iter().map(|&d| d as u32).collect(),
+        }
+    }
+
     /// The 2x2-block factorisation's structure as flat arrays for a device kernel
     /// ([`BlockImage`]); None when this pattern's factors are not the block ones.
     pub fn block_image(&self) -> Option<BlockImage> {
@@ -740,6 +791,52 @@ mod tests {
             }
         }
         y
+    }
+
+    /// The assembly image's order is `assemble`'s: the terms' local entries gathered value by
+    /// value (what `gpu::sparse`'s kernel does) give `assemble`'s values bit for bit, and its
+    /// diagonal values give the same scale.
+    #[test]
+    fn gathering_by_the_assembly_image_is_assemble_bit_for_bit() {
+        use crate::solve::newton::hessian::{bond_block, triplet_block};
+        let net = small(1e-3);
+        let t = Terms::<f64>::new(&net);
+        let rest = t.rest_at(3, 10);
+        let u = random(2 * t.n_nodes, 0.05, 5);
+        for f in [
+            Factorization::NodeBlockSimplicial,
+            Factorization::Simplicial,
+        ] {
+            let pat = Pattern::with_factorization(&t, f);
+            let mut vals = Vec::new();
+            pat.assemble(&t, &rest, &u, &mut vals);
+            let mut scratch = Vec::new();
+            for b in 0..t.n_bonds() {
+                let blk = bond_block(&t, &rest, &u, b);
+                scratch.extend((0..16).map(|e| blk[e / 8][e % 4 / 2][e / 4 % 2][e % 2]));
+            }
+            for m in 0..t.n_triplets() {
+                let blk = triplet_block(&t, &u, m);
+                let (p, q) = (|e: usize| e / 6, |e: usize| e % 6);
+                scratch.extend((0..36).map(|e| blk[p(e) / 2][q(e) / 2][p(e) % 2][q(e) % 2]));
+            }
+            let im = pat.assembly_image();
+            assert_eq!(im.ptr.len(), vals.len() + 1);
+            for (k, v) in vals.iter().enumerate() {
+                let mut acc = 0.0;
+                for &e in &im.idx[im.ptr[k] as usize..im.ptr[k + 1] as usize] {
+                    acc += scratch[e as usize];
+                }
+                assert_eq!(acc.to_bits(), v.to_bits(), "value {k} under {f:?}");
+            }
+            let scale = im
+                .diag
+                .iter()
+                .map(|&d| vals[d as usize].abs())
+                .fold(0.0, f64::max)
+                .max(f64::MIN_POSITIVE);
+            assert_eq!(scale, pat.diag_scale(&vals));
+        }
     }
 
     #[test]
