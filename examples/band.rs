@@ -163,9 +163,9 @@ fn sparse_alternative() {
         "\n## The sparse alternative: fill-reducing order instead of a band
 "
     );
-    println!("The CPU Newton's factor (`node-block-simplicial`: AMD on the node graph, 2x2 blocks), counted from its symbolic factorisation (`Pattern::factor_profile`), against the band of the same network under the row ordering. p = 1 is the undiluted lattice, every bond and hinge: a batch of diluted realizations can share its structure (missing terms are zeros), as the device's band batch shares the largest half-bandwidth. Multiply-adds are counted as for the band (m + m (m + 1) / 2 per column with m values below the diagonal); `etree height` is the longest chain of node columns eliminated one after another (a band's chain is all n / 2 of them); `widest` the largest column of L, the largest dense front; `wide share` the share of the multiply-adds in supernodes of at least {WIDE_SUPERNODE} nodes (dense blocks a device could tile); `kernel steps` the blocks of L plus the node columns, the dependent steps (one workgroup barrier each) of the device's up-looking kernel (`gpu::sparse`).\n");
-    println!("| R2 | p | free DOFs n | L values MB | flop per factorisation | band flop / this | etree height | widest column | supernodes | wide share | kernel steps |");
-    println!("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    println!("The CPU Newton's factor (`node-block-simplicial`: AMD on the node graph, 2x2 blocks), counted from its symbolic factorisation (`Pattern::factor_profile`), against the band of the same network under the row ordering. p = 1 is the undiluted lattice, every bond and hinge: a batch of diluted realizations can share its structure (missing terms are zeros), as the device's band batch shares the largest half-bandwidth. Multiply-adds are counted as for the band (m + m (m + 1) / 2 per column with m values below the diagonal); `etree height` is the longest chain of node columns eliminated one after another (a band's chain is all n / 2 of them); `widest` the largest column of L, the largest dense front; `wide share` the share of the multiply-adds in supernodes of at least {WIDE_SUPERNODE} nodes (dense blocks a device could tile); `kernel steps` the blocks of L plus the node columns, the dependent steps (one workgroup barrier each) of the device's up-looking kernel (`gpu::sparse`); `solve steps` the dependent steps of one forward and backward solve, by columns with the backward pass on one thread (2 n/2 barriers plus n/2 + blocks of L in sequence) and by levels of independent rows and columns (per level one barrier plus its longest row or column; `BlockImage::f_lvl`, `b_lvl`), with the number of levels.\n");
+    println!("| R2 | p | free DOFs n | L values MB | flop per factorisation | band flop / this | etree height | widest column | supernodes | wide share | kernel steps | solve steps by columns | by levels (levels) |");
+    println!("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
     for r2 in [10.0f64, 25.0, 35.0, 50.0] {
         for p in [0.55, 1.0] {
             let (net, t) = network(r2, p);
@@ -173,8 +173,22 @@ fn sparse_alternative() {
             let f = pat.factor_profile().expect("block factor");
             let l = BandLayout::new(&net.nodes, &t, BandOrdering::Rows);
             let band = factor_multiply_adds(l.n, l.bw) as f64;
+            let im = pat.block_image().expect("block image");
+            let by_levels = |lvl: &[u32], items: &[u32], len: &dyn Fn(usize) -> u64| -> u64 {
+                lvl.windows(2)
+                    .map(|w| {
+                        let part = &items[w[0] as usize..w[1] as usize];
+                        1 + part.iter().map(|&k| len(k as usize)).max().unwrap_or(0)
+                    })
+                    .sum()
+            };
+            let row = |k: usize| (im.g_ptr[k + 1] - im.g_ptr[k]) as u64;
+            let col = |i: usize| (im.l_ptr[i + 1] - im.l_ptr[i]) as u64;
+            let levels =
+                by_levels(&im.f_lvl, &im.f_row, &row) + by_levels(&im.b_lvl, &im.b_col, &col);
+            let nb = (f.n / 2) as u64;
             println!(
-                "| {r2} | {p} | {} | {:.1} | {:.2e} | {:.1} | {} | {} | {} | {:.2} | {} |",
+                "| {r2} | {p} | {} | {:.1} | {:.2e} | {:.1} | {} | {} | {} | {:.2} | {} | {} | {levels} ({}, {}) |",
                 f.n,
                 (f.l_entries() * 8) as f64 / 1e6,
                 2.0 * f.multiply_adds as f64,
@@ -184,6 +198,9 @@ fn sparse_alternative() {
                 f.supernodes,
                 f.wide_share,
                 f.blocks + (f.n / 2) as u64,
+                3 * nb + f.blocks,
+                im.f_lvl.len() - 1,
+                im.b_lvl.len() - 1,
             );
         }
     }

@@ -130,7 +130,10 @@ fn main() {
         "| server rounds (submissions with a readback) | {} |",
         st.rounds
     );
-    let requests = st.factorizations + st.solves + if factor == "band" { st.assemblies } else { 0 };
+    let requests = st.requests;
+    println!(
+        "| requests (on the sparse factor a factorisation and its solve are one) | {requests} |"
+    );
     println!(
         "| slot-rounds (rounds times the slots on the device) | {} |",
         st.slot_rounds

@@ -1,8 +1,8 @@
 //! Per-iteration trace of the Newton reference solver over the protocol of one realization:
 //!
-//!   cargo run --release --example newton_trace -- R2 ND SEED [STEP] [MAXIT]
+//!   cargo run --release --example newton_trace -- R2 ND SEED [STEP] [MAXIT] [R1]
 //!
-//! R1 is scaled with R2 (12 at R2 = 25), p = 0.55, kappa = 1e-6, model 1; SEED sets the placement
+//! R1 is scaled with R2 (12 at R2 = 25) unless given, p = 0.55, kappa = 1e-6, model 1; SEED sets the placement
 //! and annulus streams. STEP = 0 traces every protocol step, otherwise only that one. Each line:
 //! residual (relative to the force scale), energy decrease, Levenberg–Marquardt lambda after the
 //! iteration, force evaluations, and whether the stretch-restoring curved step was taken; one
@@ -19,7 +19,7 @@ fn main() {
     let r2 = num(1, 25.0);
     let scene = Scene {
         r2,
-        r1: (r2 * 12.0 / 25.0).round(),
+        r1: num(6, (r2 * 12.0 / 25.0).round()),
         nd: num(2, 1.0) as usize,
         placement: num(3, 0.0) as u64,
         annulus: num(3, 0.0) as u64,

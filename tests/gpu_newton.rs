@@ -129,10 +129,9 @@ fn device_newton_on_the_sparse_factor_lands_in_cpu_newtons_minimum() {
     assert!(stats.rounds > 0 && stats.factorizations > 0 && stats.solves > 0);
     // Every live slot has one request a round; the slot-rounds count the room.
     assert_eq!(stats.slot_rounds, 6 * stats.rounds);
-    assert_eq!(
-        out.passes.iter().sum::<u64>(),
-        stats.factorizations + stats.solves
-    );
+    assert_eq!(out.passes.iter().sum::<u64>(), stats.requests);
+    // A Newton step's factorisation and solve go as one request.
+    assert!(stats.requests < stats.factorizations + stats.solves);
     let dev: Vec<Relaxed<f64>> = out
         .results
         .into_iter()
@@ -346,7 +345,7 @@ fn the_sparse_factors_refilled_slots_give_each_realization_its_own_result() {
             "realization {i}: batching changed the result"
         );
     }
-    assert_eq!(st.factorizations + st.solves, sb.factorizations + sb.solves);
+    assert_eq!(st.requests, sb.requests);
     assert!(st.slot_rounds < sb.slot_rounds, "{st:?} against {sb:?}");
     let recs = fibernet::gpu::run_records(
         &gpu,

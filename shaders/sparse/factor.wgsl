@@ -15,7 +15,9 @@
 // sparse_factor: L L^T = H + shift I for the realizations whose op asks for it, rows prog.. on
 // until the budget is spent (the host dispatches again until every row is done); ctl.stat 1
 // while positive definite, 0 at the first pivot that is not. sparse_solve: rhs = (L L^T)^-1 rhs,
-// forward by columns (the team updates each column's rows), backward by rows of L^T (thread 0).
+// forward and backward by levels of independent rows (columns), a thread each, with the CPU's
+// operations on every entry in the CPU's order; when the op asks for both, after the
+// factorisation of the same submission, and only if it succeeded.
 
 const NONE: u32 = 0xffffffffu;
 const OP_FACTOR: u32 = 1u;
@@ -31,7 +33,11 @@ struct Info {
     nnz: u32, nbond: u32, ntrip: u32, ndg: u32,
     o_bt: u32, o_tt: u32, o_gptr: u32, o_gidx: u32,
     o_dg: u32, o_bg: u32, o_tg: u32, o_u: u32,
-    o_scr: u32, o_sc: u32, pad0: u32, pad1: u32,
+    o_scr: u32, o_sc: u32,
+    // The solves by levels (BlockImage's f_* and b_*): level counts, then offsets in sym.
+    nlf: u32, nlb: u32,
+    o_flvl: u32, o_frow: u32, o_fptr: u32, o_fcol: u32,
+    o_fpos: u32, o_blvl: u32, o_bcol: u32, pad0: u32,
 }
 
 struct Ctl {
@@ -204,38 +210,50 @@ fn sparse_solve(
     let r = wid.x;
     let f = info[r];
     if lid == 0u {
+        w_lo = 0u;
         w_hi = 0u;
-        if (f.op & OP_SOLVE) != 0u {
-            w_hi = f.nb;
+        // With OP_FACTOR as well (a factorisation in the same submission), only a factor that
+        // is positive definite and whole is used.
+        let c = ctl[r];
+        let factored = (f.op & OP_FACTOR) == 0u || (c.stat == 1u && c.prog == f.nb);
+        if (f.op & OP_SOLVE) != 0u && factored {
+            w_lo = f.nlf;
+            w_hi = f.nlb;
         }
     }
-    let nb = workgroupUniformLoad(&w_hi);
+    let nlf = workgroupUniformLoad(&w_lo);
+    let nlb = workgroupUniformLoad(&w_hi);
     let b = f.o_rhs;
-    // Forward: L z = rhs, by columns.
-    for (var i = 0u; i < nb; i++) {
-        let l00 = num[f.o_d + 3u * i];
-        let l10 = num[f.o_d + 3u * i + 1u];
-        let l11 = num[f.o_d + 3u * i + 2u];
-        let z0 = num[b + 2u * i] / l00;
-        let z1 = (num[b + 2u * i + 1u] - l10 * z0) / l11;
-        sync();
-        if lid == 0u {
-            num[b + 2u * i] = z0;
-            num[b + 2u * i + 1u] = z1;
-        }
-        let p1 = sym[f.o_lptr + i + 1u];
-        for (var p = sym[f.o_lptr + i] + lid; p < p1; p += WG) {
-            let k = aux[f.o_li + p];
-            let lo4 = f.o_lx + 4u * p;
-            num[b + 2u * k] = num[b + 2u * k] - (num[lo4] * z0 + num[lo4 + 1u] * z1);
-            num[b + 2u * k + 1u] = num[b + 2u * k + 1u] - (num[lo4 + 2u] * z0 + num[lo4 + 3u] * z1);
+    // Forward: L z = rhs, level by level; each row gathers its blocks by ascending column, the
+    // order in which the CPU's column-by-column solve subtracts them.
+    for (var lv = 0u; lv < nlf; lv++) {
+        let t1 = sym[f.o_flvl + lv + 1u];
+        for (var t = sym[f.o_flvl + lv] + lid; t < t1; t += WG) {
+            let k = sym[f.o_frow + t];
+            var a0 = num[b + 2u * k];
+            var a1 = num[b + 2u * k + 1u];
+            for (var e = sym[f.o_fptr + k]; e < sym[f.o_fptr + k + 1u]; e++) {
+                let i = sym[f.o_fcol + e];
+                let lo4 = f.o_lx + 4u * sym[f.o_fpos + e];
+                let z0 = num[b + 2u * i];
+                let z1 = num[b + 2u * i + 1u];
+                a0 = a0 - (num[lo4] * z0 + num[lo4 + 1u] * z1);
+                a1 = a1 - (num[lo4 + 2u] * z0 + num[lo4 + 3u] * z1);
+            }
+            let l00 = num[f.o_d + 3u * k];
+            let l10 = num[f.o_d + 3u * k + 1u];
+            let l11 = num[f.o_d + 3u * k + 2u];
+            let z0 = a0 / l00;
+            num[b + 2u * k] = z0;
+            num[b + 2u * k + 1u] = (a1 - l10 * z0) / l11;
         }
         sync();
     }
-    // Backward: L^T x = z, by columns of L (rows of L^T), thread 0 alone.
-    if lid == 0u {
-        for (var i = nb; i > 0u; i--) {
-            let c = i - 1u;
+    // Backward: L^T x = z, level by level, a thread per column of L (row of L^T).
+    for (var lv = 0u; lv < nlb; lv++) {
+        let t1 = sym[f.o_blvl + lv + 1u];
+        for (var t = sym[f.o_blvl + lv] + lid; t < t1; t += WG) {
+            let c = sym[f.o_bcol + t];
             var b0 = num[b + 2u * c];
             var b1 = num[b + 2u * c + 1u];
             let p1 = sym[f.o_lptr + c + 1u];
@@ -249,9 +267,9 @@ fn sparse_solve(
             let l10 = num[f.o_d + 3u * c + 1u];
             let l11 = num[f.o_d + 3u * c + 2u];
             let x1 = b1 / l11;
-            let x0 = (b0 - l10 * x1) / l00;
-            num[b + 2u * c] = x0;
+            num[b + 2u * c] = (b0 - l10 * x1) / l00;
             num[b + 2u * c + 1u] = x1;
         }
+        sync();
     }
 }

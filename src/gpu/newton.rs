@@ -111,11 +111,13 @@ impl Linear for DeviceLinear {
 pub struct DeviceNewtonStats {
     /// Server rounds (submissions).
     pub rounds: u64,
-    /// Rounds times the slots the device had: the requests (assemblies on the band,
-    /// factorisations, solves) over these is the device's occupancy.
+    /// Rounds times the slots the device had: the requests over these is the device's
+    /// occupancy.
     pub slot_rounds: u64,
     /// The most requests one realization made: no schedule takes fewer rounds.
     pub longest: u64,
+    /// Requests served (a factorisation and its solve asked together count once).
+    pub requests: u64,
     /// Factorisation requests, and those that failed (not positive definite).
     pub factorizations: u64,
     pub failed_factorizations: u64,
@@ -130,6 +132,7 @@ impl std::ops::AddAssign for DeviceNewtonStats {
         self.rounds += o.rounds;
         self.slot_rounds += o.slot_rounds;
         self.longest = self.longest.max(o.longest);
+        self.requests += o.requests;
         self.factorizations += o.factorizations;
         self.failed_factorizations += o.failed_factorizations;
         self.assemblies += o.assemblies;
@@ -477,6 +480,7 @@ fn serve<'b, 'a>(
                 _ => continue,
             };
             served[s] += 1;
+            st.requests += 1;
             waiting -= 1;
             let _ = rep_tx[s].send(reply);
         }

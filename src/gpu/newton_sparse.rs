@@ -11,10 +11,11 @@
 //! Hessian there (`sparse_assemble`, the twin of the CPU's `Pattern::assemble`, computing the
 //! diagonal scale too) before it factorises, in the same submission. What crosses the bus per
 //! assembly is one displacement field (about 35 KB on W, against 0.44 MB of values), and the
-//! host threads do only the line searches. The server on the calling thread runs rounds, as
-//! `gpu::newton`'s does: once every live realization has a request, it runs one submission of
-//! assemblies and factorisations for those that asked for one and one solve submission for
-//! those that asked for a solve, and answers. The arithmetic is the CPU's own, so device and
+//! host threads do only the line searches. A factorisation and the solve Newton makes with it
+//! are one request (`Linear::factor_solve`): the device solves in the same submission when the
+//! factor is positive definite. The server on the calling thread runs rounds, as
+//! `gpu::newton`'s does: once every live realization has a request, it runs one submission (the
+//! assemblies, the factorisations, the solves) with one read-back, and answers. The arithmetic is the CPU's own, so device and
 //! CPU Newton take the same path to round-off (`tests/gpu_sparse.rs`, `tests/gpu_newton.rs`).
 //!
 //! The realizations go through at most `--gpu-slots` slots (1,024 if not given, at most 4,096,
@@ -56,6 +57,9 @@ enum Request {
     Factor(Option<(Vec<f64>, f64)>, f64),
     /// Solve this vector with the last factor.
     Solve(Vec<f64>),
+    /// Factor as `Factor` does, then solve this vector with that factor if it is positive
+    /// definite, in the same submission.
+    FactorSolve(Option<(Vec<f64>, f64)>, f64, Vec<f64>),
     /// The realization is finished.
     Done,
 }
@@ -64,6 +68,8 @@ enum Request {
 enum Reply {
     Factored(bool),
     Solved(Vec<f64>),
+    /// The verdict, and the solution where it was positive definite.
+    FactorSolved(bool, Option<Vec<f64>>),
 }
 
 /// One realization's handle on the device's sparse factor (`newton::Linear`). Its shifts are
@@ -122,6 +128,19 @@ impl Linear for SparseLinear {
         match self.ask(Request::Solve(rhs.to_vec())) {
             Some(Reply::Solved(x)) => rhs.copy_from_slice(&x),
             _ => rhs.iter_mut().for_each(|x| *x = f64::NAN),
+        }
+    }
+
+    /// One request: the device factorises and, if that succeeds, solves in the same
+    /// submission, so a Newton step's linear algebra is one round, not two.
+    fn factor_solve(&self, mu: f64, rhs: &mut [f64]) -> bool {
+        let state = self.state.lock().expect("state lock").take();
+        match self.ask(Request::FactorSolve(state, mu, rhs.to_vec())) {
+            Some(Reply::FactorSolved(true, Some(x))) => {
+                rhs.copy_from_slice(&x);
+                true
+            }
+            _ => false,
         }
     }
 }
@@ -330,56 +349,45 @@ fn serve(
             }
             continue;
         }
-        // Every live realization waits: one round.
+        // Every live realization waits: one round, one submission.
         let mut shifts = vec![None; n];
         let mut rhs: Vec<Option<&[f64]>> = vec![None; n];
         for (s, p) in pending.iter().enumerate() {
-            match p {
-                Some(Request::Factor(state, mu)) => {
-                    // Every assembly is followed by a factorisation request, which brings its
-                    // state: these count the assemblies.
-                    if let Some((u, frac)) = state {
-                        dev.set_state(s, u, *frac);
-                        st.assemblies += 1;
-                    }
-                    shifts[s] = Some(*mu);
-                    st.factorizations += 1;
-                }
-                Some(Request::Solve(v)) => {
-                    rhs[s] = Some(v.as_slice());
-                    st.solves += 1;
-                }
-                _ => {}
+            let (state, mu, v) = match p {
+                Some(Request::Factor(state, mu)) => (state, Some(*mu), None),
+                Some(Request::Solve(v)) => (&None, None, Some(v.as_slice())),
+                Some(Request::FactorSolve(state, mu, v)) => (state, Some(*mu), Some(v.as_slice())),
+                _ => continue,
+            };
+            // Every assembly is followed by a factorisation request, which brings its state:
+            // these count the assemblies.
+            if let Some((u, frac)) = state {
+                dev.set_state(s, u, *frac);
+                st.assemblies += 1;
             }
+            shifts[s] = mu;
+            rhs[s] = v;
         }
-        let factored = if shifts.iter().any(Option::is_some) {
-            dev.factor_some_scaled(&shifts)?
-        } else {
-            vec![None; n]
-        };
-        let solved = if rhs.iter().any(Option::is_some) {
-            dev.solve_some(&rhs)?
-        } else {
-            vec![None; n]
-        };
+        let (factored, solved) = dev.round(&shifts, &rhs, true)?;
         if let Some(f) = failure() {
             return Err(GpuError::Lost(f));
         }
         st.rounds += 1;
         st.slot_rounds += n as u64;
         for (s, (f, x)) in factored.into_iter().zip(solved).enumerate() {
+            let both = matches!(pending[s], Some(Request::FactorSolve(..)));
+            st.factorizations += u64::from(f.is_some());
+            st.failed_factorizations += u64::from(f == Some(false));
+            st.solves += u64::from(x.is_some());
             let reply = match (f, x) {
-                (Some(ok), _) => {
-                    if !ok {
-                        st.failed_factorizations += 1;
-                    }
-                    Reply::Factored(ok)
-                }
+                (Some(ok), x) if both => Reply::FactorSolved(ok, x),
+                (Some(ok), _) => Reply::Factored(ok),
                 (None, Some(x)) => Reply::Solved(x),
                 (None, None) => continue,
             };
             pending[s] = None;
             served[s] += 1;
+            st.requests += 1;
             waiting -= 1;
             let _ = rep_tx[s].send(reply);
         }

@@ -44,7 +44,7 @@ pub fn run_records(
             "fibernet: GPU {} {}, slots busy {:.1} % of them",
             out.iterations,
             if newton {
-                "Newton rounds (one factorisation or solve per busy slot)"
+                "Newton rounds (one request per busy slot)"
             } else {
                 "device iterations"
             },

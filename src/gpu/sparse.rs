@@ -6,8 +6,10 @@
 //! (`Pattern::block_image`: A's blocks with their value slots, L's column pointers, each row's
 //! pattern in the order the CPU's elimination-tree reach visits it), the Hessian's stored values,
 //! the factor, a row accumulator and one right-hand side. `sparse_factor` runs one workgroup per
-//! realization, its threads sharing each step's updates of the accumulator; `sparse_solve` the
-//! forward solve likewise and the backward one on thread 0. Every entry sees the CPU's operations
+//! realization, its threads sharing each step's updates of the accumulator; `sparse_solve` runs
+//! both solves by levels of independent rows (forward) and columns (backward), a thread each
+//! (`BlockImage::f_lvl`, `b_lvl`), each row gathering its blocks by ascending column, the order
+//! in which the CPU's column-by-column solve subtracts them. Every entry sees the CPU's operations
 //! in the CPU's order (`solve::newton::block` is the twin); only fused multiply-adds, where a
 //! device contracts them, can round differently (`tests/gpu_sparse.rs`: 1e-12).
 //!
@@ -158,7 +160,17 @@ struct Info {
     o_u: u32,
     o_scr: u32,
     o_sc: u32,
-    pad: [u32; 2],
+    // The solves by levels: level counts and offsets in `sym`.
+    nlf: u32,
+    nlb: u32,
+    o_flvl: u32,
+    o_frow: u32,
+    o_fptr: u32,
+    o_fcol: u32,
+    o_fpos: u32,
+    o_blvl: u32,
+    o_bcol: u32,
+    pad: [u32; 1],
 }
 
 /// A realization's factorisation flag and progress (`Ctl` in the shader).
@@ -192,7 +204,8 @@ impl SlotRoom {
         let (nb, nl) = (b.nb, *b.l_ptr.last().unwrap_or(&0));
         let len = |v: &[&Vec<u32>]| v.iter().map(|v| v.len() as u32).sum::<u32>();
         let mut sym = len(&[
-            &b.a_ptr, &b.a_row, &b.a_slot, &b.d_slot, &b.l_ptr, &b.r_ptr, &b.r_idx,
+            &b.a_ptr, &b.a_row, &b.a_slot, &b.d_slot, &b.l_ptr, &b.r_ptr, &b.r_idx, &b.f_lvl,
+            &b.f_row, &b.g_ptr, &b.g_col, &b.g_pos, &b.b_lvl, &b.b_col,
         ]);
         let mut num = im.nnz as u32 + 4 * nl + 9 * nb;
         if let Some(a) = &im.asm {
@@ -235,13 +248,22 @@ impl SlotRoom {
     }
 }
 
-/// Loop iterations of thread 0 in one solve of `im` with workgroups of `wg` threads (software
-/// adapters' limit): its forward steps and backward columns.
+/// Loop iterations of the busiest invocation in one solve of `im` with workgroups of `wg`
+/// threads (software adapters' limit): per level, its share of the level's rows (forward) or
+/// columns (backward) times the longest of them.
 fn solve_iters(im: &BlockImage, wg: u32) -> u64 {
+    let pass = |lvl: &[u32], items: &[u32], len: &dyn Fn(usize) -> u64| -> u64 {
+        lvl.windows(2)
+            .map(|w| {
+                let part = &items[w[0] as usize..w[1] as usize];
+                let longest = part.iter().map(|&k| len(k as usize)).max().unwrap_or(0);
+                (part.len() as u64).div_ceil(wg as u64) * (1 + longest) + 1
+            })
+            .sum()
+    };
+    let row = |k: usize| (im.g_ptr[k + 1] - im.g_ptr[k]) as u64;
     let col = |i: usize| (im.l_ptr[i + 1] - im.l_ptr[i]) as u64;
-    (0..im.nb as usize)
-        .map(|i| 2 + col(i) + col(i) / wg as u64)
-        .sum()
+    pass(&im.f_lvl, &im.f_row, &row) + pass(&im.b_lvl, &im.b_col, &col)
 }
 
 /// A batch of realizations' sparse factors resident on the device, in slots of one
@@ -252,7 +274,7 @@ pub struct SparseBatch<'g> {
     info: Vec<Info>,
     /// Stored Hessian values per slot's realization (the pattern's `nnz`; 0 when empty).
     nnz: Vec<usize>,
-    /// Loop iterations of one solve per slot's realization on thread 0.
+    /// Loop iterations of one solve per slot's realization (its busiest invocation).
     solve_iters: Vec<u64>,
     /// Dispatches of `sparse_factor` per factorisation.
     factor_dispatches: u32,
@@ -473,6 +495,15 @@ impl<'g> SparseBatch<'g> {
             o_lptr: push(&mut sym, base, &im.l_ptr),
             o_rptr: push(&mut sym, base, &im.r_ptr),
             o_ridx: push(&mut sym, base, &im.r_idx),
+            nlf: im.f_lvl.len().saturating_sub(1) as u32,
+            nlb: im.b_lvl.len().saturating_sub(1) as u32,
+            o_flvl: push(&mut sym, base, &im.f_lvl),
+            o_frow: push(&mut sym, base, &im.f_row),
+            o_fptr: push(&mut sym, base, &im.g_ptr),
+            o_fcol: push(&mut sym, base, &im.g_col),
+            o_fpos: push(&mut sym, base, &im.g_pos),
+            o_blvl: push(&mut sym, base, &im.b_lvl),
+            o_bcol: push(&mut sym, base, &im.b_col),
             ..Info::default()
         };
         let (nb, nl) = (im.nb, *im.l_ptr.last().unwrap_or(&0));
@@ -647,7 +678,8 @@ impl<'g> SparseBatch<'g> {
     /// slots whose state was set ([`SparseBatch::set_state`]) are assembled first, in the same
     /// submission.
     pub fn factor_some(&mut self, shifts: &[Option<f64>]) -> Result<Vec<Option<bool>>, GpuError> {
-        self.factor_with(shifts, 0)
+        let none = vec![None; self.len()];
+        Ok(self.round(shifts, &none, false)?.0)
     }
 
     /// [`SparseBatch::factor_some`] with each shift a multiple of its Hessian's diagonal scale
@@ -657,55 +689,8 @@ impl<'g> SparseBatch<'g> {
         &mut self,
         shifts: &[Option<f64>],
     ) -> Result<Vec<Option<bool>>, GpuError> {
-        self.factor_with(shifts, OP_RELATIVE)
-    }
-
-    fn factor_with(
-        &mut self,
-        shifts: &[Option<f64>],
-        relative: u32,
-    ) -> Result<Vec<Option<bool>>, GpuError> {
-        assert_eq!(shifts.len(), self.len());
-        let q = &self.gpu.queue;
-        let mu: Vec<f64> = shifts.iter().map(|m| m.unwrap_or(0.0)).collect();
-        q.write_buffer(&self.shift, 0, bytemuck::cast_slice(&mu));
-        let start = vec![
-            Ctl {
-                stat: 1,
-                ..Ctl::default()
-            };
-            self.len()
-        ];
-        q.write_buffer(&self.ctl, 0, bytemuck::cast_slice(&start));
-        let asm = self.pending_ops();
-        let assembles = asm.iter().any(|&a| a != 0);
-        let ops: Vec<u32> = shifts
-            .iter()
-            .zip(asm)
-            .map(|(m, a)| a | if m.is_some() { OP_FACTOR | relative } else { 0 })
-            .collect();
-        self.set_ops(ops.into_iter());
-        let mut passes = vec![(&self.factor, self.factor_dispatches)];
-        if assembles {
-            passes.insert(0, (&self.assemble, 1));
-        }
-        self.run(&passes);
-        let g = self.gpu;
-        let bytes = read_spans(&g.device, &g.queue, &[(&self.ctl, 0, self.ctl.size())])?;
-        let ctl: Vec<Ctl> = bytemuck::pod_collect_to_vec(&bytes[0]);
-        ctl.iter()
-            .zip(&self.info)
-            .zip(shifts)
-            .enumerate()
-            .map(|(r, ((c, f), m))| match m {
-                None => Ok(None),
-                Some(_) if c.stat == 1 && c.prog != f.nb => Err(GpuError::Lost(format!(
-                    "realization {r}: the sparse factorisation stopped at row {} of {} after {} dispatches",
-                    c.prog, f.nb, self.factor_dispatches
-                ))),
-                Some(_) => Ok(Some(c.stat == 1)),
-            })
-            .collect()
+        let none = vec![None; self.len()];
+        Ok(self.round(shifts, &none, true)?.0)
     }
 
     /// Solves every realization's system with its last factor: `rhs[r]` (free DOFs in the
@@ -725,6 +710,24 @@ impl<'g> SparseBatch<'g> {
         &mut self,
         rhs: &[Option<&[f64]>],
     ) -> Result<Vec<Option<Vec<f64>>>, GpuError> {
+        let none = vec![None; self.len()];
+        Ok(self.round(&none, rhs, false)?.1)
+    }
+
+    /// One submission and one read-back for the whole batch: the pending assemblies, then the
+    /// factorisations of the slots with a shift (`shifts[r]`; with `scaled` a multiple of the
+    /// Hessian's diagonal scale, as [`SparseBatch::factor_some_scaled`]), then the solves of
+    /// the slots with a right-hand side (`rhs[r]`) — for a slot with both, with the factor
+    /// just made, and only if it is positive definite. Returns per slot the factorisation's
+    /// verdict and the solution (None where not asked, or where the factor it needed failed).
+    #[allow(clippy::type_complexity)]
+    pub fn round(
+        &mut self,
+        shifts: &[Option<f64>],
+        rhs: &[Option<&[f64]>],
+        scaled: bool,
+    ) -> Result<(Vec<Option<bool>>, Vec<Option<Vec<f64>>>), GpuError> {
+        assert_eq!(shifts.len(), self.len());
         assert_eq!(rhs.len(), self.len());
         if self.gpu.desc.software {
             if let Some(r) = (0..self.len())
@@ -736,6 +739,19 @@ impl<'g> SparseBatch<'g> {
             }
         }
         let q = &self.gpu.queue;
+        let factors = shifts.iter().any(Option::is_some);
+        if factors {
+            let mu: Vec<f64> = shifts.iter().map(|m| m.unwrap_or(0.0)).collect();
+            q.write_buffer(&self.shift, 0, bytemuck::cast_slice(&mu));
+            let start = vec![
+                Ctl {
+                    stat: 1,
+                    ..Ctl::default()
+                };
+                self.len()
+            ];
+            q.write_buffer(&self.ctl, 0, bytemuck::cast_slice(&start));
+        }
         for (r, v) in rhs.iter().enumerate() {
             if let Some(v) = v {
                 assert_eq!(
@@ -750,23 +766,64 @@ impl<'g> SparseBatch<'g> {
                 );
             }
         }
-        self.set_ops(rhs.iter().map(|v| if v.is_some() { OP_SOLVE } else { 0 }));
-        self.run(&[(&self.solve, 1)]);
-        // Only the solved vectors come back.
-        let spans: Vec<(&wgpu::Buffer, u64, u64)> = self
-            .info
+        let asm = self.pending_ops();
+        let assembles = asm.iter().any(|&a| a != 0);
+        let rel = if scaled { OP_RELATIVE } else { 0 };
+        let ops: Vec<u32> = asm
             .iter()
-            .zip(rhs)
-            .filter(|(_, v)| v.is_some())
-            .map(|(f, _)| (&self.num, 8 * f.o_rhs as u64, 16 * f.nb as u64))
-            .collect();
-        let g = self.gpu;
-        let mut solved = read_spans(&g.device, &g.queue, &spans)?.into_iter();
-        Ok(rhs
-            .iter()
-            .map(|v| {
-                v.map(|_| bytemuck::pod_collect_to_vec(&solved.next().expect("one span each")))
+            .zip(shifts.iter().zip(rhs))
+            .map(|(&a, (m, v))| {
+                a | if m.is_some() { OP_FACTOR | rel } else { 0 }
+                    | if v.is_some() { OP_SOLVE } else { 0 }
             })
-            .collect())
+            .collect();
+        self.set_ops(ops.into_iter());
+        let mut passes = Vec::new();
+        if assembles {
+            passes.push((&self.assemble, 1));
+        }
+        if factors {
+            passes.push((&self.factor, self.factor_dispatches));
+        }
+        if rhs.iter().any(Option::is_some) {
+            passes.push((&self.solve, 1));
+        }
+        self.run(&passes);
+        // The flags, and only the solved vectors.
+        let mut spans: Vec<(&wgpu::Buffer, u64, u64)> = vec![(&self.ctl, 0, self.ctl.size())];
+        spans.extend(
+            self.info
+                .iter()
+                .zip(rhs)
+                .filter(|(_, v)| v.is_some())
+                .map(|(f, _)| (&self.num, 8 * f.o_rhs as u64, 16 * f.nb as u64)),
+        );
+        let g = self.gpu;
+        let mut back = read_spans(&g.device, &g.queue, &spans)?.into_iter();
+        let ctl: Vec<Ctl> = bytemuck::pod_collect_to_vec(&back.next().expect("the flags"));
+        let verdicts: Vec<Option<bool>> = ctl
+            .iter()
+            .zip(&self.info)
+            .zip(shifts)
+            .enumerate()
+            .map(|(r, ((c, f), m))| match m {
+                None => Ok(None),
+                Some(_) if c.stat == 1 && c.prog != f.nb => Err(GpuError::Lost(format!(
+                    "realization {r}: the sparse factorisation stopped at row {} of {} after {} dispatches",
+                    c.prog, f.nb, self.factor_dispatches
+                ))),
+                Some(_) => Ok(Some(c.stat == 1)),
+            })
+            .collect::<Result<_, _>>()?;
+        let solved = rhs
+            .iter()
+            .zip(&verdicts)
+            .map(|(v, ok)| {
+                let x =
+                    v.map(|_| bytemuck::pod_collect_to_vec(&back.next().expect("one span each")));
+                x.filter(|_| *ok != Some(false))
+            })
+            .collect();
+        Ok((verdicts, solved))
     }
 }

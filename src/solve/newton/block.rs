@@ -90,6 +90,39 @@ pub struct BlockImage {
     /// them): pointers (nb + 1) and columns.
     pub r_ptr: Vec<u32>,
     pub r_idx: Vec<u32>,
+    /// The forward solve by levels: the rows of each level (`f_lvl` pointers into `f_row`)
+    /// depend only on rows of earlier levels, so a level's rows run together. Each row k's
+    /// blocks L_ki by ascending i (the order the CPU's column-by-column solve subtracts them):
+    /// pointers `g_ptr` (nb + 1), columns `g_col` and the blocks' places in L `g_pos`.
+    pub f_lvl: Vec<u32>,
+    pub f_row: Vec<u32>,
+    pub g_ptr: Vec<u32>,
+    pub g_col: Vec<u32>,
+    pub g_pos: Vec<u32>,
+    /// The backward solve by levels: the columns of each level (`b_lvl` pointers into `b_col`)
+    /// depend only on columns of earlier levels.
+    pub b_lvl: Vec<u32>,
+    pub b_col: Vec<u32>,
+}
+
+/// Items grouped by level: pointers (levels + 1) and the items, level by level in ascending
+/// order of item.
+fn by_level(level: &[u32]) -> (Vec<u32>, Vec<u32>) {
+    let n_lvl = level.iter().map(|&l| l as usize + 1).max().unwrap_or(0);
+    let mut ptr = vec![0u32; n_lvl + 1];
+    for &l in level {
+        ptr[l as usize + 1] += 1;
+    }
+    for v in 0..n_lvl {
+        ptr[v + 1] += ptr[v];
+    }
+    let mut at = ptr.clone();
+    let mut items = vec![0u32; level.len()];
+    for (k, &l) in level.iter().enumerate() {
+        items[at[l as usize] as usize] = k as u32;
+        at[l as usize] += 1;
+    }
+    (ptr, items)
 }
 
 /// The numeric factor and its scratch space.
@@ -268,6 +301,43 @@ impl BlockSymbolic {
             r_idx.extend_from_slice(&stack[top..]);
             r_ptr.push(r_idx.len() as u32);
         }
+        // Each block's place in L: column i fills as the rows that reach it are factorised, in
+        // ascending order of row.
+        let row = |k: usize| &r_idx[r_ptr[k] as usize..r_ptr[k + 1] as usize];
+        let mut fill: Vec<u32> = self.l_ptr[..self.nb].iter().map(|&p| p as u32).collect();
+        let (mut g_ptr, mut g_col, mut g_pos) = (vec![0u32], Vec::new(), Vec::new());
+        let mut f_level = vec![0u32; self.nb];
+        let mut cols: Vec<Vec<u32>> = vec![Vec::new(); self.nb];
+        for k in 0..self.nb {
+            let mut blocks: Vec<(u32, u32)> = row(k)
+                .iter()
+                .map(|&i| {
+                    let p = fill[i as usize];
+                    fill[i as usize] += 1;
+                    cols[i as usize].push(k as u32);
+                    (i, p)
+                })
+                .collect();
+            blocks.sort_unstable();
+            f_level[k] = blocks
+                .iter()
+                .map(|&(i, _)| f_level[i as usize] + 1)
+                .max()
+                .unwrap_or(0);
+            g_col.extend(blocks.iter().map(|b| b.0));
+            g_pos.extend(blocks.iter().map(|b| b.1));
+            g_ptr.push(g_col.len() as u32);
+        }
+        let mut b_level = vec![0u32; self.nb];
+        for c in (0..self.nb).rev() {
+            b_level[c] = cols[c]
+                .iter()
+                .map(|&k| b_level[k as usize] + 1)
+                .max()
+                .unwrap_or(0);
+        }
+        let (f_lvl, f_row) = by_level(&f_level);
+        let (b_lvl, b_col) = by_level(&b_level);
         BlockImage {
             nb: self.nb as u32,
             a_ptr: u(&self.a_ptr),
@@ -277,6 +347,13 @@ impl BlockSymbolic {
             l_ptr: u(&self.l_ptr),
             r_ptr,
             r_idx,
+            f_lvl,
+            f_row,
+            g_ptr,
+            g_col,
+            g_pos,
+            b_lvl,
+            b_col,
         }
     }
 

@@ -30,8 +30,6 @@ pub(crate) fn tangent_step<T: Real>(
     }
     let mut vals = Vec::new();
     pat.assemble(t, before, u, &mut vals);
-    let mut work = Vec::new();
-    let (mut llt, _) = pat.factor_shifted(&vals, super::LAMBDA_MIN, &mut work)?;
     let mut df = vec![T::zero(); u.len()];
     for b in 0..t.n_bonds() {
         let dr = after[b] - before[b];
@@ -52,7 +50,14 @@ pub(crate) fn tangent_step<T: Real>(
     }
     let mut rhs = Vec::new();
     pat.gather(&df, &mut rhs);
-    solve_in_place(&mut llt, &mut rhs);
+    let mut llt = pat.new_factor()?;
+    pat.factor_shifted_solve_into(
+        &vals,
+        super::LAMBDA_MIN,
+        &mut Vec::new(),
+        &mut llt,
+        &mut rhs,
+    )?;
     let mut step = vec![T::zero(); u.len()];
     pat.scatter(&rhs, &mut step);
     Some(u.iter().zip(&step).map(|(&a, &b)| a + b).collect())
@@ -100,18 +105,14 @@ pub(crate) fn polish_nonconservative<T: Real>(
             break;
         }
         pat.assemble(p.terms, p.rest, &u, &mut vals);
-        let factored = match fac.as_mut() {
-            Some(l) => pat
-                .factor_shifted_into(&vals, super::LAMBDA_MIN, &mut work, l)
-                .map(|_| l),
-            None => None,
-        };
-        let Some(l) = factored else {
+        pat.gather(&f, &mut rhs);
+        let solved = fac.as_mut().and_then(|l| {
+            pat.factor_shifted_solve_into(&vals, super::LAMBDA_MIN, &mut work, l, &mut rhs)
+        });
+        if solved.is_none() {
             status = crate::solve::Status::Stalled;
             break;
-        };
-        pat.gather(&f, &mut rhs);
-        solve_in_place(l, &mut rhs);
+        }
         pat.scatter(&rhs, &mut du);
         for (x, d) in u.iter_mut().zip(&du) {
             *x += *d;

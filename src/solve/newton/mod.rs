@@ -234,12 +234,14 @@ impl<'a, T: Real> NewtonState<'a, T> {
         // The step's own factor has been used: its storage takes the shifted one.
         let fac = self.fac.as_mut()?;
         let mu = self.params.correction_shift * h;
-        if !self.pat.factor_into(&self.vals, mu, &mut self.work, fac) {
+        self.pat.gather(&self.f_trial, &mut self.rhs);
+        if !self
+            .pat
+            .factor_solve_into(&self.vals, mu, &mut self.work, fac, &mut self.rhs)
+        {
             return None;
         }
         self.factorizations += 1;
-        self.pat.gather(&self.f_trial, &mut self.rhs);
-        solve_in_place(fac, &mut self.rhs);
         if self.rhs.iter().any(|x| !x.is_finite()) {
             return None;
         }
@@ -292,16 +294,20 @@ impl<T: Real> Minimizer<T> for NewtonState<'_, T> {
         let Some(fac) = self.fac.as_mut() else {
             return false;
         };
-        let Some(lambda) =
-            self.pat
-                .factor_shifted_into(&self.vals, self.lambda, &mut self.work, fac)
-        else {
+        // The right-hand side first: the factorisation and its solve are one request where the
+        // linear algebra is a device's.
+        self.pat.gather(&self.f, &mut self.rhs);
+        let Some(lambda) = self.pat.factor_shifted_solve_into(
+            &self.vals,
+            self.lambda,
+            &mut self.work,
+            fac,
+            &mut self.rhs,
+        ) else {
             return false;
         };
         self.factorizations += 1;
         self.lambda = lambda;
-        self.pat.gather(&self.f, &mut self.rhs);
-        solve_in_place(fac, &mut self.rhs);
         if self.rhs.iter().any(|x| !x.is_finite()) {
             self.lambda = (self.lambda * 100.0).max(LAMBDA_MIN);
             return self.lambda <= LAMBDA_MAX;

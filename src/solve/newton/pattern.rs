@@ -88,6 +88,15 @@ pub trait Linear: Send + Sync {
     fn factor(&self, mu: f64) -> bool;
     /// Solves with the last factor, in place (free DOFs in the layout's numbering).
     fn solve(&self, rhs: &mut [f64]);
+    /// [`Linear::factor`], then, when it succeeds, [`Linear::solve`] of `rhs` with the factor
+    /// just made (`rhs` is left as it is otherwise): one request where a device does both.
+    fn factor_solve(&self, mu: f64, rhs: &mut [f64]) -> bool {
+        let ok = self.factor(mu);
+        if ok {
+            self.solve(rhs);
+        }
+        ok
+    }
 }
 
 /// A [`Linear`] and the bond whose ramp gives a rest-length vector's fraction.
@@ -722,10 +731,57 @@ impl Pattern {
         work: &mut Vec<f64>,
         f: &mut Factor,
     ) -> Option<f64> {
+        self.ladder(vals, lambda0, |mu| self.factor_into(vals, mu, work, f))
+    }
+
+    /// [`Pattern::factor_shifted_into`], then the solve of `rhs` (free DOFs) in place with the
+    /// factor it made, as [`Pattern::factor_solve_into`] does at each rung.
+    pub(crate) fn factor_shifted_solve_into(
+        &self,
+        vals: &[f64],
+        lambda0: f64,
+        work: &mut Vec<f64>,
+        f: &mut Factor,
+        rhs: &mut [f64],
+    ) -> Option<f64> {
+        self.ladder(vals, lambda0, |mu| {
+            self.factor_solve_into(vals, mu, work, f, rhs)
+        })
+    }
+
+    /// [`Pattern::factor_into`], then on success the solve of `rhs` (free DOFs) in place with
+    /// the factor just made; `rhs` is left as it is on failure. The same arithmetic as the two
+    /// calls, in one request to linear algebra done elsewhere ([`Linear::factor_solve`]).
+    pub fn factor_solve_into(
+        &self,
+        vals: &[f64],
+        mu: f64,
+        work: &mut Vec<f64>,
+        f: &mut Factor,
+        rhs: &mut [f64],
+    ) -> bool {
+        if let FactorKind::External(lin) = &f.0 {
+            return mu.is_finite() && vals[0].is_finite() && lin.factor_solve(mu, rhs);
+        }
+        let ok = self.factor_into(vals, mu, work, f);
+        if ok {
+            solve_in_place(f, rhs);
+        }
+        ok
+    }
+
+    /// The smallest lambda in {lambda0, 10 lambda0, ...} (from `LAMBDA_MIN` when lambda0 is
+    /// below it) for which `attempt(lambda h)` succeeds, h the diagonal scale of `vals`.
+    fn ladder(
+        &self,
+        vals: &[f64],
+        lambda0: f64,
+        mut attempt: impl FnMut(f64) -> bool,
+    ) -> Option<f64> {
         let h = self.diag_scale(vals);
         let mut lambda = lambda0;
         loop {
-            if self.factor_into(vals, lambda * h, work, f) {
+            if attempt(lambda * h) {
                 return Some(lambda);
             }
             lambda = if lambda < LAMBDA_MIN {
@@ -791,6 +847,63 @@ mod tests {
             }
         }
         y
+    }
+
+    /// The block image's solve levels: every row once, after the rows it needs (forward) and
+    /// every column after the columns it needs (backward); each row's blocks by ascending
+    /// column, at the places the factorisation fills them (column i's blocks in ascending row,
+    /// inside column i).
+    #[test]
+    fn the_block_images_solve_levels_respect_every_dependency() {
+        let net = small(1e-3);
+        let t = Terms::<f64>::new(&net);
+        let pat = Pattern::with_factorization(&t, Factorization::NodeBlockSimplicial);
+        let im = pat.block_image().expect("a block pattern");
+        let nb = im.nb as usize;
+        let level = |lvl: &[u32], items: &[u32]| {
+            let mut of = vec![u32::MAX; nb];
+            for v in 0..lvl.len() - 1 {
+                for &k in &items[lvl[v] as usize..lvl[v + 1] as usize] {
+                    assert_eq!(of[k as usize], u32::MAX, "item {k} twice");
+                    of[k as usize] = v as u32;
+                }
+            }
+            assert!(of.iter().all(|&v| v != u32::MAX), "an item without a level");
+            of
+        };
+        let (fl, bl) = (level(&im.f_lvl, &im.f_row), level(&im.b_lvl, &im.b_col));
+        assert!(
+            im.f_lvl.len() > 2 && im.f_lvl.len() - 1 < nb,
+            "some rows share a level"
+        );
+        let mut last_row = vec![None; nb];
+        for k in 0..nb {
+            let cols = &im.g_col[im.g_ptr[k] as usize..im.g_ptr[k + 1] as usize];
+            let pos = &im.g_pos[im.g_ptr[k] as usize..im.g_ptr[k + 1] as usize];
+            let mut row = im.r_idx[im.r_ptr[k] as usize..im.r_ptr[k + 1] as usize].to_vec();
+            row.sort_unstable();
+            assert_eq!(
+                cols,
+                row.as_slice(),
+                "row {k}: its blocks by ascending column"
+            );
+            for (&i, &p) in cols.iter().zip(pos) {
+                assert!(fl[i as usize] < fl[k], "row {k} before row {i}");
+                assert!(bl[k] < bl[i as usize], "column {i} before column {k}");
+                assert!((im.l_ptr[i as usize]..im.l_ptr[i as usize + 1]).contains(&p));
+                assert!(
+                    last_row[i as usize].is_none_or(|q| q < p),
+                    "column {i} out of order"
+                );
+                last_row[i as usize] = Some(p);
+            }
+        }
+        let mut all = im.g_pos.clone();
+        all.sort_unstable();
+        assert!(
+            all.iter().enumerate().all(|(e, &p)| p == e as u32),
+            "every block once"
+        );
     }
 
     /// The assembly image's order is `assemble`'s: the terms' local entries gathered value by
