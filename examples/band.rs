@@ -174,18 +174,7 @@ fn sparse_alternative() {
             let l = BandLayout::new(&net.nodes, &t, BandOrdering::Rows);
             let band = factor_multiply_adds(l.n, l.bw) as f64;
             let im = pat.block_image().expect("block image");
-            let by_levels = |lvl: &[u32], items: &[u32], len: &dyn Fn(usize) -> u64| -> u64 {
-                lvl.windows(2)
-                    .map(|w| {
-                        let part = &items[w[0] as usize..w[1] as usize];
-                        1 + part.iter().map(|&k| len(k as usize)).max().unwrap_or(0)
-                    })
-                    .sum()
-            };
-            let row = |k: usize| (im.g_ptr[k + 1] - im.g_ptr[k]) as u64;
-            let col = |i: usize| (im.l_ptr[i + 1] - im.l_ptr[i]) as u64;
-            let levels =
-                by_levels(&im.f_lvl, &im.f_row, &row) + by_levels(&im.b_lvl, &im.b_col, &col);
+            let levels = im.solve_steps(u64::MAX);
             let nb = (f.n / 2) as u64;
             println!(
                 "| {r2} | {p} | {} | {:.1} | {:.2e} | {:.1} | {} | {} | {} | {:.2} | {} | {} | {levels} ({}, {}) |",

@@ -15,8 +15,9 @@
 //! are one request (`Linear::factor_solve`): the device solves in the same submission when the
 //! factor is positive definite. The server on the calling thread runs rounds, as
 //! `gpu::newton`'s does: once every live realization has a request, it runs one submission (the
-//! assemblies, the factorisations, the solves) with one read-back, and answers. The arithmetic is the CPU's own, so device and
-//! CPU Newton take the same path to round-off (`tests/gpu_sparse.rs`, `tests/gpu_newton.rs`).
+//! assemblies, the factorisations, the solves) with one read-back, and answers. The arithmetic
+//! is the CPU's own, so device and CPU Newton take the same path to round-off
+//! (`tests/gpu_sparse.rs`, `tests/gpu_newton.rs`).
 //!
 //! The realizations go through at most `--gpu-slots` slots (1,024 if not given, at most 4,096,
 //! fewer where the adapter's binding limit holds fewer), each slot with the room of the largest
@@ -77,7 +78,9 @@ enum Reply {
 /// (`assemble` returns 1).
 pub struct SparseLinear {
     slot: usize,
-    pattern: Pattern,
+    /// The pattern's DOF numbering and free DOFs (the pattern itself is not kept).
+    dofs: Vec<u32>,
+    n: usize,
     /// The state of the last assembly until it goes to the device with the next factorisation
     /// request (None then: later shifts of the same Hessian send none).
     state: Mutex<Option<(Vec<f64>, f64)>>,
@@ -101,11 +104,11 @@ impl Drop for SparseLinear {
 
 impl Linear for SparseLinear {
     fn dofs(&self) -> &[u32] {
-        self.pattern.dofs()
+        &self.dofs
     }
 
     fn n(&self) -> usize {
-        self.pattern.n()
+        self.n
     }
 
     /// Keeps the state for the device to assemble at with the next factorisation; 1, because
@@ -260,9 +263,13 @@ fn refilled(
                 // `room_of` made the same image: it cannot fail here.
                 let (t, pattern, im) = image_of(net).expect("the image room_of made");
                 req_tx.send((s, Request::Load(Box::new(im)))).ok()?;
+                // The device holds the structure: only the numbering stays on the host.
+                let (dofs, n) = (pattern.dofs().to_vec(), pattern.n());
+                drop(pattern);
                 let lin = SparseLinear {
                     slot: s,
-                    pattern,
+                    dofs,
+                    n,
                     state: Mutex::new(None),
                     tx: req_tx,
                     rx: Mutex::new(rx),

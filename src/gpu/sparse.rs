@@ -249,21 +249,9 @@ impl SlotRoom {
 }
 
 /// Loop iterations of the busiest invocation in one solve of `im` with workgroups of `wg`
-/// threads (software adapters' limit): per level, its share of the level's rows (forward) or
-/// columns (backward) times the longest of them.
+/// threads (software adapters' limit): its steps by levels, and one more per level.
 fn solve_iters(im: &BlockImage, wg: u32) -> u64 {
-    let pass = |lvl: &[u32], items: &[u32], len: &dyn Fn(usize) -> u64| -> u64 {
-        lvl.windows(2)
-            .map(|w| {
-                let part = &items[w[0] as usize..w[1] as usize];
-                let longest = part.iter().map(|&k| len(k as usize)).max().unwrap_or(0);
-                (part.len() as u64).div_ceil(wg as u64) * (1 + longest) + 1
-            })
-            .sum()
-    };
-    let row = |k: usize| (im.g_ptr[k + 1] - im.g_ptr[k]) as u64;
-    let col = |i: usize| (im.l_ptr[i + 1] - im.l_ptr[i]) as u64;
-    pass(&im.f_lvl, &im.f_row, &row) + pass(&im.b_lvl, &im.b_col, &col)
+    im.solve_steps(wg as u64) + (im.f_lvl.len() + im.b_lvl.len()) as u64
 }
 
 /// A batch of realizations' sparse factors resident on the device, in slots of one

@@ -105,6 +105,26 @@ pub struct BlockImage {
     pub b_col: Vec<u32>,
 }
 
+impl BlockImage {
+    /// Dependent steps of one forward and one backward solve by levels when each level's
+    /// items are shared over `threads` threads: per level, the items one thread takes times
+    /// the level's longest row (forward) or column (backward) plus one.
+    pub fn solve_steps(&self, threads: u64) -> u64 {
+        let pass = |lvl: &[u32], items: &[u32], len: &dyn Fn(usize) -> u64| -> u64 {
+            lvl.windows(2)
+                .map(|w| {
+                    let part = &items[w[0] as usize..w[1] as usize];
+                    let longest = part.iter().map(|&k| len(k as usize)).max().unwrap_or(0);
+                    (part.len() as u64).div_ceil(threads) * (1 + longest)
+                })
+                .sum()
+        };
+        let row = |k: usize| (self.g_ptr[k + 1] - self.g_ptr[k]) as u64;
+        let col = |i: usize| (self.l_ptr[i + 1] - self.l_ptr[i]) as u64;
+        pass(&self.f_lvl, &self.f_row, &row) + pass(&self.b_lvl, &self.b_col, &col)
+    }
+}
+
 /// Items grouped by level: pointers (levels + 1) and the items, level by level in ascending
 /// order of item.
 fn by_level(level: &[u32]) -> (Vec<u32>, Vec<u32>) {
