@@ -92,6 +92,8 @@ stamp "sparse factorisation: exit $rc"
 # 1,024 (small plan: 4 and 8 realizations of R2 = 10); each pair on the same networks, with the
 # records' D_far compared (benches/device-newton.py writes device-newton.md).
 if [ "$small" = 1 ]; then dn_sizes=(4 8); dn_scene=(--r2 10 --r1 4 --nd 2); else dn_sizes=(64 256 1024); dn_scene=(--nd 20); fi
+# A fresh folder: times.txt is appended to, and a rerun must not mix in an earlier run's rows.
+rm -rf "$out/device-newton"
 mkdir -p "$out/device-newton"
 # dn_run NAME N SLOTS LIMIT_S BACKEND [FLAG...]: one timed device-Newton run of N realizations
 # through SLOTS device slots (more fibernet flags after) into device-newton/NAME-N.jsonl, its

@@ -121,5 +121,5 @@ fn main() {
             dev.factor_dispatches()
         );
     }
-    println!("\nA round is one submission for the whole batch and its read-back (the factorisations' flags; for the solves every realization's solution). The Hessians' values are uploaded once, outside the timed rounds: in the device Newton they would be assembled there.");
+    println!("\nA round is one submission for the whole batch and its read-back (the factorisations' flags; for the solves every realization's solution). The Hessians' values are uploaded once, outside the timed rounds; the device Newton assembles them on the device, in the same submission as the factorisation (`sparse_assemble`).");
 }
