@@ -42,6 +42,16 @@ for n, gname in sorted({(k[1], k[0]) for k in times if k[0] in ("gpu", "gpu-band
     factor = "band" if gname == "gpu-band" else "sparse"
     print(f"| {n} | {factor} | {tc[1]:.1f} (exit {tc[0]}) | {tg[1]:.1f} (exit {tg[0]}) | {rc:.2f} | {rg:.2f} | {ratio:.2f} | {uc}, {ug} (backends {','.join(sorted(gb))}) | {worst:.1e} |")
 
+def run_of(be, n):
+    """A device run's wall time (exit code, seconds), realizations per second and largest D_far
+    difference to the CPU run of the same networks."""
+    v, c = records(be, n), records("cpu", n)
+    tv = times[(be, n)]
+    rv = len(v) / tv[1] if v and tv[1] > 0 else 0
+    worst = max((abs(a["d_far"] - b["d_far"]) / max(abs(a["d_far"]), 1e-4) for a, b in zip(c, v)), default=float("nan"))
+    return tv, rv, worst
+
+
 def occupancy(be, n):
     """The device's occupancy from the run's stderr line ("slots busy X %"), or "?"."""
     try:
@@ -60,10 +70,7 @@ if refill:
     print("| run | realizations | GPU s | GPU /s | occupancy | largest D_far difference to CPU |")
     print("|---|---:|---:|---:|---:|---:|")
     for be, n in refill:
-        v, c = records(be, n), records("cpu", n)
-        tv = times[(be, n)]
-        rv = len(v) / tv[1] if v and tv[1] > 0 else 0
-        worst = max((abs(a["d_far"] - b["d_far"]) / max(abs(a["d_far"]), 1e-4) for a, b in zip(c, v)), default=float("nan"))
+        tv, rv, worst = run_of(be, n)
         print(f"| {be[4:]} | {n} | {tv[1]:.1f} (exit {tv[0]}) | {rv:.2f} | {occupancy(be, n)} | {worst:.1e} |")
 
 variants = sorted(k for k in times if k[0].startswith("gpu-kb"))
@@ -73,9 +80,7 @@ if variants:
     print("| panel | realizations | GPU s | GPU /s | against the 24 KiB default | largest D_far difference to CPU |")
     print("|---|---:|---:|---:|---:|---:|")
     for be, n in variants:
-        v, c = records(be, n), records("cpu", n)
-        tv, tg = times[(be, n)], times.get(("gpu-band", n), (1, float("nan")))
-        rv = len(v) / tv[1] if v else 0
+        tv, rv, worst = run_of(be, n)
+        tg = times.get(("gpu-band", n), (1, float("nan")))
         rg = len(records("gpu-band", n)) / tg[1] if tg[1] == tg[1] and tg[1] > 0 else float("nan")
-        worst = max((abs(a["d_far"] - b["d_far"]) / max(abs(a["d_far"]), 1e-4) for a, b in zip(c, v)), default=float("nan"))
         print(f"| {be[6:]} KiB | {n} | {tv[1]:.1f} (exit {tv[0]}) | {rv:.2f} | {rv / rg if rg == rg and rg else float('nan'):.2f} | {worst:.1e} |")
