@@ -205,7 +205,10 @@ fn a_device_lost_under_the_sparse_factor_keeps_the_finished_realizations_only() 
         });
     assert!(matches!(out.error, Some(fibernet::gpu::GpuError::Lost(_))));
     let kept = out.results.iter().flatten().count();
-    assert!(kept < 4, "every realization came back from a failed run");
+    assert!(
+        (1..4).contains(&kept),
+        "{kept} of 4 came back from a run that failed three quarters through"
+    );
     for (r, w) in out.results.iter().zip(&whole.results) {
         if let Some(r) = r {
             assert!(r.u == w.as_ref().expect("healthy").u);

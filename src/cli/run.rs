@@ -96,13 +96,10 @@ pub(crate) struct RunArgs {
     /// instead of refilling finished slots (for comparison; results are the same bit for bit).
     #[arg(long)]
     pub(crate) gpu_no_refill: bool,
-    /// GPU Newton's factor: sparse (the CPU Newton's own 2x2-block Cholesky, each realization
-    /// with its own fill-reducing pattern; the Hessian assembled on the device) or band (a band
-    /// Cholesky in lattice-row order, assembled on the device; on a W network 50x the sparse
-    /// factor's arithmetic). Both end in CPU Newton's minimum; records name it
-    /// (`factorization`: device-sparse or device-band).
+    /// GPU Newton's factor (`results/gpu/README.md` models both). Both end in CPU Newton's
+    /// minimum; records name it (`factorization`: device-sparse or device-band).
     #[arg(long, value_enum, default_value = "sparse")]
-    pub(crate) gpu_factor: GpuFactorArg,
+    pub(crate) gpu_factor: fibernet::gpu::DeviceFactor,
     /// Write the relaxed state (displacements and positions of every node, JSON; format in
     /// src/run/state.rs) to FILE: the final state, or every protocol step with --save-steps. One
     /// realization (--count 1), on the CPU.
@@ -116,12 +113,6 @@ pub(crate) struct RunArgs {
     /// and gives the same record. One realization, on the CPU.
     #[arg(long)]
     pub(crate) start_from: Option<String>,
-}
-
-#[derive(ValueEnum, Clone, Copy, Debug)]
-pub(crate) enum GpuFactorArg {
-    Sparse,
-    Band,
 }
 
 #[derive(ValueEnum, Clone, Copy, Debug)]
@@ -339,10 +330,7 @@ fn records(
             },
             slots: a.gpu_slots.map(|n| n as usize),
             refill: !a.gpu_no_refill,
-            factor: match a.gpu_factor {
-                GpuFactorArg::Sparse => fibernet::gpu::DeviceFactor::Sparse,
-                GpuFactorArg::Band => fibernet::gpu::DeviceFactor::Band,
-            },
+            factor: a.gpu_factor,
             ..Default::default()
         };
         let mut recs = fibernet::gpu::run_records(gpu, jobs, opts, precision, &gopts);

@@ -80,10 +80,10 @@ impl BatchLimits {
 
 /// Consecutive sections of one flat buffer: `take(len)` returns where the next one starts.
 #[derive(Default)]
-struct Sections(u32);
+pub(super) struct Sections(pub(super) u32);
 
 impl Sections {
-    fn take(&mut self, len: usize) -> u32 {
+    pub(super) fn take(&mut self, len: usize) -> u32 {
         let at = self.0;
         self.0 += len as u32;
         at

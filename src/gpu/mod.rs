@@ -118,29 +118,18 @@ pub struct GpuOptions {
 }
 
 /// The factor the device Newton runs on (`--gpu-factor`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum DeviceFactor {
-    /// The CPU Newton's own 2x2-block sparse Cholesky, each realization with its own pattern
-    /// ([`sparse`], [`newton_sparse`]): the default, because on a W network the band does 50
-    /// times its arithmetic (`results/gpu/README.md`).
+    /// The CPU Newton's own 2x2-block sparse Cholesky, each realization with its own
+    /// fill-reducing pattern, the Hessian assembled on the device (gpu::sparse): the default,
+    /// because on a W network the band does 50 times its arithmetic
     #[default]
     Sparse,
-    /// A band Cholesky in a lattice-row ordering with the Hessian assembled on the device
-    /// ([`band`], [`newton`]).
+    /// A band Cholesky in lattice-row order, the Hessian assembled on the device (gpu::band)
     Band,
 }
 
 impl DeviceFactor {
-    pub const ALL: [DeviceFactor; 2] = [DeviceFactor::Sparse, DeviceFactor::Band];
-
-    /// The name on the command line (`sparse`, `band`).
-    pub fn name(self) -> &'static str {
-        match self {
-            DeviceFactor::Sparse => "sparse",
-            DeviceFactor::Band => "band",
-        }
-    }
-
     /// The name records give as their `factorization` (`device-sparse`, `device-band`).
     pub fn record_name(self) -> &'static str {
         match self {

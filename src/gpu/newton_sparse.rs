@@ -242,15 +242,9 @@ fn refilled(
         return Ok(DeviceNewtonStats::default());
     }
     let room = room_of(gpu, nets)?;
-    let fit = (SparseBatch::binding_limit(gpu) / room.bytes().max(1)) as usize;
-    if fit == 0 {
-        return Err(GpuError::Unsupported(format!(
-            "one realization's sparse factor takes {} bytes, more than the adapter binds ({})",
-            room.bytes(),
-            SparseBatch::binding_limit(gpu)
-        )));
-    }
-    let n_slots = max_slots.min(n).min(fit);
+    // At least one slot: where even one does not fit, `SparseBatch::slots` says so.
+    let fit = (gpu.batch_limits().max_binding_bytes / room.bytes().max(1)) as usize;
+    let n_slots = max_slots.min(n).min(fit.max(1));
     let mut dev = SparseBatch::slots(gpu, room, n_slots, None)?;
     let (req_tx, req_rx) = channel::<(usize, Request)>();
     std::thread::scope(|sc| {

@@ -31,6 +31,7 @@
 //! offsets of one `Info` per slot; split, each part would repeat that layout.
 
 use super::adapter::Gpu;
+use super::batch::Sections;
 use super::device::read_spans;
 use super::GpuError;
 use crate::model::energy::Terms;
@@ -260,8 +261,6 @@ pub struct SparseBatch<'g> {
     gpu: &'g Gpu,
     room: SlotRoom,
     info: Vec<Info>,
-    /// Stored Hessian values per slot's realization (the pattern's `nnz`; 0 when empty).
-    nnz: Vec<usize>,
     /// Loop iterations of one solve per slot's realization (its busiest invocation).
     solve_iters: Vec<u64>,
     /// Dispatches of `sparse_factor` per factorisation.
@@ -296,13 +295,6 @@ fn image_of(p: &Pattern) -> Result<BlockImage, GpuError> {
 }
 
 impl<'g> SparseBatch<'g> {
-    /// The largest buffer the adapter binds (bytes).
-    pub fn binding_limit(gpu: &Gpu) -> u64 {
-        gpu.limits
-            .max_storage_buffer_binding_size
-            .min(gpu.limits.max_buffer_size)
-    }
-
     /// The batch of `patterns` (each made with the 2x2-block factorisation,
     /// `Factorization::NodeBlockSimplicial`) on `gpu` (which needs SHADER_F64).
     pub fn new(gpu: &'g Gpu, patterns: &[&Pattern]) -> Result<SparseBatch<'g>, GpuError> {
@@ -367,7 +359,7 @@ impl<'g> SparseBatch<'g> {
             (room.factor_iters.div_ceil(budget.max(1) as u64) + 1) as u32
         };
         let bytes = room.bytes() * n_slots as u64;
-        let limit = SparseBatch::binding_limit(gpu);
+        let limit = gpu.batch_limits().max_binding_bytes;
         if bytes > limit {
             return Err(GpuError::Unsupported(format!(
                 "{n_slots} realizations' sparse factors take {bytes} bytes, more than the adapter binds ({limit})"
@@ -442,7 +434,6 @@ impl<'g> SparseBatch<'g> {
             gpu,
             room,
             info: vec![Info::default(); n_slots],
-            nnz: vec![0; n_slots],
             solve_iters: vec![0; n_slots],
             factor_dispatches,
             factor: pipeline("sparse_factor"),
@@ -494,20 +485,16 @@ impl<'g> SparseBatch<'g> {
             o_bcol: push(&mut sym, base, &im.b_col),
             ..Info::default()
         };
-        let (nb, nl) = (im.nb, *im.l_ptr.last().unwrap_or(&0));
-        let take = |n: u32, at: &mut u32| {
-            let o = *at;
-            *at += n;
-            o
-        };
-        let (mut at_num, mut at_aux) = (r.num * s as u32, r.aux * s as u32);
-        f.o_vals = take(nnz as u32, &mut at_num);
-        f.o_lx = take(4 * nl, &mut at_num);
-        f.o_d = take(3 * nb, &mut at_num);
-        f.o_x = take(4 * nb, &mut at_num);
-        f.o_rhs = take(2 * nb, &mut at_num);
-        f.o_li = take(nl, &mut at_aux);
-        f.o_fill = take(nb, &mut at_aux);
+        let (nb, nl) = (im.nb as usize, *im.l_ptr.last().unwrap_or(&0) as usize);
+        let mut num = Sections(r.num * s as u32);
+        let mut aux = Sections(r.aux * s as u32);
+        f.o_vals = num.take(nnz);
+        f.o_lx = num.take(4 * nl);
+        f.o_d = num.take(3 * nb);
+        f.o_x = num.take(4 * nb);
+        f.o_rhs = num.take(2 * nb);
+        f.o_li = aux.take(nl);
+        f.o_fill = aux.take(nb);
         f.nnz = nnz as u32;
         let q = &self.gpu.queue;
         if let Some(a) = &slot.asm {
@@ -519,11 +506,12 @@ impl<'g> SparseBatch<'g> {
             f.o_gptr = push(&mut sym, base, &a.order.ptr);
             f.o_gidx = push(&mut sym, base, &a.order.idx);
             f.o_dg = push(&mut sym, base, &a.order.diag);
-            f.o_bg = take(5 * f.nbond, &mut at_num);
-            f.o_tg = take(5 * f.ntrip, &mut at_num);
-            f.o_u = take(2 * a.n_nodes, &mut at_num);
-            f.o_scr = take(16 * f.nbond + 36 * f.ntrip, &mut at_num);
-            f.o_sc = take(2, &mut at_num);
+            let (nbond, ntrip) = (f.nbond as usize, f.ntrip as usize);
+            f.o_bg = num.take(5 * nbond);
+            f.o_tg = num.take(5 * ntrip);
+            f.o_u = num.take(2 * a.n_nodes as usize);
+            f.o_scr = num.take(16 * nbond + 36 * ntrip);
+            f.o_sc = num.take(2);
             let terms: Vec<f64> = a.bonds.iter().chain(&a.hinges).copied().collect();
             if !terms.is_empty() {
                 q.write_buffer(&self.num, 8 * f.o_bg as u64, bytemuck::cast_slice(&terms));
@@ -535,7 +523,6 @@ impl<'g> SparseBatch<'g> {
                 .write_buffer(&self.sym, 4 * base as u64, bytemuck::cast_slice(&sym));
         }
         self.info[s] = f;
-        self.nnz[s] = nnz;
         self.nodes[s] = slot.asm.as_ref().map(|a| a.n_nodes as usize);
         self.pending[s] = false;
         self.solve_iters[s] = solve_iters(im, self.gpu.wg);
@@ -609,7 +596,6 @@ impl<'g> SparseBatch<'g> {
             .write_buffer(&self.info_buf, 0, bytemuck::cast_slice(&self.info));
     }
 
-    /// Submits `pipeline` `times` times over every realization.
     /// Submits each pipeline of `passes` its number of times over every slot, in order, in one
     /// submission.
     fn run(&self, passes: &[(&wgpu::ComputePipeline, u32)]) {
@@ -642,7 +628,11 @@ impl<'g> SparseBatch<'g> {
 
     /// Sets realization r's Hessian (its stored values, as `Pattern::assemble` writes them).
     pub fn set_values_of(&mut self, r: usize, vals: &[f64]) {
-        assert_eq!(vals.len(), self.nnz[r], "values of realization {r}");
+        assert_eq!(
+            vals.len(),
+            self.info[r].nnz as usize,
+            "values of realization {r}"
+        );
         self.gpu.queue.write_buffer(
             &self.num,
             8 * self.info[r].o_vals as u64,
