@@ -164,9 +164,11 @@ fn sparse_alternative() {
         "\n## The sparse alternative: fill-reducing order instead of a band
 "
     );
-    println!("The CPU Newton's factor (`node-block-simplicial`: AMD on the node graph, 2x2 blocks), counted from its symbolic factorisation (`Pattern::factor_profile`), against the band of the same network under the row ordering. p = 1 is the undiluted lattice, every bond and hinge: a batch of diluted realizations can share its structure (missing terms are zeros), as the device's band batch shares the largest half-bandwidth. Multiply-adds are counted as for the band (m + m (m + 1) / 2 per column with m values below the diagonal); `etree height` is the longest chain of node columns eliminated one after another (a band's chain is all n / 2 of them); `widest` the largest column of L, the largest dense front; `wide share` the share of the multiply-adds in supernodes of at least {WIDE_SUPERNODE} nodes (dense blocks a device could tile); `kernel steps` the blocks of L plus the node columns, the dependent steps (one workgroup barrier each) of the device's up-looking kernel (`gpu::sparse`); `solve steps` the dependent steps of one forward and backward solve, by columns with the backward pass on one thread (2 n/2 barriers plus n/2 + blocks of L in sequence) and by levels of independent rows and columns (per level one barrier plus its longest row or column; `BlockImage::f_lvl`, `b_lvl`), with the number of levels; `slot MB` the f64 storage one realization takes in the device Newton's sparse batch (`SlotRoom::bytes`: the Hessian's values, L, the solves' vectors, the terms and the assembly's scratch of their local entries), what the adapter's binding limit divides.\n");
-    println!("| R2 | p | free DOFs n | L values MB | flop per factorisation | band flop / this | etree height | widest column | supernodes | wide share | kernel steps | solve steps by columns | by levels (levels) | slot MB |");
-    println!("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    println!("The CPU Newton's factor (`node-block-simplicial`: AMD on the node graph, 2x2 blocks), counted from its symbolic factorisation (`Pattern::factor_profile`), against the band of the same network under the row ordering. p = 1 is the undiluted lattice, every bond and hinge: a batch of diluted realizations can share its structure (missing terms are zeros), as the device's band batch shares the largest half-bandwidth. Multiply-adds are counted as for the band (m + m (m + 1) / 2 per column with m values below the diagonal); `etree height` is the longest chain of node columns eliminated one after another (a band's chain is all n / 2 of them); `widest` the largest column of L, the largest dense front; `wide share` the share of the multiply-adds in supernodes of at least {WIDE_SUPERNODE} nodes (dense blocks a device could tile); `kernel steps` the blocks of L plus the node columns, the dependent steps (one workgroup barrier each) of an up-looking kernel that takes the rows one after another; `factor steps` the same counted with each block's share of the updates at 64 threads (`BlockImage::row_factor_steps`), and by levels of rows with disjoint subtrees, each level's rows on teams of the size that gives the fewest steps (`BlockImage::level_plan`, what `gpu::sparse` runs); `solve steps` the dependent steps of one forward and backward solve, by columns with the backward pass on one thread (2 n/2 barriers plus n/2 + blocks of L in sequence), by levels of independent rows and columns with a thread each at 64 threads (per pass of 64 one step per block of its longest row or column, and a barrier per level; `BlockImage::f_lvl`, `b_lvl`), with the number of levels, and with teams (`BlockImage::solve_plan`: a level's rows shared by teams whose partial sums a tree adds, what `gpu::sparse` runs); `slot MB` the f64 storage one realization takes in the device Newton's sparse batch (`SlotRoom::bytes`: the Hessian's values, L, the solves' vectors, the terms and the assembly's scratch of their local entries), what the adapter's binding limit divides.\n");
+    println!("| R2 | p | free DOFs n | L values MB | flop per factorisation | band flop / this | etree height | widest column | supernodes | wide share | kernel steps | factor steps by rows | by levels | solve steps by columns | by levels (levels) | with teams | slot MB |");
+    println!(
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+    );
     for r2 in [10.0f64, 25.0, 35.0, 50.0] {
         for p in [0.55, 1.0] {
             let (net, t) = network(r2, p);
@@ -175,12 +177,13 @@ fn sparse_alternative() {
             let l = BandLayout::new(&net.nodes, &t, BandOrdering::Rows);
             let band = factor_multiply_adds(l.n, l.bw) as f64;
             let im = pat.block_image().expect("block image");
-            let levels = im.solve_steps(u64::MAX);
+            let (by_rows, by_levels) = (im.row_factor_steps(64), im.level_plan(64).total());
+            let (levels, teams) = (im.solve_plan_with(64, 1).steps, im.solve_plan(64).steps);
             let slot = SlotImage::with_assembly(&pat, &t).expect("block pattern");
             let slot_mb = SlotRoom::of(&slot, 64).bytes() as f64 / 1e6;
             let nb = (f.n / 2) as u64;
             println!(
-                "| {r2} | {p} | {} | {:.1} | {:.2e} | {:.1} | {} | {} | {} | {:.2} | {} | {} | {levels} ({}, {}) | {slot_mb:.2} |",
+                "| {r2} | {p} | {} | {:.1} | {:.2e} | {:.1} | {} | {} | {} | {:.2} | {} | {by_rows} | {by_levels} | {} | {levels} ({}, {}) | {teams} | {slot_mb:.2} |",
                 f.n,
                 (f.l_entries() * 8) as f64 / 1e6,
                 2.0 * f.multiply_adds as f64,

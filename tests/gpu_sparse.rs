@@ -7,7 +7,9 @@
 //! Checked: the factorisation's verdict (positive definite or not) agrees on every realization,
 //! at a shift where both factor and at a negative one where neither does; the solves agree
 //! norm-wise within 1e-12 of the solution's largest value (the twin does the same operations in
-//! the same order; a device may fuse multiply-adds). A GPU test: with `FIBERNET_REQUIRE_GPU=1` a
+//! the same order, except that a level whose rows a team shares in the solves adds the lanes'
+//! partial sums by a tree; a device may fuse multiply-adds). The W network's plans use both
+//! kinds of level, a thread per row and teams, in the factorisation and in the solves. A GPU test: with `FIBERNET_REQUIRE_GPU=1` a
 //! missing f64 adapter fails.
 
 mod support;
@@ -115,12 +117,25 @@ fn sparse_factor_and_solve_match_the_cpu_factor_on_small_varied_networks() {
 fn sparse_factor_and_solve_match_the_cpu_factor_on_a_w_network() {
     let w = Network::build(&Scene::default()).expect("W builds");
     let nets = vec![w, net(6.0, 0.55, 0.0, Model::M2, 1, 7)];
+    // What the adapter runs for W: levels of a thread per row and levels of teams.
+    let gpu = open_for_test(true).expect("an f64 adapter");
+    let im = hessians(&nets[..1], 0.0)[0]
+        .1
+        .block_image()
+        .expect("W's image");
+    let (factor, solve) = (im.level_plan(gpu.wg), im.solve_plan(gpu.wg));
+    for teams in [&factor.team, &solve.forward, &solve.backward] {
+        assert!(
+            teams.contains(&1) && teams.iter().any(|&t| t > 1),
+            "{teams:?}"
+        );
+    }
     assert_eq!(check(&nets, 0.0, 1e-6), 2);
 }
 
 #[test]
 fn a_factorisation_split_over_many_dispatches_resumes_where_it_stopped() {
-    // A budget of 300 loop iterations per dispatch: every factorisation stops at a row
+    // A budget of 300 loop iterations per dispatch: every factorisation stops at a level
     // boundary and resumes dozens of times (on any adapter), the refusals included.
     let nets = small_varied();
     assert_eq!(check_with(&nets, 0.0, 1e-3, Some(300)), nets.len());

@@ -6,7 +6,9 @@
 //! (`Pattern::block_image`: A's blocks with their value slots, L's column pointers, each row's
 //! pattern in the order the CPU's elimination-tree reach visits it), the Hessian's stored values,
 //! the factor, a row accumulator and one right-hand side. `sparse_factor` runs one workgroup per
-//! realization, its threads sharing each step's updates of the accumulator; `sparse_solve` runs
+//! realization, by levels of rows ([`BlockImage::level_plan`]: the rows of a level have disjoint
+//! subtrees of the elimination tree and run together, each on a team of threads that shares its
+//! updates of the accumulator, one thread where rows are many and short); `sparse_solve` runs
 //! both solves by levels of independent rows (forward) and columns (backward), a thread each
 //! (`BlockImage::f_lvl`, `b_lvl`), each row gathering its blocks by ascending column, the order
 //! in which the CPU's column-by-column solve subtracts them. Every entry sees the CPU's operations
@@ -144,7 +146,7 @@ struct Info {
     o_x: u32,
     o_rhs: u32,
     o_li: u32,
-    o_fill: u32,
+    o_rpos: u32,
     op: u32,
     // The assembly's: sizes, offsets in `sym`, offsets in `num`.
     nnz: u32,
@@ -171,7 +173,10 @@ struct Info {
     o_fpos: u32,
     o_blvl: u32,
     o_bcol: u32,
-    pad: [u32; 1],
+    // The factorisation by levels (per level team size and steps) and the solves' teams.
+    o_fplan: u32,
+    o_splan: u32,
+    pad: [u32; 3],
 }
 
 /// A realization's factorisation flag and progress (`Ctl` in the shader).
@@ -205,31 +210,24 @@ impl SlotRoom {
         let (nb, nl) = (b.nb, *b.l_ptr.last().unwrap_or(&0));
         let len = |v: &[&Vec<u32>]| v.iter().map(|v| v.len() as u32).sum::<u32>();
         let mut sym = len(&[
-            &b.a_ptr, &b.a_row, &b.a_slot, &b.d_slot, &b.l_ptr, &b.r_ptr, &b.r_idx, &b.f_lvl,
-            &b.f_row, &b.g_ptr, &b.g_col, &b.g_pos, &b.b_lvl, &b.b_col,
+            &b.a_ptr, &b.a_row, &b.a_slot, &b.d_slot, &b.l_ptr, &b.r_ptr, &b.r_idx, &b.r_pos,
+            &b.f_lvl, &b.f_row, &b.g_ptr, &b.g_col, &b.g_pos, &b.b_lvl, &b.b_col,
         ]);
+        let plan = b.level_plan(wg);
+        sym += 3 * plan.team.len() as u32 + b.b_lvl.len() as u32;
         let mut num = im.nnz as u32 + 4 * nl + 9 * nb;
         if let Some(a) = &im.asm {
             sym += len(&[&a.ends, &a.nodes, &a.order.ptr, &a.order.idx, &a.order.diag]);
             let (nbond, ntrip) = (a.ends.len() as u32 / 2, a.nodes.len() as u32 / 3);
             num += 5 * nbond + 5 * ntrip + 2 * a.n_nodes + 16 * nbond + 36 * ntrip + 2;
         }
-        // What one invocation loops through per row: its scatter and steps (the shader's
-        // `spent`).
-        let wg = wg as u64;
-        let col = |i: usize| (b.l_ptr[i + 1] - b.l_ptr[i]) as u64;
-        let mut it = 0u64;
-        for k in 0..nb as usize {
-            it += 2 + (b.a_ptr[k + 1] - b.a_ptr[k]) as u64 / wg;
-            for &i in &b.r_idx[b.r_ptr[k] as usize..b.r_ptr[k + 1] as usize] {
-                it += 1 + col(i as usize) / wg;
-            }
-        }
         SlotRoom {
             sym,
             num,
-            aux: nl + nb,
-            factor_iters: it + nb as u64 / wg + 1,
+            aux: nl,
+            // The levels' steps bound the busiest invocation's loop iterations (the shader's
+            // `spent`); the accumulator's clear adds its share.
+            factor_iters: plan.total() + (nb / wg) as u64 + 1,
         }
     }
 
@@ -252,7 +250,7 @@ impl SlotRoom {
 /// Loop iterations of the busiest invocation in one solve of `im` with workgroups of `wg`
 /// threads (software adapters' limit): its steps by levels, and one more per level.
 fn solve_iters(im: &BlockImage, wg: u32) -> u64 {
-    im.solve_steps(wg as u64) + (im.f_lvl.len() + im.b_lvl.len()) as u64
+    im.solve_plan(wg).steps + (im.f_lvl.len() + im.b_lvl.len()) as u64
 }
 
 /// A batch of realizations' sparse factors resident on the device, in slots of one
@@ -351,7 +349,7 @@ impl<'g> SparseBatch<'g> {
         } else {
             u32::MAX
         });
-        // The shader ends a dispatch at the first row boundary at or past the budget, so each
+        // The shader ends a dispatch at the first level boundary at or past the budget, so each
         // dispatch but the last covers at least the budget: the quotient, plus one.
         let factor_dispatches = if budget == u32::MAX {
             1
@@ -474,6 +472,7 @@ impl<'g> SparseBatch<'g> {
             o_lptr: push(&mut sym, base, &im.l_ptr),
             o_rptr: push(&mut sym, base, &im.r_ptr),
             o_ridx: push(&mut sym, base, &im.r_idx),
+            o_rpos: push(&mut sym, base, &im.r_pos),
             nlf: im.f_lvl.len().saturating_sub(1) as u32,
             nlb: im.b_lvl.len().saturating_sub(1) as u32,
             o_flvl: push(&mut sym, base, &im.f_lvl),
@@ -485,6 +484,22 @@ impl<'g> SparseBatch<'g> {
             o_bcol: push(&mut sym, base, &im.b_col),
             ..Info::default()
         };
+        let plan = im.level_plan(self.gpu.wg);
+        let steps: Vec<u32> = plan
+            .team
+            .iter()
+            .zip(&plan.steps)
+            .flat_map(|(&t, &s)| [t, s.min(u32::MAX as u64) as u32])
+            .collect();
+        f.o_fplan = push(&mut sym, base, &steps);
+        let solve = im.solve_plan(self.gpu.wg);
+        let teams: Vec<u32> = solve
+            .forward
+            .iter()
+            .chain(&solve.backward)
+            .copied()
+            .collect();
+        f.o_splan = push(&mut sym, base, &teams);
         let (nb, nl) = (im.nb as usize, *im.l_ptr.last().unwrap_or(&0) as usize);
         let mut num = Sections(r.num * s as u32);
         let mut aux = Sections(r.aux * s as u32);
@@ -494,7 +509,6 @@ impl<'g> SparseBatch<'g> {
         f.o_x = num.take(4 * nb);
         f.o_rhs = num.take(2 * nb);
         f.o_li = aux.take(nl);
-        f.o_fill = aux.take(nb);
         f.nnz = nnz as u32;
         let q = &self.gpu.queue;
         if let Some(a) = &slot.asm {
@@ -786,9 +800,9 @@ impl<'g> SparseBatch<'g> {
             .enumerate()
             .map(|(r, ((c, f), m))| match m {
                 None => Ok(None),
-                Some(_) if c.stat == 1 && c.prog != f.nb => Err(GpuError::Lost(format!(
-                    "realization {r}: the sparse factorisation stopped at row {} of {} after {} dispatches",
-                    c.prog, f.nb, self.factor_dispatches
+                Some(_) if c.stat == 1 && c.prog != f.nlf => Err(GpuError::Lost(format!(
+                    "realization {r}: the sparse factorisation stopped at level {} of {} after {} dispatches",
+                    c.prog, f.nlf, self.factor_dispatches
                 ))),
                 Some(_) => Ok(Some(c.stat == 1)),
             })

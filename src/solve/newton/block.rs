@@ -90,8 +90,12 @@ pub struct BlockImage {
     /// them): pointers (nb + 1) and columns.
     pub r_ptr: Vec<u32>,
     pub r_idx: Vec<u32>,
-    /// The forward solve by levels: the rows of each level (`f_lvl` pointers into `f_row`)
-    /// depend only on rows of earlier levels, so a level's rows run together. Each row k's
+    /// The place in L of each block of `r_idx` (L_ki for row k and column i): the blocks of
+    /// column i above it are those of the rows j < k, which the factorisation by levels reads.
+    pub r_pos: Vec<u32>,
+    /// The forward solve by levels: the rows of each level (`f_lvl` pointers into `f_row`,
+    /// the longest pattern first) depend only on rows of earlier levels, so a level's rows run
+    /// together; the factorisation shares these levels ([`BlockImage::level_plan`]). Each row k's
     /// blocks L_ki by ascending i (the order the CPU's column-by-column solve subtracts them):
     /// pointers `g_ptr` (nb + 1), columns `g_col` and the blocks' places in L `g_pos`.
     pub f_lvl: Vec<u32>,
@@ -99,35 +103,15 @@ pub struct BlockImage {
     pub g_ptr: Vec<u32>,
     pub g_col: Vec<u32>,
     pub g_pos: Vec<u32>,
-    /// The backward solve by levels: the columns of each level (`b_lvl` pointers into `b_col`)
-    /// depend only on columns of earlier levels.
+    /// The backward solve by levels: the columns of each level (`b_lvl` pointers into `b_col`,
+    /// the longest first) depend only on columns of earlier levels.
     pub b_lvl: Vec<u32>,
     pub b_col: Vec<u32>,
 }
 
-impl BlockImage {
-    /// Dependent steps of one forward and one backward solve by levels when each level's
-    /// items are shared over `threads` threads: per level, the items one thread takes times
-    /// the level's longest row (forward) or column (backward) plus one.
-    pub fn solve_steps(&self, threads: u64) -> u64 {
-        let pass = |lvl: &[u32], items: &[u32], len: &dyn Fn(usize) -> u64| -> u64 {
-            lvl.windows(2)
-                .map(|w| {
-                    let part = &items[w[0] as usize..w[1] as usize];
-                    let longest = part.iter().map(|&k| len(k as usize)).max().unwrap_or(0);
-                    (part.len() as u64).div_ceil(threads) * (1 + longest)
-                })
-                .sum()
-        };
-        let row = |k: usize| (self.g_ptr[k + 1] - self.g_ptr[k]) as u64;
-        let col = |i: usize| (self.l_ptr[i + 1] - self.l_ptr[i]) as u64;
-        pass(&self.f_lvl, &self.f_row, &row) + pass(&self.b_lvl, &self.b_col, &col)
-    }
-}
-
-/// Items grouped by level: pointers (levels + 1) and the items, level by level in ascending
-/// order of item.
-fn by_level(level: &[u32]) -> (Vec<u32>, Vec<u32>) {
+/// Items grouped by level: pointers (levels + 1) and the items, level by level, the longest
+/// (`len`) first and ties in ascending order (a pass of teams runs as long as its first item).
+fn by_level(level: &[u32], len: impl Fn(usize) -> u32) -> (Vec<u32>, Vec<u32>) {
     let n_lvl = level.iter().map(|&l| l as usize + 1).max().unwrap_or(0);
     let mut ptr = vec![0u32; n_lvl + 1];
     for &l in level {
@@ -141,6 +125,10 @@ fn by_level(level: &[u32]) -> (Vec<u32>, Vec<u32>) {
     for (k, &l) in level.iter().enumerate() {
         items[at[l as usize] as usize] = k as u32;
         at[l as usize] += 1;
+    }
+    for w in ptr.windows(2) {
+        items[w[0] as usize..w[1] as usize]
+            .sort_by_key(|&k| (std::cmp::Reverse(len(k as usize)), k));
     }
     (ptr, items)
 }
@@ -326,6 +314,7 @@ impl BlockSymbolic {
         let row = |k: usize| &r_idx[r_ptr[k] as usize..r_ptr[k + 1] as usize];
         let mut fill: Vec<u32> = self.l_ptr[..self.nb].iter().map(|&p| p as u32).collect();
         let (mut g_ptr, mut g_col, mut g_pos) = (vec![0u32], Vec::new(), Vec::new());
+        let mut r_pos = Vec::with_capacity(r_idx.len());
         let mut f_level = vec![0u32; self.nb];
         let mut cols: Vec<Vec<u32>> = vec![Vec::new(); self.nb];
         for k in 0..self.nb {
@@ -338,6 +327,7 @@ impl BlockSymbolic {
                     (i, p)
                 })
                 .collect();
+            r_pos.extend(blocks.iter().map(|b| b.1));
             blocks.sort_unstable();
             f_level[k] = blocks
                 .iter()
@@ -356,17 +346,19 @@ impl BlockSymbolic {
                 .max()
                 .unwrap_or(0);
         }
-        let (f_lvl, f_row) = by_level(&f_level);
-        let (b_lvl, b_col) = by_level(&b_level);
+        let (f_lvl, f_row) = by_level(&f_level, |k| r_ptr[k + 1] - r_ptr[k]);
+        let l_ptr = u(&self.l_ptr);
+        let (b_lvl, b_col) = by_level(&b_level, |c| l_ptr[c + 1] - l_ptr[c]);
         BlockImage {
             nb: self.nb as u32,
             a_ptr: u(&self.a_ptr),
             a_row: self.a_row.clone(),
             a_slot: self.a_slot.iter().flatten().copied().collect(),
             d_slot: self.d_slot.iter().flatten().copied().collect(),
-            l_ptr: u(&self.l_ptr),
+            l_ptr,
             r_ptr,
             r_idx,
+            r_pos,
             f_lvl,
             f_row,
             g_ptr,

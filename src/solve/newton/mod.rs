@@ -65,6 +65,7 @@ use crate::real::Real;
 mod hessian;
 mod pattern;
 mod block;
+mod levels;
 mod continuation;
 
 pub use continuation::*;

@@ -11,6 +11,7 @@
 use super::block::{BlockFactor, BlockSymbolic};
 pub use super::block::{BlockImage, FactorProfile, WIDE_SUPERNODE};
 use super::hessian::{bond_block, triplet_block};
+pub use super::levels::{LevelPlan, SolvePlan};
 use super::{LAMBDA_MAX, LAMBDA_MIN};
 use crate::model::energy::Terms;
 use crate::real::Real;
@@ -904,6 +905,51 @@ mod tests {
             all.iter().enumerate().all(|(e, &p)| p == e as u32),
             "every block once"
         );
+    }
+
+    /// The factorisation's plan by levels (`BlockImage::level_plan`): each level's rows, longest
+    /// pattern first, with a team size that divides the workgroup; the rows of one level reach
+    /// disjoint sets of nodes (their accumulators and blocks of L never meet, what lets them run
+    /// together); and fewer dependent steps than row after row.
+    #[test]
+    fn the_factorisations_levels_keep_their_rows_apart() {
+        let net = small(1e-3);
+        let t = Terms::<f64>::new(&net);
+        let pat = Pattern::with_factorization(&t, Factorization::NodeBlockSimplicial);
+        let im = pat.block_image().expect("a block pattern");
+        let row =
+            |k: u32| &im.r_idx[im.r_ptr[k as usize] as usize..im.r_ptr[k as usize + 1] as usize];
+        let mut owner = vec![u32::MAX; im.nb as usize];
+        for wg in [16, 64] {
+            let plan = im.level_plan(wg);
+            assert_eq!(plan.team.len(), im.f_lvl.len() - 1);
+            for v in 0..plan.team.len() {
+                let (a, b) = (im.f_lvl[v] as usize, im.f_lvl[v + 1] as usize);
+                let rows = &im.f_row[a..b];
+                assert!(rows.windows(2).all(|w| row(w[0]).len() >= row(w[1]).len()));
+                assert!(plan.team[v].is_power_of_two() && plan.team[v] <= wg);
+                for &k in rows {
+                    for &i in row(k).iter().chain([&k]) {
+                        assert_ne!(
+                            owner[i as usize], v as u32,
+                            "node {i} reached twice in level {v}"
+                        );
+                        owner[i as usize] = v as u32;
+                    }
+                }
+            }
+            owner.fill(u32::MAX);
+            assert!(plan.team.contains(&1), "some level runs a row per thread");
+            assert!(plan.total() < im.row_factor_steps(wg), "wg {wg}");
+            // The solves' teams: a thread each when asked, never more steps with teams.
+            let (alone, teams) = (im.solve_plan_with(wg, 1), im.solve_plan(wg));
+            assert!(alone.forward.iter().chain(&alone.backward).all(|&t| t == 1));
+            let sizes = teams.forward.iter().chain(&teams.backward);
+            assert!(sizes.clone().all(|&t| t.is_power_of_two() && t <= wg));
+            assert_eq!(teams.forward.len(), im.f_lvl.len() - 1);
+            assert_eq!(teams.backward.len(), im.b_lvl.len() - 1);
+            assert!(teams.steps <= alone.steps, "wg {wg}");
+        }
     }
 
     /// The assembly image's order is `assemble`'s: the terms' local entries gathered value by
