@@ -179,8 +179,8 @@ fn sparse_alternative() {
             let im = pat.block_image().expect("block image");
             let (by_rows, by_levels) = (im.row_factor_steps(64), im.level_plan(64).total());
             let (levels, teams) = (im.solve_plan_with(64, 1).steps, im.solve_plan(64).steps);
-            let slot = SlotImage::with_assembly(&pat, &t).expect("block pattern");
-            let slot_mb = SlotRoom::of(&slot, 64).bytes() as f64 / 1e6;
+            let slot = SlotImage::with_assembly(&pat, &t, 64).expect("block pattern");
+            let slot_mb = SlotRoom::of(&slot).bytes() as f64 / 1e6;
             let nb = (f.n / 2) as u64;
             println!(
                 "| {r2} | {p} | {} | {:.1} | {:.2e} | {:.1} | {} | {} | {} | {:.2} | {} | {by_rows} | {by_levels} | {} | {levels} ({}, {}) | {teams} | {slot_mb:.2} |",

@@ -163,7 +163,7 @@ fn the_hessian_assembled_on_the_device_matches_the_cpus() {
     let images: Vec<SlotImage> = pats
         .iter()
         .zip(&ts)
-        .map(|(p, t)| SlotImage::with_assembly(p, t).expect("a block pattern"))
+        .map(|(p, t)| SlotImage::with_assembly(p, t, gpu.wg).expect("a block pattern"))
         .collect();
     let mut dev = SparseBatch::of_images(&gpu, &images, None).expect("the sparse batch");
     let (mut worst_v, mut worst_x) = (0.0f64, 0.0f64);

@@ -208,10 +208,10 @@ pub fn relax_newton_sparse_with(
 }
 
 /// A realization's solver arrays, block pattern and slot image (factor structure and terms).
-fn image_of(net: &Network) -> Result<(Terms<f64>, Pattern, SlotImage), GpuError> {
+fn image_of(net: &Network, wg: u32) -> Result<(Terms<f64>, Pattern, SlotImage), GpuError> {
     let t = Terms::<f64>::new(net);
     let p = Pattern::with_factorization(&t, Factorization::NodeBlockSimplicial);
-    let im = SlotImage::with_assembly(&p, &t)?;
+    let im = SlotImage::with_assembly(&p, &t, wg)?;
     Ok((t, p, im))
 }
 
@@ -220,7 +220,7 @@ fn image_of(net: &Network) -> Result<(Terms<f64>, Pattern, SlotImage), GpuError>
 fn room_of(gpu: &Gpu, nets: &[&Network]) -> Result<SlotRoom, GpuError> {
     use rayon::prelude::*;
     nets.par_iter()
-        .map(|n| Ok(SlotRoom::of(&image_of(n)?.2, gpu.wg)))
+        .map(|n| Ok(SlotRoom::of(&image_of(n, gpu.wg)?.2)))
         .try_reduce(SlotRoom::default, |a, b| Ok(a.max(b)))
 }
 
@@ -247,6 +247,7 @@ fn refilled(
     let n_slots = max_slots.min(n).min(fit.max(1));
     let mut dev = SparseBatch::slots(gpu, room, n_slots, None)?;
     let (req_tx, req_rx) = channel::<(usize, Request)>();
+    let wg = gpu.wg;
     std::thread::scope(|sc| {
         // A host thread running realization m's Newton in slot s.
         let spawn = |s: usize, m: usize| {
@@ -255,7 +256,7 @@ fn refilled(
             let net = nets[m];
             let h = sc.spawn(move || {
                 // `room_of` made the same image: it cannot fail here.
-                let (t, pattern, im) = image_of(net).expect("the image room_of made");
+                let (t, pattern, im) = image_of(net, wg).expect("the image room_of made");
                 req_tx.send((s, Request::Load(Box::new(im)))).ok()?;
                 // The device holds the structure: only the numbering stays on the host.
                 let (dofs, n) = (pattern.dofs().to_vec(), pattern.n());

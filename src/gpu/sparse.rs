@@ -37,7 +37,7 @@ use super::batch::Sections;
 use super::device::read_spans;
 use super::GpuError;
 use crate::model::energy::Terms;
-use crate::solve::newton::{AssemblyImage, BlockImage, Pattern};
+use crate::solve::newton::{AssemblyImage, BlockImage, LevelPlan, Pattern, SolvePlan};
 use bytemuck::{Pod, Zeroable};
 
 /// Loop iterations one invocation of `sparse_factor` runs per dispatch on a software adapter
@@ -52,14 +52,18 @@ const OP_SOLVE: u32 = 2;
 const OP_ASSEMBLE: u32 = 4;
 const OP_RELATIVE: u32 = 8;
 
-/// What a slot holds of one realization: its factor's structure (`Pattern::block_image`) and,
-/// for the Hessian's assembly on the device, its terms and the order in which the CPU sums
-/// each value (`Pattern::assembly_image`).
+/// What a slot holds of one realization: its factor's structure (`Pattern::block_image`) with
+/// the plans its kernels run it by at one workgroup size (`BlockImage::level_plan`,
+/// `solve_plan`) and, for the Hessian's assembly on the device, its terms and the order in
+/// which the CPU sums each value (`Pattern::assembly_image`).
 #[derive(Clone, Debug)]
 pub struct SlotImage {
     block: BlockImage,
     nnz: usize,
     asm: Option<Assembly>,
+    wg: u32,
+    factor: LevelPlan,
+    solve: SolvePlan,
 }
 
 /// A realization's terms as the assembly kernel reads them.
@@ -76,20 +80,29 @@ struct Assembly {
 }
 
 impl SlotImage {
-    /// The factor's structure of `pattern` (made with the 2x2-block factorisation); its values
-    /// come from the host ([`SparseBatch::set_values_of`]).
-    pub fn factor_only(pattern: &Pattern) -> Result<SlotImage, GpuError> {
+    /// The factor's structure of `pattern` (made with the 2x2-block factorisation) for
+    /// workgroups of `wg` threads (the adapter's, `Gpu::wg`); its values come from the host
+    /// ([`SparseBatch::set_values_of`]).
+    pub fn factor_only(pattern: &Pattern, wg: u32) -> Result<SlotImage, GpuError> {
+        let block = image_of(pattern)?;
         Ok(SlotImage {
-            block: image_of(pattern)?,
+            factor: block.level_plan(wg),
+            solve: block.solve_plan(wg),
+            block,
             nnz: pattern.nnz(),
             asm: None,
+            wg,
         })
     }
 
     /// [`SlotImage::factor_only`] with the terms `t` of the same network, for assembly on the
     /// device ([`SparseBatch::set_state`]).
-    pub fn with_assembly(pattern: &Pattern, t: &Terms<f64>) -> Result<SlotImage, GpuError> {
-        let mut im = SlotImage::factor_only(pattern)?;
+    pub fn with_assembly(
+        pattern: &Pattern,
+        t: &Terms<f64>,
+        wg: u32,
+    ) -> Result<SlotImage, GpuError> {
+        let mut im = SlotImage::factor_only(pattern, wg)?;
         let pairs = |a: &[u32], b: &[u32]| a.iter().zip(b).flat_map(|(&x, &y)| [x, y]).collect();
         let nodes = (0..t.n_triplets())
             .flat_map(|m| [t.tj[m], t.ti[m], t.tk[m]])
@@ -197,15 +210,16 @@ pub struct SlotRoom {
     sym: u32,
     /// f64 entries (the Hessian's values, L, the diagonal factors, accumulator, right-hand side).
     num: u32,
-    /// u32 entries of L's block rows and the fill pointers.
+    /// u32 entries of L's block rows.
     aux: u32,
-    /// Loop iterations of one factorisation (the shader's `spent` over all rows, plus the reset).
+    /// Loop iterations of one factorisation (the shader's `spent` over all levels, plus the
+    /// accumulator's clear).
     factor_iters: u64,
 }
 
 impl SlotRoom {
-    /// The room `im` needs in a batch whose workgroups have `wg` threads.
-    pub fn of(im: &SlotImage, wg: u32) -> SlotRoom {
+    /// The room `im` needs (in a batch whose workgroups are the image's size).
+    pub fn of(im: &SlotImage) -> SlotRoom {
         let b = &im.block;
         let (nb, nl) = (b.nb, *b.l_ptr.last().unwrap_or(&0));
         let len = |v: &[&Vec<u32>]| v.iter().map(|v| v.len() as u32).sum::<u32>();
@@ -213,8 +227,7 @@ impl SlotRoom {
             &b.a_ptr, &b.a_row, &b.a_slot, &b.d_slot, &b.l_ptr, &b.r_ptr, &b.r_idx, &b.r_pos,
             &b.f_lvl, &b.f_row, &b.g_ptr, &b.g_col, &b.g_pos, &b.b_lvl, &b.b_col,
         ]);
-        let plan = b.level_plan(wg);
-        sym += 3 * plan.team.len() as u32 + b.b_lvl.len() as u32;
+        sym += 3 * im.factor.team.len() as u32 + b.b_lvl.len() as u32;
         let mut num = im.nnz as u32 + 4 * nl + 9 * nb;
         if let Some(a) = &im.asm {
             sym += len(&[&a.ends, &a.nodes, &a.order.ptr, &a.order.idx, &a.order.diag]);
@@ -227,7 +240,7 @@ impl SlotRoom {
             aux: nl,
             // The levels' steps bound the busiest invocation's loop iterations (the shader's
             // `spent`); the accumulator's clear adds its share.
-            factor_iters: plan.total() + (nb / wg) as u64 + 1,
+            factor_iters: im.factor.total() + (nb / im.wg) as u64 + 1,
         }
     }
 
@@ -247,10 +260,10 @@ impl SlotRoom {
     }
 }
 
-/// Loop iterations of the busiest invocation in one solve of `im` with workgroups of `wg`
-/// threads (software adapters' limit): its steps by levels, and one more per level.
-fn solve_iters(im: &BlockImage, wg: u32) -> u64 {
-    im.solve_plan(wg).steps + (im.f_lvl.len() + im.b_lvl.len()) as u64
+/// Loop iterations of the busiest invocation in one solve of `im` (software adapters' limit):
+/// its steps by levels, and one more per level.
+fn solve_iters(im: &SlotImage) -> u64 {
+    im.solve.steps + (im.block.f_lvl.len() + im.block.b_lvl.len()) as u64
 }
 
 /// A batch of realizations' sparse factors resident on the device, in slots of one
@@ -310,7 +323,7 @@ impl<'g> SparseBatch<'g> {
     ) -> Result<SparseBatch<'g>, GpuError> {
         let images: Vec<SlotImage> = patterns
             .iter()
-            .map(|p| SlotImage::factor_only(p))
+            .map(|p| SlotImage::factor_only(p, gpu.wg))
             .collect::<Result<_, _>>()?;
         SparseBatch::of_images(gpu, &images, budget)
     }
@@ -324,7 +337,7 @@ impl<'g> SparseBatch<'g> {
     ) -> Result<SparseBatch<'g>, GpuError> {
         let room = images
             .iter()
-            .map(|im| SlotRoom::of(im, gpu.wg))
+            .map(SlotRoom::of)
             .fold(SlotRoom::default(), SlotRoom::max);
         let mut b = SparseBatch::slots(gpu, room, images.len(), budget)?;
         for (s, im) in images.iter().enumerate() {
@@ -454,7 +467,11 @@ impl<'g> SparseBatch<'g> {
     /// ([`SparseBatch::set_state`]). Panics when it needs more than the slots' room.
     pub fn load(&mut self, s: usize, slot: &SlotImage) {
         let (im, nnz) = (&slot.block, slot.nnz);
-        let need = SlotRoom::of(slot, self.gpu.wg);
+        assert_eq!(
+            slot.wg, self.gpu.wg,
+            "slot {s}: an image for another workgroup size"
+        );
+        let need = SlotRoom::of(slot);
         assert_eq!(
             need.max(self.room),
             self.room,
@@ -484,7 +501,7 @@ impl<'g> SparseBatch<'g> {
             o_bcol: push(&mut sym, base, &im.b_col),
             ..Info::default()
         };
-        let plan = im.level_plan(self.gpu.wg);
+        let (plan, solve) = (&slot.factor, &slot.solve);
         let steps: Vec<u32> = plan
             .team
             .iter()
@@ -492,7 +509,6 @@ impl<'g> SparseBatch<'g> {
             .flat_map(|(&t, &s)| [t, s.min(u32::MAX as u64) as u32])
             .collect();
         f.o_fplan = push(&mut sym, base, &steps);
-        let solve = im.solve_plan(self.gpu.wg);
         let teams: Vec<u32> = solve
             .forward
             .iter()
@@ -539,7 +555,7 @@ impl<'g> SparseBatch<'g> {
         self.info[s] = f;
         self.nodes[s] = slot.asm.as_ref().map(|a| a.n_nodes as usize);
         self.pending[s] = false;
-        self.solve_iters[s] = solve_iters(im, self.gpu.wg);
+        self.solve_iters[s] = solve_iters(slot);
     }
 
     /// Sets slot r's displacements `u` (all nodes, flat) and ramp fraction `frac`: its next
