@@ -200,14 +200,16 @@ fn a_device_lost_under_the_sparse_factor_keeps_the_finished_realizations_only() 
     calls.store(0, Ordering::SeqCst);
     let (out, _) =
         fibernet::gpu::newton_sparse::relax_newton_sparse_with(&gpu, &refs, &opts, &slots, &|| {
-            (calls.fetch_add(1, Ordering::SeqCst) > st.rounds as usize * 3 / 4)
+            (calls.fetch_add(1, Ordering::SeqCst) + 2 > st.rounds as usize)
                 .then(|| "device lost (test)".to_string())
         });
     assert!(matches!(out.error, Some(fibernet::gpu::GpuError::Lost(_))));
+    // Failing in one of the last two rounds: at most the two slots' realizations were still
+    // running, and the last one to finish was.
     let kept = out.results.iter().flatten().count();
     assert!(
-        (1..4).contains(&kept),
-        "{kept} of 4 came back from a run that failed three quarters through"
+        (2..4).contains(&kept),
+        "{kept} of 4 came back from a run that failed in its last rounds"
     );
     for (r, w) in out.results.iter().zip(&whole.results) {
         if let Some(r) = r {

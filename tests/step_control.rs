@@ -130,6 +130,41 @@ fn step_control_follows_the_branch_where_whole_steps_jump_first_slide_or_snap() 
     }
 }
 
+/// Rule 3 solves a checked step to the check's tolerance and polishes only what stands: where
+/// steps are checked and subdivided it ends in rule 2's minimum in fewer iterations. On the
+/// creeping network (a near-zero-energy mechanism) any change of path moves D_far along the
+/// mechanism: there to the accuracy target, 1e-6 (rule 3 lands 1.5e-7 from rule 2).
+#[test]
+fn rule_3_ends_where_rule_2_does_in_fewer_iterations() {
+    let its = |r: &Record| r.iterations.iter().sum::<usize>();
+    for (what, net, tol) in [
+        ("case 64", suite_case(64), 1e-9),
+        ("hard-dr01-nd10", shared("hard-dr01-nd10.json"), 1e-6),
+    ] {
+        let r3 = record(&net, &newton());
+        let r2 = record(
+            &net,
+            &SolveOptions {
+                step_rule: 2,
+                ..newton()
+            },
+        );
+        assert!(r2.converged && r3.converged, "{what}");
+        assert!(
+            rel(r3.d_far, r2.d_far) < tol,
+            "{what}: rule 3 {:e}, rule 2 {:e}",
+            r3.d_far,
+            r2.d_far
+        );
+        assert!(
+            its(&r3) < its(&r2),
+            "{what}: {} against {}",
+            its(&r3),
+            its(&r2)
+        );
+    }
+}
+
 fn shared(name: &str) -> Network {
     let path = format!("{}/tests/data/networks/{name}", env!("CARGO_MANIFEST_DIR"));
     netjson::from_json(&std::fs::read_to_string(&path).unwrap()).unwrap()

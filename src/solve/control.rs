@@ -36,19 +36,22 @@ pub(super) fn lower_of<T: Real>(
     }
 }
 
-/// The current step-control rule ([`super::SolveOptions::step_rule`]): 2, the half-step check
-/// of [`controlled_step`] with the position miss, the first step always checked, halves that
-/// vouch only when smooth themselves, and deeper levels started from the halves' loose solves.
-/// Rule 1 (folders made before rule 2) checks a step only when its [`branch_nonlinearity`]
-/// exceeds [`STEP_CONTROL_RHO`], and lets the halves' agreement alone decide, solving each
-/// deeper level from scratch.
-pub const STEP_RULE: u32 = 2;
+/// The current step-control rule ([`super::SolveOptions::step_rule`]): 3, rule 2 with every
+/// checked (sub-)step solved first to the check's tolerance ([`STEP_CHECK_TOL`]) and polished to
+/// the stop rule only if it stands, so that a step that is subdivided never pays for its last
+/// digits (W: 13 % fewer iterations; the same minima). Rule 2 is the half-step check of
+/// [`controlled_step`] with the position miss, the first step always checked, halves that vouch
+/// only when smooth themselves, and deeper levels started from the halves' loose solves, each
+/// (sub-)step solved to the stop rule before its check. Rule 1 (folders made before rule 2)
+/// checks a step only when its [`branch_nonlinearity`] exceeds [`STEP_CONTROL_RHO`], and lets
+/// the halves' agreement alone decide, solving each deeper level from scratch.
+pub const STEP_RULE: u32 = 3;
 
 /// The rule of records and sweep folders that name none: they were made before rule 2.
 pub const STEP_RULE_UNNAMED: u32 = 1;
 
 /// The rules [`super::SolveOptions::step_rule`] accepts.
-pub const STEP_RULES: [u32; 2] = [1, 2];
+pub const STEP_RULES: [u32; 3] = [1, 2, 3];
 
 /// The step-control rule that a record or sweep folder with `step_control` and `step_rule`
 /// followed: None without step control; one that names no rule was made before rule 2 and
@@ -154,6 +157,18 @@ fn subdivided(rejected: StepStats, parts: &[StepStats]) -> StepStats {
     st
 }
 
+/// `spent` and then the polish `p` of its state: the iterations of both, the polish's verdict.
+fn polished(spent: StepStats, p: StepStats) -> StepStats {
+    StepStats {
+        iterations: spent.iterations + p.iterations,
+        force_evals: spent.force_evals + p.force_evals,
+        presolve_iterations: spent.presolve_iterations + p.presolve_iterations,
+        residual: p.residual,
+        status: p.status,
+        substeps: spent.substeps,
+    }
+}
+
 /// One solve of a ramp interval: the tangent predictor used or computed for the check (None
 /// when not asked for or H could not be factorised), the minimum and its statistics.
 struct Solved<T> {
@@ -229,8 +244,9 @@ pub fn position_miss<T: Real>(u0: &[T], tangent: &[T], u1: &[T]) -> f64 {
 /// state are always checked, and there the halves' agreement alone decides: floppy modes
 /// stiffen only once stretched, so the response there is not analytic and neither measure falls
 /// as the step shrinks (halving to the depth would only spend it). The agreement alone decides
-/// also above [`STEP_CONTROL_WILD`]. The check's iterations are counted in the step's; its
-/// sub-steps are those of the accepted path.
+/// also above [`STEP_CONTROL_WILD`]. Under rule 3 a checked (sub-)step is solved to
+/// [`STEP_CHECK_TOL`] for its check and polished to the stop rule only where it stands. The
+/// check's iterations are counted in the step's; its sub-steps are those of the accepted path.
 pub(super) fn controlled_step<T: Real>(
     net: &Network,
     terms: &Terms<T>,
@@ -259,7 +275,34 @@ fn controlled<T: Real>(
 ) -> (Vec<T>, StepStats) {
     let check = opts.step_control && prep.newton.is_some() && depth < STEP_CONTROL_DEPTH;
     let (rest_from, rest_to) = (terms.rest_at_fraction(from), terms.rest_at_fraction(to));
+    let loose = SolveOptions {
+        stop: match opts.stop {
+            Stop::Force(t) => Stop::Force(t.max(STEP_CHECK_TOL)),
+            other => other,
+        },
+        ..*opts
+    };
+    // Checked, the whole interval is solved to the check's tolerance and polished to the stop
+    // rule only if it stands: a step that is subdivided never pays its last digits.
+    let deferred = check && opts.step_rule >= 3 && loose.stop != opts.stop;
+    let polish = |u: Vec<T>, spent: StepStats| -> (Vec<T>, StepStats) {
+        if !deferred {
+            return (u, spent);
+        }
+        let (u1, p) = solve_at(net, terms, prep, opts, &rest_to, u);
+        (u1, polished(spent, p))
+    };
     let whole = match known {
+        Some(k) if deferred => Solved {
+            tangent: k.tangent,
+            u: k.u,
+            stats: StepStats {
+                iterations: 0,
+                force_evals: 0,
+                presolve_iterations: 0,
+                ..k.stats
+            },
+        },
         Some(k) => {
             let (u1, stats) = solve_at(net, terms, prep, opts, &rest_to, k.u);
             Solved {
@@ -268,15 +311,17 @@ fn controlled<T: Real>(
                 stats,
             }
         }
-        None => solve_interval(net, terms, prep, opts, (from, to), &u, check, None),
+        None => {
+            let first = if deferred { &loose } else { opts };
+            solve_interval(net, terms, prep, first, (from, to), &u, check, None)
+        }
     };
     let st = whole.stats;
-    let Some(tg) = whole
-        .tangent
-        .as_ref()
-        .filter(|_| check && st.status != Status::Diverged)
-    else {
+    if st.status == Status::Diverged {
         return (whole.u, st);
+    }
+    let Some(tg) = whole.tangent.as_ref().filter(|_| check) else {
+        return polish(whole.u, st);
     };
     let scale = net.force_scale();
     let smooth = |r0: &[T], r1: &[T], u0: &[T], t: Option<&Vec<T>>, u1: &[T]| {
@@ -292,16 +337,9 @@ fn controlled<T: Real>(
         && rho <= STEP_CONTROL_RHO
         && (!rule2 || position_miss(&u, tg, &whole.u) <= STEP_CONTROL_MISS)
     {
-        return (whole.u, st);
+        return polish(whole.u, st);
     }
     let mid = 0.5 * (from + to);
-    let loose = SolveOptions {
-        stop: match opts.stop {
-            Stop::Force(t) => Stop::Force(t.max(STEP_CHECK_TOL)),
-            other => other,
-        },
-        ..*opts
-    };
     // The predictor is linear in the rest lengths: the first half's is half the whole one's.
     let half: Vec<T> = u
         .iter()
@@ -334,7 +372,7 @@ fn controlled<T: Real>(
         || (smooth(&rest_from, &rest_mid, &u, a.tangent.as_ref(), &a.u)
             && smooth(&rest_mid, &rest_to, &a.u, b.tangent.as_ref(), &b.u));
     if same && resolved {
-        return (whole.u, spent);
+        return polish(whole.u, spent);
     }
     // Each half, controlled the same way, from its loose solve (none after a divergence).
     let (ka, kb) = if diverged || !rule2 {

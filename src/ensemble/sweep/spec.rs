@@ -62,7 +62,7 @@ pub struct SweepSpec {
     /// existed hold `false`.
     #[serde(default)]
     pub step_control: Option<bool>,
-    /// Newton with step control: its rule (`SolveOptions::step_rule`: 2, the current one, or 1);
+    /// Newton with step control: its rule (`SolveOptions::step_rule`: 3, the current one, 2 or 1);
     /// null for the current rule, pinned when the sweep starts. Folders made before rule 2 hold
     /// none and count as 1.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -232,7 +232,7 @@ impl SweepSpec {
                 return Err(field_err(
                     "step_rule".into(),
                     format!(
-                        "{r} is no step-control rule; allowed: {:?} ({} is the current one, {} that of folders begun before it)",
+                        "{r} is no step-control rule; allowed: {:?} ({} is the current one, {} that of folders that name none)",
                         crate::solve::STEP_RULES,
                         crate::solve::STEP_RULE,
                         crate::solve::STEP_RULE_UNNAMED
