@@ -37,7 +37,7 @@ fn sparse_assemble(
     let r = wid.x;
     let f = info[r];
     if lid == 0u {
-        w_hi = select(0u, 1u, (f.op & OP_ASSEMBLE) != 0u);
+        w_hi = select(0u, 1u, (ctl[r].op & OP_ASSEMBLE) != 0u);
     }
     if workgroupUniformLoad(&w_hi) == 0u {
         return;

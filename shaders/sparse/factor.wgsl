@@ -39,9 +39,9 @@ struct Info {
     nb: u32, o_aptr: u32, o_arow: u32, o_aslot: u32,
     o_dslot: u32, o_lptr: u32, o_rptr: u32, o_ridx: u32,
     o_vals: u32, o_lx: u32, o_d: u32, o_x: u32,
-    o_rhs: u32, o_li: u32, o_rpos: u32, op: u32,
+    o_rhs: u32, o_li: u32, o_rpos: u32, nnz: u32,
     // The assembly's (assemble.wgsl): sizes, then offsets in sym, then in num.
-    nnz: u32, nbond: u32, ntrip: u32, ndg: u32,
+    nbond: u32, ntrip: u32, ndg: u32, pad3: u32,
     o_bt: u32, o_tt: u32, o_gptr: u32, o_gidx: u32,
     o_dg: u32, o_bg: u32, o_tg: u32, o_u: u32,
     o_scr: u32, o_sc: u32,
@@ -53,8 +53,10 @@ struct Info {
     o_splan: u32, pad0: u32, pad1: u32, pad2: u32,
 }
 
+// Per slot and round, written by the host before each round: what the round does for the slot
+// (OP_*), and the factorisation's flag and progress.
 struct Ctl {
-    stat: u32, prog: u32, pad0: u32, pad1: u32,
+    stat: u32, prog: u32, op: u32, pad0: u32,
 }
 
 @group(0) @binding(0) var<storage, read> info: array<Info>;
@@ -144,7 +146,7 @@ fn sparse_factor(
         let c = ctl[r];
         w_lo = c.prog;
         w_hi = c.prog;
-        if (f.op & OP_FACTOR) != 0u && c.stat == 1u {
+        if (c.op & OP_FACTOR) != 0u && c.stat == 1u {
             w_hi = f.nlf;
         }
         atomicStore(&w_fail, 0u);
@@ -162,7 +164,7 @@ fn sparse_factor(
     }
     // OP_RELATIVE: the shift is a multiple of the last assembly's diagonal scale.
     var mu = shift[r];
-    if (f.op & OP_RELATIVE) != 0u {
+    if (ctl[r].op & OP_RELATIVE) != 0u {
         mu = mu * num[f.o_sc + 1u];
     }
     var spent = 0u;
@@ -306,8 +308,8 @@ fn sparse_solve(
         // With OP_FACTOR as well (a factorisation in the same submission), only a factor that
         // is positive definite and whole is used.
         let c = ctl[r];
-        let factored = (f.op & OP_FACTOR) == 0u || (c.stat == 1u && c.prog == f.nlf);
-        if (f.op & OP_SOLVE) != 0u && factored {
+        let factored = (c.op & OP_FACTOR) == 0u || (c.stat == 1u && c.prog == f.nlf);
+        if (c.op & OP_SOLVE) != 0u && factored {
             w_lo = f.nlf;
             w_hi = f.nlb;
         }

@@ -160,12 +160,12 @@ struct Info {
     o_rhs: u32,
     o_li: u32,
     o_rpos: u32,
-    op: u32,
-    // The assembly's: sizes, offsets in `sym`, offsets in `num`.
     nnz: u32,
+    // The assembly's: sizes, offsets in `sym`, offsets in `num`.
     nbond: u32,
     ntrip: u32,
     ndg: u32,
+    pad3: u32,
     o_bt: u32,
     o_tt: u32,
     o_gptr: u32,
@@ -192,13 +192,15 @@ struct Info {
     pad: [u32; 3],
 }
 
-/// A realization's factorisation flag and progress (`Ctl` in the shader).
+/// A slot's round (`Ctl` in the shader): what it does for the slot (`OP_*`, written with the
+/// flag and progress before each round) and the factorisation's flag and progress.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
 struct Ctl {
     stat: u32,
     prog: u32,
-    pad: [u32; 2],
+    op: u32,
+    pad: u32,
 }
 
 /// What one slot of a [`SparseBatch`] has room for: the most any realization to be loaded into
@@ -552,6 +554,8 @@ impl<'g> SparseBatch<'g> {
                 .queue
                 .write_buffer(&self.sym, 4 * base as u64, bytemuck::cast_slice(&sym));
         }
+        let at = (s * std::mem::size_of::<Info>()) as u64;
+        q.write_buffer(&self.info_buf, at, bytemuck::bytes_of(&f));
         self.info[s] = f;
         self.nodes[s] = slot.asm.as_ref().map(|a| a.n_nodes as usize);
         self.pending[s] = false;
@@ -616,14 +620,20 @@ impl<'g> SparseBatch<'g> {
         self.factor_dispatches
     }
 
-    /// Sets realization r's op to `ops[r]`.
+    /// Starts a round: slot r's op is `ops[r]`, its factorisation flag 1 and progress 0 (16
+    /// bytes a slot; the slots' `Info` stays as loaded).
     fn set_ops(&mut self, ops: impl Iterator<Item = u32>) {
-        for (f, op) in self.info.iter_mut().zip(ops) {
-            f.op = op;
-        }
+        let ctl: Vec<Ctl> = ops
+            .map(|op| Ctl {
+                stat: 1,
+                op,
+                ..Ctl::default()
+            })
+            .collect();
+        assert_eq!(ctl.len(), self.len());
         self.gpu
             .queue
-            .write_buffer(&self.info_buf, 0, bytemuck::cast_slice(&self.info));
+            .write_buffer(&self.ctl, 0, bytemuck::cast_slice(&ctl));
     }
 
     /// Submits each pipeline of `passes` its number of times over every slot, in order, in one
@@ -751,14 +761,6 @@ impl<'g> SparseBatch<'g> {
         if factors {
             let mu: Vec<f64> = shifts.iter().map(|m| m.unwrap_or(0.0)).collect();
             q.write_buffer(&self.shift, 0, bytemuck::cast_slice(&mu));
-            let start = vec![
-                Ctl {
-                    stat: 1,
-                    ..Ctl::default()
-                };
-                self.len()
-            ];
-            q.write_buffer(&self.ctl, 0, bytemuck::cast_slice(&start));
         }
         for (r, v) in rhs.iter().enumerate() {
             if let Some(v) = v {
