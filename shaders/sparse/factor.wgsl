@@ -295,6 +295,26 @@ fn team_sum(lid: u32, team: u32, s0: f64, s1: f64) -> array<f64, 2> {
     return out;
 }
 
+// Where row (or column) k's gather starts: from its right-hand side for a team of one, which
+// subtracts its blocks from it in the CPU's order; from zero for a larger team's lanes, whose
+// partial sums `gathered` adds to it.
+fn gather_from(b: u32, k: u32, team: u32) -> array<f64, 2> {
+    if team == 1u {
+        return array<f64, 2>(num[b + 2u * k], num[b + 2u * k + 1u]);
+    }
+    return array<f64, 2>(f64(0.0), f64(0.0));
+}
+
+// Row (or column) k's gathered value: a team of one's own; a larger team's partial sums added by
+// a tree, then to the right-hand side. All of the workgroup's threads call it together.
+fn gathered(lid: u32, team: u32, b: u32, k: u32, s0: f64, s1: f64) -> array<f64, 2> {
+    if team == 1u {
+        return array<f64, 2>(s0, s1);
+    }
+    let sum = team_sum(lid, team, s0, s1);
+    return array<f64, 2>(num[b + 2u * k] + sum[0], num[b + 2u * k + 1u] + sum[1]);
+}
+
 @compute @workgroup_size(WG)
 fn sparse_solve(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -332,10 +352,9 @@ fn sparse_solve(
             var a1 = f64(0.0);
             if on {
                 k = sym[f.o_frow + q];
-                if team == 1u {
-                    a0 = num[b + 2u * k];
-                    a1 = num[b + 2u * k + 1u];
-                }
+                let start = gather_from(b, k, team);
+                a0 = start[0];
+                a1 = start[1];
                 for (var e = sym[f.o_fptr + k] + lane; e < sym[f.o_fptr + k + 1u]; e += team) {
                     let i = sym[f.o_fcol + e];
                     let lo4 = f.o_lx + 4u * sym[f.o_fpos + e];
@@ -345,11 +364,9 @@ fn sparse_solve(
                     a1 = a1 - (num[lo4 + 2u] * z0 + num[lo4 + 3u] * z1);
                 }
             }
-            if team > 1u {
-                let sum = team_sum(lid, team, a0, a1);
-                a0 = num[b + 2u * k] + sum[0];
-                a1 = num[b + 2u * k + 1u] + sum[1];
-            }
+            let a = gathered(lid, team, b, k, a0, a1);
+            a0 = a[0];
+            a1 = a[1];
             if on && lane == 0u {
                 let l00 = num[f.o_d + 3u * k];
                 let l10 = num[f.o_d + 3u * k + 1u];
@@ -375,10 +392,9 @@ fn sparse_solve(
             var b1 = f64(0.0);
             if on {
                 c = sym[f.o_bcol + q];
-                if team == 1u {
-                    b0 = num[b + 2u * c];
-                    b1 = num[b + 2u * c + 1u];
-                }
+                let start = gather_from(b, c, team);
+                b0 = start[0];
+                b1 = start[1];
                 let p1 = sym[f.o_lptr + c + 1u];
                 for (var p = sym[f.o_lptr + c] + lane; p < p1; p += team) {
                     let k = aux[f.o_li + p];
@@ -387,11 +403,9 @@ fn sparse_solve(
                     b1 = b1 - (num[lo4 + 1u] * num[b + 2u * k] + num[lo4 + 3u] * num[b + 2u * k + 1u]);
                 }
             }
-            if team > 1u {
-                let sum = team_sum(lid, team, b0, b1);
-                b0 = num[b + 2u * c] + sum[0];
-                b1 = num[b + 2u * c + 1u] + sum[1];
-            }
+            let g = gathered(lid, team, b, c, b0, b1);
+            b0 = g[0];
+            b1 = g[1];
             if on && lane == 0u {
                 let l00 = num[f.o_d + 3u * c];
                 let l10 = num[f.o_d + 3u * c + 1u];
