@@ -34,6 +34,15 @@ pub(crate) struct BlockSymbolic {
     parent: Vec<u32>,
     /// Column pointers of the strictly lower blocks of L.
     l_ptr: Vec<usize>,
+    /// Each row's pattern of L (block columns i < k) in the order the factorisation visits
+    /// them ([`Self::ereach`]): pointers (nb + 1) and columns, computed once here rather than by
+    /// every numeric factorisation.
+    r_ptr: Vec<usize>,
+    r_idx: Vec<u32>,
+    /// The place in L of each block of `r_idx`.
+    r_pos: Vec<u32>,
+    /// The row of each block of L, by column (rows in increasing order).
+    li: Vec<u32>,
 }
 
 /// Nodes in a supernode that [`FactorProfile::wide_share`] counts as wide: 8 nodes, 16 columns,
@@ -135,15 +144,11 @@ fn by_level(level: &[u32], len: impl Fn(usize) -> u32) -> (Vec<u32>, Vec<u32>) {
 
 /// The numeric factor and its scratch space.
 pub(crate) struct BlockFactor {
-    /// Strictly lower blocks L_ki by column i (rows k, in increasing order).
+    /// Strictly lower blocks L_ki by column i (rows k, in increasing order: `BlockSymbolic::li`).
     lx: Vec<B>,
-    li: Vec<u32>,
     /// Lower Cholesky factor of each diagonal block: (l00, l10, l11).
     d: Vec<[f64; 3]>,
     x: Vec<B>,
-    stack: Vec<u32>,
-    flag: Vec<u32>,
-    fill: Vec<usize>,
 }
 
 impl BlockSymbolic {
@@ -221,20 +226,39 @@ impl BlockSymbolic {
             d_slot,
             parent,
             l_ptr: Vec::new(),
+            r_ptr: Vec::with_capacity(nb + 1),
+            r_idx: Vec::new(),
+            r_pos: Vec::new(),
+            li: Vec::new(),
         };
-        // Column counts of L from the row patterns.
+        // The row patterns of L, and from them the column counts.
         let mut count = vec![0usize; nb];
         let (mut stack, mut flag) = (vec![0u32; nb], vec![NONE; nb]);
+        sym.r_ptr.push(0);
         for k in 0..nb {
             let top = sym.ereach(k, &mut stack, &mut flag);
             for &i in &stack[top..] {
                 count[i as usize] += 1;
             }
+            sym.r_idx.extend_from_slice(&stack[top..]);
+            sym.r_ptr.push(sym.r_idx.len());
         }
         let mut l_ptr = Vec::with_capacity(nb + 1);
         l_ptr.push(0);
         for c in count {
             l_ptr.push(l_ptr.last().unwrap() + c);
+        }
+        // Column i fills as the rows that reach it are factorised, in ascending order of row.
+        let mut fill = l_ptr[..nb].to_vec();
+        sym.li = vec![0; sym.r_idx.len()];
+        sym.r_pos = Vec::with_capacity(sym.r_idx.len());
+        for k in 0..nb {
+            for &i in &sym.r_idx[sym.r_ptr[k]..sym.r_ptr[k + 1]] {
+                let p = fill[i as usize];
+                fill[i as usize] += 1;
+                sym.li[p] = k as u32;
+                sym.r_pos.push(p as u32);
+            }
         }
         sym.l_ptr = l_ptr;
         Some(sym)
@@ -300,34 +324,15 @@ impl BlockSymbolic {
     /// visits it, so that the kernel needs no elimination tree.
     pub(crate) fn image(&self) -> BlockImage {
         let u = |v: &[usize]| v.iter().map(|&x| x as u32).collect::<Vec<u32>>();
-        let (mut stack, mut flag) = (vec![0u32; self.nb], vec![NONE; self.nb]);
-        let mut r_ptr = Vec::with_capacity(self.nb + 1);
-        let mut r_idx = Vec::with_capacity(self.nnz_blocks());
-        r_ptr.push(0);
-        for k in 0..self.nb {
-            let top = self.ereach(k, &mut stack, &mut flag);
-            r_idx.extend_from_slice(&stack[top..]);
-            r_ptr.push(r_idx.len() as u32);
-        }
-        // Each block's place in L: column i fills as the rows that reach it are factorised, in
-        // ascending order of row.
-        let row = |k: usize| &r_idx[r_ptr[k] as usize..r_ptr[k + 1] as usize];
-        let mut fill: Vec<u32> = self.l_ptr[..self.nb].iter().map(|&p| p as u32).collect();
         let (mut g_ptr, mut g_col, mut g_pos) = (vec![0u32], Vec::new(), Vec::new());
-        let mut r_pos = Vec::with_capacity(r_idx.len());
         let mut f_level = vec![0u32; self.nb];
-        let mut cols: Vec<Vec<u32>> = vec![Vec::new(); self.nb];
         for k in 0..self.nb {
-            let mut blocks: Vec<(u32, u32)> = row(k)
+            let (r0, r1) = (self.r_ptr[k], self.r_ptr[k + 1]);
+            let mut blocks: Vec<(u32, u32)> = self.r_idx[r0..r1]
                 .iter()
-                .map(|&i| {
-                    let p = fill[i as usize];
-                    fill[i as usize] += 1;
-                    cols[i as usize].push(k as u32);
-                    (i, p)
-                })
+                .copied()
+                .zip(self.r_pos[r0..r1].iter().copied())
                 .collect();
-            r_pos.extend(blocks.iter().map(|b| b.1));
             blocks.sort_unstable();
             f_level[k] = blocks
                 .iter()
@@ -340,12 +345,13 @@ impl BlockSymbolic {
         }
         let mut b_level = vec![0u32; self.nb];
         for c in (0..self.nb).rev() {
-            b_level[c] = cols[c]
+            b_level[c] = self.li[self.l_ptr[c]..self.l_ptr[c + 1]]
                 .iter()
                 .map(|&k| b_level[k as usize] + 1)
                 .max()
                 .unwrap_or(0);
         }
+        let r_ptr = u(&self.r_ptr);
         let (f_lvl, f_row) = by_level(&f_level, |k| r_ptr[k + 1] - r_ptr[k]);
         let l_ptr = u(&self.l_ptr);
         let (b_lvl, b_col) = by_level(&b_level, |c| l_ptr[c + 1] - l_ptr[c]);
@@ -357,8 +363,8 @@ impl BlockSymbolic {
             d_slot: self.d_slot.iter().flatten().copied().collect(),
             l_ptr,
             r_ptr,
-            r_idx,
-            r_pos,
+            r_idx: self.r_idx.clone(),
+            r_pos: self.r_pos.clone(),
             f_lvl,
             f_row,
             g_ptr,
@@ -397,12 +403,8 @@ impl BlockSymbolic {
         let m = self.nnz_blocks();
         BlockFactor {
             lx: vec![[0.0; 4]; m],
-            li: vec![0; m],
             d: vec![[0.0; 3]; self.nb],
             x: vec![[0.0; 4]; self.nb],
-            stack: vec![0; self.nb],
-            flag: vec![NONE; self.nb],
-            fill: vec![0; self.nb],
         }
     }
 
@@ -410,10 +412,7 @@ impl BlockSymbolic {
     /// false when it is not positive definite.
     pub(crate) fn factor(&self, vals: &[f64], mu: f64, f: &mut BlockFactor) -> bool {
         let at = |s: u32| if s == NONE { 0.0 } else { vals[s as usize] };
-        f.flag.iter_mut().for_each(|v| *v = NONE);
-        f.fill.copy_from_slice(&self.l_ptr[..self.nb]);
         for k in 0..self.nb {
-            let top = self.ereach(k, &mut f.stack, &mut f.flag);
             for (p, &i) in self.a_row[self.a_ptr[k]..self.a_ptr[k + 1]]
                 .iter()
                 .enumerate()
@@ -424,8 +423,8 @@ impl BlockSymbolic {
             let ds = &self.d_slot[k];
             let (a01, a11) = (at(ds[1]), at(ds[2]) + mu);
             let mut dk = [at(ds[0]) + mu, a01, a01, a11];
-            for t in top..self.nb {
-                let i = f.stack[t] as usize;
+            for q in self.r_ptr[k]..self.r_ptr[k + 1] {
+                let (i, pos) = (self.r_idx[q] as usize, self.r_pos[q] as usize);
                 // Y = L_ii^{-1} X_i (L_ii lower triangular), then L_ki = Y^T.
                 let [l00, l10, l11] = f.d[i];
                 let xi = f.x[i];
@@ -433,11 +432,10 @@ impl BlockSymbolic {
                 let y0 = [xi[0] / l00, xi[1] / l00];
                 let y1 = [(xi[2] - l10 * y0[0]) / l11, (xi[3] - l10 * y0[1]) / l11];
                 let y = [y0[0], y0[1], y1[0], y1[1]];
-                // X_j -= L_ji Y for the rows j < k already in column i.
-                for p in self.l_ptr[i]..f.fill[i] {
-                    let j = f.li[p] as usize;
-                    let l = f.lx[p];
-                    let xj = &mut f.x[j];
+                // X_j -= L_ji Y for the rows j < k already in column i (those above L_ki).
+                let above = self.l_ptr[i]..pos;
+                for (&j, l) in self.li[above.clone()].iter().zip(&f.lx[above]) {
+                    let xj = &mut f.x[j as usize];
                     xj[0] -= l[0] * y[0] + l[1] * y[2];
                     xj[1] -= l[0] * y[1] + l[1] * y[3];
                     xj[2] -= l[2] * y[0] + l[3] * y[2];
@@ -447,10 +445,7 @@ impl BlockSymbolic {
                 dk[0] -= y[0] * y[0] + y[2] * y[2];
                 dk[1] -= y[0] * y[1] + y[2] * y[3];
                 dk[3] -= y[1] * y[1] + y[3] * y[3];
-                let p = f.fill[i];
-                f.li[p] = k as u32;
-                f.lx[p] = [y[0], y[2], y[1], y[3]];
-                f.fill[i] += 1;
+                f.lx[pos] = [y[0], y[2], y[1], y[3]];
             }
             // Cholesky of the 2x2 diagonal block.
             if !(dk[0] > 0.0) {
@@ -477,7 +472,7 @@ impl BlockSymbolic {
             rhs[2 * i] = z0;
             rhs[2 * i + 1] = z1;
             for p in self.l_ptr[i]..self.l_ptr[i + 1] {
-                let k = f.li[p] as usize;
+                let k = self.li[p] as usize;
                 let l = f.lx[p];
                 rhs[2 * k] -= l[0] * z0 + l[1] * z1;
                 rhs[2 * k + 1] -= l[2] * z0 + l[3] * z1;
@@ -487,7 +482,7 @@ impl BlockSymbolic {
         for i in (0..self.nb).rev() {
             let (mut b0, mut b1) = (rhs[2 * i], rhs[2 * i + 1]);
             for p in self.l_ptr[i]..self.l_ptr[i + 1] {
-                let k = f.li[p] as usize;
+                let k = self.li[p] as usize;
                 let l = f.lx[p];
                 b0 -= l[0] * rhs[2 * k] + l[2] * rhs[2 * k + 1];
                 b1 -= l[1] * rhs[2 * k] + l[3] * rhs[2 * k + 1];
