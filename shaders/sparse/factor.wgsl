@@ -12,7 +12,7 @@
 // factorisation's plan (BlockImage::level_plan: per level its team size and steps, f_plan) and
 // the solves' (BlockImage::solve_plan: per level a team size, s_plan); in `num` (f64) the Hessian's stored
 // values (the CPU pattern's), L's strictly lower blocks (row-major 2x2), the diagonal blocks'
-// factors (l00, l10, l11), the dense row accumulator x (a 2x2 block per node) and the
+// factors with their diagonal inverted (1 / l00, l10, 1 / l11: block.rs's), the dense row accumulator x (a 2x2 block per node) and the
 // right-hand side; in `aux` (u32) L's block rows.
 //
 // sparse_factor: L L^T = H + shift I for the realizations whose op asks for it, by levels of
@@ -95,14 +95,14 @@ fn finite(x: f64) -> bool {
 // (every lane computes the same Y).
 fn block_step(f: Info, t: u32, lane: u32, team: u32) -> array<f64, 4> {
     let i = sym[f.o_ridx + t];
-    let l00 = num[f.o_d + 3u * i];
+    let r00 = num[f.o_d + 3u * i];
     let l10 = num[f.o_d + 3u * i + 1u];
-    let l11 = num[f.o_d + 3u * i + 2u];
+    let r11 = num[f.o_d + 3u * i + 2u];
     let xo = f.o_x + 4u * i;
-    let y0 = num[xo] / l00;
-    let y1 = num[xo + 1u] / l00;
-    let y2 = (num[xo + 2u] - l10 * y0) / l11;
-    let y3 = (num[xo + 3u] - l10 * y1) / l11;
+    let y0 = num[xo] * r00;
+    let y1 = num[xo + 1u] * r00;
+    let y2 = (num[xo + 2u] - l10 * y0) * r11;
+    let y3 = (num[xo + 3u] - l10 * y1) * r11;
     let pk = sym[f.o_rpos + t];
     for (var p = sym[f.o_lptr + i] + lane; p < pk; p += team) {
         let j = aux[f.o_li + p];
@@ -246,9 +246,9 @@ fn sparse_factor(
                 let sc = dk3 - m10 * m10;
                 ok = ok && sc > f64(0.0) && finite(sc);
                 if ok {
-                    num[f.o_d + 3u * k] = m00;
+                    num[f.o_d + 3u * k] = f64(1.0) / m00;
                     num[f.o_d + 3u * k + 1u] = m10;
-                    num[f.o_d + 3u * k + 2u] = sqrt(sc);
+                    num[f.o_d + 3u * k + 2u] = f64(1.0) / sqrt(sc);
                 } else {
                     atomicStore(&w_fail, 1u);
                 }
@@ -368,12 +368,12 @@ fn sparse_solve(
             a0 = a[0];
             a1 = a[1];
             if on && lane == 0u {
-                let l00 = num[f.o_d + 3u * k];
+                let r00 = num[f.o_d + 3u * k];
                 let l10 = num[f.o_d + 3u * k + 1u];
-                let l11 = num[f.o_d + 3u * k + 2u];
-                let z0 = a0 / l00;
+                let r11 = num[f.o_d + 3u * k + 2u];
+                let z0 = a0 * r00;
                 num[b + 2u * k] = z0;
-                num[b + 2u * k + 1u] = (a1 - l10 * z0) / l11;
+                num[b + 2u * k + 1u] = (a1 - l10 * z0) * r11;
             }
         }
         sync();
@@ -407,11 +407,11 @@ fn sparse_solve(
             b0 = g[0];
             b1 = g[1];
             if on && lane == 0u {
-                let l00 = num[f.o_d + 3u * c];
+                let r00 = num[f.o_d + 3u * c];
                 let l10 = num[f.o_d + 3u * c + 1u];
-                let l11 = num[f.o_d + 3u * c + 2u];
-                let x1 = b1 / l11;
-                num[b + 2u * c] = (b0 - l10 * x1) / l00;
+                let r11 = num[f.o_d + 3u * c + 2u];
+                let x1 = b1 * r11;
+                num[b + 2u * c] = (b0 - l10 * x1) * r00;
                 num[b + 2u * c + 1u] = x1;
             }
         }

@@ -146,7 +146,10 @@ fn by_level(level: &[u32], len: impl Fn(usize) -> u32) -> (Vec<u32>, Vec<u32>) {
 pub(crate) struct BlockFactor {
     /// Strictly lower blocks L_ki by column i (rows k, in increasing order: `BlockSymbolic::li`).
     lx: Vec<B>,
-    /// Lower Cholesky factor of each diagonal block: (l00, l10, l11).
+    /// Lower Cholesky factor of each diagonal block, its diagonal inverted: (1 / l00, l10,
+    /// 1 / l11). The divisions are made once per row, and every block of L and every solve
+    /// multiplies: a division's latency held each block's step up (about a third of the
+    /// factorisation's time on `hard-dr01-nd10.json`, perf).
     d: Vec<[f64; 3]>,
     x: Vec<B>,
 }
@@ -426,11 +429,11 @@ impl BlockSymbolic {
             for q in self.r_ptr[k]..self.r_ptr[k + 1] {
                 let (i, pos) = (self.r_idx[q] as usize, self.r_pos[q] as usize);
                 // Y = L_ii^{-1} X_i (L_ii lower triangular), then L_ki = Y^T.
-                let [l00, l10, l11] = f.d[i];
+                let [r00, l10, r11] = f.d[i];
                 let xi = f.x[i];
                 f.x[i] = [0.0; 4];
-                let y0 = [xi[0] / l00, xi[1] / l00];
-                let y1 = [(xi[2] - l10 * y0[0]) / l11, (xi[3] - l10 * y0[1]) / l11];
+                let y0 = [xi[0] * r00, xi[1] * r00];
+                let y1 = [(xi[2] - l10 * y0[0]) * r11, (xi[3] - l10 * y0[1]) * r11];
                 let y = [y0[0], y0[1], y1[0], y1[1]];
                 // X_j -= L_ji Y for the rows j < k already in column i (those above L_ki).
                 let above = self.l_ptr[i]..pos;
@@ -457,7 +460,7 @@ impl BlockSymbolic {
             if !(s > 0.0 && s.is_finite()) {
                 return false;
             }
-            f.d[k] = [l00, l10, s.sqrt()];
+            f.d[k] = [1.0 / l00, l10, 1.0 / s.sqrt()];
         }
         true
     }
@@ -466,9 +469,9 @@ impl BlockSymbolic {
     pub(crate) fn solve(&self, f: &BlockFactor, rhs: &mut [f64]) {
         // Forward: L z = b, by columns.
         for i in 0..self.nb {
-            let [l00, l10, l11] = f.d[i];
-            let z0 = rhs[2 * i] / l00;
-            let z1 = (rhs[2 * i + 1] - l10 * z0) / l11;
+            let [r00, l10, r11] = f.d[i];
+            let z0 = rhs[2 * i] * r00;
+            let z1 = (rhs[2 * i + 1] - l10 * z0) * r11;
             rhs[2 * i] = z0;
             rhs[2 * i + 1] = z1;
             for p in self.l_ptr[i]..self.l_ptr[i + 1] {
@@ -487,9 +490,9 @@ impl BlockSymbolic {
                 b0 -= l[0] * rhs[2 * k] + l[2] * rhs[2 * k + 1];
                 b1 -= l[1] * rhs[2 * k] + l[3] * rhs[2 * k + 1];
             }
-            let [l00, l10, l11] = f.d[i];
-            let x1 = b1 / l11;
-            let x0 = (b0 - l10 * x1) / l00;
+            let [r00, l10, r11] = f.d[i];
+            let x1 = b1 * r11;
+            let x0 = (b0 - l10 * x1) * r00;
             rhs[2 * i] = x0;
             rhs[2 * i + 1] = x1;
         }
