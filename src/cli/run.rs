@@ -52,8 +52,8 @@ pub(crate) struct RunArgs {
     /// the quasi-static branch (protocol step control, on by default; records list the
     /// sub-steps of each protocol step as `substeps`). Measured trade-off: on W the predictor
     /// alone runs 1.7x faster with all realizations on the branch (results/bench), but on the
-    /// small varied networks of the branch suite it leaves the branch on 16 of 383 cases
-    /// against the default's 3 (results/accuracy/branch.md).
+    /// small varied networks of the branch suite it leaves the branch on 15 of 381 counted
+    /// cases against the default's 2 (results/accuracy/branch.md).
     #[arg(long)]
     pub(crate) no_step_control: bool,
     /// Newton's factorisation on the CPU: node-block-auto (the default: the 2x2-block simplicial

@@ -7,8 +7,9 @@
 //! work on the node graph: each index operation moves a whole block (four values, eight
 //! multiply-adds per update), where a scalar simplicial factorisation spends one index operation
 //! per value. The numeric factorisation is up-looking (row k of L from a sparse triangular solve
-//! with the rows above it, the rows' patterns from the elimination tree), as in Davis, *Direct
-//! Methods for Sparse Linear Systems* (SIAM 2006), ch. 4, with scalars replaced by blocks.
+//! with the rows above it, the rows' patterns from the elimination tree, found once by the
+//! symbolic analysis), as in Davis, *Direct Methods for Sparse Linear Systems* (SIAM 2006),
+//! ch. 4, with scalars replaced by blocks.
 //! The pattern arrives pre-permuted by the node-block AMD ordering, so no permutation is applied.
 
 use faer::sparse::SymbolicSparseColMatRef;
