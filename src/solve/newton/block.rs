@@ -155,6 +155,17 @@ pub(crate) struct BlockFactor {
     x: Vec<B>,
 }
 
+#[cfg(test)]
+impl BlockFactor {
+    /// Every value of the factor, as bits.
+    pub(crate) fn bits(&self) -> Vec<u64> {
+        let lx = self.lx.iter().flatten();
+        lx.chain(self.d.iter().flatten())
+            .map(|v| v.to_bits())
+            .collect()
+    }
+}
+
 impl BlockSymbolic {
     /// The block structure of the lower-triangle scalar pattern `lower` (n even, DOFs 2c, 2c + 1
     /// of node c adjacent); None when the pattern is not made of node pairs.
@@ -413,8 +424,35 @@ impl BlockSymbolic {
     }
 
     /// Factorises A + mu I (A: the lower-triangle values `vals` of the scalar pattern) into `f`;
-    /// false when it is not positive definite.
+    /// false when it is not positive definite. Where the CPU has AVX2 the same code runs
+    /// compiled for it ([`Self::factor_avx2`]).
     pub(crate) fn factor(&self, vals: &[f64], mu: f64, f: &mut BlockFactor) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            return unsafe { self.factor_avx2(vals, mu, f) };
+        }
+        self.factor_with::<false>(vals, mu, f)
+    }
+
+    /// [`Self::factor`] compiled with AVX2, its block updates by [`update_column_avx2`].
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn factor_avx2(&self, vals: &[f64], mu: f64, f: &mut BlockFactor) -> bool {
+        self.factor_with::<true>(vals, mu, f)
+    }
+
+    /// [`Self::factor`] as compiled where the CPU lacks AVX2, to check the two against each
+    /// other.
+    #[cfg(test)]
+    pub(crate) fn factor_portable(&self, vals: &[f64], mu: f64, f: &mut BlockFactor) -> bool {
+        self.factor_with::<false>(vals, mu, f)
+    }
+
+    /// The body of [`Self::factor`], inlined into each of its compilations; `AVX2` only where
+    /// the CPU has it.
+    #[inline(always)]
+    fn factor_with<const AVX2: bool>(&self, vals: &[f64], mu: f64, f: &mut BlockFactor) -> bool {
         let at = |s: u32| if s == NONE { 0.0 } else { vals[s as usize] };
         for k in 0..self.nb {
             for (p, &i) in self.a_row[self.a_ptr[k]..self.a_ptr[k + 1]]
@@ -438,13 +476,7 @@ impl BlockSymbolic {
                 let y = [y0[0], y0[1], y1[0], y1[1]];
                 // X_j -= L_ji Y for the rows j < k already in column i (those above L_ki).
                 let above = self.l_ptr[i]..pos;
-                for (&j, l) in self.li[above.clone()].iter().zip(&f.lx[above]) {
-                    let xj = &mut f.x[j as usize];
-                    xj[0] -= l[0] * y[0] + l[1] * y[2];
-                    xj[1] -= l[0] * y[1] + l[1] * y[3];
-                    xj[2] -= l[2] * y[0] + l[3] * y[2];
-                    xj[3] -= l[2] * y[1] + l[3] * y[3];
-                }
+                update_column::<AVX2>(&mut f.x, &self.li[above.clone()], &f.lx[above], &y);
                 // D_k -= Y^T Y.
                 dk[0] -= y[0] * y[0] + y[2] * y[2];
                 dk[1] -= y[0] * y[1] + y[2] * y[3];
@@ -496,6 +528,53 @@ impl BlockSymbolic {
             let x0 = (b0 - l10 * x1) * r00;
             rhs[2 * i] = x0;
             rhs[2 * i + 1] = x1;
+        }
+    }
+}
+
+/// X_j -= L_ji Y over one column's blocks `lx` (rows `li`) above the row being factorised; by
+/// [`update_column_avx2`] where `AVX2` (only in [`BlockSymbolic::factor_avx2`]).
+#[inline(always)]
+fn update_column<const AVX2: bool>(x: &mut [B], li: &[u32], lx: &[B], y: &B) {
+    #[cfg(target_arch = "x86_64")]
+    if AVX2 {
+        // SAFETY: AVX2 is true only inside `factor_avx2`, which runs where the CPU has AVX2.
+        return unsafe { update_column_avx2(x, li, lx, y) };
+    }
+    for (&j, l) in li.iter().zip(lx) {
+        let xj = &mut x[j as usize];
+        xj[0] -= l[0] * y[0] + l[1] * y[2];
+        xj[1] -= l[0] * y[1] + l[1] * y[3];
+        xj[2] -= l[2] * y[0] + l[3] * y[2];
+        xj[3] -= l[2] * y[1] + l[3] * y[3];
+    }
+}
+
+/// [`update_column`] with each block in one 256-bit register: X_j - ([l0 l0 l2 l2] [y0 y1 y0
+/// y1] + [l1 l1 l3 l3] [y2 y3 y2 y3]), lane by lane the portable loop's products, sum and
+/// difference in its order (no fused multiply-add), so the factor is bit for bit the same. A
+/// division's latency no longer hides the loop's cost: with it the block updates are about
+/// two thirds of the factorisation's time (perf on `hard-dr01-nd10.json`).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn update_column_avx2(x: &mut [B], li: &[u32], lx: &[B], y: &B) {
+    use std::arch::x86_64::{
+        _mm256_add_pd, _mm256_loadu_pd, _mm256_movedup_pd, _mm256_mul_pd, _mm256_permute_pd,
+        _mm256_setr_pd, _mm256_storeu_pd, _mm256_sub_pd,
+    };
+    let ye = _mm256_setr_pd(y[0], y[1], y[0], y[1]);
+    let yo = _mm256_setr_pd(y[2], y[3], y[2], y[3]);
+    for (&j, l) in li.iter().zip(lx) {
+        let xj = &mut x[j as usize];
+        // SAFETY: `l` and `xj` are four f64 each; unaligned loads and stores.
+        unsafe {
+            let lv = _mm256_loadu_pd(l.as_ptr());
+            let s = _mm256_add_pd(
+                _mm256_mul_pd(_mm256_movedup_pd(lv), ye),
+                _mm256_mul_pd(_mm256_permute_pd::<0b1111>(lv), yo),
+            );
+            let xv = _mm256_loadu_pd(xj.as_ptr());
+            _mm256_storeu_pd(xj.as_mut_ptr(), _mm256_sub_pd(xv, s));
         }
     }
 }

@@ -912,6 +912,38 @@ mod tests {
     /// disjoint sets of nodes (their accumulators and blocks of L never meet, what lets them run
     /// together); and fewer dependent steps than row after row.
     #[test]
+    fn the_block_factor_gives_the_same_bits_in_each_compilation() {
+        // Where the CPU has AVX2, `factor` runs the AVX2 build; it must make the portable
+        // build's factor bit for bit, and fail where it fails (on a CPU without AVX2 both are
+        // the portable build and this checks nothing more).
+        let net = small(1e-6);
+        let t = Terms::<f64>::new(&net);
+        let pat = Pattern::with_factorization(&t, Factorization::NodeBlockSimplicial);
+        let sym = pat.block.as_ref().expect("a block pattern");
+        let u = random(2 * t.n_nodes, 0.2, 5);
+        let mut vals = Vec::new();
+        pat.assemble(&t, &t.rest_at(net.steps, net.steps), &u, &mut vals);
+        let h = pat.diag_scale(&vals);
+        let (mut ok, mut failed) = (0, 0);
+        for lambda in [0.0, 1e-12, 1e-9, 1e-6, 1e-3, 1.0] {
+            let (mut a, mut b) = (sym.new_factor(), sym.new_factor());
+            let done = sym.factor(&vals, lambda * h, &mut a);
+            assert_eq!(
+                done,
+                sym.factor_portable(&vals, lambda * h, &mut b),
+                "{lambda}"
+            );
+            if done {
+                assert!(a.bits() == b.bits(), "lambda {lambda}: the factors differ");
+                ok += 1;
+            } else {
+                failed += 1;
+            }
+        }
+        assert!(ok > 0 && failed > 0, "{ok} factorised, {failed} failed");
+    }
+
+    #[test]
     fn the_factorisations_levels_keep_their_rows_apart() {
         let net = small(1e-3);
         let t = Terms::<f64>::new(&net);
