@@ -142,6 +142,21 @@ fn a_factorisation_split_over_many_dispatches_resumes_where_it_stopped() {
     assert_eq!(check_with(&nets, 0.0, -2.0, Some(300)), 0);
 }
 
+/// Batches made one after another on one adapter (`--gpu-no-refill`) share the sparse kernels it
+/// compiled for their loop budget: one set per budget, however many batches.
+#[test]
+fn batches_on_one_adapter_share_its_compiled_sparse_kernels() {
+    let gpu = open_for_test(true).expect("an f64 adapter");
+    let nets = small_varied();
+    let hs = hessians(&nets[..2], 0.0);
+    let pats: Vec<&Pattern> = hs.iter().map(|h| &h.1).collect();
+    assert_eq!(gpu.sparse_kernels_compiled(), 0);
+    for budget in [None, None, Some(300), None, Some(300)] {
+        SparseBatch::with_budget(&gpu, &pats, budget).expect("the sparse batch");
+    }
+    assert_eq!(gpu.sparse_kernels_compiled(), 2);
+}
+
 /// The Hessian assembled on the device (`sparse_assemble`) against its twin, the CPU's
 /// `Pattern::assemble`, at random displacements and three ramp fractions, in one batch of
 /// different networks (the small varied ones and W): every stored value within 1e-12 of the

@@ -51,6 +51,8 @@ pub struct Gpu {
     failure: Arc<Mutex<Option<String>>>,
     k32: OnceLock<Kernels>,
     k64: OnceLock<Kernels>,
+    /// The sparse factor's kernels, by loop budget, compiled on first use.
+    sparse: Mutex<Vec<(u32, Arc<super::sparse::SparseKernels>)>>,
 }
 
 impl Gpu {
@@ -138,7 +140,26 @@ impl Gpu {
             failure,
             k32: OnceLock::new(),
             k64: OnceLock::new(),
+            sparse: Mutex::new(Vec::new()),
         }
+    }
+
+    /// The sparse factor's kernels for the loop budget `budget`, compiled on the first call for
+    /// that budget and shared by every batch after it.
+    pub(crate) fn sparse_kernels(&self, budget: u32) -> Arc<super::sparse::SparseKernels> {
+        let mut made = self.sparse.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some((_, k)) = made.iter().find(|(b, _)| *b == budget) {
+            return k.clone();
+        }
+        let k = Arc::new(super::sparse::SparseKernels::compile(self, budget));
+        made.push((budget, k.clone()));
+        k
+    }
+
+    /// How many sets of the sparse factor's kernels this adapter has compiled (one per loop
+    /// budget used).
+    pub fn sparse_kernels_compiled(&self) -> usize {
+        self.sparse.lock().map_or(0, |m| m.len())
     }
 
     /// The failure reported by the device, if any (device lost, validation error).

@@ -39,6 +39,7 @@ use super::GpuError;
 use crate::model::energy::Terms;
 use crate::solve::newton::{AssemblyImage, BlockImage, LevelPlan, Pattern, SolvePlan};
 use bytemuck::{Pod, Zeroable};
+use std::sync::Arc;
 
 /// Loop iterations one invocation of `sparse_factor` runs per dispatch on a software adapter
 /// (llvmpipe ends an invocation after about 65,535 in all; `gpu::band` measured it).
@@ -268,6 +269,67 @@ fn solve_iters(im: &SlotImage) -> u64 {
     im.solve.steps + (im.block.f_lvl.len() + im.block.b_lvl.len()) as u64
 }
 
+/// The sparse kernels compiled for one loop budget: their bind group layout and the three
+/// pipelines. An adapter compiles them once per budget ([`Gpu::sparse_kernels`]) and every batch
+/// on it shares them, so batches run one after another (`--gpu-no-refill`, tests) do not compile
+/// the module again.
+pub(crate) struct SparseKernels {
+    layout: wgpu::BindGroupLayout,
+    factor: wgpu::ComputePipeline,
+    solve: wgpu::ComputePipeline,
+    assemble: wgpu::ComputePipeline,
+}
+
+impl SparseKernels {
+    /// The kernels of `shaders/sparse/` for `gpu`'s workgroup size and the loop budget `budget`.
+    pub(crate) fn compile(gpu: &Gpu, budget: u32) -> SparseKernels {
+        let d = &gpu.device;
+        let entries: Vec<wgpu::BindGroupLayoutEntry> = (0..6u32)
+            .map(|b| wgpu::BindGroupLayoutEntry {
+                binding: b,
+                visibility: wgpu::ShaderStages::COMPUTE,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Storage {
+                        read_only: matches!(b, 0 | 1 | 5),
+                    },
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
+                count: None,
+            })
+            .collect();
+        let layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("sparse"),
+            entries: &entries,
+        });
+        let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("sparse"),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let module = d.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("sparse"),
+            source: wgpu::ShaderSource::Wgsl(shader_source(gpu.wg, budget).into()),
+        });
+        let pipeline = |name: &str| {
+            d.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(name),
+                layout: Some(&pl),
+                module: &module,
+                entry_point: Some(name),
+                compilation_options: Default::default(),
+                cache: None,
+            })
+        };
+        SparseKernels {
+            factor: pipeline("sparse_factor"),
+            solve: pipeline("sparse_solve"),
+            assemble: pipeline("sparse_assemble"),
+            layout,
+        }
+    }
+}
+
 /// A batch of realizations' sparse factors resident on the device, in slots of one
 /// [`SlotRoom`]: a slot takes a new realization with [`SparseBatch::load`] (in-flight refill).
 pub struct SparseBatch<'g> {
@@ -284,9 +346,7 @@ pub struct SparseBatch<'g> {
     ctl: wgpu::Buffer,
     shift: wgpu::Buffer,
     group: wgpu::BindGroup,
-    factor: wgpu::ComputePipeline,
-    solve: wgpu::ComputePipeline,
-    assemble: wgpu::ComputePipeline,
+    kernels: Arc<SparseKernels>,
     /// Per slot: its realization's nodes when its image has its terms (device assembly).
     nodes: Vec<Option<usize>>,
     /// Per slot: a state set since the last assembly.
@@ -400,58 +460,20 @@ impl<'g> SparseBatch<'g> {
         let aux = zeroed("sparse aux", room.aux as u64 * slots, st);
         let ctl = zeroed("sparse ctl", 4 * slots, st | wgpu::BufferUsages::COPY_SRC);
         let shift = zeroed("sparse shift", 2 * slots, st);
-        let entries: Vec<wgpu::BindGroupLayoutEntry> = (0..6u32)
-            .map(|b| wgpu::BindGroupLayoutEntry {
-                binding: b,
-                visibility: wgpu::ShaderStages::COMPUTE,
-                ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Storage {
-                        read_only: matches!(b, 0 | 1 | 5),
-                    },
-                    has_dynamic_offset: false,
-                    min_binding_size: None,
-                },
-                count: None,
-            })
-            .collect();
-        let layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("sparse"),
-            entries: &entries,
-        });
+        let kernels = gpu.sparse_kernels(budget);
         let group = super::device::bind_group(
             d,
             "sparse",
-            &layout,
+            &kernels.layout,
             &[&info_buf, &sym, &num, &aux, &ctl, &shift],
         );
-        let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some("sparse"),
-            bind_group_layouts: &[Some(&layout)],
-            immediate_size: 0,
-        });
-        let module = d.create_shader_module(wgpu::ShaderModuleDescriptor {
-            label: Some("sparse"),
-            source: wgpu::ShaderSource::Wgsl(shader_source(gpu.wg, budget).into()),
-        });
-        let pipeline = |name: &str| {
-            d.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some(name),
-                layout: Some(&pl),
-                module: &module,
-                entry_point: Some(name),
-                compilation_options: Default::default(),
-                cache: None,
-            })
-        };
         Ok(SparseBatch {
             gpu,
             room,
             info: vec![Info::default(); n_slots],
             solve_iters: vec![0; n_slots],
             factor_dispatches,
-            factor: pipeline("sparse_factor"),
-            solve: pipeline("sparse_solve"),
-            assemble: pipeline("sparse_assemble"),
+            kernels,
             nodes: vec![None; n_slots],
             pending: vec![false; n_slots],
             info_buf,
@@ -580,7 +602,7 @@ impl<'g> SparseBatch<'g> {
     pub fn assemble(&mut self) {
         let ops: Vec<u32> = self.pending_ops();
         self.set_ops(ops.into_iter());
-        self.run(&[(&self.assemble, 1)]);
+        self.run(&[(&self.kernels.assemble, 1)]);
     }
 
     /// OP_ASSEMBLE for the slots with a state set, which are then no longer pending.
@@ -790,13 +812,13 @@ impl<'g> SparseBatch<'g> {
         self.set_ops(ops.into_iter());
         let mut passes = Vec::new();
         if assembles {
-            passes.push((&self.assemble, 1));
+            passes.push((&self.kernels.assemble, 1));
         }
         if factors {
-            passes.push((&self.factor, self.factor_dispatches));
+            passes.push((&self.kernels.factor, self.factor_dispatches));
         }
         if rhs.iter().any(Option::is_some) {
-            passes.push((&self.solve, 1));
+            passes.push((&self.kernels.solve, 1));
         }
         self.run(&passes);
         // The flags, and only the solved vectors.
