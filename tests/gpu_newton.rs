@@ -252,6 +252,8 @@ fn a_device_lost_mid_protocol_ends_the_batch_and_the_cpu_reruns_it() {
     assert_eq!(recs.len(), 3);
     for r in &recs {
         assert_eq!(r.backend, "cpu");
+        // Rerun on the CPU, a record names the CPU's factorisation, not the device's.
+        assert_eq!(r.factorization.as_deref(), Some(opts.factorization.name()));
         assert!(r.converged);
     }
 }

@@ -81,6 +81,7 @@ fn gpu_record(
     let mut p = prov.clone();
     p.backend = plan.backend().into();
     p.adapter = gpu.desc.name.clone();
+    p.factorization = (plan.program == Program::Newton).then(|| gopts.factor.record_name().into());
     let terms = Terms::<f64>::new(net);
     let obs = observe(net, &terms, &rel.u);
     let done = SolveOptions {
@@ -88,9 +89,6 @@ fn gpu_record(
         ..*opts
     };
     let mut rec = Record::new(&p, net, &done, precision.name(), rel, &obs, wall);
-    if plan.program == Program::Newton {
-        rec.factorization = Some(gopts.factor.record_name().into());
-    }
     crate::run::finish_record(&mut rec, net, &terms, &rel.u);
     rec
 }

@@ -254,6 +254,9 @@ pub struct Provenance {
     pub scene: Option<Scene>,
     pub backend: String,
     pub adapter: String,
+    /// The factorisation that ran Newton where it was not the CPU's (`device-sparse`,
+    /// `device-band`); None: the CPU's, `SolveOptions::factorization`.
+    pub factorization: Option<String>,
 }
 
 impl Provenance {
@@ -265,6 +268,7 @@ impl Provenance {
             scene,
             backend: "cpu".into(),
             adapter: "cpu".into(),
+            factorization: None,
         }
     }
 }
@@ -303,8 +307,11 @@ impl Record {
             predictor: opts.predictor && opts.method == crate::solve::Method::Newton,
             step_control: controlled,
             step_rule: controlled.then_some(opts.step_rule),
-            factorization: (opts.method == crate::solve::Method::Newton && prov.backend != "gpu")
-                .then(|| opts.factorization.name().to_string()),
+            factorization: (opts.method == crate::solve::Method::Newton).then(|| {
+                prov.factorization
+                    .clone()
+                    .unwrap_or_else(|| opts.factorization.name().to_string())
+            }),
             substeps: controlled.then(|| relaxed.steps.iter().map(|s| s.substeps).collect()),
             presolve: opts.presolve.map(|p| p.describe()),
             presolve_iterations: opts.presolve.map(|_| {

@@ -164,6 +164,7 @@ fn run_gpu_batch(
                 scene: Some(scene),
                 backend: spec.backend.clone(),
                 adapter: gpu.desc.name.clone(),
+                factorization: None,
             };
             Ok((net, prov))
         })
