@@ -907,10 +907,6 @@ mod tests {
         );
     }
 
-    /// The factorisation's plan by levels (`BlockImage::level_plan`): each level's rows, longest
-    /// pattern first, with a team size that divides the workgroup; the rows of one level reach
-    /// disjoint sets of nodes (their accumulators and blocks of L never meet, what lets them run
-    /// together); and fewer dependent steps than row after row.
     #[test]
     fn the_block_factor_gives_the_same_bits_in_each_compilation() {
         // Where the CPU has AVX2, `factor` runs the AVX2 build; it must make the portable
@@ -943,6 +939,10 @@ mod tests {
         assert!(ok > 0 && failed > 0, "{ok} factorised, {failed} failed");
     }
 
+    /// The factorisation's plan by levels (`BlockImage::level_plan`): each level's rows, longest
+    /// pattern first, with a team size that divides the workgroup; the rows of one level reach
+    /// disjoint sets of nodes (their accumulators and blocks of L never meet, what lets them run
+    /// together); and fewer dependent steps than row after row.
     #[test]
     fn the_factorisations_levels_keep_their_rows_apart() {
         let net = small(1e-3);
