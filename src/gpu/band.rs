@@ -372,22 +372,7 @@ impl BandInfo {
 
 /// Group 1 of the band kernels: `binfo`, `dofs` (read), `hess`, `fac`, `bvec`, `bscal`, `bctl`.
 pub(crate) fn bind_group_layout(device: &wgpu::Device) -> wgpu::BindGroupLayout {
-    let entries: Vec<wgpu::BindGroupLayoutEntry> = (0..7u32)
-        .map(|b| wgpu::BindGroupLayoutEntry {
-            binding: b,
-            visibility: wgpu::ShaderStages::COMPUTE,
-            ty: wgpu::BindingType::Buffer {
-                ty: wgpu::BufferBindingType::Storage { read_only: b <= 1 },
-                has_dynamic_offset: false,
-                min_binding_size: None,
-            },
-            count: None,
-        })
-        .collect();
-    device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-        label: Some("fibernet band"),
-        entries: &entries,
-    })
+    super::device::storage_layout(device, "fibernet band", 7, |b| b <= 1)
 }
 
 /// What [`DeviceBand::read_round`] returns: every realization's real and integer band state,

@@ -241,18 +241,7 @@ impl Kernels {
             },
             count: None,
         }];
-        for b in 1..=10u32 {
-            entries.push(wgpu::BindGroupLayoutEntry {
-                binding: b,
-                visibility: wgpu::ShaderStages::COMPUTE,
-                ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Storage { read_only: b <= 3 },
-                    has_dynamic_offset: false,
-                    min_binding_size: None,
-                },
-                count: None,
-            });
-        }
+        entries.extend((1..=10u32).map(|b| storage_entry(b, b <= 3)));
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("fibernet"),
             entries: &entries,
@@ -293,6 +282,35 @@ impl Kernels {
     pub(crate) fn get(&self, id: KernelId) -> &wgpu::ComputePipeline {
         &self.pipelines[id as usize]
     }
+}
+
+/// A compute shader's storage buffer at `binding`.
+pub(crate) fn storage_entry(binding: u32, read_only: bool) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::COMPUTE,
+        ty: wgpu::BindingType::Buffer {
+            ty: wgpu::BufferBindingType::Storage { read_only },
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+/// The layout of `n` storage buffers at bindings 0..n, binding b read only where `read_only(b)`.
+pub(crate) fn storage_layout(
+    device: &wgpu::Device,
+    label: &str,
+    n: u32,
+    read_only: impl Fn(u32) -> bool,
+) -> wgpu::BindGroupLayout {
+    let entries: Vec<wgpu::BindGroupLayoutEntry> =
+        (0..n).map(|b| storage_entry(b, read_only(b))).collect();
+    device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some(label),
+        entries: &entries,
+    })
 }
 
 /// The bind group of `layout` with `bufs` at bindings 0, 1, 2, ... in order.

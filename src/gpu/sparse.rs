@@ -284,24 +284,7 @@ impl SparseKernels {
     /// The kernels of `shaders/sparse/` for `gpu`'s workgroup size and the loop budget `budget`.
     pub(crate) fn compile(gpu: &Gpu, budget: u32) -> SparseKernels {
         let d = &gpu.device;
-        let entries: Vec<wgpu::BindGroupLayoutEntry> = (0..6u32)
-            .map(|b| wgpu::BindGroupLayoutEntry {
-                binding: b,
-                visibility: wgpu::ShaderStages::COMPUTE,
-                ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Storage {
-                        read_only: matches!(b, 0 | 1 | 5),
-                    },
-                    has_dynamic_offset: false,
-                    min_binding_size: None,
-                },
-                count: None,
-            })
-            .collect();
-        let layout = d.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("sparse"),
-            entries: &entries,
-        });
+        let layout = super::device::storage_layout(d, "sparse", 6, |b| matches!(b, 0 | 1 | 5));
         let pl = d.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("sparse"),
             bind_group_layouts: &[Some(&layout)],
