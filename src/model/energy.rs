@@ -16,6 +16,9 @@
 use crate::model::network::Network;
 use crate::real::Real;
 
+#[cfg(target_arch = "x86_64")]
+mod avx2;
+
 #[inline]
 fn dot<T: Real>(a: [T; 2], b: [T; 2]) -> T {
     a[0] * b[0] + a[1] * b[1]
@@ -294,7 +297,56 @@ fn scatter_triplet<T: Real>(f: &mut [T], i: u32, j: u32, k: u32, fj: [T; 2], fk:
 
 /// Total energy and the force on every node (fixed nodes included: their forces are the
 /// reactions that D_far measures). `u` and `f` are flat [x0, y0, x1, y1, ...].
+/// In f64, where the CPU has AVX2, four terms at a time (`energy/avx2.rs`), bit for bit the
+/// same.
 pub fn forces<T: Real>(t: &Terms<T>, rest: &[T], u: &[T], f: &mut [T]) -> Energy<T> {
+    #[cfg(target_arch = "x86_64")]
+    if let Some((t64, rest, u)) = as_f64(t, rest, u).filter(|_| !t.sign_error) {
+        // SAFETY: T is f64 (checked by `as_f64`), so `f` is a slice of f64.
+        let f = unsafe { &mut *(f as *mut [T] as *mut [f64]) };
+        // SAFETY: `as_f64` returns Some only where the CPU has AVX2.
+        let en = unsafe { avx2::forces(t64, rest, u, f) };
+        return energy_from_f64(en);
+    }
+    forces_portable(t, rest, u, f)
+}
+
+/// The three inputs of [`forces`] or [`energy`] as f64, where T is f64, the terms use the
+/// displacement formulation and the CPU has AVX2.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn as_f64<'a, T: Real>(
+    t: &'a Terms<T>,
+    rest: &'a [T],
+    u: &'a [T],
+) -> Option<(&'a Terms<f64>, &'a [f64], &'a [f64])> {
+    if std::any::TypeId::of::<T>() != std::any::TypeId::of::<f64>()
+        || t.naive
+        || !std::is_x86_feature_detected!("avx2")
+    {
+        return None;
+    }
+    // SAFETY: T is f64, so these are the same types.
+    unsafe {
+        Some((
+            &*(t as *const Terms<T> as *const Terms<f64>),
+            &*(rest as *const [T] as *const [f64]),
+            &*(u as *const [T] as *const [f64]),
+        ))
+    }
+}
+
+/// An f64 energy as `Energy<T>` where T is f64 (exact).
+#[inline]
+fn energy_from_f64<T: Real>(e: Energy<f64>) -> Energy<T> {
+    Energy {
+        stretch: T::from_f64(e.stretch),
+        bend: T::from_f64(e.bend),
+    }
+}
+
+/// [`forces`] as compiled everywhere, in any precision.
+pub fn forces_portable<T: Real>(t: &Terms<T>, rest: &[T], u: &[T], f: &mut [T]) -> Energy<T> {
     if t.naive {
         return forces_naive(t, rest, u, f);
     }
@@ -329,8 +381,18 @@ pub fn forces<T: Real>(t: &Terms<T>, rest: &[T], u: &[T], f: &mut [T]) -> Energy
     en
 }
 
-/// Energy only (same terms as [`forces`]).
+/// Energy only (same terms as [`forces`]; four at a time like it where it can).
 pub fn energy<T: Real>(t: &Terms<T>, rest: &[T], u: &[T]) -> Energy<T> {
+    #[cfg(target_arch = "x86_64")]
+    if let Some((t64, rest, u)) = as_f64(t, rest, u) {
+        // SAFETY: `as_f64` returns Some only where the CPU has AVX2.
+        return energy_from_f64(unsafe { avx2::energy(t64, rest, u) });
+    }
+    energy_portable(t, rest, u)
+}
+
+/// [`energy`] as compiled everywhere, in any precision.
+pub fn energy_portable<T: Real>(t: &Terms<T>, rest: &[T], u: &[T]) -> Energy<T> {
     if t.naive {
         let mut f = vec![T::zero(); u.len()];
         return forces_naive(t, rest, u, &mut f);

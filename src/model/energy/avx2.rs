@@ -1,0 +1,356 @@
+//! [`super::forces`] and [`super::energy`] in f64 with four bonds or four hinges at a time in
+//! 256-bit registers, where the CPU has AVX2. Per lane they compute [`super::bond_term`]'s and
+//! [`super::triplet_term`]'s products, sums, quotients and square roots in the same order, with
+//! no fused multiply-add (each is correctly rounded either way), and the energies and forces are
+//! added to the totals and scattered to the nodes term by term in the portable loop's order:
+//! the results are the portable build's bit for bit
+//! (`the_avx2_forces_are_the_portable_ones_bit_for_bit`). Branches become masks: a degenerate
+//! term (zero length) gives +0.0, as the portable code does. The divisions and square roots
+//! were most of a force evaluation's time (three or four per term, one after another in a
+//! scalar loop).
+
+use super::{scatter_bond, scatter_triplet, Energy, Terms};
+use std::arch::x86_64::{
+    __m256d, _mm256_add_pd, _mm256_and_pd, _mm256_blendv_pd, _mm256_cmp_pd, _mm256_div_pd,
+    _mm256_loadu_pd, _mm256_mul_pd, _mm256_permute4x64_pd, _mm256_set1_pd, _mm256_setzero_pd,
+    _mm256_sqrt_pd, _mm256_storeu_pd, _mm256_sub_pd, _mm256_unpackhi_pd, _mm256_unpacklo_pd,
+    _CMP_GT_OQ, _CMP_LE_OQ,
+};
+
+type V = __m256d;
+
+#[target_feature(enable = "avx2")]
+#[inline]
+fn add(a: V, b: V) -> V {
+    _mm256_add_pd(a, b)
+}
+
+#[target_feature(enable = "avx2")]
+#[inline]
+fn sub(a: V, b: V) -> V {
+    _mm256_sub_pd(a, b)
+}
+
+#[target_feature(enable = "avx2")]
+#[inline]
+fn mul(a: V, b: V) -> V {
+    _mm256_mul_pd(a, b)
+}
+
+#[target_feature(enable = "avx2")]
+#[inline]
+fn div(a: V, b: V) -> V {
+    _mm256_div_pd(a, b)
+}
+
+/// a0 b0 + a1 b1, as [`super::dot`].
+#[target_feature(enable = "avx2")]
+#[inline]
+fn dot(a: [V; 2], b: [V; 2]) -> V {
+    add(mul(a[0], b[0]), mul(a[1], b[1]))
+}
+
+/// a0 b1 - a1 b0, as [`super::cross`].
+#[target_feature(enable = "avx2")]
+#[inline]
+fn cross(a: [V; 2], b: [V; 2]) -> V {
+    sub(mul(a[0], b[1]), mul(a[1], b[0]))
+}
+
+/// Four f64 from the start of `a`.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn load(a: &[f64]) -> V {
+    let a = &a[..4];
+    // SAFETY: four f64; an unaligned load.
+    unsafe { _mm256_loadu_pd(a.as_ptr()) }
+}
+
+/// `v` into the start of `a`.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn store(a: &mut [f64], v: V) {
+    let a = &mut a[..4];
+    // SAFETY: four f64; an unaligned store.
+    unsafe { _mm256_storeu_pd(a.as_mut_ptr(), v) }
+}
+
+/// The first four 2-vectors of `v`, by component: [x0 x1 x2 x3], [y0 y1 y2 y3].
+#[target_feature(enable = "avx2")]
+#[inline]
+fn load2(v: &[[f64; 2]]) -> [V; 2] {
+    let v = &v[..4];
+    // SAFETY: four [f64; 2] are eight consecutive f64; unaligned loads.
+    let (p, q) = unsafe {
+        let a = v.as_ptr() as *const f64;
+        (_mm256_loadu_pd(a), _mm256_loadu_pd(a.add(4)))
+    };
+    // [x0 x2 x1 x3] and [y0 y2 y1 y3], then lanes 1 and 2 swapped.
+    [
+        _mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_unpacklo_pd(p, q)),
+        _mm256_permute4x64_pd::<0b11_01_10_00>(_mm256_unpackhi_pd(p, q)),
+    ]
+}
+
+/// u_j - u_i of the node pairs `i`, `j`, as [`super::du_of`], by component.
+#[inline(always)]
+fn du_chunk(u: &[f64], i: &[u32], j: &[u32]) -> [[f64; CHUNK]; 2] {
+    let mut d = [[0.0; CHUNK]; 2];
+    for (l, (&i, &j)) in i[..CHUNK].iter().zip(&j[..CHUNK]).enumerate() {
+        let (i, j) = (2 * i as usize, 2 * j as usize);
+        d[0][l] = u[j] - u[i];
+        d[1][l] = u[j + 1] - u[i + 1];
+    }
+    d
+}
+
+/// Terms per chunk: their relative displacements are gathered first, then four groups of four
+/// are computed with nothing but vector arithmetic between them, so that one group's square
+/// root and divisions overlap the next group's (one group at a time, their latency was the
+/// loop's cost).
+const CHUNK: usize = 16;
+
+/// Energies and (where `FORCES`) forces on end j of the bonds `b..b + CHUNK`
+/// ([`super::bond_term`]) into `out`.
+#[target_feature(enable = "avx2")]
+fn bond_chunk<const FORCES: bool>(
+    t: &Terms<f64>,
+    rest: &[f64],
+    u: &[f64],
+    b: usize,
+    out: &mut [[f64; CHUNK]; 3],
+) {
+    let dus = du_chunk(u, &t.bi[b..], &t.bj[b..]);
+    let (e0s, len0s, rs, ks) = (&t.e0[b..], &t.len0[b..], &rest[b..], &t.k[b..]);
+    let (zero, two, half) = (
+        _mm256_setzero_pd(),
+        _mm256_set1_pd(2.0),
+        _mm256_set1_pd(0.5),
+    );
+    for o in (0..CHUNK).step_by(4) {
+        let du = [load(&dus[0][o..]), load(&dus[1][o..])];
+        let e0 = load2(&e0s[o..]);
+        let (len0, r, k) = (load(&len0s[o..]), load(&rs[o..]), load(&ks[o..]));
+        // bond_stretch
+        let d = [add(e0[0], du[0]), add(e0[1], du[1])];
+        let len = _mm256_sqrt_pd(dot(d, d));
+        let ext = div(add(mul(two, dot(e0, du)), dot(du, du)), add(len, len0));
+        let s = add(ext, sub(len0, r));
+        // bond_term
+        store(&mut out[0][o..], mul(mul(mul(half, k), s), s));
+        if FORCES {
+            let m = div(mul(sub(zero, k), s), len);
+            let on = _mm256_cmp_pd::<_CMP_GT_OQ>(len, zero);
+            store(&mut out[1][o..], _mm256_and_pd(mul(m, d[0]), on));
+            store(&mut out[2][o..], _mm256_and_pd(mul(m, d[1]), on));
+        }
+    }
+}
+
+/// Energies and (where `FORCES`) forces on the outer nodes j and k of the hinges
+/// `m..m + CHUNK` ([`super::triplet_term`]) into `out`.
+#[target_feature(enable = "avx2")]
+fn triplet_chunk<const FORCES: bool>(
+    t: &Terms<f64>,
+    u: &[f64],
+    m: usize,
+    out: &mut [[f64; CHUNK]; 5],
+) {
+    let das = du_chunk(u, &t.ti[m..], &t.tj[m..]);
+    let dbs = du_chunk(u, &t.ti[m..], &t.tk[m..]);
+    let (e0as, e0bs, cs) = (&t.e0a[m..], &t.e0b[m..], &t.c[m..]);
+    let (zero, one) = (_mm256_setzero_pd(), _mm256_set1_pd(1.0));
+    for o in (0..CHUNK).step_by(4) {
+        let da = [load(&das[0][o..]), load(&das[1][o..])];
+        let db = [load(&dbs[0][o..]), load(&dbs[1][o..])];
+        let (e0a, e0b, c) = (load2(&e0as[o..]), load2(&e0bs[o..]), load(&cs[o..]));
+        let a = [add(e0a[0], da[0]), add(e0a[1], da[1])];
+        let b = [add(e0b[0], db[0]), add(e0b[1], db[1])];
+        let cr = add(
+            add(add(cross(e0a, e0b), cross(e0a, db)), cross(da, e0b)),
+            cross(da, db),
+        );
+        let (aa, bb) = (dot(a, a), dot(b, b));
+        let on = _mm256_and_pd(
+            _mm256_cmp_pd::<_CMP_GT_OQ>(aa, zero),
+            _mm256_cmp_pd::<_CMP_GT_OQ>(bb, zero),
+        );
+        let inv = div(one, _mm256_sqrt_pd(mul(aa, bb)));
+        let s = mul(cr, inv);
+        let g = mul(dot(a, b), inv);
+        // 1 + g, or s^2 / (1 - g) where g <= 0 (the lane's other branch is computed and
+        // dropped).
+        let small = _mm256_cmp_pd::<_CMP_LE_OQ>(g, zero);
+        let bend = _mm256_blendv_pd(add(one, g), div(mul(s, s), sub(one, g)), small);
+        store(&mut out[0][o..], _mm256_and_pd(mul(c, bend), on));
+        if FORCES {
+            let mj = div(mul(sub(zero, c), s), aa);
+            let mk = div(mul(c, s), bb);
+            let f = [
+                mul(sub(zero, mj), a[1]),
+                mul(mj, a[0]),
+                mul(sub(zero, mk), b[1]),
+                mul(mk, b[0]),
+            ];
+            for (row, v) in out[1..].iter_mut().zip(f) {
+                store(&mut row[o..], _mm256_and_pd(v, on));
+            }
+        }
+    }
+}
+
+/// [`super::forces`] for f64 without the precision study's or rule `sign-error`'s variants.
+#[target_feature(enable = "avx2")]
+pub(super) fn forces(t: &Terms<f64>, rest: &[f64], u: &[f64], f: &mut [f64]) -> Energy<f64> {
+    f.iter_mut().for_each(|v| *v = 0.0);
+    let mut en = Energy::default();
+    let nb = t.n_bonds();
+    let mut b = 0;
+    let mut out = [[0.0; CHUNK]; 3];
+    while b + CHUNK <= nb {
+        bond_chunk::<true>(t, rest, u, b, &mut out);
+        let [e, fx, fy] = &out;
+        for l in 0..CHUNK {
+            en.stretch += e[l];
+            scatter_bond(f, t.bi[b + l], t.bj[b + l], [fx[l], fy[l]]);
+        }
+        b += CHUNK;
+    }
+    for b in b..nb {
+        let (e, fj) = super::bond_term(t.e0[b], t.len0[b], rest[b], t.k[b], bond_du(t, u, b));
+        en.stretch += e;
+        scatter_bond(f, t.bi[b], t.bj[b], fj);
+    }
+    let nt = t.n_triplets();
+    let mut m = 0;
+    let mut out = [[0.0; CHUNK]; 5];
+    while m + CHUNK <= nt {
+        triplet_chunk::<true>(t, u, m, &mut out);
+        let [e, fjx, fjy, fkx, fky] = &out;
+        for l in 0..CHUNK {
+            en.bend += e[l];
+            let (fj, fk) = ([fjx[l], fjy[l]], [fkx[l], fky[l]]);
+            scatter_triplet(f, t.ti[m + l], t.tj[m + l], t.tk[m + l], fj, fk);
+        }
+        m += CHUNK;
+    }
+    for m in m..nt {
+        let (e, fj, fk) = triplet(t, u, m);
+        en.bend += e;
+        scatter_triplet(f, t.ti[m], t.tj[m], t.tk[m], fj, fk);
+    }
+    en
+}
+
+/// [`super::energy`] for f64 without the precision study's variant.
+#[target_feature(enable = "avx2")]
+pub(super) fn energy(t: &Terms<f64>, rest: &[f64], u: &[f64]) -> Energy<f64> {
+    let mut en = Energy::default();
+    let nb = t.n_bonds();
+    let mut b = 0;
+    let mut out = [[0.0; CHUNK]; 3];
+    while b + CHUNK <= nb {
+        bond_chunk::<false>(t, rest, u, b, &mut out);
+        out[0].iter().for_each(|&e| en.stretch += e);
+        b += CHUNK;
+    }
+    for b in b..nb {
+        en.stretch += super::bond_term(t.e0[b], t.len0[b], rest[b], t.k[b], bond_du(t, u, b)).0;
+    }
+    let nt = t.n_triplets();
+    let mut m = 0;
+    let mut out = [[0.0; CHUNK]; 5];
+    while m + CHUNK <= nt {
+        triplet_chunk::<false>(t, u, m, &mut out);
+        out[0].iter().for_each(|&e| en.bend += e);
+        m += CHUNK;
+    }
+    for m in m..nt {
+        en.bend += triplet(t, u, m).0;
+    }
+    en
+}
+
+/// Bond `b`'s relative displacement u_j - u_i.
+#[inline(always)]
+fn bond_du(t: &Terms<f64>, u: &[f64], b: usize) -> [f64; 2] {
+    super::du_of(u, t.bi[b], t.bj[b])
+}
+
+/// Hinge `m` by the portable [`super::triplet_term`] (the last, fewer than a chunk).
+#[inline(always)]
+fn triplet(t: &Terms<f64>, u: &[f64], m: usize) -> (f64, [f64; 2], [f64; 2]) {
+    let (j, i, k) = (t.tj[m], t.ti[m], t.tk[m]);
+    let (da, db) = (super::du_of(u, i, j), super::du_of(u, i, k));
+    super::triplet_term(t.e0a[m], t.e0b[m], t.c[m], da, db)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{energy_portable, forces_portable, Terms};
+    use crate::model::network::Network;
+    use crate::model::scene::{Model, Scene};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Both builds' energies and forces, bit for bit, on small varied networks at random
+    /// displacements of three sizes (a degenerate zero-length bond included) and rest lengths
+    /// along the ramp.
+    #[test]
+    fn the_avx2_forces_are_the_portable_ones_bit_for_bit() {
+        if !std::is_x86_feature_detected!("avx2") {
+            // Nothing to compare: the portable build is the only one that runs here.
+            return;
+        }
+        let mut compared = 0;
+        for (seed, (p, kappa, model)) in [
+            (0.55, 1e-6, Model::M1),
+            (0.8, 1e-3, Model::M2),
+            (1.0, 0.0, Model::M3),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let scene = Scene {
+                r2: 8.0,
+                r1: 4.0,
+                nd: 3,
+                p,
+                kappa,
+                model,
+                seed: seed as u64,
+                ..Scene::default()
+            };
+            let net = Network::build(&scene).expect("the network builds");
+            let terms = Terms::<f64>::new(&net);
+            let mut rng = ChaCha8Rng::seed_from_u64(seed as u64 + 17);
+            for (amp, frac) in [(1e-9, 0.1), (1e-3, 0.5), (0.3, 1.0)] {
+                let rest = terms.rest_at_fraction(frac);
+                let mut u: Vec<f64> = (0..2 * terms.n_nodes)
+                    .map(|_| amp * (2.0 * rng.random::<f64>() - 1.0))
+                    .collect();
+                // A zero-length bond: its end j on its end i.
+                let (i, j) = (terms.bi[0] as usize, terms.bj[0] as usize);
+                u[2 * j] = u[2 * i] - terms.e0[0][0];
+                u[2 * j + 1] = u[2 * i + 1] - terms.e0[0][1];
+                let (mut fa, mut fb) = (vec![0.0; u.len()], vec![0.0; u.len()]);
+                // SAFETY: AVX2 checked above.
+                let ea = unsafe { super::forces(&terms, &rest, &u, &mut fa) };
+                let eb = forces_portable(&terms, &rest, &u, &mut fb);
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&fa), bits(&fb), "forces, seed {seed}, amplitude {amp}");
+                assert_eq!(ea.stretch.to_bits(), eb.stretch.to_bits());
+                assert_eq!(ea.bend.to_bits(), eb.bend.to_bits());
+                // SAFETY: AVX2 checked above.
+                let ga = unsafe { super::energy(&terms, &rest, &u) };
+                let gb = energy_portable(&terms, &rest, &u);
+                assert_eq!(ga.stretch.to_bits(), gb.stretch.to_bits());
+                assert_eq!(ga.bend.to_bits(), gb.bend.to_bits());
+                assert_eq!(ga.stretch.to_bits(), ea.stretch.to_bits());
+                assert!(ea.bend > 0.0 || kappa == 0.0, "the hinges were exercised");
+                compared += 1;
+            }
+        }
+        assert_eq!(compared, 9);
+    }
+}
