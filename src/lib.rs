@@ -38,6 +38,8 @@
 pub mod error;
 pub mod io;
 pub mod real;
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod simd;
 // What one realization is: scene -> network -> energy, observables.
 pub mod model;
 // Relaxing it through the protocol, on the CPU (and which minimum a solve reached).

@@ -315,7 +315,7 @@ pub fn forces<T: Real>(t: &Terms<T>, rest: &[T], u: &[T], f: &mut [T]) -> Energy
 /// displacement formulation and the CPU has AVX2.
 #[cfg(target_arch = "x86_64")]
 #[inline]
-fn as_f64<'a, T: Real>(
+pub(crate) fn as_f64<'a, T: Real>(
     t: &'a Terms<T>,
     rest: &'a [T],
     u: &'a [T],

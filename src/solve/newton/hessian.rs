@@ -7,7 +7,10 @@
 use crate::model::energy::{bond_stretch, Terms};
 use crate::real::Real;
 
-type M2 = [[f64; 2]; 2];
+pub(crate) type M2 = [[f64; 2]; 2];
+
+#[cfg(target_arch = "x86_64")]
+pub(crate) mod avx2;
 
 fn f2<T: Real>(v: [T; 2]) -> [f64; 2] {
     [v[0].to_f64(), v[1].to_f64()]

@@ -10,7 +10,7 @@
 
 use super::block::{BlockFactor, BlockSymbolic};
 pub use super::block::{BlockImage, FactorProfile, WIDE_SUPERNODE};
-use super::hessian::{bond_block, triplet_block};
+use super::hessian::{bond_block, triplet_block, M2};
 pub use super::levels::{LevelPlan, SolvePlan};
 use super::{LAMBDA_MAX, LAMBDA_MIN};
 use crate::model::energy::Terms;
@@ -317,6 +317,33 @@ fn node_block_ordering(
     Some((fwd, inv))
 }
 
+/// Adds a bond's 4x4 block (2x2 node blocks over its ends i, j) to the stored values `vals`
+/// through its slots `s` (row-major over the block's entries; NONE: not stored).
+#[inline(always)]
+pub(super) fn add_bond_block(vals: &mut [f64], s: &[u32; 16], blk: &[[M2; 2]; 2]) {
+    for p in 0..4 {
+        for q in 0..4 {
+            let k = s[p * 4 + q];
+            if k != NONE {
+                vals[k as usize] += blk[p / 2][q / 2][p % 2][q % 2];
+            }
+        }
+    }
+}
+
+/// Adds a hinge's 6x6 block (2x2 node blocks over j, i, k) to `vals` through its slots `s`.
+#[inline(always)]
+pub(super) fn add_triplet_block(vals: &mut [f64], s: &[u32; 36], blk: &[[M2; 3]; 3]) {
+    for p in 0..6 {
+        for q in 0..6 {
+            let k = s[p * 6 + q];
+            if k != NONE {
+                vals[k as usize] += blk[p / 2][q / 2][p % 2][q % 2];
+            }
+        }
+    }
+}
+
 impl Pattern {
     pub fn new<T: Real>(t: &Terms<T>) -> Pattern {
         Pattern::with_factorization(t, Factorization::Auto)
@@ -535,29 +562,23 @@ impl Pattern {
         }
         vals.clear();
         vals.resize(self.nnz(), 0.0);
+        #[cfg(target_arch = "x86_64")]
+        if let Some((t, rest, u)) = crate::model::energy::as_f64(t, rest, u) {
+            let slots = (&self.bond_slots[..], &self.tri_slots[..]);
+            // SAFETY: `as_f64` returns Some only where the CPU has AVX2.
+            return unsafe { super::hessian::avx2::assemble(t, rest, u, slots, vals) };
+        }
+        self.assemble_portable(t, rest, u, vals);
+    }
+
+    /// The body of [`Self::assemble`] as compiled everywhere, into `vals` (zeroed, the
+    /// pattern's length).
+    pub fn assemble_portable<T: Real>(&self, t: &Terms<T>, rest: &[T], u: &[T], vals: &mut [f64]) {
         for b in 0..t.n_bonds() {
-            let blk = bond_block(t, rest, u, b);
-            let s = &self.bond_slots[b];
-            for p in 0..4 {
-                for q in 0..4 {
-                    let k = s[p * 4 + q];
-                    if k != NONE {
-                        vals[k as usize] += blk[p / 2][q / 2][p % 2][q % 2];
-                    }
-                }
-            }
+            add_bond_block(vals, &self.bond_slots[b], &bond_block(t, rest, u, b));
         }
         for m in 0..t.n_triplets() {
-            let blk = triplet_block(t, u, m);
-            let s = &self.tri_slots[m];
-            for p in 0..6 {
-                for q in 0..6 {
-                    let k = s[p * 6 + q];
-                    if k != NONE {
-                        vals[k as usize] += blk[p / 2][q / 2][p % 2][q % 2];
-                    }
-                }
-            }
+            add_triplet_block(vals, &self.tri_slots[m], &triplet_block(t, u, m));
         }
     }
 
@@ -937,6 +958,37 @@ mod tests {
             }
         }
         assert!(ok > 0 && failed > 0, "{ok} factorised, {failed} failed");
+    }
+
+    /// Where the CPU has AVX2, `assemble` runs the four-terms-at-a-time build
+    /// (`hessian/avx2.rs`); its stored values must be the portable build's bit for bit, at
+    /// small and large displacements, with a zero-length bond and a zero-length hinge arm (on
+    /// a CPU without AVX2 both are the portable build and this checks nothing more).
+    #[test]
+    fn the_avx2_assembly_is_the_portable_one_bit_for_bit() {
+        let mut compared = 0;
+        for kappa in [0.0, 1e-6, 1e-3] {
+            let net = small(kappa);
+            let t = Terms::<f64>::new(&net);
+            let pat = Pattern::with_factorization(&t, Factorization::NodeBlockSimplicial);
+            for (amp, frac, seed) in [(1e-9, 0.1, 1), (1e-3, 0.5, 2), (0.4, 1.0, 3)] {
+                let rest = t.rest_at_fraction(frac);
+                let mut u = random(2 * t.n_nodes, amp, seed);
+                // Bond 0's end j on its end i (a zero-length bond and hinge arm there).
+                let (i, j) = (t.bi[0] as usize, t.bj[0] as usize);
+                u[2 * j] = u[2 * i] - t.e0[0][0];
+                u[2 * j + 1] = u[2 * i + 1] - t.e0[0][1];
+                let mut a = Vec::new();
+                pat.assemble(&t, &rest, &u, &mut a);
+                let mut b = vec![0.0; pat.nnz()];
+                pat.assemble_portable(&t, &rest, &u, &mut b);
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert!(bits(&a) == bits(&b), "kappa {kappa}, amplitude {amp}");
+                assert!(a.iter().any(|&v| v != 0.0));
+                compared += 1;
+            }
+        }
+        assert_eq!(compared, 9);
     }
 
     /// The factorisation's plan by levels (`BlockImage::level_plan`): each level's rows, longest
