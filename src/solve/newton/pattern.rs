@@ -261,18 +261,43 @@ fn stored(side: Side, r: u32, c: u32) -> bool {
 }
 
 /// The free degrees of freedom (x, y per node; NONE for a clamped node) of `nodes`.
-fn local_dofs(dof: &[u32], nodes: &[u32]) -> Vec<u32> {
-    nodes
-        .iter()
-        .flat_map(|&nd| {
-            let d = dof[nd as usize];
-            if d == NONE {
-                [NONE, NONE]
-            } else {
-                [d, d + 1]
+fn local_dofs<const N: usize, const D: usize>(dof: &[u32], nodes: [u32; N]) -> [u32; D] {
+    let mut l = [NONE; D];
+    for (p, &nd) in nodes.iter().enumerate() {
+        let d = dof[nd as usize];
+        if d != NONE {
+            l[2 * p] = d;
+            l[2 * p + 1] = d + 1;
+        }
+    }
+    l
+}
+
+/// Whether every value is finite: without an early exit, so that it compiles to vector
+/// compares (`all` stopped at the first non-finite value and ran one value at a time: 5 % of a
+/// W factorisation).
+fn all_finite(vals: &[f64]) -> bool {
+    vals.iter().fold(true, |ok, v| ok & v.is_finite())
+}
+
+/// `f(row, column)` for every stored entry of every term of `t` under the numbering `dof`
+/// (bonds, then hinges; an entry as often as terms share it).
+fn stored_entries<T: Real>(t: &Terms<T>, dof: &[u32], side: Side, mut f: impl FnMut(usize, usize)) {
+    let mut local = |l: &[u32]| {
+        for &r in l {
+            for &c in l {
+                if r != NONE && c != NONE && stored(side, r, c) {
+                    f(r as usize, c as usize);
+                }
             }
-        })
-        .collect()
+        }
+    };
+    for b in 0..t.n_bonds() {
+        local(&local_dofs::<2, 4>(dof, [t.bi[b], t.bj[b]]));
+    }
+    for m in 0..t.n_triplets() {
+        local(&local_dofs::<3, 6>(dof, [t.tj[m], t.ti[m], t.tk[m]]));
+    }
 }
 
 /// AMD on the node graph of a pattern whose degrees of freedom come in (x, y) pairs 2i, 2i + 1,
@@ -388,30 +413,36 @@ impl Pattern {
         n: usize,
         side: Side,
     ) -> (Vec<usize>, Vec<usize>) {
-        let mut cols: Vec<Vec<usize>> = (0..n).map(|c| vec![c]).collect();
-        let mut add = |nodes: &[u32]| {
-            let l = local_dofs(dof, nodes);
-            for &r in &l {
-                for &c in &l {
-                    if r != NONE && c != NONE && stored(side, r, c) {
-                        cols[c as usize].push(r as usize);
-                    }
+        // Each column's candidate rows (the diagonal, then every term's entries in it, with
+        // repeats), counted, placed, then sorted and deduplicated in place.
+        let mut start = vec![0usize; n + 1];
+        stored_entries(t, dof, side, |_, c| start[c + 1] += 1);
+        for c in 0..n {
+            start[c + 1] += start[c] + 1;
+        }
+        let mut rows = vec![0usize; start[n]];
+        let mut fill: Vec<usize> = start[..n].to_vec();
+        for (c, f) in fill.iter_mut().enumerate() {
+            rows[*f] = c;
+            *f += 1;
+        }
+        stored_entries(t, dof, side, |r, c| {
+            rows[fill[c]] = r;
+            fill[c] += 1;
+        });
+        let mut col_ptr = Vec::with_capacity(n + 1);
+        let mut row_idx = Vec::with_capacity(rows.len());
+        col_ptr.push(0);
+        for c in 0..n {
+            let col = &mut rows[start[c]..start[c + 1]];
+            col.sort_unstable();
+            let mut last = usize::MAX;
+            for &r in col.iter() {
+                if r != last {
+                    row_idx.push(r);
+                    last = r;
                 }
             }
-        };
-        for b in 0..t.n_bonds() {
-            add(&[t.bi[b], t.bj[b]]);
-        }
-        for m in 0..t.n_triplets() {
-            add(&[t.tj[m], t.ti[m], t.tk[m]]);
-        }
-        let mut col_ptr = Vec::with_capacity(n + 1);
-        let mut row_idx = Vec::new();
-        col_ptr.push(0);
-        for c in cols.iter_mut() {
-            c.sort_unstable();
-            c.dedup();
-            row_idx.extend_from_slice(c);
             col_ptr.push(row_idx.len());
         }
         (col_ptr, row_idx)
@@ -426,11 +457,11 @@ impl Pattern {
         kind: Factorization,
     ) -> Pattern {
         let (col_ptr, row_idx) = Self::structure(t, &dof, n, side);
-        let bond_local: Vec<Vec<u32>> = (0..t.n_bonds())
-            .map(|b| local_dofs(&dof, &[t.bi[b], t.bj[b]]))
+        let bond_local: Vec<[u32; 4]> = (0..t.n_bonds())
+            .map(|b| local_dofs(&dof, [t.bi[b], t.bj[b]]))
             .collect();
-        let tri_local: Vec<Vec<u32>> = (0..t.n_triplets())
-            .map(|m| local_dofs(&dof, &[t.tj[m], t.ti[m], t.tk[m]]))
+        let tri_local: Vec<[u32; 6]> = (0..t.n_triplets())
+            .map(|m| local_dofs(&dof, [t.tj[m], t.ti[m], t.tk[m]]))
             .collect();
         let slot = |r: usize, c: usize| -> u32 {
             let rows = &row_idx[col_ptr[c]..col_ptr[c + 1]];
@@ -694,9 +725,7 @@ impl Pattern {
                 return mu.is_finite() && vals[0].is_finite() && lin.factor(mu)
             }
             FactorKind::Block(sym, num) => {
-                return mu.is_finite()
-                    && vals.iter().all(|v| v.is_finite())
-                    && sym.factor(vals, mu, num)
+                return mu.is_finite() && all_finite(vals) && sym.factor(vals, mu, num)
             }
             FactorKind::Sparse {
                 symbolic,
