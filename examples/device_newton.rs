@@ -126,6 +126,12 @@ fn main() {
         st.failed_factorizations as f64 / dev_its.max(1) as f64
     );
     println!("| solves | {} |", st.solves);
+    if factor == "sparse" {
+        println!(
+            "| host CPU per realization (its Newton without the linear algebra, two symbolic analyses; per-thread CPU time) | {:.1} ms |",
+            1e3 * st.host_cpu_s / count.max(1) as f64
+        );
+    }
     println!(
         "| server rounds (submissions with a readback) | {} |",
         st.rounds

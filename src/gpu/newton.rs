@@ -107,7 +107,7 @@ impl Linear for DeviceLinear {
 }
 
 /// What one device Newton batch measured.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct DeviceNewtonStats {
     /// Server rounds (submissions).
     pub rounds: u64,
@@ -124,6 +124,22 @@ pub struct DeviceNewtonStats {
     /// Assembly requests (one per Newton iteration and per predictor or correction).
     pub assemblies: u64,
     pub solves: u64,
+    /// CPU time of the host's share, in seconds (sparse factor, Linux; 0 elsewhere): the
+    /// workers' threads (each realization's Newton but its linear algebra: the line searches'
+    /// evaluations, its symbolic analysis and slot image) and the room pass's symbolic
+    /// analyses, measured per thread ([`thread_cpu_ns`]), so waiting on the device is not in it.
+    pub host_cpu_s: f64,
+}
+
+/// The CPU time the calling thread has run, in nanoseconds: Linux's
+/// `/proc/thread-self/schedstat` (its first field); None where it cannot be read.
+pub fn thread_cpu_ns() -> Option<u64> {
+    std::fs::read_to_string("/proc/thread-self/schedstat")
+        .ok()?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()
 }
 
 impl std::ops::AddAssign for DeviceNewtonStats {
@@ -137,6 +153,7 @@ impl std::ops::AddAssign for DeviceNewtonStats {
         self.failed_factorizations += o.failed_factorizations;
         self.assemblies += o.assemblies;
         self.solves += o.solves;
+        self.host_cpu_s += o.host_cpu_s;
     }
 }
 

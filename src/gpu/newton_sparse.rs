@@ -30,7 +30,7 @@
 //! to `run_records`'s CPU rerun, as the band path does.
 
 use super::adapter::{guarded, Gpu};
-use super::newton::{take_served, DeviceNewtonStats};
+use super::newton::{take_served, thread_cpu_ns, DeviceNewtonStats};
 use super::outcome::BatchOutcome;
 use super::sparse::{SlotImage, SlotRoom, SparseBatch};
 use super::{GpuError, GpuOptions};
@@ -38,6 +38,7 @@ use crate::model::energy::Terms;
 use crate::model::network::Network;
 use crate::solve::newton::{Factorization, Linear, Pattern};
 use crate::solve::{relax_prepared, Prepared, Relaxed, SolveOptions, Start};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{channel, Receiver, Sender};
 use std::sync::{Arc, Mutex};
 
@@ -216,12 +217,24 @@ fn image_of(net: &Network, wg: u32) -> Result<(Terms<f64>, Pattern, SlotImage), 
 }
 
 /// The room every slot needs for `nets`: the largest of their images' (one symbolic pass on
-/// all cores; the workers make their patterns again).
-fn room_of(gpu: &Gpu, nets: &[&Network]) -> Result<SlotRoom, GpuError> {
+/// all cores; the workers make their patterns again). Adds the pass's CPU time to `host_ns`.
+fn room_of(gpu: &Gpu, nets: &[&Network], host_ns: &AtomicU64) -> Result<SlotRoom, GpuError> {
     use rayon::prelude::*;
     nets.par_iter()
-        .map(|n| Ok(SlotRoom::of(&image_of(n, gpu.wg)?.2)))
+        .map(|n| {
+            let t0 = thread_cpu_ns();
+            let room = SlotRoom::of(&image_of(n, gpu.wg)?.2);
+            add_cpu_since(host_ns, t0);
+            Ok(room)
+        })
         .try_reduce(SlotRoom::default, |a, b| Ok(a.max(b)))
+}
+
+/// Adds the calling thread's CPU time since `t0` ([`thread_cpu_ns`]) to `total`.
+fn add_cpu_since(total: &AtomicU64, t0: Option<u64>) {
+    if let (Some(a), Some(b)) = (t0, thread_cpu_ns()) {
+        total.fetch_add(b.saturating_sub(a), Ordering::Relaxed);
+    }
 }
 
 /// `nets` through at most `max_slots` slots (fewer where the binding limit holds fewer), the
@@ -241,20 +254,23 @@ fn refilled(
     if n == 0 {
         return Ok(DeviceNewtonStats::default());
     }
-    let room = room_of(gpu, nets)?;
+    let host_ns = AtomicU64::new(0);
+    let room = room_of(gpu, nets, &host_ns)?;
     // At least one slot: where even one does not fit, `SparseBatch::slots` says so.
     let fit = (gpu.batch_limits().max_binding_bytes / room.bytes().max(1)) as usize;
     let n_slots = max_slots.min(n).min(fit.max(1));
     let mut dev = SparseBatch::slots(gpu, room, n_slots, None)?;
     let (req_tx, req_rx) = channel::<(usize, Request)>();
     let wg = gpu.wg;
-    std::thread::scope(|sc| {
+    let stats = std::thread::scope(|sc| {
         // A host thread running realization m's Newton in slot s.
         let spawn = |s: usize, m: usize| {
             let (tx, rx) = channel();
             let req_tx = req_tx.clone();
             let net = nets[m];
+            let host_ns = &host_ns;
             let h = sc.spawn(move || {
+                let t0 = thread_cpu_ns();
                 // `room_of` made the same image: it cannot fail here.
                 let (t, pattern, im) = image_of(net, wg).expect("the image room_of made");
                 req_tx.send((s, Request::Load(Box::new(im)))).ok()?;
@@ -270,14 +286,9 @@ fn refilled(
                     rx: Mutex::new(rx),
                 };
                 let prep = Prepared::with_linear(&t, opts, Arc::new(lin));
-                Some(relax_prepared(
-                    net,
-                    &t,
-                    &prep,
-                    opts,
-                    Start::Reference,
-                    &mut |_, _| {},
-                ))
+                let r = relax_prepared(net, &t, &prep, opts, Start::Reference, &mut |_, _| {});
+                add_cpu_since(host_ns, t0);
+                Some(r)
             });
             (tx, h)
         };
@@ -316,6 +327,10 @@ fn refilled(
             }
         }
         stats
+    });
+    stats.map(|mut st| {
+        st.host_cpu_s = host_ns.load(Ordering::Relaxed) as f64 * 1e-9;
+        st
     })
 }
 
