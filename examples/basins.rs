@@ -262,7 +262,11 @@ fn solve(scene: &Scene, s: &Setting, seed: u64) -> Out {
                 }
             })
             .collect();
-        Start::At { step: 1, u }
+        Start::At {
+            step: 1,
+            u,
+            prev: None,
+        }
     } else {
         Start::Reference
     };
@@ -278,6 +282,7 @@ fn solve(scene: &Scene, s: &Setting, seed: u64) -> Out {
         let start = Start::At {
             step: net.steps,
             u: r.u.clone(),
+            prev: None,
         };
         let p = relax_from(&net, &terms, &newton, start, &mut |_, _| {});
         let it = p.steps.iter().map(|st| st.iterations).sum();

@@ -39,7 +39,11 @@ fn solve(s: &Scene, predictor: bool, start: Option<Vec<f64>>) -> Solved {
 fn solve_with(s: &Scene, opts: &SolveOptions, start: Option<Vec<f64>>) -> Solved {
     let net = Network::build(s).unwrap();
     let terms = Terms::<f64>::new(&net);
-    let start = start.map_or(Start::Reference, |u| Start::At { step: 1, u });
+    let start = start.map_or(Start::Reference, |u| Start::At {
+        step: 1,
+        u,
+        prev: None,
+    });
     let r = relax_from(&net, &terms, opts, start, &mut |_, _| {});
     assert!(r.converged());
     Solved {

@@ -166,9 +166,24 @@ fn a_floppy_mode_that_converges_linearly_is_not_called_the_floor() {
             ..Scene::default()
         },
     );
-    let r = run_case(&c, &settings()[..1]);
+    // Under step-control rule 3, the rule the case was found with, every step converges.
+    let mut rule3 = settings()[0].clone();
+    rule3.opts.step_rule = 3;
+    let r = run_case(&c, &[rule3]);
     assert_eq!(r.runs[0].status, Status::Converged);
     assert!(r.unsettled().is_none(), "{:?}", r.unsettled());
+    let j = r.judgement(0).expect("converged");
+    assert!(!j.off_branch && !j.other_basin, "{j:?}");
+    // Under rule 4 (the default) steps 3 and 5, started from the quadratic predictor, stop at
+    // the floor (2.5e-11 and 2.7e-11 of the force scale, inside `FLOOR_ACCEPT`; the steps
+    // after them converge to 1e-12 from there): counted as converged, on the branch, and
+    // never stalled above the floor band as the old floor test stalled at 2e-9.
+    let r = run_case(&c, &settings()[..1]);
+    assert!(
+        matches!(r.runs[0].status, Status::Converged | Status::Floor),
+        "{:?}",
+        r.runs[0].status
+    );
     let j = r.judgement(0).expect("converged");
     assert!(!j.off_branch && !j.other_basin, "{j:?}");
 }

@@ -483,8 +483,8 @@ fn a_folder_keeps_its_step_control_rule() {
     run_ok(&with(a.clone(), &["--step-rule", "1"]));
     // A rule that does not exist is refused with what is allowed.
     let (code, err) = run(&with(
-        small_args(&tmp("step-rule-4")),
-        &["--step-rule", "4"],
+        small_args(&tmp("step-rule-5")),
+        &["--step-rule", "5"],
     ));
     assert_eq!(code, 2, "{err}");
     assert!(

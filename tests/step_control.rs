@@ -118,6 +118,20 @@ fn suite_case(id: usize) -> Network {
             annulus: 17,
             ..s(6.0, 0.1, 0.65, 1e-6, Model::M1, 3, 0.93)
         },
+        266 => Scene {
+            seed: 882,
+            inner: 15,
+            placement: 16,
+            annulus: 24,
+            ..s(11.0, 0.5, 0.59, 1e-8, Model::M3, 3, 0.84)
+        },
+        326 => Scene {
+            seed: 531,
+            inner: 8,
+            placement: 25,
+            annulus: 25,
+            ..s(10.0, 0.5, 0.55, 1e-8, Model::M1, 4, 0.89)
+        },
         _ => unreachable!(),
     };
     Network::build(&scene).unwrap()
@@ -141,7 +155,13 @@ fn rule_3_ends_where_rule_2_does_in_fewer_iterations() {
         ("case 64", suite_case(64), 1e-9),
         ("hard-dr01-nd10", shared("hard-dr01-nd10.json"), 1e-6),
     ] {
-        let r3 = record(&net, &newton());
+        let r3 = record(
+            &net,
+            &SolveOptions {
+                step_rule: 3,
+                ..newton()
+            },
+        );
         let r2 = record(
             &net,
             &SolveOptions {
@@ -162,6 +182,44 @@ fn rule_3_ends_where_rule_2_does_in_fewer_iterations() {
             its(&r3),
             its(&r2)
         );
+    }
+}
+
+/// Rule 4 (the first step in three parts, the quadratic predictor where the branch is smooth)
+/// on the two nearly floppy branch-suite cases (κ̃ = 1e-8) where rule 3 settles in a
+/// neighbouring minimum: 2.7e-6 and 3.9e-6 of the suite's unit away from the 8x protocol's D_far
+/// (case 266 decided in the first step, 326 in the last); rule 4 within 1e-6 of it, the suite's
+/// test (unit max(|D_far|, 1e-3 x force scale x R2)).
+#[test]
+fn rule_4_follows_the_branch_where_rule_3_settles_in_a_neighbouring_minimum() {
+    for (id, r2) in [(266, 11.0), (326, 10.0)] {
+        let net = suite_case(id);
+        let fine = Network {
+            steps: 8 * net.steps,
+            ..net.clone()
+        };
+        let plain = SolveOptions {
+            step_control: false,
+            ..newton()
+        };
+        let reference = record(&fine, &plain);
+        let r4 = record(&net, &newton());
+        let r3 = record(
+            &net,
+            &SolveOptions {
+                step_rule: 3,
+                ..newton()
+            },
+        );
+        assert!(
+            reference.converged && r4.converged && r3.converged,
+            "case {id}"
+        );
+        let unit = reference.d_far.abs().max(1e-3 * net.force_scale() * r2);
+        let off = |r: &Record| (r.d_far - reference.d_far).abs() / unit;
+        assert!(off(&r4) < 1e-6, "case {id}: rule 4 {:e}", off(&r4));
+        assert!(off(&r3) > 1e-6, "case {id}: rule 3 {:e}", off(&r3));
+        assert_eq!(r4.step_rule, Some(4));
     }
 }
 

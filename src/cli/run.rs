@@ -174,6 +174,7 @@ pub(crate) fn cmd_run_state(
                 kept.push(fibernet::run::state::Saved {
                     step: s,
                     u: u.to_vec(),
+                    prev: None,
                 });
             }
         });

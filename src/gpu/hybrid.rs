@@ -113,6 +113,7 @@ impl Host {
             let start = Start::At {
                 step: s,
                 u: self.u.clone(),
+                prev: None,
             };
             let cpu = SolveOptions {
                 predictor,

@@ -52,6 +52,10 @@ fn run_in<T: Real>(
         Some(s) => Start::At {
             step: s.step,
             u: s.u.iter().map(|&x| T::from_f64(x)).collect(),
+            prev: s
+                .prev
+                .as_ref()
+                .map(|p| p.iter().map(|&x| T::from_f64(x)).collect()),
         },
     };
     let relaxed = relax_from(net, &terms_t, opts, start, &mut |step, u: &[T]| {

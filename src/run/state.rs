@@ -24,11 +24,14 @@ use crate::model::network::Network;
 use serde_json::{json, Value};
 
 /// One saved state: the protocol step it was taken after and the displacements (flat,
-/// [ux0, uy0, ux1, ...]).
+/// [ux0, uy0, ux1, ...]); read from a file, also the state of the step before where the file
+/// holds it (`prev`: a run resumed from it goes on exactly as the uninterrupted one under
+/// step-control rule 4, whose quadratic predictor needs it).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Saved {
     pub step: u32,
     pub u: Vec<f64>,
+    pub prev: Option<Vec<f64>>,
 }
 
 /// Writes the state file of `net` with `states` (in step order).
@@ -118,14 +121,30 @@ pub fn from_json(text: &str, net: &Network) -> Result<Saved, String> {
             )))
         }
     };
-    let u = last
+    let flat = displacements(last, k - 1, net)?;
+    // The state of the step before, where the file holds it.
+    let prev = match k.checked_sub(2).map(|i| (i, &states[i])) {
+        Some((i, st)) if st.get("step").and_then(Value::as_u64) == Some(step as u64 - 1) => {
+            Some(displacements(st, i, net)?)
+        }
+        _ => None,
+    };
+    Ok(Saved {
+        step,
+        u: flat,
+        prev,
+    })
+}
+
+/// The displacements of `states[at]` (`st`) of a state file of `net`, flat.
+fn displacements(st: &Value, at: usize, net: &Network) -> Result<Vec<f64>, String> {
+    let u = st
         .get("u")
         .and_then(Value::as_array)
-        .ok_or_else(|| bad(format!("states[{}].u must be a list of [ux, uy]", k - 1)))?;
+        .ok_or_else(|| bad(format!("states[{at}].u must be a list of [ux, uy]")))?;
     if u.len() != net.nodes.len() {
         return Err(bad(format!(
-            "states[{}].u has {} nodes; the network has {}",
-            k - 1,
+            "states[{at}].u has {} nodes; the network has {}",
             u.len(),
             net.nodes.len()
         )));
@@ -139,8 +158,7 @@ pub fn from_json(text: &str, net: &Network) -> Result<Saved, String> {
         });
         let [x, y] = xy.ok_or_else(|| {
             bad(format!(
-                "states[{}].u[{i}] = {p} must be two finite numbers",
-                k - 1
+                "states[{at}].u[{i}] = {p} must be two finite numbers"
             ))
         })?;
         flat.extend([x, y]);
@@ -149,11 +167,8 @@ pub fn from_json(text: &str, net: &Network) -> Result<Saved, String> {
     for &i in &net.fixed {
         let i = i as usize;
         if flat[2 * i] != 0.0 || flat[2 * i + 1] != 0.0 {
-            return Err(bad(format!(
-                "states[{}].u[{i}] moves a clamped node",
-                k - 1
-            )));
+            return Err(bad(format!("states[{at}].u[{i}] moves a clamped node")));
         }
     }
-    Ok(Saved { step, u: flat })
+    Ok(flat)
 }

@@ -2,7 +2,9 @@
 //! minimum lies far from the first-order prediction ([`branch_nonlinearity`],
 //! [`position_miss`]) is checked by two half steps, and subdivided where the check shows that it
 //! jumped branches or that the halves did not follow the branch either ([`controlled_step`]);
-//! also the tangent predictor itself ([`tangent`]). Measured in `docs/accuracy.md` and
+//! also the tangent predictor itself ([`tangent`]), its second-order correction where the
+//! branch is smooth ([`quadratic`], rule 4) and the first protocol step taken in equal parts
+//! ([`FIRST_STEP_PARTS`], rule 4). Measured in `docs/accuracy.md` and
 //! `results/accuracy/branch.md`.
 
 use super::{basin, newton, solve_at, Prepared, SolveOptions, Status, StepStats, Stop};
@@ -36,22 +38,65 @@ pub(super) fn lower_of<T: Real>(
     }
 }
 
-/// The current step-control rule ([`super::SolveOptions::step_rule`]): 3, rule 2 with every
-/// checked (sub-)step solved first to the check's tolerance ([`STEP_CHECK_TOL`]) and polished to
-/// the stop rule only if it stands, so that a step that is subdivided never pays for its last
-/// digits (W: 13 % fewer iterations; the same minima). Rule 2 is the half-step check of
-/// [`controlled_step`] with the position miss, the first step always checked, halves that vouch
-/// only when smooth themselves, and deeper levels started from the halves' loose solves, each
-/// (sub-)step solved to the stop rule before its check. Rule 1 (folders made before rule 2)
-/// checks a step only when its [`branch_nonlinearity`] exceeds [`STEP_CONTROL_RHO`], and lets
+/// The current step-control rule ([`super::SolveOptions::step_rule`]): 4, rule 3 with the first
+/// protocol step taken as [`FIRST_STEP_PARTS`] equal parts, each controlled, and every later
+/// whole protocol step started from the [`quadratic`] predictor where it is smooth and lowers
+/// the energy further (on the branch suite the default then ends on the finer protocols'
+/// branch on every counted case, where rule 3 missed 2: `docs/accuracy.md`). Rule 3 is rule 2
+/// with every checked (sub-)step solved first to the check's tolerance ([`STEP_CHECK_TOL`]) and
+/// polished to the stop rule only if it stands, so that a step that is subdivided never pays for
+/// its last digits (W: 13 % fewer iterations; the same minima). Rule 2 is the half-step check
+/// of [`controlled_step`] with the position miss, the first step always checked, halves that
+/// vouch only when smooth themselves, and deeper levels started from the halves' loose solves,
+/// each (sub-)step solved to the stop rule before its check. Rule 1 (folders made before rule
+/// 2) checks a step only when its [`branch_nonlinearity`] exceeds [`STEP_CONTROL_RHO`], and lets
 /// the halves' agreement alone decide, solving each deeper level from scratch.
-pub const STEP_RULE: u32 = 3;
+pub const STEP_RULE: u32 = 4;
 
 /// The rule of records and sweep folders that name none: they were made before rule 2.
 pub const STEP_RULE_UNNAMED: u32 = 1;
 
 /// The rules [`super::SolveOptions::step_rule`] accepts.
-pub const STEP_RULES: [u32; 3] = [1, 2, 3];
+pub const STEP_RULES: [u32; 4] = [1, 2, 3, 4];
+
+/// Under rule 4 the first protocol step, from the stress-free reference state, is taken as this
+/// many equal parts, one after another, each under step control. The first step's halves are
+/// always checked, but on nearly floppy networks (κ̃ = 1e-8) they can land where the whole
+/// step lands while a finer start follows another branch: branch-suite case 266 ends in the
+/// finer protocols' minimum with the first step in 3 or more parts and not in 1 or 2
+/// (`docs/accuracy.md`).
+pub const FIRST_STEP_PARTS: u32 = 3;
+
+/// Under rule 4 the [`quadratic`] predictor is tried only where its correction to the tangent
+/// predictor is at most this fraction of the tangent's own move (largest over nodes): there
+/// the branch is smooth on the step's scale. On a smooth branch (branch-suite case 326) the
+/// fraction is 0.02 to 0.08 over its ten steps; where floppy modes stiffen one after another
+/// (case 349, κ̃ = 0, 20 steps) it is 0.11 to 9, and the quadratic start, taken there, led to
+/// another basin (scratch traces, `docs/accuracy.md`).
+pub const QUADRATIC_CAP: f64 = 0.1;
+
+/// The quadratic predictor of a step of length h from `u`, the minimum at its start, given
+/// `prev`, the minimum one step length h before it, and `tangent`, the tangent predictor from
+/// `u`: the parabola through `prev` and `u` with the tangent's slope at `u`, extended by h,
+/// prev + 2 (tangent - u). Its correction to the tangent is of the order of h times the
+/// branch's curvature: the first-order predictor's error, which on nearly degenerate minima
+/// (κ̃ = 1e-8) decides the basin Newton falls into (case 326 ends on the finer protocols'
+/// branch from it, on another from the tangent). None where the correction exceeds
+/// [`QUADRATIC_CAP`] of the tangent's move.
+pub fn quadratic<T: Real>(prev: &[T], u: &[T], tangent: &[T]) -> Option<Vec<T>> {
+    let two = T::from_f64(2.0);
+    let q: Vec<T> = prev
+        .iter()
+        .zip(u.iter().zip(tangent))
+        .map(|(&p, (&a, &t))| p + (t - a) * two)
+        .collect();
+    let (mut corr, mut moved) = (0.0f64, 0.0f64);
+    for ((&qv, &t), &a) in q.iter().zip(tangent).zip(u) {
+        corr = corr.max((qv - t).to_f64().abs());
+        moved = moved.max((t - a).to_f64().abs());
+    }
+    (corr.is_finite() && moved > 0.0 && corr <= QUADRATIC_CAP * moved).then_some(q)
+}
 
 /// The step-control rule that a record or sweep folder with `step_control` and `step_rule`
 /// followed: None without step control; one that names no rule was made before rule 2 and
@@ -157,6 +202,16 @@ fn subdivided(rejected: StepStats, parts: &[StepStats]) -> StepStats {
     st
 }
 
+/// The statistics of a protocol step taken as the consecutive `parts` (rule 4's first step):
+/// their iterations, evaluations and sub-steps summed, the worst status, the last residual.
+pub(super) fn in_parts(parts: &[StepStats]) -> StepStats {
+    let mut st = parts[0];
+    st.iterations = 0;
+    st.force_evals = 0;
+    st.presolve_iterations = 0;
+    subdivided(st, parts)
+}
+
 /// `spent` and then the polish `p` of its state: the iterations of both, the polish's verdict.
 fn polished(spent: StepStats, p: StepStats) -> StepStats {
     StepStats {
@@ -179,7 +234,8 @@ struct Solved<T> {
 
 /// Minimises the ramp interval [from, to] from `u`, the minimum at `from`: from the tangent
 /// predictor when `opts` asks for it (computed also when `want_tangent`, for the check;
-/// `given`: the tangent, already known).
+/// `given`: the tangent, already known), or from the [`quadratic`] one where `prev` (the
+/// minimum one interval length before `from`) is given and that lowers the energy further.
 #[allow(clippy::too_many_arguments)]
 fn solve_interval<T: Real>(
     net: &Network,
@@ -190,6 +246,7 @@ fn solve_interval<T: Real>(
     u: &[T],
     want_tangent: bool,
     given: Option<Vec<T>>,
+    prev: Option<&[T]>,
 ) -> Solved<T> {
     let (rest_from, rest_to) = (terms.rest_at_fraction(from), terms.rest_at_fraction(to));
     let tangent = match given {
@@ -198,7 +255,11 @@ fn solve_interval<T: Real>(
         None => None,
     };
     let start = if opts.predictor {
-        lower_of(terms, &rest_to, u.to_vec(), tangent.as_ref())
+        let first = lower_of(terms, &rest_to, u.to_vec(), tangent.as_ref());
+        match (prev, tangent.as_ref()) {
+            (Some(p), Some(t)) => lower_of(terms, &rest_to, first, quadratic(p, u, t).as_ref()),
+            _ => first,
+        }
     } else {
         u.to_vec()
     };
@@ -247,6 +308,7 @@ pub fn position_miss<T: Real>(u0: &[T], tangent: &[T], u1: &[T]) -> f64 {
 /// also above [`STEP_CONTROL_WILD`]. Under rule 3 a checked (sub-)step is solved to
 /// [`STEP_CHECK_TOL`] for its check and polished to the stop rule only where it stands. The
 /// check's iterations are counted in the step's; its sub-steps are those of the accepted path.
+#[allow(clippy::too_many_arguments)]
 pub(super) fn controlled_step<T: Real>(
     net: &Network,
     terms: &Terms<T>,
@@ -255,13 +317,15 @@ pub(super) fn controlled_step<T: Real>(
     interval: (f64, f64),
     u: Vec<T>,
     depth: u32,
+    prev: Option<&[T]>,
 ) -> (Vec<T>, StepStats) {
-    controlled(net, terms, prep, opts, interval, u, depth, None)
+    controlled(net, terms, prep, opts, interval, u, depth, None, prev)
 }
 
 /// [`controlled_step`], the whole interval's solve started from `known` when given (a loose
 /// solve of the same interval from the same start, made by the check one level up: its
-/// iterations are counted there).
+/// iterations are counted there); otherwise from the predictors, the [`quadratic`] one among
+/// them where `prev` is given (the minimum one interval length before `from`).
 #[allow(clippy::too_many_arguments)]
 fn controlled<T: Real>(
     net: &Network,
@@ -272,6 +336,7 @@ fn controlled<T: Real>(
     u: Vec<T>,
     depth: u32,
     known: Option<Solved<T>>,
+    prev: Option<&[T]>,
 ) -> (Vec<T>, StepStats) {
     let check = opts.step_control && prep.newton.is_some() && depth < STEP_CONTROL_DEPTH;
     let (rest_from, rest_to) = (terms.rest_at_fraction(from), terms.rest_at_fraction(to));
@@ -313,7 +378,7 @@ fn controlled<T: Real>(
         }
         None => {
             let first = if deferred { &loose } else { opts };
-            solve_interval(net, terms, prep, first, (from, to), &u, check, None)
+            solve_interval(net, terms, prep, first, (from, to), &u, check, None, prev)
         }
     };
     let st = whole.stats;
@@ -346,8 +411,18 @@ fn controlled<T: Real>(
         .zip(tg)
         .map(|(&a, &b)| a + (b - a) * T::from_f64(0.5))
         .collect();
-    let a = solve_interval(net, terms, prep, &loose, (from, mid), &u, false, Some(half));
-    let b = solve_interval(net, terms, prep, &loose, (mid, to), &a.u, rule2, None);
+    let a = solve_interval(
+        net,
+        terms,
+        prep,
+        &loose,
+        (from, mid),
+        &u,
+        false,
+        Some(half),
+        None,
+    );
+    let b = solve_interval(net, terms, prep, &loose, (mid, to), &a.u, rule2, None, None);
     let spent = StepStats {
         iterations: st.iterations + a.stats.iterations + b.stats.iterations,
         force_evals: st.force_evals + a.stats.force_evals + b.stats.force_evals,
@@ -380,13 +455,13 @@ fn controlled<T: Real>(
     } else {
         (Some(a), Some(b))
     };
-    let (ua, sa) = controlled(net, terms, prep, opts, (from, mid), u, depth + 1, ka);
+    let (ua, sa) = controlled(net, terms, prep, opts, (from, mid), u, depth + 1, ka, None);
     if sa.status == Status::Diverged {
         return (ua, subdivided(spent, &[sa]));
     }
     // The second half's loose solve started from the first's: it holds while the first half
     // was not subdivided (its minimum is then that loose solve's, polished).
     let kb = kb.filter(|_| sa.substeps == 1);
-    let (ub, sb) = controlled(net, terms, prep, opts, (mid, to), ua, depth + 1, kb);
+    let (ub, sb) = controlled(net, terms, prep, opts, (mid, to), ua, depth + 1, kb, None);
     (ub, subdivided(spent, &[sa, sb]))
 }

@@ -450,8 +450,15 @@ pub enum Start<T> {
     Reference,
     /// From displacements `u`, at protocol step `step` (1-based): a state saved after step k
     /// restarts with `step = k`, whose minimisation then costs no iteration if the state was
-    /// converged, and the protocol goes on from there.
-    At { step: u32, u: Vec<T> },
+    /// converged, and the protocol goes on from there. `prev`: the minimum of step k - 1 where
+    /// it is known (for step 1 it is the reference state), which step-control rule 4's
+    /// quadratic predictor of step k + 1 needs for the run to go on exactly as an uninterrupted
+    /// one; without it that step starts from the tangent predictor alone.
+    At {
+        step: u32,
+        u: Vec<T>,
+        prev: Option<Vec<T>>,
+    },
 }
 
 /// What a protocol run prepares once per network: Newton's sparsity pattern and symbolic
@@ -510,6 +517,30 @@ pub(crate) fn predicted<T: Real>(
     let (rest_from, rest_to) = (terms.rest_at_fraction(from), terms.rest_at_fraction(to));
     let tangent = tangent(terms, prep, &rest_from, &rest_to, &u);
     lower_of(terms, &rest_to, u, tangent.as_ref())
+}
+
+/// Rule 4's first protocol step, [0, `to`] from the reference state `u`, as
+/// [`control::FIRST_STEP_PARTS`] equal parts one after another, each under step control.
+fn first_step_in_parts<T: Real>(
+    net: &Network,
+    terms: &Terms<T>,
+    prep: &Prepared<T>,
+    opts: &SolveOptions,
+    to: f64,
+    mut u: Vec<T>,
+) -> (Vec<T>, StepStats) {
+    let k = control::FIRST_STEP_PARTS;
+    let mut parts = Vec::with_capacity(k as usize);
+    for j in 0..k {
+        let part = (to * j as f64 / k as f64, to * (j + 1) as f64 / k as f64);
+        let (u1, st) = controlled_step(net, terms, prep, opts, part, u, 0, None);
+        u = u1;
+        parts.push(st);
+        if st.status == Status::Diverged {
+            break;
+        }
+    }
+    (u, control::in_parts(&parts))
 }
 
 /// The ramp fractions before and after protocol step `s` (1-based) of `net`.
@@ -611,18 +642,33 @@ pub fn relax_prepared<T: Real>(
     each: &mut dyn FnMut(u32, &[T]),
 ) -> Relaxed<T> {
     // The reference state is the minimum of "step 0" (every bond at its rest length).
-    let (first, mut u, minimum_of_previous) = match start {
-        Start::Reference => (1, vec![T::zero(); 2 * net.nodes.len()], true),
-        Start::At { step, u } => (step.max(1), u, false),
+    let reference = || vec![T::zero(); 2 * net.nodes.len()];
+    let (first, mut u, minimum_of_previous, mut resumed_prev) = match start {
+        Start::Reference => (1, reference(), true, None),
+        Start::At { step, u, prev } if step <= 1 => {
+            (1, u, false, prev.or_else(|| Some(reference())))
+        }
+        Start::At { step, u, prev } => (step, u, false, prev),
     };
     let mut steps = Vec::with_capacity(net.steps as usize);
+    // Rule 4: the minimum one protocol step back, for the quadratic predictor.
+    let rule4 = opts.step_control && opts.step_rule >= 4;
+    let mut prev: Option<Vec<T>> = None;
     for s in first..=net.steps {
         let from_minimum = s > first || minimum_of_previous;
         let (u1, st) = if from_minimum {
             let fr = step_fractions(net, s);
-            controlled_step(net, terms, prep, opts, fr, u, 0)
+            let start = rule4.then(|| u.clone());
+            let r = if rule4 && fr.0 == 0.0 {
+                first_step_in_parts(net, terms, prep, opts, fr.1, u)
+            } else {
+                controlled_step(net, terms, prep, opts, fr, u, 0, prev.as_deref())
+            };
+            prev = start;
+            r
         } else {
             // A restart from a saved state: re-minimise its own step, no predictor or control.
+            prev = resumed_prev.take().filter(|_| rule4);
             solve_at(net, terms, prep, opts, &terms.rest_at(s, net.steps), u)
         };
         u = u1;

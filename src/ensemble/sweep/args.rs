@@ -93,8 +93,10 @@ pub struct SweepArgs {
     /// branch is subdivided (scene field `step_control`).
     #[arg(long)]
     pub step_control: Option<bool>,
-    /// Newton with step control: its rule, 3 (the default, the current one), 2 (the rule of
-    /// folders begun before 2026-12-22) or 1 (before 2026-12-17); scene field `step_rule`.
+    /// Newton with step control: its rule, 4 (the default, the current one: rule 3 with the
+    /// first protocol step in three parts and the quadratic predictor), 3 (the rule of folders
+    /// begun before 2026-12-22's second change), 2 (before 2026-12-22) or 1 (before
+    /// 2026-12-17); scene field `step_rule`.
     #[arg(long)]
     pub step_rule: Option<u32>,
     /// Newton: the CPU's factorisation, node-block-auto (the default) or another of `fibernet
