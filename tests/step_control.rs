@@ -26,22 +26,31 @@ fn example() -> Network {
     Network::build(&fibernet::tools::branch::example_scene()).unwrap()
 }
 
+/// The defaults without step control: the plain protocol.
+fn plain() -> SolveOptions {
+    SolveOptions {
+        step_control: false,
+        ..newton()
+    }
+}
+
+/// `net` relaxed by the plain protocol 8x finer: the branch suite's reference.
+fn reference(net: &Network) -> Record {
+    let fine = Network {
+        steps: 8 * net.steps,
+        ..net.clone()
+    };
+    record(&fine, &plain())
+}
+
 /// Relaxes `net` with step control, without it, and without it on a protocol 8x finer (the
 /// reference); asserts that step control ends at the reference's D_far (to 1e-9) and ten whole
 /// steps more than `miss` away from it, so that a control that does nothing fails. Returns the
 /// controlled and the whole-step records.
 fn follows_the_finer_protocol(what: &str, net: &Network, miss: f64) -> (Record, Record) {
-    let fine = Network {
-        steps: 8 * net.steps,
-        ..net.clone()
-    };
-    let plain = SolveOptions {
-        step_control: false,
-        ..newton()
-    };
-    let reference = record(&fine, &plain);
+    let reference = reference(net);
     let controlled = record(net, &newton());
-    let whole = record(net, &plain);
+    let whole = record(net, &plain());
     assert!(reference.converged && controlled.converged && whole.converged);
     assert!(
         rel(controlled.d_far, reference.d_far) < 1e-9,
@@ -194,15 +203,7 @@ fn rule_3_ends_where_rule_2_does_in_fewer_iterations() {
 fn rule_4_follows_the_branch_where_rule_3_settles_in_a_neighbouring_minimum() {
     for (id, r2) in [(266, 11.0), (326, 10.0)] {
         let net = suite_case(id);
-        let fine = Network {
-            steps: 8 * net.steps,
-            ..net.clone()
-        };
-        let plain = SolveOptions {
-            step_control: false,
-            ..newton()
-        };
-        let reference = record(&fine, &plain);
+        let reference = reference(&net);
         let r4 = record(&net, &newton());
         let r3 = record(
             &net,

@@ -9,7 +9,9 @@
 use super::super::pattern::{add_bond_block, add_triplet_block};
 use super::{hinge_blocks, M2};
 use crate::model::energy::Terms;
-use crate::simd::{add, div, dot, du_chunk, load, load2, mul, store, sub, CHUNK, V};
+use crate::simd::{
+    add, bonds4, div, dot, du_chunk, hinges4, mul, store, sub, Bonds4, Hinges4, CHUNK, V,
+};
 use std::arch::x86_64::{
     _mm256_and_pd, _mm256_blendv_pd, _mm256_cmp_pd, _mm256_set1_pd, _mm256_setzero_pd,
     _mm256_sqrt_pd, _CMP_GT_OQ,
@@ -19,21 +21,9 @@ use std::arch::x86_64::{
 #[target_feature(enable = "avx2")]
 fn bond_chunk(t: &Terms<f64>, rest: &[f64], u: &[f64], b: usize, out: &mut [[f64; CHUNK]; 4]) {
     let dus = du_chunk(u, &t.bi[b..], &t.bj[b..]);
-    let (e0s, len0s, rs, ks) = (&t.e0[b..], &t.len0[b..], &rest[b..], &t.k[b..]);
-    let (zero, one, two) = (
-        _mm256_setzero_pd(),
-        _mm256_set1_pd(1.0),
-        _mm256_set1_pd(2.0),
-    );
+    let (zero, one) = (_mm256_setzero_pd(), _mm256_set1_pd(1.0));
     for o in (0..CHUNK).step_by(4) {
-        let du = [load(&dus[0][o..]), load(&dus[1][o..])];
-        let e0 = load2(&e0s[o..]);
-        let (len0, r, k) = (load(&len0s[o..]), load(&rs[o..]), load(&ks[o..]));
-        // bond_stretch
-        let d = [add(e0[0], du[0]), add(e0[1], du[1])];
-        let len = _mm256_sqrt_pd(dot(d, d));
-        let ext = div(add(mul(two, dot(e0, du)), dot(du, du)), add(len, len0));
-        let s = add(ext, sub(len0, r));
+        let Bonds4 { d, len, s, k } = bonds4(t, rest, &dus, b, o);
         // bond_hessian; coincident ends give k I.
         let n = [div(d[0], len), div(d[1], len)];
         let tt = div(s, len);
@@ -54,23 +44,21 @@ fn bond_chunk(t: &Terms<f64>, rest: &[f64], u: &[f64], b: usize, out: &mut [[f64
 fn triplet_chunk(t: &Terms<f64>, u: &[f64], m: usize, out: &mut [[f64; CHUNK]; 12]) {
     let das = du_chunk(u, &t.ti[m..], &t.tj[m..]);
     let dbs = du_chunk(u, &t.ti[m..], &t.tk[m..]);
-    let (e0as, e0bs, cs) = (&t.e0a[m..], &t.e0b[m..], &t.c[m..]);
     let (zero, one, three) = (
         _mm256_setzero_pd(),
         _mm256_set1_pd(1.0),
         _mm256_set1_pd(3.0),
     );
     for o in (0..CHUNK).step_by(4) {
-        let da = [load(&das[0][o..]), load(&das[1][o..])];
-        let db = [load(&dbs[0][o..]), load(&dbs[1][o..])];
-        let (e0a, e0b, c) = (load2(&e0as[o..]), load2(&e0bs[o..]), load(&cs[o..]));
-        let a = [add(e0a[0], da[0]), add(e0a[1], da[1])];
-        let b = [add(e0b[0], db[0]), add(e0b[1], db[1])];
-        let (aa, bb) = (dot(a, a), dot(b, b));
-        let on = _mm256_and_pd(
-            _mm256_cmp_pd::<_CMP_GT_OQ>(aa, zero),
-            _mm256_cmp_pd::<_CMP_GT_OQ>(bb, zero),
-        );
+        let Hinges4 {
+            a,
+            b,
+            aa,
+            bb,
+            c,
+            on,
+            ..
+        } = hinges4(t, (&das, &dbs), m, o);
         let (la, lb) = (_mm256_sqrt_pd(aa), _mm256_sqrt_pd(bb));
         let ah: [V; 2] = [div(a[0], la), div(a[1], la)];
         let bh: [V; 2] = [div(b[0], lb), div(b[1], lb)];
