@@ -128,7 +128,7 @@ fn main() {
     println!("| solves | {} |", st.solves);
     if factor == "sparse" {
         println!(
-            "| host CPU per realization (its Newton without the linear algebra, two symbolic analyses; per-thread CPU time) | {:.1} ms |",
+            "| host CPU per realization (its Newton without the linear algebra, its symbolic analyses; per-thread CPU time) | {:.1} ms |",
             1e3 * st.host_cpu_s / count.max(1) as f64
         );
     }

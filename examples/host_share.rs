@@ -10,8 +10,10 @@
 //! `gpu::newton::thread_cpu_ns`, ticks in 4 ms steps) less that time is what the device path
 //! leaves on the host
 //! (line searches and their evaluations, the predictor's and the step control's bookkeeping),
-//! to which the device path adds its two symbolic analyses and slot images (the room pass and
-//! the worker's, timed here as the device path makes them). One thread, no device: no
+//! to which the device path adds the symbolic analysis and slot image that its room pass makes
+//! (timed here as the device path makes them), and for a realization that takes a slot after
+//! the first ones (refill) a second, its worker's: the first slots' workers take the room
+//! pass's. One thread, no device: no
 //! contention with an emulated GPU (on lavapipe the same per-thread time is inflated by the
 //! emulator's threads on the same cores).
 
@@ -71,10 +73,10 @@ fn main() {
     let opts = SolveOptions::default_for::<f64>(Method::Newton);
     println!("# The device Newton's host share, measured on the CPU\n");
     println!(
-        "Made by `cargo run --release --example host_share -- {count}` (one thread; W realizations placement = annulus = k). Per realization: its time on one thread (wall time, the machine otherwise idle) through the default Newton with the CPU's linear algebra behind the `Linear` seam, the time inside that linear algebra (assembly, factorisations, solves), the difference (what the device path leaves on the worker), and one symbolic analysis with its slot image as the device path makes them (it makes two: the room pass and the worker). Milliseconds.\n"
+        "Made by `cargo run --release --example host_share -- {count}` (one thread; W realizations placement = annulus = k). Per realization: its time on one thread (wall time, the machine otherwise idle) through the default Newton with the CPU's linear algebra behind the `Linear` seam, the time inside that linear algebra (assembly, factorisations, solves), the difference (what the device path leaves on the worker), and one symbolic analysis with its slot image as the device path makes them (one per realization that takes a slot at the start, whose worker takes the room pass's; two per realization that takes a slot later, whose worker makes its own). Milliseconds.\n"
     );
-    println!("| k | iterations | Newton, all | linear algebra | host Newton | symbolic + image | host share (Newton + 2 images) |\n|---|---|---|---|---|---|---|");
-    let (mut shares, mut cpu_total) = (Vec::new(), 0.0);
+    println!("| k | iterations | Newton, all | linear algebra | host Newton | symbolic + image | host share, first slots (Newton + 1 image) | host share, refilled (Newton + 2 images) |\n|---|---|---|---|---|---|---|---|");
+    let (mut shares, mut first, mut cpu_total) = (Vec::new(), Vec::new(), 0.0);
     for k in 0..count {
         let scene = Scene {
             nd: 20,
@@ -105,13 +107,15 @@ fn main() {
         let share = host + 2.0 * image_s;
         cpu_total += cpu_s + image_s;
         shares.push(share);
+        first.push(host + image_s);
         let its: usize = r.steps.iter().map(|s| s.iterations).sum();
         println!(
-            "| {k} | {its} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
+            "| {k} | {its} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
             1e3 * cpu_s,
             1e3 * lin_s,
             1e3 * host,
             1e3 * image_s,
+            1e3 * (host + image_s),
             1e3 * share
         );
     }
@@ -119,13 +123,20 @@ fn main() {
     let median = shares[shares.len() / 2];
     let mean = shares.iter().sum::<f64>() / shares.len() as f64;
     let cpu_mean = cpu_total / shares.len() as f64;
+    let first_mean = first.iter().sum::<f64>() / first.len() as f64;
     println!(
-        "\nHost share per realization: median {:.1} ms, mean {:.1} ms; the CPU Newton's own time per realization (its linear algebra included, without the device path's second symbolic analysis): mean {:.1} ms. Host cores running only these shares cap the device path at about {:.0} W realizations/s on 16 cores (16 / mean), whatever the device's speed: {:.1}x what the same 16 cores give running CPU Newton at this mean ({:.0}/s), if both scale linearly.",
+        "\nHost share per realization, refilled: median {:.1} ms, mean {:.1} ms; the CPU Newton's own time per realization (its linear algebra included, without the device path's second symbolic analysis): mean {:.1} ms. Host cores running only these shares cap the device path at about {:.0} W realizations/s on 16 cores (16 / mean), whatever the device's speed: {:.1}x what the same 16 cores give running CPU Newton at this mean ({:.0}/s), if both scale linearly.",
         1e3 * median,
         1e3 * mean,
         1e3 * cpu_mean,
         16.0 / mean,
         cpu_mean / mean,
         16.0 / cpu_mean
+    );
+    println!(
+        "\nFor realizations that take a slot at the start (a batch that fits in the slots at once): mean {:.1} ms, capping 16 cores at about {:.0}/s, {:.1}x.",
+        1e3 * first_mean,
+        16.0 / first_mean,
+        cpu_mean / first_mean
     );
 }

@@ -126,8 +126,9 @@ pub struct DeviceNewtonStats {
     pub solves: u64,
     /// CPU time of the host's share, in seconds (sparse factor, Linux; 0 elsewhere): the
     /// workers' threads (each realization's Newton but its linear algebra: the line searches'
-    /// evaluations, its symbolic analysis and slot image) and the room pass's symbolic
-    /// analyses, measured per thread ([`thread_cpu_ns`]), so waiting on the device is not in it.
+    /// evaluations; and, for a realization that took a slot after the first ones, its symbolic
+    /// analysis and slot image) and the room pass's symbolic analyses, measured per thread
+    /// ([`thread_cpu_ns`]), so waiting on the device is not in it.
     pub host_cpu_s: f64,
 }
 

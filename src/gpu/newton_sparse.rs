@@ -21,7 +21,8 @@
 //!
 //! The realizations go through at most `--gpu-slots` slots (1,024 if not given, at most 4,096,
 //! fewer where the adapter's binding limit holds fewer), each slot with the room of the largest
-//! realization's factor ([`SlotRoom`], from one symbolic pass over the queue): a slot whose
+//! realization's factor ([`SlotRoom`], from one symbolic pass over the queue, whose images the
+//! first slots' workers take instead of making their own): a slot whose
 //! realization finishes takes the next one before the next round (in-flight refill), so the
 //! device is not left waiting on a batch's slowest realization. `--gpu-no-refill` runs batches
 //! of that many one after another instead (for comparison: the same results, bit for bit). The
@@ -208,26 +209,43 @@ pub fn relax_newton_sparse_with(
     (out, total)
 }
 
-/// A realization's solver arrays, block pattern and slot image (factor structure and terms).
-fn image_of(net: &Network, wg: u32) -> Result<(Terms<f64>, Pattern, SlotImage), GpuError> {
+/// A realization's solver arrays, its pattern's DOF numbering and free DOFs (the pattern
+/// itself is not kept: the device holds the structure), and its slot image (factor structure
+/// and terms).
+type Image = (Terms<f64>, Vec<u32>, usize, SlotImage);
+
+/// [`Image`] of `net`.
+fn image_of(net: &Network, wg: u32) -> Result<Image, GpuError> {
     let t = Terms::<f64>::new(net);
     let p = Pattern::with_factorization(&t, Factorization::NodeBlockSimplicial);
     let im = SlotImage::with_assembly(&p, &t, wg)?;
-    Ok((t, p, im))
+    Ok((t, p.dofs().to_vec(), p.n(), im))
 }
 
 /// The room every slot needs for `nets`: the largest of their images' (one symbolic pass on
-/// all cores; the workers make their patterns again). Adds the pass's CPU time to `host_ns`.
-fn room_of(gpu: &Gpu, nets: &[&Network], host_ns: &AtomicU64) -> Result<SlotRoom, GpuError> {
+/// all cores), and the images of the first `keep` realizations, which take the slots first
+/// and are handed to their workers (the others' workers make theirs again: keeping every
+/// image would hold them all in memory at once). Adds the pass's CPU time to `host_ns`.
+fn room_of(
+    gpu: &Gpu,
+    nets: &[&Network],
+    keep: usize,
+    host_ns: &AtomicU64,
+) -> Result<(SlotRoom, Vec<Option<Image>>), GpuError> {
     use rayon::prelude::*;
-    nets.par_iter()
-        .map(|n| {
+    let each: Vec<(SlotRoom, Option<Image>)> = nets
+        .par_iter()
+        .enumerate()
+        .map(|(m, n)| {
             let t0 = thread_cpu_ns();
-            let room = SlotRoom::of(&image_of(n, gpu.wg)?.2);
+            let im = image_of(n, gpu.wg)?;
+            let room = SlotRoom::of(&im.3);
             add_cpu_since(host_ns, t0);
-            Ok(room)
+            Ok((room, (m < keep).then_some(im)))
         })
-        .try_reduce(SlotRoom::default, |a, b| Ok(a.max(b)))
+        .collect::<Result<_, GpuError>>()?;
+    let room = each.iter().fold(SlotRoom::default(), |a, (b, _)| a.max(*b));
+    Ok((room, each.into_iter().map(|(_, im)| im).collect()))
 }
 
 /// Adds the calling thread's CPU time since `t0` ([`thread_cpu_ns`]) to `total`.
@@ -255,16 +273,18 @@ fn refilled(
         return Ok(DeviceNewtonStats::default());
     }
     let host_ns = AtomicU64::new(0);
-    let room = room_of(gpu, nets, &host_ns)?;
+    let (room, mut kept) = room_of(gpu, nets, max_slots.min(n), &host_ns)?;
     // At least one slot: where even one does not fit, `SparseBatch::slots` says so.
     let fit = (gpu.batch_limits().max_binding_bytes / room.bytes().max(1)) as usize;
     let n_slots = max_slots.min(n).min(fit.max(1));
+    kept.truncate(n_slots);
     let mut dev = SparseBatch::slots(gpu, room, n_slots, None)?;
     let (req_tx, req_rx) = channel::<(usize, Request)>();
     let wg = gpu.wg;
     let stats = std::thread::scope(|sc| {
-        // A host thread running realization m's Newton in slot s.
-        let spawn = |s: usize, m: usize| {
+        // A host thread running realization m's Newton in slot s, from the image `room_of`
+        // kept for it, if any.
+        let spawn = |s: usize, m: usize, image: Option<Image>| {
             let (tx, rx) = channel();
             let req_tx = req_tx.clone();
             let net = nets[m];
@@ -272,11 +292,9 @@ fn refilled(
             let h = sc.spawn(move || {
                 let t0 = thread_cpu_ns();
                 // `room_of` made the same image: it cannot fail here.
-                let (t, pattern, im) = image_of(net, wg).expect("the image room_of made");
+                let (t, dofs, n, im) =
+                    image.unwrap_or_else(|| image_of(net, wg).expect("the image room_of made"));
                 req_tx.send((s, Request::Load(Box::new(im)))).ok()?;
-                // The device holds the structure: only the numbering stays on the host.
-                let (dofs, n) = (pattern.dofs().to_vec(), pattern.n());
-                drop(pattern);
                 let lin = SparseLinear {
                     slot: s,
                     dofs,
@@ -294,8 +312,8 @@ fn refilled(
         };
         let mut handles: Vec<_> = (0..n).map(|_| None).collect();
         let mut rep_tx = Vec::new();
-        for (s, h) in handles.iter_mut().enumerate().take(n_slots) {
-            let (tx, handle) = spawn(s, s);
+        for ((s, h), image) in handles.iter_mut().enumerate().zip(kept) {
+            let (tx, handle) = spawn(s, s, image);
             rep_tx.push(tx);
             *h = Some(handle);
         }
@@ -309,7 +327,7 @@ fn refilled(
             if next == n {
                 return None;
             }
-            let (tx, h) = spawn(s, next);
+            let (tx, h) = spawn(s, next, None);
             handles[next] = Some(h);
             occupant[s] = next;
             next += 1;
