@@ -297,6 +297,7 @@ fn scatter_triplet<T: Real>(f: &mut [T], i: u32, j: u32, k: u32, fj: [T; 2], fk:
 
 /// Total energy and the force on every node (fixed nodes included: their forces are the
 /// reactions that D_far measures). `u` and `f` are flat [x0, y0, x1, y1, ...].
+///
 /// In f64, where the CPU has AVX2, four terms at a time (`energy/avx2.rs`), bit for bit the
 /// same.
 pub fn forces<T: Real>(t: &Terms<T>, rest: &[T], u: &[T], f: &mut [T]) -> Energy<T> {

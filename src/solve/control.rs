@@ -24,18 +24,23 @@ pub(super) fn tangent<T: Real>(
     newton::tangent_step(terms, prep.newton.as_ref()?, u, before, after)
 }
 
-/// `next` when it has a lower energy than `u` at rest lengths `rest`, else `u`.
-pub(super) fn lower_of<T: Real>(
+/// The lowest-energy state at rest lengths `rest` of `u` and the `others` that are given, each
+/// evaluated once; the first of equals (`u` before the others).
+pub(super) fn lowest<'a, T: Real>(
     terms: &Terms<T>,
     rest: &[T],
-    u: Vec<T>,
-    next: Option<&Vec<T>>,
+    u: &'a [T],
+    others: impl IntoIterator<Item = Option<&'a [T]>>,
 ) -> Vec<T> {
     let e = |v: &[T]| crate::model::energy::energy(terms, rest, v).total();
-    match next {
-        Some(n) if e(n) < e(&u) => n.clone(),
-        _ => u,
+    let (mut best, mut e_best) = (u, e(u));
+    for v in others.into_iter().flatten() {
+        let ev = e(v);
+        if ev < e_best {
+            (best, e_best) = (v, ev);
+        }
     }
+    best.to_vec()
 }
 
 /// The current step-control rule ([`super::SolveOptions::step_rule`]): 4, rule 3 with the first
@@ -202,14 +207,35 @@ fn subdivided(rejected: StepStats, parts: &[StepStats]) -> StepStats {
     st
 }
 
-/// The statistics of a protocol step taken as the consecutive `parts` (rule 4's first step):
-/// their iterations, evaluations and sub-steps summed, the worst status, the last residual.
-pub(super) fn in_parts(parts: &[StepStats]) -> StepStats {
-    let mut st = parts[0];
-    st.iterations = 0;
-    st.force_evals = 0;
-    st.presolve_iterations = 0;
-    subdivided(st, parts)
+/// Rule 4's first protocol step, [0, `to`] from the reference state `u`, as
+/// [`FIRST_STEP_PARTS`] equal parts one after another, each under step control. Its statistics:
+/// the parts' iterations, evaluations and sub-steps summed, the worst status, the last residual.
+pub(super) fn first_step_in_parts<T: Real>(
+    net: &Network,
+    terms: &Terms<T>,
+    prep: &Prepared<T>,
+    opts: &SolveOptions,
+    to: f64,
+    mut u: Vec<T>,
+) -> (Vec<T>, StepStats) {
+    let k = FIRST_STEP_PARTS;
+    let mut parts = Vec::with_capacity(k as usize);
+    for j in 0..k {
+        let part = (to * j as f64 / k as f64, to * (j + 1) as f64 / k as f64);
+        let (u1, st) = controlled_step(net, terms, prep, opts, part, u, 0, None);
+        u = u1;
+        parts.push(st);
+        if st.status == Status::Diverged {
+            break;
+        }
+    }
+    let none = StepStats {
+        iterations: 0,
+        force_evals: 0,
+        presolve_iterations: 0,
+        ..parts[0]
+    };
+    (u, subdivided(none, &parts))
 }
 
 /// `spent` and then the polish `p` of its state: the iterations of both, the polish's verdict.
@@ -255,11 +281,11 @@ fn solve_interval<T: Real>(
         None => None,
     };
     let start = if opts.predictor {
-        let first = lower_of(terms, &rest_to, u.to_vec(), tangent.as_ref());
-        match (prev, tangent.as_ref()) {
-            (Some(p), Some(t)) => lower_of(terms, &rest_to, first, quadratic(p, u, t).as_ref()),
-            _ => first,
-        }
+        let quad = match (prev, tangent.as_ref()) {
+            (Some(p), Some(t)) => quadratic(p, u, t),
+            _ => None,
+        };
+        lowest(terms, &rest_to, u, [tangent.as_deref(), quad.as_deref()])
     } else {
         u.to_vec()
     };

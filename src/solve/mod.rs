@@ -23,7 +23,7 @@ pub use control::{
     STEP_CONTROL_MISS, STEP_CONTROL_RHO, STEP_CONTROL_WILD, STEP_RULE, STEP_RULES,
     STEP_RULE_UNNAMED,
 };
-use control::{controlled_step, lower_of, tangent};
+use control::{controlled_step, first_step_in_parts, lowest, tangent};
 use serde::Serialize;
 
 /// Which minimiser (the one enum for flags, scene files and records).
@@ -516,31 +516,7 @@ pub(crate) fn predicted<T: Real>(
     let (from, to) = step_fractions(net, s);
     let (rest_from, rest_to) = (terms.rest_at_fraction(from), terms.rest_at_fraction(to));
     let tangent = tangent(terms, prep, &rest_from, &rest_to, &u);
-    lower_of(terms, &rest_to, u, tangent.as_ref())
-}
-
-/// Rule 4's first protocol step, [0, `to`] from the reference state `u`, as
-/// [`control::FIRST_STEP_PARTS`] equal parts one after another, each under step control.
-fn first_step_in_parts<T: Real>(
-    net: &Network,
-    terms: &Terms<T>,
-    prep: &Prepared<T>,
-    opts: &SolveOptions,
-    to: f64,
-    mut u: Vec<T>,
-) -> (Vec<T>, StepStats) {
-    let k = control::FIRST_STEP_PARTS;
-    let mut parts = Vec::with_capacity(k as usize);
-    for j in 0..k {
-        let part = (to * j as f64 / k as f64, to * (j + 1) as f64 / k as f64);
-        let (u1, st) = controlled_step(net, terms, prep, opts, part, u, 0, None);
-        u = u1;
-        parts.push(st);
-        if st.status == Status::Diverged {
-            break;
-        }
-    }
-    (u, control::in_parts(&parts))
+    lowest(terms, &rest_to, &u, [tangent.as_deref()])
 }
 
 /// The ramp fractions before and after protocol step `s` (1-based) of `net`.
