@@ -126,7 +126,17 @@ fn main() {
         st.failed_factorizations as f64 / dev_its.max(1) as f64
     );
     println!("| solves | {} |", st.solves);
+    let evals: usize = dev
+        .iter()
+        .flat_map(|r| &r.steps)
+        .map(|s| s.force_evals)
+        .sum();
+    println!("| trial-point evaluations (energy and forces), all | {evals} |");
     if factor == "sparse" {
+        println!(
+            "| of them on the device (the full steps' and curves' first, in the request that solves for them) | {} |",
+            st.evaluations
+        );
         println!(
             "| host CPU per realization (its Newton without the linear algebra, its symbolic analyses; per-thread CPU time) | {:.1} ms |",
             1e3 * st.host_cpu_s / count.max(1) as f64

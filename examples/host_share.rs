@@ -21,48 +21,29 @@ use fibernet::gpu::sparse::SlotImage;
 use fibernet::model::energy::Terms;
 use fibernet::model::network::Network;
 use fibernet::model::scene::Scene;
-use fibernet::solve::newton::{solve_in_place, Factor, Factorization, Linear, Pattern};
+use fibernet::solve::newton::{CpuLinear, Factorization, Pattern};
 use fibernet::solve::{relax_prepared, Method, Prepared, SolveOptions, Start};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::Instant;
 
-/// The CPU's linear algebra behind the `Linear` seam, timed.
-struct Timed {
-    pat: Pattern,
-    terms: Terms<f64>,
-    st: Mutex<(Vec<f64>, Vec<f64>, Factor, f64)>,
-}
-
-impl Timed {
-    fn timed<R>(&self, f: impl FnOnce(&mut (Vec<f64>, Vec<f64>, Factor, f64)) -> R) -> R {
-        let mut st = self.st.lock().expect("lock");
-        let t0 = Instant::now();
-        let r = f(&mut st);
-        st.3 += t0.elapsed().as_secs_f64();
-        r
-    }
-}
-
-impl Linear for Timed {
-    fn dofs(&self) -> &[u32] {
-        self.pat.dofs()
-    }
-    fn n(&self) -> usize {
-        self.pat.n()
-    }
-    fn assemble(&self, u: Vec<f64>, frac: f64) -> f64 {
-        self.timed(|(vals, _, _, _)| {
-            let rest = self.terms.rest_at_fraction(frac);
-            self.pat.assemble(&self.terms, &rest, &u, vals);
-            self.pat.diag_scale(vals)
-        })
-    }
-    fn factor(&self, mu: f64) -> bool {
-        self.timed(|(vals, work, f, _)| self.pat.factor_into(vals, mu, work, f))
-    }
-    fn solve(&self, rhs: &mut [f64]) {
-        self.timed(|(_, _, f, _)| solve_in_place(f, rhs))
-    }
+/// Realization `net`'s Newton through the CPU's linear algebra behind the `Linear` seam,
+/// evaluating the full steps' and curves' first trial points there where `evaluate`: its
+/// iterations, its time on this thread and the time inside the linear algebra.
+fn timed(
+    net: &Network,
+    terms: &Terms<f64>,
+    opts: &SolveOptions,
+    evaluate: bool,
+) -> (usize, f64, f64, usize, usize) {
+    let lin = Arc::new(CpuLinear::new(terms, evaluate));
+    let c0 = Instant::now();
+    let prep = Prepared::with_linear(terms, opts, lin.clone());
+    let r = relax_prepared(net, terms, &prep, opts, Start::Reference, &mut |_, _| {});
+    let all = c0.elapsed().as_secs_f64();
+    assert!(r.converged(), "converged");
+    let its = r.steps.iter().map(|s| s.iterations).sum();
+    let evals = r.steps.iter().map(|s| s.force_evals).sum();
+    (its, all, lin.seconds(), evals, lin.evaluations())
 }
 
 fn main() {
@@ -73,10 +54,11 @@ fn main() {
     let opts = SolveOptions::default_for::<f64>(Method::Newton);
     println!("# The device Newton's host share, measured on the CPU\n");
     println!(
-        "Made by `cargo run --release --example host_share -- {count}` (one thread; W realizations placement = annulus = k). Per realization: its time on one thread (wall time, the machine otherwise idle) through the default Newton with the CPU's linear algebra behind the `Linear` seam, the time inside that linear algebra (assembly, factorisations, solves), the difference (what the device path leaves on the worker), and one symbolic analysis with its slot image as the device path makes them (one per realization that takes a slot at the start, whose worker takes the room pass's; two per realization that takes a slot later, whose worker makes its own). Milliseconds.\n"
+        "Made by `cargo run --release --example host_share -- {count}` (one thread; W realizations placement = annulus = k). Per realization: its time on one thread (wall time, the machine otherwise idle) through the default Newton with the CPU's linear algebra behind the `Linear` seam (`solve::newton::CpuLinear`), the time inside that linear algebra, and the difference: what the device path leaves on the worker. Twice: with every line-search evaluation on the host (`host evals`), and with the full step's and the curve's first trial points evaluated by the linear algebra in the same request, as the device does (`device evals`; timed inside the linear algebra). Then one symbolic analysis with its slot image as the device path makes them (one per realization that takes a slot at the start, whose worker takes the room pass's; two per realization that takes a slot later, whose worker makes its own). The host share is the host Newton plus those images. Milliseconds; `evals` is all the trial points' evaluations, `by device` those the linear algebra made.\n"
     );
-    println!("| k | iterations | Newton, all | linear algebra | host Newton | symbolic + image | host share, first slots (Newton + 1 image) | host share, refilled (Newton + 2 images) |\n|---|---|---|---|---|---|---|---|");
-    let (mut shares, mut first, mut cpu_total) = (Vec::new(), Vec::new(), 0.0);
+    println!("| k | iterations | evals | by device | Newton, all | host Newton, host evals | host Newton, device evals | symbolic + image | host share, first slots | host share, refilled |\n|---|---|---|---|---|---|---|---|---|---|");
+    let (mut before, mut shares, mut first, mut cpu_total) =
+        (Vec::new(), Vec::new(), Vec::new(), 0.0);
     for k in 0..count {
         let scene = Scene {
             nd: 20,
@@ -90,48 +72,46 @@ fn main() {
         let pat = Pattern::with_factorization(&terms, Factorization::NodeBlockSimplicial);
         let im = SlotImage::with_assembly(&pat, &terms, 64).expect("an image");
         let image_s = t0.elapsed().as_secs_f64();
-        drop(im);
-        let f = pat.new_factor().expect("a factor");
-        let lin = Arc::new(Timed {
-            pat,
-            terms: terms.clone(),
-            st: Mutex::new((Vec::new(), Vec::new(), f, 0.0)),
-        });
-        let c0 = Instant::now();
-        let prep = Prepared::with_linear(&terms, &opts, lin.clone());
-        let r = relax_prepared(&net, &terms, &prep, &opts, Start::Reference, &mut |_, _| {});
-        let cpu_s = c0.elapsed().as_secs_f64();
-        assert!(r.converged(), "realization {k} converged");
-        let lin_s = lin.st.lock().expect("lock").3;
-        let host = cpu_s - lin_s;
-        let share = host + 2.0 * image_s;
+        drop((im, pat));
+        let (its, cpu_s, lin_s, evals, _) = timed(&net, &terms, &opts, false);
+        let (its_d, all_d, lin_d, evals_d, by_dev) = timed(&net, &terms, &opts, true);
+        assert_eq!(
+            (its, evals),
+            (its_d, evals_d),
+            "realization {k}: the same path"
+        );
+        let (host, host_d) = (cpu_s - lin_s, all_d - lin_d);
         cpu_total += cpu_s + image_s;
-        shares.push(share);
-        first.push(host + image_s);
-        let its: usize = r.steps.iter().map(|s| s.iterations).sum();
+        before.push(host + 2.0 * image_s);
+        shares.push(host_d + 2.0 * image_s);
+        first.push(host_d + image_s);
         println!(
-            "| {k} | {its} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
+            "| {k} | {its} | {evals} | {by_dev} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
             1e3 * cpu_s,
-            1e3 * lin_s,
             1e3 * host,
+            1e3 * host_d,
             1e3 * image_s,
-            1e3 * (host + image_s),
-            1e3 * share
+            1e3 * (host_d + image_s),
+            1e3 * (host_d + 2.0 * image_s)
         );
     }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     shares.sort_by(f64::total_cmp);
     let median = shares[shares.len() / 2];
-    let mean = shares.iter().sum::<f64>() / shares.len() as f64;
+    let (mean_d, mean_h) = (mean(&shares), mean(&before));
     let cpu_mean = cpu_total / shares.len() as f64;
-    let first_mean = first.iter().sum::<f64>() / first.len() as f64;
+    let first_mean = mean(&first);
     println!(
-        "\nHost share per realization, refilled: median {:.1} ms, mean {:.1} ms; the CPU Newton's own time per realization (its linear algebra included, without the device path's second symbolic analysis): mean {:.1} ms. Host cores running only these shares cap the device path at about {:.0} W realizations/s on 16 cores (16 / mean), whatever the device's speed: {:.1}x what the same 16 cores give running CPU Newton at this mean ({:.0}/s), if both scale linearly.",
+        "\nHost share per realization, refilled, with the device's evaluations: median {:.1} ms, mean {:.1} ms (every evaluation on the host: mean {:.1} ms); the CPU Newton's own time per realization (its linear algebra included, without the device path's second symbolic analysis): mean {:.1} ms. Host cores running only these shares cap the device path at about {:.0} W realizations/s on 16 cores (16 / mean; {:.0}/s with every evaluation on the host), whatever the device's speed: {:.1}x what the same 16 cores give running CPU Newton at this mean ({:.0}/s), if both scale linearly ({:.1}x).",
         1e3 * median,
-        1e3 * mean,
+        1e3 * mean_d,
+        1e3 * mean_h,
         1e3 * cpu_mean,
-        16.0 / mean,
-        cpu_mean / mean,
-        16.0 / cpu_mean
+        16.0 / mean_d,
+        16.0 / mean_h,
+        cpu_mean / mean_d,
+        16.0 / cpu_mean,
+        cpu_mean / mean_h
     );
     println!(
         "\nFor realizations that take a slot at the start (a batch that fits in the slots at once): mean {:.1} ms, capping 16 cores at about {:.0}/s, {:.1}x.",

@@ -137,6 +137,22 @@ fn device_newton_on_the_sparse_factor_lands_in_cpu_newtons_minimum() {
         .into_iter()
         .map(|r| r.expect("every realization ran"))
         .collect();
+    // Most trial points are evaluated on the device, in the request that solves for them
+    // (the full steps' and the curves' first; the rest, and the protocol's own, on the host).
+    let evals: usize = dev
+        .iter()
+        .flat_map(|r| &r.steps)
+        .map(|s| s.force_evals)
+        .sum();
+    eprintln!(
+        "evaluations: {} of {evals} on the device",
+        stats.evaluations
+    );
+    assert!(
+        2 * stats.evaluations as usize > evals,
+        "{} of {evals} evaluations on the device",
+        stats.evaluations
+    );
     assert_in_cpu_minimum(&nets, &dev, &opts);
     // The CPU's own factorisation on the device: the CPU's Newton iterations, but for rounding
     // (a device may fuse multiply-adds) that can steer a floppy network's path slightly.

@@ -57,7 +57,7 @@ fn every_shader_validates_with_naga_f64() {
 }
 
 #[test]
-fn the_sparse_factor_module_validates_with_naga_and_has_its_three_kernels() {
+fn the_sparse_factor_module_validates_with_naga_and_has_its_four_kernels() {
     let src = fibernet::gpu::sparse::shader_source(64, 30_000);
     let m = naga::front::wgsl::parse_str(&src)
         .unwrap_or_else(|e| panic!("sparse WGSL does not parse:\n{}", e.emit_to_string(&src)));
@@ -70,7 +70,15 @@ fn the_sparse_factor_module_validates_with_naga_and_has_its_three_kernels() {
     }
     let mut names: Vec<&str> = m.entry_points.iter().map(|e| e.name.as_str()).collect();
     names.sort();
-    assert_eq!(names, ["sparse_assemble", "sparse_factor", "sparse_solve"]);
+    assert_eq!(
+        names,
+        [
+            "sparse_assemble",
+            "sparse_eval",
+            "sparse_factor",
+            "sparse_solve"
+        ]
+    );
 }
 
 #[test]

@@ -247,3 +247,105 @@ fn the_hessian_assembled_on_the_device_matches_the_cpus() {
     }
     eprintln!("largest differences: values {worst_v:e}, solves {worst_x:e}");
 }
+
+/// The trial points' energy and forces evaluated on the device (`sparse_eval`, in the round
+/// that solves for the step) against their twin, `Problem::eval` on the CPU at the same point
+/// (the base plus the device's solution scattered to the free DOFs) and the rest lengths of the
+/// state's ramp fraction: in one batch of the small varied networks and W, at the state's
+/// displacements and at a base of the host's, at two fractions. The forces within 1e-13 of
+/// their largest norm-wise (each term's arithmetic and each node's order of sums are the CPU's;
+/// a device may fuse multiply-adds), the energy within 1e-12 relative (the device sums the
+/// terms by a workgroup's partial sums, the CPU one after another). A slot asked for no
+/// evaluation gets none.
+#[test]
+fn the_trial_points_evaluated_on_the_device_match_the_cpus() {
+    use fibernet::gpu::sparse::SlotImage;
+    use fibernet::solve::newton::EvalBase;
+    use fibernet::solve::Problem;
+    let gpu = open_for_test(true).expect("an f64 adapter");
+    let mut nets = small_varied();
+    nets.push(Network::build(&Scene::default()).expect("W builds"));
+    let ts: Vec<Terms<f64>> = nets.iter().map(Terms::new).collect();
+    let pats: Vec<Pattern> = ts
+        .iter()
+        .map(|t| Pattern::with_factorization(t, Factorization::NodeBlockSimplicial))
+        .collect();
+    let images: Vec<SlotImage> = pats
+        .iter()
+        .zip(&ts)
+        .map(|(p, t)| SlotImage::with_assembly(p, t, gpu.wg).expect("a block pattern"))
+        .collect();
+    let mut dev = SparseBatch::of_images(&gpu, &images, None).expect("the sparse batch");
+    let (mut worst_f, mut worst_e) = (0.0f64, 0.0f64);
+    for (round, (frac, amp)) in [(0.3, 0.02), (1.0, 0.05)].into_iter().enumerate() {
+        let seed = |m: usize, k: u64| 60 + 11 * round as u64 + 3 * m as u64 + k;
+        let us: Vec<Vec<f64>> = ts
+            .iter()
+            .enumerate()
+            .map(|(m, t)| random(2 * t.n_nodes, amp, seed(m, 0)))
+            .collect();
+        for (m, u) in us.iter().enumerate() {
+            dev.set_state(m, u, frac);
+        }
+        let rhs: Vec<Vec<f64>> = pats
+            .iter()
+            .enumerate()
+            .map(|(m, p)| random(p.n(), 0.01, seed(m, 1)))
+            .collect();
+        // Realization m: at the state (m even), at a base of the host's (m odd, but the last),
+        // none (the last).
+        let bases: Vec<Option<EvalBase>> = ts
+            .iter()
+            .enumerate()
+            .map(|(m, t)| match m {
+                _ if m + 1 == ts.len() && round == 0 => None,
+                _ if m % 2 == 0 => Some(EvalBase::State),
+                _ => Some(EvalBase::At(random(2 * t.n_nodes, amp, seed(m, 2)))),
+            })
+            .collect();
+        let shifts = vec![Some(1.0); nets.len()];
+        let refs: Vec<Option<&[f64]>> = rhs.iter().map(|v| Some(v.as_slice())).collect();
+        let at: Vec<Option<&EvalBase>> = bases.iter().map(Option::as_ref).collect();
+        let r = dev
+            .round_eval(&shifts, &refs, &at, true)
+            .expect("the device factorises, solves and evaluates");
+        for (m, ((t, p), base)) in ts.iter().zip(&pats).zip(&bases).enumerate() {
+            assert_eq!(r.verdicts[m], Some(true), "realization {m} factors");
+            let Some(base) = base else {
+                assert!(r.evaluated[m].is_none(), "realization {m}: not asked");
+                continue;
+            };
+            let ev = r.evaluated[m].as_ref().expect("evaluated");
+            let mut x = match base {
+                EvalBase::State => us[m].clone(),
+                EvalBase::At(b) => b.clone(),
+            };
+            let mut d = vec![0.0; x.len()];
+            p.scatter(r.solved[m].as_ref().expect("solved"), &mut d);
+            x.iter_mut().zip(&d).for_each(|(x, d)| *x += d);
+            let rest = t.rest_at_fraction(frac);
+            let prob = Problem {
+                terms: t,
+                rest: &rest,
+                scale: 1.0,
+            };
+            let mut f = vec![0.0; x.len()];
+            let e = prob.eval(&x, &mut f).total();
+            let mut free = Vec::new();
+            p.gather(&f, &mut free);
+            let ef = normwise(&ev.forces, &free);
+            let ee = (ev.energy - e).abs() / e.abs();
+            assert!(
+                ef <= 1e-13,
+                "frac {frac}, realization {m}: forces differ by {ef:e}"
+            );
+            assert!(
+                ee <= 1e-12,
+                "frac {frac}, realization {m}: energy {} against {e}",
+                ev.energy
+            );
+            (worst_f, worst_e) = (worst_f.max(ef), worst_e.max(ee));
+        }
+    }
+    eprintln!("largest differences: forces {worst_f:e}, energy {worst_e:e} relative");
+}

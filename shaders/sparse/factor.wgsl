@@ -41,7 +41,7 @@ struct Info {
     o_vals: u32, o_lx: u32, o_d: u32, o_x: u32,
     o_rhs: u32, o_li: u32, o_rpos: u32, nnz: u32,
     // The assembly's (assemble.wgsl): sizes, then offsets in sym, then in num.
-    nbond: u32, ntrip: u32, ndg: u32, pad3: u32,
+    nbond: u32, ntrip: u32, ndg: u32, nnode: u32,
     o_bt: u32, o_tt: u32, o_gptr: u32, o_gidx: u32,
     o_dg: u32, o_bg: u32, o_tg: u32, o_u: u32,
     o_scr: u32, o_sc: u32,
@@ -50,7 +50,10 @@ struct Info {
     o_flvl: u32, o_frow: u32, o_fptr: u32, o_fcol: u32,
     o_fpos: u32, o_blvl: u32, o_bcol: u32, o_fplan: u32,
     // The solves' teams by level (BlockImage::solve_plan): forward, then backward.
-    o_splan: u32, pad0: u32, pad1: u32, pad2: u32,
+    o_splan: u32,
+    // The evaluation's (eval.wgsl): offsets in sym, then in num.
+    o_dof: u32, o_iptr: u32, o_ient: u32,
+    o_tr: u32, o_fo: u32, pad0: u32, pad1: u32,
 }
 
 // Per slot and round, written by the host before each round: what the round does for the slot

@@ -124,6 +124,8 @@ pub struct DeviceNewtonStats {
     /// Assembly requests (one per Newton iteration and per predictor or correction).
     pub assemblies: u64,
     pub solves: u64,
+    /// Trial points the device evaluated for the line searches (`sparse_eval`).
+    pub evaluations: u64,
     /// CPU time of the host's share, in seconds (sparse factor, Linux; 0 elsewhere): the
     /// workers' threads (each realization's Newton but its linear algebra: the line searches'
     /// evaluations; and, for a realization that took a slot after the first ones, its symbolic
@@ -154,6 +156,7 @@ impl std::ops::AddAssign for DeviceNewtonStats {
         self.failed_factorizations += o.failed_factorizations;
         self.assemblies += o.assemblies;
         self.solves += o.solves;
+        self.evaluations += o.evaluations;
         self.host_cpu_s += o.host_cpu_s;
     }
 }

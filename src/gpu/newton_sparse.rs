@@ -13,7 +13,12 @@
 //! assembly is one displacement field (about 35 KB on W, against 0.44 MB of values), and the
 //! host threads do only the line searches. A factorisation and the solve Newton makes with it
 //! are one request (`Linear::factor_solve`): the device solves in the same submission when the
-//! factor is positive definite. The server on the calling thread runs rounds, as
+//! factor is positive definite, and where Newton asks (`Linear::factor_solve_eval`) it also
+//! evaluates the trial point the solution makes (`sparse_eval`: the full step u + d, or the
+//! curve's u + d + d2 at t = 1) and sends back its energy and forces with the solution, so
+//! that most of the line searches' evaluations (about three in four on W) cost the host
+//! nothing and no round of their own. Where the rest lengths' ramp fraction does not give the
+//! host's rest lengths bit for bit, or under rule `sign-error`, the host evaluates itself. The server on the calling thread runs rounds, as
 //! `gpu::newton`'s does: once every live realization has a request, it runs one submission (the
 //! assemblies, the factorisations, the solves) with one read-back, and answers. The arithmetic
 //! is the CPU's own, so device and CPU Newton take the same path to round-off
@@ -37,7 +42,7 @@ use super::sparse::{SlotImage, SlotRoom, SparseBatch};
 use super::{GpuError, GpuOptions};
 use crate::model::energy::Terms;
 use crate::model::network::Network;
-use crate::solve::newton::{Factorization, Linear, Pattern};
+use crate::solve::newton::{EvalBase, Evaluation, Factorization, Linear, Pattern};
 use crate::solve::{relax_prepared, Prepared, Relaxed, SolveOptions, Start};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::mpsc::{channel, Receiver, Sender};
@@ -61,8 +66,9 @@ enum Request {
     /// Solve this vector with the last factor.
     Solve(Vec<f64>),
     /// Factor as `Factor` does, then solve this vector with that factor if it is positive
-    /// definite, in the same submission.
-    FactorSolve(Option<(Vec<f64>, f64)>, f64, Vec<f64>),
+    /// definite, and where a base is given evaluate the energy and forces at the base plus the
+    /// solution, in the same submission.
+    FactorSolve(Option<(Vec<f64>, f64)>, f64, Vec<f64>, Option<EvalBase>),
     /// The realization is finished.
     Done,
 }
@@ -71,8 +77,9 @@ enum Request {
 enum Reply {
     Factored(bool),
     Solved(Vec<f64>),
-    /// The verdict, and the solution where it was positive definite.
-    FactorSolved(bool, Option<Vec<f64>>),
+    /// The verdict, and the solution (with the evaluation, where asked) where it was positive
+    /// definite.
+    FactorSolved(bool, Option<Vec<f64>>, Option<Evaluation>),
 }
 
 /// One realization's handle on the device's sparse factor (`newton::Linear`). Its shifts are
@@ -86,6 +93,9 @@ pub struct SparseLinear {
     /// The state of the last assembly until it goes to the device with the next factorisation
     /// request (None then: later shifts of the same Hessian send none).
     state: Mutex<Option<(Vec<f64>, f64)>>,
+    /// Whether the device evaluates trial points for this realization (its terms are the
+    /// exact energy's: not under rule `sign-error`, nor the naive formulation).
+    evaluates: bool,
     tx: Sender<(usize, Request)>,
     rx: Mutex<Receiver<Reply>>,
 }
@@ -139,13 +149,40 @@ impl Linear for SparseLinear {
     /// One request: the device factorises and, if that succeeds, solves in the same
     /// submission, so a Newton step's linear algebra is one round, not two.
     fn factor_solve(&self, mu: f64, rhs: &mut [f64]) -> bool {
+        self.factor_solve_at(mu, rhs, None).0
+    }
+
+    fn evaluates(&self) -> bool {
+        self.evaluates
+    }
+
+    /// One request, as [`SparseLinear::factor_solve`], with the trial point's evaluation
+    /// (`sparse_eval`) in the same submission.
+    fn factor_solve_eval(
+        &self,
+        mu: f64,
+        rhs: &mut [f64],
+        at: EvalBase,
+    ) -> (bool, Option<Evaluation>) {
+        self.factor_solve_at(mu, rhs, self.evaluates.then_some(at))
+    }
+}
+
+impl SparseLinear {
+    /// The factorisation, solve and (with `at`) evaluation as one request.
+    fn factor_solve_at(
+        &self,
+        mu: f64,
+        rhs: &mut [f64],
+        at: Option<EvalBase>,
+    ) -> (bool, Option<Evaluation>) {
         let state = self.state.lock().expect("state lock").take();
-        match self.ask(Request::FactorSolve(state, mu, rhs.to_vec())) {
-            Some(Reply::FactorSolved(true, Some(x))) => {
+        match self.ask(Request::FactorSolve(state, mu, rhs.to_vec(), at)) {
+            Some(Reply::FactorSolved(true, Some(x), ev)) => {
                 rhs.copy_from_slice(&x);
-                true
+                (true, ev)
             }
-            _ => false,
+            _ => (false, None),
         }
     }
 }
@@ -300,6 +337,7 @@ fn refilled(
                     dofs,
                     n,
                     state: Mutex::new(None),
+                    evaluates: !t.sign_error && !t.naive,
                     tx: req_tx,
                     rx: Mutex::new(rx),
                 };
@@ -387,11 +425,15 @@ fn serve(
         // Every live realization waits: one round, one submission.
         let mut shifts = vec![None; n];
         let mut rhs: Vec<Option<&[f64]>> = vec![None; n];
+        let mut evals: Vec<Option<&EvalBase>> = vec![None; n];
         for (s, p) in pending.iter().enumerate() {
             let (state, mu, v) = match p {
                 Some(Request::Factor(state, mu)) => (state, Some(*mu), None),
                 Some(Request::Solve(v)) => (&None, None, Some(v.as_slice())),
-                Some(Request::FactorSolve(state, mu, v)) => (state, Some(*mu), Some(v.as_slice())),
+                Some(Request::FactorSolve(state, mu, v, at)) => {
+                    evals[s] = at.as_ref();
+                    (state, Some(*mu), Some(v.as_slice()))
+                }
                 _ => continue,
             };
             // Every assembly is followed by a factorisation request, which brings its state:
@@ -403,19 +445,21 @@ fn serve(
             shifts[s] = mu;
             rhs[s] = v;
         }
-        let (factored, solved) = dev.round(&shifts, &rhs, true)?;
+        let round = dev.round_eval(&shifts, &rhs, &evals, true)?;
         if let Some(f) = failure() {
             return Err(GpuError::Lost(f));
         }
         st.rounds += 1;
         st.slot_rounds += n as u64;
-        for (s, (f, x)) in factored.into_iter().zip(solved).enumerate() {
+        let answers = round.verdicts.into_iter().zip(round.solved);
+        for (s, ((f, x), ev)) in answers.zip(round.evaluated).enumerate() {
             let both = matches!(pending[s], Some(Request::FactorSolve(..)));
             st.factorizations += u64::from(f.is_some());
             st.failed_factorizations += u64::from(f == Some(false));
             st.solves += u64::from(x.is_some());
+            st.evaluations += u64::from(ev.is_some());
             let reply = match (f, x) {
-                (Some(ok), x) if both => Reply::FactorSolved(ok, x),
+                (Some(ok), x) if both => Reply::FactorSolved(ok, x, ev),
                 (Some(ok), _) => Reply::Factored(ok),
                 (None, Some(x)) => Reply::Solved(x),
                 (None, None) => continue,

@@ -24,8 +24,12 @@
 //! (`shaders/sparse/assemble.wgsl`): each term's local entries into a scratch, then each stored
 //! value summed from its entries in `Pattern::assemble`'s order (`Pattern::assembly_image`), and
 //! the diagonal scale, before the next factorisation in the same submission
-//! ([`SparseBatch::factor_some_scaled`] takes shifts relative to that scale). The device Newton
-//! runs on it by default (`gpu::newton_sparse`; `--gpu-factor band` runs the band kernels
+//! ([`SparseBatch::factor_some_scaled`] takes shifts relative to that scale). A round can also
+//! evaluate a trial point where it solves ([`SparseBatch::round_eval`], `sparse_eval` in
+//! `shaders/sparse/eval.wgsl`, the twin of `Problem::eval`): the energy and the free DOFs' forces
+//! at a base (the state, or the host's) plus the solution, so that Newton's line search takes
+//! its full step's and its curve's first trial point from the request that solved for them.
+//! The device Newton runs on it by default (`gpu::newton_sparse`; `--gpu-factor band` runs the band kernels
 //! instead).
 //!
 //! Length: one batch type and its kernels' host side — the slot images and room, the buffers
@@ -37,7 +41,9 @@ use super::batch::Sections;
 use super::device::read_spans;
 use super::GpuError;
 use crate::model::energy::Terms;
-use crate::solve::newton::{AssemblyImage, BlockImage, LevelPlan, Pattern, SolvePlan};
+use crate::solve::newton::{
+    AssemblyImage, BlockImage, EvalBase, Evaluation, LevelPlan, Pattern, SolvePlan,
+};
 use bytemuck::{Pod, Zeroable};
 use std::sync::Arc;
 
@@ -52,6 +58,8 @@ const OP_FACTOR: u32 = 1;
 const OP_SOLVE: u32 = 2;
 const OP_ASSEMBLE: u32 = 4;
 const OP_RELATIVE: u32 = 8;
+const OP_EVAL: u32 = 16;
+const OP_EVAL_STATE: u32 = 32;
 
 /// What a slot holds of one realization: its factor's structure (`Pattern::block_image`) with
 /// the plans its kernels run it by at one workgroup size (`BlockImage::level_plan`,
@@ -78,6 +86,36 @@ struct Assembly {
     bonds: Vec<f64>,
     hinges: Vec<f64>,
     order: AssemblyImage,
+    /// Each node's first free DOF (u32::MAX when clamped), and each node's incident terms in
+    /// the order `energy::forces` adds them (`eval.wgsl`: id << 3 | role).
+    dof: Vec<u32>,
+    inc_ptr: Vec<u32>,
+    inc: Vec<u32>,
+}
+
+/// Each node's incident terms of `t` in the order `energy::forces` adds their forces to it:
+/// the bonds in order (role 0 at end j, 1 at end i), then the hinges (2 at the outer node j, 3
+/// at k, 4 at the middle node i), as (node pointers, entries id << 3 | role).
+fn incidence(t: &Terms<f64>) -> (Vec<u32>, Vec<u32>) {
+    let bonds = (0..t.n_bonds()).flat_map(|b| [(t.bj[b], b, 0), (t.bi[b], b, 1)]);
+    let hinges =
+        (0..t.n_triplets()).flat_map(|m| [(t.tj[m], m, 2), (t.tk[m], m, 3), (t.ti[m], m, 4)]);
+    let all: Vec<(u32, usize, u32)> = bonds.chain(hinges).collect();
+    let mut ptr = vec![0u32; t.n_nodes + 1];
+    for &(n, _, _) in &all {
+        ptr[n as usize + 1] += 1;
+    }
+    for i in 0..t.n_nodes {
+        ptr[i + 1] += ptr[i];
+    }
+    let mut next = ptr.clone();
+    let mut inc = vec![0u32; all.len()];
+    for (n, id, role) in all {
+        let at = &mut next[n as usize];
+        inc[*at as usize] = (id as u32) << 3 | role;
+        *at += 1;
+    }
+    (ptr, inc)
 }
 
 impl SlotImage {
@@ -114,6 +152,7 @@ impl SlotImage {
         let hinges = (0..t.n_triplets())
             .flat_map(|m| [t.e0a[m][0], t.e0a[m][1], t.e0b[m][0], t.e0b[m][1], t.c[m]])
             .collect();
+        let (inc_ptr, inc) = incidence(t);
         im.asm = Some(Assembly {
             n_nodes: t.n_nodes as u32,
             ends: pairs(&t.bi, &t.bj),
@@ -121,6 +160,9 @@ impl SlotImage {
             bonds,
             hinges,
             order: pattern.assembly_image(),
+            dof: pattern.dofs().to_vec(),
+            inc_ptr,
+            inc,
         });
         Ok(im)
     }
@@ -135,10 +177,11 @@ impl SlotImage {
 /// `shaders/lib/hessian.wgsl`, its own module beside the kernel table's) for workgroup size `wg` and a loop budget per dispatch of `budget` iterations.
 pub fn shader_source(wg: u32, budget: u32) -> String {
     format!(
-        "alias real = f64;\nconst WG: u32 = {wg}u;\nconst BUDGET: u32 = {budget}u;\n{}\n{}\n{}",
+        "alias real = f64;\nconst WG: u32 = {wg}u;\nconst BUDGET: u32 = {budget}u;\n{}\n{}\n{}\n{}",
         super::device::HESSIAN,
         include_str!("../../shaders/sparse/factor.wgsl"),
-        include_str!("../../shaders/sparse/assemble.wgsl")
+        include_str!("../../shaders/sparse/assemble.wgsl"),
+        include_str!("../../shaders/sparse/eval.wgsl")
     )
 }
 
@@ -166,7 +209,7 @@ struct Info {
     nbond: u32,
     ntrip: u32,
     ndg: u32,
-    pad3: u32,
+    nnode: u32,
     o_bt: u32,
     o_tt: u32,
     o_gptr: u32,
@@ -190,7 +233,13 @@ struct Info {
     // The factorisation by levels (per level team size and steps) and the solves' teams.
     o_fplan: u32,
     o_splan: u32,
-    pad: [u32; 3],
+    // The evaluation's: offsets in `sym`, then in `num`.
+    o_dof: u32,
+    o_iptr: u32,
+    o_ient: u32,
+    o_tr: u32,
+    o_fo: u32,
+    pad: [u32; 2],
 }
 
 /// A slot's round (`Ctl` in the shader): what it does for the slot (`OP_*`, written with the
@@ -233,9 +282,21 @@ impl SlotRoom {
         sym += 3 * im.factor.team.len() as u32 + b.b_lvl.len() as u32;
         let mut num = im.nnz as u32 + 4 * nl + 9 * nb;
         if let Some(a) = &im.asm {
-            sym += len(&[&a.ends, &a.nodes, &a.order.ptr, &a.order.idx, &a.order.diag]);
+            sym += len(&[
+                &a.ends,
+                &a.nodes,
+                &a.order.ptr,
+                &a.order.idx,
+                &a.order.diag,
+                &a.dof,
+                &a.inc_ptr,
+                &a.inc,
+            ]);
             let (nbond, ntrip) = (a.ends.len() as u32 / 2, a.nodes.len() as u32 / 3);
-            num += 5 * nbond + 5 * ntrip + 2 * a.n_nodes + 16 * nbond + 36 * ntrip + 2;
+            // Terms, u, the scratch, four scalars, then the evaluation's trial point and
+            // forces.
+            num += 5 * nbond + 5 * ntrip + 2 * a.n_nodes + 16 * nbond + 36 * ntrip + 4;
+            num += 2 * a.n_nodes + 2 * nb;
         }
         SlotRoom {
             sym,
@@ -278,6 +339,7 @@ pub(crate) struct SparseKernels {
     factor: wgpu::ComputePipeline,
     solve: wgpu::ComputePipeline,
     assemble: wgpu::ComputePipeline,
+    eval: wgpu::ComputePipeline,
 }
 
 impl SparseKernels {
@@ -308,6 +370,7 @@ impl SparseKernels {
             factor: pipeline("sparse_factor"),
             solve: pipeline("sparse_solve"),
             assemble: pipeline("sparse_assemble"),
+            eval: pipeline("sparse_eval"),
             layout,
         }
     }
@@ -543,12 +606,19 @@ impl<'g> SparseBatch<'g> {
             f.o_gptr = push(&mut sym, base, &a.order.ptr);
             f.o_gidx = push(&mut sym, base, &a.order.idx);
             f.o_dg = push(&mut sym, base, &a.order.diag);
+            f.nnode = a.n_nodes;
+            f.o_dof = push(&mut sym, base, &a.dof);
+            f.o_iptr = push(&mut sym, base, &a.inc_ptr);
+            f.o_ient = push(&mut sym, base, &a.inc);
             let (nbond, ntrip) = (f.nbond as usize, f.ntrip as usize);
             f.o_bg = num.take(5 * nbond);
             f.o_tg = num.take(5 * ntrip);
             f.o_u = num.take(2 * a.n_nodes as usize);
             f.o_scr = num.take(16 * nbond + 36 * ntrip);
-            f.o_sc = num.take(2);
+            // The ramp fraction (in), the diagonal scale and the evaluation's energy (out).
+            f.o_sc = num.take(4);
+            f.o_tr = num.take(2 * a.n_nodes as usize);
+            f.o_fo = num.take(2 * nb);
             let terms: Vec<f64> = a.bonds.iter().chain(&a.hinges).copied().collect();
             if !terms.is_empty() {
                 q.write_buffer(&self.num, 8 * f.o_bg as u64, bytemuck::cast_slice(&terms));
@@ -750,8 +820,25 @@ impl<'g> SparseBatch<'g> {
         rhs: &[Option<&[f64]>],
         scaled: bool,
     ) -> Result<(Vec<Option<bool>>, Vec<Option<Vec<f64>>>), GpuError> {
+        let none = vec![None; self.len()];
+        let r = self.round_eval(shifts, rhs, &none, scaled)?;
+        Ok((r.verdicts, r.solved))
+    }
+
+    /// [`SparseBatch::round`], and for the slots with a base (`evals[r]`, which need a right-hand
+    /// side and an image with terms) the energy and the free DOFs' forces at the base plus the
+    /// solution, at the ramp fraction of the last state set (`sparse_eval`, the twin of
+    /// `Problem::eval`), in the same submission, where the solution was made.
+    pub fn round_eval(
+        &mut self,
+        shifts: &[Option<f64>],
+        rhs: &[Option<&[f64]>],
+        evals: &[Option<&EvalBase>],
+        scaled: bool,
+    ) -> Result<Round, GpuError> {
         assert_eq!(shifts.len(), self.len());
         assert_eq!(rhs.len(), self.len());
+        assert_eq!(evals.len(), self.len());
         if self.gpu.desc.software {
             if let Some(r) = (0..self.len())
                 .position(|r| rhs[r].is_some() && self.solve_iters[r] > SOFTWARE_SOLVE_LIMIT)
@@ -781,15 +868,30 @@ impl<'g> SparseBatch<'g> {
                 );
             }
         }
+        for (r, e) in evals.iter().enumerate() {
+            let Some(e) = e else { continue };
+            let n = self.nodes[r].expect("an evaluation needs a slot image with its terms");
+            assert!(rhs[r].is_some(), "slot {r}: an evaluation needs a solve");
+            if let EvalBase::At(x) = e {
+                assert_eq!(x.len(), 2 * n, "the evaluation's base of slot {r}");
+                let o = 8 * self.info[r].o_tr as u64;
+                q.write_buffer(&self.num, o, bytemuck::cast_slice(x));
+            }
+        }
         let asm = self.pending_ops();
         let assembles = asm.iter().any(|&a| a != 0);
         let rel = if scaled { OP_RELATIVE } else { 0 };
         let ops: Vec<u32> = asm
             .iter()
-            .zip(shifts.iter().zip(rhs))
-            .map(|(&a, (m, v))| {
+            .zip(shifts.iter().zip(rhs).zip(evals))
+            .map(|(&a, ((m, v), e))| {
                 a | if m.is_some() { OP_FACTOR | rel } else { 0 }
                     | if v.is_some() { OP_SOLVE } else { 0 }
+                    | match e {
+                        Some(EvalBase::State) => OP_EVAL | OP_EVAL_STATE,
+                        Some(EvalBase::At(_)) => OP_EVAL,
+                        None => 0,
+                    }
             })
             .collect();
         self.set_ops(ops.into_iter());
@@ -803,8 +905,11 @@ impl<'g> SparseBatch<'g> {
         if rhs.iter().any(Option::is_some) {
             passes.push((&self.kernels.solve, 1));
         }
+        if evals.iter().any(Option::is_some) {
+            passes.push((&self.kernels.eval, 1));
+        }
         self.run(&passes);
-        // The flags, and only the solved vectors.
+        // The flags, and only the solved vectors, then the evaluations' forces and energies.
         let mut spans: Vec<(&wgpu::Buffer, u64, u64)> = vec![(&self.ctl, 0, self.ctl.size())];
         spans.extend(
             self.info
@@ -813,6 +918,10 @@ impl<'g> SparseBatch<'g> {
                 .filter(|(_, v)| v.is_some())
                 .map(|(f, _)| (&self.num, 8 * f.o_rhs as u64, 16 * f.nb as u64)),
         );
+        for (f, _) in self.info.iter().zip(evals).filter(|(_, e)| e.is_some()) {
+            spans.push((&self.num, 8 * f.o_fo as u64, 16 * f.nb as u64));
+            spans.push((&self.num, 8 * (f.o_sc as u64 + 2), 8));
+        }
         let g = self.gpu;
         let mut back = read_spans(&g.device, &g.queue, &spans)?.into_iter();
         let ctl: Vec<Ctl> = bytemuck::pod_collect_to_vec(&back.next().expect("the flags"));
@@ -830,7 +939,7 @@ impl<'g> SparseBatch<'g> {
                 Some(_) => Ok(Some(c.stat == 1)),
             })
             .collect::<Result<_, _>>()?;
-        let solved = rhs
+        let solved: Vec<Option<Vec<f64>>> = rhs
             .iter()
             .zip(&verdicts)
             .map(|(v, ok)| {
@@ -839,6 +948,33 @@ impl<'g> SparseBatch<'g> {
                 x.filter(|_| *ok != Some(false))
             })
             .collect();
-        Ok((verdicts, solved))
+        let evaluated = evals
+            .iter()
+            .zip(&solved)
+            .map(|(e, x)| {
+                e.as_ref()?;
+                let forces: Vec<f64> =
+                    bytemuck::pod_collect_to_vec(&back.next().expect("the forces"));
+                let energy: Vec<f64> =
+                    bytemuck::pod_collect_to_vec(&back.next().expect("the energy"));
+                x.as_ref().map(|_| Evaluation {
+                    energy: energy[0],
+                    forces,
+                })
+            })
+            .collect();
+        Ok(Round {
+            verdicts,
+            solved,
+            evaluated,
+        })
     }
+}
+
+/// What one [`SparseBatch::round_eval`] gives per slot: the factorisation's verdict, the
+/// solution and the evaluation (None where not asked, or where the factor they needed failed).
+pub struct Round {
+    pub verdicts: Vec<Option<bool>>,
+    pub solved: Vec<Option<Vec<f64>>>,
+    pub evaluated: Vec<Option<Evaluation>>,
 }

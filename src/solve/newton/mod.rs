@@ -67,8 +67,10 @@ mod pattern;
 mod block;
 mod levels;
 mod continuation;
+mod cpu_linear;
 
 pub use continuation::*;
+pub use cpu_linear::CpuLinear;
 pub use hessian::*;
 pub use pattern::*;
 
@@ -144,6 +146,8 @@ pub struct NewtonState<'a, T> {
     pub factorizations: usize,
     /// Iterations that took the stretch-restoring curved step.
     pub curved: usize,
+    /// Evaluations (of `evals`) that the linear algebra made ([`Linear::factor_solve_eval`]).
+    pub device_evals: usize,
     pub params: NewtonParams,
     best_res: f64,
     since_best: usize,
@@ -192,6 +196,7 @@ impl<'a, T: Real> NewtonState<'a, T> {
             evals: 1,
             factorizations: 0,
             curved: 0,
+            device_evals: 0,
             params,
             since_best: 0,
             vals: Vec::new(),
@@ -201,24 +206,39 @@ impl<'a, T: Real> NewtonState<'a, T> {
         }
     }
 
-    fn eval_at(&mut self, p: &Problem<T>, a: T) -> (T, T) {
+    /// The slope phi'(a) = -F(u + a d).d and the energy at u + a d (into `trial`, forces into
+    /// `f_trial`), or at a = 1 the linear algebra's evaluation `pre` of u + d where it made one.
+    fn eval_at(&mut self, p: &Problem<T>, a: T, pre: Option<Evaluation>) -> (T, T) {
         for ((t, &x), &d) in self.trial.iter_mut().zip(&self.u).zip(&self.d) {
             *t = x + a * d;
         }
-        let e = p.eval(&self.trial, &mut self.f_trial).total();
-        self.evals += 1;
+        let e = self.evaluate(p, pre);
         (-dot(&self.f_trial, &self.d), e)
     }
 
-    /// Energy at x(t) = u + t d + t^2 d2 (into `trial`, forces into `f_trial`) and the slope
+    /// The energy at `trial` and its forces into `f_trial`: `pre` where the linear algebra
+    /// evaluated it, `p.eval` otherwise.
+    fn evaluate(&mut self, p: &Problem<T>, pre: Option<Evaluation>) -> T {
+        self.evals += 1;
+        match pre {
+            Some(ev) => {
+                self.pat.scatter(&ev.forces, &mut self.f_trial);
+                self.device_evals += 1;
+                T::from_f64(ev.energy)
+            }
+            None => p.eval(&self.trial, &mut self.f_trial).total(),
+        }
+    }
+
+    /// Energy at x(t) = u + t d + t^2 d2 (into `trial`, forces into `f_trial`; at t = 1 the
+    /// linear algebra's evaluation `pre` where it made one) and the slope
     /// phi'(t) = -F(x(t)).(d + 2 t d2).
-    fn eval_curve(&mut self, p: &Problem<T>, t: f64) -> (f64, f64) {
+    fn eval_curve(&mut self, p: &Problem<T>, t: f64, pre: Option<Evaluation>) -> (f64, f64) {
         let (tt, t2) = (T::from_f64(t), T::from_f64(t * t));
         for i in 0..self.trial.len() {
             self.trial[i] = self.u[i] + tt * self.d[i] + t2 * self.d2[i];
         }
-        let e = p.eval(&self.trial, &mut self.f_trial).total().to_f64();
-        self.evals += 1;
+        let e = self.evaluate(p, pre).to_f64();
         let two_t = T::from_f64(2.0 * t);
         let mut s = T::zero();
         for i in 0..self.trial.len() {
@@ -236,10 +256,16 @@ impl<'a, T: Real> NewtonState<'a, T> {
         let fac = self.fac.as_mut()?;
         let mu = self.params.correction_shift * h;
         self.pat.gather(&self.f_trial, &mut self.rhs);
-        if !self
+        // The curve at t = 1 is `trial` (u + d) plus the correction: the linear algebra
+        // evaluates it where it can.
+        let at = self
             .pat
-            .factor_solve_into(&self.vals, mu, &mut self.work, fac, &mut self.rhs)
-        {
+            .evaluates_at(p.rest)
+            .then(|| EvalBase::At(self.trial.iter().map(|x| x.to_f64()).collect()));
+        let (ok, pre) =
+            self.pat
+                .factor_solve_eval_into(&self.vals, mu, &mut self.work, fac, &mut self.rhs, at);
+        if !ok {
             return None;
         }
         self.factorizations += 1;
@@ -251,7 +277,7 @@ impl<'a, T: Real> NewtonState<'a, T> {
         let ok = |e: f64, s: f64, t: f64| {
             e.is_finite() && s.is_finite() && e <= e0 - 1e-4 * t * s0 + noise && s <= sigma * s0
         };
-        let (e1, s1) = self.eval_curve(p, 1.0);
+        let (e1, s1) = self.eval_curve(p, 1.0, pre);
         if !ok(e1, s1, 1.0) {
             return None;
         }
@@ -269,7 +295,7 @@ impl<'a, T: Real> NewtonState<'a, T> {
             }
             // Secant root of phi' between 0 (slope -s0) and t (slope s), within [1.5 t, 4 t].
             let tn = (t * s0 / (s0 + s)).clamp(1.5 * t, 4.0 * t);
-            let (en, sn) = self.eval_curve(p, tn);
+            let (en, sn) = self.eval_curve(p, tn, None);
             if !(en.is_finite() && sn.is_finite() && en < e) {
                 break;
             }
@@ -298,12 +324,16 @@ impl<T: Real> Minimizer<T> for NewtonState<'_, T> {
         // The right-hand side first: the factorisation and its solve are one request where the
         // linear algebra is a device's.
         self.pat.gather(&self.f, &mut self.rhs);
-        let Some(lambda) = self.pat.factor_shifted_solve_into(
+        // The full step's trial point u + d is evaluated by the linear algebra where it can, in
+        // the same request.
+        let evaluate = self.pat.evaluates_at(p.rest);
+        let Some((lambda, mut pre)) = self.pat.factor_shifted_solve_eval_into(
             &self.vals,
             self.lambda,
             &mut self.work,
             fac,
             &mut self.rhs,
+            evaluate,
         ) else {
             return false;
         };
@@ -328,7 +358,7 @@ impl<T: Real> Minimizer<T> for NewtonState<'_, T> {
         let mut accepted: Option<(f64, f64)> = None;
         let mut first = true;
         for _ in 0..self.params.max_evals {
-            let (s, e) = self.eval_at(p, T::from_f64(a));
+            let (s, e) = self.eval_at(p, T::from_f64(a), pre.take());
             let (s, e) = (s.to_f64(), e.to_f64());
             let finite = s.is_finite() && e.is_finite();
             let e_ok = finite && e <= e0 + 1e-4 * a * s0.to_f64() + noise;
@@ -343,7 +373,7 @@ impl<T: Real> Minimizer<T> for NewtonState<'_, T> {
                         Some(ec) if ec < e => accepted = Some((1.0, ec)),
                         _ => {
                             // The curve left `trial` elsewhere: back to the full step.
-                            let (_, e1) = self.eval_at(p, T::from_f64(1.0));
+                            let (_, e1) = self.eval_at(p, T::from_f64(1.0), None);
                             accepted = Some((1.0, e1.to_f64()));
                         }
                     }

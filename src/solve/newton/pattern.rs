@@ -24,7 +24,7 @@ use faer::sparse::linalg::cholesky::{
 use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMat, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 
 const NONE: u32 = u32::MAX;
 
@@ -98,6 +98,45 @@ pub trait Linear: Send + Sync {
         }
         ok
     }
+    /// Whether [`Linear::factor_solve_eval`] evaluates (a device that holds the terms), so that
+    /// Newton asks it to instead of evaluating the trial point itself. False by default.
+    fn evaluates(&self) -> bool {
+        false
+    }
+    /// [`Linear::factor_solve`], then, where the factor is positive definite and this linear
+    /// algebra [`Linear::evaluates`], the energy and the forces at the trial point `at` plus the
+    /// solution (scattered to the free DOFs), in the same request, at the rest lengths of the
+    /// last assembly's fraction. None as the evaluation otherwise (the default): the caller
+    /// evaluates itself.
+    fn factor_solve_eval(
+        &self,
+        mu: f64,
+        rhs: &mut [f64],
+        at: EvalBase,
+    ) -> (bool, Option<Evaluation>) {
+        let _ = at;
+        (self.factor_solve(mu, rhs), None)
+    }
+}
+
+/// Where [`Linear::factor_solve_eval`] evaluates: at a base point plus the solution.
+#[derive(Clone, Debug, PartialEq)]
+pub enum EvalBase {
+    /// The displacements of the last assembly.
+    State,
+    /// These displacements (all nodes, flat).
+    At(Vec<f64>),
+}
+
+/// The energy and the forces at a trial point, evaluated by the linear algebra
+/// ([`Linear::factor_solve_eval`]): what `Problem::eval` gives there, the forces on the free
+/// DOFs only (in the linear algebra's numbering; a clamped node's are zero).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Evaluation {
+    /// Stretching plus bending energy.
+    pub energy: f64,
+    /// Forces on the free DOFs.
+    pub forces: Vec<f64>,
 }
 
 /// A [`Linear`] and the bond whose ramp gives a rest-length vector's fraction.
@@ -106,6 +145,54 @@ struct External {
     /// The bond with the largest |final rest - initial length|, with both lengths (None: no
     /// bond is ramped, every fraction gives the same rest lengths).
     ramp: Option<(usize, f64, f64)>,
+    /// Every ramped bond (rest_final != len0) with both lengths: the others' rest lengths are
+    /// the same at every fraction.
+    ramped: Vec<(usize, f64, f64)>,
+    /// The last fraction found and whether it gives its rest lengths bit for bit.
+    last: Mutex<(f64, bool)>,
+}
+
+/// Fractions tried on each side of the one read off the largest ramp (in units in the last
+/// place) for one that gives every ramped bond's rest length bit for bit.
+const FRACTION_ULPS: usize = 16;
+
+impl External {
+    /// The fraction of the ramp that gives the rest lengths `rest`, and whether it gives them
+    /// bit for bit (`Terms::rest_at_fraction`'s arithmetic on every ramped bond). Read off the
+    /// largest ramp, the quotient is a few units in the last place from the fraction the rest
+    /// lengths were made with (0.3000000000000003 for 0.3); the fractions around it are tried
+    /// until one gives every ramped bond's rest length, so that a device's evaluations are at
+    /// the host's rest lengths exactly.
+    fn fraction<T: Real>(&self, rest: &[T]) -> (f64, bool) {
+        let Some((b, l, r)) = self.ramp else {
+            return (1.0, true);
+        };
+        let gives = |f: f64| {
+            self.ramped.iter().all(|&(b, l, r)| {
+                let at = if f >= 1.0 { r } else { l + (r - l) * f };
+                at == rest[b].to_f64()
+            })
+        };
+        let mut last = self.last.lock().expect("fraction lock");
+        if last.1 && gives(last.0) {
+            return *last;
+        }
+        let read = (rest[b].to_f64() - l) / (r - l);
+        let (mut up, mut down) = (read, read);
+        let mut found = gives(read).then_some(read);
+        for _ in 0..FRACTION_ULPS {
+            if found.is_some() {
+                break;
+            }
+            (up, down) = (up.next_up(), down.next_down());
+            found = [up, down].into_iter().find(|&f| gives(f));
+        }
+        *last = match found {
+            Some(f) => (f, true),
+            None => (read, false),
+        };
+        *last
+    }
 }
 
 /// How the symbolic Cholesky factorisation is organised (`examples/factor.rs` measures them on
@@ -545,9 +632,13 @@ impl Pattern {
         let dof = lin.dofs().to_vec();
         assert_eq!(dof.len(), t.n_nodes, "numbering of another network");
         let n = lin.n();
-        let ramp = (0..t.n_bonds())
+        let ramped: Vec<(usize, f64, f64)> = (0..t.n_bonds())
             .map(|b| (b, t.len0[b].to_f64(), t.rest_final[b].to_f64()))
             .filter(|&(_, l, r)| l != r)
+            .collect();
+        let ramp = ramped
+            .iter()
+            .copied()
             .max_by(|a, b| (a.2 - a.1).abs().total_cmp(&(b.2 - b.1).abs()));
         Pattern {
             dof,
@@ -559,7 +650,12 @@ impl Pattern {
             tri_slots: Vec::new(),
             symbolic: None,
             block: None,
-            ext: Some(External { lin, ramp }),
+            ext: Some(External {
+                lin,
+                ramp,
+                ramped,
+                last: Mutex::new((1.0, false)),
+            }),
         }
     }
 
@@ -582,10 +678,7 @@ impl Pattern {
     /// Assembles the free-DOF Hessian at `u` into `vals` (length `nnz`).
     pub fn assemble<T: Real>(&self, t: &Terms<T>, rest: &[T], u: &[T], vals: &mut Vec<f64>) {
         if let Some(ext) = &self.ext {
-            let frac = match ext.ramp {
-                Some((b, l, r)) => (rest[b].to_f64() - l) / (r - l),
-                None => 1.0,
-            };
+            let frac = ext.fraction(rest).0;
             let u: Vec<f64> = u.iter().map(|x| x.to_f64()).collect();
             vals.clear();
             vals.push(ext.lin.assemble(u, frac));
@@ -819,6 +912,61 @@ impl Pattern {
             solve_in_place(f, rhs);
         }
         ok
+    }
+
+    /// Whether the linear algebra evaluates the trial points it solves for
+    /// ([`Linear::evaluates`]) at rest lengths `rest`: they reach it as their fraction of the
+    /// ramp, so only where a fraction gives `rest` bit for bit.
+    pub(crate) fn evaluates_at<T: Real>(&self, rest: &[T]) -> bool {
+        self.ext
+            .as_ref()
+            .is_some_and(|e| e.lin.evaluates() && e.fraction(rest).1)
+    }
+
+    /// [`Pattern::factor_solve_into`], and with `at` the linear algebra's evaluation at `at`
+    /// plus the solution ([`Linear::factor_solve_eval`]; None where it does not evaluate, or
+    /// without `at`).
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn factor_solve_eval_into(
+        &self,
+        vals: &[f64],
+        mu: f64,
+        work: &mut Vec<f64>,
+        f: &mut Factor,
+        rhs: &mut [f64],
+        at: Option<EvalBase>,
+    ) -> (bool, Option<Evaluation>) {
+        match (&f.0, at) {
+            (FactorKind::External(lin), Some(at)) => {
+                if !(mu.is_finite() && vals[0].is_finite()) {
+                    return (false, None);
+                }
+                lin.factor_solve_eval(mu, rhs, at)
+            }
+            _ => (self.factor_solve_into(vals, mu, work, f, rhs), None),
+        }
+    }
+
+    /// [`Pattern::factor_shifted_solve_into`] with the evaluation at the state plus the
+    /// solution where `evaluate` is set and the linear algebra evaluates
+    /// ([`Pattern::factor_solve_eval_into`]).
+    pub(crate) fn factor_shifted_solve_eval_into(
+        &self,
+        vals: &[f64],
+        lambda0: f64,
+        work: &mut Vec<f64>,
+        f: &mut Factor,
+        rhs: &mut [f64],
+        evaluate: bool,
+    ) -> Option<(f64, Option<Evaluation>)> {
+        let mut ev = None;
+        let lambda = self.ladder(vals, lambda0, |mu| {
+            let at = evaluate.then_some(EvalBase::State);
+            let (ok, e) = self.factor_solve_eval_into(vals, mu, work, f, rhs, at);
+            ev = e;
+            ok
+        })?;
+        Some((lambda, ev))
     }
 
     /// The smallest lambda in {lambda0, 10 lambda0, ...} (from `LAMBDA_MIN` when lambda0 is
