@@ -152,17 +152,19 @@ struct External {
     last: Mutex<(f64, bool)>,
 }
 
-/// Fractions tried on each side of the one read off the largest ramp (in units in the last
-/// place) for one that gives every ramped bond's rest length bit for bit.
-const FRACTION_ULPS: usize = 16;
+/// Most fractions tried on each side of the one read off the largest ramp (in units in the
+/// last place) for one that gives every ramped bond's rest length bit for bit.
+const FRACTION_ULPS: usize = 1 << 12;
 
 impl External {
     /// The fraction of the ramp that gives the rest lengths `rest`, and whether it gives them
     /// bit for bit (`Terms::rest_at_fraction`'s arithmetic on every ramped bond). Read off the
-    /// largest ramp, the quotient is a few units in the last place from the fraction the rest
-    /// lengths were made with (0.3000000000000003 for 0.3); the fractions around it are tried
-    /// until one gives every ramped bond's rest length, so that a device's evaluations are at
-    /// the host's rest lengths exactly.
+    /// largest ramp, the quotient is off the fraction the rest lengths were made with by about
+    /// ulp(rest) / |ramp| (0.3000000000000003 for 0.3; for 1/6, 40 of the fraction's ulps);
+    /// the fractions around it, out to twice that, are tried until one gives every ramped
+    /// bond's rest length, so that a device's evaluations are at the host's rest lengths
+    /// exactly. The last fraction found is tried first: a protocol step asks for the same
+    /// rest lengths at every iteration.
     fn fraction<T: Real>(&self, rest: &[T]) -> (f64, bool) {
         let Some((b, l, r)) = self.ramp else {
             return (1.0, true);
@@ -177,10 +179,15 @@ impl External {
         if last.1 && gives(last.0) {
             return *last;
         }
-        let read = (rest[b].to_f64() - l) / (r - l);
+        let at = rest[b].to_f64();
+        let read = (at - l) / (r - l);
+        // How far the quotient can be off, in the fraction's ulps.
+        let ulp = |x: f64| x.abs().next_up() - x.abs();
+        let reach = 2.0 * ulp(at) / (r - l).abs() / ulp(read).max(f64::MIN_POSITIVE);
+        let reach = (reach.ceil() as usize + 2).min(FRACTION_ULPS);
         let (mut up, mut down) = (read, read);
         let mut found = gives(read).then_some(read);
-        for _ in 0..FRACTION_ULPS {
+        for _ in 0..reach {
             if found.is_some() {
                 break;
             }
@@ -1216,6 +1223,44 @@ mod tests {
     /// The assembly image's order is `assemble`'s: the terms' local entries gathered value by
     /// value (what `gpu::sparse`'s kernel does) give `assemble`'s values bit for bit, and its
     /// diagonal values give the same scale.
+    /// The external linear algebra gets the rest lengths as a fraction of the ramp: the one
+    /// that gives them bit for bit, for the fractions the protocol makes (steps, step control's
+    /// parts and halvings), where the quotient read off the largest ramp is a few ulps off; a
+    /// rest-length vector that no fraction gives is reported as such (the host then evaluates
+    /// itself).
+    #[test]
+    fn the_external_fraction_gives_the_rest_lengths_bit_for_bit() {
+        use crate::solve::newton::CpuLinear;
+        let net = crate::model::network::Network::build(&crate::model::scene::Scene {
+            nd: 10,
+            ..crate::model::scene::Scene::default()
+        })
+        .expect("W builds");
+        let t = Terms::<f64>::new(&net);
+        let pat = Pattern::external(&t, Arc::new(CpuLinear::new(&t, true)));
+        let ext = pat.ext.as_ref().expect("external");
+        let (mut off, mut tried) = (0, 0);
+        for steps in [10u32, 20, 30, 60] {
+            for s in 0..=steps {
+                let f = s as f64 / steps as f64;
+                let rest = t.rest_at_fraction(f);
+                let (b, l, r) = ext.ramp.expect("a ramp");
+                off += usize::from((rest[b] - l) / (r - l) != f);
+                tried += 1;
+                let (g, exact) = ext.fraction(&rest);
+                assert!(exact, "fraction {f}: none found");
+                assert_eq!(t.rest_at_fraction(g), rest, "fraction {f}");
+            }
+        }
+        assert!(off > 0, "the quotient alone is never off ({tried} tried)");
+        let mut odd = t.rest_at_fraction(0.5);
+        let (b, _, _) = ext.ramped[ext.ramped.len() / 2];
+        odd[b] *= 1.0 + 1e-9;
+        assert!(!ext.fraction(&odd).1, "no fraction gives a perturbed bond");
+        assert!(!pat.evaluates_at(&odd));
+        assert!(pat.evaluates_at(&t.rest_at_fraction(0.3)));
+    }
+
     #[test]
     fn gathering_by_the_assembly_image_is_assemble_bit_for_bit() {
         use crate::solve::newton::hessian::{bond_block, triplet_block};
