@@ -142,6 +142,12 @@ fn main() {
             1e3 * st.host_cpu_s / count.max(1) as f64
         );
     }
+    if factor == "sparse" {
+        println!(
+            "| realizations that waited for slots of their own (an image larger than the slots' room) | {} |",
+            st.deferred
+        );
+    }
     println!(
         "| server rounds (submissions with a readback) | {} |",
         st.rounds

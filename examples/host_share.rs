@@ -4,18 +4,19 @@
 //!   cargo run --release --example host_share -- [COUNT] > results/gpu/host-share.md
 //!
 //! Each W realization (R2 = 25, p = 0.55, kappa 1e-6, model 1, N_d = 20; placement = annulus =
-//! k for k < COUNT, default 8) runs the default Newton through a `Linear` that does the CPU's
-//! own assembly, factorisation and solves and times them; the realization's time on its
-//! thread (wall time on an otherwise idle core: this machine's per-thread CPU clock,
-//! `gpu::newton::thread_cpu_ns`, ticks in 4 ms steps) less that time is what the device path
-//! leaves on the host
-//! (line searches and their evaluations, the predictor's and the step control's bookkeeping),
-//! to which the device path adds the symbolic analysis and slot image that its room pass makes
-//! (timed here as the device path makes them), and for a realization that takes a slot after
-//! the first ones (refill) a second, its worker's: the first slots' workers take the room
-//! pass's. One thread, no device: no
-//! contention with an emulated GPU (on lavapipe the same per-thread time is inflated by the
-//! emulator's threads on the same cores).
+//! k for k < COUNT, default 8) runs the default Newton through `solve::newton::CpuLinear` (the
+//! CPU's own assembly, factorisation and solves behind the `Linear` seam, timed), twice: with
+//! every line-search evaluation on the host, and with the full steps' and curves' first trial
+//! points evaluated by the linear algebra in the request that solves for them, as the device
+//! does (`sparse_eval`). The realization's time on its thread (wall time on an otherwise idle
+//! core: this machine's per-thread CPU clock, `gpu::newton::thread_cpu_ns`, ticks in 4 ms
+//! steps) less the linear algebra's is what the device path leaves on the host (the rest of
+//! the line searches, the predictor's and the step control's bookkeeping), to which the
+//! device path adds the symbolic analysis and slot image, made once per realization (by the
+//! room pass for the first slots, by its worker for a realization that takes a slot later),
+//! timed here as the device path makes them. One thread, no device: no contention with an
+//! emulated GPU (on lavapipe the same per-thread time is inflated by the emulator's threads on
+//! the same cores).
 
 use fibernet::gpu::sparse::SlotImage;
 use fibernet::model::energy::Terms;
@@ -54,11 +55,17 @@ fn main() {
     let opts = SolveOptions::default_for::<f64>(Method::Newton);
     println!("# The device Newton's host share, measured on the CPU\n");
     println!(
-        "Made by `cargo run --release --example host_share -- {count}` (one thread; W realizations placement = annulus = k). Per realization: its time on one thread (wall time, the machine otherwise idle) through the default Newton with the CPU's linear algebra behind the `Linear` seam (`solve::newton::CpuLinear`), the time inside that linear algebra, and the difference: what the device path leaves on the worker. Twice: with every line-search evaluation on the host (`host evals`), and with the full step's and the curve's first trial points evaluated by the linear algebra in the same request, as the device does (`device evals`; timed inside the linear algebra). Then one symbolic analysis with its slot image as the device path makes them (one per realization that takes a slot at the start, whose worker takes the room pass's; two per realization that takes a slot later, whose worker makes its own). The host share is the host Newton plus those images. Milliseconds; `evals` is all the trial points' evaluations, `by device` those the linear algebra made.\n"
+        "Made by `cargo run --release --example host_share -- {count}` (one thread; W realizations placement = annulus = k). Per realization: its time on one thread (wall time, the machine otherwise idle) through the default Newton with the CPU's linear algebra behind the `Linear` seam (`solve::newton::CpuLinear`), the time inside that linear algebra, and the difference: what the device path leaves on the worker. Twice: with every line-search evaluation on the host (`host evals`), and with the full step's and the curve's first trial points evaluated by the linear algebra in the same request, as the device does (`device evals`; timed inside the linear algebra). Then the symbolic analysis with its slot image, as the device path makes it once per realization. The host share is the host Newton with the device's evaluations plus that image. Milliseconds (after one untimed run of realization 0); `evals` is all the trial points' evaluations, `by device` those the linear algebra made.\n"
     );
-    println!("| k | iterations | evals | by device | Newton, all | host Newton, host evals | host Newton, device evals | symbolic + image | host share, first slots | host share, refilled |\n|---|---|---|---|---|---|---|---|---|---|");
-    let (mut before, mut shares, mut first, mut cpu_total) =
-        (Vec::new(), Vec::new(), Vec::new(), 0.0);
+    println!("| k | iterations | evals | by device | Newton, all | host Newton, host evals | host Newton, device evals | symbolic + image | host share |\n|---|---|---|---|---|---|---|---|---|");
+    let (mut before, mut shares, mut cpu_total) = (Vec::new(), Vec::new(), 0.0);
+    // One untimed run first: the first realization would pay the process's page faults.
+    let warm = Network::build(&Scene {
+        nd: 20,
+        ..Scene::default()
+    })
+    .expect("W builds");
+    timed(&warm, &Terms::new(&warm), &opts, true);
     for k in 0..count {
         let scene = Scene {
             nd: 20,
@@ -82,27 +89,24 @@ fn main() {
         );
         let (host, host_d) = (cpu_s - lin_s, all_d - lin_d);
         cpu_total += cpu_s + image_s;
-        before.push(host + 2.0 * image_s);
-        shares.push(host_d + 2.0 * image_s);
-        first.push(host_d + image_s);
+        before.push(host + image_s);
+        shares.push(host_d + image_s);
         println!(
-            "| {k} | {its} | {evals} | {by_dev} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
+            "| {k} | {its} | {evals} | {by_dev} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
             1e3 * cpu_s,
             1e3 * host,
             1e3 * host_d,
             1e3 * image_s,
             1e3 * (host_d + image_s),
-            1e3 * (host_d + 2.0 * image_s)
         );
     }
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let (mean_d, mean_h) = (mean(&shares), mean(&before));
     shares.sort_by(f64::total_cmp);
     let median = shares[shares.len() / 2];
-    let (mean_d, mean_h) = (mean(&shares), mean(&before));
     let cpu_mean = cpu_total / shares.len() as f64;
-    let first_mean = mean(&first);
     println!(
-        "\nHost share per realization, refilled, with the device's evaluations: median {:.1} ms, mean {:.1} ms (every evaluation on the host: mean {:.1} ms); the CPU Newton's own time per realization (its linear algebra included, without the device path's second symbolic analysis): mean {:.1} ms. Host cores running only these shares cap the device path at about {:.0} W realizations/s on 16 cores (16 / mean; {:.0}/s with every evaluation on the host), whatever the device's speed: {:.1}x what the same 16 cores give running CPU Newton at this mean ({:.0}/s), if both scale linearly ({:.1}x).",
+        "\nHost share per realization: median {:.1} ms, mean {:.1} ms (with every evaluation on the host: mean {:.1} ms); the CPU Newton's own time per realization (its linear algebra and one symbolic analysis included): mean {:.1} ms. Host cores running only these shares cap the device path at about {:.0} W realizations/s on 16 cores (16 / mean; {:.0}/s with every evaluation on the host), whatever the device's speed: {:.1}x what the same 16 cores give running CPU Newton at this mean ({:.0}/s), if both scale linearly ({:.1}x with every evaluation on the host).",
         1e3 * median,
         1e3 * mean_d,
         1e3 * mean_h,
@@ -112,11 +116,5 @@ fn main() {
         cpu_mean / mean_d,
         16.0 / cpu_mean,
         cpu_mean / mean_h
-    );
-    println!(
-        "\nFor realizations that take a slot at the start (a batch that fits in the slots at once): mean {:.1} ms, capping 16 cores at about {:.0}/s, {:.1}x.",
-        1e3 * first_mean,
-        16.0 / first_mean,
-        cpu_mean / first_mean
     );
 }

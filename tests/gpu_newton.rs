@@ -318,6 +318,47 @@ fn refilled_slots_give_each_realization_its_own_result() {
     }
 }
 
+/// `net` alone through one slot of the sparse factor's device Newton.
+fn alone(gpu: &fibernet::gpu::Gpu, net: &Network, opts: &SolveOptions) -> Relaxed<f64> {
+    let gopts = GpuOptions {
+        slots: Some(1),
+        ..GpuOptions::default()
+    };
+    let (out, _) = relax_newton_sparse(gpu, &[net], opts, &gopts);
+    out.results.into_iter().next().flatten().expect("alone")
+}
+
+/// The sparse factor's refill with the smallest realizations first: the slots are sized from
+/// the first slots' images (and a margin), so the larger realizations that come later need more
+/// room than the slots have; they wait and go through slots of their own afterwards, each with
+/// the result it has alone, bit for bit.
+#[test]
+fn realizations_larger_than_the_first_slots_wait_for_slots_of_their_own() {
+    let gpu = open_for_test(true).expect("an f64 adapter");
+    let mut nets: Vec<Network> = cases().into_iter().take(6).collect();
+    nets.sort_by_key(|n| n.nodes.len());
+    let refs: Vec<&Network> = nets.iter().collect();
+    let opts = SolveOptions::default_for::<f64>(Method::Newton);
+    let gopts = GpuOptions {
+        slots: Some(2),
+        ..GpuOptions::default()
+    };
+    let (out, st) = relax_newton_sparse(&gpu, &refs, &opts, &gopts);
+    eprintln!("{st:?}");
+    assert!(out.error.is_none(), "{:?}", out.error);
+    assert!(st.deferred > 0, "none waited: {st:?}");
+    for (i, (net, r)) in refs.iter().zip(&out.results).enumerate() {
+        let r = r.as_ref().expect("every realization ran");
+        let alone = &alone(&gpu, net, &opts);
+        assert!(r.converged(), "realization {i} did not converge");
+        assert!(
+            r.u == alone.u,
+            "realization {i}: waiting changed the result"
+        );
+    }
+    assert_eq!(out.passes.iter().sum::<u64>(), st.requests);
+}
+
 /// The sparse factor's refill: eight varied realizations (the largest first) through 3
 /// refilled slots against each through one slot: the same displacements bit for bit and the
 /// same iterations, so a slot's earlier occupant leaves nothing behind. Without refill
@@ -347,16 +388,7 @@ fn the_sparse_factors_refilled_slots_give_each_realization_its_own_result() {
     eprintln!("refilled {st:?}\nbatched {sb:?}");
     let its = |x: &Relaxed<f64>| -> Vec<usize> { x.steps.iter().map(|s| s.iterations).collect() };
     for (i, ((net, r), b)) in refs.iter().zip(&slotted).zip(&batched).enumerate() {
-        let (alone, _) = relax_newton_sparse(
-            &gpu,
-            &[*net],
-            &opts,
-            &GpuOptions {
-                slots: Some(1),
-                ..GpuOptions::default()
-            },
-        );
-        let alone = alone.results[0].as_ref().expect("alone");
+        let alone = &alone(&gpu, net, &opts);
         assert!(r.converged(), "realization {i} did not converge");
         assert_eq!(its(r), its(alone), "realization {i}: iterations");
         assert!(

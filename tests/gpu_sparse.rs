@@ -87,6 +87,34 @@ fn check_with(nets: &[Network], amp: f64, rel: f64, budget: Option<u32>) -> usiz
     factored
 }
 
+/// The small varied networks and W, with their terms and block patterns.
+fn varied_and_w() -> (Vec<Network>, Vec<Terms<f64>>, Vec<Pattern>) {
+    let mut nets = small_varied();
+    nets.push(Network::build(&Scene::default()).expect("W builds"));
+    let ts: Vec<Terms<f64>> = nets.iter().map(Terms::new).collect();
+    let pats = ts
+        .iter()
+        .map(|t| Pattern::with_factorization(t, Factorization::NodeBlockSimplicial))
+        .collect();
+    (nets, ts, pats)
+}
+
+/// A batch of `pats`'s slot images with their terms `ts` (assembly and evaluation on the
+/// device).
+fn assembling_batch<'g>(
+    gpu: &'g fibernet::gpu::Gpu,
+    ts: &[Terms<f64>],
+    pats: &[Pattern],
+) -> SparseBatch<'g> {
+    use fibernet::gpu::sparse::SlotImage;
+    let images: Vec<SlotImage> = pats
+        .iter()
+        .zip(ts)
+        .map(|(p, t)| SlotImage::with_assembly(p, t, gpu.wg).expect("a block pattern"))
+        .collect();
+    SparseBatch::of_images(gpu, &images, None).expect("the sparse batch")
+}
+
 fn small_varied() -> Vec<Network> {
     vec![
         net(6.0, 0.55, 1e-6, Model::M1, 1, 1),
@@ -166,21 +194,9 @@ fn batches_on_one_adapter_share_its_compiled_sparse_kernels() {
 /// shift (rel x its own scale) and, where both factor, its solves within 1e-12.
 #[test]
 fn the_hessian_assembled_on_the_device_matches_the_cpus() {
-    use fibernet::gpu::sparse::SlotImage;
     let gpu = open_for_test(true).expect("an f64 adapter");
-    let mut nets = small_varied();
-    nets.push(Network::build(&Scene::default()).expect("W builds"));
-    let ts: Vec<Terms<f64>> = nets.iter().map(Terms::new).collect();
-    let pats: Vec<Pattern> = ts
-        .iter()
-        .map(|t| Pattern::with_factorization(t, Factorization::NodeBlockSimplicial))
-        .collect();
-    let images: Vec<SlotImage> = pats
-        .iter()
-        .zip(&ts)
-        .map(|(p, t)| SlotImage::with_assembly(p, t, gpu.wg).expect("a block pattern"))
-        .collect();
-    let mut dev = SparseBatch::of_images(&gpu, &images, None).expect("the sparse batch");
+    let (nets, ts, pats) = varied_and_w();
+    let mut dev = assembling_batch(&gpu, &ts, &pats);
     let (mut worst_v, mut worst_x) = (0.0f64, 0.0f64);
     for (round, (frac, amp)) in [(0.0, 0.0), (0.37, 0.02), (1.0, 0.05)]
         .into_iter()
@@ -259,23 +275,11 @@ fn the_hessian_assembled_on_the_device_matches_the_cpus() {
 /// evaluation gets none.
 #[test]
 fn the_trial_points_evaluated_on_the_device_match_the_cpus() {
-    use fibernet::gpu::sparse::SlotImage;
     use fibernet::solve::newton::EvalBase;
     use fibernet::solve::Problem;
     let gpu = open_for_test(true).expect("an f64 adapter");
-    let mut nets = small_varied();
-    nets.push(Network::build(&Scene::default()).expect("W builds"));
-    let ts: Vec<Terms<f64>> = nets.iter().map(Terms::new).collect();
-    let pats: Vec<Pattern> = ts
-        .iter()
-        .map(|t| Pattern::with_factorization(t, Factorization::NodeBlockSimplicial))
-        .collect();
-    let images: Vec<SlotImage> = pats
-        .iter()
-        .zip(&ts)
-        .map(|(p, t)| SlotImage::with_assembly(p, t, gpu.wg).expect("a block pattern"))
-        .collect();
-    let mut dev = SparseBatch::of_images(&gpu, &images, None).expect("the sparse batch");
+    let (nets, ts, pats) = varied_and_w();
+    let mut dev = assembling_batch(&gpu, &ts, &pats);
     let (mut worst_f, mut worst_e) = (0.0f64, 0.0f64);
     for (round, (frac, amp)) in [(0.3, 0.02), (1.0, 0.05)].into_iter().enumerate() {
         let seed = |m: usize, k: u64| 60 + 11 * round as u64 + 3 * m as u64 + k;

@@ -126,6 +126,9 @@ pub struct DeviceNewtonStats {
     pub solves: u64,
     /// Trial points the device evaluated for the line searches (`sparse_eval`).
     pub evaluations: u64,
+    /// Realizations whose image needed more than the slots' room (sized from the first slots'
+    /// images) and went through slots of their own afterwards (sparse factor).
+    pub deferred: u64,
     /// CPU time of the host's share, in seconds (sparse factor, Linux; 0 elsewhere): the
     /// workers' threads (each realization's Newton but its linear algebra: the line searches'
     /// evaluations; and, for a realization that took a slot after the first ones, its symbolic
@@ -157,6 +160,7 @@ impl std::ops::AddAssign for DeviceNewtonStats {
         self.assemblies += o.assemblies;
         self.solves += o.solves;
         self.evaluations += o.evaluations;
+        self.deferred += o.deferred;
         self.host_cpu_s += o.host_cpu_s;
     }
 }

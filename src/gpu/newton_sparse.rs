@@ -18,17 +18,20 @@
 //! curve's u + d + d2 at t = 1) and sends back its energy and forces with the solution, so
 //! that most of the line searches' evaluations (about three in four on W) cost the host
 //! nothing and no round of their own. Where the rest lengths' ramp fraction does not give the
-//! host's rest lengths bit for bit, or under rule `sign-error`, the host evaluates itself. The server on the calling thread runs rounds, as
-//! `gpu::newton`'s does: once every live realization has a request, it runs one submission (the
+//! host's rest lengths bit for bit, or under rule `sign-error`, the host evaluates itself.
+//!
+//! The server on the calling thread runs rounds, as `gpu::newton`'s does: once every live realization has a request, it runs one submission (the
 //! assemblies, the factorisations, the solves) with one read-back, and answers. The arithmetic
 //! is the CPU's own, so device and CPU Newton take the same path to round-off
 //! (`tests/gpu_sparse.rs`, `tests/gpu_newton.rs`).
 //!
 //! The realizations go through at most `--gpu-slots` slots (1,024 if not given, at most 4,096,
 //! fewer where the adapter's binding limit holds fewer), each slot with the room of the largest
-//! realization's factor ([`SlotRoom`], from one symbolic pass over the queue, whose images the
-//! first slots' workers take instead of making their own): a slot whose
-//! realization finishes takes the next one before the next round (in-flight refill), so the
+//! of the first slots' images ([`SlotRoom`], from one symbolic pass over them, whose images
+//! their workers take) and, where more realizations follow, a margin: a slot whose
+//! realization finishes takes the next one before the next round (in-flight refill; the
+//! newcomer's worker makes its image, and one that needs more room than the slots have waits
+//! for slots of its own at the end), so each image is made once and the
 //! device is not left waiting on a batch's slowest realization. `--gpu-no-refill` runs batches
 //! of that many one after another instead (for comparison: the same results, bit for bit). The
 //! stats count the slot-rounds the device had room for, so the occupancy is measured. A device
@@ -54,6 +57,10 @@ const MAX_SLOTS: usize = 4096;
 
 /// Slots without `--gpu-slots`.
 const DEFAULT_SLOTS: usize = 1024;
+
+/// Room the slots get beyond the first slots' largest image where later realizations follow
+/// (their images are made only when they take a slot): a fraction of each array's size.
+const ROOM_MARGIN: f64 = 1.0 / 16.0;
 
 /// What a realization asks the device for.
 enum Request {
@@ -259,30 +266,36 @@ fn image_of(net: &Network, wg: u32) -> Result<Image, GpuError> {
     Ok((t, p.dofs().to_vec(), p.n(), im))
 }
 
-/// The room every slot needs for `nets`: the largest of their images' (one symbolic pass on
-/// all cores), and the images of the first `keep` realizations, which take the slots first
-/// and are handed to their workers (the others' workers make theirs again: keeping every
-/// image would hold them all in memory at once). Adds the pass's CPU time to `host_ns`.
+/// The images of `nets` (one symbolic pass on all cores) and the room every slot needs for
+/// them, the largest of theirs. Adds the pass's CPU time to `host_ns`.
 fn room_of(
     gpu: &Gpu,
     nets: &[&Network],
-    keep: usize,
     host_ns: &AtomicU64,
-) -> Result<(SlotRoom, Vec<Option<Image>>), GpuError> {
+) -> Result<(SlotRoom, Vec<Image>), GpuError> {
     use rayon::prelude::*;
-    let each: Vec<(SlotRoom, Option<Image>)> = nets
+    let images: Vec<Image> = nets
         .par_iter()
-        .enumerate()
-        .map(|(m, n)| {
+        .map(|n| {
             let t0 = thread_cpu_ns();
-            let im = image_of(n, gpu.wg)?;
-            let room = SlotRoom::of(&im.3);
+            let im = image_of(n, gpu.wg);
             add_cpu_since(host_ns, t0);
-            Ok((room, (m < keep).then_some(im)))
+            im
         })
         .collect::<Result<_, GpuError>>()?;
-    let room = each.iter().fold(SlotRoom::default(), |a, (b, _)| a.max(*b));
-    Ok((room, each.into_iter().map(|(_, im)| im).collect()))
+    let room = images
+        .iter()
+        .fold(SlotRoom::default(), |a, im| a.max(SlotRoom::of(&im.3)));
+    Ok((room, images))
+}
+
+/// What a realization's worker gives back.
+enum Ran {
+    Relaxed(Relaxed<f64>),
+    /// Its image needs more than the slots' room: it waits for a pass of its own.
+    Deferred,
+    /// The server stopped (the device failed).
+    Stopped,
 }
 
 /// Adds the calling thread's CPU time since `t0` ([`thread_cpu_ns`]) to `total`.
@@ -296,6 +309,12 @@ fn add_cpu_since(total: &AtomicU64, t0: Option<u64>) {
 /// first realizations in them at the start and each slot taking the next as its own finishes.
 /// Writes each finished realization's result into `results` and its device requests into
 /// `passes`.
+///
+/// Each realization's image is made once: the first slots' by the room pass, which sizes the
+/// slots from them (with [`ROOM_MARGIN`] more where later realizations follow), and each later
+/// one's by its own worker when it takes a slot. A later realization whose image needs more
+/// than the room waits, and the ones that waited go through slots of their own room once the
+/// others are done.
 fn refilled(
     gpu: &Gpu,
     nets: &[&Network],
@@ -310,10 +329,16 @@ fn refilled(
         return Ok(DeviceNewtonStats::default());
     }
     let host_ns = AtomicU64::new(0);
-    let (room, mut kept) = room_of(gpu, nets, max_slots.min(n), &host_ns)?;
+    let first = max_slots.min(n);
+    let (room, mut kept) = room_of(gpu, &nets[..first], &host_ns)?;
+    let room = if first < n {
+        room.grown(ROOM_MARGIN)
+    } else {
+        room
+    };
     // At least one slot: where even one does not fit, `SparseBatch::slots` says so.
     let fit = (gpu.batch_limits().max_binding_bytes / room.bytes().max(1)) as usize;
-    let n_slots = max_slots.min(n).min(fit.max(1));
+    let n_slots = first.min(fit.max(1));
     kept.truncate(n_slots);
     let mut dev = SparseBatch::slots(gpu, room, n_slots, None)?;
     let (req_tx, req_rx) = channel::<(usize, Request)>();
@@ -328,10 +353,17 @@ fn refilled(
             let host_ns = &host_ns;
             let h = sc.spawn(move || {
                 let t0 = thread_cpu_ns();
-                // `room_of` made the same image: it cannot fail here.
+                // The block pattern always has its image.
                 let (t, dofs, n, im) =
-                    image.unwrap_or_else(|| image_of(net, wg).expect("the image room_of made"));
-                req_tx.send((s, Request::Load(Box::new(im)))).ok()?;
+                    image.unwrap_or_else(|| image_of(net, wg).expect("a block pattern's image"));
+                if !SlotRoom::of(&im).fits(room) {
+                    add_cpu_since(host_ns, t0);
+                    let _ = req_tx.send((s, Request::Done));
+                    return Ran::Deferred;
+                }
+                if req_tx.send((s, Request::Load(Box::new(im)))).is_err() {
+                    return Ran::Stopped;
+                }
                 let lin = SparseLinear {
                     slot: s,
                     dofs,
@@ -344,14 +376,14 @@ fn refilled(
                 let prep = Prepared::with_linear(&t, opts, Arc::new(lin));
                 let r = relax_prepared(net, &t, &prep, opts, Start::Reference, &mut |_, _| {});
                 add_cpu_since(host_ns, t0);
-                Some(r)
+                Ran::Relaxed(r)
             });
             (tx, h)
         };
         let mut handles: Vec<_> = (0..n).map(|_| None).collect();
         let mut rep_tx = Vec::new();
         for ((s, h), image) in handles.iter_mut().enumerate().zip(kept) {
-            let (tx, handle) = spawn(s, s, image);
+            let (tx, handle) = spawn(s, s, Some(image));
             rep_tx.push(tx);
             *h = Some(handle);
         }
@@ -374,20 +406,33 @@ fn refilled(
         let stats = serve(failure, &mut dev, &req_rx, &mut rep_tx, &mut on_done);
         // Dropping the replies unblocks any worker still waiting after a device failure.
         drop(rep_tx);
+        let mut deferred = Vec::new();
         for (m, h) in handles.into_iter().enumerate() {
             if let Some(h) = h {
-                let r = h.join().expect("a Newton worker panicked");
-                if finished[m] {
-                    results[m] = r;
+                match h.join().expect("a Newton worker panicked") {
+                    Ran::Relaxed(r) if finished[m] => results[m] = Some(r),
+                    Ran::Deferred => deferred.push(m),
+                    _ => {}
                 }
             }
         }
-        stats
+        stats.map(|st| (st, deferred))
     });
-    stats.map(|mut st| {
-        st.host_cpu_s = host_ns.load(Ordering::Relaxed) as f64 * 1e-9;
-        st
-    })
+    let (mut st, deferred) = stats?;
+    st.host_cpu_s = host_ns.load(Ordering::Relaxed) as f64 * 1e-9;
+    if !deferred.is_empty() {
+        // The realizations that needed more room, through slots of their own room.
+        let rest: Vec<&Network> = deferred.iter().map(|&m| nets[m]).collect();
+        let (mut res, mut pas) = (vec![None; rest.len()], vec![0; rest.len()]);
+        let more = refilled(gpu, &rest, opts, max_slots, failure, &mut res, &mut pas);
+        for ((&m, r), p) in deferred.iter().zip(res).zip(pas) {
+            results[m] = r;
+            passes[m] = p;
+        }
+        st += more?;
+        st.deferred += deferred.len() as u64;
+    }
+    Ok(st)
 }
 
 /// The server loop: rounds until every slot is done. `on_done(s, served)` is called when slot

@@ -318,6 +318,22 @@ impl SlotRoom {
         }
     }
 
+    /// Whether a realization that needs this room fits in `room`.
+    pub fn fits(self, room: SlotRoom) -> bool {
+        self.max(room) == room
+    }
+
+    /// This room with `margin` (a fraction) more of each array and of the loop iterations.
+    pub fn grown(self, margin: f64) -> SlotRoom {
+        let g = |x: u32| x + (x as f64 * margin).ceil() as u32;
+        SlotRoom {
+            sym: g(self.sym),
+            num: g(self.num),
+            aux: g(self.aux),
+            factor_iters: self.factor_iters + (self.factor_iters as f64 * margin).ceil() as u64,
+        }
+    }
+
     /// Bytes of the f64 buffer one slot takes (what the adapter's binding limit bounds).
     pub fn bytes(&self) -> u64 {
         8 * self.num as u64

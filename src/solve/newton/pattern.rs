@@ -895,9 +895,8 @@ impl Pattern {
         f: &mut Factor,
         rhs: &mut [f64],
     ) -> Option<f64> {
-        self.ladder(vals, lambda0, |mu| {
-            self.factor_solve_into(vals, mu, work, f, rhs)
-        })
+        self.factor_shifted_solve_eval_into(vals, lambda0, work, f, rhs, false)
+            .map(|(lambda, _)| lambda)
     }
 
     /// [`Pattern::factor_into`], then on success the solve of `rhs` (free DOFs) in place with
@@ -911,14 +910,7 @@ impl Pattern {
         f: &mut Factor,
         rhs: &mut [f64],
     ) -> bool {
-        if let FactorKind::External(lin) = &f.0 {
-            return mu.is_finite() && vals[0].is_finite() && lin.factor_solve(mu, rhs);
-        }
-        let ok = self.factor_into(vals, mu, work, f);
-        if ok {
-            solve_in_place(f, rhs);
-        }
-        ok
+        self.factor_solve_eval_into(vals, mu, work, f, rhs, None).0
     }
 
     /// Whether the linear algebra evaluates the trial points it solves for
@@ -943,15 +935,20 @@ impl Pattern {
         rhs: &mut [f64],
         at: Option<EvalBase>,
     ) -> (bool, Option<Evaluation>) {
-        match (&f.0, at) {
-            (FactorKind::External(lin), Some(at)) => {
-                if !(mu.is_finite() && vals[0].is_finite()) {
-                    return (false, None);
-                }
-                lin.factor_solve_eval(mu, rhs, at)
+        if let FactorKind::External(lin) = &f.0 {
+            if !(mu.is_finite() && vals[0].is_finite()) {
+                return (false, None);
             }
-            _ => (self.factor_solve_into(vals, mu, work, f, rhs), None),
+            return match at {
+                Some(at) => lin.factor_solve_eval(mu, rhs, at),
+                None => (lin.factor_solve(mu, rhs), None),
+            };
         }
+        let ok = self.factor_into(vals, mu, work, f);
+        if ok {
+            solve_in_place(f, rhs);
+        }
+        (ok, None)
     }
 
     /// [`Pattern::factor_shifted_solve_into`] with the evaluation at the state plus the
