@@ -1,12 +1,14 @@
 //! Newton on the device, counted: realizations through the device Newton, against CPU Newton on
 //! the same networks, with what the device did per Newton iteration and how full its slots were.
 //!
-//!   cargo run --release --example device_newton -- [R2] [COUNT] [ND] [FACTOR] [SLOTS] [norefill] > results/gpu/device-newton-R2.md
+//!   cargo run --release --example device_newton -- [R2] [COUNT] [ND] [FACTOR] [SLOTS] [refill|norefill] [chord=RHO] > results/gpu/device-newton-R2.md
 //!
 //! FACTOR: `sparse` (the default, the device's copy of the CPU's factor, `gpu::newton_sparse`)
 //! or `band` (`gpu::newton`). SLOTS: realizations on the device at once (default COUNT: one
 //! batch), refilled as they finish unless `norefill` is given (the sparse factor then runs
-//! batches of SLOTS one after another; the band always refills). Defaults: R2 = 10 (r1 = 0.4 R2), 16 realizations (placements and annuli 0..COUNT), N_d = 2,
+//! batches of SLOTS one after another; the band always refills). `chord=RHO` turns on chord
+//! steps (`NewtonParams::chord`: the last factor reused after a full step that cut the residual
+//! to RHO of what it was) on the device and the CPU alike. Defaults: R2 = 10 (r1 = 0.4 R2), 16 realizations (placements and annuli 0..COUNT), N_d = 2,
 //! p = 0.55, kappa 1e-6, model 1, the default Newton protocol (predictor, step control, force
 //! 1e-12). Needs an f64 adapter (lavapipe counts: its times are the CPU emulating a GPU).
 
@@ -32,9 +34,16 @@ fn main() {
     );
     let slots = (arg(4, count as f64) as usize).max(1);
     let refill = match args.get(5).map(String::as_str) {
-        None => true,
+        None | Some("refill") => true,
         Some("norefill") => false,
-        Some(x) => panic!("the sixth argument is norefill or nothing, not {x}"),
+        Some(x) => panic!("the sixth argument is refill, norefill or nothing, not {x}"),
+    };
+    let chord: f64 = match args.get(6) {
+        None => 0.0,
+        Some(a) => a
+            .strip_prefix("chord=")
+            .and_then(|x| x.parse().ok())
+            .unwrap_or_else(|| panic!("the seventh argument is chord=RHO, not {a}")),
     };
     assert!(refill || factor == "sparse", "the band always refills");
     let gpu = Gpu::open().expect("a GPU adapter");
@@ -51,7 +60,8 @@ fn main() {
             .expect("scene builds")
         })
         .collect();
-    let opts = SolveOptions::default_for::<f64>(Method::Newton);
+    let mut opts = SolveOptions::default_for::<f64>(Method::Newton);
+    opts.params.newton.chord = chord;
     let refs: Vec<&Network> = nets.iter().collect();
     let t0 = Instant::now();
     let (dev, st) = if factor == "sparse" {
@@ -93,8 +103,9 @@ fn main() {
     }
     println!("# Newton on the device: counts\n");
     println!(
-        "Made by `cargo run --release --example device_newton -- {r2} {count} {nd} {factor} {slots}{}` on {} (the device's {factor} factor).\n",
+        "Made by `cargo run --release --example device_newton -- {r2} {count} {nd} {factor} {slots}{}{}` on {} (the device's {factor} factor).\n",
         if refill { "" } else { " norefill" },
+        if chord > 0.0 { format!("{} chord={chord}", if refill { " refill" } else { "" }) } else { String::new() },
         gpu.desc
     );
     let how = if slots >= count {
@@ -104,7 +115,12 @@ fn main() {
     } else {
         format!("in batches of {slots}, one after another")
     };
-    println!("{count} realizations {how} (R2 = {r2}, r1 = {}, N_d = {nd}, p = 0.55, kappa 1e-6, model 1, placements and annuli 0..{count}), the default Newton protocol; the same networks with CPU Newton (its default factorisation) one after another on one thread.\n", (0.4 * r2).floor());
+    let protocol = if chord > 0.0 {
+        format!("the default Newton protocol with chord steps at {chord}")
+    } else {
+        "the default Newton protocol".to_string()
+    };
+    println!("{count} realizations {how} (R2 = {r2}, r1 = {}, N_d = {nd}, p = 0.55, kappa 1e-6, model 1, placements and annuli 0..{count}), {protocol}; the same networks with CPU Newton (its default factorisation, the same protocol) one after another on one thread.\n", (0.4 * r2).floor());
     println!("| quantity | value |\n|---|---:|");
     println!("| Newton iterations, device (all realizations) | {dev_its} |");
     println!("| Newton iterations, CPU | {cpu_its} |");

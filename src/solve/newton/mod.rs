@@ -121,6 +121,12 @@ pub struct NewtonParams {
     pub correction_shift: f64,
     /// Extensions of t beyond 1 along the corrected curve.
     pub curve_extensions: usize,
+    /// Chord steps: after a full Newton step that cut the residual to at most this fraction,
+    /// the next iteration solves with the same factor instead of assembling and factorising
+    /// again (0: never, the default). Measured and not adopted, on the CPU
+    /// (`shared/reviews/newton-profile.md`) and in the device Newton's rounds
+    /// (`results/gpu/README.md`).
+    pub chord: f64,
 }
 
 impl Default for NewtonParams {
@@ -130,6 +136,7 @@ impl Default for NewtonParams {
             max_evals: 40,
             correction_shift: 3e-4,
             curve_extensions: 6,
+            chord: 0.0,
         }
     }
 }
@@ -148,6 +155,12 @@ pub struct NewtonState<'a, T> {
     pub curved: usize,
     /// Evaluations (of `evals`) that the linear algebra made ([`Linear::factor_solve_eval`]).
     pub device_evals: usize,
+    /// Iterations that reused the last factor ([`NewtonParams::chord`]).
+    pub chords: usize,
+    /// Whether the factor storage holds the last Newton step's factor, and whether the next
+    /// iteration may reuse it.
+    fac_newton: bool,
+    chord_next: bool,
     pub params: NewtonParams,
     best_res: f64,
     since_best: usize,
@@ -197,6 +210,9 @@ impl<'a, T: Real> NewtonState<'a, T> {
             factorizations: 0,
             curved: 0,
             device_evals: 0,
+            chords: 0,
+            fac_newton: false,
+            chord_next: false,
             params,
             since_best: 0,
             vals: Vec::new(),
@@ -254,6 +270,7 @@ impl<'a, T: Real> NewtonState<'a, T> {
         let h = self.pat.diag_scale(&self.vals);
         // The step's own factor has been used: its storage takes the shifted one.
         let fac = self.fac.as_mut()?;
+        self.fac_newton = false;
         let mu = self.params.correction_shift * h;
         self.pat.gather(&self.f_trial, &mut self.rhs);
         // The curve at t = 1 is `trial` (u + d) plus the correction: the linear algebra
@@ -317,29 +334,51 @@ impl<T: Real> Minimizer<T> for NewtonState<'_, T> {
         if self.pat.n == 0 {
             return false;
         }
-        self.pat.assemble(p.terms, p.rest, &self.u, &mut self.vals);
-        let Some(fac) = self.fac.as_mut() else {
-            return false;
+        let chord = std::mem::take(&mut self.chord_next) && self.fac_newton;
+        let r_before = if self.params.chord > 0.0 {
+            p.residual(&self.f).to_f64()
+        } else {
+            f64::NAN
         };
-        // The right-hand side first: the factorisation and its solve are one request where the
-        // linear algebra is a device's.
-        self.pat.gather(&self.f, &mut self.rhs);
-        // The full step's trial point u + d is evaluated by the linear algebra where it can, in
-        // the same request.
-        let evaluate = self.pat.evaluates_at(p.rest);
-        let Some((lambda, mut pre)) = self.pat.factor_shifted_solve_eval_into(
-            &self.vals,
-            self.lambda,
-            &mut self.work,
-            fac,
-            &mut self.rhs,
-            evaluate,
-        ) else {
-            return false;
-        };
-        self.factorizations += 1;
-        self.lambda = lambda;
+        let mut pre = None;
+        if chord {
+            // The last factor again: no assembly, no factorisation.
+            let Some(fac) = self.fac.as_mut() else {
+                return false;
+            };
+            self.pat.gather(&self.f, &mut self.rhs);
+            solve_in_place(fac, &mut self.rhs);
+            self.chords += 1;
+        } else {
+            self.pat.assemble(p.terms, p.rest, &self.u, &mut self.vals);
+            let Some(fac) = self.fac.as_mut() else {
+                return false;
+            };
+            // The right-hand side first: the factorisation and its solve are one request where
+            // the linear algebra is a device's.
+            self.pat.gather(&self.f, &mut self.rhs);
+            // The full step's trial point u + d is evaluated by the linear algebra where it
+            // can, in the same request.
+            let evaluate = self.pat.evaluates_at(p.rest);
+            let Some((lambda, ev)) = self.pat.factor_shifted_solve_eval_into(
+                &self.vals,
+                self.lambda,
+                &mut self.work,
+                fac,
+                &mut self.rhs,
+                evaluate,
+            ) else {
+                return false;
+            };
+            pre = ev;
+            self.factorizations += 1;
+            self.fac_newton = true;
+            self.lambda = lambda;
+        }
         if self.rhs.iter().any(|x| !x.is_finite()) {
+            if chord {
+                return true;
+            }
             self.lambda = (self.lambda * 100.0).max(LAMBDA_MIN);
             return self.lambda <= LAMBDA_MAX;
         }
@@ -405,7 +444,9 @@ impl<T: Real> Minimizer<T> for NewtonState<'_, T> {
                 std::mem::swap(&mut self.u, &mut self.trial);
                 std::mem::swap(&mut self.f, &mut self.f_trial);
                 self.energy = T::from_f64(e);
-                if first {
+                if chord {
+                    // A chord step leaves the shift as it was.
+                } else if first {
                     // While creeping, lambda comes down slowly: the Hessian there turns
                     // indefinite every few iterations, and a shift brought down tenfold each
                     // time gives steps that overshoot along the near-mechanism.
@@ -419,6 +460,7 @@ impl<T: Real> Minimizer<T> for NewtonState<'_, T> {
                     self.lambda = (self.lambda * 10.0).max(LAMBDA_MIN);
                 }
             }
+            None if chord => {}
             None => {
                 self.lambda = (self.lambda * 100.0).max(LAMBDA_MIN);
                 if self.lambda > LAMBDA_MAX {
@@ -429,6 +471,7 @@ impl<T: Real> Minimizer<T> for NewtonState<'_, T> {
         self.iter += 1;
         // Round-off floor detection.
         let r = p.residual(&self.f).to_f64();
+        self.chord_next = accepted.is_some() && first && r <= self.params.chord * r_before;
         let de = e_prev - self.energy.to_f64();
         // Only full, unshifted Newton steps that neither cut the best residual by
         // FLOOR_PROGRESS nor lower the energy resolvably count towards the floor: in a nonconvex
@@ -486,6 +529,47 @@ mod tests {
     pub(super) fn random(n: usize, amp: f64, seed: u64) -> Vec<f64> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         (0..n).map(|_| amp * (rng.random::<f64>() - 0.5)).collect()
+    }
+
+    /// Chord steps (the last factor reused after a full step that contracted enough) are
+    /// taken, save factorisations per iteration and land in Newton's minimum.
+    #[test]
+    fn chord_steps_reuse_the_factor_and_find_the_same_minimum() {
+        let net = small(1e-4);
+        let t = Terms::<f64>::new(&net);
+        let rest = t.rest_at(1, net.steps);
+        let p = Problem {
+            terms: &t,
+            rest: &rest,
+            scale: net.force_scale(),
+        };
+        let pat = Pattern::new(&t);
+        let run = |chord: f64| {
+            let params = NewtonParams {
+                chord,
+                ..NewtonParams::default()
+            };
+            let mut m = NewtonState::init(&p, &pat, vec![0.0; 2 * t.n_nodes], params);
+            while p.residual(m.forces()) > 1e-12 && m.iter < 500 {
+                assert!(m.step(&p), "stopped at {:e}", p.residual(m.forces()));
+            }
+            (m.iter, m.factorizations, m.chords, m.u.clone())
+        };
+        let (it, fac, none, u) = run(0.0);
+        let (it_c, fac_c, chords, u_c) = run(0.5);
+        assert_eq!(none, 0);
+        assert!(chords > 0, "no chord step");
+        assert!(
+            fac_c < it_c,
+            "{fac_c} factorisations in {it_c} iterations with {chords} chord steps ({fac} without)"
+        );
+        let d = u
+            .iter()
+            .zip(&u_c)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(d <= 1e-9, "minima {d:e} apart");
+        eprintln!("iterations {it} and {it_c} with {chords} chord steps; factorisations {fac} and {fac_c}");
     }
 
     #[test]
