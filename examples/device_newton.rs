@@ -163,6 +163,10 @@ fn main() {
             "| realizations that waited for slots of their own (an image larger than the slots' room) | {} |",
             st.deferred
         );
+        println!(
+            "| server thread CPU (uploads, submissions, read-backs, replies; per-thread CPU time) per request | {:.1} us |",
+            1e6 * st.server_cpu_s / st.requests.max(1) as f64
+        );
     }
     println!(
         "| server rounds (submissions with a readback) | {} |",

@@ -744,6 +744,22 @@ pub(crate) fn read_spans(
     queue: &wgpu::Queue,
     spans: &[(&wgpu::Buffer, u64, u64)],
 ) -> Result<Vec<Vec<u8>>, GpuError> {
+    read_spans_as(device, queue, spans, |b| b.to_vec())
+}
+
+/// Read-backs at least this large are taken out of the mapped buffer on all cores.
+const PARALLEL_READ_BYTES: u64 = 1 << 20;
+
+/// [`read_spans`], each span's bytes handed straight from the mapped read-back buffer to `take`,
+/// which makes what is kept of them (one copy, where a copy of the whole buffer and one of each
+/// span came before); on all cores for a large read-back.
+pub(crate) fn read_spans_as<R: Send>(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    spans: &[(&wgpu::Buffer, u64, u64)],
+    take: impl Fn(&[u8]) -> R + Sync,
+) -> Result<Vec<R>, GpuError> {
+    use rayon::prelude::*;
     let total: u64 = spans.iter().map(|s| s.2).sum();
     let staging = device.create_buffer(&wgpu::BufferDescriptor {
         label: Some("readback"),
@@ -753,21 +769,22 @@ pub(crate) fn read_spans(
     });
     let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: None });
     let mut at = 0;
+    let mut ranges = Vec::with_capacity(spans.len());
     for &(src, off, len) in spans {
         if len > 0 {
             enc.copy_buffer_to_buffer(src, off, &staging, at, len);
         }
+        ranges.push(at as usize..(at + len) as usize);
         at += len;
     }
     let idx = queue.submit([enc.finish()]);
-    let view = map_and_read(device, &staging, idx)?;
-    let mut out = Vec::with_capacity(spans.len());
-    let mut at = 0usize;
-    for &(_, _, len) in spans {
-        out.push(view[at..at + len as usize].to_vec());
-        at += len as usize;
-    }
-    Ok(out)
+    map_then(device, &staging, idx, |view| {
+        if total >= PARALLEL_READ_BYTES {
+            ranges.into_par_iter().map(|r| take(&view[r])).collect()
+        } else {
+            ranges.into_iter().map(|r| take(&view[r])).collect()
+        }
+    })
 }
 
 /// Maps `staging` once submission `idx` (which fills it) is done, and returns a copy of its bytes.
@@ -776,6 +793,16 @@ fn map_and_read(
     staging: &wgpu::Buffer,
     idx: wgpu::SubmissionIndex,
 ) -> Result<Vec<u8>, GpuError> {
+    map_then(device, staging, idx, |b| b.to_vec())
+}
+
+/// Maps `staging` once submission `idx` (which fills it) is done and hands its bytes to `f`.
+fn map_then<R>(
+    device: &wgpu::Device,
+    staging: &wgpu::Buffer,
+    idx: wgpu::SubmissionIndex,
+    f: impl FnOnce(&[u8]) -> R,
+) -> Result<R, GpuError> {
     let (tx, rx) = mpsc::channel();
     staging.map_async(wgpu::MapMode::Read, .., move |r| {
         let _ = tx.send(r);
@@ -791,10 +818,12 @@ fn map_and_read(
         Ok(Err(e)) => return Err(GpuError::Lost(format!("mapping a readback buffer: {e}"))),
         Err(_) => return Err(GpuError::Lost("readback callback dropped".into())),
     }
-    let bytes = staging
-        .get_mapped_range(..)
-        .map_err(|e| GpuError::Lost(format!("reading a readback buffer: {e:?}")))?
-        .to_vec();
+    let r = {
+        let view = staging
+            .get_mapped_range(..)
+            .map_err(|e| GpuError::Lost(format!("reading a readback buffer: {e:?}")))?;
+        f(&view)
+    };
     staging.unmap();
-    Ok(bytes)
+    Ok(r)
 }

@@ -126,6 +126,9 @@ pub struct DeviceNewtonStats {
     pub solves: u64,
     /// Trial points the device evaluated for the line searches (`sparse_eval`).
     pub evaluations: u64,
+    /// CPU time of the thread that serves the device (sparse factor, Linux; 0 elsewhere), in
+    /// seconds: its rounds' uploads, submissions, read-backs and replies.
+    pub server_cpu_s: f64,
     /// Realizations whose image needed more than the slots' room (sized from the first slots'
     /// images) and went through slots of their own afterwards (sparse factor).
     pub deferred: u64,
@@ -161,6 +164,7 @@ impl std::ops::AddAssign for DeviceNewtonStats {
         self.solves += o.solves;
         self.evaluations += o.evaluations;
         self.deferred += o.deferred;
+        self.server_cpu_s += o.server_cpu_s;
         self.host_cpu_s += o.host_cpu_s;
     }
 }

@@ -41,7 +41,7 @@
 use super::adapter::{guarded, Gpu};
 use super::newton::{take_served, thread_cpu_ns, DeviceNewtonStats};
 use super::outcome::BatchOutcome;
-use super::sparse::{SlotImage, SlotRoom, SparseBatch};
+use super::sparse::{EvalAt, SlotImage, SlotRoom, SlotWriter, SparseBatch};
 use super::{GpuError, GpuOptions};
 use crate::model::energy::Terms;
 use crate::model::network::Network;
@@ -63,25 +63,28 @@ const DEFAULT_SLOTS: usize = 1024;
 const ROOM_MARGIN: f64 = 1.0 / 16.0;
 
 /// What a realization asks the device for.
+/// Its inputs (the state, the right-hand side, an evaluation's base) the realization's thread
+/// has written to its slot itself ([`SlotWriter`]) before it asks.
 enum Request {
     /// Put the realization's factor structure and terms into its slot: the first request of
-    /// every realization.
+    /// every realization, answered with the slot's writer.
     Load(Box<SlotImage>),
-    /// Factorise H + shift h I (h the diagonal scale), first assembling H at the state
-    /// (displacements, ramp fraction) when one was set since the last request.
-    Factor(Option<(Vec<f64>, f64)>, f64),
-    /// Solve this vector with the last factor.
-    Solve(Vec<f64>),
-    /// Factor as `Factor` does, then solve this vector with that factor if it is positive
-    /// definite, and where a base is given evaluate the energy and forces at the base plus the
-    /// solution, in the same submission.
-    FactorSolve(Option<(Vec<f64>, f64)>, f64, Vec<f64>, Option<EvalBase>),
+    /// Factorise H + shift h I (h the diagonal scale), first assembling H at the state when
+    /// one was written since the last request (`true`).
+    Factor(bool, f64),
+    /// Solve the written right-hand side with the last factor.
+    Solve,
+    /// Factor as `Factor` does, then solve the written right-hand side with that factor if it
+    /// is positive definite, and where asked evaluate the energy and forces at the state or the
+    /// written base plus the solution, in the same submission.
+    FactorSolve(bool, f64, Option<EvalAt>),
     /// The realization is finished.
     Done,
 }
 
 /// The device's answer.
 enum Reply {
+    Loaded(SlotWriter),
     Factored(bool),
     Solved(Vec<f64>),
     /// The verdict, and the solution (with the evaluation, where asked) where it was positive
@@ -97,9 +100,11 @@ pub struct SparseLinear {
     /// The pattern's DOF numbering and free DOFs (the pattern itself is not kept).
     dofs: Vec<u32>,
     n: usize,
-    /// The state of the last assembly until it goes to the device with the next factorisation
-    /// request (None then: later shifts of the same Hessian send none).
-    state: Mutex<Option<(Vec<f64>, f64)>>,
+    /// Writes the realization's inputs to its slot from its own thread.
+    writer: SlotWriter,
+    /// Whether a state was written since the last factorisation request (later shifts of the
+    /// same Hessian assemble nothing).
+    state: Mutex<bool>,
     /// Whether the device evaluates trial points for this realization (its terms are the
     /// exact energy's: not under rule `sign-error`, nor the naive formulation).
     evaluates: bool,
@@ -134,12 +139,13 @@ impl Linear for SparseLinear {
     /// the shifts asked of [`SparseLinear::factor`] are then multiples of the scale the device
     /// computes.
     fn assemble(&self, u: Vec<f64>, frac: f64) -> f64 {
-        *self.state.lock().expect("state lock") = Some((u, frac));
+        self.writer.state(&u, frac);
+        *self.state.lock().expect("state lock") = true;
         1.0
     }
 
     fn factor(&self, mu: f64) -> bool {
-        let state = self.state.lock().expect("state lock").take();
+        let state = std::mem::take(&mut *self.state.lock().expect("state lock"));
         matches!(
             self.ask(Request::Factor(state, mu)),
             Some(Reply::Factored(true))
@@ -147,7 +153,8 @@ impl Linear for SparseLinear {
     }
 
     fn solve(&self, rhs: &mut [f64]) {
-        match self.ask(Request::Solve(rhs.to_vec())) {
+        self.writer.rhs(rhs);
+        match self.ask(Request::Solve) {
             Some(Reply::Solved(x)) => rhs.copy_from_slice(&x),
             _ => rhs.iter_mut().for_each(|x| *x = f64::NAN),
         }
@@ -183,8 +190,16 @@ impl SparseLinear {
         rhs: &mut [f64],
         at: Option<EvalBase>,
     ) -> (bool, Option<Evaluation>) {
-        let state = self.state.lock().expect("state lock").take();
-        match self.ask(Request::FactorSolve(state, mu, rhs.to_vec(), at)) {
+        let state = std::mem::take(&mut *self.state.lock().expect("state lock"));
+        self.writer.rhs(rhs);
+        let at = at.map(|at| match at {
+            EvalBase::State => EvalAt::State,
+            EvalBase::At(x) => {
+                self.writer.base(&x);
+                EvalAt::Written
+            }
+        });
+        match self.ask(Request::FactorSolve(state, mu, at)) {
             Some(Reply::FactorSolved(true, Some(x), ev)) => {
                 rhs.copy_from_slice(&x);
                 (true, ev)
@@ -364,11 +379,15 @@ fn refilled(
                 if req_tx.send((s, Request::Load(Box::new(im)))).is_err() {
                     return Ran::Stopped;
                 }
+                let Ok(Reply::Loaded(writer)) = rx.recv() else {
+                    return Ran::Stopped;
+                };
                 let lin = SparseLinear {
                     slot: s,
                     dofs,
                     n,
-                    state: Mutex::new(None),
+                    writer,
+                    state: Mutex::new(false),
                     evaluates: !t.sign_error && !t.naive,
                     tx: req_tx,
                     rx: Mutex::new(rx),
@@ -403,7 +422,13 @@ fn refilled(
             next += 1;
             Some(tx)
         };
-        let stats = serve(failure, &mut dev, &req_rx, &mut rep_tx, &mut on_done);
+        let t_serve = thread_cpu_ns();
+        let stats = serve(failure, &mut dev, &req_rx, &mut rep_tx, &mut on_done).map(|mut st| {
+            if let (Some(a), Some(b)) = (t_serve, thread_cpu_ns()) {
+                st.server_cpu_s = b.saturating_sub(a) as f64 * 1e-9;
+            }
+            st
+        });
         // Dropping the replies unblocks any worker still waiting after a device failure.
         drop(rep_tx);
         let mut deferred = Vec::new();
@@ -455,7 +480,10 @@ fn serve(
         if waiting < live {
             let Ok((s, r)) = req_rx.recv() else { break };
             match r {
-                Request::Load(im) => dev.load(s, &im),
+                Request::Load(im) => {
+                    dev.load(s, &im);
+                    let _ = rep_tx[s].send(Reply::Loaded(dev.writer(s)));
+                }
                 Request::Done => match on_done(s, take_served(&mut served[s], &mut st)) {
                     Some(tx) => rep_tx[s] = tx,
                     None => live -= 1,
@@ -469,28 +497,28 @@ fn serve(
         }
         // Every live realization waits: one round, one submission.
         let mut shifts = vec![None; n];
-        let mut rhs: Vec<Option<&[f64]>> = vec![None; n];
-        let mut evals: Vec<Option<&EvalBase>> = vec![None; n];
+        let mut solve = vec![false; n];
+        let mut evals: Vec<Option<EvalAt>> = vec![None; n];
         for (s, p) in pending.iter().enumerate() {
             let (state, mu, v) = match p {
-                Some(Request::Factor(state, mu)) => (state, Some(*mu), None),
-                Some(Request::Solve(v)) => (&None, None, Some(v.as_slice())),
-                Some(Request::FactorSolve(state, mu, v, at)) => {
-                    evals[s] = at.as_ref();
-                    (state, Some(*mu), Some(v.as_slice()))
+                Some(Request::Factor(state, mu)) => (*state, Some(*mu), false),
+                Some(Request::Solve) => (false, None, true),
+                Some(Request::FactorSolve(state, mu, at)) => {
+                    evals[s] = *at;
+                    (*state, Some(*mu), true)
                 }
                 _ => continue,
             };
-            // Every assembly is followed by a factorisation request, which brings its state:
-            // these count the assemblies.
-            if let Some((u, frac)) = state {
-                dev.set_state(s, u, *frac);
+            // Every assembly is followed by a factorisation request, which says its state was
+            // written: these count the assemblies.
+            if state {
+                dev.mark_state(s);
                 st.assemblies += 1;
             }
             shifts[s] = mu;
-            rhs[s] = v;
+            solve[s] = v;
         }
-        let round = dev.round_eval(&shifts, &rhs, &evals, true)?;
+        let round = dev.round_written(&shifts, &solve, &evals, true)?;
         if let Some(f) = failure() {
             return Err(GpuError::Lost(f));
         }

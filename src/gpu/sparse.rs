@@ -38,7 +38,7 @@
 
 use super::adapter::Gpu;
 use super::batch::Sections;
-use super::device::read_spans;
+use super::device::{read_spans, read_spans_as};
 use super::GpuError;
 use crate::model::energy::Terms;
 use crate::solve::newton::{
@@ -658,12 +658,31 @@ impl<'g> SparseBatch<'g> {
     /// ([`SparseBatch::factor_some`]; [`SparseBatch::assemble`] alone). The slot's image must
     /// have its terms ([`SlotImage::with_assembly`]).
     pub fn set_state(&mut self, r: usize, u: &[f64], frac: f64) {
-        let n = self.nodes[r].expect("a slot image with its terms");
-        assert_eq!(u.len(), 2 * n, "displacements of slot {r}");
+        self.writer(r).state(u, frac);
+        self.mark_state(r);
+    }
+
+    /// Slot r's writer (its image must have its terms): what its realization's own thread
+    /// writes to the device between rounds, so that the thread running the rounds copies none
+    /// of it. Valid until the slot is loaded again.
+    pub fn writer(&self, r: usize) -> SlotWriter {
         let f = &self.info[r];
-        let q = &self.gpu.queue;
-        q.write_buffer(&self.num, 8 * f.o_u as u64, bytemuck::cast_slice(u));
-        q.write_buffer(&self.num, 8 * f.o_sc as u64, bytemuck::cast_slice(&[frac]));
+        SlotWriter {
+            queue: self.gpu.queue.clone(),
+            num: self.num.clone(),
+            slot: r,
+            n_nodes: self.nodes[r].expect("a slot image with its terms"),
+            nb: f.nb as usize,
+            o_u: f.o_u,
+            o_sc: f.o_sc,
+            o_rhs: f.o_rhs,
+            o_tr: f.o_tr,
+        }
+    }
+
+    /// Slot r's state was written ([`SlotWriter::state`]): its next factorisation assembles
+    /// the Hessian there first, as after [`SparseBatch::set_state`].
+    pub fn mark_state(&mut self, r: usize) {
         self.pending[r] = true;
     }
 
@@ -852,12 +871,54 @@ impl<'g> SparseBatch<'g> {
         evals: &[Option<&EvalBase>],
         scaled: bool,
     ) -> Result<Round, GpuError> {
-        assert_eq!(shifts.len(), self.len());
         assert_eq!(rhs.len(), self.len());
         assert_eq!(evals.len(), self.len());
+        for (r, v) in rhs.iter().enumerate() {
+            if let Some(v) = v {
+                assert_eq!(
+                    v.len(),
+                    2 * self.info[r].nb as usize,
+                    "rhs of realization {r}"
+                );
+                let f = &self.info[r];
+                let q = &self.gpu.queue;
+                q.write_buffer(&self.num, 8 * f.o_rhs as u64, bytemuck::cast_slice(v));
+            }
+        }
+        for (r, e) in evals.iter().enumerate() {
+            if let Some(EvalBase::At(x)) = e {
+                self.writer(r).base(x);
+            }
+        }
+        let solve: Vec<bool> = rhs.iter().map(Option::is_some).collect();
+        let at: Vec<Option<EvalAt>> = evals
+            .iter()
+            .map(|e| {
+                e.map(|e| match e {
+                    EvalBase::State => EvalAt::State,
+                    EvalBase::At(_) => EvalAt::Written,
+                })
+            })
+            .collect();
+        self.round_written(shifts, &solve, &at, scaled)
+    }
+
+    /// [`SparseBatch::round_eval`] with the right-hand sides and bases already in the slots
+    /// (their [`SlotWriter`]s wrote them): the slots with `solve[r]` solve, those with
+    /// `evals[r]` evaluate there.
+    pub fn round_written(
+        &mut self,
+        shifts: &[Option<f64>],
+        solve: &[bool],
+        evals: &[Option<EvalAt>],
+        scaled: bool,
+    ) -> Result<Round, GpuError> {
+        assert_eq!(shifts.len(), self.len());
+        assert_eq!(solve.len(), self.len());
+        assert_eq!(evals.len(), self.len());
         if self.gpu.desc.software {
-            if let Some(r) = (0..self.len())
-                .position(|r| rhs[r].is_some() && self.solve_iters[r] > SOFTWARE_SOLVE_LIMIT)
+            if let Some(r) =
+                (0..self.len()).position(|r| solve[r] && self.solve_iters[r] > SOFTWARE_SOLVE_LIMIT)
             {
                 return Err(GpuError::Unsupported(format!(
                     "realization {r}'s sparse solve needs more loop iterations than a software adapter runs in one invocation"
@@ -870,28 +931,13 @@ impl<'g> SparseBatch<'g> {
             let mu: Vec<f64> = shifts.iter().map(|m| m.unwrap_or(0.0)).collect();
             q.write_buffer(&self.shift, 0, bytemuck::cast_slice(&mu));
         }
-        for (r, v) in rhs.iter().enumerate() {
-            if let Some(v) = v {
-                assert_eq!(
-                    v.len(),
-                    2 * self.info[r].nb as usize,
-                    "rhs of realization {r}"
-                );
-                q.write_buffer(
-                    &self.num,
-                    8 * self.info[r].o_rhs as u64,
-                    bytemuck::cast_slice(v),
-                );
-            }
-        }
         for (r, e) in evals.iter().enumerate() {
-            let Some(e) = e else { continue };
-            let n = self.nodes[r].expect("an evaluation needs a slot image with its terms");
-            assert!(rhs[r].is_some(), "slot {r}: an evaluation needs a solve");
-            if let EvalBase::At(x) = e {
-                assert_eq!(x.len(), 2 * n, "the evaluation's base of slot {r}");
-                let o = 8 * self.info[r].o_tr as u64;
-                q.write_buffer(&self.num, o, bytemuck::cast_slice(x));
+            if e.is_some() {
+                assert!(
+                    self.nodes[r].is_some(),
+                    "slot {r}: an evaluation needs its terms"
+                );
+                assert!(solve[r], "slot {r}: an evaluation needs a solve");
             }
         }
         let asm = self.pending_ops();
@@ -899,13 +945,13 @@ impl<'g> SparseBatch<'g> {
         let rel = if scaled { OP_RELATIVE } else { 0 };
         let ops: Vec<u32> = asm
             .iter()
-            .zip(shifts.iter().zip(rhs).zip(evals))
-            .map(|(&a, ((m, v), e))| {
+            .zip(shifts.iter().zip(solve).zip(evals))
+            .map(|(&a, ((m, &v), e))| {
                 a | if m.is_some() { OP_FACTOR | rel } else { 0 }
-                    | if v.is_some() { OP_SOLVE } else { 0 }
+                    | if v { OP_SOLVE } else { 0 }
                     | match e {
-                        Some(EvalBase::State) => OP_EVAL | OP_EVAL_STATE,
-                        Some(EvalBase::At(_)) => OP_EVAL,
+                        Some(EvalAt::State) => OP_EVAL | OP_EVAL_STATE,
+                        Some(EvalAt::Written) => OP_EVAL,
                         None => 0,
                     }
             })
@@ -918,7 +964,7 @@ impl<'g> SparseBatch<'g> {
         if factors {
             passes.push((&self.kernels.factor, self.factor_dispatches));
         }
-        if rhs.iter().any(Option::is_some) {
+        if solve.iter().any(|&v| v) {
             passes.push((&self.kernels.solve, 1));
         }
         if evals.iter().any(Option::is_some) {
@@ -930,8 +976,8 @@ impl<'g> SparseBatch<'g> {
         spans.extend(
             self.info
                 .iter()
-                .zip(rhs)
-                .filter(|(_, v)| v.is_some())
+                .zip(solve)
+                .filter(|(_, &v)| v)
                 .map(|(f, _)| (&self.num, 8 * f.o_rhs as u64, 16 * f.nb as u64)),
         );
         for (f, _) in self.info.iter().zip(evals).filter(|(_, e)| e.is_some()) {
@@ -939,7 +985,9 @@ impl<'g> SparseBatch<'g> {
             spans.push((&self.num, 8 * (f.o_sc as u64 + 2), 8));
         }
         let g = self.gpu;
-        let mut back = read_spans(&g.device, &g.queue, &spans)?.into_iter();
+        // Each span straight into f64s (the flags, 16 bytes a slot, too), on all cores.
+        let take = |b: &[u8]| bytemuck::pod_collect_to_vec::<u8, f64>(b);
+        let mut back = read_spans_as(&g.device, &g.queue, &spans, take)?.into_iter();
         let ctl: Vec<Ctl> = bytemuck::pod_collect_to_vec(&back.next().expect("the flags"));
         let verdicts: Vec<Option<bool>> = ctl
             .iter()
@@ -955,12 +1003,11 @@ impl<'g> SparseBatch<'g> {
                 Some(_) => Ok(Some(c.stat == 1)),
             })
             .collect::<Result<_, _>>()?;
-        let solved: Vec<Option<Vec<f64>>> = rhs
+        let solved: Vec<Option<Vec<f64>>> = solve
             .iter()
             .zip(&verdicts)
-            .map(|(v, ok)| {
-                let x =
-                    v.map(|_| bytemuck::pod_collect_to_vec(&back.next().expect("one span each")));
+            .map(|(&v, ok)| {
+                let x = v.then(|| back.next().expect("one span each"));
                 x.filter(|_| *ok != Some(false))
             })
             .collect();
@@ -969,10 +1016,8 @@ impl<'g> SparseBatch<'g> {
             .zip(&solved)
             .map(|(e, x)| {
                 e.as_ref()?;
-                let forces: Vec<f64> =
-                    bytemuck::pod_collect_to_vec(&back.next().expect("the forces"));
-                let energy: Vec<f64> =
-                    bytemuck::pod_collect_to_vec(&back.next().expect("the energy"));
+                let forces = back.next().expect("the forces");
+                let energy = back.next().expect("the energy");
                 x.as_ref().map(|_| Evaluation {
                     energy: energy[0],
                     forces,
@@ -984,6 +1029,67 @@ impl<'g> SparseBatch<'g> {
             solved,
             evaluated,
         })
+    }
+}
+
+/// Where a slot evaluates in [`SparseBatch::round_written`]: at its state plus the solution,
+/// or at the base its writer wrote ([`SlotWriter::base`]) plus the solution.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EvalAt {
+    State,
+    Written,
+}
+
+/// One slot's inputs, written to the device by its realization's own thread
+/// ([`SparseBatch::writer`]). Between rounds only: a slot's writes are taken by the next
+/// submission, which its thread's request comes before.
+#[derive(Clone, Debug)]
+pub struct SlotWriter {
+    queue: wgpu::Queue,
+    num: wgpu::Buffer,
+    slot: usize,
+    n_nodes: usize,
+    nb: usize,
+    o_u: u32,
+    o_sc: u32,
+    o_rhs: u32,
+    o_tr: u32,
+}
+
+impl SlotWriter {
+    fn write(&self, at: u32, v: &[f64]) {
+        self.queue
+            .write_buffer(&self.num, 8 * at as u64, bytemuck::cast_slice(v));
+    }
+
+    /// The state to assemble at: displacements `u` (all nodes, flat) and the ramp fraction;
+    /// the server marks it ([`SparseBatch::mark_state`]).
+    pub fn state(&self, u: &[f64], frac: f64) {
+        assert_eq!(
+            u.len(),
+            2 * self.n_nodes,
+            "displacements of slot {}",
+            self.slot
+        );
+        self.write(self.o_u, u);
+        self.write(self.o_sc, &[frac]);
+    }
+
+    /// The right-hand side of the next solve (free DOFs).
+    pub fn rhs(&self, v: &[f64]) {
+        assert_eq!(v.len(), 2 * self.nb, "rhs of slot {}", self.slot);
+        self.write(self.o_rhs, v);
+    }
+
+    /// The base of the next evaluation (all nodes, flat).
+    pub fn base(&self, x: &[f64]) {
+        assert_eq!(
+            x.len(),
+            2 * self.n_nodes,
+            "the evaluation's base of slot {}",
+            self.slot
+        );
+        self.write(self.o_tr, x);
     }
 }
 
