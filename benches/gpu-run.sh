@@ -41,14 +41,16 @@ stamp() { echo "[$(($(date +%s) - start)) s] $*" | tee -a "$out/SUMMARY.md"; }
 if [ -x "$kit/fibernet" ]; then
     bin="$kit/fibernet"
     sparse="$kit/sparse_factor"
+    counts="$kit/device_newton"
     tests=("$kit"/tests/*)
     stamp "using the kit of commit $(tr "\n" " " < "$kit/commit.txt" 2>/dev/null || echo unknown)"
 else
     stamp "no kit: building offline"
     timeout 300 cargo build --release --offline >"$out/build.txt" 2>&1 || { stamp "build failed (see build.txt)"; exit 1; }
     bin=target/release/fibernet
-    timeout 120 cargo build --release --offline --example sparse_factor >>"$out/build.txt" 2>&1
+    timeout 120 cargo build --release --offline --example sparse_factor --example device_newton >>"$out/build.txt" 2>&1
     sparse=target/release/examples/sparse_factor
+    counts=target/release/examples/device_newton
     mapfile -t tests < <(cargo test --release --offline --no-run --message-format=json \
         --test gpu_kernels --test gpu_shaders --test gpu_solve --test gpu_hybrid --test gpu_refill --test gpu_band --test gpu_newton --test gpu_sparse 2>/dev/null |
         python3 -c 'import json,sys
@@ -87,6 +89,16 @@ timeout 60 "$sparse" "${sf_sizes[@]}" >"$out/sparse-factor.md" 2>"$out/sparse-fa
 rc=$?
 stamp "sparse factorisation: exit $rc"
 [ "$rc" = 0 ] && cat "$out/sparse-factor.md" >>"$out/SUMMARY.md"
+
+# The device Newton's counts on W, 32 realizations in one batch (small plan: 8 of R2 = 10): its
+# iterations against CPU Newton's, factorisation attempts, the device's share of the
+# evaluations, and the host's CPU time, per realization for the workers and per request for the
+# thread that runs the rounds (examples/device_newton.rs).
+if [ "$small" = 1 ]; then dc_args=(10 8 2 sparse); else dc_args=(25 32 20 sparse); fi
+timeout 90 "$counts" "${dc_args[@]}" >"$out/device-newton-counts.md" 2>"$out/device-newton-counts.err"
+rc=$?
+stamp "device Newton counts: exit $rc"
+[ "$rc" = 0 ] && cat "$out/device-newton-counts.md" >>"$out/SUMMARY.md"
 
 # Newton on the device against this machine's all-core CPU Newton on W, at batch sizes 64 to
 # 1,024 (small plan: 4 and 8 realizations of R2 = 10); each pair on the same networks, with the
