@@ -18,7 +18,7 @@
 //! emulated GPU (on lavapipe the same per-thread time is inflated by the emulator's threads on
 //! the same cores).
 
-use fibernet::gpu::sparse::SlotImage;
+use fibernet::gpu::sparse::{SlotImage, SlotRoom};
 use fibernet::model::energy::Terms;
 use fibernet::model::network::Network;
 use fibernet::model::scene::Scene;
@@ -57,8 +57,9 @@ fn main() {
     println!(
         "Made by `cargo run --release --example host_share -- {count}` (one thread; W realizations placement = annulus = k). Per realization: its time on one thread (wall time, the machine otherwise idle) through the default Newton with the CPU's linear algebra behind the `Linear` seam (`solve::newton::CpuLinear`), the time inside that linear algebra, and the difference: what the device path leaves on the worker. Twice: with every line-search evaluation on the host (`host evals`), and with the full step's and the curve's first trial points evaluated by the linear algebra in the same request, as the device does (`device evals`; timed inside the linear algebra). Then the symbolic analysis with its slot image, as the device path makes it once per realization. The host share is the host Newton with the device's evaluations plus that image. Milliseconds (after one untimed run of realization 0); `evals` is all the trial points' evaluations, `by device` those the linear algebra made.\n"
     );
-    println!("| k | iterations | evals | by device | Newton, all | host Newton, host evals | host Newton, device evals | symbolic + image | host share |\n|---|---|---|---|---|---|---|---|---|");
+    println!("| k | iterations | evals | by device | Newton, all | host Newton, host evals | host Newton, device evals | symbolic + image | host share | slot MB |\n|---|---|---|---|---|---|---|---|---|---|");
     let (mut before, mut shares, mut cpu_total) = (Vec::new(), Vec::new(), 0.0);
+    let mut largest = SlotRoom::default();
     // One untimed run first: the first realization would pay the process's page faults.
     let warm = Network::build(&Scene {
         nd: 20,
@@ -79,6 +80,8 @@ fn main() {
         let pat = Pattern::with_factorization(&terms, Factorization::NodeBlockSimplicial);
         let im = SlotImage::with_assembly(&pat, &terms, 64).expect("an image");
         let image_s = t0.elapsed().as_secs_f64();
+        let room = SlotRoom::of(&im);
+        largest = largest.max(room);
         drop((im, pat));
         let (its, cpu_s, lin_s, evals, _) = timed(&net, &terms, &opts, false);
         let (its_d, all_d, lin_d, evals_d, by_dev) = timed(&net, &terms, &opts, true);
@@ -92,12 +95,13 @@ fn main() {
         before.push(host + image_s);
         shares.push(host_d + image_s);
         println!(
-            "| {k} | {its} | {evals} | {by_dev} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
+            "| {k} | {its} | {evals} | {by_dev} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} |",
             1e3 * cpu_s,
             1e3 * host,
             1e3 * host_d,
             1e3 * image_s,
             1e3 * (host_d + image_s),
+            room.bytes() as f64 / 1e6,
         );
     }
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
@@ -116,5 +120,14 @@ fn main() {
         cpu_mean / mean_d,
         16.0 / cpu_mean,
         cpu_mean / mean_h
+    );
+    let binding = 4u64 << 30;
+    let grown = largest.grown(1.0 / 16.0);
+    println!(
+        "\n`slot MB` is the f64 storage the realization takes in the device Newton's sparse batch (`SlotRoom::bytes`: the Hessian's values, L, the solves' vectors, the terms, the assembly's scratch and the evaluation's arrays): the largest here, {:.2} MB, puts {} slots in a 4 GiB binding ({} with the 1/16 margin the slots get where later realizations refill them, {:.2} MB).",
+        largest.bytes() as f64 / 1e6,
+        binding / largest.bytes().max(1),
+        binding / grown.bytes().max(1),
+        grown.bytes() as f64 / 1e6
     );
 }
