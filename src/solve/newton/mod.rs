@@ -153,8 +153,6 @@ pub struct NewtonState<'a, T> {
     pub factorizations: usize,
     /// Iterations that took the stretch-restoring curved step.
     pub curved: usize,
-    /// Evaluations (of `evals`) that the linear algebra made ([`Linear::factor_solve_eval`]).
-    pub device_evals: usize,
     /// Iterations that reused the last factor ([`NewtonParams::chord`]).
     pub chords: usize,
     /// Whether the factor storage holds the last Newton step's factor, and whether the next
@@ -209,7 +207,6 @@ impl<'a, T: Real> NewtonState<'a, T> {
             evals: 1,
             factorizations: 0,
             curved: 0,
-            device_evals: 0,
             chords: 0,
             fac_newton: false,
             chord_next: false,
@@ -239,7 +236,6 @@ impl<'a, T: Real> NewtonState<'a, T> {
         match pre {
             Some(ev) => {
                 self.pat.scatter(&ev.forces, &mut self.f_trial);
-                self.device_evals += 1;
                 T::from_f64(ev.energy)
             }
             None => p.eval(&self.trial, &mut self.f_trial).total(),

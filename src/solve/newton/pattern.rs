@@ -148,8 +148,9 @@ struct External {
     /// Every ramped bond (rest_final != len0) with both lengths: the others' rest lengths are
     /// the same at every fraction.
     ramped: Vec<(usize, f64, f64)>,
-    /// The last fraction found and whether it gives its rest lengths bit for bit.
-    last: Mutex<(f64, bool)>,
+    /// The last lookup: the largest ramp's rest length it was for (its bits), the fraction
+    /// found and whether it gives its rest lengths bit for bit.
+    last: Mutex<(u64, f64, bool)>,
 }
 
 /// Most fractions tried on each side of the one read off the largest ramp (in units in the
@@ -175,11 +176,14 @@ impl External {
                 at == rest[b].to_f64()
             })
         };
-        let mut last = self.last.lock().expect("fraction lock");
-        if last.1 && gives(last.0) {
-            return *last;
-        }
         let at = rest[b].to_f64();
+        let mut last = self.last.lock().expect("fraction lock");
+        let (key, f, exact) = *last;
+        // The same rest lengths again: a fraction found before gives them still (checked), a
+        // search that found none is not made again.
+        if (exact && gives(f)) || (!exact && key == at.to_bits()) {
+            return (f, exact);
+        }
         let read = (at - l) / (r - l);
         // How far the quotient can be off, in the fraction's ulps.
         let ulp = |x: f64| x.abs().next_up() - x.abs();
@@ -194,11 +198,12 @@ impl External {
             (up, down) = (up.next_up(), down.next_down());
             found = [up, down].into_iter().find(|&f| gives(f));
         }
-        *last = match found {
+        let (f, exact) = match found {
             Some(f) => (f, true),
             None => (read, false),
         };
-        *last
+        *last = (at.to_bits(), f, exact);
+        (f, exact)
     }
 }
 
@@ -661,7 +666,7 @@ impl Pattern {
                 lin,
                 ramp,
                 ramped,
-                last: Mutex::new((1.0, false)),
+                last: Mutex::new((f64::NAN.to_bits(), 1.0, false)),
             }),
         }
     }
@@ -1217,9 +1222,6 @@ mod tests {
         }
     }
 
-    /// The assembly image's order is `assemble`'s: the terms' local entries gathered value by
-    /// value (what `gpu::sparse`'s kernel does) give `assemble`'s values bit for bit, and its
-    /// diagonal values give the same scale.
     /// The external linear algebra gets the rest lengths as a fraction of the ramp: the one
     /// that gives them bit for bit, for the fractions the protocol makes (steps, step control's
     /// parts and halvings), where the quotient read off the largest ramp is a few ulps off; a
@@ -1258,6 +1260,9 @@ mod tests {
         assert!(pat.evaluates_at(&t.rest_at_fraction(0.3)));
     }
 
+    /// The assembly image's order is `assemble`'s: the terms' local entries gathered value by
+    /// value (what `gpu::sparse`'s kernel does) give `assemble`'s values bit for bit, and its
+    /// diagonal values give the same scale.
     #[test]
     fn gathering_by_the_assembly_image_is_assemble_bit_for_bit() {
         use crate::solve::newton::hessian::{bond_block, triplet_block};
