@@ -66,6 +66,7 @@ mod hessian;
 mod pattern;
 mod block;
 mod levels;
+mod structure;
 mod continuation;
 mod cpu_linear;
 

@@ -12,6 +12,7 @@ use super::block::{BlockFactor, BlockSymbolic};
 pub use super::block::{BlockImage, FactorProfile, WIDE_SUPERNODE};
 use super::hessian::{bond_block, triplet_block, M2};
 pub use super::levels::{LevelPlan, SolvePlan};
+use super::structure::NodeGraph;
 use super::{LAMBDA_MAX, LAMBDA_MIN};
 use crate::model::energy::Terms;
 use crate::real::Real;
@@ -350,15 +351,6 @@ fn symbolic_factor(
     factorize_symbolic_cholesky(sym, side, ordering, params).ok()
 }
 
-/// Whether entry (r, c) lies in the stored triangle `side`.
-fn stored(side: Side, r: u32, c: u32) -> bool {
-    if side == Side::Upper {
-        r <= c
-    } else {
-        r >= c
-    }
-}
-
 /// The free degrees of freedom (x, y per node; NONE for a clamped node) of `nodes`.
 fn local_dofs<const N: usize, const D: usize>(dof: &[u32], nodes: [u32; N]) -> [u32; D] {
     let mut l = [NONE; D];
@@ -379,49 +371,27 @@ fn all_finite(vals: &[f64]) -> bool {
     vals.iter().fold(true, |ok, v| ok & v.is_finite())
 }
 
-/// `f(row, column)` for every stored entry of every term of `t` under the numbering `dof`
-/// (bonds, then hinges; an entry as often as terms share it).
-fn stored_entries<T: Real>(t: &Terms<T>, dof: &[u32], side: Side, mut f: impl FnMut(usize, usize)) {
-    let mut local = |l: &[u32]| {
-        for &r in l {
-            for &c in l {
-                if r != NONE && c != NONE && stored(side, r, c) {
-                    f(r as usize, c as usize);
-                }
-            }
+/// The node graph of `t`'s terms under the numbering `dof` (`n` free DOFs).
+fn node_graph<T: Real>(t: &Terms<T>, dof: &[u32], n: usize) -> NodeGraph {
+    NodeGraph::new(n, |f| {
+        for b in 0..t.n_bonds() {
+            f(&[dof[t.bi[b] as usize], dof[t.bj[b] as usize]]);
         }
-    };
-    for b in 0..t.n_bonds() {
-        local(&local_dofs::<2, 4>(dof, [t.bi[b], t.bj[b]]));
-    }
-    for m in 0..t.n_triplets() {
-        local(&local_dofs::<3, 6>(dof, [t.tj[m], t.ti[m], t.tk[m]]));
-    }
+        for m in 0..t.n_triplets() {
+            f(&[
+                dof[t.tj[m] as usize],
+                dof[t.ti[m] as usize],
+                dof[t.tk[m] as usize],
+            ]);
+        }
+    })
 }
 
-/// AMD on the node graph of a pattern whose degrees of freedom come in (x, y) pairs 2i, 2i + 1,
-/// expanded to the degrees of freedom: (forward, inverse) permutations.
-fn node_block_ordering(
-    n: usize,
-    col_ptr: &[usize],
-    row_idx: &[usize],
-) -> Option<(Vec<usize>, Vec<usize>)> {
+/// AMD on the node graph `g` of a pattern whose degrees of freedom come in (x, y) pairs 2i,
+/// 2i + 1, expanded to the degrees of freedom: (forward, inverse) permutations.
+fn node_block_ordering(n: usize, g: &NodeGraph) -> Option<(Vec<usize>, Vec<usize>)> {
     let m = n / 2;
-    let mut ptr = Vec::with_capacity(m + 1);
-    let mut rows = Vec::new();
-    ptr.push(0);
-    for node in 0..m {
-        // Rows of the x column cover those of the y column except y itself (full 2x2 blocks).
-        let c = 2 * node + 1;
-        let mut last = usize::MAX;
-        for &r in &row_idx[col_ptr[c]..col_ptr[c + 1]] {
-            if r / 2 != last {
-                last = r / 2;
-                rows.push(last);
-            }
-        }
-        ptr.push(rows.len());
-    }
+    let (ptr, rows) = g.upper();
     let g = SymbolicSparseColMatRef::new_checked(m, m, &ptr, None, &rows);
     let (mut pf, mut pi) = (vec![0usize; m], vec![0usize; m]);
     let mut buf = MemBuffer::new(amd::order_scratch::<usize>(m, rows.len()));
@@ -495,56 +465,13 @@ impl Pattern {
         };
         if kind.node_block() && n > 0 {
             // Number the degrees of freedom in the node-block elimination order.
-            let (col_ptr, row_idx) = Self::structure(t, &dof, n, Side::Upper);
-            if let Some((_, inv)) = node_block_ordering(n, &col_ptr, &row_idx) {
+            if let Some((_, inv)) = node_block_ordering(n, &node_graph(t, &dof, n)) {
                 for d in dof.iter_mut().filter(|d| **d != NONE) {
                     *d = inv[*d as usize] as u32;
                 }
             }
         }
         Self::build(t, dof, n, side, kind)
-    }
-
-    /// Column pointers and sorted row indices of the stored triangle for the numbering `dof`.
-    fn structure<T: Real>(
-        t: &Terms<T>,
-        dof: &[u32],
-        n: usize,
-        side: Side,
-    ) -> (Vec<usize>, Vec<usize>) {
-        // Each column's candidate rows (the diagonal, then every term's entries in it, with
-        // repeats), counted, placed, then sorted and deduplicated in place.
-        let mut start = vec![0usize; n + 1];
-        stored_entries(t, dof, side, |_, c| start[c + 1] += 1);
-        for c in 0..n {
-            start[c + 1] += start[c] + 1;
-        }
-        let mut rows = vec![0usize; start[n]];
-        let mut fill: Vec<usize> = start[..n].to_vec();
-        for (c, f) in fill.iter_mut().enumerate() {
-            rows[*f] = c;
-            *f += 1;
-        }
-        stored_entries(t, dof, side, |r, c| {
-            rows[fill[c]] = r;
-            fill[c] += 1;
-        });
-        let mut col_ptr = Vec::with_capacity(n + 1);
-        let mut row_idx = Vec::with_capacity(rows.len());
-        col_ptr.push(0);
-        for c in 0..n {
-            let col = &mut rows[start[c]..start[c + 1]];
-            col.sort_unstable();
-            let mut last = usize::MAX;
-            for &r in col.iter() {
-                if r != last {
-                    row_idx.push(r);
-                    last = r;
-                }
-            }
-            col_ptr.push(row_idx.len());
-        }
-        (col_ptr, row_idx)
     }
 
     /// The pattern for the numbering `dof` (`n` free degrees of freedom), storing `side`.
@@ -555,27 +482,28 @@ impl Pattern {
         side: Side,
         kind: Factorization,
     ) -> Pattern {
-        let (col_ptr, row_idx) = Self::structure(t, &dof, n, side);
+        let graph = node_graph(t, &dof, n);
+        let (col_ptr, row_idx) = graph.scalar(side);
         let bond_local: Vec<[u32; 4]> = (0..t.n_bonds())
             .map(|b| local_dofs(&dof, [t.bi[b], t.bj[b]]))
             .collect();
         let tri_local: Vec<[u32; 6]> = (0..t.n_triplets())
             .map(|m| local_dofs(&dof, [t.tj[m], t.ti[m], t.tk[m]]))
             .collect();
-        let slot = |r: usize, c: usize| -> u32 {
-            let rows = &row_idx[col_ptr[c]..col_ptr[c + 1]];
-            (col_ptr[c] + rows.binary_search(&r).expect("entry in pattern")) as u32
-        };
+        // Row-major over the local entries, one 2x2 node block at a time.
         let slots_of = |l: &[u32], out: &mut [u32]| {
             let m = l.len();
-            for p in 0..m {
-                for q in 0..m {
-                    let (r, c) = (l[p], l[q]);
-                    out[p * m + q] = if r != NONE && c != NONE && stored(side, r, c) {
-                        slot(r as usize, c as usize)
-                    } else {
-                        NONE
-                    };
+            out.fill(NONE);
+            for p in (0..m).step_by(2) {
+                for q in (0..m).step_by(2) {
+                    if l[p] == NONE || l[q] == NONE {
+                        continue;
+                    }
+                    let blk = graph.block_slots(&col_ptr, side, l[p], l[q]);
+                    for t in 0..2 {
+                        out[(p + t) * m + q..(p + t) * m + q + 2]
+                            .copy_from_slice(&blk[2 * t..2 * t + 2]);
+                    }
                 }
             }
         };
@@ -595,7 +523,13 @@ impl Pattern {
                 s
             })
             .collect();
-        let diag = (0..n).map(|c| slot(c, c) as usize).collect();
+        // The diagonal entry opens a column of the lower triangle and closes one of the upper.
+        let diag = (0..n)
+            .map(|c| match side {
+                Side::Lower => col_ptr[c],
+                Side::Upper => col_ptr[c + 1] - 1,
+            })
+            .collect();
         let csc = SymbolicSparseColMat::new_checked(n, n, col_ptr, None, row_idx);
         // faer's symbolic analysis reads the upper triangle (with the identity ordering it uses
         // the input as is); the numeric supernodal factorisation reads the lower one.
@@ -614,7 +548,7 @@ impl Pattern {
             if side == Side::Upper {
                 symbolic_factor(csc.as_ref(), side, kind)
             } else {
-                let (cp, ri) = Self::structure(t, &dof, n, Side::Upper);
+                let (cp, ri) = graph.scalar(Side::Upper);
                 let upper = SymbolicSparseColMatRef::new_checked(n, n, &cp, None, &ri);
                 symbolic_factor(upper, Side::Upper, kind)
             }
@@ -764,17 +698,12 @@ impl Pattern {
     pub fn assembly_image(&self) -> AssemblyImage {
         let nnz = self.nnz();
         let mut count = vec![0u32; nnz + 1];
-        let entries = || {
-            let bonds = self.bond_slots.iter().flatten();
-            let hinges = self.tri_slots.iter().flatten();
-            let base = 16 * self.bond_slots.len() as u32;
-            bonds
-                .enumerate()
-                .map(|(e, &k)| (k, e as u32))
-                .chain(hinges.enumerate().map(move |(e, &k)| (k, base + e as u32)))
-                .filter(|&(k, _)| k != NONE)
-        };
-        for (k, _) in entries() {
+        // Entry e of the bonds' slots, then of the hinges' (numbered on from the bonds').
+        let (bonds, hinges) = (
+            self.bond_slots.as_flattened(),
+            self.tri_slots.as_flattened(),
+        );
+        for &k in bonds.iter().chain(hinges).filter(|&&k| k != NONE) {
             count[k as usize + 1] += 1;
         }
         for k in 0..nnz {
@@ -782,9 +711,11 @@ impl Pattern {
         }
         let mut at = count.clone();
         let mut idx = vec![0u32; count[nnz] as usize];
-        for (k, e) in entries() {
-            idx[at[k as usize] as usize] = e;
-            at[k as usize] += 1;
+        for (e, &k) in bonds.iter().chain(hinges).enumerate() {
+            if k != NONE {
+                idx[at[k as usize] as usize] = e as u32;
+                at[k as usize] += 1;
+            }
         }
         AssemblyImage {
             ptr: count,
@@ -1403,7 +1334,7 @@ mod tests {
             let f = blk.factor_profile().unwrap();
             // faer's scalar simplicial analysis of the same pre-permuted pattern (identity
             // ordering): its L has the profile's values below the diagonal plus n diagonal ones.
-            let (cp, ri) = Pattern::structure(&t, &blk.dof, blk.n, Side::Upper);
+            let (cp, ri) = node_graph(&t, &blk.dof, blk.n).scalar(Side::Upper);
             let upper = SymbolicSparseColMatRef::new_checked(blk.n, blk.n, &cp, None, &ri);
             let params = CholeskySymbolicParams {
                 supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SIMPLICIAL,
