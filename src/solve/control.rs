@@ -414,7 +414,7 @@ fn controlled<T: Real>(
     let Some(tg) = whole.tangent.as_ref().filter(|_| check) else {
         return polish(whole.u, st);
     };
-    let scale = net.force_scale();
+    let scale = prep.force_scale(net);
     let smooth = |r0: &[T], r1: &[T], u0: &[T], t: Option<&Vec<T>>, u1: &[T]| {
         t.is_some_and(|t| {
             branch_nonlinearity(terms, scale, r0, r1, u0, t, u1) <= STEP_CONTROL_RHO

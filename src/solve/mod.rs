@@ -338,6 +338,10 @@ pub trait Minimizer<T: Real> {
     fn forces(&self) -> &[T];
     fn energy(&self) -> T;
     fn force_evals(&self) -> usize;
+    /// `p.residual(self.forces())`, from what the minimiser already knows where it does.
+    fn residual(&self, p: &Problem<T>) -> T {
+        p.residual(self.forces())
+    }
 }
 
 /// Runs a minimiser from `u` until the stop rule holds or the cap is reached.
@@ -365,7 +369,7 @@ fn drive<T: Real, M: Minimizer<T>>(
     let mut status = Status::MaxIter;
     let mut e_prev = m.energy();
     loop {
-        let r = p.residual(m.forces());
+        let r = m.residual(p);
         if !r.is_finite() || !m.energy().is_finite() {
             status = Status::Diverged;
             break;
@@ -387,7 +391,7 @@ fn drive<T: Real, M: Minimizer<T>>(
         e_prev = m.energy();
         if !m.step(p) {
             // A minimiser that stops on its own has converged if the force rule holds now.
-            let r = p.residual(m.forces()).to_f64();
+            let r = m.residual(p).to_f64();
             status = match opts.stop {
                 Stop::Force(tol) if r <= tol => Status::Converged,
                 Stop::Force(tol) if r <= FLOOR_ACCEPT * tol => Status::Floor,
@@ -401,7 +405,7 @@ fn drive<T: Real, M: Minimizer<T>>(
     let stats = StepStats {
         iterations: it,
         force_evals: m.force_evals(),
-        residual: p.residual(m.forces()).to_f64(),
+        residual: m.residual(p).to_f64(),
         status,
         presolve_iterations: 0,
         substeps: 1,
@@ -467,6 +471,9 @@ pub enum Start<T> {
 pub struct Prepared<T> {
     newton: Option<newton::Pattern>,
     exact: Option<Terms<T>>,
+    /// The network's force scale, found at the first solve (every solve of the protocol needs
+    /// it, and it is a pass over the bonds with a square root each).
+    scale: std::sync::OnceLock<f64>,
 }
 
 impl<T: Real> Prepared<T> {
@@ -485,7 +492,16 @@ impl<T: Real> Prepared<T> {
             sign_error: false,
             ..terms.clone()
         });
-        Prepared { newton, exact }
+        Prepared {
+            newton,
+            exact,
+            scale: std::sync::OnceLock::new(),
+        }
+    }
+
+    /// `net.force_scale()`, for the network this was prepared for.
+    pub(crate) fn force_scale(&self, net: &Network) -> f64 {
+        *self.scale.get_or_init(|| net.force_scale())
     }
 
     /// [`Prepared::new`] with Newton's linear algebra done by `lin` (the device, or its band
@@ -554,7 +570,7 @@ fn solve_at<T: Real>(
     rest: &[T],
     mut u: Vec<T>,
 ) -> (Vec<T>, StepStats) {
-    let scale = T::from_f64(net.force_scale());
+    let scale = T::from_f64(prep.force_scale(net));
     let p = Problem { terms, rest, scale };
     let mut presolve_iterations = 0;
     if let (Some(pre), Some(_)) = (opts.presolve, &prep.newton) {

@@ -166,6 +166,8 @@ pub struct NewtonState<'a, T> {
     /// Residual when it was last halved, and iterations since.
     creep_ref: f64,
     since_halved: usize,
+    /// The residual of `f`.
+    res: T,
     vals: Vec<f64>,
     work: Vec<f64>,
     /// The factor storage every iteration refills (None when the pattern has no factorisation).
@@ -189,11 +191,13 @@ impl<'a, T: Real> NewtonState<'a, T> {
     ) -> NewtonState<'a, T> {
         let mut f = vec![T::zero(); u.len()];
         let energy = p.eval(&u, &mut f).total();
+        let res = p.residual(&f);
         NewtonState {
             pat,
-            best_res: p.residual(&f).to_f64(),
-            creep_ref: p.residual(&f).to_f64(),
+            best_res: res.to_f64(),
+            creep_ref: res.to_f64(),
             since_halved: 0,
+            res,
             d: vec![T::zero(); u.len()],
             d2: vec![T::zero(); u.len()],
             trial: u.clone(),
@@ -333,7 +337,7 @@ impl<T: Real> Minimizer<T> for NewtonState<'_, T> {
         }
         let chord = std::mem::take(&mut self.chord_next) && self.fac_newton;
         let r_before = if self.params.chord > 0.0 {
-            p.residual(&self.f).to_f64()
+            self.res.to_f64()
         } else {
             f64::NAN
         };
@@ -467,7 +471,8 @@ impl<T: Real> Minimizer<T> for NewtonState<'_, T> {
         }
         self.iter += 1;
         // Round-off floor detection.
-        let r = p.residual(&self.f).to_f64();
+        self.res = p.residual(&self.f);
+        let r = self.res.to_f64();
         self.chord_next = accepted.is_some() && first && r <= self.params.chord * r_before;
         let de = e_prev - self.energy.to_f64();
         // Only full, unshifted Newton steps that neither cut the best residual by
@@ -489,6 +494,9 @@ impl<T: Real> Minimizer<T> for NewtonState<'_, T> {
         self.since_best < FLOOR_PATIENCE
     }
     super::iterate_accessors!();
+    fn residual(&self, _: &Problem<T>) -> T {
+        self.res
+    }
 }
 
 /// Runs Newton from `u` on `p` with a prepared pattern (reused across protocol steps).
