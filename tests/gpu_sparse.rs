@@ -350,6 +350,18 @@ fn the_trial_points_evaluated_on_the_device_match_the_cpus() {
             );
             (worst_f, worst_e) = (worst_f.max(ef), worst_e.max(ee));
         }
+        // The evaluation's scratch shares L's room: a solve with the same factor after the
+        // evaluation gives the same solution, bit for bit.
+        let none = vec![None; nets.len()];
+        let again = dev
+            .round_eval(&none, &refs, &vec![None; nets.len()], true)
+            .expect("the device solves again");
+        for m in 0..nets.len() {
+            assert!(
+                again.solved[m] == r.solved[m],
+                "frac {frac}, realization {m}: the solve after the evaluation differs"
+            );
+        }
     }
     eprintln!("largest differences: forces {worst_f:e}, energy {worst_e:e} relative");
 }

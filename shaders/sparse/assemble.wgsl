@@ -8,7 +8,8 @@
 // (j, i, k), the gather lists (ptr, nnz + 1; idx: the terms' local entries value by value, in
 // assemble's order, Pattern::assembly_image) and the diagonal values; in `num` the bonds' e0,
 // len0, rest_final and k, the hinges' e0a, e0b and c (five each), u (two per node), the terms'
-// local entries (16 per bond, 36 per hinge: the scratch the values gather from) and two
+// local entries (16 per bond, 36 per hinge: the scratch the values gather from, in L's room,
+// which the factorisation after every assembly overwrites) and two
 // scalars, the ramp fraction (in) and the diagonal scale (out). The factorisation with
 // OP_RELATIVE takes its shift as a multiple of that scale.
 

@@ -14,8 +14,8 @@
 // | role, role 0 the bond's end j, 1 its end i, 2 the hinge's outer node j, 3 its outer node k,
 // 4 its middle node i); in `num` the trial point (two per node), the forces out (free DOFs, in
 // the solve's numbering) and the energy out (num[o_sc + 2]). The terms' energies and forces
-// go into the assembly's scratch (3 per bond: e, f_j; 5 per hinge: e, f_j, f_k), free again
-// once the round's assembly has gathered its values.
+// go into a scratch of their own (o_es: 3 per bond: e, f_j; 5 per hinge: e, f_j, f_k), after
+// L's end in the room L shares with the assembly's scratch: L stays whole for a later solve.
 
 const OP_EVAL: u32 = 16u;
 const OP_EVAL_STATE: u32 = 32u;
@@ -85,7 +85,7 @@ fn sparse_eval(
             let m = -k * s / len;
             fj = vec2<f64>(m * d.x, m * d.y);
         }
-        let o = f.o_scr + 3u * b;
+        let o = f.o_es + 3u * b;
         num[o] = e;
         num[o + 1u] = fj.x;
         num[o + 2u] = fj.y;
@@ -126,7 +126,7 @@ fn sparse_eval(
             fj = vec2<f64>(-mj * a.y, mj * a.x);
             fk = vec2<f64>(-mk * bv.y, mk * bv.x);
         }
-        let o = f.o_scr + 3u * f.nbond + 5u * m;
+        let o = f.o_es + 3u * f.nbond + 5u * m;
         num[o] = e;
         num[o + 1u] = fj.x;
         num[o + 2u] = fj.y;
@@ -149,8 +149,8 @@ fn sparse_eval(
             let ent = sym[f.o_ient + q];
             let id = ent >> 3u;
             let role = ent & 7u;
-            let ob = f.o_scr + 3u * id;
-            let ot = f.o_scr + 3u * f.nbond + 5u * id;
+            let ob = f.o_es + 3u * id;
+            let ot = f.o_es + 3u * f.nbond + 5u * id;
             switch role {
                 case 0u: {
                     fx = fx + num[ob + 1u];

@@ -53,7 +53,7 @@ struct Info {
     o_splan: u32,
     // The evaluation's (eval.wgsl): offsets in sym, then in num.
     o_dof: u32, o_iptr: u32, o_ient: u32,
-    o_tr: u32, o_fo: u32, pad0: u32, pad1: u32,
+    o_tr: u32, o_fo: u32, o_es: u32, pad0: u32,
 }
 
 // Per slot and round, written by the host before each round: what the round does for the slot

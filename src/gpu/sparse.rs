@@ -239,7 +239,9 @@ struct Info {
     o_ient: u32,
     o_tr: u32,
     o_fo: u32,
-    pad: [u32; 2],
+    /// The evaluation's per-term energies and forces.
+    o_es: u32,
+    pad: u32,
 }
 
 /// A slot's round (`Ctl` in the shader): what it does for the slot (`OP_*`, written with the
@@ -269,6 +271,21 @@ pub struct SlotRoom {
     factor_iters: u64,
 }
 
+/// f64 words of the assembly's scratch (each term's local entries: 16 per bond, 36 per hinge)
+/// and of the evaluation's (each term's energy and forces: 3 per bond, 5 per hinge).
+fn scratch_words(a: &Assembly) -> (usize, usize) {
+    let (nbond, ntrip) = (a.ends.len() / 2, a.nodes.len() / 3);
+    (16 * nbond + 36 * ntrip, 3 * nbond + 5 * ntrip)
+}
+
+/// f64 words of the room L (`l` words) shares with the scratches: the assembly's `asm` from its
+/// start (every assembly is followed by a factorisation, which overwrites it), the
+/// evaluation's `eval` after L's end (an evaluation follows the solve with L that the next
+/// request may solve with again).
+fn l_and_scratch(l: usize, asm: usize, eval: usize) -> usize {
+    l.max(asm).max(l + eval)
+}
+
 impl SlotRoom {
     /// The room `im` needs (in a batch whose workgroups are the image's size).
     pub fn of(im: &SlotImage) -> SlotRoom {
@@ -280,7 +297,8 @@ impl SlotRoom {
             &b.f_lvl, &b.f_row, &b.g_ptr, &b.g_col, &b.g_pos, &b.b_lvl, &b.b_col,
         ]);
         sym += 3 * im.factor.team.len() as u32 + b.b_lvl.len() as u32;
-        let mut num = im.nnz as u32 + 4 * nl + 9 * nb;
+        let (asm, eval) = im.asm.as_ref().map_or((0, 0), scratch_words);
+        let mut num = (im.nnz + l_and_scratch(4 * nl as usize, asm, eval)) as u32 + 9 * nb;
         if let Some(a) = &im.asm {
             sym += len(&[
                 &a.ends,
@@ -293,9 +311,9 @@ impl SlotRoom {
                 &a.inc,
             ]);
             let (nbond, ntrip) = (a.ends.len() as u32 / 2, a.nodes.len() as u32 / 3);
-            // Terms, u, the scratch, four scalars, then the evaluation's trial point and
-            // forces.
-            num += 5 * nbond + 5 * ntrip + 2 * a.n_nodes + 16 * nbond + 36 * ntrip + 4;
+            // Terms, u, four scalars, then the evaluation's trial point and forces (the
+            // scratches share L's room).
+            num += 5 * nbond + 5 * ntrip + 2 * a.n_nodes + 4;
             num += 2 * a.n_nodes + 2 * nb;
         }
         SlotRoom {
@@ -606,7 +624,13 @@ impl<'g> SparseBatch<'g> {
         let mut num = Sections(r.num * s as u32);
         let mut aux = Sections(r.aux * s as u32);
         f.o_vals = num.take(nnz);
-        f.o_lx = num.take(4 * nl);
+        // L shares its room with the assembly's scratch, which the factorisation that follows
+        // every assembly overwrites, and holds the evaluation's per-term scratch after its end
+        // (an evaluation follows a solve that still needs L: `SlotRoom::of`).
+        let (asm, eval) = slot.asm.as_ref().map_or((0, 0), scratch_words);
+        f.o_lx = num.take(l_and_scratch(4 * nl, asm, eval));
+        f.o_scr = f.o_lx;
+        f.o_es = f.o_lx + 4 * nl as u32;
         f.o_d = num.take(3 * nb);
         f.o_x = num.take(4 * nb);
         f.o_rhs = num.take(2 * nb);
@@ -630,7 +654,6 @@ impl<'g> SparseBatch<'g> {
             f.o_bg = num.take(5 * nbond);
             f.o_tg = num.take(5 * ntrip);
             f.o_u = num.take(2 * a.n_nodes as usize);
-            f.o_scr = num.take(16 * nbond + 36 * ntrip);
             // The ramp fraction (in), the diagonal scale and the evaluation's energy (out).
             f.o_sc = num.take(4);
             f.o_tr = num.take(2 * a.n_nodes as usize);
