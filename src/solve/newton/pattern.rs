@@ -371,22 +371,6 @@ fn all_finite(vals: &[f64]) -> bool {
     vals.iter().fold(true, |ok, v| ok & v.is_finite())
 }
 
-/// The node graph of `t`'s terms under the numbering `dof` (`n` free DOFs).
-fn node_graph<T: Real>(t: &Terms<T>, dof: &[u32], n: usize) -> NodeGraph {
-    NodeGraph::new(n, |f| {
-        for b in 0..t.n_bonds() {
-            f(&[dof[t.bi[b] as usize], dof[t.bj[b] as usize]]);
-        }
-        for m in 0..t.n_triplets() {
-            f(&[
-                dof[t.tj[m] as usize],
-                dof[t.ti[m] as usize],
-                dof[t.tk[m] as usize],
-            ]);
-        }
-    })
-}
-
 /// AMD on the node graph `g` of a pattern whose degrees of freedom come in (x, y) pairs 2i,
 /// 2i + 1, expanded to the degrees of freedom: (forward, inverse) permutations.
 fn node_block_ordering(n: usize, g: &NodeGraph) -> Option<(Vec<usize>, Vec<usize>)> {
@@ -465,7 +449,7 @@ impl Pattern {
         };
         if kind.node_block() && n > 0 {
             // Number the degrees of freedom in the node-block elimination order.
-            if let Some((_, inv)) = node_block_ordering(n, &node_graph(t, &dof, n)) {
+            if let Some((_, inv)) = node_block_ordering(n, &NodeGraph::new(t, &dof, n)) {
                 for d in dof.iter_mut().filter(|d| **d != NONE) {
                     *d = inv[*d as usize] as u32;
                 }
@@ -482,7 +466,7 @@ impl Pattern {
         side: Side,
         kind: Factorization,
     ) -> Pattern {
-        let graph = node_graph(t, &dof, n);
+        let graph = NodeGraph::new(t, &dof, n);
         let (col_ptr, row_idx) = graph.scalar(side);
         let bond_local: Vec<[u32; 4]> = (0..t.n_bonds())
             .map(|b| local_dofs(&dof, [t.bi[b], t.bj[b]]))
@@ -1334,7 +1318,7 @@ mod tests {
             let f = blk.factor_profile().unwrap();
             // faer's scalar simplicial analysis of the same pre-permuted pattern (identity
             // ordering): its L has the profile's values below the diagonal plus n diagonal ones.
-            let (cp, ri) = node_graph(&t, &blk.dof, blk.n).scalar(Side::Upper);
+            let (cp, ri) = NodeGraph::new(&t, &blk.dof, blk.n).scalar(Side::Upper);
             let upper = SymbolicSparseColMatRef::new_checked(blk.n, blk.n, &cp, None, &ri);
             let params = CholeskySymbolicParams {
                 supernodal_flop_ratio_threshold: SupernodalThreshold::FORCE_SIMPLICIAL,

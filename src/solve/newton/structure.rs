@@ -6,6 +6,8 @@
 //! the terms' value slots are all read off the node graph ([`NodeGraph`]), and are what the
 //! scalar construction gives (`tests::the_node_graph_gives_the_scalar_structure`).
 
+use crate::model::energy::Terms;
+use crate::real::Real;
 use faer::Side;
 
 const NONE: u32 = u32::MAX;
@@ -20,9 +22,22 @@ pub(super) struct NodeGraph {
 }
 
 impl NodeGraph {
-    /// The graph of the terms `pairs` calls back with: `terms(f)` calls `f` with each term's
-    /// nodes as DOF numbers (NONE for a clamped node), `n` free DOFs.
-    pub(super) fn new(n: usize, terms: impl Fn(&mut dyn FnMut(&[u32]))) -> NodeGraph {
+    /// The graph of `t`'s terms under the numbering `dof` (each node's first DOF, NONE for a
+    /// clamped node; `n` free DOFs).
+    pub(super) fn new<T: Real>(t: &Terms<T>, dof: &[u32], n: usize) -> NodeGraph {
+        // Calls `f` with each term's nodes as DOF numbers: bonds, then hinges.
+        let terms = |f: &mut dyn FnMut(&[u32])| {
+            for b in 0..t.n_bonds() {
+                f(&[dof[t.bi[b] as usize], dof[t.bj[b] as usize]]);
+            }
+            for m in 0..t.n_triplets() {
+                f(&[
+                    dof[t.tj[m] as usize],
+                    dof[t.ti[m] as usize],
+                    dof[t.tk[m] as usize],
+                ]);
+            }
+        };
         let m = n / 2;
         let mut in_term = vec![false; m];
         // Each node's candidate neighbours (itself, then every term's, with repeats), counted,
@@ -150,7 +165,6 @@ impl NodeGraph {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::energy::Terms;
     use crate::model::network::Network;
     use crate::model::scene::Scene;
 
@@ -207,18 +221,7 @@ mod tests {
             for (q, &i) in free.iter().rev().enumerate() {
                 dof[i] = 2 * q as u32;
             }
-            let g = NodeGraph::new(n, |f| {
-                for b in 0..t.n_bonds() {
-                    f(&[dof[t.bi[b] as usize], dof[t.bj[b] as usize]]);
-                }
-                for m in 0..t.n_triplets() {
-                    f(&[
-                        dof[t.tj[m] as usize],
-                        dof[t.ti[m] as usize],
-                        dof[t.tk[m] as usize],
-                    ]);
-                }
-            });
+            let g = NodeGraph::new(&t, &dof, n);
             for side in [Side::Upper, Side::Lower] {
                 let reference = scalar_reference(&t, &dof, n, side);
                 let (col_ptr, row_idx) = g.scalar(side);
