@@ -2,7 +2,8 @@
 """Summarises benches/gpu-run.sh's device-Newton stage: DIR holds cpu-N.jsonl, gpu-N.jsonl (the
 records of `fibernet run --backend cpu|gpu --method newton ... --count N`, the device on its
 default sparse factor), gpu-band-N.jsonl (the same with --gpu-factor band), gpu-refill-N.jsonl
-and gpu-norefill-N.jsonl (a quarter of N in slots, refilled or in batches) and times.txt
+and gpu-norefill-N.jsonl (a quarter of N in slots, refilled or in batches), gpu-wide-N.jsonl
+(N in one batch, more than any CPU run: the rate against the largest CPU run's) and times.txt
 (backend, N, exit code, wall seconds). Prints a Markdown table: realizations per second on each
 backend, their ratio, usable records, and the largest D_far difference between the two runs of
 the same networks (relative to |D_far|, floored at 1e-3 of the force scale 0.1)."""
@@ -84,3 +85,20 @@ if variants:
         tg = times.get(("gpu-band", n), (1, float("nan")))
         rg = len(records("gpu-band", n)) / tg[1] if tg[1] == tg[1] and tg[1] > 0 else float("nan")
         print(f"| {be[6:]} KiB | {n} | {tv[1]:.1f} (exit {tv[0]}) | {rv:.2f} | {rv / rg if rg == rg and rg else float('nan'):.2f} | {worst:.1e} |")
+
+wide = sorted(k for k in times if k[0] == "gpu-wide")
+if wide:
+    ncpu = max((k[1] for k in times if k[0] == "cpu"), default=None)
+    tc = times.get(("cpu", ncpu), (1, float("nan")))
+    rc = len(records("cpu", ncpu)) / tc[1] if ncpu and tc[1] > 0 else float("nan")
+    print("\nResidency (the sparse factor, all the realizations in one batch): the rate against the")
+    print(f"sparse run at the largest CPU batch and against CPU Newton there ({ncpu} realizations):\n")
+    print("| realizations | GPU s | GPU /s | against the sparse run at the largest CPU batch | GPU / CPU | occupancy |")
+    print("|---:|---:|---:|---:|---:|---:|")
+    for be, n in wide:
+        tv = times[(be, n)]
+        v = records(be, n)
+        rv = len(v) / tv[1] if v and tv[1] > 0 else 0
+        tg = times.get(("gpu", ncpu), (1, float("nan")))
+        rg = len(records("gpu", ncpu)) / tg[1] if ncpu and tg[1] > 0 else float("nan")
+        print(f"| {n} | {tv[1]:.1f} (exit {tv[0]}) | {rv:.2f} | {rv / rg if rg == rg and rg else float('nan'):.2f} | {rv / rc if rc == rc and rc else float('nan'):.2f} | {occupancy(be, n)} |")

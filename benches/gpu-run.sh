@@ -135,6 +135,12 @@ dn_run gpu-norefill "$m" $((m / 4)) 150 gpu --gpu-no-refill
 for kb in 0 40; do
     FIBERNET_GPU_PANEL_KB=$kb dn_run gpu-kb$kb "$m" "$m" 90 gpu --gpu-factor band
 done
+# Residency: 2,048 W realizations in one batch (3.6 GB of slots at 1.76 MB, under the 4 GiB
+# binding that holds 2,437), 15.5 workgroups an SM on 132 SMs where 1,024 give 7.8: whether the
+# rate keeps growing with the realizations in flight, as the model assumes up to the binding's
+# slots (results/gpu/README.md), or the SMs no longer hold them all. Sparse factor only; its
+# rate is set against the largest CPU run's. Not in the small plan.
+[ "$small" = 1 ] || dn_run gpu-wide 2048 2048 150 gpu
 python3 benches/device-newton.py "$out/device-newton" "$device" >"$out/device-newton.md" 2>&1 &&
     cat "$out/device-newton.md" >>"$out/SUMMARY.md"
 # All of the machine's cores: the CPU baseline is this machine's own Newton throughput.
