@@ -8,9 +8,14 @@
 //! `results/accuracy/branch.md`.
 
 use super::{basin, newton, solve_at, Prepared, SolveOptions, Status, StepStats, Stop};
+#[cfg(target_arch = "x86_64")]
+use crate::model::energy::as_f64;
 use crate::model::energy::{bond_stretch, Terms};
 use crate::model::network::Network;
 use crate::real::Real;
+
+#[cfg(target_arch = "x86_64")]
+mod avx2;
 
 /// The tangent predictor from `u`, a minimum at rest lengths `before`, to `after`
 /// ([`newton::tangent_step`]); None without Newton's pattern or when H cannot be factorised.
@@ -157,8 +162,17 @@ pub fn branch_nonlinearity<T: Real>(
     tangent: &[T],
     u1: &[T],
 ) -> f64 {
-    let (mut miss, mut change) = (0.0f64, 0.0f64);
-    for b in 0..terms.n_bonds() {
+    let (mut miss, mut change, mut first) = (0.0f64, 0.0f64, 0);
+    #[cfg(target_arch = "x86_64")]
+    if let (Some((t, rf, u0)), Some((_, rt, tg)), Some((_, _, u1))) = (
+        as_f64(terms, rest_from, u0),
+        as_f64(terms, rest_to, tangent),
+        as_f64(terms, rest_to, u1),
+    ) {
+        // SAFETY: `as_f64` returns Some only where the CPU has AVX2.
+        (miss, change, first) = unsafe { avx2::miss_change(t, rf, rt, u0, tg, u1) };
+    }
+    for b in first..terms.n_bonds() {
         let (i, j) = (2 * terms.bi[b] as usize, 2 * terms.bj[b] as usize);
         let k = terms.k[b].to_f64();
         let d0 = [u0[j] - u0[i], u0[j + 1] - u0[i + 1]];
