@@ -105,6 +105,20 @@ fn finite(field: &'static str, v: f64) -> Result<()> {
 }
 
 impl Scene {
+    /// A small test scene: radius `r2` (inner radius half of it), 4 dipoles, dipole placement
+    /// and annulus draws `k`, the rest the defaults.
+    #[cfg(test)]
+    pub(crate) fn small_test(r2: f64, k: u64) -> Scene {
+        Scene {
+            r2,
+            r1: r2 / 2.0,
+            nd: 4,
+            placement: k,
+            annulus: k,
+            ..Scene::default()
+        }
+    }
+
     /// Checks every field; the error names the first bad one.
     pub fn validate(&self) -> Result<()> {
         for (field, v) in [

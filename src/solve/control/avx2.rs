@@ -79,15 +79,7 @@ mod tests {
     #[test]
     fn the_vector_pass_gives_the_scalar_nonlinearity_bit_for_bit() {
         for (k, amp) in [(0u64, 1e-3), (1, 0.05), (2, 0.3)] {
-            let scene = Scene {
-                r2: 8.0,
-                r1: 4.0,
-                nd: 4,
-                placement: k,
-                annulus: k,
-                ..Scene::default()
-            };
-            let net = Network::build(&scene).expect("a network");
+            let net = Network::build(&Scene::small_test(8.0, k)).expect("a network");
             let t = Terms::<f64>::new(&net);
             // `naive` terms have no four-at-a-time build: the scalar pass alone.
             let scalar = Terms {

@@ -151,13 +151,8 @@ mod tests {
         let opts = SolveOptions::default_for::<f64>(Method::Newton);
         for (k, kappa) in [(0u64, 1e-6), (1, 1e-8), (2, 1e-3)] {
             let scene = Scene {
-                r2: 8.0,
-                r1: 4.0,
-                nd: 4,
                 kappa,
-                placement: k,
-                annulus: k,
-                ..Scene::default()
+                ..Scene::small_test(8.0, k)
             };
             let net = Network::build(&scene).expect("a network");
             let terms = Terms::<f64>::new(&net);

@@ -204,13 +204,8 @@ mod tests {
     fn the_node_graph_gives_the_scalar_structure() {
         for (k, r2, p) in [(0u64, 8.0, 0.55), (1, 10.0, 0.4), (2, 6.0, 0.9)] {
             let scene = Scene {
-                r2,
-                r1: r2 / 2.0,
-                nd: 4,
                 p,
-                placement: k,
-                annulus: k,
-                ..Scene::default()
+                ..Scene::small_test(r2, k)
             };
             let net = Network::build(&scene).expect("a network");
             let t = Terms::<f64>::new(&net);
