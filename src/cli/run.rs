@@ -89,7 +89,9 @@ pub(crate) struct RunArgs {
     #[arg(long, value_enum, default_value = "multi")]
     pub(crate) gpu_layout: GpuLayoutArg,
     /// GPU: at most N realizations on the device at once (default: as many as the adapter's
-    /// buffer limits allow). Each finished realization's slot takes the next one.
+    /// buffer limits allow; Newton on the device 1,024, each with a host thread, and at most
+    /// as many as its binding holds: 2,437 of W in 4 GiB). Each finished realization's slot
+    /// takes the next one.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
     pub(crate) gpu_slots: Option<u64>,
     /// GPU: run the realizations in sub-batches one after another, each waiting for its slowest,

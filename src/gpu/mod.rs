@@ -107,7 +107,7 @@ pub struct GpuOptions {
     /// Iterations between reads of the convergence flags.
     pub check_every: u32,
     /// At most this many realizations on the device at once (None: as many as the adapter's
-    /// limits allow).
+    /// limits allow; for Newton on the device 1,024, `newton_sparse::DEFAULT_SLOTS`).
     pub slots: Option<usize>,
     /// In-flight refill ([`engine`]): a finished realization's slot takes the next one. Without
     /// it, the realizations run in sub-batches one after another, each waiting for its slowest.
