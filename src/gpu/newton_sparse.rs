@@ -192,13 +192,7 @@ impl SparseLinear {
     ) -> (bool, Option<Evaluation>) {
         let state = std::mem::take(&mut *self.state.lock().expect("state lock"));
         self.writer.rhs(rhs);
-        let at = at.map(|at| match at {
-            EvalBase::State => EvalAt::State,
-            EvalBase::At(x) => {
-                self.writer.base(&x);
-                EvalAt::Written
-            }
-        });
+        let at = at.map(|at| self.writer.eval_base(&at));
         match self.ask(Request::FactorSolve(state, mu, at)) {
             Some(Reply::FactorSolved(true, Some(x), ev)) => {
                 rhs.copy_from_slice(&x);

@@ -685,16 +685,16 @@ impl<'g> SparseBatch<'g> {
         self.mark_state(r);
     }
 
-    /// Slot r's writer (its image must have its terms): what its realization's own thread
-    /// writes to the device between rounds, so that the thread running the rounds copies none
-    /// of it. Valid until the slot is loaded again.
+    /// Slot r's writer: what its realization's own thread writes to the device between rounds,
+    /// so that the thread running the rounds copies none of it (a state or an evaluation's
+    /// base only where the slot's image has its terms). Valid until the slot is loaded again.
     pub fn writer(&self, r: usize) -> SlotWriter {
         let f = &self.info[r];
         SlotWriter {
             queue: self.gpu.queue.clone(),
             num: self.num.clone(),
             slot: r,
-            n_nodes: self.nodes[r].expect("a slot image with its terms"),
+            n_nodes: self.nodes[r],
             nb: f.nb as usize,
             o_u: f.o_u,
             o_sc: f.o_sc,
@@ -898,30 +898,12 @@ impl<'g> SparseBatch<'g> {
         assert_eq!(evals.len(), self.len());
         for (r, v) in rhs.iter().enumerate() {
             if let Some(v) = v {
-                assert_eq!(
-                    v.len(),
-                    2 * self.info[r].nb as usize,
-                    "rhs of realization {r}"
-                );
-                let f = &self.info[r];
-                let q = &self.gpu.queue;
-                q.write_buffer(&self.num, 8 * f.o_rhs as u64, bytemuck::cast_slice(v));
-            }
-        }
-        for (r, e) in evals.iter().enumerate() {
-            if let Some(EvalBase::At(x)) = e {
-                self.writer(r).base(x);
+                self.writer(r).rhs(v);
             }
         }
         let solve: Vec<bool> = rhs.iter().map(Option::is_some).collect();
-        let at: Vec<Option<EvalAt>> = evals
-            .iter()
-            .map(|e| {
-                e.map(|e| match e {
-                    EvalBase::State => EvalAt::State,
-                    EvalBase::At(_) => EvalAt::Written,
-                })
-            })
+        let at: Vec<Option<EvalAt>> = (0..self.len())
+            .map(|r| evals[r].map(|e| self.writer(r).eval_base(e)))
             .collect();
         self.round_written(shifts, &solve, &at, scaled)
     }
@@ -1071,7 +1053,8 @@ pub struct SlotWriter {
     queue: wgpu::Queue,
     num: wgpu::Buffer,
     slot: usize,
-    n_nodes: usize,
+    /// The slot's nodes where its image has its terms.
+    n_nodes: Option<usize>,
     nb: usize,
     o_u: u32,
     o_sc: u32,
@@ -1090,7 +1073,7 @@ impl SlotWriter {
     pub fn state(&self, u: &[f64], frac: f64) {
         assert_eq!(
             u.len(),
-            2 * self.n_nodes,
+            2 * self.terms_nodes(),
             "displacements of slot {}",
             self.slot
         );
@@ -1108,11 +1091,28 @@ impl SlotWriter {
     pub fn base(&self, x: &[f64]) {
         assert_eq!(
             x.len(),
-            2 * self.n_nodes,
+            2 * self.terms_nodes(),
             "the evaluation's base of slot {}",
             self.slot
         );
         self.write(self.o_tr, x);
+    }
+
+    /// Where the next evaluation is, for [`SparseBatch::round_written`]: at the state, or at
+    /// the base `at` holds, which this writes.
+    pub fn eval_base(&self, at: &EvalBase) -> EvalAt {
+        match at {
+            EvalBase::State => EvalAt::State,
+            EvalBase::At(x) => {
+                self.base(x);
+                EvalAt::Written
+            }
+        }
+    }
+
+    fn terms_nodes(&self) -> usize {
+        self.n_nodes
+            .unwrap_or_else(|| panic!("slot {}: an image without its terms", self.slot))
     }
 }
 

@@ -25,6 +25,25 @@ pub(super) fn random(n: usize, amp: f64, seed: u64) -> Vec<f64> {
     (0..n).map(|_| amp * (rng.random::<f64>() - 0.5)).collect()
 }
 
+/// Newton under `params` from the reference state of `p`, stepped until its residual is at most
+/// 1e-12 or `cap` iterations are done (every step must make progress).
+fn stepped<'a>(
+    p: &Problem<f64>,
+    pat: &'a Pattern,
+    params: NewtonParams,
+    cap: usize,
+) -> NewtonState<'a, f64> {
+    let mut m = NewtonState::init(p, pat, vec![0.0; 2 * p.terms.n_nodes], params);
+    while p.residual(m.forces()) > 1e-12 && m.iter < cap {
+        assert!(
+            m.step(p),
+            "stopped at residual {:e}",
+            p.residual(m.forces())
+        );
+    }
+    m
+}
+
 /// Chord steps (the last factor reused after a full step that contracted enough) are
 /// taken, save factorisations per iteration and land in Newton's minimum.
 #[test]
@@ -43,10 +62,7 @@ fn chord_steps_reuse_the_factor_and_find_the_same_minimum() {
             chord,
             ..NewtonParams::default()
         };
-        let mut m = NewtonState::init(&p, &pat, vec![0.0; 2 * t.n_nodes], params);
-        while p.residual(m.forces()) > 1e-12 && m.iter < 500 {
-            assert!(m.step(&p), "stopped at {:e}", p.residual(m.forces()));
-        }
+        let m = stepped(&p, &pat, params, 500);
         (m.iter, m.factorizations, m.chords, m.u.clone())
     };
     let (it, fac, none, u) = run(0.0);
@@ -88,15 +104,7 @@ fn curved_step_is_taken_and_finds_the_same_minimum() {
     };
     let pat = Pattern::new(&t);
     let run = |params: NewtonParams| {
-        let u = vec![0.0; 2 * t.n_nodes];
-        let mut m = NewtonState::init(&p, &pat, u, params);
-        while p.residual(m.forces()) > 1e-12 && m.iter < 5000 {
-            assert!(
-                m.step(&p),
-                "stopped at residual {:e}",
-                p.residual(m.forces())
-            );
-        }
+        let m = stepped(&p, &pat, params, 5000);
         (m.iter, m.curved, m.u.clone())
     };
     let (it_c, curved, u_c) = run(NewtonParams::default());
